@@ -97,3 +97,21 @@ def test_update_rejects_slots_beyond_the_data(projected: tuple) -> None:
     model = Stage2Model(spec, dr)
     with pytest.raises(ValueError, match="needs slot"):
         model.solve(spec.n_slots, _soc0(cfg))
+
+
+def test_pricing_option_does_not_change_the_answer(projected: tuple) -> None:
+    # the default Devex pricing (HIGHS_OPTIONS) against HiGHS's dual steepest edge
+    cfg, spec, dr = projected
+    devex = Stage2Model(spec, dr)
+    steepest = Stage2Model(spec, dr, highs_options={"simplex_dual_edge_weight_strategy": 2})
+    soc = _soc0(cfg)
+    for t0 in range(cfg.time.periods):
+        a, b = devex.solve(t0, soc), steepest.solve(t0, soc)
+        _assert_same(a, b)
+        soc = a.applied["soc_next"]
+
+
+def test_bad_highs_option_names_it(projected: tuple) -> None:
+    _, spec, dr = projected
+    with pytest.raises(ValueError, match="no_such_option"):
+        Stage2Model(spec, dr, highs_options={"no_such_option": 1})

@@ -4,15 +4,17 @@ Variables per horizon step ``k`` (absolute slot ``t = t0 + k``), in one block:
 ``pg, qg`` (DGs), ``alpha`` (decision-rule shares), ``p0, q0`` (substation),
 ``pl, ql`` (line flows into each non-root node), ``v`` (voltages), ``uV, dV``
 (voltage DR-CVaR margins), ``uG, dG`` (generator margins), ``pb, pb_abs`` (nominal
-battery power and its magnitude), ``soc`` (nominal SoC at ``t + 1``), soft slacks,
-then the DR unit's auxiliary variables. Rows per step: active/reactive balance at
-every node, the voltage recursion, margin rows, ``sum alpha = 1``, SoC dynamics and
-the tightened SoC set, ``|pb|`` rows, then the DR unit's rows.
+battery power and its magnitude), ``soc`` (nominal SoC at ``t + 1``), ``soc_prev``
+(the SoC the step starts from), soft slacks, then the DR unit's auxiliary variables.
+Rows per step: active/reactive balance at every node, the voltage recursion, margin
+rows, ``sum alpha = 1``, SoC dynamics, the link ``soc_prev = soc`` of the previous
+step, the tightened SoC set, ``|pb|`` rows, then the DR unit's rows.
 
 The step blocks form a ring: slot ``t`` lives in block ``t mod Tc``. Moving from
 period ``t0`` to ``t0 + 1`` leaves the blocks of slots ``t0+1 .. t0+Tc-1`` untouched;
 only the block of the dropped slot ``t0`` is rewritten for slot ``t0 + Tc`` and the
-SoC-dynamics coupling moves its break to the new first block. The new numbers are
+SoC link moves its break to the new first block (by bounds: the first block's link
+row is freed and its ``soc_prev`` fixed to the measured SoC). The new numbers are
 pushed into the one persistent HiGHS instance with the bulk ``changeCols*`` /
 ``changeRowsBounds`` calls and ``changeCoeff`` for the changed matrix entries only, so
 HiGHS keeps its basis (which is thereby the shifted basis of the previous period) and
@@ -39,6 +41,12 @@ _SLACK_TOL = 1e-7
 #: instead of calling ``changeCoeff`` per entry (3 us each on the projected LP, over
 #: 300 us on a per-sample LP with a million entries: its cost grows with the model).
 _MAX_COEFF_CHANGES = 2000
+#: HiGHS options of every stage-2 solve. Devex pricing for the dual simplex: after the
+#: period's matrix changes HiGHS would otherwise recompute the exact dual steepest-edge
+#: weights of the whole basis, which costs more than the few iterations of the re-solve
+#: (measured in docs/performance.md: 22.7 -> 11.3 ms per period on the 38-bus case with
+#: Tc = 16, 47.6 -> 16.6 ms on the 94-bus case with Tc = 8; same objectives).
+HIGHS_OPTIONS: dict[str, bool | int | float | str] = {"simplex_dual_edge_weight_strategy": 1}
 
 
 class PeriodStatus(str, Enum):  # noqa: UP042 (str(x) kept as before)
@@ -79,13 +87,14 @@ class _Layout:
         col_sizes = [
             ("pg", g), ("qg", g), ("alpha", a), ("p0", 1), ("q0", 1), ("pl", lines),
             ("ql", lines), ("v", lines), ("uV", lines), ("dV", lines), ("uG", g), ("dG", g),
-            ("pb", s), ("pb_abs", s), ("soc", s),
+            ("pb", s), ("pb_abs", s), ("soc", s), ("soc_prev", s),
             ("s_vu", lines), ("s_vl", lines), ("s_gu", g), ("s_gl", g), ("s_zl", s), ("s_zh", s),
             ("aux", dr.aux_per_step),
         ]
         row_sizes = [
             ("bal_p", n), ("bal_q", n), ("volt", lines), ("v_up", lines), ("v_lo", lines),
-            ("g_up", g), ("g_lo", g), ("alpha_sum", 1), ("soc_dyn", s), ("z_lo", s), ("z_hi", s),
+            ("g_up", g), ("g_lo", g), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s), ("z_lo", s),
+            ("z_hi", s),
             ("abs_pos", s), ("abs_neg", s), ("dr", dr.rows_per_step),
         ]
         self.col: dict[str, slice] = {}
@@ -121,10 +130,13 @@ class Stage2Model:
         :class:`~wdrmpc.mpc.PerSampleDR`), or ``None`` for no margins (the
         deterministic perfect-forecast reference).
     time_limit_s : HiGHS time limit per solve.
+    highs_options : HiGHS options set on top of :data:`HIGHS_OPTIONS` (names as in the
+        HiGHS documentation, e.g. ``{"simplex_dual_edge_weight_strategy": 2}``).
     """
 
     def __init__(
-        self, spec: Stage2Spec, dr: DRTerms | None, *, time_limit_s: float = 600.0
+        self, spec: Stage2Spec, dr: DRTerms | None, *, time_limit_s: float = 600.0,
+        highs_options: dict[str, bool | int | float | str] | None = None,
     ) -> None:
         import highspy
 
@@ -140,14 +152,15 @@ class Stage2Model:
         self._build_static(trip)
         self.lp = TemplateLP(self.lay.n_col * self.tc, self.lay.n_row * self.tc, trip)
         self._dr_pos = [self.lp.positions(e.rows, e.cols) for e in self._dr_patterns]
-        self._couple_pos = [
-            self.lp.positions(lay_r, lay_c) for lay_r, lay_c in self._couple_entries
-        ]
         self._set_static_bounds()
         self._p_rhs, self._q_rhs = self._balance_rhs()
         self.highs = highspy.Highs()
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("time_limit", float(time_limit_s))
+        for key, value in {**HIGHS_OPTIONS, **(highs_options or {})}.items():
+            if self.highs.setOptionValue(key, value) != highspy.HighsStatus.kOk:
+                raise ValueError(f"HiGHS rejected option {key} = {value!r}; see the HiGHS "
+                                 "documentation for option names and types")
         self._highspy = highspy
         self._fixed_pos: dict[int, np.ndarray] = {}
         # ring state: slot held by each block (-1: never written), the first block, and
@@ -170,7 +183,6 @@ class Stage2Model:
         n = spec.n_nodes
         inv_v0 = 1.0 / (spec.v0_pu * spec.base_mva)
         self._dr_patterns: list[StepEntries] = []
-        self._couple_entries: list[tuple[np.ndarray, np.ndarray]] = []
         for k in range(self.tc):
             c = lambda name, k=k: lay.c(k, name)  # noqa: E731
             r = lambda name, k=k: lay.r(k, name)  # noqa: E731
@@ -215,14 +227,15 @@ class Stage2Model:
             trip.add(r("g_lo"), c("dG"), -1.0)
             trip.add(r("g_lo"), c("s_gl"), 1.0)
             trip.add(np.full(spec.rule_nodes.size, r("alpha_sum")[0]), c("alpha"), 1.0)
-            # SoC: soc_k - soc_{k-1} - dt pb_k = 0 (first block: the coupling entry is 0
-            # and the rhs is the current nominal SoC); blocks form a ring (k-1 mod Tc)
+            # SoC: soc_k - soc_prev_k - dt pb_k = 0 and the link soc_prev_k - soc_{k-1} = 0,
+            # blocks forming a ring (k-1 mod Tc). The first block's link row is free and
+            # its soc_prev is fixed to the current nominal SoC by bounds, so moving the
+            # break changes bounds only, never a matrix entry
             trip.add(r("soc_dyn"), c("soc"), 1.0)
+            trip.add(r("soc_dyn"), c("soc_prev"), -1.0)
             trip.add(r("soc_dyn"), c("pb"), -spec.dt_h)
-            if self.tc > 1:
-                prev = lay.c((k - 1) % self.tc, "soc")
-                trip.add(r("soc_dyn"), prev, 0.0 if k == 0 else -1.0)
-                self._couple_entries.append((r("soc_dyn"), prev))
+            trip.add(r("soc_link"), c("soc_prev"), 1.0)
+            trip.add(r("soc_link"), lay.c((k - 1) % self.tc, "soc"), -1.0)
             trip.add(r("z_lo"), c("soc"), 1.0)
             trip.add(r("z_lo"), c("s_zl"), 1.0)
             trip.add(r("z_hi"), c("soc"), 1.0)
@@ -252,6 +265,7 @@ class Stage2Model:
             lp.col_lower[c("p0")] = spec.substation_p_min_mw
             lp.col_upper[c("p0")] = spec.substation_p_max_mw
             lp.col_lower[c("pb_abs")] = 0.0
+            lp.col_lower[c("soc_prev")] = -INF
             if not self.margins:
                 for name in ("uV", "dV", "uG", "dG"):
                     lp.col_lower[c(name)] = 0.0
@@ -263,7 +277,7 @@ class Stage2Model:
             lp.cost[c("pg")] = spec.gen_cost_per_mwh * spec.dt_h
             lp.cost[c("p0")] = spec.substation_cost_per_mwh * spec.dt_h
             lp.cost[c("pb_abs")] = spec.degradation_cost_per_mwh * spec.dt_h
-            for name in ("volt", "soc_dyn", "alpha_sum"):
+            for name in ("volt", "soc_dyn", "soc_link", "alpha_sum"):
                 lp.row_lower[r(name)] = 0.0
                 lp.row_upper[r(name)] = 0.0
             root_children = np.flatnonzero(spec.parent[1:] == 0)
@@ -338,16 +352,17 @@ class Stage2Model:
             self._write_block(int(changed), int(slots[changed]))
         self._block_slot = slots
         if first != self._first or not self._couple_done:
-            for b in range(self.tc):
-                if self._couple_pos:
-                    lp.values[self._couple_pos[b]] = 0.0 if b == first else -1.0
-                rows = lay.r(b, "soc_dyn")
+            for b in range(self.tc):  # linked blocks: free soc_prev, link row = 0
+                cols, rows = lay.c(b, "soc_prev"), lay.r(b, "soc_link")
+                lp.col_lower[cols], lp.col_upper[cols] = -INF, INF
                 lp.row_lower[rows] = lp.row_upper[rows] = 0.0
+            lp.row_lower[lay.r(first, "soc_link")] = -INF  # the break: link row free
+            lp.row_upper[lay.r(first, "soc_link")] = INF
             self._first = first
             self._couple_done = True
-        rows = lay.r(first, "soc_dyn")
-        lp.row_lower[rows] = soc0
-        lp.row_upper[rows] = soc0
+        cols = lay.c(first, "soc_prev")
+        lp.col_lower[cols] = soc0
+        lp.col_upper[cols] = soc0
         if soft != self._soft:
             for name in lay.slack_names:
                 sl = lay.col[name]
