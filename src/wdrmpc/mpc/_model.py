@@ -93,8 +93,8 @@ class _Layout:
         ]
         row_sizes = [
             ("bal_p", n), ("bal_q", n), ("volt", lines), ("v_up", lines), ("v_lo", lines),
-            ("g_up", g), ("g_lo", g), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s), ("z_lo", s),
-            ("z_hi", s),
+            ("g_up", g), ("g_lo", g), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s),
+            ("z_lo", s), ("z_hi", s),
             ("abs_pos", s), ("abs_neg", s), ("dr", dr.rows_per_step),
         ]
         self.col: dict[str, slice] = {}
