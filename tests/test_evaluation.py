@@ -78,6 +78,13 @@ def test_fast_equals_plain_loop_and_vectorised_realise(result) -> None:
         np.testing.assert_allclose(fast[key], plain[key], atol=1e-9, err_msg=key)
         np.testing.assert_allclose(vec[key], plain[key], atol=1e-9, err_msg=key)
     assert any(fast[k].max() > 0 for k in fast), "the test should exercise violations"
+    # chunks that do not divide the count (the last one short) give the same numbers
+    for chunk in (1, 4):
+        chunked = fast_violations(loop, w, xi, chunk=chunk)
+        for key in fast:
+            np.testing.assert_allclose(chunked[key], fast[key], atol=1e-12, err_msg=key)
+    with pytest.raises(ValueError, match="chunk"):
+        fast_violations(loop, w, xi, chunk=0)
 
 
 def test_interval_uses_the_number_of_pv_test_days(result) -> None:

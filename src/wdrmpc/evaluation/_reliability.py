@@ -158,12 +158,21 @@ def violations(loop: object, real: Realisations) -> dict[str, np.ndarray]:
     }
 
 
-def fast_violations(loop: object, w: np.ndarray, xi: np.ndarray) -> dict[str, np.ndarray]:
+def fast_violations(
+    loop: object, w: np.ndarray, xi: np.ndarray, *, chunk: int = 2048
+) -> dict[str, np.ndarray]:
     """:func:`violations` of :func:`realise` without materialising the realisations.
 
     The same affine model evaluated slot by slot with one small matrix product per slot
     for the voltages; equal to the plain form (tested) and what :func:`evaluate` uses.
+    Realisations are processed ``chunk`` at a time with the realisation axis last
+    (contiguous), so each slot's working arrays stay in the core's cache and the
+    reductions over nodes run down contiguous rows (5000 realisations of the default
+    run: 13-16 ms against 50 ms for one pass with the realisations first; measured in
+    docs/performance.md).
     """
+    if chunk < 1:
+        raise ValueError(f"chunk = {chunk} must be >= 1")
     spec = loop.spec  # type: ignore[attr-defined]
     stage1 = loop.stage1  # type: ignore[attr-defined]
     cfg = loop.config  # type: ignore[attr-defined]
@@ -174,45 +183,56 @@ def fast_violations(loop: object, w: np.ndarray, xi: np.ndarray) -> dict[str, np
     xi = np.asarray(xi, dtype=float)[:, :tl]
     n = w.shape[0]
     st = cfg.stations
-    lo_soc = np.array([x.soc_min_mwh for x in st])
-    hi_soc = np.array([x.capacity_mwh for x in st])
-    p_ch = np.array([x.p_charge_max_mw for x in st])
-    p_dch = np.array([x.p_discharge_max_mw for x in st])
-    a_cl = np.asarray(stage1.a_cl)
-    gain = np.asarray(stage1.gain)
+    col = lambda x: np.asarray(x, dtype=float).reshape(-1, 1)  # noqa: E731
+    lo_soc = col([x.soc_min_mwh for x in st])
+    hi_soc = col([x.capacity_mwh for x in st])
+    p_ch = col([x.p_charge_max_mw for x in st])
+    p_dch = col([x.p_discharge_max_mw for x in st])
+    a_cl = col(stage1.a_cl)
+    gain = col(stage1.gain)
+    g_lo, g_hi = col(spec.gen_p_min_mw), col(spec.gen_p_max_mw)
     m = spec.sensitivity()[1:]  # non-root rows
-    m_res = m[:, spec.pv_nodes].T  # (R, L)
-    m_st = m[:, spec.station_nodes].T  # (S, L)
     m_rule = m[:, spec.rule_nodes]  # (L, A)
-    v_mid = 0.5 * (spec.v_min_pu + spec.v_max_pu)
+    # V - V_mid = (V_nom - V_mid) + [M_res, -M_rule alpha, -M_st] @ [xi; s; K e], per slot
+    weights = [np.hstack([m[:, spec.pv_nodes], -(m_rule @ alpha[t])[:, None],
+                          -m[:, spec.station_nodes]]) for t in range(tl)]
+    v_off = [col(v_nom[t, 1:] - 0.5 * (spec.v_min_pu + spec.v_max_pu)) for t in range(tl)]
     v_half = 0.5 * (spec.v_max_pu - spec.v_min_pu)
+    share0 = 1.0 - alpha[:, :n_gen].sum(axis=1)  # substation's share of 1^T xi per slot
     out = {k: np.zeros(n) for k in (*FAMILIES, *DIAGNOSTICS)}
-    e = np.zeros((n, w.shape[2]))
-    s_all = xi.sum(axis=2)  # (n, Tl)
-    for t in range(tl):
-        fb = gain * e  # K e(t)
-        s = s_all[:, t]
-        pb = pb_nom[t] + fb
-        out["charging_power"] = np.maximum(
-            out["charging_power"], np.maximum(-p_dch - pb, pb - p_ch).max(axis=1, initial=0.0))
-        e = a_cl * e + w[:, t]
-        soc = soc_nom[t + 1] + e
-        out["soc"] = np.maximum(
-            out["soc"], np.maximum(lo_soc - soc, soc - hi_soc).max(axis=1, initial=0.0))
-        pg_t = pg[t] - s[:, None] * alpha[t, :n_gen]
-        p0_t = p0_nom[t] - (1.0 - alpha[t, :n_gen].sum()) * s + fb.sum(axis=1)
-        gen = np.maximum(spec.gen_p_min_mw - pg_t, pg_t - spec.gen_p_max_mw).max(axis=1,
-                                                                                 initial=0.0)
-        sub = np.maximum(spec.substation_p_min_mw - p0_t, p0_t - spec.substation_p_max_mw)
-        out["generator"] = np.maximum(out["generator"], gen)
-        out["substation"] = np.maximum(out["substation"], sub)
-        # one product per slot: V = V_nom + [xi, s, K e] @ [M_res; -M_rule alpha; -M_st]
-        weights = np.vstack([m_res, -(m_rule @ alpha[t])[None, :], -m_st])
-        feats = np.concatenate([xi[:, t], s[:, None], fb], axis=1)
-        v = feats @ weights
-        v += v_nom[t, 1:] - v_mid
-        np.abs(v, out=v)
-        out["voltage"] = np.maximum(out["voltage"], v.max(axis=1) - v_half)
+    n_res, n_st = xi.shape[2], w.shape[2]
+    for a in range(0, n, chunk):
+        b = min(n, a + chunk)
+        c = b - a
+        w_c = np.ascontiguousarray(w[a:b].transpose(1, 2, 0))  # (Tl, S, c)
+        feats = np.empty((tl, n_res + 1 + n_st, c))  # [xi; s; K e] per slot
+        feats[:, :n_res] = xi[a:b].transpose(1, 2, 0)
+        feats[:, n_res] = feats[:, :n_res].sum(axis=1)
+        e = np.zeros((n_st, c))
+        o = {k: v[a:b] for k, v in out.items()}  # views: written in place
+        for t in range(tl):
+            fb = feats[t, n_res + 1:]
+            np.multiply(gain, e, out=fb)  # K e(t)
+            s = feats[t, n_res]
+            pb = pb_nom[t][:, None] + fb
+            np.maximum(o["charging_power"],
+                       np.maximum(-p_dch - pb, pb - p_ch).max(axis=0, initial=0.0),
+                       out=o["charging_power"])
+            e = a_cl * e + w_c[t]
+            soc = soc_nom[t + 1][:, None] + e
+            np.maximum(o["soc"], np.maximum(lo_soc - soc, soc - hi_soc).max(axis=0, initial=0.0),
+                       out=o["soc"])
+            pg_t = pg[t][:, None] - alpha[t, :n_gen][:, None] * s
+            gen = np.maximum(g_lo - pg_t, pg_t - g_hi).max(axis=0, initial=0.0)
+            np.maximum(o["generator"], gen, out=o["generator"])
+            p0_t = p0_nom[t] - share0[t] * s + fb.sum(axis=0)
+            np.maximum(o["substation"], np.maximum(spec.substation_p_min_mw - p0_t,
+                                                   p0_t - spec.substation_p_max_mw),
+                       out=o["substation"])
+            v = weights[t] @ feats[t]  # (L, c)
+            v += v_off[t]
+            np.abs(v, out=v)
+            np.maximum(o["voltage"], v.max(axis=0) - v_half, out=o["voltage"])
     return {k: np.maximum(v, 0.0) for k, v in out.items()}
 
 
