@@ -43,17 +43,12 @@ def _serial(tasks: list[tuple[str, str, dict[str, Any]]]) -> tuple[float, float]
 
 
 def _cluster(tasks: list[tuple[str, str, dict[str, Any]]], workers: int) -> tuple[float, float]:
-    from distributed import Client, LocalCluster
-
-    from wdrmpc.sweep import run_points
+    from wdrmpc.sweep import connect, run_points
 
     out = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
     try:
         t0 = time.perf_counter()
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                          host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, \
-                Client(cluster) as client:
-            client.wait_for_workers(workers)
+        with connect(None, None, workers) as client:  # the local cluster `wdrmpc sweep` starts
             start = time.perf_counter() - t0
             report = run_points(tasks, out, client=client)
             total = time.perf_counter() - t0

@@ -109,7 +109,15 @@ def _connect(scheduler: str | None, client: Any, n_workers: int) -> Iterator[Any
         with Client(scheduler) as own:
             yield own
         return
-    with LocalCluster(
+    import dask
+
+    # dask sets MALLOC_TRIM_THRESHOLD_=65536 in every worker it spawns; an explicit
+    # threshold turns off glibc's dynamic mmap threshold, so every array temporary over
+    # 128 KiB is mmap'd and unmapped again: points ran 15-20 % slower in a worker than
+    # in-process (docs/performance.md). Unset here (None), unless the user's own
+    # environment sets it, which dask then keeps.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
+            LocalCluster(
         n_workers=n_workers,
         threads_per_worker=1,
         processes=True,
@@ -122,6 +130,7 @@ def _connect(scheduler: str | None, client: Any, n_workers: int) -> Iterator[Any
         # whole machine in every worker would oversubscribe the cores
         env=_SINGLE_THREAD_ENV,
     ) as cluster, Client(cluster) as own:
+        own.wait_for_workers(n_workers)
         yield own
 
 
