@@ -115,3 +115,22 @@ def test_bad_highs_option_names_it(projected: tuple) -> None:
     _, spec, dr = projected
     with pytest.raises(ValueError, match="no_such_option"):
         Stage2Model(spec, dr, highs_options={"no_such_option": 1})
+
+
+def test_warm_soft_fallback_matches_cold() -> None:
+    # at epsilon = 0.1 the DG margins cannot hold: every period falls back to the elastic
+    # LP, which the warm path re-solves from the hard attempt's basis
+    cfg, spec, dr = _pieces({**SMALL, "epsilon": 0.1})
+    model = Stage2Model(spec, dr)
+    soc = _soc0(cfg)
+    statuses = []
+    for t0 in range(cfg.time.periods):
+        warm = model.solve(t0, soc)
+        cold = Stage2Model(spec, dr).solve(t0, soc, warm=False)
+        assert warm.status == cold.status
+        assert warm.objective == pytest.approx(cold.objective, rel=1e-7)
+        assert warm.cost_parts["penalty"] == pytest.approx(cold.cost_parts["penalty"], rel=1e-6)
+        assert bool(warm.violations) == bool(cold.violations)
+        statuses.append(warm.status.value)
+        soc = cold.applied["soc_next"]
+    assert "soft" in statuses

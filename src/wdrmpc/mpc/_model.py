@@ -434,10 +434,15 @@ class Stage2Model:
         status = h.getModelStatus()
         result_status = PeriodStatus.OPTIMAL
         if status != self._highspy.HighsModelStatus.kOptimal:
-            # fallback: elastic solve, from scratch
+            # fallback: the elastic LP, which differs from the hard one only in the slack
+            # columns' upper bounds; warm (those bounds pushed in place, basis kept) unless
+            # the caller asked for a cold solve, or the warm re-solve does not finish
             self._update(t0, soc0, soft=True)
-            self._push(warm=False)
+            self._push(warm)
             h.run()
+            if warm and h.getModelStatus() != self._highspy.HighsModelStatus.kOptimal:
+                self._push(warm=False)
+                h.run()
             status2 = h.getModelStatus()
             if status2 != self._highspy.HighsModelStatus.kOptimal:
                 self._synced = None  # start the next period from a fresh passModel
