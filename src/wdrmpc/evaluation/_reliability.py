@@ -159,17 +159,17 @@ def violations(loop: object, real: Realisations) -> dict[str, np.ndarray]:
 
 
 def fast_violations(
-    loop: object, w: np.ndarray, xi: np.ndarray, *, chunk: int = 2048
+    loop: object, w: np.ndarray, xi: np.ndarray, *, chunk: int = 16384
 ) -> dict[str, np.ndarray]:
     """:func:`violations` of :func:`realise` without materialising the realisations.
 
     The same affine model evaluated slot by slot with one small matrix product per slot
     for the voltages; equal to the plain form (tested) and what :func:`evaluate` uses.
-    Realisations are processed ``chunk`` at a time with the realisation axis last
-    (contiguous), so each slot's working arrays stay in the core's cache and the
-    reductions over nodes run down contiguous rows (5000 realisations of the default
-    run: 13-16 ms against 50 ms for one pass with the realisations first; measured in
-    docs/performance.md).
+    Arrays hold the realisation axis last (contiguous), so every operation streams along
+    it and the reductions over nodes and stations combine whole rows: 5000 realisations
+    of the default run take 6-9 ms against 50 ms with the realisations first
+    (docs/performance.md). ``chunk`` bounds the working memory (about
+    ``8 * chunk * (nodes + Tl * (R + S + 1))`` bytes); smaller chunks were slower.
     """
     if chunk < 1:
         raise ValueError(f"chunk = {chunk} must be >= 1")
