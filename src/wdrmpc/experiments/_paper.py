@@ -71,8 +71,9 @@ def paper_experiments() -> list[Experiment]:
             quick=quick2,
             quick_sweep={"static_samples": n_quick,
                          "formulation": ("exact", "lipschitz", "projected")},
-            # exact at N = 100 is the paper's "50000+ s"; ours is capped likewise
-            skip=_skip_exact(50 if case == "38" else 30, 10),
+            # exact at N = 100 is the paper's "50000+ s" (ours: about 4 minutes for the 3
+            # periods); on the 94-bus case the exact LP (rows ~ nodes x N) is capped at 30
+            skip=_skip_exact(100 if case == "38" else 30, 10),
             description="Stage-2 time, cost and reliability vs N: exact, Lipschitz, projected",
         ))
         exps.append(Experiment(
