@@ -40,9 +40,10 @@ def pieces(case: str, formulation: str, horizon: int, samples: int, periods: int
     return cfg, spec, dr, data, time.perf_counter() - t
 
 
-def time_model(cfg: Any, spec: Stage2Spec, dr: Any, *, time_limit_s: float = 600.0) -> dict:
+def time_model(cfg: Any, spec: Stage2Spec, dr: Any, *, time_limit_s: float = 600.0,
+               highs_options: dict | None = None) -> dict:
     """Closed-loop periods of one persistent model: median update/solve/total (s)."""
-    model = Stage2Model(spec, dr, time_limit_s=time_limit_s)
+    model = Stage2Model(spec, dr, time_limit_s=time_limit_s, highs_options=highs_options)
     soc = np.array([s.soc_init_mwh for s in cfg.stations])
     res = []
     for t0 in range(cfg.time.periods):

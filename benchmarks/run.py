@@ -4,9 +4,9 @@
 and markdown to ``benchmarks/results/``: the stage-2 table here, then the stage-1
 (``bench_tube.py``), DR-engine (``bench_dro.py``), AC (``bench_ac.py``) and sweep
 (``bench_sweep.py``) tables from their scripts, run as subprocesses, and the peak memory
-of ``wdrmpc reproduce --quick``. Paper Table II (MATLAB+CVX+MOSEK, 4-core laptop), seconds:
-exact 733 / 5144 / 13842 / >50000 and accelerated 136 / 463 / 897 / 2661 for
-N = 10 / 30 / 50 / 100.
+of ``wdrmpc reproduce --quick`` (``--full-reproduction``: the full one). Paper Table II
+(MATLAB+CVX+MOSEK, 4-core laptop), seconds: exact 733 / 5144 / 13842 / >50000 and
+accelerated 136 / 463 / 897 / 2661 for N = 10 / 30 / 50 / 100.
 """
 
 from __future__ import annotations
@@ -36,6 +36,9 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="small subset (minutes)")
     ap.add_argument("--skip-stage2", action="store_true",
                     help="only the evaluation, the other stages and the memory probe")
+    ap.add_argument("--full-reproduction", action="store_true",
+                    help="memory probe on the full `wdrmpc reproduce` (tens of minutes) "
+                         "instead of --quick")
     args = ap.parse_args()
     if args.quick:
         grid = [("paper-38bus", 16, "projected", n) for n in (10, 30, 100)]
@@ -59,6 +62,11 @@ def main() -> None:
         r = time_model(cfg, spec, dr)
         row = {"case": case, "Tc": tc, "form": form, "N": n, "precompute_s": pre,
                **{k: r[k] for k in ("update_s", "solve_s", "total_s", "rows", "cols")}}
+        if form == "projected":
+            # the same periods with HiGHS's dual steepest-edge pricing instead of the
+            # default Devex (wdrmpc.mpc._model.HIGHS_OPTIONS), same run
+            d = time_model(cfg, spec, dr, highs_options={"simplex_dual_edge_weight_strategy": 2})
+            row["steepest_edge_total_s"] = d["total_s"]
         if form == "lipschitz" and n in cvx_n:
             soc0 = np.array([s.soc_init_mwh for s in cfg.stations])
             c = time_cvxpy(cfg, spec, data, [soc0, *r["soc"][:-1]])
@@ -77,20 +85,23 @@ def main() -> None:
     res_dir.mkdir(exist_ok=True)
     name = "evaluation" if args.skip_stage2 else "results"
     (res_dir / f"{name}.json").write_text(json.dumps(out, indent=1))
-    lines = ["| case | Tc | form | N | update ms | solve ms | total ms | cvxpy s |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| case | Tc | form | N | LP rows | update ms | solve ms | total ms | "
+             "steepest-edge total ms | cvxpy s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['case']} | {r['Tc']} | {r['form']} | {r['N']} | "
+        dse = r.get("steepest_edge_total_s")
+        lines.append(f"| {r['case']} | {r['Tc']} | {r['form']} | {r['N']} | {r['rows']:,} | "
                      f"{r['update_s'] * 1e3:.1f} | {r['solve_s'] * 1e3:.1f} | "
-                     f"{r['total_s'] * 1e3:.1f} | {r.get('cvxpy_s', '')} |")
+                     f"{r['total_s'] * 1e3:.1f} | {'' if dse is None else f'{dse * 1e3:.1f}'} | "
+                     f"{r.get('cvxpy_s', '')} |")
     lines.append(f"\nevaluation: {ev['per_second']:.0f} realisations/s; "
                  f"peak RSS {rss_mb:.0f} MB")
     (res_dir / f"{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines), flush=True)
-    _other_benchmarks(res_dir, quick=args.quick)
+    _other_benchmarks(res_dir, quick=args.quick, full_reproduction=args.full_reproduction)
 
 
-def _other_benchmarks(res_dir: Path, *, quick: bool) -> None:
+def _other_benchmarks(res_dir: Path, *, quick: bool, full_reproduction: bool = False) -> None:
     """Run the other stages' benchmark scripts and the memory probe; save their output."""
     here = Path(__file__).parent
     py = sys.executable
@@ -107,18 +118,20 @@ def _other_benchmarks(res_dir: Path, *, quick: bool) -> None:
         text = proc.stdout if proc.returncode == 0 else proc.stdout + proc.stderr
         (res_dir / f"{name}.txt").write_text(text)
         print(f"\n## {name}\n{text}", flush=True)
-    # peak memory of the quick reproduction (the full one runs for hours)
+    # peak memory of the reproduction, summed over its process tree (dask workers too)
+    from peak_memory import measure
+
     with tempfile.TemporaryDirectory() as tmp:
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        t = time.perf_counter()
-        subprocess.run([str(Path(py).parent / "wdrmpc"), "reproduce", "--quick", "--out", tmp],
-                       capture_output=True, check=True)
-        peak = max(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before) / 1024
-        line = (f"reproduce --quick: {time.perf_counter() - t:.0f} s wall, peak RSS of the "
-                f"largest process {peak:.0f} MB (dask workers are child processes: see note)")
+        cmd = [str(Path(py).parent / "wdrmpc"), "reproduce", "--out", tmp]
+        if not full_reproduction:
+            cmd.append("--quick")
+        r = measure(cmd)
+        label = "wdrmpc reproduce" + ("" if full_reproduction else " --quick")
+        line = (f"{label}: exit {int(r['returncode'])}, {r['wall_s']:.0f} s wall, peak RSS "
+                f"of the process tree {r['peak_tree_mb']:.0f} MB (largest process "
+                f"{r['peak_process_mb']:.0f} MB)")
     (res_dir / "memory.txt").write_text(line + "\n")
     print(f"\n## memory\n{line}", flush=True)
-
 
 if __name__ == "__main__":
     main()
