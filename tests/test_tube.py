@@ -399,3 +399,19 @@ def test_plot_tube_returns_figure() -> None:
     assert len(fig.axes[0].lines) >= 3
     with pytest.raises(ValueError, match="station"):
         plot_tube(res, SOC_MIN, SOC_MAX, station=5)
+
+
+def test_partly_given_gains_design_only_the_missing_station() -> None:
+    # station 0 has a configured gain, station 1 (NaN) gets the LMI design with its own
+    # disturbance bound: the same as designing it alone
+    rng = np.random.default_rng(5)
+    w = rng.uniform(-0.05, 0.05, size=(60, 6, 2))
+    sup = (np.full((6, 2), -0.05), np.full((6, 2), 0.05))
+    kw = dict(dt_h=1.0, beta=BETA, epsilon=EPS, method="wdr", soc_min=SOC_MIN,
+              soc_max=SOC_MAX, p_ch_max=P_CH, p_dch_max=P_DCH)
+    mixed = compute_stage1(w, sup, gain=[-0.5, np.nan], **kw)
+    designed = compute_stage1(w, sup, gain=None, **kw)
+    assert mixed.gain[0] == -0.5
+    assert mixed.gain[1] == designed.gain[1]
+    with pytest.raises(TubeError, match=r"gain\[0\]"):
+        compute_stage1(w, sup, gain=[-3.0, np.nan], **kw)

@@ -156,15 +156,12 @@ def run_stage1(config: ScenarioConfig, data: object) -> Stage1Result:
     from wdrmpc.tube import compute_stage1
 
     st = config.stations
+    # stations without a configured gain get the LMI design (NaN: compute_stage1 designs
+    # each with its own disturbance bound)
     gains = [s.gain for s in st]
     gain = None if all(g is None for g in gains) else np.array(
         [np.nan if g is None else g for g in gains]
     )
-    if gain is not None and np.isnan(gain).any():
-        from wdrmpc.tube import design_gain
-
-        designed = np.broadcast_to(design_gain(config.time.dt_h), (len(st),))
-        gain = np.where(np.isnan(gain), designed, gain)
     static = config.method is Method.STATIC
     result = compute_stage1(
         data.disturbances_train,  # type: ignore[attr-defined]

@@ -139,8 +139,9 @@ def compute_stage1(
     soc_min, soc_max, p_ch_max, p_dch_max : array_like, scalar or (S,)
         Battery limits (MWh, MW).
     gain : array_like or None
-        Feedback gain, scalar or (S,); ``None`` designs it with :func:`design_gain`
-        (per station, ``w_max`` the largest ``|w|`` of its support).
+        Feedback gain, scalar or (S,); ``None`` (or a NaN entry, for that station only)
+        designs it with :func:`design_gain` (per station, ``w_max`` the largest ``|w|``
+        of its support).
     station_names : sequence of str, optional
         Labels for error messages and plots.
     n_jobs : int, default 1
@@ -188,16 +189,20 @@ def compute_stage1(
         if gain is not None:
             raise ValueError("gain must be None when feedback=False (the gain is then 0)")
         k = np.zeros(s)
-    elif gain is None:
-        w_max = np.maximum(np.abs(w_lo), np.abs(w_hi)).max(axis=0)
-        k = np.array([design_gain(dt_h, w_max=float(max(wm, 1e-12))) for wm in w_max])
     else:
-        k = validate_gain(gain, dt_h)
-        if k.shape == (1,):
-            k = np.full(s, float(k[0]))
-        if k.shape != (s,):
-            raise ValueError(f"gain must be a scalar or have shape ({s},), got {k.shape}")
-    time_gain = time.perf_counter() - t_gain if (gain is None and feedback) else 0.0
+        given = np.full(s, np.nan) if gain is None else np.asarray(gain, dtype=float).ravel()
+        if given.shape == (1,):
+            given = np.full(s, float(given[0]))
+        if given.shape != (s,):
+            raise ValueError(f"gain must be a scalar or have shape ({s},), got {given.shape}")
+        missing = np.isnan(given)
+        if missing.any():  # designed per station, w_max the largest |w| of its support
+            w_max = np.maximum(np.abs(w_lo), np.abs(w_hi)).max(axis=0)
+            given = given.copy()
+            given[missing] = [design_gain(dt_h, w_max=float(max(w_max[j], 1e-12)))
+                              for j in np.flatnonzero(missing)]
+        k = validate_gain(given, dt_h)
+    time_gain = time.perf_counter() - t_gain if feedback else 0.0
     a_cl = closed_loop_factor(k, dt_h) if feedback else np.ones(s)
 
     args = [
