@@ -79,6 +79,23 @@ def test_resolve_config_stations() -> None:
     assert cfg.risk.beta == 0.9
 
 
+@pytest.mark.parametrize("quick", [False, True])
+def test_every_paper_point_has_enough_pv_days(quick: bool) -> None:
+    # the full reproduction once failed at N = 100 (92 summer days); check every point
+    # of every paper experiment resolves and leaves at least one PV test day
+    from wdrmpc.data import pv_days_per_unit
+    from wdrmpc.experiments import PAPER_EXPERIMENTS
+
+    days: dict[tuple[str, tuple[int, ...]], int] = {}
+    for exp in PAPER_EXPERIMENTS:
+        for point in exp.points(quick):
+            cfg = resolve_config(exp.config, point.params)
+            key = (cfg.data.pv_weather, cfg.data.pv_months)
+            if key not in days:
+                days[key] = pv_days_per_unit(*key).shape[0]
+            assert cfg.risk.static_samples < days[key], (point.id, days[key])
+
+
 def test_runner_caches_and_resumes(tmp_path: Path, counting_measure: list[dict[str, Any]],
                                    client: Any) -> None:
     exp = _spec()

@@ -39,6 +39,8 @@ PAPER: dict[str, Any] = {
 }
 
 STATION_SETS = PAPER["table4"]["stations"]
+#: PV history months of the Table II points (April-September: room for N = 100 plus tests)
+TABLE2_PV_MONTHS = (4, 5, 6, 7, 8, 9)
 
 
 def _skip_exact(full_max: int, quick_max: int) -> Any:
@@ -67,7 +69,10 @@ def paper_experiments() -> list[Experiment]:
             name=f"table2-{case}", config=config, measure="run",
             sweep={"static_samples": (10, 30, 50, 100),
                    "formulation": ("exact", "lipschitz", "projected")},
-            fixed={"horizon": 16, "periods": 3, "tests": 5000, "rounds": 1},
+            # N = 100 training days need more than the default summer (92 days): every
+            # Table II point uses April-September (183 days), so N = 100 leaves 83 for tests
+            fixed={"horizon": 16, "periods": 3, "tests": 5000, "rounds": 1,
+                   "pv_months": TABLE2_PV_MONTHS},
             quick=quick2,
             quick_sweep={"static_samples": n_quick,
                          "formulation": ("exact", "lipschitz", "projected")},

@@ -21,9 +21,10 @@ from typing import Any
 __all__ = ["EXTRA_KEYS", "Experiment", "Point", "resolve_config"]
 
 #: Sweep/fixed keys that are not run overrides: ``stations`` (a tuple of bus numbers:
-#: copies of the config's first station at those buses) and ``ac_scenarios`` (the
-#: ``ac`` measure's sample count). Every other key must be a ``wdrmpc.run`` override.
-EXTRA_KEYS = ("stations", "ac_scenarios")
+#: copies of the config's first station at those buses), ``pv_months`` (the months of
+#: PV history, ``data.pv_months``) and ``ac_scenarios`` (the ``ac`` measure's sample
+#: count). Every other key must be a ``wdrmpc.run`` override.
+EXTRA_KEYS = ("stations", "pv_months", "ac_scenarios")
 
 
 @dataclass(frozen=True)
@@ -146,7 +147,8 @@ def resolve_config(config: str, params: Mapping[str, Any]) -> Any:
     """The :class:`~wdrmpc.config.ScenarioConfig` of one point.
 
     Run overrides go through :func:`wdrmpc.config.with_overrides`; ``stations``
-    replaces the station list by copies of the first station at the given buses.
+    replaces the station list by copies of the first station at the given buses;
+    ``pv_months`` replaces ``data.pv_months``.
     """
     from wdrmpc.config import OVERRIDE_FIELDS, load_config, with_overrides
 
@@ -160,4 +162,8 @@ def resolve_config(config: str, params: Mapping[str, Any]) -> Any:
         template = cfg.stations[0]
         stations = tuple(dataclasses.replace(template, bus=int(b)) for b in buses)
         cfg = dataclasses.replace(cfg, stations=stations)
+    months = params.get("pv_months")
+    if months is not None:
+        cfg = dataclasses.replace(cfg, data=dataclasses.replace(
+            cfg.data, pv_months=tuple(int(m) for m in months)))
     return cfg
