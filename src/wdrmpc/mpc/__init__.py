@@ -9,11 +9,12 @@ from wdrmpc.mpc._dr import (
     build_projected_dr,
 )
 from wdrmpc.mpc._lp import TemplateLP, Triplets
-from wdrmpc.mpc._model import PeriodResult, PeriodStatus, Stage2Model
+from wdrmpc.mpc._model import HIGHS_OPTIONS, PeriodResult, PeriodStatus, Stage2Model
 from wdrmpc.mpc._spec import Stage2Spec
 
 __all__ = [
     "DRTerms",
+    "HIGHS_OPTIONS",
     "PerSampleDR",
     "PeriodResult",
     "PeriodStatus",
