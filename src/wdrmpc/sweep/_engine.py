@@ -93,6 +93,19 @@ class PointsReport:
     order: tuple[str, ...] = field(default=(), repr=False)
 
 
+#: Settings of the workers of a local cluster (dask passes the config to the processes
+#: it spawns). ``MALLOC_TRIM_THRESHOLD_``: dask sets 65536 in every worker; an explicit
+#: threshold turns off glibc's dynamic mmap threshold, so every array temporary over
+#: 128 KiB is mmap'd and unmapped again (points ran 15-20 % slower in a worker than
+#: in-process); None unsets it, unless the user's own environment sets it, which dask
+#: then keeps. ``profile``: the worker's statistical profiler samples the task thread's
+#: stack every 10 ms, taking the GIL from our Python-level loops each time; off (the
+#: dashboard's profile page is then empty).
+_LOCAL_WORKER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.worker.profile.enabled": False,
+}
+
 _SINGLE_THREAD_ENV = {name: "1" for name in (
     "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")}
 
@@ -111,13 +124,7 @@ def _connect(scheduler: str | None, client: Any, n_workers: int) -> Iterator[Any
         return
     import dask
 
-    # dask sets MALLOC_TRIM_THRESHOLD_=65536 in every worker it spawns; an explicit
-    # threshold turns off glibc's dynamic mmap threshold, so every array temporary over
-    # 128 KiB is mmap'd and unmapped again: points ran 15-20 % slower in a worker than
-    # in-process (docs/performance.md). Unset here (None), unless the user's own
-    # environment sets it, which dask then keeps.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
-            LocalCluster(
+    with dask.config.set(_LOCAL_WORKER_CONFIG), LocalCluster(
         n_workers=n_workers,
         threads_per_worker=1,
         processes=True,
