@@ -167,8 +167,8 @@ def fast_violations(
     for the voltages; equal to the plain form (tested) and what :func:`evaluate` uses.
     Arrays hold the realisation axis last (contiguous), so every operation streams along
     it and the reductions over nodes and stations combine whole rows: 5000 realisations
-    of the default run take 6-9 ms against 50 ms with the realisations first
-    (docs/performance.md). ``chunk`` bounds the working memory (about
+    of the default run took 8.6 ms against 24.9 ms with the realisations first, in one
+    run (docs/performance.md). ``chunk`` bounds the working memory (about
     ``8 * chunk * (nodes + Tl * (R + S + 1))`` bytes); smaller chunks were slower.
     """
     if chunk < 1:

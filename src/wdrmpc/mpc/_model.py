@@ -44,8 +44,8 @@ _MAX_COEFF_CHANGES = 2000
 #: HiGHS options of every stage-2 solve. Devex pricing for the dual simplex: after the
 #: period's matrix changes HiGHS would otherwise recompute the exact dual steepest-edge
 #: weights of the whole basis, which costs more than the few iterations of the re-solve
-#: (measured in docs/performance.md: 22.7 -> 11.3 ms per period on the 38-bus case with
-#: Tc = 16, 47.6 -> 16.6 ms on the 94-bus case with Tc = 8; same objectives).
+#: (docs/performance.md: 1.8-1.9x faster per period on the 38-bus case with Tc = 16,
+#: 2.6-3.5x on the 94-bus case with Tc = 8, measured in one run; same objectives).
 HIGHS_OPTIONS: dict[str, bool | int | float | str] = {"simplex_dual_edge_weight_strategy": 1}
 
 
@@ -265,7 +265,6 @@ class Stage2Model:
             lp.col_lower[c("p0")] = spec.substation_p_min_mw
             lp.col_upper[c("p0")] = spec.substation_p_max_mw
             lp.col_lower[c("pb_abs")] = 0.0
-            lp.col_lower[c("soc_prev")] = -INF
             if not self.margins:
                 for name in ("uV", "dV", "uG", "dG"):
                     lp.col_lower[c(name)] = 0.0
