@@ -54,10 +54,11 @@ def _tree_rss(root: int) -> tuple[int, int]:
     return total, biggest
 
 
-def measure(cmd: list[str], interval: float = 0.2) -> dict[str, float]:
-    """Run ``cmd``; return wall seconds, exit code and the sampled peaks (MB)."""
+def measure(cmd: list[str], interval: float = 0.2, *, quiet: bool = False) -> dict[str, float]:
+    """Run ``cmd``; return wall seconds, exit code and the sampled peaks (MiB)."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd)
+    out = subprocess.DEVNULL if quiet else None  # quiet: drop the command's output
+    proc = subprocess.Popen(cmd, stdout=out, stderr=out)
     peak_sum = peak_max = 0
     while proc.poll() is None:
         total, biggest = _tree_rss(proc.pid)
@@ -80,9 +81,9 @@ def main() -> None:
         parser.error("give the command after --")
     r = measure(cmd, args.interval)
     print(f"{' '.join(cmd)}: exit {int(r['returncode'])}, {r['wall_s']:.0f} s wall, peak RSS "
-          f"of the process tree {r['peak_tree_mb']:.0f} MB (sum over processes), largest "
-          f"process {r['peak_process_mb']:.0f} MB (kernel high-water mark of the largest "
-          f"waited-for child: {r['kernel_max_child_mb']:.0f} MB)")
+          f"of the process tree {r['peak_tree_mb']:.0f} MiB (sum over processes), largest "
+          f"process {r['peak_process_mb']:.0f} MiB (kernel high-water mark of the largest "
+          f"waited-for child: {r['kernel_max_child_mb']:.0f} MiB)")
     sys.exit(int(r["returncode"]))
 
 

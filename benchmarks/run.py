@@ -95,7 +95,7 @@ def main() -> None:
                      f"{r['total_s'] * 1e3:.1f} | {'' if dse is None else f'{dse * 1e3:.1f}'} | "
                      f"{r.get('cvxpy_s', '')} |")
     lines.append(f"\nevaluation: {ev['per_second']:.0f} realisations/s; "
-                 f"peak RSS {rss_mb:.0f} MB")
+                 f"peak RSS {rss_mb:.0f} MiB")
     (res_dir / f"{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines), flush=True)
     _other_benchmarks(res_dir, quick=args.quick, full_reproduction=args.full_reproduction)
@@ -125,11 +125,11 @@ def _other_benchmarks(res_dir: Path, *, quick: bool, full_reproduction: bool = F
         cmd = [str(Path(py).parent / "wdrmpc"), "reproduce", "--out", tmp]
         if not full_reproduction:
             cmd.append("--quick")
-        r = measure(cmd)
+        r = measure(cmd, quiet=True)
         label = "wdrmpc reproduce" + ("" if full_reproduction else " --quick")
         line = (f"{label}: exit {int(r['returncode'])}, {r['wall_s']:.0f} s wall, peak RSS "
-                f"of the process tree {r['peak_tree_mb']:.0f} MB (largest process "
-                f"{r['peak_process_mb']:.0f} MB)")
+                f"of the process tree {r['peak_tree_mb']:.0f} MiB (largest process "
+                f"{r['peak_process_mb']:.0f} MiB)")
     (res_dir / "memory.txt").write_text(line + "\n")
     print(f"\n## memory\n{line}", flush=True)
 
