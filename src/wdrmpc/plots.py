@@ -4,36 +4,55 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["plot_charging_power", "plot_power", "plot_soc"]
+__all__ = [
+    "figure_grid", "plot_charging_power", "plot_power", "plot_soc", "power_panel", "soc_panel",
+]
 
 
-def _figure(n_rows: int, height: float = 2.8) -> Any:
+def figure_grid(n_rows: int, n_cols: int = 1, height: float = 2.8, width: float = 8.0) -> Any:
+    """A constrained-layout figure and its (n_rows, n_cols) array of axes."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(8, height * n_rows), layout="constrained")
-    axes = fig.subplots(n_rows, 1, squeeze=False)[:, 0]
+    fig = Figure(figsize=(width, height * n_rows), layout="constrained")
+    axes = fig.subplots(n_rows, n_cols, squeeze=False)
     return fig, axes
+
+
+def soc_panel(ax: Any, ds: Any, i: int, soc_min: float, soc_max: float) -> None:
+    """Station ``i`` of trajectories ``ds``: nominal SoC, its tube, Z(k) and the limits."""
+    t = ds["time_edge"].values
+    z = ds["soc_mwh"].values[:, i]
+    ax.fill_between(t, z + ds["tube_lo_mwh"].values[:, i], z + ds["tube_hi_mwh"].values[:, i],
+                    alpha=0.3, label="nominal + tube")
+    ax.plot(t, z, "k-", label="nominal SoC z")
+    ax.step(t, ds["z_lo_mwh"].values[:, i], "g--", where="mid", label="tightened set Z(k)")
+    ax.step(t, ds["z_hi_mwh"].values[:, i], "g--", where="mid")
+    ax.axhline(soc_min, color="r", lw=0.8, label="SoC limits")
+    ax.axhline(soc_max, color="r", lw=0.8)
+    ax.set_ylabel("SoC (MWh)")
+
+
+def power_panel(ax: Any, ds: Any, i: int, p_min: float, p_max: float) -> None:
+    """Station ``i`` of trajectories ``ds``: nominal battery power, V(k) and the limits."""
+    t = ds["time"].values
+    ax.step(t, ds["pb_mw"].values[:, i], "k-", where="post", label="nominal P^B")
+    ax.step(t, ds["v_lo_mw"].values[:, i], "g--", where="post", label="tightened V(k)")
+    ax.step(t, ds["v_hi_mw"].values[:, i], "g--", where="post")
+    ax.axhline(p_min, color="r", lw=0.8, label="power limits")
+    ax.axhline(p_max, color="r", lw=0.8)
+    ax.set_ylabel("P^B (MW)")
 
 
 def plot_soc(result: Any) -> Any:
     """Nominal SoC, the tube around it, the tightened set Z(k) and the physical limits."""
     ds = result.trajectories
     cfg = result.loop.config
-    fig, axes = _figure(len(cfg.stations))
-    t = ds["time_edge"].values
-    for i, (ax, st) in enumerate(zip(axes, cfg.stations, strict=True)):
-        z = ds["soc_mwh"].values[:, i]
-        ax.fill_between(t, z + ds["tube_lo_mwh"].values[:, i], z + ds["tube_hi_mwh"].values[:, i],
-                        alpha=0.3, label="nominal + tube")
-        ax.plot(t, z, "k-", label="nominal SoC z")
-        ax.step(t, ds["z_lo_mwh"].values[:, i], "g--", where="mid", label="tightened set Z(k)")
-        ax.step(t, ds["z_hi_mwh"].values[:, i], "g--", where="mid")
-        ax.axhline(st.soc_min_mwh, color="r", lw=0.8, label="SoC limits")
-        ax.axhline(st.capacity_mwh, color="r", lw=0.8)
-        ax.set_ylabel("SoC (MWh)")
+    fig, axes = figure_grid(len(cfg.stations))
+    for i, (ax, st) in enumerate(zip(axes[:, 0], cfg.stations, strict=True)):
+        soc_panel(ax, ds, i, st.soc_min_mwh, st.capacity_mwh)
         ax.set_title(f"station at bus {st.bus} ({cfg.method.value})")
-    axes[-1].set_xlabel("time (h)")
-    axes[0].legend(loc="best", fontsize=7)
+    axes[-1, 0].set_xlabel("time (h)")
+    axes[0, 0].legend(loc="best", fontsize=7)
     return fig
 
 
@@ -41,26 +60,20 @@ def plot_charging_power(result: Any) -> Any:
     """Nominal battery power with the tightened set V(k) and the physical limits."""
     ds = result.trajectories
     cfg = result.loop.config
-    fig, axes = _figure(len(cfg.stations))
-    t = ds["time"].values
-    for i, (ax, st) in enumerate(zip(axes, cfg.stations, strict=True)):
-        ax.step(t, ds["pb_mw"].values[:, i], "k-", where="post", label="nominal P^B")
-        ax.step(t, ds["v_lo_mw"].values[:, i], "g--", where="post", label="tightened V(k)")
-        ax.step(t, ds["v_hi_mw"].values[:, i], "g--", where="post")
-        ax.axhline(-st.p_discharge_max_mw, color="r", lw=0.8, label="power limits")
-        ax.axhline(st.p_charge_max_mw, color="r", lw=0.8)
-        ax.set_ylabel("P^B (MW)")
+    fig, axes = figure_grid(len(cfg.stations))
+    for i, (ax, st) in enumerate(zip(axes[:, 0], cfg.stations, strict=True)):
+        power_panel(ax, ds, i, -st.p_discharge_max_mw, st.p_charge_max_mw)
         ax.set_title(f"station at bus {st.bus}")
-    axes[-1].set_xlabel("time (h)")
-    axes[0].legend(loc="best", fontsize=7)
+    axes[-1, 0].set_xlabel("time (h)")
+    axes[0, 0].legend(loc="best", fontsize=7)
     return fig
 
 
 def plot_power(result: Any) -> Any:
     """Demand, DG generation, substation import, PV forecast and charging demand."""
     ds = result.trajectories
-    fig, axes = _figure(1, height=3.6)
-    ax = axes[0]
+    fig, axes = figure_grid(1, height=3.6)
+    ax = axes[0, 0]
     t = ds["time"].values
     ax.plot(t, ds["demand_mw"].values, label="demand (without EVs)")
     ax.plot(t, ds["pg_mw"].values.sum(axis=1), label="DG generation")
@@ -72,5 +85,4 @@ def plot_power(result: Any) -> Any:
     ax.set_xlabel("time (h)")
     ax.set_ylabel("MW")
     ax.legend(fontsize=7)
-
     return fig

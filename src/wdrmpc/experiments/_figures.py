@@ -8,23 +8,17 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from wdrmpc.plots import figure_grid, power_panel, soc_panel
+
 __all__ = ["fig2", "fig3", "fig4", "fig5", "fig_soc", "fig_charging_power"]
 
 Records = Mapping[str, Sequence[Mapping[str, Any]]]
 _CASES = ("38", "94")
 
 
-def _figure(n_rows: int, n_cols: int = 1, height: float = 3.0, width: float = 8.0) -> Any:
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height * n_rows), layout="constrained")
-    axes = fig.subplots(n_rows, n_cols, squeeze=False)
-    return fig, axes
-
-
 def fig2(table2: pd.DataFrame) -> Any:
     """Operational cost vs N: exact, accelerated (Lipschitz) and projected."""
-    fig, axes = _figure(1, 2, height=3.4, width=10)
+    fig, axes = figure_grid(1, 2, height=3.4, width=10)
     for ax, case in zip(axes[0], _CASES, strict=True):
         sub = table2[table2["case"] == f"{case}-bus"]
         for form, marker in (("exact", "o-"), ("lipschitz", "s--"), ("projected", "^:")):
@@ -40,7 +34,7 @@ def fig2(table2: pd.DataFrame) -> Any:
 
 def fig3(records: Records) -> Any:
     """Out-of-sample reliability vs the dynamic sample size."""
-    fig, axes = _figure(1, 2, height=3.4, width=10)
+    fig, axes = figure_grid(1, 2, height=3.4, width=10)
     for ax, case in zip(axes[0], _CASES, strict=True):
         recs = sorted(records.get(f"fig3-{case}", ()),
                       key=lambda r: r["swept"]["dynamic_samples"])
@@ -60,7 +54,7 @@ def fig3(records: Records) -> Any:
 
 def fig4(records: Records) -> Any:
     """Out-of-sample reliability of Static, Normal MPC, SAA-MPC and WDR-MPC."""
-    fig, axes = _figure(1, 2, height=3.4, width=10)
+    fig, axes = figure_grid(1, 2, height=3.4, width=10)
     families = ("joint", "soc", "charging_power", "voltage")
     for ax, case in zip(axes[0], _CASES, strict=True):
         recs = records.get(f"fig4-{case}", ())
@@ -88,7 +82,7 @@ def _ds(record: Mapping[str, Any]) -> Any:
 def fig5(record: Mapping[str, Any]) -> Any:
     """Demand, generation and PV of one 38-bus run."""
     ds = _ds(record)
-    fig, axes = _figure(1)
+    fig, axes = figure_grid(1, height=3.0)
     ax = axes[0, 0]
     t = ds["time"].values
     ev = ds["ev_demand_pred_mw"].values.sum(axis=1) + ds["pb_mw"].values.sum(axis=1)
@@ -108,21 +102,10 @@ def fig_soc(record: Mapping[str, Any], soc_limits: Sequence[tuple[float, float]]
     """SoC with its tube and bounds, per station."""
     ds = _ds(record)
     n_st = ds.sizes["station"]
-    fig, axes = _figure(n_st, height=2.6)
-    t = ds["time_edge"].values
+    fig, axes = figure_grid(n_st, height=2.6)
     for i in range(n_st):
-        ax = axes[i, 0]
-        z = ds["soc_mwh"].values[:, i]
-        ax.fill_between(t, z + ds["tube_lo_mwh"].values[:, i], z + ds["tube_hi_mwh"].values[:, i],
-                        alpha=0.3, label="nominal + tube")
-        ax.plot(t, z, "k-", label="nominal SoC")
-        ax.step(t, ds["z_lo_mwh"].values[:, i], "g--", where="mid", label="tightened bounds")
-        ax.step(t, ds["z_hi_mwh"].values[:, i], "g--", where="mid")
-        lo, hi = soc_limits[i]
-        ax.axhline(lo, color="r", lw=0.8, label="SoC limits")
-        ax.axhline(hi, color="r", lw=0.8)
-        ax.set_ylabel("SoC (MWh)")
-        ax.set_title(f"station at bus {ds['station'].values[i]}")
+        soc_panel(axes[i, 0], ds, i, *soc_limits[i])
+        axes[i, 0].set_title(f"station at bus {ds['station'].values[i]}")
     axes[-1, 0].set_xlabel("time (h)")
     axes[0, 0].legend(fontsize=7)
     return fig
@@ -133,18 +116,10 @@ def fig_charging_power(record: Mapping[str, Any],
     """Battery power with its tightened and physical bounds, per station."""
     ds = _ds(record)
     n_st = ds.sizes["station"]
-    fig, axes = _figure(n_st, height=2.6)
-    t = ds["time"].values
+    fig, axes = figure_grid(n_st, height=2.6)
     for i in range(n_st):
-        ax = axes[i, 0]
-        ax.step(t, ds["pb_mw"].values[:, i], "k-", where="post", label="nominal P^B")
-        ax.step(t, ds["v_lo_mw"].values[:, i], "g--", where="post", label="tightened bounds")
-        ax.step(t, ds["v_hi_mw"].values[:, i], "g--", where="post")
-        lo, hi = power_limits[i]
-        ax.axhline(lo, color="r", lw=0.8, label="power limits")
-        ax.axhline(hi, color="r", lw=0.8)
-        ax.set_ylabel("P^B (MW)")
-        ax.set_title(f"station at bus {ds['station'].values[i]}")
+        power_panel(axes[i, 0], ds, i, *power_limits[i])
+        axes[i, 0].set_title(f"station at bus {ds['station'].values[i]}")
     axes[-1, 0].set_xlabel("time (h)")
     axes[0, 0].legend(fontsize=7)
     return fig
