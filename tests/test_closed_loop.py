@@ -14,7 +14,10 @@ from wdrmpc.network import lindistflow, load_network
 from wdrmpc.runner import run
 from wdrmpc.simulation import closed_loop
 
-SMALL = {"periods": 3, "horizon": 4, "tests": 300, "static_samples": 10}
+# the per-row target at the paper's radius: what these tests check (the joint target has
+# its own tests in test_joint.py)
+PAPER = {"target": "individual", "epsilon": 0.001}
+SMALL = {"periods": 3, "horizon": 4, "tests": 300, "static_samples": 10, **PAPER}
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +26,7 @@ def net38():
 
 
 def _loop(overrides: dict, net, data_edit=None):
-    cfg = with_overrides(load_config("paper-38bus"), **overrides)
+    cfg = with_overrides(load_config("paper-38bus"), **{**PAPER, **overrides})
     data = from_config(cfg, np.random.default_rng(cfg.seed))
     if data_edit is not None:
         data = data_edit(data)

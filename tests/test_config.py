@@ -35,7 +35,7 @@ def test_paper_placements() -> None:
     assert [p.bus for p in c38.pv] == [6, 16, 20, 25, 28]
     assert [s.bus for s in c38.stations] == [2]
     assert (c38.time.horizon, c38.time.periods) == (12, 12)
-    assert (c38.risk.beta, c38.risk.epsilon) == (0.95, 0.001)
+    assert (c38.risk.beta, c38.risk.epsilon, c38.risk.target) == (0.95, "auto", "joint")
     assert (c38.risk.static_samples, c38.risk.dynamic_samples) == (30, 500)
     st = c38.stations[0]
     assert (st.capacity_mwh, st.p_charge_max_mw, st.p_discharge_max_mw) == (0.3, 0.1, 0.1)
@@ -47,7 +47,8 @@ def test_paper_placements() -> None:
 
 
 def test_enums_accept_strings() -> None:
-    config = with_overrides(load_config(), method="SAA_MPC", formulation="Lipschitz")
+    config = with_overrides(load_config(), method="SAA_MPC", formulation="Lipschitz",
+                            target="individual", epsilon=0.001)
     assert config.method is Method.SAA_MPC
     assert config.solver.formulation is Formulation.LIPSCHITZ
 

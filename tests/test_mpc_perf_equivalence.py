@@ -22,7 +22,8 @@ SMALL = {"periods": 3, "horizon": 6, "tests": 200, "static_samples": 10}
 
 
 def _pieces(overrides: dict, **solver: object) -> tuple:
-    cfg = with_overrides(load_config("paper-38bus"), **overrides)
+    cfg = with_overrides(load_config("paper-38bus"),
+                         **{"target": "individual", "epsilon": 0.001, **overrides})
     if solver:
         cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, **solver))
     net = load_network(cfg.case)

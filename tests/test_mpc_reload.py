@@ -16,7 +16,8 @@ from wdrmpc.simulation import build_dr, build_spec, run_stage1
 @pytest.mark.parametrize("formulation", ["lipschitz", "projected"])
 def test_reload_with_basis_matches_cold(monkeypatch: pytest.MonkeyPatch, formulation: str) -> None:
     monkeypatch.setattr(model_mod, "_MAX_COEFF_CHANGES", 0)  # every period reloads
-    cfg = with_overrides(load_config("paper-38bus"), formulation=formulation, horizon=5,
+    cfg = with_overrides(load_config("paper-38bus"), target="individual", epsilon=0.001,
+                         formulation=formulation, horizon=5,
                          periods=4, static_samples=8)
     data = from_config(cfg, np.random.default_rng(0))
     s1 = run_stage1(cfg, data)

@@ -5,6 +5,7 @@ The command line (``wdrmpc run``) is a thin layer over :func:`run`.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Callable
@@ -123,6 +124,47 @@ def _trajectories(result: RunResult) -> Any:
     return ds
 
 
+def _joint_loop(cfg: ScenarioConfig, network: Any, data: Any,
+                progress: Callable[[Any], None] | None) -> tuple[Any, dict[str, Any]]:
+    """The joint target: radius (calibrated for ``"auto"``), allocation, closed loop."""
+    import warnings
+
+    from wdrmpc.evaluation import calibrate_radius
+    from wdrmpc.simulation import JointPlanner
+
+    t0 = time.perf_counter()
+    planner = JointPlanner(cfg, network, data)
+    cal = None
+    if cfg.risk.auto_epsilon:
+        cal = calibrate_radius(planner, beta=cfg.risk.beta, folds=cfg.risk.folds,
+                               seed=cfg.seed)
+        eps = cal.epsilon
+    else:
+        eps = cfg.risk.radius
+    plan = planner.allocate(eps, method=cfg.risk.allocation)
+    loop = plan.loop
+    if progress is not None:
+        for p in loop.periods:
+            progress(p)
+    risk: dict[str, Any] = {
+        "target": "joint", "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
+        "epsilon_used": eps, "allocation": plan.allocation.as_dict(),
+        "estimate_joint": cal.estimate if cal is not None else None,
+        "calibration": cal.as_dict() if cal is not None else None,
+        "bonferroni_cost": plan.bonferroni_cost,
+        "allocation_steps": [dataclasses.asdict(s) for s in plan.steps],
+        "planning_s": time.perf_counter() - t0,
+    }
+    if cal is not None and not cal.reached:
+        msg = (f"the training data cannot support beta = {cfg.risk.beta}: the held-out "
+               f"estimate of the joint reliability reaches only {cal.estimates[-1]:.3f} at "
+               f"the largest radius tried ({cal.epsilon:.4g} MW, {cal.heldout_pairs} "
+               "held-out pairs); add training days (risk.static_samples) or lower beta")
+        risk["warning"] = msg
+        warnings.warn(msg, stacklevel=3)
+    return loop, risk
+
+
 def run(
     config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus",
     *,
@@ -164,10 +206,20 @@ def run(
     rng = np.random.default_rng(cfg.seed)
     data = from_config(cfg, rng)
     checkpoint = Path(out) / "periods.json" if out is not None else None
-    loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint)
+    if cfg.risk.target == "joint":
+        loop, risk = _joint_loop(cfg, network, data, progress)
+    else:
+        loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint)
+        risk = {"target": "individual", "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
+                "epsilon_used": cfg.risk.radius,
+                "allocation": {"method": "none: every row at 1 - beta"}}
     t_eval = time.perf_counter()
     rel = evaluate(loop, data, tests=cfg.risk.tests, rounds=cfg.risk.rounds, rng=rng)
     eval_s = time.perf_counter() - t_eval
+    from wdrmpc.evaluation import in_sample_joint
+
+    rel_dict = rel.as_dict()
+    rel_dict["in_sample_joint"] = in_sample_joint(loop, data)
     online = loop.online_s
     soft = [
         {"t0": p.t0, "violations": list(p.violations)}
@@ -179,7 +231,8 @@ def run(
         "formulation": cfg.solver.formulation.value,
         "seed": cfg.seed,
         "n_tests": cfg.risk.tests,
-        "reliability": rel.as_dict(),
+        "reliability": rel_dict,
+        "risk": risk,
         "cost": loop.applied_cost(),
         "timing": {
             "offline_s": loop.offline_s,

@@ -35,6 +35,7 @@ BUILTIN_CONFIGS = ("paper-38bus", "paper-94bus")
 OVERRIDE_FIELDS: dict[str, tuple[str | None, str]] = {
     "beta": ("risk", "beta"),
     "epsilon": ("risk", "epsilon"),
+    "target": ("risk", "target"),
     "static_samples": ("risk", "static_samples"),
     "dynamic_samples": ("risk", "dynamic_samples"),
     "tests": ("risk", "tests"),

@@ -71,6 +71,11 @@ class TubeMode(_StrEnum):
     ABSOLUTE = "absolute"
 
 
+#: ``risk.target`` values and ``risk.allocation`` methods (docs/reliability.md).
+TARGETS = ("joint", "individual")
+ALLOCATIONS = ("iterative", "bonferroni", "robust")
+
+
 def _check(cond: bool, msg: str) -> None:
     if not cond:
         raise ConfigError(msg)
@@ -247,21 +252,42 @@ class DegradationConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class RiskConfig:
-    """Risk and sample settings."""
+    """Risk and sample settings.
+
+    ``target = "joint"``: ``beta`` is the probability that the whole closed-loop run has no
+    violation (risk allocated over the rows, docs/reliability.md); ``"individual"``: each
+    uncertain row gets ``1 - beta`` (the paper's reading). ``epsilon = "auto"`` chooses
+    the radius from the training days (joint target only).
+    """
 
     beta: float = 0.95
-    epsilon: float = 0.001
+    epsilon: float | str = 0.001
     epsilon_dynamic: float | None = None
     static_samples: int = 30
     dynamic_samples: int = 500
     tests: int = 5000
     rounds: int = 50
+    target: str = "individual"
+    allocation: str = "iterative"
+    folds: int = 5
 
     def __post_init__(self) -> None:
         _finite(self.beta, "risk.beta")
         _check(0 < self.beta < 1, f"risk.beta = {self.beta} must be in (0, 1)")
-        _finite(self.epsilon, "risk.epsilon")
-        _check(self.epsilon >= 0, f"risk.epsilon = {self.epsilon} must be >= 0")
+        _check(self.target in TARGETS,
+               f"risk.target = {self.target!r} must be one of {', '.join(TARGETS)}")
+        _check(self.allocation in ALLOCATIONS,
+               f"risk.allocation = {self.allocation!r} must be one of {', '.join(ALLOCATIONS)}")
+        if isinstance(self.epsilon, str):
+            _check(self.epsilon == "auto",
+                   f"risk.epsilon = {self.epsilon!r} must be a number >= 0 (MW) or 'auto'")
+            _check(self.target == "joint",
+                   "risk.epsilon = 'auto' calibrates the radius for the joint target; set "
+                   "risk.target = 'joint' (--target joint) or give a radius in MW "
+                   "(--epsilon 0.001)")
+        else:
+            _finite(self.epsilon, "risk.epsilon")
+            _check(self.epsilon >= 0, f"risk.epsilon = {self.epsilon} must be >= 0")
         if self.epsilon_dynamic is not None:
             _finite(self.epsilon_dynamic, "risk.epsilon_dynamic")
             _check(self.epsilon_dynamic >= 0, "risk.epsilon_dynamic must be >= 0")
@@ -269,11 +295,25 @@ class RiskConfig:
         _int(self.dynamic_samples, "risk.dynamic_samples", 1)
         _int(self.tests, "risk.tests", 1)
         _int(self.rounds, "risk.rounds", 1)
+        _int(self.folds, "risk.folds", 2)
+
+    @property
+    def auto_epsilon(self) -> bool:
+        """Whether the radius is chosen from the data (``epsilon = "auto"``)."""
+        return isinstance(self.epsilon, str)
+
+    @property
+    def radius(self) -> float:
+        """The Wasserstein radius (MW) of the static set; ``"auto"`` must be resolved first."""
+        if isinstance(self.epsilon, str):
+            raise ConfigError("risk.epsilon = 'auto' is resolved by wdrmpc.run (calibration on "
+                              "the training days); resolve it before building the problem")
+        return float(self.epsilon)
 
     @property
     def epsilon_tube(self) -> float:
         """Radius used for the dynamic (tube) ambiguity set."""
-        return self.epsilon if self.epsilon_dynamic is None else self.epsilon_dynamic
+        return self.radius if self.epsilon_dynamic is None else self.epsilon_dynamic
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -358,6 +398,15 @@ class ScenarioConfig:
             buses = [item.bus for item in getattr(self, name)]
             dup = sorted({b for b in buses if buses.count(b) > 1})
             _check(not dup, f"{name}: more than one entry at bus {dup}; merge them into one")
+        if self.risk.target == "joint":
+            _check(self.method is Method.WDR_MPC,
+                   f"risk.target = 'joint' is implemented for wdr-mpc; method {self.method.value} "
+                   "runs with the per-row target: set risk.target = 'individual' "
+                   "(--target individual) and a radius (--epsilon 0.001)")
+            _check(self.solver.formulation is Formulation.PROJECTED,
+                   f"risk.target = 'joint' needs the projected formulation (rows at levels of "
+                   f"their own); formulation {self.solver.formulation.value} runs with "
+                   "risk.target = 'individual' (--target individual) and a radius")
 
     def validate_against(self, bus_ids: Any, root_bus: int) -> None:
         """Check every device bus exists in the network and no PV unit sits on the root."""

@@ -26,16 +26,27 @@ __all__ = [
     "Reliability",
     "evaluate",
     "fast_violations",
+    "joint_families",
     "realise",
     "violations",
 ]
 
 FAMILIES = ("soc", "charging_power", "generator", "voltage")
-#: Reported beside the families but not part of the joint rate: the substation is the
-#: slack bus; its import limits are enforced on the plan, and the realised import also
-#: balances the battery feedback ``K e``, which the paper's constraints do not cover.
+#: The substation import: the slack bus, which balances the battery feedback ``K e``; the
+#: plan keeps its limits with a margin over the feedback's tube
+#: (:func:`wdrmpc.simulation.feedback_margins`). Part of ``joint`` whenever one of its
+#: limits is finite (:func:`joint_families`), reported on its own otherwise.
 DIAGNOSTICS = ("substation",)
 _TOL = 1e-7
+
+
+def joint_families(spec: object) -> tuple[str, ...]:
+    """The families whose violations count in ``joint``: every configured limit."""
+    lo = float(spec.substation_p_min_mw)  # type: ignore[attr-defined]
+    hi = float(spec.substation_p_max_mw)  # type: ignore[attr-defined]
+    if np.isfinite(lo) or np.isfinite(hi):
+        return (*FAMILIES, "substation")
+    return FAMILIES
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,6 +266,7 @@ def evaluate(
     interval is at least as wide as theirs. With several rounds
     the interval across rounds is reported when it is wider.
     """
+    in_joint = joint_families(loop.spec)  # type: ignore[attr-defined]
     per_round: dict[str, list[float]] = {k: [] for k in ("joint", *FAMILIES, *DIAGNOSTICS)}
     worst = dict.fromkeys((*FAMILIES, *DIAGNOSTICS), 0.0)
     for _ in range(rounds):
@@ -269,7 +281,7 @@ def evaluate(
             for k, amount in viol.items():
                 bad = amount > _TOL
                 ok[k] += int(n - bad.sum())
-                if k in FAMILIES:
+                if k in in_joint:
                     joint |= bad
                 worst[k] = max(worst[k], float(amount.max(initial=0.0)))
             ok["joint"] += int(n - joint.sum())

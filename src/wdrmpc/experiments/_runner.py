@@ -88,7 +88,7 @@ def measure_tubes(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
     xs = np.asarray(data.pv_errors_train)
     half = []
     for t in range(tl):
-        kp, km = kappa(xs[:, t, :], cfg.risk.beta, cfg.risk.epsilon, (lo[t], hi[t]),
+        kp, km = kappa(xs[:, t, :], cfg.risk.beta, cfg.risk.radius, (lo[t], hi[t]),
                        method=cfg.solver.dr_reformulation)
         half.append(0.5 * (kp + km))
     return {

@@ -143,6 +143,11 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+#: Risk settings of the paper's experiments: the per-row ("individual") target at the
+#: paper's radius (Sec. V: ``epsilon = 0.001``), whatever the built-in config's default.
+PAPER_RISK: dict[str, Any] = {"target": "individual", "epsilon": 0.001}
+
+
 def resolve_config(config: str, params: Mapping[str, Any]) -> Any:
     """The :class:`~wdrmpc.config.ScenarioConfig` of one point.
 
@@ -153,7 +158,8 @@ def resolve_config(config: str, params: Mapping[str, Any]) -> Any:
     from wdrmpc.config import OVERRIDE_FIELDS, load_config, with_overrides
 
     cfg = load_config(config)
-    overrides = {k: v for k, v in params.items() if k in OVERRIDE_FIELDS}
+    # the paper's tables: every row at 1 - beta, the paper's radius (unless a point says)
+    overrides = {**PAPER_RISK, **{k: v for k, v in params.items() if k in OVERRIDE_FIELDS}}
     cfg = with_overrides(cfg, **overrides)
     buses = params.get("stations")
     if buses is not None:

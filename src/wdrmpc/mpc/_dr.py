@@ -71,7 +71,8 @@ class ProjectedDR:
     Parameters
     ----------
     m_rule : (L, A) sensitivities ``M[j, a]`` of non-root nodes to the rule participants.
-    kappa_plus, kappa_minus : (H,) ``sup CVaR(s_t)`` and ``sup CVaR(-s_t)`` per slot.
+    kappa_plus, kappa_minus : (H,) ``sup CVaR(s_t)`` and ``sup CVaR(-s_t)`` per slot, or
+        (H, G) with a constant per DG (rows at levels of their own, risk allocation).
     up_slope, up_intercept, lo_slope, lo_intercept : (H, L, J) cuts of the voltage
         functions ``phi_j^+(m)``, ``phi_j^-(m)`` per slot (padded to a common ``J``).
     gap : (H, L) the interpolation gap the grid refinement reached (conservatism).
@@ -156,8 +157,8 @@ class ProjectedDR:
         v_cut = np.concatenate([np.ones(slopes.size), -slopes])
         v_g = np.concatenate(
             [np.ones(2 * self.n_gen),
-             np.full(self.n_gen, -self.kappa_minus[t]),
-             np.full(self.n_gen, -self.kappa_plus[t])]
+             -np.broadcast_to(self.kappa_minus[t], (self.n_gen,)),
+             -np.broadcast_to(self.kappa_plus[t], (self.n_gen,))]
         )
         rows = np.concatenate([r_d, r_c, r_g])
         cols_all = np.concatenate([c_d, c_c, c_g])

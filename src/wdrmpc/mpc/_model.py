@@ -291,6 +291,31 @@ class Stage2Model:
             lp.row_lower[r("abs_pos")] = 0.0
             lp.row_lower[r("abs_neg")] = 0.0
 
+    def reconfigure(self, spec: Stage2Spec, dr: DRTerms | None = None) -> None:
+        """New numbers in the same LP: a spec with other bounds and a DR unit of the same
+        pattern (another allocation or radius). Every block is rewritten at the next
+        solve and pushed warm, keeping HiGHS's basis; nothing is rebuilt.
+
+        Raises ``ValueError`` if the new unit's rows or auxiliaries differ in number or
+        pattern (build a new model then).
+        """
+        if dr is not None:
+            old = self.dr
+            same = (dr.rows_per_step == old.rows_per_step
+                    and dr.aux_per_step == old.aux_per_step
+                    and getattr(dr, "fixed_pattern", False)
+                    and np.array_equal(getattr(dr, "keep", None), getattr(old, "keep", None)))
+            if not same:
+                raise ValueError("reconfigure needs a DR unit with the same row pattern; "
+                                 "build a new Stage2Model for a different one")
+            self.dr = dr
+        if spec.n_nodes != self.spec.n_nodes or spec.horizon != self.spec.horizon:
+            raise ValueError("reconfigure needs a spec of the same network and horizon")
+        self.spec = spec
+        self._p_rhs, self._q_rhs = self._balance_rhs()
+        self._block_slot[:] = -1
+        self._couple_done = False
+
     # ------------------------------------------------------------------ updating
     def _balance_rhs(self) -> tuple[np.ndarray, np.ndarray]:
         """(H, n) right-hand sides of the active and reactive balance rows per slot."""
@@ -318,6 +343,13 @@ class Stage2Model:
         lp.col_lower[pb] = spec.v_lo[t]
         lp.col_upper[pb] = spec.v_hi[t]
         lp.cost[pb] = spec.price_per_mwh[t] * spec.dt_h
+        if spec.p0_lo_mw is not None and spec.p0_hi_mw is not None:
+            p0 = lay.c(b, "p0")
+            lp.col_lower[p0] = spec.p0_lo_mw[t]
+            lp.col_upper[p0] = spec.p0_hi_mw[t]
+        if spec.v_row_lo_pu is not None and spec.v_row_hi_pu is not None:
+            lp.row_upper[lay.r(b, "v_up")] = spec.v_row_hi_pu[t]
+            lp.row_lower[lay.r(b, "v_lo")] = spec.v_row_lo_pu[t]
         if not self.margins:
             return
         row0 = lay.row["dr"].start + b * lay.n_row

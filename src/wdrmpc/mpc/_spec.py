@@ -53,6 +53,14 @@ class Stage2Spec:
     sensitivity_pu_per_mw: np.ndarray
     v_margin_pu: float = 0.0
     bus_ids: np.ndarray | None = None
+    #: Per-slot substation import bounds (H,) replacing the static ones: the limits
+    #: less the tube of the battery feedback ``sum_k K e_k`` that the import balances.
+    p0_lo_mw: np.ndarray | None = None
+    p0_hi_mw: np.ndarray | None = None
+    #: Per-slot voltage row bounds (H, L) of the non-root nodes replacing
+    #: ``v_plan_{min,max}_pu`` (joint target: less the feedback's voltage effect).
+    v_row_lo_pu: np.ndarray | None = None
+    v_row_hi_pu: np.ndarray | None = None
 
     def bus_of(self, node: int) -> int:
         """The case bus number of node index ``node`` (the index itself without bus ids)."""

@@ -25,10 +25,14 @@ from wdrmpc.tube import Stage1Result
 __all__ = [
     "TUBE_METHOD",
     "ClosedLoop",
+    "Prepared",
+    "assemble",
+    "run_periods",
     "build_dr",
     "build_spec",
     "closed_loop",
     "degradation_cost_per_mwh",
+    "feedback_margins",
     "run_stage1",
     "soft_periods",
 ]
@@ -151,6 +155,36 @@ def build_spec(config: ScenarioConfig, network: object, data: object, sets: obje
     )
 
 
+def feedback_margins(spec: Stage2Spec, stage1: Stage1Result, *, voltage: bool = False
+                     ) -> Stage2Spec:
+    """The spec with the substation import (and optionally the voltages) kept clear of the
+    battery feedback ``K e`` over the tube.
+
+    Under ``u = v + K e`` each station draws ``K e`` more than planned and the substation
+    balances it, so the realised import is ``P_sub + sum_k K_k e_k``. With ``e_k`` in its
+    tube ``[a_lo, a_hi]`` the import stays within its limits when
+    ``P_min - sum_k min(K a_lo, K a_hi) <= P_sub <= P_max - sum_k max(K a_lo, K a_hi)``,
+    per slot. With ``voltage``, the voltage rows also keep the feedback's effect
+    ``-M[:, stations] K e`` (the joint target: every family within the run's budget).
+    """
+    import dataclasses
+
+    n_slots = spec.n_slots
+    gain = np.asarray(stage1.gain, dtype=float)
+    ka = gain * np.asarray(stage1.lo)[:n_slots]
+    kb = gain * np.asarray(stage1.hi)[:n_slots]
+    k_min, k_max = np.minimum(ka, kb), np.maximum(ka, kb)  # (H, S)
+    changes: dict[str, np.ndarray] = {
+        "p0_lo_mw": spec.substation_p_min_mw - k_min.sum(axis=1),
+        "p0_hi_mw": spec.substation_p_max_mw - k_max.sum(axis=1),
+    }
+    if voltage and spec.station_nodes.size:
+        m_st = spec.sensitivity()[1:][:, spec.station_nodes]  # (L, S), >= 0
+        changes["v_row_hi_pu"] = spec.v_plan_max_pu + k_min @ m_st.T
+        changes["v_row_lo_pu"] = spec.v_plan_min_pu + k_max @ m_st.T
+    return dataclasses.replace(spec, **changes)
+
+
 def run_stage1(config: ScenarioConfig, data: object) -> Stage1Result:
     """Stage 1 for the configured method: gain, tube bounds and tightened sets."""
     from wdrmpc.tube import compute_stage1
@@ -201,12 +235,12 @@ def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: object) -> object |
     if form is Formulation.PROJECTED:
         return build_projected_dr(
             m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=risk.beta,
-            epsilon=risk.epsilon, method=config.solver.dr_reformulation, n_gen=n_gen,
+            epsilon=risk.radius, method=config.solver.dr_reformulation, n_gen=n_gen,
             tol=config.solver.projection_tol,
         )
     return PerSampleDR(
         m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=risk.beta,
-        epsilon=risk.epsilon, method=form.value, n_gen=n_gen,
+        epsilon=risk.radius, method=form.value, n_gen=n_gen,
     )
 
 
@@ -217,6 +251,7 @@ def closed_loop(
     *,
     progress: Callable[[PeriodResult], None] | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
+    prepared: Prepared | None = None,
 ) -> ClosedLoop:
     """Run Algorithm 1: stage 1 once, then ``periods`` stage-2 solves.
 
@@ -228,22 +263,61 @@ def closed_loop(
     With ``checkpoint`` (a JSON path), every finished period is saved atomically and a
     rerun of the same configuration restores the finished periods and solves only the
     rest (the first resumed period is solved cold). ``progress`` is called for every
-    period, restored ones included.
+    period, restored ones included. ``prepared`` supplies stage 1, the spec and a model
+    already built (the joint target's planner); otherwise they are built here.
     """
     t_off = time.perf_counter()
-    stage1 = run_stage1(config, data)
-    stage1_s = time.perf_counter() - t_off
-    spec = build_spec(config, network, data, stage1.sets)
-    t_pre = time.perf_counter()
-    dr = build_dr(config, spec, data)
-    precompute_s = time.perf_counter() - t_pre
-    model = Stage2Model(spec, dr, time_limit_s=config.solver.time_limit_s)  # type: ignore[arg-type]
-    offline_s = time.perf_counter() - t_off
-    tl = config.time.periods
-    soc = np.zeros((tl + 1, spec.station_nodes.size))
-    soc[0] = [s.soc_init_mwh for s in config.stations]
+    if prepared is None:
+        stage1 = run_stage1(config, data)
+        stage1_s = time.perf_counter() - t_off
+        spec = feedback_margins(build_spec(config, network, data, stage1.sets), stage1)
+        t_pre = time.perf_counter()
+        dr = build_dr(config, spec, data)
+        precompute_s = time.perf_counter() - t_pre
+        model = Stage2Model(spec, dr, time_limit_s=config.solver.time_limit_s)  # type: ignore[arg-type]
+        offline_s = time.perf_counter() - t_off
+    else:
+        stage1, spec, model = prepared.stage1, prepared.spec, prepared.model
+        stage1_s, precompute_s, offline_s = (prepared.stage1_s, prepared.precompute_s,
+                                             prepared.offline_s)
     ckpt = Path(checkpoint) if checkpoint is not None else None
-    results: list[PeriodResult] = load_periods(ckpt, config) if ckpt is not None else []
+    restored: list[PeriodResult] = load_periods(ckpt, config) if ckpt is not None else []
+
+    def save(results: list[PeriodResult]) -> None:
+        if ckpt is not None:
+            save_periods(ckpt, config, results)
+
+    results, soc = run_periods(model, config, restored=restored, progress=progress,
+                               on_period=save)
+    return assemble(config, spec, stage1, results, soc, offline_s=offline_s, stage1_s=stage1_s,
+                    precompute_s=precompute_s, build_s=model.build_s)
+
+
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """Stage 1, the stage-2 spec and a (possibly warm) model, with their offline times."""
+
+    stage1: Stage1Result
+    spec: Stage2Spec
+    model: Stage2Model
+    stage1_s: float = 0.0
+    precompute_s: float = 0.0
+    offline_s: float = 0.0
+
+
+def run_periods(
+    model: Stage2Model,
+    config: ScenarioConfig,
+    *,
+    restored: list[PeriodResult] | None = None,
+    progress: Callable[[PeriodResult], None] | None = None,
+    on_period: Callable[[list[PeriodResult]], None] | None = None,
+) -> tuple[list[PeriodResult], np.ndarray]:
+    """Solve the periods after ``restored`` on ``model``; the nominal SoC per slot edge."""
+    tl = config.time.periods
+    soc = np.zeros((tl + 1, len(config.stations)))
+    soc[0] = [s.soc_init_mwh for s in config.stations]
+    results = list(restored or [])
     for r in results:
         soc[r.t0 + 1] = r.applied["soc_next"]
         if progress is not None:
@@ -252,17 +326,26 @@ def closed_loop(
         res = model.solve(t0, soc[t0])
         results.append(res)
         soc[t0 + 1] = res.applied["soc_next"]
-        if ckpt is not None:
-            save_periods(ckpt, config, results)
+        if on_period is not None:
+            on_period(results)
         if progress is not None:
             progress(res)
+    return results, soc
+
+
+def assemble(
+    config: ScenarioConfig, spec: Stage2Spec, stage1: Stage1Result,
+    results: list[PeriodResult], soc: np.ndarray, *, offline_s: float = 0.0,
+    stage1_s: float = 0.0, precompute_s: float = 0.0, build_s: float = 0.0,
+) -> ClosedLoop:
+    """Stack the periods' applied actions into a :class:`ClosedLoop`."""
     stack = lambda key: np.array([r.applied[key] for r in results])  # noqa: E731
     v_full = np.array([np.concatenate([[spec.v0_pu], r.plan["v"][0]]) for r in results])
     return ClosedLoop(
         config=config, spec=spec, stage1=stage1, periods=tuple(results),
         pg=stack("pg"), qg=stack("qg"), alpha=stack("alpha"), p0=stack("p0")[:, 0],
         q0=stack("q0")[:, 0], v=v_full, pb=stack("pb"), soc=soc, offline_s=offline_s,
-        stage1_s=stage1_s, precompute_s=precompute_s, build_s=model.build_s,
+        stage1_s=stage1_s, precompute_s=precompute_s, build_s=build_s,
     )
 
 

@@ -1,0 +1,162 @@
+"""Risk allocation: one violation budget per uncertain row of a receding-horizon run.
+
+A joint target ``P(no violation anywhere in the run) >= beta`` is met through the union
+bound: each row ``i`` is a DR-CVaR constraint at its own level ``1 - delta_i`` and
+``sum_i delta_i <= 1 - beta`` over the rows of the *applied* slots (FORMULATION 8a).
+
+Rows, per absolute slot ``t`` (``0 .. H-1``, ``H = Tl + Tc``):
+
+* ``v_up, v_lo`` (H, L): the voltage upper / lower row of each non-root node;
+* ``g_up, g_lo`` (H, G): the generator upper / lower row of each DG;
+* ``e_up, e_lo`` (H + 1, S): the upper / lower tube bound of each station's error at
+  time ``t`` (``e(0) = 0`` is known: index 0 carries no budget). The tube event covers
+  the SoC at the end of slot ``t - 1``, the battery power of slot ``t`` and the part of
+  the substation import and of the voltages that the feedback ``K e`` moves.
+
+Only slots ``0 .. Tl-1`` are applied (errors ``1 .. Tl``); a horizon step ``k > 0`` of
+period ``t0`` is the same absolute slot ``t0 + k`` as when it is applied, so it uses that
+slot's level, and the slots beyond the run (only ever in horizon tails) copy the level
+of the last applied slot. The budget of the run is therefore spent on the applied slots
+only and each is planned at the level it is applied with.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+__all__ = ["FAMILY_FIELDS", "RiskAllocation", "iterative_update"]
+
+#: Budget fields of each family of constraints.
+FAMILY_FIELDS = {
+    "voltage": ("v_up", "v_lo"),
+    "generator": ("g_up", "g_lo"),
+    "dynamic": ("e_up", "e_lo"),
+}
+_FIELDS = ("v_up", "v_lo", "g_up", "g_lo", "e_up", "e_lo")
+
+
+@dataclass(frozen=True, eq=False)
+class RiskAllocation:
+    """Violation budgets ``delta`` per row (see the module docstring for the shapes)."""
+
+    v_up: np.ndarray
+    v_lo: np.ndarray
+    g_up: np.ndarray
+    g_lo: np.ndarray
+    e_up: np.ndarray
+    e_lo: np.ndarray
+    periods: int
+    label: str = field(default="")
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def uniform(
+        cls, budget: float, *, slots: int, periods: int, lines: int, gens: int, stations: int,
+    ) -> RiskAllocation:
+        """Uniform Bonferroni: ``budget`` split equally over every row of the applied slots."""
+        count = periods * (2 * lines + 2 * gens) + periods * 2 * stations
+        d = float(budget) / max(count, 1)
+        e = np.full((slots + 1, stations), d)
+        e[0] = 0.0
+        return cls(
+            v_up=np.full((slots, lines), d), v_lo=np.full((slots, lines), d),
+            g_up=np.full((slots, gens), d), g_lo=np.full((slots, gens), d),
+            e_up=e, e_lo=e.copy(), periods=periods, label="bonferroni",
+        )
+
+    @classmethod
+    def zero(cls, *, slots: int, periods: int, lines: int, gens: int,
+             stations: int) -> RiskAllocation:
+        """No budget anywhere: every row robust over the support (the box schedule)."""
+        z = cls.uniform(0.0, slots=slots, periods=periods, lines=lines, gens=gens,
+                        stations=stations)
+        return replace(z, label="robust")
+
+    # ------------------------------------------------------------------ accounting
+    def applied(self, name: str) -> np.ndarray:
+        """The budgets of field ``name`` on the applied slots (errors 1..Tl for e_*)."""
+        arr: np.ndarray = getattr(self, name)
+        if name.startswith("e_"):
+            return arr[1 : self.periods + 1]
+        return arr[: self.periods]
+
+    def total(self) -> float:
+        """``sum_i delta_i`` over the applied rows: the union bound on the run's risk."""
+        return float(sum(self.applied(n).sum() for n in _FIELDS))
+
+    def by_family(self) -> dict[str, float]:
+        """Budget per family over the applied slots."""
+        return {fam: float(sum(self.applied(n).sum() for n in names))
+                for fam, names in FAMILY_FIELDS.items()}
+
+    def by_period(self) -> list[float]:
+        """Budget per applied period ``t`` (static rows of slot ``t``, tube of ``e(t+1)``)."""
+        tl = self.periods
+        out = np.zeros(tl)
+        for n in ("v_up", "v_lo", "g_up", "g_lo"):
+            out += self.applied(n).sum(axis=1)
+        for n in ("e_up", "e_lo"):
+            out += self.applied(n).sum(axis=1)
+        return [float(v) for v in out]
+
+    def with_tail(self) -> RiskAllocation:
+        """Copy the last applied slot's levels into the slots beyond the run."""
+        tl = self.periods
+        vals = {}
+        for n in _FIELDS:
+            arr = np.array(getattr(self, n), dtype=float)
+            last = tl if n.startswith("e_") else tl - 1
+            arr[last + 1 :] = arr[last]
+            vals[n] = arr
+        return replace(self, **vals)
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain data for ``summary.json``: totals per family and per period."""
+        return {"total": self.total(), "by_family": self.by_family(),
+                "by_period": self.by_period(), "method": self.label}
+
+
+def iterative_update(
+    alloc: RiskAllocation,
+    used: RiskAllocation,
+    budget: float,
+    *,
+    shrink: float = 0.5,
+    active_tol: float = 0.02,
+) -> tuple[RiskAllocation, int]:
+    """One step of iterative risk allocation (Ono & Williams 2008, Alg. 1).
+
+    ``used`` holds, per row, the smallest budget whose bound fits the row's margin at the
+    current plan (0 for a row that holds over the whole support). A row is *active* when
+    it uses (almost) all its budget; every inactive row moves towards what it uses,
+    ``delta <- shrink * delta + (1 - shrink) * used``, and the budget so freed is split
+    equally among the active rows. Only the applied slots are updated; the tail copies
+    the last one. Returns the new allocation and the number of active rows (0: nothing
+    to move the budget to, the iteration has converged).
+    """
+    new: dict[str, np.ndarray] = {}
+    active: dict[str, np.ndarray] = {}
+    for n in _FIELDS:
+        d = alloc.applied(n)
+        u = np.minimum(used.applied(n), d)
+        act = u >= (1.0 - active_tol) * d
+        act &= d > 0
+        new[n] = np.where(act, d, shrink * d + (1.0 - shrink) * u)
+        active[n] = act
+    n_active = int(sum(a.sum() for a in active.values()))
+    spare = float(budget) - float(sum(v.sum() for v in new.values()))
+    if n_active and spare > 0:
+        for n in _FIELDS:
+            new[n] = new[n] + active[n] * (spare / n_active)
+    full = {}
+    tl = alloc.periods
+    for n in _FIELDS:
+        arr = np.array(getattr(alloc, n), dtype=float)
+        if n.startswith("e_"):
+            arr[1 : tl + 1] = new[n]
+        else:
+            arr[:tl] = new[n]
+        full[n] = arr
+    return replace(alloc, **full, label="iterative").with_tail(), n_active

@@ -1,0 +1,154 @@
+"""Choosing the Wasserstein radius for the joint target from the training days alone.
+
+``risk.epsilon = "auto"`` (Mohajerin Esfahani & Kuhn 2018, Sec. 7.2, "reliability-driven"
+choice, here of the *plan's* joint reliability): the training PV days and the training
+disturbance sequences are split into ``k`` folds; for each candidate radius and fold the
+joint planner plans on the other folds (forecast = their mean, support from it) and the
+plan is tested on every pair (held-out day, held-out disturbance sequence) of the fold.
+The estimate is the pooled share of held-out pairs with no violation in any family; the
+chosen radius is the smallest candidate whose estimate reaches ``beta``. The held-out
+*test* days of the scenario are never read.
+
+Candidates are ``floor * 2^k``. The floor, ``eps_min = spread / N``, is the Wasserstein
+distance by which the empirical distribution moves when one of its ``N`` training days
+moves by the typical spread (``spread``: the mean l1 distance of the training errors to
+their mean, over the slots where they vary): a radius below it is smaller than the
+sampling resolution of the data, and it shrinks as the history grows.
+
+The allocation used inside the folds is the one iterative risk allocation found on the
+whole training set at the floor (the rows that bind do not change with the radius);
+the final plan is allocated afresh at the chosen radius.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from wdrmpc.evaluation._reliability import fast_violations, joint_families
+
+__all__ = ["RadiusCalibration", "calibrate_radius", "in_sample_joint", "radius_floor"]
+
+
+@dataclass(frozen=True)
+class RadiusCalibration:
+    """The chosen radius and the estimate of every candidate tried (ascending)."""
+
+    epsilon: float
+    floor: float
+    candidates: tuple[float, ...]
+    estimates: tuple[float, ...]
+    folds: int
+    heldout_pairs: int
+    reached: bool
+
+    @property
+    def estimate(self) -> float:
+        """The training-only estimate of the joint reliability at the chosen radius."""
+        return self.estimates[self.candidates.index(self.epsilon)]
+
+    def as_dict(self) -> dict[str, object]:
+        return {"floor": self.floor, "candidates": list(self.candidates),
+                "estimates": list(self.estimates), "folds": self.folds,
+                "heldout_pairs": self.heldout_pairs, "reached": self.reached}
+
+
+def radius_floor(pv_errors_train: np.ndarray) -> float:
+    """``spread / N``: see the module docstring (MW, l1 over the PV units)."""
+    x = np.asarray(pv_errors_train, dtype=float)
+    n = x.shape[0]
+    dist = np.abs(x - x.mean(axis=0, keepdims=True)).sum(axis=2).mean(axis=0)  # (H,)
+    varying = dist > 1e-9
+    spread = float(dist[varying].mean()) if np.any(varying) else 0.0
+    return spread / n if spread > 0 else 1e-6
+
+
+def _fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
+               train_w: np.ndarray) -> Any:
+    """The scenario data of one fold: forecast, errors and support from its training days."""
+    actual = np.asarray(data.pv_forecast_mw)[None] + np.asarray(data.pv_errors_train)
+    fc = actual[train_days].mean(axis=0)
+    rating = np.asarray(data.pv_rating_mw, dtype=float)[None, :]
+    return dataclasses.replace(
+        data, pv_forecast_mw=fc, pv_errors_train=actual[train_days] - fc[None],
+        pv_errors_test=actual[held_days] - fc[None], pv_error_support=(-fc, rating - fc),
+        disturbances_train=np.asarray(data.disturbances_train)[train_w],
+    )
+
+
+def _clean_share(loop: Any, xi_days: np.ndarray, w: np.ndarray) -> tuple[int, int]:
+    """(clean pairs, pairs) over every (day, sequence) pair."""
+    n_d, n_w = xi_days.shape[0], w.shape[0]
+    xi = np.repeat(xi_days, n_w, axis=0)
+    ww = np.tile(w, (n_d, 1, 1))
+    viol = fast_violations(loop, ww, xi)
+    bad = np.zeros(xi.shape[0], dtype=bool)
+    for k in joint_families(loop.spec):
+        bad |= viol[k] > 1e-7
+    return int((~bad).sum()), int(bad.size)
+
+
+def in_sample_joint(loop: Any, data: Any, max_sequences: int = 500) -> float:
+    """Joint reliability of the plan on its own training data (every day x sequence)."""
+    w = np.asarray(data.disturbances_train)[:max_sequences]
+    ok, n = _clean_share(loop, np.asarray(data.pv_errors_train), w)
+    return ok / n
+
+
+def calibrate_radius(
+    planner: Any,
+    *,
+    beta: float,
+    folds: int = 5,
+    seed: int = 0,
+    max_doublings: int = 14,
+    max_w_per_fold: int = 100,
+) -> RadiusCalibration:
+    """The smallest radius ``floor * 2^k`` whose held-out joint estimate reaches ``beta``.
+
+    ``planner`` is a :class:`~wdrmpc.simulation.JointPlanner`; only its scenario's
+    training sets are read. If no candidate reaches ``beta`` the last one is returned
+    with ``reached = False``.
+    """
+    data = planner.data
+    n_days = int(np.asarray(data.pv_errors_train).shape[0])
+    n_seq = int(np.asarray(data.disturbances_train).shape[0])
+    k = int(min(folds, n_days))
+    if k < 2:
+        raise ValueError(f"calibrating the radius needs at least 2 training days, got {n_days}")
+    gen = np.random.default_rng(seed)
+    day_parts = np.array_split(gen.permutation(n_days), k)
+    seq_parts = np.array_split(gen.permutation(n_seq), k)
+    floor = radius_floor(data.pv_errors_train)
+    pilot = planner.allocate(floor, max_iter=8).allocation
+    cands: list[float] = []
+    ests: list[float] = []
+    pairs = 0
+    chosen = floor
+    reached = False
+    for j in range(max_doublings + 1):
+        eps = floor * 2.0**j
+        ok_all = n_all = 0
+        for f in range(k):
+            held_d, held_w = day_parts[f], seq_parts[f][:max_w_per_fold]
+            tr_d = np.setdiff1d(np.arange(n_days), held_d)
+            tr_w = np.setdiff1d(np.arange(n_seq), seq_parts[f])
+            fd = _fold_data(data, tr_d, held_d, tr_w)
+            loop = planner.run(pilot, eps, fd)
+            ok, n = _clean_share(loop, np.asarray(fd.pv_errors_test),
+                                 np.asarray(data.disturbances_train)[held_w])
+            ok_all += ok
+            n_all += n
+        pairs = n_all
+        cands.append(eps)
+        ests.append(ok_all / n_all)
+        chosen = eps
+        if ok_all / n_all >= beta:
+            reached = True
+            break
+    return RadiusCalibration(epsilon=chosen, floor=floor, candidates=tuple(cands),
+                             estimates=tuple(ests), folds=k, heldout_pairs=pairs,
+                             reached=reached)

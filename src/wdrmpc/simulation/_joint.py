@@ -1,0 +1,326 @@
+"""The joint target's planner: closed loops at allocated levels, iterative risk allocation.
+
+Under ``risk.target = "joint"`` every uncertain row of the run has its own budget
+(:class:`~wdrmpc.dro.RiskAllocation`): the static rows through
+:func:`~wdrmpc.mpc.build_level_dr`, the tube through
+:func:`~wdrmpc.tube.tube_at_levels`, the substation and the voltages kept clear of the
+battery feedback over that tube (:func:`~wdrmpc.simulation.feedback_margins`). One
+persistent stage-2 LP serves every candidate: a new allocation or radius is pushed as a
+warm update (:meth:`~wdrmpc.mpc.Stage2Model.reconfigure`).
+
+Iterative risk allocation (Ono & Williams 2008) starts from uniform Bonferroni over all
+rows of the applied slots, runs the closed loop, computes the budget each row *uses* at
+the applied plan (the smallest level whose worst-case CVaR fits its margin: 0 for a row
+that holds over the whole support), moves budget from the slack rows to the active ones
+and repeats while the cost falls. The cheapest plan with no soft-fallback period is
+returned, so the result is never costlier than uniform Bonferroni.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from wdrmpc.config import ScenarioConfig
+from wdrmpc.dro._allocation import RiskAllocation, iterative_update
+from wdrmpc.dro._levels import Exact1D, LipschitzRows, smallest_budget
+from wdrmpc.mpc import PeriodStatus, Stage2Model
+from wdrmpc.mpc._levels import build_level_dr, level_grid
+from wdrmpc.simulation._loop import (
+    ClosedLoop,
+    Prepared,
+    assemble,
+    build_spec,
+    feedback_margins,
+    run_periods,
+    run_stage1,
+)
+from wdrmpc.tube import Stage1Result
+from wdrmpc.tube._errors import error_support, propagate_errors
+from wdrmpc.tube._levels import tube_at_levels
+
+__all__ = ["AllocationStep", "JointPlanner", "JointPlan"]
+
+
+@dataclass(frozen=True)
+class AllocationStep:
+    """One iteration of the allocation: cost, budget in use, active rows, soft periods."""
+
+    iteration: int
+    cost: float
+    total_budget: float
+    active_rows: int
+    soft_periods: int
+    seconds: float
+
+
+@dataclass(frozen=True, eq=False)
+class JointPlan:
+    """The chosen allocation and its closed loop, with the iterations that led there."""
+
+    allocation: RiskAllocation
+    epsilon: float
+    loop: ClosedLoop
+    steps: tuple[AllocationStep, ...]
+    bonferroni_cost: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _cost(loop: ClosedLoop) -> float:
+    return float(loop.applied_cost()["total"])
+
+
+def _n_soft(loop: ClosedLoop) -> int:
+    return sum(p.status is PeriodStatus.SOFT for p in loop.periods)
+
+
+class JointPlanner:
+    """Closed loops of one scenario at any allocation and radius, on one persistent LP.
+
+    Parameters
+    ----------
+    config : the scenario (method ``wdr-mpc``, projected formulation).
+    network, data : the network and the scenario data whose *training* sets are used
+        (PV errors, disturbances); the held-out test sets are never read.
+    """
+
+    def __init__(self, config: ScenarioConfig, network: Any, data: Any) -> None:
+        self.config = config
+        self.network = network
+        self.data = data
+        t0 = time.perf_counter()
+        # the gain (LMI design); the tube's own radius does not matter here
+        gain_cfg = dataclasses.replace(config, risk=dataclasses.replace(
+            config.risk, epsilon=0.0, target="individual"))
+        self.base_stage1 = run_stage1(gain_cfg, data)
+        self.stage1_s = time.perf_counter() - t0
+        spec = build_spec(config, network, data, self.base_stage1.sets)
+        m = spec.sensitivity()
+        self.m_rule = m[1:][:, spec.rule_nodes]
+        self.m_res = m[1:][:, spec.pv_nodes]
+        self.grid = level_grid(self.m_rule, self.m_res)
+        self.n_slots = spec.n_slots
+        self.n_lines = spec.n_nodes - 1
+        self.n_gen = spec.gen_nodes.size
+        self.n_st = spec.station_nodes.size
+        self.model: Stage2Model | None = None
+        self.build_s = 0.0
+        self.precompute_s = 0.0
+
+    # ------------------------------------------------------------------ allocations
+    def uniform(self, budget: float) -> RiskAllocation:
+        return RiskAllocation.uniform(budget, slots=self.n_slots, periods=self.config.time.periods,
+                                      lines=self.n_lines, gens=self.n_gen, stations=self.n_st)
+
+    def robust(self) -> RiskAllocation:
+        return RiskAllocation.zero(slots=self.n_slots, periods=self.config.time.periods,
+                                   lines=self.n_lines, gens=self.n_gen, stations=self.n_st)
+
+    # ------------------------------------------------------------------ one closed loop
+    def prepare(self, alloc: RiskAllocation, epsilon: float, data: Any | None = None,
+                m_ref: np.ndarray | None = None) -> Prepared:
+        """Stage 1, spec and (warm) model at ``alloc`` and radius ``epsilon``."""
+        d = self.data if data is None else data
+        cfg = self.config
+        st = cfg.stations
+        t0 = time.perf_counter()
+        eps_tube = cfg.risk.epsilon_dynamic if cfg.risk.epsilon_dynamic is not None else epsilon
+        stage1 = tube_at_levels(
+            self.base_stage1, d.disturbances_train, d.disturbance_model.support(),
+            alloc.e_up, alloc.e_lo, eps_tube,
+            soc_min=[s.soc_min_mwh for s in st], soc_max=[s.capacity_mwh for s in st],
+            p_ch_max=[s.p_charge_max_mw for s in st],
+            p_dch_max=[s.p_discharge_max_mw for s in st],
+        )
+        spec = feedback_margins(build_spec(cfg, self.network, d, stage1.sets), stage1,
+                                voltage=True)
+        t1 = time.perf_counter()
+        dr = build_level_dr(
+            m_rule=self.m_rule, m_res=self.m_res, samples=np.asarray(d.pv_errors_train),
+            support=d.pv_error_support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
+            grid=self.grid, m_ref=m_ref,
+        )
+        t2 = time.perf_counter()
+        self.precompute_s = t2 - t1
+        if self.model is None:
+            self.model = Stage2Model(spec, dr, time_limit_s=cfg.solver.time_limit_s)
+            self.build_s = self.model.build_s
+        else:
+            self.model.reconfigure(spec, dr)
+        return Prepared(stage1=stage1, spec=spec, model=self.model, stage1_s=t1 - t0,
+                        precompute_s=t2 - t1, offline_s=time.perf_counter() - t0)
+
+    def run(self, alloc: RiskAllocation, epsilon: float, data: Any | None = None,
+            m_ref: np.ndarray | None = None) -> ClosedLoop:
+        """The closed loop at ``alloc`` and ``epsilon`` (warm re-solve of the one LP)."""
+        prep = self.prepare(alloc, epsilon, data, m_ref)
+        results, soc = run_periods(prep.model, self.config)
+        return assemble(self.config, prep.spec, prep.stage1, results, soc,
+                        offline_s=prep.offline_s, stage1_s=prep.stage1_s,
+                        precompute_s=prep.precompute_s, build_s=self.build_s)
+
+    # ------------------------------------------------------------------ used budgets
+    def used(self, loop: ClosedLoop, alloc: RiskAllocation, epsilon: float,
+             data: Any | None = None) -> RiskAllocation:
+        """Per row, the smallest budget whose worst-case CVaR fits its margin at the plan."""
+        d = self.data if data is None else data
+        spec = loop.spec
+        tl = self.config.time.periods
+        xs = np.asarray(d.pv_errors_train)[:, :tl]  # (N, Tl, R)
+        lo_s, hi_s = (np.asarray(a)[:tl] for a in d.pv_error_support)
+        tot = xs.sum(axis=2)
+        g = self.n_gen
+        alpha_g = loop.alpha[:, :g]
+        out = {n: np.zeros_like(getattr(alloc, n)) for n in
+               ("v_up", "v_lo", "g_up", "g_lo", "e_up", "e_lo")}
+
+        # generator rows, columns (t, g)
+        x = np.repeat(tot, g, axis=1)
+        a = alpha_g.ravel()
+        for name, sign, hi, margin in (
+            ("g_up", -1.0, np.repeat(-lo_s.sum(axis=1), g), spec.gen_p_max_mw[None] - loop.pg),
+            ("g_lo", 1.0, np.repeat(hi_s.sum(axis=1), g), loop.pg - spec.gen_p_min_mw[None]),
+        ):
+            ex = Exact1D(sign * x, epsilon, hi)
+            out[name][:tl] = smallest_budget(lambda d, ex=ex: a * ex.value(d), margin.ravel(),
+                                             alloc.applied(name).ravel()).reshape(tl, g)
+
+        # voltage rows at the applied m = M[k, rule] alpha, every slot at once
+        v = loop.v[:, 1:]
+        hi_row = spec.v_row_hi_pu if spec.v_row_hi_pu is not None else np.full(
+            (spec.n_slots, self.n_lines), spec.v_plan_max_pu)
+        lo_row = spec.v_row_lo_pu if spec.v_row_lo_pu is not None else np.full(
+            (spec.n_slots, self.n_lines), spec.v_plan_min_pu)
+        m_t = loop.alpha @ self.m_rule.T  # (Tl, L)
+        c = self.m_res[None, :, :] - m_t[:, :, None]  # (Tl, L, R)
+        vals = np.einsum("tlr,ntr->tln", c, xs).reshape(tl * self.n_lines, -1)
+        c2 = c.reshape(tl * self.n_lines, -1)
+        lo_rep = np.repeat(lo_s, self.n_lines, axis=0)
+        hi_rep = np.repeat(hi_s, self.n_lines, axis=0)
+        for name, sign, margin in (("v_up", 1.0, hi_row[:tl] - v),
+                                   ("v_lo", -1.0, v - lo_row[:tl])):
+            cs = sign * c2
+            rob = np.maximum(cs * lo_rep, cs * hi_rep).sum(axis=1)
+            lip = LipschitzRows(sign * vals, epsilon * np.abs(c2).max(axis=1))
+            out[name][:tl] = smallest_budget(
+                lambda d, lip=lip, rob=rob: np.minimum(lip.value(d), rob), margin.ravel(),
+                alloc.applied(name).ravel()).reshape(tl, self.n_lines)
+
+        # tube rows e(tau), tau = 1..Tl: SoC at tau, battery power and import of slot tau
+        if self.n_st:
+            self._used_tube(loop, alloc, epsilon, d, out)
+        full = {}
+        for n, arr in out.items():
+            full[n] = arr
+        return dataclasses.replace(alloc, **full, label="used")
+
+    def _used_tube(self, loop: ClosedLoop, alloc: RiskAllocation, epsilon: float, d: Any,
+                   out: dict[str, np.ndarray]) -> None:
+        cfg = self.config
+        tl = cfg.time.periods
+        stage1: Stage1Result = loop.stage1
+        st = cfg.stations
+        c_lo = np.array([s.soc_min_mwh for s in st])
+        c_hi = np.array([s.capacity_mwh for s in st])
+        p_ch = np.array([s.p_charge_max_mw for s in st])
+        p_dch = np.array([s.p_discharge_max_mw for s in st])
+        w = np.asarray(d.disturbances_train)
+        lo_w, hi_w = d.disturbance_model.support()
+        e = propagate_errors(w, stage1.a_cl)[:, 1 : tl + 1]  # (N, Tl, S)
+        e_lo, e_hi = error_support(lo_w, hi_w, stage1.a_cl)
+        k = np.asarray(stage1.gain)
+        allow_hi = c_hi[None] - loop.soc[1 : tl + 1]  # (Tl, S)
+        allow_lo = c_lo[None] - loop.soc[1 : tl + 1]
+        pb_next = np.vstack([loop.pb[1:], np.full((1, self.n_st), np.nan)])  # slot tau
+        with np.errstate(divide="ignore", invalid="ignore"):
+            neg = k < 0
+            p_hi = np.where(neg, (pb_next + p_dch) / -k, np.inf)
+            p_lo = np.where(neg, -(p_ch - pb_next) / -k, -np.inf)
+        allow_hi = np.fmin(allow_hi, np.where(np.isnan(p_hi), np.inf, p_hi))
+        allow_lo = np.fmax(allow_lo, np.where(np.isnan(p_lo), -np.inf, p_lo))
+        n = e.shape[0]
+        x = e.reshape(n, -1)
+        for name, sign, hi, margin in (
+            ("e_up", 1.0, e_hi[1 : tl + 1].ravel(), allow_hi.ravel()),
+            ("e_lo", -1.0, -e_lo[1 : tl + 1].ravel(), -allow_lo.ravel()),
+        ):
+            ex = Exact1D(sign * x, epsilon, hi)
+            used = smallest_budget(ex.value, margin, alloc.applied(name).ravel()).reshape(tl, -1)
+            out[name][1 : tl + 1] = used
+        # the import's rows: a binding import bound makes the slot's tube rows active
+        spec = loop.spec
+        if spec.p0_lo_mw is not None and spec.p0_hi_mw is not None:
+            tol = 1e-7
+            p0 = loop.p0
+            at_lo = p0[1:] <= spec.p0_lo_mw[1:tl] + tol  # slot tau = 1..Tl-1
+            at_hi = p0[1:] >= spec.p0_hi_mw[1:tl] - tol
+            # K < 0: the import falls when e rises (e_up binds the lower import limit)
+            out["e_up"][1:tl] = np.where(at_lo[:, None], alloc.e_up[1:tl], out["e_up"][1:tl])
+            out["e_lo"][1:tl] = np.where(at_hi[:, None], alloc.e_lo[1:tl], out["e_lo"][1:tl])
+
+    # ------------------------------------------------------------------ allocation
+    def allocate(
+        self,
+        epsilon: float,
+        *,
+        start: RiskAllocation | None = None,
+        method: str = "iterative",
+        max_iter: int = 15,
+        rel_tol: float = 1e-4,
+        data: Any | None = None,
+    ) -> JointPlan:
+        """Allocate ``1 - beta`` over the run's rows at radius ``epsilon``.
+
+        ``method``: ``"iterative"`` (default), ``"bonferroni"`` (uniform only) or
+        ``"robust"`` (no budget: the support box schedule).
+        """
+        budget = 1.0 - self.config.risk.beta
+        if method == "robust":
+            alloc = self.robust()
+            t0 = time.perf_counter()
+            loop = self.run(alloc, epsilon, data)
+            c = _cost(loop)
+            step = AllocationStep(0, c, 0.0, 0, _n_soft(loop), time.perf_counter() - t0)
+            return JointPlan(alloc, epsilon, loop, (step,), float("nan"))
+        alloc = (start if start is not None else self.uniform(budget)).with_tail()
+        steps: list[AllocationStep] = []
+        best: tuple[float, RiskAllocation, ClosedLoop] | None = None
+        fallback: tuple[RiskAllocation, ClosedLoop] | None = None
+        bonf_cost = float("nan")
+        m_ref: np.ndarray | None = None
+        for it in range(max_iter if method == "iterative" else 1):
+            t0 = time.perf_counter()
+            loop = self.run(alloc, epsilon, data, m_ref)
+            cost, soft = _cost(loop), _n_soft(loop)
+            if it == 0:
+                bonf_cost = cost
+            used = self.used(loop, alloc, epsilon, data)
+            nxt, n_active = iterative_update(alloc, used, budget)
+            steps.append(AllocationStep(it, cost, alloc.total(), n_active, soft,
+                                        time.perf_counter() - t0))
+            if fallback is None:
+                fallback = (alloc, loop)
+            if soft == 0 and (best is None or cost < best[0] - 1e-9):
+                best = (cost, alloc, loop)
+            if method != "iterative" or n_active == 0:
+                break
+            # converged when the budget stops moving (the cost need not fall every step:
+            # the first steps only drain the slack rows)
+            moved = sum(float(np.abs(nxt.applied(n) - alloc.applied(n)).sum())
+                        for n in ("v_up", "v_lo", "g_up", "g_lo", "e_up", "e_lo"))
+            if moved < rel_tol * budget:
+                break
+            m_ref = np.vstack([self.m_rule @ loop.alpha[t] for t in range(loop.alpha.shape[0])]
+                              + [self.m_rule @ loop.alpha[-1]] * (self.n_slots
+                                                                   - loop.alpha.shape[0]))
+            alloc = nxt
+        if best is None:
+            assert fallback is not None
+            alloc_b, loop_b = fallback
+        else:
+            _, alloc_b, loop_b = best
+        return JointPlan(alloc_b, epsilon, loop_b, tuple(steps), bonf_cost)

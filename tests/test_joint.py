@@ -1,0 +1,239 @@
+"""The joint target: per-row DR levels, risk allocation, calibration (issue 13)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from wdrmpc.dro import kappa, worst_case_cvar
+from wdrmpc.dro._allocation import RiskAllocation, iterative_update
+from wdrmpc.dro._cvar import exact_cvar_columns_1d
+from wdrmpc.dro._levels import (
+    Exact1D,
+    cvar_levels_1d,
+    empirical_cvar_levels,
+    lipschitz_levels,
+    smallest_budget,
+)
+
+
+# ---------------------------------------------------------------- per-row levels
+def test_levels_match_the_uniform_level_engine() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(40, 6))
+    hi = np.full(6, 3.0)
+    for beta in (0.5, 0.9, 0.99, 0.9995):
+        d = np.full(6, 1 - beta)
+        np.testing.assert_allclose(cvar_levels_1d(x, d, 0.02, hi),
+                                   exact_cvar_columns_1d(x, beta, 0.02, hi), rtol=0, atol=1e-12)
+
+
+def test_levels_are_monotone_and_saturate_at_the_support() -> None:
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-1, 1, size=(30, 1))
+    deltas = np.array([0.0, 1e-6, 1e-4, 1e-3, 0.01, 0.05, 0.2, 0.5])
+    vals = Exact1D(np.repeat(x, deltas.size, axis=1), 0.01, 1.0).value(deltas)
+    assert vals[0] == 1.0  # delta = 0: the support's end
+    assert np.all(np.diff(vals) <= 1e-12)  # a lower level never certifies less
+    assert vals[1] == pytest.approx(1.0)  # a tiny budget saturates at the support
+    assert vals[-1] < 1.0
+    # the Lipschitz bound blows up where the support-aware one saturates
+    lip = lipschitz_levels(np.repeat(x.T, deltas.size, axis=0), deltas, 0.01)
+    assert np.all(lip[1:] >= vals[1:] - 1e-12)
+    assert lip[1] > 100.0
+
+
+def test_total_error_rows_are_exact_in_one_dimension() -> None:
+    """For c = +-1 the multivariate Esfahani-Kuhn LP equals the 1-D value of the total."""
+    rng = np.random.default_rng(2)
+    xi = rng.uniform(-0.2, 0.1, size=(25, 3))
+    lo, hi = np.full(3, -0.3), np.full(3, 0.2)
+    for beta in (0.9, 0.97):
+        lp = worst_case_cvar(xi, np.ones(3), beta, 0.01, support=(lo, hi), method="exact")
+        one = cvar_levels_1d(xi.sum(axis=1)[:, None], np.array([1 - beta]), 0.01,
+                             np.array([hi.sum()]))[0]
+        assert one == pytest.approx(lp, rel=1e-7, abs=1e-9)
+        kp, _ = kappa(xi, beta, 0.01, support=(lo, hi), method="exact")
+        assert one == pytest.approx(kp, rel=1e-7, abs=1e-9)
+
+
+def test_smallest_budget_is_the_smallest_that_fits() -> None:
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(50, 5))
+    ex = Exact1D(x, 0.01, np.full(5, 4.0))
+    margin = np.array([10.0, 2.2, 1.9, 1.5, -3.0])
+    cap = np.full(5, 0.2)
+    d = smallest_budget(ex.value, margin, cap)
+    assert d[0] == 0.0  # holds over the whole support: no budget
+    assert d[-1] == cap[-1]  # cannot fit: active at its cap
+    inner = (d > 0) & (d < cap)
+    assert inner.any()
+    assert np.all(ex.value(d)[inner] <= margin[inner] + 1e-12)
+    assert np.all(ex.value(d * 0.98)[inner] > margin[inner])
+
+
+def test_empirical_levels_zero_budget_is_the_max() -> None:
+    v = np.array([[1.0, 5.0, 3.0], [2.0, 2.0, -1.0]])
+    np.testing.assert_allclose(empirical_cvar_levels(v, np.zeros(2)), [5.0, 2.0])
+    np.testing.assert_allclose(empirical_cvar_levels(v, np.ones(2)), v.mean(axis=1))
+
+
+# ---------------------------------------------------------------- allocation
+def test_allocated_rows_hold_jointly_on_an_analytic_case() -> None:
+    """Independent U(-1, 1) losses: the joint violation probability, computed exactly from
+    the certified margins, is at most 1 - beta for any allocation summing to it."""
+    rng = np.random.default_rng(4)
+    m, n, beta = 6, 4000, 0.9
+    x = rng.uniform(-1, 1, size=(n, m))
+    for d in (np.full(m, (1 - beta) / m), rng.dirichlet(np.ones(m)) * (1 - beta)):
+        margin = cvar_levels_1d(x, d, 0.005, np.ones(m))
+        p_row = np.clip((1 - margin) / 2, 0, 1)  # exact P(X_i > margin_i)
+        p_joint = 1 - np.prod(1 - p_row)
+        assert p_joint <= 1 - beta
+        assert np.all(p_row <= d + 1e-12)
+
+
+def _alloc(d: float = 0.01) -> RiskAllocation:
+    return RiskAllocation.uniform(0.05, slots=4, periods=3, lines=2, gens=2, stations=1)
+
+
+def test_uniform_bonferroni_spends_the_budget_on_applied_rows_only() -> None:
+    a = _alloc()
+    assert a.total() == pytest.approx(0.05)
+    assert sum(a.by_family().values()) == pytest.approx(0.05)
+    assert sum(a.by_period()) == pytest.approx(0.05)
+    assert np.all(a.e_up[0] == 0)  # e(0) = 0 is known
+
+
+def test_iterative_update_moves_budget_to_active_rows() -> None:
+    a = _alloc()
+    used = dataclasses.replace(a, v_up=np.zeros_like(a.v_up), v_lo=np.zeros_like(a.v_lo),
+                               g_lo=np.zeros_like(a.g_lo), e_up=np.zeros_like(a.e_up),
+                               e_lo=np.zeros_like(a.e_lo))  # only g_up uses its budget
+    new, n_active = iterative_update(a, used, 0.05)
+    assert n_active == a.applied("g_up").size
+    assert new.total() == pytest.approx(0.05)
+    assert np.all(new.applied("g_up") > a.applied("g_up"))
+    assert np.all(new.applied("v_up") < a.applied("v_up"))
+    # the tail beyond the run copies the last applied slot
+    np.testing.assert_allclose(new.g_up[3], new.g_up[2])
+
+
+# ---------------------------------------------------------------- the planner
+@pytest.fixture(scope="module")
+def short_38():
+    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.data import from_config
+    from wdrmpc.network import load_network
+
+    cfg = with_overrides(load_config("paper-38bus"), periods=4, horizon=4, epsilon=2e-4)
+    net = load_network(cfg.case)
+    data = from_config(cfg, np.random.default_rng(cfg.seed))
+    return cfg, net, data
+
+
+def test_allocation_is_never_costlier_than_uniform_bonferroni(short_38) -> None:
+    from wdrmpc.simulation import JointPlanner
+
+    cfg, net, data = short_38
+    planner = JointPlanner(cfg, net, data)
+    plan = planner.allocate(2e-4, max_iter=6)
+    robust = planner.allocate(2e-4, method="robust")
+    cost = plan.loop.applied_cost()["total"]
+    assert cost <= plan.bonferroni_cost + 1e-9
+    assert cost <= robust.loop.applied_cost()["total"] + 1e-9
+    assert plan.allocation.total() <= 1 - cfg.risk.beta + 1e-12
+
+
+def test_reconfigure_equals_a_fresh_model(short_38) -> None:
+    from wdrmpc.mpc import Stage2Model
+    from wdrmpc.simulation import JointPlanner
+
+    cfg, net, data = short_38
+    planner = JointPlanner(cfg, net, data)
+    planner.run(planner.uniform(0.05), 2e-4)  # the model now holds another allocation
+    target = planner.robust()
+    prep = planner.prepare(target, 5e-4)  # reconfigured in place
+    warm = prep.model.solve(0, np.array([cfg.stations[0].soc_init_mwh]))
+    dr = prep.model.dr
+    fresh = Stage2Model(prep.spec, dr).solve(0, np.array([cfg.stations[0].soc_init_mwh]))
+    assert warm.objective == pytest.approx(fresh.objective, rel=1e-9)
+    np.testing.assert_allclose(warm.applied["pg"], fresh.applied["pg"], atol=1e-7)
+
+
+def test_tube_at_uniform_levels_is_the_wdr_tube(short_38) -> None:
+    from wdrmpc.simulation import JointPlanner
+    from wdrmpc.simulation._loop import run_stage1
+    from wdrmpc.tube._levels import tube_at_levels
+
+    cfg, net, data = short_38
+    planner = JointPlanner(cfg, net, data)
+    ref = run_stage1(cfg, data)  # exact WDR tube at beta, radius 2e-4
+    d = np.full_like(ref.lo, 1 - cfg.risk.beta)
+    st = cfg.stations
+    got = tube_at_levels(planner.base_stage1, data.disturbances_train,
+                         data.disturbance_model.support(), d, d, 2e-4,
+                         soc_min=[s.soc_min_mwh for s in st], soc_max=[s.capacity_mwh for s in st],
+                         p_ch_max=[s.p_charge_max_mw for s in st],
+                         p_dch_max=[s.p_discharge_max_mw for s in st])
+    np.testing.assert_allclose(got.hi, ref.hi, atol=1e-12)
+    np.testing.assert_allclose(got.lo, ref.lo, atol=1e-12)
+
+
+def test_calibration_never_reads_the_test_days(short_38) -> None:
+    from wdrmpc.evaluation import calibrate_radius
+    from wdrmpc.simulation import JointPlanner
+
+    cfg, net, data = short_38
+    a = calibrate_radius(JointPlanner(cfg, net, data), beta=0.95, folds=3, max_doublings=3)
+    other = dataclasses.replace(data, pv_errors_test=np.full_like(data.pv_errors_test, 7.0))
+    b = calibrate_radius(JointPlanner(cfg, net, other), beta=0.95, folds=3, max_doublings=3)
+    assert a.epsilon == b.epsilon
+    assert a.estimates == b.estimates
+    assert a.candidates[0] == a.floor
+
+
+def test_substation_counts_in_joint_when_its_limits_are_finite(short_38) -> None:
+    from wdrmpc.evaluation import joint_families
+    from wdrmpc.simulation import JointPlanner
+
+    cfg, net, data = short_38
+    loop = JointPlanner(cfg, net, data).run(RiskAllocation.zero(
+        slots=8, periods=4, lines=37, gens=3, stations=1), 2e-4)
+    assert "substation" in joint_families(loop.spec)
+    free = dataclasses.replace(loop.spec, substation_p_min_mw=-np.inf,
+                               substation_p_max_mw=np.inf)
+    assert "substation" not in joint_families(free)
+
+
+# ---------------------------------------------------------------- configuration
+def test_config_targets_and_auto_radius() -> None:
+    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.errors import ConfigError
+
+    cfg = load_config("paper-38bus")
+    assert cfg.risk.target == "joint"
+    assert cfg.risk.auto_epsilon
+    with pytest.raises(ConfigError, match="--target individual"):
+        with_overrides(cfg, formulation="exact")
+    with pytest.raises(ConfigError, match="--target individual"):
+        with_overrides(cfg, method="saa-mpc")
+    with pytest.raises(ConfigError, match="joint target"):
+        with_overrides(cfg, target="individual")  # auto radius without the joint target
+    ok = with_overrides(cfg, target="individual", epsilon=0.001, method="saa-mpc")
+    assert ok.risk.radius == 0.001
+    with pytest.raises(ConfigError, match="risk.target"):
+        with_overrides(cfg, target="both")
+    with pytest.raises(ConfigError, match="resolved"):
+        _ = cfg.risk.radius
+
+
+def test_individual_target_keeps_the_paper_run() -> None:
+    """The per-row target at the paper's radius is today's run (docs/formulation.md)."""
+    import wdrmpc
+
+    r = wdrmpc.run("paper-38bus", target="individual", epsilon=0.001, tests=200, rounds=1)
+    assert r.summary["risk"]["target"] == "individual"
+    assert r.summary["cost"]["total"] == pytest.approx(1027.8905711577281, rel=1e-9)
