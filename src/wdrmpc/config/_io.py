@@ -36,6 +36,7 @@ OVERRIDE_FIELDS: dict[str, tuple[str | None, str]] = {
     "beta": ("risk", "beta"),
     "epsilon": ("risk", "epsilon"),
     "target": ("risk", "target"),
+    "allocation": ("risk", "allocation"),
     "static_samples": ("risk", "static_samples"),
     "dynamic_samples": ("risk", "dynamic_samples"),
     "tests": ("risk", "tests"),

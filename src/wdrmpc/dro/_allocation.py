@@ -123,6 +123,7 @@ def iterative_update(
     used: RiskAllocation,
     budget: float,
     *,
+    need: RiskAllocation | None = None,
     shrink: float = 0.5,
     active_tol: float = 0.02,
 ) -> tuple[RiskAllocation, int]:
@@ -132,21 +133,50 @@ def iterative_update(
     current plan (0 for a row that holds over the whole support). A row is *active* when
     it uses (almost) all its budget; every inactive row moves towards what it uses,
     ``delta <- shrink * delta + (1 - shrink) * used``, and the budget so freed is split
-    equally among the active rows. Only the applied slots are updated; the tail copies
-    the last one. Returns the new allocation and the number of active rows (0: nothing
-    to move the budget to, the iteration has converged).
+    equally among the active rows.
+
+    With a bounded support the worst case saturates: below a threshold budget a row's
+    bound *is* the robust value, and spreading the budget thinly over many active rows
+    buys nothing. ``need`` (optional) holds, for binding rows held at the robust value,
+    the budget that would lower their bound (0 for the others, ``inf`` where nothing
+    would). Such rows release what they hold; the spare budget first funds them in
+    increasing order of need (each gets its need, while it lasts), then is split equally
+    among the active rows. Only the applied slots are updated; the tail copies the last
+    one. Returns the new allocation and the number of active rows (0: nothing to move
+    the budget to, the iteration has converged).
     """
     new: dict[str, np.ndarray] = {}
     active: dict[str, np.ndarray] = {}
+    wants: dict[str, np.ndarray] = {}
     for n in _FIELDS:
         d = alloc.applied(n)
         u = np.minimum(used.applied(n), d)
-        act = u >= (1.0 - active_tol) * d
-        act &= d > 0
+        act = (u >= (1.0 - active_tol) * d) & (d > 0)
         new[n] = np.where(act, d, shrink * d + (1.0 - shrink) * u)
-        active[n] = act
-    n_active = int(sum(a.sum() for a in active.values()))
+        want = need.applied(n) if need is not None else np.zeros_like(d)
+        stuck = want > 0
+        new[n] = np.where(stuck, 0.0, new[n])
+        active[n] = act & ~stuck
+        wants[n] = np.where(stuck, want, np.inf)
     spare = float(budget) - float(sum(v.sum() for v in new.values()))
+    if need is not None:
+        flat = np.concatenate([wants[n].ravel() for n in _FIELDS])
+        order = np.argsort(flat, kind="stable")
+        funded = np.zeros(flat.size, dtype=bool)
+        for i in order:
+            w = flat[i]
+            if not np.isfinite(w) or w * 1.05 > spare:
+                break
+            funded[i] = True
+            spare -= w * 1.05
+        pos = 0
+        for n in _FIELDS:
+            size = wants[n].size
+            f = funded[pos : pos + size].reshape(wants[n].shape)
+            new[n] = np.where(f, 1.05 * wants[n], new[n])
+            active[n] = active[n] | f
+            pos += size
+    n_active = int(sum(a.sum() for a in active.values()))
     if n_active and spare > 0:
         for n in _FIELDS:
             new[n] = new[n] + active[n] * (spare / n_active)

@@ -10,7 +10,7 @@ import pandas as pd
 
 from wdrmpc.plots import figure_grid, power_panel, soc_panel
 
-__all__ = ["fig2", "fig3", "fig4", "fig5", "fig_soc", "fig_charging_power"]
+__all__ = ["fig2", "fig3", "fig4", "fig5", "fig_frontier", "fig_soc", "fig_charging_power"]
 
 Records = Mapping[str, Sequence[Mapping[str, Any]]]
 _CASES = ("38", "94")
@@ -122,4 +122,40 @@ def fig_charging_power(record: Mapping[str, Any],
         axes[i, 0].set_title(f"station at bus {ds['station'].values[i]}")
     axes[-1, 0].set_xlabel("time (h)")
     axes[0, 0].legend(fontsize=7)
+    return fig
+
+
+def fig_frontier(records: Records, table: pd.DataFrame) -> Any:
+    """Cost against out-of-sample joint reliability: each method a curve over its knob
+    (means over the seeds of each knob value), the fixed variants as points."""
+    fig, axes = figure_grid(1, 2, height=3.6, width=11)
+    for ax, case in zip(axes[0], _CASES, strict=True):
+        for key in sorted(k for k in records if k.startswith(f"frontier-{case}-")):
+            recs = records[key]
+            if not recs:
+                continue
+            knob = next(k for k in recs[0]["swept"] if k not in ("variant", "seed"))
+            pts: dict[Any, list[tuple[float, float]]] = {}
+            for r in recs:
+                s = r["result"]["summary"]
+                pts.setdefault(r["swept"][knob], []).append(
+                    (s["reliability"]["joint"], s["cost"]["total"]))
+            xs = sorted(pts)
+            rel = [float(np.mean([p[0] for p in pts[x]])) for x in xs]
+            cost = [float(np.mean([p[1] for p in pts[x]])) for x in xs]
+            line = ax.plot(rel, cost, "o-", label=f"{recs[0]['swept']['variant']} ({knob})")[0]
+            for x, rr, cc in zip(xs, rel, cost, strict=True):
+                ax.annotate(f"{x:g}", (rr, cc), fontsize=6, color=line.get_color(),
+                            xytext=(2, 2), textcoords="offset points")
+        sub = table[table["case"] == f"{case}-bus"] if len(table) else table
+        for row in sub.itertuples(index=False):
+            if row.variant in ("robust", "wdr-joint-bonferroni"):
+                ax.plot(row.mean_joint, row.mean_cost, "k^" if row.variant == "robust" else "kv",
+                        label=f"{row.variant} (10-seed mean)" if row.seeds >= 10
+                        else f"{row.variant} ({row.seeds}-seed mean)")
+        ax.axvline(0.95, color="0.6", ls=":", lw=1)
+        ax.set_xlabel("out-of-sample joint reliability")
+        ax.set_ylabel("applied cost over the run ($)")
+        ax.set_title(f"{case}-bus")
+        ax.legend(fontsize=7)
     return fig

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from wdrmpc.experiments._spec import Experiment
+from wdrmpc.experiments._spec import VARIANTS, Experiment
 
 __all__ = ["CASES", "PAPER", "PAPER_EXPERIMENTS", "paper_experiments"]
 
@@ -41,6 +41,14 @@ PAPER: dict[str, Any] = {
 STATION_SETS = PAPER["table4"]["stations"]
 #: PV history months of the Table II points (April-September: room for N = 100 plus tests)
 TABLE2_PV_MONTHS = (4, 5, 6, 7, 8, 9)
+
+
+#: The cost/reliability curves: each method over its knob (full and quick values).
+FRONTIER: tuple[tuple[str, str, tuple[Any, ...], tuple[Any, ...]], ...] = (
+    ("wdr-individual", "epsilon", (0.0003, 0.001, 0.003, 0.01, 0.03), (0.001, 0.01)),
+    ("wdr-joint", "beta", (0.8, 0.9, 0.95, 0.99), (0.9, 0.95)),
+    ("saa-mpc", "static_samples", (10, 20, 30, 45, 60), (10, 30)),
+)
 
 
 def _skip_exact(full_max: int, quick_max: int) -> Any:
@@ -110,6 +118,23 @@ def paper_experiments() -> list[Experiment]:
             quick={"tests": 500, "rounds": 1, "periods": 3},
             description="Offline/online time and reliability vs the number of stations",
         ))
+        exps.append(Experiment(
+            name=f"joint-{case}", config=config, measure="run",
+            sweep={"seed": tuple(range(10)), "variant": tuple(VARIANTS)},
+            fixed={"tests": 5000, "rounds": 1},
+            quick={"tests": 500, "periods": 4},
+            quick_sweep={"seed": (0, 1), "variant": tuple(VARIANTS)},
+            description="Joint reliability and cost over 10 training draws (issue 13)",
+        ))
+        for variant, knob, values, quick_values in FRONTIER:
+            exps.append(Experiment(
+                name=f"frontier-{case}-{variant}", config=config, measure="run",
+                sweep={"variant": (variant,), knob: values, "seed": (0, 1, 2)},
+                fixed={"tests": 5000, "rounds": 1},
+                quick={"tests": 500, "periods": 4},
+                quick_sweep={"variant": (variant,), knob: quick_values, "seed": (0,)},
+                description=f"Cost vs joint reliability of {variant} over {knob}",
+            ))
         exps.append(Experiment(
             name=f"traj-{case}", config=config, measure="trajectory",
             fixed={"tests": 500, "rounds": 1}, quick={"periods": 6},

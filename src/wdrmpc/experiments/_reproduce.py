@@ -27,6 +27,7 @@ TABLE_TITLES = {
     "table3": "Table III: reliability and system cost vs beta",
     "table4": "Table IV: offline/online time and reliability vs the number of stations",
     "ac": "AC validation (power-grid-model) of the LinDistFlow voltages",
+    "joint": "Joint reliability across training draws: the joint target against the baselines",
 }
 
 FIGURE_TITLES = {
@@ -36,6 +37,7 @@ FIGURE_TITLES = {
     "fig5": "Fig. 5: demand, generation and PV (38-bus)",
     "fig6": "Fig. 6: SoC with its bounds (94-bus)",
     "fig7": "Fig. 7: charging power with its bounds (94-bus)",
+    "fig_frontier": "Cost against out-of-sample joint reliability, each method over its knob",
 }
 
 
@@ -94,6 +96,7 @@ def reproduce(
         "table3": tabs.table3(records),
         "table4": tabs.table4(records),
         "ac": tabs.ac_table(records),
+        "joint": tabs.joint_table(records),
     }
     for name, df in tables.items():
         csv = out_dir / f"{name}.csv"
@@ -111,6 +114,7 @@ def reproduce(
         "fig5": figs.fig5(records["traj-38"][0]),
         "fig6": figs.fig_soc(traj94, soc_lim),
         "fig7": figs.fig_charging_power(traj94, p_lim),
+        "fig_frontier": figs.fig_frontier(records, tables["joint"]),
     }
     for name, fig in figures.items():
         path = out_dir / f"{name}.png"
@@ -198,6 +202,12 @@ def _report_blocks(tables: dict[str, pd.DataFrame], records: dict[str, list[dict
     b += [("h2", TABLE_TITLES["table3"]), ("table", tables["table3"])]
     b += [("h2", TABLE_TITLES["table4"]), ("table", tables["table4"])]
     b += [("h2", "Trajectories"), ("img", "fig5"), ("img", "fig6"), ("img", "fig7")]
+    b += [("h2", TABLE_TITLES["joint"]),
+          ("p", "Beyond the paper (docs/reliability.md): each seed is a training draw of PV "
+                "days and disturbance sequences; `joint` is the share of out-of-sample tests "
+                "with no violation in any family over the whole run; `premium_pct` is the "
+                "mean cost over the per-row WDR-MPC at the paper's radius."),
+          ("table", tables["joint"]), ("img", "fig_frontier")]
     ac = tables["ac"]
     b += [("h2", TABLE_TITLES["ac"]), ("table", ac)]
     notes = []

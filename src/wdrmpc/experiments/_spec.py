@@ -18,13 +18,27 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["EXTRA_KEYS", "Experiment", "Point", "resolve_config"]
+__all__ = ["EXTRA_KEYS", "VARIANTS", "Experiment", "Point", "resolve_config"]
 
 #: Sweep/fixed keys that are not run overrides: ``stations`` (a tuple of bus numbers:
 #: copies of the config's first station at those buses), ``pv_months`` (the months of
 #: PV history, ``data.pv_months``) and ``ac_scenarios`` (the ``ac`` measure's sample
 #: count). Every other key must be a ``wdrmpc.run`` override.
-EXTRA_KEYS = ("stations", "pv_months", "ac_scenarios")
+EXTRA_KEYS = ("stations", "pv_months", "ac_scenarios", "variant")
+
+#: ``variant`` values: a method with its risk settings (the reliability comparison,
+#: docs/reliability.md). The radius of ``robust`` does not matter (no budget anywhere).
+VARIANTS: dict[str, dict[str, Any]] = {
+    "wdr-joint": {"method": "wdr-mpc", "target": "joint", "epsilon": "auto",
+                  "allocation": "iterative"},
+    "wdr-joint-bonferroni": {"method": "wdr-mpc", "target": "joint", "epsilon": "auto",
+                             "allocation": "bonferroni"},
+    "robust": {"method": "wdr-mpc", "target": "joint", "epsilon": 0.001,
+               "allocation": "robust"},
+    "wdr-individual": {"method": "wdr-mpc", "target": "individual", "epsilon": 0.001},
+    "saa-mpc": {"method": "saa-mpc", "target": "individual", "epsilon": 0.001},
+    "normal-mpc": {"method": "normal-mpc", "target": "individual", "epsilon": 0.001},
+}
 
 
 @dataclass(frozen=True)
@@ -159,7 +173,9 @@ def resolve_config(config: str, params: Mapping[str, Any]) -> Any:
 
     cfg = load_config(config)
     # the paper's tables: every row at 1 - beta, the paper's radius (unless a point says)
-    overrides = {**PAPER_RISK, **{k: v for k, v in params.items() if k in OVERRIDE_FIELDS}}
+    variant = VARIANTS[params["variant"]] if params.get("variant") is not None else {}
+    overrides = {**PAPER_RISK, **variant,
+                 **{k: v for k, v in params.items() if k in OVERRIDE_FIELDS}}
     cfg = with_overrides(cfg, **overrides)
     buses = params.get("stations")
     if buses is not None:

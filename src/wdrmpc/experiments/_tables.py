@@ -10,7 +10,8 @@ import pandas as pd
 
 from wdrmpc.experiments._paper import PAPER
 
-__all__ = ["ac_table", "markdown_table", "table1", "table2", "table3", "table4"]
+__all__ = ["ac_table", "joint_table", "markdown_table", "table1", "table2", "table3",
+           "table4"]
 
 Records = Mapping[str, Sequence[Mapping[str, Any]]]
 
@@ -126,6 +127,35 @@ def table4(records: Records) -> pd.DataFrame:
                 "paper_online_s": pp("online_s"),
                 "reliability": s["reliability"]["joint"],
                 "paper_reliability": pp("reliability"),
+            })
+    return pd.DataFrame(rows)
+
+
+def joint_table(records: Records, beta: float = 0.95) -> pd.DataFrame:
+    """Joint reliability over training draws: mean, worst, seeds reaching beta, cost."""
+    rows = []
+    for case in ("38", "94"):
+        by_variant: dict[str, list[Mapping[str, Any]]] = {}
+        for rec in records.get(f"joint-{case}", ()):
+            by_variant.setdefault(rec["swept"]["variant"], []).append(_summary(rec))
+        base = by_variant.get("wdr-individual")
+        base_cost = float(np.mean([s["cost"]["total"] for s in base])) if base else np.nan
+        for variant, sums in by_variant.items():
+            joint = np.array([s["reliability"]["joint"] for s in sums])
+            cost = float(np.mean([s["cost"]["total"] for s in sums]))
+            eps = [s.get("risk", {}).get("epsilon_used") for s in sums]
+            rows.append({
+                "case": f"{case}-bus",
+                "variant": variant,
+                "seeds": joint.size,
+                "mean_joint": float(joint.mean()),
+                "worst_joint": float(joint.min()),
+                "seeds_at_beta": int((joint >= beta).sum()),
+                "mean_cost": cost,
+                "premium_pct": 100.0 * (cost / base_cost - 1.0),
+                "soft_periods": int(sum(len(s["periods"]["soft"]) for s in sums)),
+                "mean_epsilon": float(np.mean([e for e in eps if e is not None]))
+                if any(e is not None for e in eps) else None,
             })
     return pd.DataFrame(rows)
 

@@ -78,6 +78,27 @@ def _n_soft(loop: ClosedLoop) -> int:
     return sum(p.status is PeriodStatus.SOFT for p in loop.periods)
 
 
+def _row_budgets(bound: Any, margin: np.ndarray, current: np.ndarray, full: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(used, need) of rows with worst-case CVaR ``bound(delta)`` (see ``JointPlanner.used``)."""
+    used = smallest_budget(bound, margin, current)
+    rob = bound(np.zeros_like(margin))
+    now = bound(current)
+    best = bound(np.full_like(margin, full))
+    scale = np.maximum(np.abs(rob), 1e-9)
+    binding = margin - now <= 1e-6 * scale + 1e-12
+    saturated = now >= rob - 1e-9 * scale
+    gain = rob - best
+    need = np.zeros_like(margin)
+    cand = binding & saturated
+    can = cand & (gain > 1e-9 * scale)
+    if np.any(can):
+        target = rob - 0.25 * gain
+        need[can] = smallest_budget(bound, target, np.full_like(margin, full))[can]
+    need[cand & ~can] = np.inf
+    return used, need
+
+
 class JointPlanner:
     """Closed loops of one scenario at any allocation and radius, on one persistent LP.
 
@@ -165,8 +186,14 @@ class JointPlanner:
 
     # ------------------------------------------------------------------ used budgets
     def used(self, loop: ClosedLoop, alloc: RiskAllocation, epsilon: float,
-             data: Any | None = None) -> RiskAllocation:
-        """Per row, the smallest budget whose worst-case CVaR fits its margin at the plan."""
+             data: Any | None = None) -> tuple[RiskAllocation, RiskAllocation]:
+        """Per row, the budget it uses at the plan and the budget it would need.
+
+        ``used``: the smallest budget whose worst-case CVaR fits the row's margin.
+        ``need``: for a binding row held at the robust value (its budget too small to
+        lower the bound), the smallest budget that buys a quarter of the largest possible
+        reduction (``inf`` if none can); 0 for every other row.
+        """
         d = self.data if data is None else data
         spec = loop.spec
         tl = self.config.time.periods
@@ -177,6 +204,8 @@ class JointPlanner:
         alpha_g = loop.alpha[:, :g]
         out = {n: np.zeros_like(getattr(alloc, n)) for n in
                ("v_up", "v_lo", "g_up", "g_lo", "e_up", "e_lo")}
+        need = {n: np.zeros_like(v) for n, v in out.items()}
+        budget = 1.0 - self.config.risk.beta
 
         # generator rows, columns (t, g)
         x = np.repeat(tot, g, axis=1)
@@ -186,8 +215,9 @@ class JointPlanner:
             ("g_lo", 1.0, np.repeat(hi_s.sum(axis=1), g), loop.pg - spec.gen_p_min_mw[None]),
         ):
             ex = Exact1D(sign * x, epsilon, hi)
-            out[name][:tl] = smallest_budget(lambda d, ex=ex: a * ex.value(d), margin.ravel(),
-                                             alloc.applied(name).ravel()).reshape(tl, g)
+            u, nd = _row_budgets(lambda d, ex=ex: a * ex.value(d), margin.ravel(),
+                                 alloc.applied(name).ravel(), budget)
+            out[name][:tl], need[name][:tl] = u.reshape(tl, g), nd.reshape(tl, g)
 
         # voltage rows at the applied m = M[k, rule] alpha, every slot at once
         v = loop.v[:, 1:]
@@ -206,20 +236,20 @@ class JointPlanner:
             cs = sign * c2
             rob = np.maximum(cs * lo_rep, cs * hi_rep).sum(axis=1)
             lip = LipschitzRows(sign * vals, epsilon * np.abs(c2).max(axis=1))
-            out[name][:tl] = smallest_budget(
-                lambda d, lip=lip, rob=rob: np.minimum(lip.value(d), rob), margin.ravel(),
-                alloc.applied(name).ravel()).reshape(tl, self.n_lines)
+            u, nd = _row_budgets(lambda d, lip=lip, rob=rob: np.minimum(lip.value(d), rob),
+                                 margin.ravel(), alloc.applied(name).ravel(), budget)
+            out[name][:tl] = u.reshape(tl, self.n_lines)
+            need[name][:tl] = nd.reshape(tl, self.n_lines)
 
         # tube rows e(tau), tau = 1..Tl: SoC at tau, battery power and import of slot tau
         if self.n_st:
-            self._used_tube(loop, alloc, epsilon, d, out)
-        full = {}
-        for n, arr in out.items():
-            full[n] = arr
-        return dataclasses.replace(alloc, **full, label="used")
+            self._used_tube(loop, alloc, epsilon, d, out, need, budget)
+        return (dataclasses.replace(alloc, **out, label="used"),
+                dataclasses.replace(alloc, **need, label="need"))
 
     def _used_tube(self, loop: ClosedLoop, alloc: RiskAllocation, epsilon: float, d: Any,
-                   out: dict[str, np.ndarray]) -> None:
+                   out: dict[str, np.ndarray], need: dict[str, np.ndarray],
+                   budget: float) -> None:
         cfg = self.config
         tl = cfg.time.periods
         stage1: Stage1Result = loop.stage1
@@ -249,8 +279,9 @@ class JointPlanner:
             ("e_lo", -1.0, -e_lo[1 : tl + 1].ravel(), -allow_lo.ravel()),
         ):
             ex = Exact1D(sign * x, epsilon, hi)
-            used = smallest_budget(ex.value, margin, alloc.applied(name).ravel()).reshape(tl, -1)
-            out[name][1 : tl + 1] = used
+            u, nd = _row_budgets(ex.value, margin, alloc.applied(name).ravel(), budget)
+            out[name][1 : tl + 1] = u.reshape(tl, -1)
+            need[name][1 : tl + 1] = nd.reshape(tl, -1)
         # the import's rows: a binding import bound makes the slot's tube rows active
         spec = loop.spec
         if spec.p0_lo_mw is not None and spec.p0_hi_mw is not None:
@@ -298,8 +329,8 @@ class JointPlanner:
             cost, soft = _cost(loop), _n_soft(loop)
             if it == 0:
                 bonf_cost = cost
-            used = self.used(loop, alloc, epsilon, data)
-            nxt, n_active = iterative_update(alloc, used, budget)
+            used, need = self.used(loop, alloc, epsilon, data)
+            nxt, n_active = iterative_update(alloc, used, budget, need=need)
             steps.append(AllocationStep(it, cost, alloc.total(), n_active, soft,
                                         time.perf_counter() - t0))
             if fallback is None:
@@ -313,6 +344,10 @@ class JointPlanner:
             moved = sum(float(np.abs(nxt.applied(n) - alloc.applied(n)).sum())
                         for n in ("v_up", "v_lo", "g_up", "g_lo", "e_up", "e_lo"))
             if moved < rel_tol * budget:
+                break
+            # or when the best cost has stopped falling over the last three iterations
+            costs = [st.cost for st in steps if st.soft_periods == 0]
+            if len(costs) > 3 and min(costs[:-3]) - min(costs) < rel_tol * 0.1 * abs(costs[0]):
                 break
             m_ref = np.vstack([self.m_rule @ loop.alpha[t] for t in range(loop.alpha.shape[0])]
                               + [self.m_rule @ loop.alpha[-1]] * (self.n_slots
