@@ -17,7 +17,8 @@ def result():
 
     from wdrmpc.config import load_config, with_overrides
 
-    cfg = with_overrides(load_config("paper-94bus"), periods=3, horizon=3, tests=50)
+    cfg = with_overrides(load_config("paper-94bus"), periods=3, horizon=3, tests=50,
+                         target="individual", epsilon=0.001)
     cfg = dataclasses.replace(
         cfg,
         grid=dataclasses.replace(cfg.grid, substation_in_decision_rule=True),

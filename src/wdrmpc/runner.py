@@ -141,7 +141,11 @@ def _joint_loop(cfg: ScenarioConfig, network: Any, data: Any,
         eps = cal.epsilon
     else:
         eps = cfg.risk.radius
-    plan = planner.allocate(eps, method=cfg.risk.allocation)
+    if (cal is not None and eps == cal.floor and cfg.risk.allocation == "iterative"
+            and cal.pilot is not None):
+        plan = cal.pilot  # the calibration's own allocation at this radius, same data
+    else:
+        plan = planner.allocate(eps, method=cfg.risk.allocation)
     loop = plan.loop
     if progress is not None:
         for p in loop.periods:

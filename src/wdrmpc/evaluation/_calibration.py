@@ -23,7 +23,7 @@ the final plan is allocated afresh at the chosen radius.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,9 @@ class RadiusCalibration:
     folds: int
     heldout_pairs: int
     reached: bool
+    #: the plan allocated on the whole training set at the floor (reused by the run when
+    #: the floor is the chosen radius)
+    pilot: Any = field(default=None, repr=False, compare=False)
 
     @property
     def estimate(self) -> float:
@@ -123,7 +126,8 @@ def calibrate_radius(
     day_parts = np.array_split(gen.permutation(n_days), k)
     seq_parts = np.array_split(gen.permutation(n_seq), k)
     floor = radius_floor(data.pv_errors_train)
-    pilot = planner.allocate(floor, max_iter=8).allocation
+    pilot_plan = planner.allocate(floor)
+    pilot = pilot_plan.allocation
     cands: list[float] = []
     ests: list[float] = []
     pairs = 0
@@ -151,4 +155,4 @@ def calibrate_radius(
             break
     return RadiusCalibration(epsilon=chosen, floor=floor, candidates=tuple(cands),
                              estimates=tuple(ests), folds=k, heldout_pairs=pairs,
-                             reached=reached)
+                             reached=reached, pilot=pilot_plan)

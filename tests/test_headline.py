@@ -1,0 +1,63 @@
+"""The results the README and the docs state, pinned (issue 17, item 1).
+
+Each reliability is checked against its documented value with the run's own 95 %
+interval as the tolerance: the interval comes from the sampling error (binomial with the
+effective sample size: the 62 held-out PV days for the PV-driven families, see
+:func:`wdrmpc.evaluation.evaluate`), not from the value seen, so a change that moves a
+result by more than its sampling error fails here. Costs are deterministic for a seed
+and are pinned to the digits the docs print. When a documented result changes on purpose,
+the doc and this file change in the same commit.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import wdrmpc
+
+#: README "At a glance" and docs/formulation.md ("What the results say"): the paper's
+#: per-row reading at three radii (seed 0, 12 periods): joint reliability and cost ($)
+PER_ROW = {0.001: (0.789, 1027.9), 0.01: (0.953, 1084.8), 0.03: (1.000, 1220.0)}
+
+
+def _run(**kw):
+    return wdrmpc.run("paper-38bus", tests=2000, rounds=2, **kw)
+
+
+@pytest.mark.parametrize("epsilon", sorted(PER_ROW))
+def test_per_row_reading_at_the_documented_radii(epsilon: float) -> None:
+    joint_doc, cost_doc = PER_ROW[epsilon]
+    s = _run(target="individual", epsilon=epsilon).summary
+    rel = s["reliability"]
+    assert abs(rel["joint"] - joint_doc) <= max(rel["ci95"]["joint"], 1e-3)
+    assert s["cost"]["total"] == pytest.approx(cost_doc, abs=0.05)
+    assert not s["periods"]["soft"]
+    if epsilon == 0.001:
+        # "all of the shortfall at the DG limits": the other families hold in every test
+        assert rel["soc"] == rel["charging_power"] == rel["voltage"] == 1.0
+        assert rel["generator"] == rel["joint"]
+
+
+def test_default_run_holds_the_joint_target() -> None:
+    """README / docs/reliability.md: the default (joint, auto radius) run holds beta."""
+    s = _run().summary
+    rel, risk = s["reliability"], s["risk"]
+    assert risk["target"] == "joint"
+    assert risk["allocation"]["total"] <= 1 - risk["beta"] + 1e-12
+    assert rel["joint"] >= risk["beta"] - rel["ci95"]["joint"]
+    assert rel["in_sample_joint"] >= risk["beta"]
+    assert s["cost"]["total"] <= risk["bonferroni_cost"] + 1e-9
+    assert s["cost"]["total"] == pytest.approx(1064.6, abs=0.05)
+    assert not s["periods"]["soft"]
+
+
+def test_ac_voltages_of_the_documented_run() -> None:
+    """docs/formulation.md item 12: with the AC-loss margin the AC voltage reliability is
+    1.000 and the lowest AC voltage 0.9515 p.u. (38-bus, per-row reading)."""
+    from wdrmpc.evaluation import ac_validate
+
+    r = _run(target="individual", epsilon=0.001)
+    ac = ac_validate(r, n_scenarios=2000, rng=0)
+    # 2000 scenarios: a rate of 1 has a one-sided 95 % bound of 1 - 3/2000
+    assert ac.reliability_ac >= 1 - 3 / 2000
+    assert ac.v_ac_min_pu == pytest.approx(0.9515, abs=5e-4)
