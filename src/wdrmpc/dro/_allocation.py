@@ -23,6 +23,7 @@ only and each is planned at the level it is applied with.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -104,7 +105,7 @@ class RiskAllocation:
     def with_tail(self) -> RiskAllocation:
         """Copy the last applied slot's levels into the slots beyond the run."""
         tl = self.periods
-        vals = {}
+        vals: dict[str, Any] = {}
         for n in _FIELDS:
             arr = np.array(getattr(self, n), dtype=float)
             last = tl if n.startswith("e_") else tl - 1
@@ -180,7 +181,7 @@ def iterative_update(
     if n_active and spare > 0:
         for n in _FIELDS:
             new[n] = new[n] + active[n] * (spare / n_active)
-    full = {}
+    full: dict[str, Any] = {}
     tl = alloc.periods
     for n in _FIELDS:
         arr = np.array(getattr(alloc, n), dtype=float)

@@ -26,6 +26,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wdrmpc.dro._validate import FloatArray
 
@@ -52,7 +53,7 @@ class SortedTail:
         self.mean = vals.mean(axis=1)
         self.rows = np.arange(self.m)
 
-    def cvar(self, delta: FloatArray) -> FloatArray:
+    def cvar(self, delta: ArrayLike) -> FloatArray:
         """Empirical ``CVaR_{1 - delta_i}`` per row; ``delta = 0``: the row's max."""
         n = self.n
         d = np.broadcast_to(np.asarray(delta, dtype=float), (self.m,))
@@ -65,7 +66,7 @@ class SortedTail:
         return res
 
 
-def empirical_cvar_levels(values: FloatArray, delta: FloatArray) -> FloatArray:
+def empirical_cvar_levels(values: FloatArray, delta: ArrayLike) -> FloatArray:
     """Empirical ``CVaR_{1 - delta_i}`` of each row of ``values`` (m, N); ``delta = 0``: max.
 
     With ``nu = delta N`` and ``k = floor(nu)``: ``(sum of the k largest + (nu - k) (k+1)-th
@@ -75,7 +76,7 @@ def empirical_cvar_levels(values: FloatArray, delta: FloatArray) -> FloatArray:
     return SortedTail(values).cvar(delta)
 
 
-def lipschitz_levels(values: FloatArray, delta: FloatArray, eps_norm: FloatArray) -> FloatArray:
+def lipschitz_levels(values: FloatArray, delta: ArrayLike, eps_norm: ArrayLike) -> FloatArray:
     """``CVaR_emp,{1-delta} + eps ||c||_inf / delta`` per row (``+inf`` at ``delta = 0``
     unless ``eps ||c||_inf = 0``). ``eps_norm`` is ``eps * ||c_i||_inf`` per row."""
     return LipschitzRows(values, eps_norm).value(delta)
@@ -84,11 +85,11 @@ def lipschitz_levels(values: FloatArray, delta: FloatArray, eps_norm: FloatArray
 class LipschitzRows:
     """The Lipschitz bound of fixed rows at any per-row level (samples sorted once)."""
 
-    def __init__(self, values: FloatArray, eps_norm: FloatArray) -> None:
+    def __init__(self, values: FloatArray, eps_norm: ArrayLike) -> None:
         self.tail = SortedTail(values)
         self.en = np.broadcast_to(np.asarray(eps_norm, dtype=float), (self.tail.m,))
 
-    def value(self, delta: FloatArray) -> FloatArray:
+    def value(self, delta: ArrayLike) -> FloatArray:
         d = np.broadcast_to(np.asarray(delta, dtype=float), (self.tail.m,))
         with np.errstate(divide="ignore", invalid="ignore"):
             extra = np.where(self.en > 0, self.en / d, 0.0)
@@ -103,7 +104,7 @@ class Exact1D:
     everything but the level is computed once (see :func:`cvar_levels_1d`).
     """
 
-    def __init__(self, x: FloatArray, eps: FloatArray, hi: FloatArray) -> None:
+    def __init__(self, x: FloatArray, eps: ArrayLike, hi: ArrayLike) -> None:
         xx = np.asarray(x, dtype=float)
         n, m = xx.shape
         self.n, self.m = n, m
@@ -131,7 +132,7 @@ class Exact1D:
         self.num = (top + gain) / n  # vals = xs + num / delta
         self.hf = hf
 
-    def value(self, delta: FloatArray) -> FloatArray:
+    def value(self, delta: ArrayLike) -> FloatArray:
         d = np.broadcast_to(np.asarray(delta, dtype=float), (self.m,))
         out = np.empty(self.m)
         if self.lip is not None:
@@ -144,7 +145,7 @@ class Exact1D:
         return out
 
 
-def cvar_levels_1d(x: FloatArray, delta: FloatArray, eps: FloatArray, hi: FloatArray) -> FloatArray:
+def cvar_levels_1d(x: FloatArray, delta: ArrayLike, eps: ArrayLike, hi: ArrayLike) -> FloatArray:
     """Exact 1-D worst-case ``CVaR_{1 - delta_j}`` of each column of ``x`` (N, m).
 
     Column ``j`` uses radius ``eps[j]`` and support upper end ``hi[j]`` (the lower end

@@ -301,10 +301,12 @@ class Stage2Model:
         """
         if dr is not None:
             old = self.dr
+            keep_new, keep_old = getattr(dr, "keep", None), getattr(old, "keep", None)
             same = (dr.rows_per_step == old.rows_per_step
                     and dr.aux_per_step == old.aux_per_step
                     and getattr(dr, "fixed_pattern", False)
-                    and np.array_equal(getattr(dr, "keep", None), getattr(old, "keep", None)))
+                    and keep_new is not None and keep_old is not None
+                    and np.array_equal(keep_new, keep_old))
             if not same:
                 raise ValueError("reconfigure needs a DR unit with the same row pattern; "
                                  "build a new Stage2Model for a different one")

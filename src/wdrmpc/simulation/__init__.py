@@ -4,10 +4,10 @@ from wdrmpc.simulation._joint import AllocationStep, JointPlan, JointPlanner
 from wdrmpc.simulation._loop import (
     TUBE_METHOD,
     ClosedLoop,
+    Prepared,
     build_dr,
     build_spec,
     closed_loop,
-    Prepared,
     degradation_cost_per_mwh,
     feedback_margins,
     run_stage1,

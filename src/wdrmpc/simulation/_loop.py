@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -174,7 +175,7 @@ def feedback_margins(spec: Stage2Spec, stage1: Stage1Result, *, voltage: bool = 
     ka = gain * np.asarray(stage1.lo)[:n_slots]
     kb = gain * np.asarray(stage1.hi)[:n_slots]
     k_min, k_max = np.minimum(ka, kb), np.maximum(ka, kb)  # (H, S)
-    changes: dict[str, np.ndarray] = {
+    changes: dict[str, Any] = {
         "p0_lo_mw": spec.substation_p_min_mw - k_min.sum(axis=1),
         "p0_hi_mw": spec.substation_p_max_mw - k_max.sum(axis=1),
     }
