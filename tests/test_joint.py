@@ -107,6 +107,17 @@ def test_uniform_bonferroni_spends_the_budget_on_applied_rows_only() -> None:
     assert np.all(a.e_up[0] == 0)  # e(0) = 0 is known
 
 
+def test_bonferroni_skips_rows_that_cannot_be_violated() -> None:
+    night = np.array([True, False, True, True])  # slot 1: the PV support is a point
+    a = RiskAllocation.uniform(0.05, slots=4, periods=3, lines=2, gens=2, stations=1,
+                               uncertain_slot=night)
+    assert a.total() == pytest.approx(0.05)
+    assert np.all(a.v_up[1] == 0) and np.all(a.g_lo[1] == 0)
+    assert np.all(a.v_up[0] > 0)
+    # 2 uncertain applied slots x 8 static rows + 3 errors x 2 sides
+    assert a.v_up[0, 0] == pytest.approx(0.05 / (2 * 8 + 6))
+
+
 def test_iterative_update_moves_budget_to_active_rows() -> None:
     a = _alloc()
     used = dataclasses.replace(a, v_up=np.zeros_like(a.v_up), v_lo=np.zeros_like(a.v_lo),

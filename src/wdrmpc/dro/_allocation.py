@@ -55,15 +55,28 @@ class RiskAllocation:
     @classmethod
     def uniform(
         cls, budget: float, *, slots: int, periods: int, lines: int, gens: int, stations: int,
+        uncertain_slot: np.ndarray | None = None, uncertain_error: np.ndarray | None = None,
     ) -> RiskAllocation:
-        """Uniform Bonferroni: ``budget`` split equally over every row of the applied slots."""
-        count = periods * (2 * lines + 2 * gens) + periods * 2 * stations
+        """Uniform Bonferroni: ``budget`` split equally over the rows of the applied slots
+        that can be violated at all.
+
+        ``uncertain_slot`` (slots,) marks the slots whose PV support is not a point (a
+        static row of a slot whose errors are identically zero holds for certain and gets
+        no budget); ``uncertain_error`` (slots + 1, stations) the same for the tube.
+        """
+        us = (np.ones(slots, dtype=bool) if uncertain_slot is None
+              else np.asarray(uncertain_slot, dtype=bool))
+        ue = (np.ones((slots + 1, stations), dtype=bool) if uncertain_error is None
+              else np.asarray(uncertain_error, dtype=bool)).copy()
+        ue[0] = False  # e(0) = 0 is known
+        count = (int(us[:periods].sum()) * (2 * lines + 2 * gens)
+                 + 2 * int(ue[1 : periods + 1].sum()))
         d = float(budget) / max(count, 1)
-        e = np.full((slots + 1, stations), d)
-        e[0] = 0.0
+        static = np.where(us[:, None], d, 0.0)
+        e = np.where(ue, d, 0.0)
         return cls(
-            v_up=np.full((slots, lines), d), v_lo=np.full((slots, lines), d),
-            g_up=np.full((slots, gens), d), g_lo=np.full((slots, gens), d),
+            v_up=np.repeat(static, lines, axis=1), v_lo=np.repeat(static, lines, axis=1),
+            g_up=np.repeat(static, gens, axis=1), g_lo=np.repeat(static, gens, axis=1),
             e_up=e, e_lo=e.copy(), periods=periods, label="bonferroni",
         )
 

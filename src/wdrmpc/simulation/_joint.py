@@ -134,8 +134,16 @@ class JointPlanner:
 
     # ------------------------------------------------------------------ allocations
     def uniform(self, budget: float) -> RiskAllocation:
-        return RiskAllocation.uniform(budget, slots=self.n_slots, periods=self.config.time.periods,
-                                      lines=self.n_lines, gens=self.n_gen, stations=self.n_st)
+        """Uniform Bonferroni over the rows that can be violated within the support."""
+        lo, hi = (np.asarray(a) for a in self.data.pv_error_support)
+        w_lo, w_hi = self.data.disturbance_model.support()
+        e_lo, e_hi = error_support(w_lo, w_hi, self.base_stage1.a_cl)
+        return RiskAllocation.uniform(
+            budget, slots=self.n_slots, periods=self.config.time.periods, lines=self.n_lines,
+            gens=self.n_gen, stations=self.n_st,
+            uncertain_slot=np.any(hi - lo > 1e-12, axis=1),
+            uncertain_error=(e_hi - e_lo) > 1e-12,
+        )
 
     def robust(self) -> RiskAllocation:
         return RiskAllocation.zero(slots=self.n_slots, periods=self.config.time.periods,
