@@ -16,8 +16,13 @@ realised quantity is an affine function of ``(w, xi)``:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from wdrmpc.data import ScenarioData
+    from wdrmpc.simulation import ClosedLoop
 
 __all__ = [
     "DIAGNOSTICS",
@@ -79,15 +84,15 @@ class Reliability:
         }
 
 
-def realise(loop: object, w: np.ndarray, xi: np.ndarray) -> Realisations:
+def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     """Realised trajectories under disturbances ``w`` (n, >=Tl, S) and PV errors ``xi``.
 
     ``xi`` has shape (n, >=Tl, R); arrays are cut to the run's Tl periods.
     """
-    spec = loop.spec  # type: ignore[attr-defined]
-    stage1 = loop.stage1  # type: ignore[attr-defined]
-    pg, alpha, v_nom = loop.pg, loop.alpha, loop.v  # type: ignore[attr-defined]
-    pb_nom, soc_nom = loop.pb, loop.soc  # type: ignore[attr-defined]
+    spec = loop.spec
+    stage1 = loop.stage1
+    pg, alpha, v_nom = loop.pg, loop.alpha, loop.v
+    pb_nom, soc_nom = loop.pb, loop.soc
     tl = pg.shape[0]
     w = np.asarray(w, dtype=float)[:, :tl]
     xi = np.asarray(xi, dtype=float)[:, :tl]
@@ -110,15 +115,15 @@ def realise(loop: object, w: np.ndarray, xi: np.ndarray) -> Realisations:
         dv -= np.einsum("ks,nts->ntk", m[:, spec.station_nodes], fb)
     v = v_nom[None] + dv
     p_inj = _injections(loop, xi, fb, alpha, s)
-    p0 = loop.p0[None] - (1.0 - alpha[None, :, : pg.shape[1]].sum(axis=2)) * s + fb.sum(axis=2)  # type: ignore[attr-defined]
+    p0 = loop.p0[None] - (1.0 - alpha[None, :, : pg.shape[1]].sum(axis=2)) * s + fb.sum(axis=2)
     return Realisations(soc=soc, pb=pb, pg=pg_real, v=v, p_inj=p_inj, p0=p0)
 
 
 def _injections(
-    loop: object, xi: np.ndarray, fb: np.ndarray, alpha: np.ndarray, s: np.ndarray
+    loop: ClosedLoop, xi: np.ndarray, fb: np.ndarray, alpha: np.ndarray, s: np.ndarray
 ) -> np.ndarray:
-    spec = loop.spec  # type: ignore[attr-defined]
-    pg, pb = loop.pg, loop.pb  # type: ignore[attr-defined]
+    spec = loop.spec
+    pg, pb = loop.pg, loop.pb
     tl = pg.shape[0]
     n = xi.shape[0]
     mult = spec.demand_multiplier[:tl]
@@ -134,10 +139,10 @@ def _injections(
     return out
 
 
-def violations(loop: object, real: Realisations) -> dict[str, np.ndarray]:
+def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
     """Largest violation per test and family over the run (0 where none), shape (n,)."""
-    cfg = loop.config  # type: ignore[attr-defined]
-    spec = loop.spec  # type: ignore[attr-defined]
+    cfg = loop.config
+    spec = loop.spec
     st = cfg.stations
     lo_soc = np.array([s.soc_min_mwh for s in st])
     hi_soc = np.array([s.capacity_mwh for s in st])
@@ -159,7 +164,7 @@ def violations(loop: object, real: Realisations) -> dict[str, np.ndarray]:
 
 
 def fast_violations(
-    loop: object, w: np.ndarray, xi: np.ndarray, *, chunk: int = 16384
+    loop: ClosedLoop, w: np.ndarray, xi: np.ndarray, *, chunk: int = 16384
 ) -> dict[str, np.ndarray]:
     """:func:`violations` of :func:`realise` without materialising the realisations.
 
@@ -173,11 +178,11 @@ def fast_violations(
     """
     if chunk < 1:
         raise ValueError(f"chunk = {chunk} must be >= 1")
-    spec = loop.spec  # type: ignore[attr-defined]
-    stage1 = loop.stage1  # type: ignore[attr-defined]
-    cfg = loop.config  # type: ignore[attr-defined]
-    pg, alpha, v_nom = loop.pg, loop.alpha, loop.v  # type: ignore[attr-defined]
-    pb_nom, soc_nom, p0_nom = loop.pb, loop.soc, loop.p0  # type: ignore[attr-defined]
+    spec = loop.spec
+    stage1 = loop.stage1
+    cfg = loop.config
+    pg, alpha, v_nom = loop.pg, loop.alpha, loop.v
+    pb_nom, soc_nom, p0_nom = loop.pb, loop.soc, loop.p0
     tl, n_gen = pg.shape
     w = np.asarray(w, dtype=float)[:, :tl]
     xi = np.asarray(xi, dtype=float)[:, :tl]
@@ -237,8 +242,8 @@ def fast_violations(
 
 
 def evaluate(
-    loop: object,
-    data: object,
+    loop: ClosedLoop,
+    data: ScenarioData,
     *,
     tests: int = 5000,
     rounds: int = 50,
@@ -262,8 +267,8 @@ def evaluate(
         done = 0
         while done < tests:
             n = min(chunk, tests - done)
-            w = data.disturbance_model.sample(rng, n)  # type: ignore[attr-defined]
-            xi = data.sample_pv_errors_test(rng, n)  # type: ignore[attr-defined]
+            w = data.disturbance_model.sample(rng, n)
+            xi = data.sample_pv_errors_test(rng, n)
             viol = fast_violations(loop, w, xi)
             joint = np.zeros(n, dtype=bool)
             for k, amount in viol.items():
@@ -278,7 +283,7 @@ def evaluate(
             per_round[k].append(ok[k] / tests)
     arrays = {k: np.array(v) for k, v in per_round.items()}
     rates = {k: float(v.mean()) for k, v in arrays.items()}
-    n_days = int(np.asarray(data.pv_errors_test).shape[0])  # type: ignore[attr-defined]
+    n_days = int(np.asarray(data.pv_errors_test).shape[0])
     n_total = tests * rounds
     n_eff = {k: n_total for k in per_round}
     for k in ("generator", "voltage", "substation"):

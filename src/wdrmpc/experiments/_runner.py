@@ -82,7 +82,7 @@ def measure_tubes(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     stage1 = run_stage1(cfg, data)
     stage1_s = time.perf_counter() - t0
-    radius = np.asarray(stage1.radius)  # type: ignore[attr-defined]
+    radius = np.asarray(stage1.radius)
     tl = cfg.time.periods
     lo, hi = data.pv_error_support
     xs = np.asarray(data.pv_errors_train)

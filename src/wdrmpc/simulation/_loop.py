@@ -7,11 +7,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wdrmpc.config import Formulation, Method, ScenarioConfig
 from wdrmpc.mpc import (
+    DRTerms,
     PeriodResult,
     PeriodStatus,
     PerSampleDR,
@@ -20,7 +22,11 @@ from wdrmpc.mpc import (
     build_projected_dr,
 )
 from wdrmpc.simulation._checkpoint import load_periods, save_periods
-from wdrmpc.tube import Stage1Result
+from wdrmpc.tube import Stage1Result, TightenedSets
+
+if TYPE_CHECKING:
+    from wdrmpc.data import ScenarioData
+    from wdrmpc.network import Network
 
 __all__ = [
     "TUBE_METHOD",
@@ -105,22 +111,24 @@ class ClosedLoop:
         return parts
 
 
-def build_spec(config: ScenarioConfig, network: object, data: object, sets: object) -> Stage2Spec:
+def build_spec(
+    config: ScenarioConfig, network: Network, data: ScenarioData, sets: TightenedSets
+) -> Stage2Spec:
     """Assemble the stage-2 data from the scenario, the network, the data and the tube sets."""
     net = network
     gens = config.generators
     grid = config.grid
-    node = net.node_indices  # type: ignore[attr-defined]
+    node = net.node_indices
     return Stage2Spec(
-        parent=np.asarray(net.parent),  # type: ignore[attr-defined]
-        r_pu=np.asarray(net.r),  # type: ignore[attr-defined]
-        x_pu=np.asarray(net.x),  # type: ignore[attr-defined]
-        base_mva=float(net.base_mva),  # type: ignore[attr-defined]
+        parent=np.asarray(net.parent),
+        r_pu=np.asarray(net.r),
+        x_pu=np.asarray(net.x),
+        base_mva=float(net.base_mva),
         v0_pu=grid.v0_pu,
         v_min_pu=grid.v_min_pu,
         v_max_pu=grid.v_max_pu,
-        p_load_mw=np.asarray(net.p_load) * grid.load_scale,  # type: ignore[attr-defined]
-        q_load_mvar=np.asarray(net.q_load) * grid.load_scale,  # type: ignore[attr-defined]
+        p_load_mw=np.asarray(net.p_load) * grid.load_scale,
+        q_load_mvar=np.asarray(net.q_load) * grid.load_scale,
         gen_nodes=np.asarray(node([g.bus for g in gens]), dtype=np.int64),
         gen_p_min_mw=np.array([g.p_min_mw for g in gens]),
         gen_p_max_mw=np.array([g.p_max_mw for g in gens]),
@@ -136,22 +144,22 @@ def build_spec(config: ScenarioConfig, network: object, data: object, sets: obje
         degradation_cost_per_mwh=degradation_cost_per_mwh(config),
         dt_h=config.time.dt_h,
         horizon=config.time.horizon,
-        demand_multiplier=np.asarray(data.demand_multiplier),  # type: ignore[attr-defined]
-        pv_forecast_mw=np.asarray(data.pv_forecast_mw),  # type: ignore[attr-defined]
-        ev_demand_pred_mw=np.asarray(data.ev_demand_pred_mw),  # type: ignore[attr-defined]
-        price_per_mwh=np.asarray(data.price_per_mwh),  # type: ignore[attr-defined]
-        z_lo=np.asarray(sets.z_lo),  # type: ignore[attr-defined]
-        z_hi=np.asarray(sets.z_hi),  # type: ignore[attr-defined]
-        v_lo=np.asarray(sets.v_lo),  # type: ignore[attr-defined]
-        v_hi=np.asarray(sets.v_hi),  # type: ignore[attr-defined]
+        demand_multiplier=np.asarray(data.demand_multiplier),
+        pv_forecast_mw=np.asarray(data.pv_forecast_mw),
+        ev_demand_pred_mw=np.asarray(data.ev_demand_pred_mw),
+        price_per_mwh=np.asarray(data.price_per_mwh),
+        z_lo=np.asarray(sets.z_lo),
+        z_hi=np.asarray(sets.z_hi),
+        v_lo=np.asarray(sets.v_lo),
+        v_hi=np.asarray(sets.v_hi),
         soft_penalty=config.solver.soft_penalty_per_unit,
-        sensitivity_pu_per_mw=net.voltage_sensitivity(grid.v0_pu)[0],  # type: ignore[attr-defined]
+        sensitivity_pu_per_mw=net.voltage_sensitivity(grid.v0_pu)[0],
         v_margin_pu=grid.voltage_margin_pu,
-        bus_ids=np.asarray(net.bus_ids),  # type: ignore[attr-defined]
+        bus_ids=np.asarray(net.bus_ids),
     )
 
 
-def run_stage1(config: ScenarioConfig, data: object) -> Stage1Result:
+def run_stage1(config: ScenarioConfig, data: ScenarioData) -> Stage1Result:
     """Stage 1 for the configured method: gain, tube bounds and tightened sets."""
     from wdrmpc.tube import compute_stage1
 
@@ -164,8 +172,8 @@ def run_stage1(config: ScenarioConfig, data: object) -> Stage1Result:
     )
     static = config.method is Method.STATIC
     result = compute_stage1(
-        data.disturbances_train,  # type: ignore[attr-defined]
-        data.disturbance_model.support(),  # type: ignore[attr-defined]
+        data.disturbances_train,
+        data.disturbance_model.support(),
         dt_h=config.time.dt_h,
         beta=config.risk.beta,
         epsilon=config.risk.epsilon_tube,
@@ -186,15 +194,15 @@ def run_stage1(config: ScenarioConfig, data: object) -> Stage1Result:
     return result
 
 
-def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: object) -> object | None:
+def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DRTerms | None:
     """The DR reformulation unit for the configured formulation (None: deterministic)."""
     if config.method is Method.DETERMINISTIC:
         return None
     m = spec.sensitivity()
     m_rule = m[1:][:, spec.rule_nodes]
     m_res = m[1:][:, spec.pv_nodes]
-    samples = np.asarray(data.pv_errors_train)  # type: ignore[attr-defined]
-    support = data.pv_error_support  # type: ignore[attr-defined]
+    samples = np.asarray(data.pv_errors_train)
+    support = data.pv_error_support
     risk = config.risk
     form = config.solver.formulation
     n_gen = spec.gen_nodes.size
@@ -212,8 +220,8 @@ def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: object) -> object |
 
 def closed_loop(
     config: ScenarioConfig,
-    network: object,
-    data: object,
+    network: Network,
+    data: ScenarioData,
     *,
     progress: Callable[[PeriodResult], None] | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
@@ -237,7 +245,7 @@ def closed_loop(
     t_pre = time.perf_counter()
     dr = build_dr(config, spec, data)
     precompute_s = time.perf_counter() - t_pre
-    model = Stage2Model(spec, dr, time_limit_s=config.solver.time_limit_s)  # type: ignore[arg-type]
+    model = Stage2Model(spec, dr, time_limit_s=config.solver.time_limit_s)
     offline_s = time.perf_counter() - t_off
     tl = config.time.periods
     soc = np.zeros((tl + 1, spec.station_nodes.size))
