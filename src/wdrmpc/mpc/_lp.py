@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
 __all__ = ["INF", "Triplets", "TemplateLP"]
@@ -110,12 +109,6 @@ class TemplateLP:
         """Current values in HiGHS's column-wise order."""
         out: np.ndarray = self.values[self._order]
         return out
-
-    def matrix(self) -> sp.csc_array:
-        """The constraint matrix as a scipy CSC array (for checks and tests)."""
-        return sp.csc_array(
-            (self.csc_values(), self.indices, self.start), shape=(self.n_row, self.n_col)
-        )
 
     def to_highs_lp(self) -> Any:
         """A ``highspy.HighsLp`` holding the current numbers."""

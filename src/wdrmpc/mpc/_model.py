@@ -148,7 +148,6 @@ class Stage2Model:
         self.lay = _Layout(spec, self.dr)
         self._children = [np.flatnonzero(spec.parent == j) for j in range(spec.n_nodes)]
         trip = Triplets()
-        self._dr_slots: list[np.ndarray] = []
         self._build_static(trip)
         self.lp = TemplateLP(self.lay.n_col * self.tc, self.lay.n_row * self.tc, trip)
         self._dr_pos = [self.lp.positions(e.rows, e.cols) for e in self._dr_patterns]

@@ -303,11 +303,6 @@ class Network:
         return self._depth_order
 
     @property
-    def topological_order(self) -> IntArray:
-        """Alias of :attr:`depth_order`."""
-        return self._depth_order
-
-    @property
     def depth(self) -> IntArray:
         """Number of lines between the root and each node (root 0)."""
         return self._depth
