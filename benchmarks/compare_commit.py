@@ -74,7 +74,8 @@ def _stage2(old: ModuleType) -> None:
     from wdrmpc.mpc import Stage2Model
 
     for case, tc, n in (("paper-38bus", 16, 100), ("paper-94bus", 8, 30)):
-        cfg, spec, dr, _data, _ = pieces(case, "projected", tc, n, 12)
+        point = pieces(case, "projected", tc, n, 12)
+        cfg, spec, dr = point.cfg, point.spec, point.dr
         for _ in range(2):
             for label, cls in (("old", old.Stage2Model), ("new", Stage2Model)):
                 model = cls(spec, dr)
