@@ -203,3 +203,22 @@ def test_report_html_opens_in_headless_chromium(quick_out: Path) -> None:
     assert len(widths) == 6
     assert all(w > 0 for w in widths), widths
     assert "Table I" in proc.stdout
+
+
+def test_exact_coverage_is_read_off_the_specs() -> None:
+    """The report's statement on which N the exact form ran follows the Table II specs."""
+    import dataclasses
+
+    from wdrmpc.experiments import paper_experiments
+    from wdrmpc.experiments._paper import _skip_exact
+    from wdrmpc.experiments._reproduce import exact_coverage
+
+    exps = paper_experiments()
+    full = exact_coverage(exps, quick=False)
+    assert "every N of the sweep (10, 30, 50, 100) on 38-bus" in full
+    assert "N = 10, 30 on 94-bus (N = 50, 100 left out" in full
+    assert "every N of the sweep (5) on 94-bus" in exact_coverage(exps, quick=True)
+    # a different cap in the spec changes the statement with it
+    capped = [dataclasses.replace(e, skip=_skip_exact(50, 10)) if e.name == "table2-38" else e
+              for e in exps]
+    assert "N = 10, 30, 50 on 38-bus (N = 100 left out" in exact_coverage(capped, quick=False)

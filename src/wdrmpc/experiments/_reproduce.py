@@ -15,11 +15,11 @@ import pandas as pd
 from wdrmpc._io import write_json_atomic
 from wdrmpc.experiments import _figures as figs
 from wdrmpc.experiments import _tables as tabs
-from wdrmpc.experiments._paper import paper_experiments
+from wdrmpc.experiments._paper import CASES, paper_experiments
 from wdrmpc.experiments._runner import run_experiment
-from wdrmpc.experiments._spec import resolve_config
+from wdrmpc.experiments._spec import Experiment, resolve_config
 
-__all__ = ["reproduce"]
+__all__ = ["exact_coverage", "reproduce"]
 
 TABLE_TITLES = {
     "table1": "Table I: tube radius of dynamic and static uncertainty vs epsilon",
@@ -83,8 +83,9 @@ def reproduce(
     records: dict[str, list[dict[str, Any]]] = {}
     from wdrmpc.sweep import connect
 
+    experiments = paper_experiments()
     with connect(scheduler, None, workers) as client:
-        for exp in paper_experiments():
+        for exp in experiments:
             res = run_experiment(exp, out_dir, quick=quick, progress=progress, client=client)
             records[exp.name] = res.records()
     written: dict[str, Path] = {}
@@ -117,7 +118,7 @@ def reproduce(
         fig.savefig(path, dpi=100)
         written[name] = path
     elapsed = time.perf_counter() - t_start
-    blocks = _report_blocks(tables, records, quick, elapsed)
+    blocks = _report_blocks(tables, records, quick, elapsed, experiments)
     md = out_dir / "report.md"
     md.write_text(_render_md(blocks), encoding="utf-8")
     page = out_dir / "report.html"
@@ -143,8 +144,36 @@ def _first(df: pd.DataFrame, **where: Any) -> pd.Series | None:
     return None if sub.empty else sub.iloc[0]
 
 
+def exact_coverage(experiments: list[Experiment], quick: bool) -> str:
+    """Which sample counts the exact formulation runs in Table II, read off the specs.
+
+    For each ``table2-*`` experiment, the N of its points (``quick`` or full) with the
+    exact formulation against the N its sweep holds, so the report states what the specs
+    that produced the table ran (skipped points included) and cannot drift from them.
+    """
+    labels = {config: f"{case}-bus" for case, config in CASES.items()}
+    parts = []
+    for exp in experiments:
+        if not exp.name.startswith("table2-"):
+            continue
+        points = exp.points(quick)
+        swept = sorted({int(p.params["static_samples"]) for p in points})
+        exact = sorted({int(p.params["static_samples"]) for p in points
+                        if p.params.get("formulation") == "exact"})
+        label = labels.get(exp.config, exp.config)
+        left_out = [n for n in swept if n not in exact]
+        if not exact:
+            parts.append(f"not run on {label}")
+        elif not left_out:
+            parts.append(f"every N of the sweep ({', '.join(map(str, exact))}) on {label}")
+        else:
+            parts.append(f"N = {', '.join(map(str, exact))} on {label} (N = "
+                         f"{', '.join(map(str, left_out))} left out: the exact LP grows with N)")
+    return "Exact runs " + "; ".join(parts) + "." if parts else ""
+
+
 def _report_blocks(tables: dict[str, pd.DataFrame], records: dict[str, list[dict[str, Any]]],
-                   quick: bool, elapsed: float) -> list[Block]:
+                   quick: bool, elapsed: float, experiments: list[Experiment]) -> list[Block]:
     mode = ("QUICK mode (small counts: 500 tests, 1-6 periods, N <= 10; numbers are a "
             "smoke test, not estimates)" if quick else "full mode")
     b: list[Block] = [
@@ -179,8 +208,9 @@ def _report_blocks(tables: dict[str, pd.DataFrame], records: dict[str, list[dict
             "error, which is why it loses SoC reliability.",
             "Hardware and solver: HiGHS (LP) from Python on a 2-core machine vs MATLAB + CVX + "
             "MOSEK on a 4-core laptop. Our stage-2 times are seconds, the paper's thousands of "
-            "seconds; only the ratio exact/accelerated is comparable. Exact is capped (N <= 50 "
-            "on 38-bus, <= 30 on 94-bus; the paper's exact at N = 100 did not finish).",
+            "seconds; only the ratio exact/accelerated is comparable. "
+            + exact_coverage(experiments, quick)
+            + " The paper's exact at N = 100 did not finish (its '50000+ s').",
             "Fig. 3's x-axis: the paper's text is ambiguous; we sweep the dynamic (tube) sample "
             "size with 30 static samples, as its text describes.",
             "Tables I, III and IV are produced for both cases; the paper reports Table I for the "
