@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -179,11 +180,35 @@ def _chromium() -> str | None:
     return None
 
 
-@pytest.mark.slow
-def test_report_html_opens_in_headless_chromium(quick_out: Path) -> None:
+def _in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
+def _require_chromium() -> str:
+    """The browser's path; without one, skip locally but fail in CI (``CI=true``)."""
     browser = _chromium()
     if browser is None:
-        pytest.skip("no chromium/google-chrome on PATH (CI installs Debian's chromium)")
+        msg = "no chromium/google-chrome on PATH (CI installs Debian's chromium)"
+        if _in_ci():
+            pytest.fail(f"{msg}; CI requires the browser for the report test")
+        pytest.skip(msg)
+    return browser
+
+
+@pytest.mark.parametrize(("ci", "outcome"), [("true", "failed"), ("", "skipped")])
+def test_a_missing_browser_fails_in_ci_and_skips_elsewhere(
+    monkeypatch: pytest.MonkeyPatch, ci: str, outcome: str
+) -> None:
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    monkeypatch.setenv("CI", ci)
+    expected = pytest.fail.Exception if outcome == "failed" else pytest.skip.Exception
+    with pytest.raises(expected):
+        _require_chromium()
+
+
+@pytest.mark.slow
+def test_report_html_opens_in_headless_chromium(quick_out: Path) -> None:
+    browser = _require_chromium()
     html = (quick_out / "report.html").read_text(encoding="utf-8")
     probe = ("<script>window.addEventListener('load',()=>{const w=[...document.images]"
              ".map(i=>i.complete?i.naturalWidth:0);document.body.setAttribute("
