@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
+import warnings
 
 import numpy as np
 import pytest
@@ -172,6 +174,43 @@ def test_killed_run_resumes_from_its_checkpoint(tmp_path) -> None:
     assert first.solve_s == full.loop.periods[0].solve_s  # restored, not re-solved
     np.testing.assert_allclose(resumed.loop.pb, full.loop.pb, atol=1e-7)
     assert resumed.summary["reliability"]["joint"] == full.summary["reliability"]["joint"]
-    # another configuration ignores the checkpoint
-    other = run("paper-38bus", out=out, **{**SMALL, "beta": 0.9})
+    # another configuration ignores the checkpoint, and says so
+    with pytest.warns(RuntimeWarning, match="periods.json: written by another configuration"):
+        other = run("paper-38bus", out=out, **{**SMALL, "beta": 0.9})
     assert other.loop.periods[0].solve_s != first.solve_s
+
+
+def _periods(n: int) -> list:
+    from wdrmpc.mpc import PeriodResult, PeriodStatus
+
+    return [PeriodResult(t0=t, status=PeriodStatus.OPTIMAL, objective=1.0 + t,
+                         cost_parts={"total": 1.0 + t}, update_s=0.0, solve_s=0.0, iterations=1,
+                         applied={"pb": np.array([0.1 * t]), "soc_next": np.array([0.2])},
+                         plan={"v": np.ones((1, 3))}) for t in range(n)]
+
+
+@pytest.mark.parametrize(("damage", "why"), [
+    (lambda p: p.write_text('{"version": 1, "peri'), "unreadable"),
+    (lambda p: p.write_text("[1, 2]"), "not a checkpoint"),
+    (lambda p: p.write_text(json.dumps({**json.loads(p.read_text()), "version": 99})),
+     "format version 99"),
+    (lambda p: p.write_text(json.dumps({**json.loads(p.read_text()), "config_hash": "x"})),
+     "another configuration"),
+    (lambda p: p.write_text(json.dumps({**json.loads(p.read_text()), "periods": [
+        {"t0": 0}]})), "malformed period record"),
+    (lambda p: p.write_text(json.dumps({**json.loads(p.read_text()), "periods": [
+        json.loads(p.read_text())["periods"][1]]})), "are not 0, 1, 2"),
+])
+def test_an_unusable_checkpoint_is_ignored_with_a_warning(tmp_path, damage, why) -> None:
+    from wdrmpc.simulation._checkpoint import load_periods, save_periods
+
+    cfg = with_overrides(load_config("paper-38bus"), **SMALL)
+    path = tmp_path / "periods.json"
+    save_periods(path, cfg, _periods(2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an intact checkpoint loads without a word
+        assert [p.t0 for p in load_periods(path, cfg)] == [0, 1]
+        assert load_periods(tmp_path / "missing.json", cfg) == []  # a fresh run: no warning
+    damage(path)
+    with pytest.warns(RuntimeWarning, match=f"checkpoint {re.escape(str(path))}: .*{why}"):
+        assert load_periods(path, cfg) == []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -282,3 +283,28 @@ def test_whole_sweep_killed_then_resumed(tmp_path: Path) -> None:
     assert set(result.skipped) == done
     assert len(result.computed) == 16 - len(done)
     assert result.complete
+
+
+def _circular(config: Any, overrides: dict[str, Any]) -> dict[str, Any]:
+    """A summary that comes back from the worker but cannot be written as JSON."""
+    summary: dict[str, Any] = {"seed": overrides.get("seed", 0)}
+    summary["self"] = summary
+    return summary
+
+
+def test_a_point_whose_summary_cannot_be_written_is_named(
+    tmp_path: Path, client: Any, caplog: pytest.LogCaptureFixture
+) -> None:
+    out = tmp_path / "out"
+    with caplog.at_level(logging.WARNING, logger="wdrmpc.sweep._engine"):
+        report = run_points([("p-circular", "paper-38bus", {"seed": 3})], out, client=client,
+                            runner=_circular)
+    assert report.computed == ()
+    record = report.errors["p-circular"]
+    summary = out / "points" / "p-circular" / "summary.json"
+    assert record["message"].startswith(f"writing {summary} failed: ")
+    assert not summary.exists()
+    assert json.loads((out / "points" / "p-circular" / "error.json").read_text()) == record
+    (line,) = [r.getMessage() for r in caplog.records if "p-circular" in r.getMessage()]
+    assert f"point p-circular finished but writing {summary} failed (ValueError" in line
+    assert "the next run recomputes it" in line

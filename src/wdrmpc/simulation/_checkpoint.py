@@ -3,13 +3,17 @@
 After every period the applied action, the nominal state and the period's figures are
 written (temporary file, then rename) to a JSON file tagged with a hash of the fully
 resolved configuration. A rerun with the same configuration and file restores the
-finished periods and solves only the rest; a different configuration ignores the file.
+finished periods and solves only the rest. A file that cannot be used (unreadable,
+malformed, another format version or another configuration) is ignored with a
+:class:`RuntimeWarning` naming it and the reason, and the run starts from period 0 (and
+overwrites it).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -59,17 +63,37 @@ def save_periods(path: Path, config: ScenarioConfig, periods: list[PeriodResult]
     write_json_atomic(path, payload, indent=None)
 
 
+def _ignore(path: Path, why: str) -> list[PeriodResult]:
+    warnings.warn(f"ignoring the checkpoint {path}: {why}; the run starts from period 0 and "
+                  "overwrites it", RuntimeWarning, stacklevel=3)
+    return []
+
+
 def load_periods(path: Path, config: ScenarioConfig) -> list[PeriodResult]:
-    """The finished periods of a run of this configuration ([] if none or another run's)."""
+    """The finished periods of a run of this configuration ([] if none or another run's).
+
+    A missing file is a fresh run; a file that cannot be used is ignored with a
+    :class:`RuntimeWarning` that names it and says why.
+    """
     if not path.is_file():
         return []
     try:
         payload = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return []
-    if payload.get("version") != _VERSION or payload.get("config_hash") != config_hash(config):
-        return []
-    periods = [_period(r) for r in payload.get("periods", [])]
+    except (OSError, ValueError) as exc:
+        return _ignore(path, f"unreadable ({type(exc).__name__}: {exc})")
+    if not isinstance(payload, dict):
+        return _ignore(path, f"not a checkpoint (a JSON {type(payload).__name__})")
+    if payload.get("version") != _VERSION:
+        return _ignore(path, f"checkpoint format version {payload.get('version')!r}, this "
+                             f"version reads {_VERSION}")
+    if payload.get("config_hash") != config_hash(config):
+        return _ignore(path, f"written by another configuration (hash "
+                             f"{payload.get('config_hash')!r}, this run's "
+                             f"{config_hash(config)!r})")
+    try:
+        periods = [_period(r) for r in payload.get("periods", [])]
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        return _ignore(path, f"malformed period record ({type(exc).__name__}: {exc})")
     if [p.t0 for p in periods] != list(range(len(periods))):
-        return []
+        return _ignore(path, f"its periods {[p.t0 for p in periods]} are not 0, 1, 2, ...")
     return periods[: config.time.periods]

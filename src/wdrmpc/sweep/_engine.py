@@ -289,12 +289,20 @@ def _submit_and_collect(client: Any, pending: list[Task], body: Runner, retries:
             pid, _config, overrides = by_key[future.key]
             point_dir = points_dir / pid
             if future.status == "finished":
+                step = "fetching its result from the worker"
                 try:
                     result = future.result()
+                    step = f"writing {point_dir / SUMMARY}"
                     write_json_atomic(point_dir / SUMMARY, result["summary"])
                 except Exception as exc:  # noqa: BLE001 - recorded, the sweep carries on
+                    # the point computed but its summary was not saved: say so; the next
+                    # run recomputes it, like a failed point
                     errors[pid] = _error_record(pid, overrides, exc, exc.__traceback__, 1)
+                    errors[pid]["message"] = f"{step} failed: {errors[pid]['message']}"
                     write_json_atomic(point_dir / ERROR, errors[pid])
+                    logger.warning("point %s finished but %s failed (%s: %s); recorded in %s, "
+                                   "the next run recomputes it", pid, step, type(exc).__name__,
+                                   exc, point_dir / ERROR)
                     advance(False)
                     continue
                 (point_dir / ERROR).unlink(missing_ok=True)
