@@ -56,8 +56,29 @@ def test_pv_zero_at_night(data: ScenarioData) -> None:
     assert data.pv_forecast_mw[data.hour_of_day == 12].min() > 0.1 * min(RATING)
 
 
-def test_forecast_is_training_mean_and_errors_in_support(data: ScenarioData) -> None:
-    np.testing.assert_allclose(data.pv_errors_train.mean(axis=0), 0.0, atol=1e-12)
+def test_forecast_is_the_training_days_mean_and_errors_reconstruct_each_day() -> None:
+    """From the raw TMY days and the same split: forecast + error is each day's PV output.
+
+    A horizon that starts at 05:00 and wraps past midnight checks the hour indexing; the
+    forecast must be the mean of the training days only (no test day leaks into it).
+    """
+    from wdrmpc.data import pv_days_per_unit, split_pv_days
+
+    d = _build(seed=4, n_slots=30, start_hour=5)
+    days = pv_days_per_unit("723170TYA.CSV", (6, 7, 8))  # (n_days, 24) per unit
+    hist = split_pv_days(days, 30, np.random.default_rng(4))  # the build's first rng use
+    hours = (5 + np.arange(30)) % 24
+    rating = np.asarray(RATING)
+    train_mw = days[hist.train_days][:, hours, None] * rating  # (N, H, R)
+    test_mw = days[hist.test_days][:, hours, None] * rating
+    np.testing.assert_allclose(d.pv_forecast_mw + d.pv_errors_train, train_mw, atol=1e-12)
+    np.testing.assert_allclose(d.pv_forecast_mw + d.pv_errors_test, test_mw, atol=1e-12)
+    np.testing.assert_allclose(d.pv_forecast_mw, train_mw.mean(axis=0), atol=1e-12)
+    all_days_mean = days[:, hours, None].mean(axis=0) * rating
+    assert np.abs(d.pv_forecast_mw - all_days_mean).max() > 1e-3  # differs: no leakage
+
+
+def test_errors_in_support(data: ScenarioData) -> None:
     lo, hi = data.pv_error_support
     np.testing.assert_allclose(lo, -data.pv_forecast_mw)
     np.testing.assert_allclose(hi, np.asarray(RATING)[None] - data.pv_forecast_mw)

@@ -87,13 +87,35 @@ def test_fast_equals_plain_loop_and_vectorised_realise(result) -> None:
         fast_violations(loop, w, xi, chunk=0)
 
 
-def test_interval_uses_the_number_of_pv_test_days(result) -> None:
-    rel = result.reliability
-    n_days = result.data.pv_errors_test.shape[0]
-    n_total = rel.n_tests * rel.n_rounds
-    assert n_total > n_days  # the case the effective sample size is about
-    r = rel.rates["generator"]
-    binomial = 1.96 * np.sqrt(r * (1 - r) / n_days)
-    across = 1.96 * rel.per_round["generator"].std(ddof=1) / np.sqrt(rel.n_rounds)
-    assert rel.ci95["generator"] == pytest.approx(max(binomial, across))
-    assert rel.ci95["joint"] >= rel.ci95["generator"]
+def test_interval_covers_the_rate_of_the_pv_day_distribution(result) -> None:
+    """The PV families' interval is honest about the finite set of test days.
+
+    The voltage family depends on the PV errors only through the held-out days, which
+    the tests resample. Replace them by days that are "bad" (every PV unit 2 MW above
+    its forecast: the voltage limit is violated) with probability 0.3 and harmless
+    otherwise (zero error: no violation), drawn afresh each replication: the true rate
+    is 0.7, and the reported interval must cover it in about 95 % of replications. An
+    interval sized by the number of resampled tests (800) instead of the number of days
+    (62) would cover it in about 40 %.
+    """
+    import dataclasses
+
+    from wdrmpc.evaluation import evaluate
+
+    loop, data = result.loop, result.data
+    n_days, h, r = data.pv_errors_test.shape
+    rng = np.random.default_rng(5)
+    w = data.disturbance_model.sample(rng, 2)
+    check = fast_violations(loop, w, np.stack([np.zeros((h, r)), np.full((h, r), 2.0)]))
+    assert check["voltage"][0] == 0.0  # a harmless day violates nothing ...
+    assert check["voltage"][1] > 1e-3  # ... a bad one the voltage limit
+    p_bad, reps, covered = 0.3, 200, 0
+    for _ in range(reps):
+        bad = rng.random(n_days) < p_bad
+        days = np.where(bad[:, None, None], 2.0, 0.0) * np.ones((n_days, h, r))
+        rel = evaluate(loop, dataclasses.replace(data, pv_errors_test=days), tests=400,
+                       rounds=2, rng=rng)
+        covered += abs(rel.rates["voltage"] - (1 - p_bad)) <= rel.ci95["voltage"]
+        assert rel.ci95["joint"] >= rel.ci95["voltage"]
+    # the Wald interval at n = 62, p = 0.7 covers about 94 %; 200 replications: +-3.4 %
+    assert covered / reps >= 0.85

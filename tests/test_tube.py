@@ -57,8 +57,31 @@ def test_design_gain_scs_and_scale_invariance() -> None:
     assert design_gain(1.0, w_max=0.01) == pytest.approx(design_gain(1.0, w_max=1.0), abs=1e-6)
 
 
-def test_design_gain_is_cached_and_deterministic() -> None:
-    assert design_gain(1.0) == design_gain(1.0)
+def test_design_gain_solves_each_design_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Repeated designs come from the cache: the LMI is solved once per distinct design.
+
+    The cache key is the design scaled by ``w_max`` (``K`` does not depend on the scale),
+    so ``(w_max, u_max) = (2, 4)`` reuses ``(1, 2)``, while another ``dt`` or bound does not.
+    """
+    from wdrmpc.tube import _gain
+
+    calls: list[tuple[float, float | None]] = []
+    real = _gain._design_lmi
+
+    def counting(a: np.ndarray, b: np.ndarray, w: np.ndarray, **kw: object) -> np.ndarray:
+        calls.append((float(b[0, 0]), kw["u_max"]))  # type: ignore[arg-type]
+        return real(a, b, w, **kw)  # type: ignore[arg-type]
+
+    _gain._design_scalar_cached.cache_clear()
+    monkeypatch.setattr(_gain, "_design_lmi", counting)
+    k1 = design_gain(1.0)
+    assert design_gain(1.0) == k1
+    assert design_gain(1.0, w_max=0.01) == k1
+    assert calls == [(1.0, None)]
+    assert design_gain(1.0, w_max=1.0, u_max=2.0) == design_gain(1.0, w_max=2.0, u_max=4.0)
+    design_gain(0.5)
+    assert calls == [(1.0, None), (1.0, 2.0), (0.5, None)]
+    _gain._design_scalar_cached.cache_clear()  # later tests design with the real solver
 
 
 def test_design_gain_infeasible_input_bound() -> None:
@@ -306,19 +329,50 @@ def test_saa_tube_coverage_is_near_beta() -> None:
 # ----------------------------------------------------------------------------- sets
 
 
-def test_tighten_formulae() -> None:
-    lo = np.array([[0.0, 0.0], [-0.01, -0.02], [-0.02, -0.03]])
-    hi = np.array([[0.0, 0.0], [0.02, 0.01], [0.03, 0.02]])
-    k = np.array([-1.0, -0.5])
-    sets = tighten(lo, hi, k, 0.0, 0.3, 0.1, 0.1, station_names=["bus 2", "bus 6"])
+def test_tighten_is_the_pontryagin_difference_by_brute_force() -> None:
+    """Each tightened set, checked point by point against every error of its tube.
+
+    ``Z(k)`` must be the largest set with ``z + e`` in ``[C_lo, C_hi]`` for every ``e`` of
+    the tube at step ``k``, and ``V(k)`` the largest with ``v + K e`` in
+    ``[-P_dch, P_ch]`` for every ``e`` of the tube at step ``k`` (the error the feedback
+    acts on when ``v(k)`` is applied): sampled nominal values inside must stay in the
+    limits for all sampled errors (a grid of each interval, its ends included), and
+    values just outside must leave them for some error. Tubes differ per step (so an
+    off-by-one step shows), one is all positive, and the gains include 0 and a positive one.
+    """
+    rng = np.random.default_rng(21)
+    t, s = 5, 4
+    lo = -rng.uniform(0.0, 0.04, (t + 1, s))
+    hi = rng.uniform(0.0, 0.04, (t + 1, s))
+    lo[:, 3], hi[:, 3] = 0.01 + 0.002 * np.arange(t + 1), 0.03 + 0.004 * np.arange(t + 1)
+    k = np.array([-1.0, -0.5, 0.0, 0.7])
+    c_lo, c_hi = np.array([0.0, 0.05, 0.0, 0.02]), np.array([0.3, 0.25, 0.3, 0.28])
+    p_dch, p_ch = np.array([0.1, 0.08, 0.1, 0.12]), np.array([0.1, 0.12, 0.1, 0.09])
+    sets = tighten(lo, hi, k, soc_min=c_lo, soc_max=c_hi, p_dch_max=p_dch, p_ch_max=p_ch,
+                   station_names=["a", "b", "c", "d"])
     assert isinstance(sets, TightenedSets)
-    np.testing.assert_allclose(sets.z_lo, 0.0 - lo)
-    np.testing.assert_allclose(sets.z_hi, 0.3 - hi)
-    assert sets.v_lo.shape == (2, 2)
-    ka, kb = k * lo[:-1], k * hi[:-1]
-    np.testing.assert_allclose(sets.v_lo, -0.1 - np.minimum(ka, kb))
-    np.testing.assert_allclose(sets.v_hi, 0.1 - np.maximum(ka, kb))
-    assert sets.station_names == ("bus 2", "bus 6")
+    assert sets.station_names == ("a", "b", "c", "d")
+    assert sets.z_lo.shape == (t + 1, s)
+    assert sets.v_lo.shape == (t, s)
+    delta = 1e-6
+    for step in range(t + 1):
+        for j in range(s):
+            errors = np.linspace(lo[step, j], hi[step, j], 101)
+
+            def holds(x: float, lim_lo: float, lim_hi: float, gain: float = 1.0) -> bool:
+                y = x + gain * errors  # noqa: B023 - the errors of this step and station
+                return bool(np.all((y >= lim_lo - 1e-12) & (y <= lim_hi + 1e-12)))
+
+            z_in = np.linspace(sets.z_lo[step, j], sets.z_hi[step, j], 21)
+            assert all(holds(z, c_lo[j], c_hi[j]) for z in z_in), (step, j)
+            assert not holds(sets.z_lo[step, j] - delta, c_lo[j], c_hi[j]), (step, j)
+            assert not holds(sets.z_hi[step, j] + delta, c_lo[j], c_hi[j]), (step, j)
+            if step == t:
+                continue
+            v_in = np.linspace(sets.v_lo[step, j], sets.v_hi[step, j], 21)
+            assert all(holds(v, -p_dch[j], p_ch[j], k[j]) for v in v_in), (step, j)
+            assert not holds(sets.v_lo[step, j] - delta, -p_dch[j], p_ch[j], k[j]), (step, j)
+            assert not holds(sets.v_hi[step, j] + delta, -p_dch[j], p_ch[j], k[j]), (step, j)
 
 
 def test_too_wide_tube_names_station_and_step() -> None:
