@@ -165,59 +165,12 @@ def compute_stage1(
     t_start = time.perf_counter()
     if method not in TUBE_METHODS:
         raise ValueError(f"method must be one of {TUBE_METHODS}, got {method!r}")
-    w = np.asarray(w_train, dtype=float)
-    if w.ndim != 3 or w.shape[0] < 1 or w.shape[1] < 1 or w.shape[2] < 1:
-        raise ValueError(f"w_train must have shape (N, T, S), got shape {w.shape}")
-    if not np.all(np.isfinite(w)):
-        raise ValueError("w_train contains NaN or infinite values")
-    _, t, s = w.shape
-    try:
-        wlo_raw, whi_raw = w_support
-    except (TypeError, ValueError) as exc:
-        raise ValueError("w_support must be a pair (lo, hi) of arrays of shape (T, S)") from exc
-    w_lo = np.broadcast_to(np.asarray(wlo_raw, dtype=float), (t, s)).copy()
-    w_hi = np.broadcast_to(np.asarray(whi_raw, dtype=float), (t, s)).copy()
-    if not (np.all(np.isfinite(w_lo)) and np.all(np.isfinite(w_hi))):
-        raise ValueError("w_support must be finite (a bounded box) for the error support")
-    if np.any(w_lo > w_hi):
-        raise ValueError("w_support: lo > hi somewhere")
+    w, w_lo, w_hi = _checked_disturbances(w_train, w_support)
     if int(n_jobs) != n_jobs or n_jobs < 1:
         raise ValueError(f"n_jobs must be a positive integer, got {n_jobs!r}")
-
-    t_gain = time.perf_counter()
-    if not feedback:
-        if gain is not None:
-            raise ValueError("gain must be None when feedback=False (the gain is then 0)")
-        k = np.zeros(s)
-    else:
-        given = np.full(s, np.nan) if gain is None else np.asarray(gain, dtype=float).ravel()
-        if given.shape == (1,):
-            given = np.full(s, float(given[0]))
-        if given.shape != (s,):
-            raise ValueError(f"gain must be a scalar or have shape ({s},), got {given.shape}")
-        missing = np.isnan(given)
-        if missing.any():  # designed per station, w_max the largest |w| of its support
-            w_max = np.maximum(np.abs(w_lo), np.abs(w_hi)).max(axis=0)
-            given = given.copy()
-            given[missing] = [design_gain(dt_h, w_max=float(max(w_max[j], 1e-12)))
-                              for j in np.flatnonzero(missing)]
-        k = validate_gain(given, dt_h)
-    time_gain = time.perf_counter() - t_gain if feedback else 0.0
-    a_cl = closed_loop_factor(k, dt_h) if feedback else np.ones(s)
-
-    args = [
-        (w[:, :, j], w_lo[:, j], w_hi[:, j], float(a_cl[j]), beta, epsilon, method, reformulation)
-        for j in range(s)
-    ]
-    if n_jobs == 1 or s == 1:
-        results = [_station_bounds(*a) for a in args]
-    else:
-        with ProcessPoolExecutor(max_workers=min(int(n_jobs), s)) as pool:
-            futures = [pool.submit(_station_bounds, *a) for a in args]
-            results = [f.result() for f in futures]
-    lo = np.column_stack([r[0] for r in results])
-    hi = np.column_stack([r[1] for r in results])
-    times = np.array([r[2] for r in results])
+    k, a_cl, time_gain = _gains(gain, dt_h, w_lo, w_hi, feedback=feedback)
+    lo, hi, times = _all_station_bounds(w, w_lo, w_hi, a_cl, beta, epsilon, method,
+                                        reformulation, int(n_jobs))
     sets = tighten(lo, hi, k, soc_min, soc_max, p_dch_max, p_ch_max, station_names)
     return Stage1Result(
         gain=k,
@@ -234,3 +187,80 @@ def compute_stage1(
         epsilon=float(epsilon),
         dt_h=float(dt_h),
     )
+
+
+def _checked_disturbances(
+    w_train: ArrayLike, w_support: tuple[ArrayLike, ArrayLike]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The training disturbances (N, T, S) and their support, each (T, S), validated."""
+    w = np.asarray(w_train, dtype=float)
+    if w.ndim != 3 or w.shape[0] < 1 or w.shape[1] < 1 or w.shape[2] < 1:
+        raise ValueError(f"w_train must have shape (N, T, S), got shape {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise ValueError("w_train contains NaN or infinite values")
+    _, t, s = w.shape
+    try:
+        wlo_raw, whi_raw = w_support
+    except (TypeError, ValueError) as exc:
+        raise ValueError("w_support must be a pair (lo, hi) of arrays of shape (T, S)") from exc
+    w_lo = np.broadcast_to(np.asarray(wlo_raw, dtype=float), (t, s)).copy()
+    w_hi = np.broadcast_to(np.asarray(whi_raw, dtype=float), (t, s)).copy()
+    if not (np.all(np.isfinite(w_lo)) and np.all(np.isfinite(w_hi))):
+        raise ValueError("w_support must be finite (a bounded box) for the error support")
+    if np.any(w_lo > w_hi):
+        raise ValueError("w_support: lo > hi somewhere")
+    return w, w_lo, w_hi
+
+
+def _gains(
+    gain: ArrayLike | None, dt_h: float, w_lo: NDArray[np.float64], w_hi: NDArray[np.float64],
+    *, feedback: bool,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Feedback gain and closed-loop factor per station, and the design's wall time.
+
+    Without feedback ``K = 0`` and ``a_cl = 1``. Otherwise a given gain is validated and a
+    missing one (``None``, or NaN for one station) is designed with ``w_max`` the largest
+    ``|w|`` of that station's support.
+    """
+    s = w_lo.shape[1]
+    if not feedback:
+        if gain is not None:
+            raise ValueError("gain must be None when feedback=False (the gain is then 0)")
+        return np.zeros(s), np.ones(s), 0.0
+    t_gain = time.perf_counter()
+    given = np.full(s, np.nan) if gain is None else np.asarray(gain, dtype=float).ravel()
+    if given.shape == (1,):
+        given = np.full(s, float(given[0]))
+    if given.shape != (s,):
+        raise ValueError(f"gain must be a scalar or have shape ({s},), got {given.shape}")
+    missing = np.isnan(given)
+    if missing.any():  # designed per station, w_max the largest |w| of its support
+        w_max = np.maximum(np.abs(w_lo), np.abs(w_hi)).max(axis=0)
+        given = given.copy()
+        given[missing] = [design_gain(dt_h, w_max=float(max(w_max[j], 1e-12)))
+                          for j in np.flatnonzero(missing)]
+    k = validate_gain(given, dt_h)
+    time_gain = time.perf_counter() - t_gain
+    return k, closed_loop_factor(k, dt_h), time_gain
+
+
+def _all_station_bounds(
+    w: NDArray[np.float64], w_lo: NDArray[np.float64], w_hi: NDArray[np.float64],
+    a_cl: NDArray[np.float64], beta: float, epsilon: float, method: str, reformulation: str,
+    n_jobs: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Tube bounds (T + 1, S) of every station, serially or in a process pool, and times."""
+    s = w.shape[2]
+    args = [
+        (w[:, :, j], w_lo[:, j], w_hi[:, j], float(a_cl[j]), beta, epsilon, method, reformulation)
+        for j in range(s)
+    ]
+    if n_jobs == 1 or s == 1:
+        results = [_station_bounds(*a) for a in args]
+    else:
+        with ProcessPoolExecutor(max_workers=min(n_jobs, s)) as pool:
+            futures = [pool.submit(_station_bounds, *a) for a in args]
+            results = [f.result() for f in futures]
+    lo = np.column_stack([r[0] for r in results])
+    hi = np.column_stack([r[1] for r in results])
+    return lo, hi, np.array([r[2] for r in results])
