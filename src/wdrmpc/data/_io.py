@@ -76,19 +76,7 @@ def read_series(
     p = Path(path)
     if kind not in SERIES_KINDS:
         raise DataError(f"unknown series kind {kind!r}; use one of {sorted(SERIES_KINDS)}")
-    if not p.is_file():
-        raise DataError(f"{p}: no such file")
-    try:
-        if p.suffix.lower() == ".parquet":
-            df = pd.read_parquet(p)
-        elif p.suffix.lower() == ".csv":
-            df = pd.read_csv(p)
-        else:
-            raise DataError(f"{p}: unsupported file type {p.suffix!r}; use .csv or .parquet")
-    except DataError:
-        raise
-    except Exception as exc:  # pandas/pyarrow raise many types
-        raise DataError(f"{p}: cannot read the file ({exc})") from exc
+    df = _read_table(p)
     missing = [c for c in (timestamp_column, *columns) if c not in df.columns]
     if missing:
         raise DataError(f"{p}: missing column(s) {missing}; found {list(df.columns)}")
@@ -97,12 +85,41 @@ def read_series(
                         f"(one per slot, H = periods + horizon)")
     if len(df) == 0:
         raise DataError(f"{p}: has no rows")
-    ts = pd.to_datetime(df[timestamp_column], errors="coerce")
+    ts = _timestamps(p, df[timestamp_column], timestamp_column, dt_h)
+    out = pd.DataFrame(index=pd.DatetimeIndex(ts, name="time"))
+    for c in columns:
+        out[c] = _values(p, df[c], c, ts, kind)
+    return out
+
+
+def _read_table(p: Path) -> pd.DataFrame:
+    """The whole file as a frame (CSV or Parquet); a missing or unreadable file is named."""
+    import pandas as pd
+
+    if not p.is_file():
+        raise DataError(f"{p}: no such file")
+    try:
+        if p.suffix.lower() == ".parquet":
+            return pd.read_parquet(p)
+        if p.suffix.lower() == ".csv":
+            return pd.read_csv(p)
+        raise DataError(f"{p}: unsupported file type {p.suffix!r}; use .csv or .parquet")
+    except DataError:
+        raise
+    except Exception as exc:  # pandas/pyarrow raise many types
+        raise DataError(f"{p}: cannot read the file ({exc})") from exc
+
+
+def _timestamps(p: Path, raw: pd.Series, name: str, dt_h: float) -> pd.Series:
+    """Parsed timestamps, strictly increasing by ``dt_h`` hours (the first bad row named)."""
+    import pandas as pd
+
+    ts = pd.to_datetime(raw, errors="coerce")
     bad = np.flatnonzero(ts.isna().to_numpy())
     if bad.size:
         r = int(bad[0])
-        raise DataError(f"{p}: row {r}, column {timestamp_column!r}: cannot parse timestamp "
-                        f"{df[timestamp_column].iloc[r]!r}")
+        raise DataError(f"{p}: row {r}, column {name!r}: cannot parse timestamp "
+                        f"{raw.iloc[r]!r}")
     step = pd.Timedelta(hours=dt_h)
     diffs = ts.diff().iloc[1:]
     wrong = np.flatnonzero((diffs != step).to_numpy())
@@ -110,32 +127,36 @@ def read_series(
         r = int(wrong[0]) + 1
         what = "a gap" if diffs.iloc[r - 1] > step else "a duplicate or out-of-order time"
         raise DataError(
-            f"{p}: row {r} (timestamp {ts.iloc[r]}), column {timestamp_column!r}: {what}; "
+            f"{p}: row {r} (timestamp {ts.iloc[r]}), column {name!r}: {what}; "
             f"expected {ts.iloc[r - 1] + step} ({dt_h} h after the previous row)"
         )
+    return ts
+
+
+def _values(p: Path, raw: pd.Series, c: str, ts: pd.Series, kind: str) -> np.ndarray:
+    """Column ``c`` as floats: finite, within the kind's range, in the kind's unit."""
+    import pandas as pd
+
     unit, lo, hi = SERIES_KINDS[kind]
-    out = pd.DataFrame(index=pd.DatetimeIndex(ts, name="time"))
-    for c in columns:
-        vals = pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float)
-        nan = np.flatnonzero(~np.isfinite(vals))
-        if nan.size:
-            r = int(nan[0])
-            raise DataError(f"{p}: row {r} (timestamp {ts.iloc[r]}), column {c!r}: missing or "
-                            f"non-numeric value {df[c].iloc[r]!r} (NaN); fill or drop it")
-        for bound, side in ((lo, "below"), (hi, "above")):
-            if bound is None:
-                continue
-            viol = np.flatnonzero(vals < bound if side == "below" else vals > bound)
-            if viol.size:
-                r = int(viol[0])
-                hint = _UNIT_HINT.get(kind, "")
-                neg = "negative " if side == "below" and bound == 0.0 else ""
-                raise DataError(
-                    f"{p}: row {r} (timestamp {ts.iloc[r]}), column {c!r}: {neg}value "
-                    f"{vals[r]:g} is {side} {bound:g} ({kind} in {unit}). {hint}".rstrip()
-                )
-        if kind == "price" and np.all(np.abs(vals) < 1.0) and np.any(vals != 0):
-            raise DataError(f"{p}: column {c!r}: every price is below 1 in magnitude; "
-                            f"{_UNIT_HINT['price']}")
-        out[c] = vals
-    return out
+    vals: np.ndarray = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
+    nan = np.flatnonzero(~np.isfinite(vals))
+    if nan.size:
+        r = int(nan[0])
+        raise DataError(f"{p}: row {r} (timestamp {ts.iloc[r]}), column {c!r}: missing or "
+                        f"non-numeric value {raw.iloc[r]!r} (NaN); fill or drop it")
+    for bound, side in ((lo, "below"), (hi, "above")):
+        if bound is None:
+            continue
+        viol = np.flatnonzero(vals < bound if side == "below" else vals > bound)
+        if viol.size:
+            r = int(viol[0])
+            hint = _UNIT_HINT.get(kind, "")
+            neg = "negative " if side == "below" and bound == 0.0 else ""
+            raise DataError(
+                f"{p}: row {r} (timestamp {ts.iloc[r]}), column {c!r}: {neg}value "
+                f"{vals[r]:g} is {side} {bound:g} ({kind} in {unit}). {hint}".rstrip()
+            )
+    if kind == "price" and np.all(np.abs(vals) < 1.0) and np.any(vals != 0):
+        raise DataError(f"{p}: column {c!r}: every price is below 1 in magnitude; "
+                        f"{_UNIT_HINT['price']}")
+    return vals
