@@ -51,11 +51,12 @@ START_HOUR = 17
 FORMULATIONS = ("projected", "lipschitz", "exact")
 COMBOS = [(m.value, f) for m in Method if m is not Method.DETERMINISTIC for f in FORMULATIONS]
 COMBOS.append((Method.DETERMINISTIC.value, "projected"))  # no margins: formulation unused
-#: The exact form's reference on the 94-bus case takes about 12 s per method; the methods
-#: differ only in the tube sets, so the default run keeps WDR-MPC and the rest are slow.
+#: The exact form's reference takes 3-4 s per method on the 38-bus case and about 12 s on
+#: the 94-bus case (quiet machine); the methods differ only in the tube sets, so the default
+#: run keeps the exact form for WDR-MPC and the other methods' exact runs are slow.
 RUNS = [
     pytest.param(case, method, form, marks=[pytest.mark.slow] if (
-        case == "paper-94bus" and form == "exact" and method != "wdr-mpc") else [])
+        form == "exact" and method != "wdr-mpc") else [])
     for case in CASES for method, form in COMBOS
 ]
 
