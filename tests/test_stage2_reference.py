@@ -19,7 +19,8 @@ from the scenario, the network and the data.
 ``REL_TOL``: HiGHS solves both to its default primal/dual feasibility tolerance 1e-7;
 ten times that, relative, allows for the two problems' different scaling. The measured
 differences of the per-sample forms are below 3e-13; the projected optima lie 0.7-1.9e-4
-above the reference's, within the bound's 2.4-3.4e-3 (one run, every method and form).
+(relative) above the reference's and 2.4e-4 to 3.4e-3 below the upper bound (one run,
+every method and form).
 
 The scenarios are the built-in ones with the substation import priced below the DGs
 (20 $/MWh) and the lower voltage limit at 0.96 p.u., from 17:00: then the DGs run for
