@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -179,11 +180,35 @@ def _chromium() -> str | None:
     return None
 
 
-@pytest.mark.slow
-def test_report_html_opens_in_headless_chromium(quick_out: Path) -> None:
+def _in_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
+def _require_chromium() -> str:
+    """The browser's path; without one, skip locally but fail in CI (``CI=true``)."""
     browser = _chromium()
     if browser is None:
-        pytest.skip("no chromium/google-chrome on PATH (CI installs Debian's chromium)")
+        msg = "no chromium/google-chrome on PATH (CI installs Debian's chromium)"
+        if _in_ci():
+            pytest.fail(f"{msg}; CI requires the browser for the report test")
+        pytest.skip(msg)
+    return browser
+
+
+@pytest.mark.parametrize(("ci", "outcome"), [("true", "failed"), ("", "skipped")])
+def test_a_missing_browser_fails_in_ci_and_skips_elsewhere(
+    monkeypatch: pytest.MonkeyPatch, ci: str, outcome: str
+) -> None:
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    monkeypatch.setenv("CI", ci)
+    expected = pytest.fail.Exception if outcome == "failed" else pytest.skip.Exception
+    with pytest.raises(expected):
+        _require_chromium()
+
+
+@pytest.mark.slow
+def test_report_html_opens_in_headless_chromium(quick_out: Path) -> None:
+    browser = _require_chromium()
     html = (quick_out / "report.html").read_text(encoding="utf-8")
     probe = ("<script>window.addEventListener('load',()=>{const w=[...document.images]"
              ".map(i=>i.complete?i.naturalWidth:0);document.body.setAttribute("
@@ -203,3 +228,22 @@ def test_report_html_opens_in_headless_chromium(quick_out: Path) -> None:
     assert len(widths) == 6
     assert all(w > 0 for w in widths), widths
     assert "Table I" in proc.stdout
+
+
+def test_exact_coverage_is_read_off_the_specs() -> None:
+    """The report's statement on which N the exact form ran follows the Table II specs."""
+    import dataclasses
+
+    from wdrmpc.experiments import paper_experiments
+    from wdrmpc.experiments._paper import _skip_exact
+    from wdrmpc.experiments._reproduce import exact_coverage
+
+    exps = paper_experiments()
+    full = exact_coverage(exps, quick=False)
+    assert "every N of the sweep (10, 30, 50, 100) on 38-bus" in full
+    assert "N = 10, 30 on 94-bus (N = 50, 100 left out" in full
+    assert "every N of the sweep (5) on 94-bus" in exact_coverage(exps, quick=True)
+    # a different cap in the spec changes the statement with it
+    capped = [dataclasses.replace(e, skip=_skip_exact(50, 10)) if e.name == "table2-38" else e
+              for e in exps]
+    assert "N = 10, 30, 50 on 38-bus (N = 100 left out" in exact_coverage(capped, quick=False)

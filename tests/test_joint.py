@@ -112,7 +112,8 @@ def test_bonferroni_skips_rows_that_cannot_be_violated() -> None:
     a = RiskAllocation.uniform(0.05, slots=4, periods=3, lines=2, gens=2, stations=1,
                                uncertain_slot=night)
     assert a.total() == pytest.approx(0.05)
-    assert np.all(a.v_up[1] == 0) and np.all(a.g_lo[1] == 0)
+    assert np.all(a.v_up[1] == 0)
+    assert np.all(a.g_lo[1] == 0)
     assert np.all(a.v_up[0] > 0)
     # 2 uncertain applied slots x 8 static rows + 3 errors x 2 sides
     assert a.v_up[0, 0] == pytest.approx(0.05 / (2 * 8 + 6))
