@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from wdrmpc.cli import app
@@ -35,3 +36,129 @@ def test_data_bundle(tmp_path) -> None:
     for name in ("profiles.csv", "pv_errors_train.csv", "pv_errors_test.csv",
                  "disturbances.csv", "profiles.png"):
         assert (tmp_path / name).exists()
+
+
+# --------------------------------------------------------------- messages print verbatim
+def _toml(tmp_path, text: str, name: str = "scenario.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def test_error_keeps_the_section_in_square_brackets(tmp_path) -> None:
+    cfg = _toml(tmp_path, 'case = "case33bw"\n[time]\nhorizn = 3\n[[generators]]\nbus = 18\n')
+    res = runner.invoke(app, ["run", cfg, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert "unknown key 'horizn' in [time]; did you mean 'horizon'?" in res.output
+
+
+def test_error_keeps_a_bracketed_interval(tmp_path) -> None:
+    cfg = _toml(tmp_path, 'case = "case33bw"\n[[generators]]\nbus = 18\n[[pv]]\nbus = 6\n'
+                '[[stations]]\nbus = 10\nsoc_init_mwh = 0.5\n')
+    res = runner.invoke(app, ["run", cfg, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert "[soc_min_mwh, capacity_mwh]" in res.output
+
+
+def test_help_is_verbatim_and_flags_have_no_value_label() -> None:
+    res = runner.invoke(app, ["sweep", "--help"])
+    assert res.exit_code == 0
+    assert "base, seeds and [grid]" in res.output
+    res = runner.invoke(app, ["reproduce", "-h"])
+    assert res.exit_code == 0
+    assert "<bool>" not in res.output
+    assert "--quick " in res.output
+
+
+def test_version() -> None:
+    from wdrmpc import __version__
+
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0
+    assert res.output.strip() == f"wdrmpc {__version__}"
+
+
+def test_run_help_gives_units_and_where_unset_options_come_from() -> None:
+    res = runner.invoke(app, ["run", "-h"])
+    assert res.exit_code == 0
+    text = " ".join(res.output.split())
+    for option in ("--rounds", "--ev-model", "--target", "--epsilon"):
+        assert option in text
+    assert "MW (l1 norm)" in text
+    assert "Unset: the config's value" in text
+
+
+# --------------------------------------------------------------- unusable --out
+@pytest.mark.parametrize("command", [["run"], ["data"], ["reproduce", "--quick"]])
+def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, command) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    res = runner.invoke(app, [*command, "--out", str(blocker)])
+    assert res.exit_code == 2
+    assert f"--out '{blocker}' is an existing file, not a folder" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_out_below_a_file_is_refused(tmp_path) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    spec = _toml(tmp_path, 'base = "paper-38bus"\nseeds = [0]\n[grid]\nbeta = [0.9]\n',
+                 "sweep.toml")
+    res = runner.invoke(app, ["sweep", spec, "--out", str(blocker / "sub")])
+    assert res.exit_code == 2
+    assert f"--out '{blocker / 'sub'}' cannot be used as the output folder" in res.output
+
+
+def test_api_run_refuses_an_unusable_out_before_stage_1(tmp_path, monkeypatch) -> None:
+    import wdrmpc.simulation as simulation
+    from wdrmpc.errors import OutputError
+    from wdrmpc.runner import run
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the closed loop started")
+
+    monkeypatch.setattr(simulation, "closed_loop", no_work)
+    (tmp_path / "f").write_text("")
+    with pytest.raises(OutputError, match="is an existing file"):
+        run("paper-38bus", out=tmp_path / "f")
+
+
+# --------------------------------------------------------------- options
+def test_epsilon_and_target_parsing() -> None:
+    import typer
+
+    from wdrmpc.cli import parse_epsilon, parse_target
+
+    assert parse_epsilon(None) is None
+    assert parse_epsilon("auto") == "auto"
+    assert parse_epsilon(" AUTO ") == "auto"
+    assert parse_epsilon("0.01") == 0.01
+    assert parse_target("Joint") == "joint"
+    assert parse_target(None) is None
+    with pytest.raises(typer.Exit):
+        parse_epsilon("big")
+    with pytest.raises(typer.Exit):
+        parse_target("both")
+
+
+def test_bad_epsilon_and_target_are_clear_errors(tmp_path) -> None:
+    res = runner.invoke(app, ["run", "--epsilon", "big", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "--epsilon 'big' is neither 'auto' nor a number" in res.output
+    res = runner.invoke(app, ["run", "--target", "both", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "--target 'both' must be one of joint, individual" in res.output
+
+
+def test_rounds_ev_model_and_the_table(tmp_path) -> None:
+    out = tmp_path / "run"
+    res = runner.invoke(app, ["run", "--periods", "1", "--horizon", "2", "--tests", "50",
+                              "--rounds", "2", "--ev-model", "poisson", "--epsilon", "0.002",
+                              "--beta", "0.9", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reliability"]["n_rounds"] == 2
+    assert summary["config"]["data"]["ev_model"] == "poisson"
+    assert summary["config"]["risk"]["epsilon"] == 0.002
+    for row in ("formulation", "projected", "beta", "0.9", "epsilon (MW, l1)", "0.002"):
+        assert row in res.output

@@ -157,21 +157,38 @@ def test_static_method_has_no_feedback_and_one_step_tightening(net38) -> None:
     assert np.all(loop.stage1.lo[1:] >= w_lo - 1e-12)
 
 
-def test_killed_run_resumes_from_its_checkpoint(tmp_path) -> None:
+def _without_timing(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k != "timing"}
+
+
+@pytest.mark.parametrize(("formulation", "mode"), [("projected", "re-solved"),
+                                                   ("exact", "restored")])
+def test_killed_run_resumes_identically(tmp_path, formulation, mode) -> None:
     import json as _json
 
-    full = run("paper-38bus", out=tmp_path / "full", **SMALL)
-    # a run killed after its first period: its checkpoint holds one period
+    small = {**SMALL, "periods": 4, "static_samples": 6, "formulation": formulation}
+    full = run("paper-38bus", out=tmp_path / "full", **small)
+    assert full.loop.resumed_from == 0
+    # a run killed after its second period: its checkpoint holds two periods
     out = tmp_path / "killed"
     out.mkdir()
     ckpt = _json.loads((tmp_path / "full" / "periods.json").read_text())
-    ckpt["periods"] = ckpt["periods"][:1]
+    ckpt["periods"] = ckpt["periods"][:2]
+    if "basis" in ckpt:  # the basis the killed run had saved after its second period
+        killed = run("paper-38bus", out=tmp_path / "two", **{**small, "periods": 2})
+        ckpt["basis"] = _json.loads((tmp_path / "two" / "periods.json").read_text())["basis"]
+        assert killed.loop.periods[1].objective == full.loop.periods[1].objective
     (out / "periods.json").write_text(_json.dumps(ckpt))
-    resumed = run("paper-38bus", out=out, **SMALL)
-    first = resumed.loop.periods[0]
-    assert first.solve_s == full.loop.periods[0].solve_s  # restored, not re-solved
-    np.testing.assert_allclose(resumed.loop.pb, full.loop.pb, atol=1e-7)
-    assert resumed.summary["reliability"]["joint"] == full.summary["reliability"]["joint"]
+    resumed = run("paper-38bus", out=out, **small)
+    assert resumed.loop.resumed_from == 2
+    assert resumed.loop.resume_mode == mode
+    if mode == "restored":
+        assert resumed.loop.periods[0].solve_s == full.loop.periods[0].solve_s
+    # the same solves: the same iterations (a cold restart takes hundreds more) and a
+    # bit-identical summary, timing aside
+    assert ([p.iterations for p in resumed.loop.periods]
+            == [p.iterations for p in full.loop.periods])
+    assert _without_timing(resumed.summary) == _without_timing(full.summary)
     # another configuration ignores the checkpoint
-    other = run("paper-38bus", out=out, **{**SMALL, "beta": 0.9})
-    assert other.loop.periods[0].solve_s != first.solve_s
+    other = run("paper-38bus", out=out, **{**small, "beta": 0.9})
+    assert other.loop.resumed_from == 0

@@ -14,6 +14,7 @@ from wdrmpc.errors import (
     DataError,
     InfeasibleError,
     NetworkError,
+    OutputError,
     TubeError,
     WdrmpcError,
 )
@@ -37,6 +38,7 @@ __all__ = [
     "DataError",
     "InfeasibleError",
     "NetworkError",
+    "OutputError",
     "TubeError",
     "WdrmpcError",
     "__version__",

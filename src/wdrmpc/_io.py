@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["json_default", "write_json_atomic"]
+__all__ = ["json_default", "prepare_output_dir", "write_json_atomic"]
 
 
 def json_default(value: Any) -> Any:
@@ -20,6 +20,34 @@ def json_default(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()
     return str(value)
+
+
+def prepare_output_dir(path: str | os.PathLike[str], *, what: str = "--out") -> Path:
+    """Create the output folder ``path`` if needed and check that files can be written in it.
+
+    Called before any work, so an unusable folder fails in a second rather than after
+    stage 1. Raises :class:`~wdrmpc.errors.OutputError` naming ``what`` and the folder.
+    """
+    from wdrmpc.errors import OutputError
+
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(
+            f"{what} {str(folder)!r} is an existing file, not a folder; "
+            "give a folder path (it is created if missing)"
+        )
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".wdrmpc-write-test.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise OutputError(
+            f"{what} {str(folder)!r} cannot be used as the output folder ({reason}); "
+            "give a folder you can write to"
+        ) from None
+    return folder
 
 
 def write_json_atomic(

@@ -1,80 +1,197 @@
-"""The ``wdrmpc`` command line: a thin layer over the Python API."""
+"""The ``wdrmpc`` command line: a thin layer over the Python API.
+
+Every message and help text is printed verbatim (no rich markup: config sections such
+as ``[time]`` must survive), errors go to stderr as ``error: ...`` with exit code 2.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import typer
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
+    rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
     help="Wasserstein distributionally robust MPC for distribution grids.",
 )
 
-_CONFIG = typer.Argument(help="Built-in config name (paper-38bus, paper-94bus) or a TOML path.")
+_CONFIG = typer.Argument(metavar="CONFIG", help="Built-in config name (paper-38bus, paper-94bus) or a TOML path.")
+_UNSET = "Unset: the config's value."
 
 
-def _fail(exc: Exception) -> None:
+def _version(value: bool) -> None:
+    if value:
+        from wdrmpc import __version__
+
+        typer.echo(f"wdrmpc {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True,
+        help="Print the version and exit.")] = False,
+) -> None:
+    """Wasserstein distributionally robust MPC for distribution grids."""
+
+
+def _fail(exc: Exception | str) -> NoReturn:
+    """Print ``error: <message>`` verbatim to stderr and exit with code 2."""
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(code=2)
+
+
+def _check_out(out: Path) -> None:
+    """Refuse an unusable output folder before any work (exit 2, naming it)."""
+    from wdrmpc._io import prepare_output_dir
+    from wdrmpc.errors import OutputError
+
+    try:
+        prepare_output_dir(out)
+    except OutputError as exc:
+        _fail(exc)
+
+
+def _console(stderr: bool = False) -> Any:
     from rich.console import Console
 
-    Console(stderr=True).print(f"[bold red]error:[/] {exc}")
-    raise typer.Exit(code=2)
+    return Console(stderr=stderr, markup=False, highlight=False, emoji=False)
+
+
+def parse_epsilon(text: str | None) -> float | str | None:
+    """``--epsilon``: ``auto`` (kept as the string) or a radius in MW (l1 norm)."""
+    if text is None:
+        return None
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        _fail(f"--epsilon {text!r} is neither 'auto' nor a number (the Wasserstein radius, MW)")
+
+
+TARGETS = ("joint", "individual")
+
+
+def parse_target(text: str | None) -> str | None:
+    """``--target``: ``joint`` or ``individual`` (None: the config's)."""
+    if text is None:
+        return None
+    key = text.strip().lower()
+    if key not in TARGETS:
+        _fail(f"--target {text!r} must be one of {', '.join(TARGETS)}")
+    return key
 
 
 @app.command("run")
 def run_cmd(
     config: Annotated[str, _CONFIG] = "paper-38bus",
-    method: Annotated[str | None, typer.Option(help="wdr-mpc, saa-mpc, normal-mpc, static, "
-                                               "deterministic")] = None,
-    formulation: Annotated[str | None, typer.Option(help="projected, exact or lipschitz")] = None,
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results/run"),
-    beta: Annotated[float | None, typer.Option(help="CVaR level.")] = None,
-    epsilon: Annotated[float | None, typer.Option(help="Wasserstein radius.")] = None,
-    static_samples: Annotated[int | None, typer.Option(help="PV error samples N.")] = None,
-    dynamic_samples: Annotated[int | None, typer.Option(help="Disturbance sequences.")] = None,
-    tests: Annotated[int | None, typer.Option(help="Out-of-sample tests.")] = None,
-    horizon: Annotated[int | None, typer.Option(help="MPC horizon Tc.")] = None,
-    periods: Annotated[int | None, typer.Option(help="Receding-horizon periods Tl.")] = None,
-    seed: Annotated[int | None, typer.Option(help="Random seed.")] = None,
+    method: Annotated[str | None, typer.Option(
+        help=f"wdr-mpc, saa-mpc, normal-mpc, static or deterministic. {_UNSET}")] = None,
+    formulation: Annotated[str | None, typer.Option(
+        help=f"projected, exact or lipschitz. {_UNSET}")] = None,
+    out: Annotated[Path, typer.Option(
+        help="Output folder (created; rerunning into it resumes a killed run).")] = Path(
+        "results/run"),
+    beta: Annotated[float | None, typer.Option(
+        help=f"CVaR level, in (0, 1). {_UNSET}")] = None,
+    epsilon: Annotated[str | None, typer.Option(
+        help="Wasserstein radius of the PV error set, MW (l1 norm), or 'auto'. "
+        f"{_UNSET}")] = None,
+    target: Annotated[str | None, typer.Option(
+        help=f"Reliability target of beta: joint or individual. {_UNSET}")] = None,
+    static_samples: Annotated[int | None, typer.Option(
+        help=f"PV error samples N (days). {_UNSET}")] = None,
+    dynamic_samples: Annotated[int | None, typer.Option(
+        help=f"Historical disturbance sequences. {_UNSET}")] = None,
+    tests: Annotated[int | None, typer.Option(
+        help=f"Out-of-sample realisations per round. {_UNSET}")] = None,
+    rounds: Annotated[int | None, typer.Option(
+        help=f"Out-of-sample evaluation rounds. {_UNSET}")] = None,
+    horizon: Annotated[int | None, typer.Option(
+        help=f"MPC horizon Tc, slots. {_UNSET}")] = None,
+    periods: Annotated[int | None, typer.Option(
+        help=f"Receding-horizon periods Tl, slots. {_UNSET}")] = None,
+    ev_model: Annotated[str | None, typer.Option(
+        help=f"EV demand error model: uniform or poisson. {_UNSET}")] = None,
+    seed: Annotated[int | None, typer.Option(help=f"Random seed. {_UNSET}")] = None,
 ) -> None:
-    """Run one closed loop and its out-of-sample evaluation; write summary, data and figures."""
-    from rich.console import Console
+    """Run one closed loop and its out-of-sample evaluation; write summary, data and figures.
+
+    Options not given keep the config's value. Exit code 1 if a period's problem was
+    infeasible and fell back to the soft problem (the summary says which limits; the
+    full list is written to OUT/violations.csv), 2 for bad input.
+    """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.table import Table
 
     from wdrmpc.config import load_config, with_overrides
     from wdrmpc.errors import WdrmpcError
     from wdrmpc.runner import run
+    from wdrmpc.simulation import soft_report_lines
 
-    console = Console()
+    console = _console()
     overrides: dict[str, Any] = {
-        "beta": beta, "epsilon": epsilon, "static_samples": static_samples,
-        "dynamic_samples": dynamic_samples, "tests": tests, "horizon": horizon,
-        "periods": periods, "seed": seed,
+        "beta": beta, "epsilon": parse_epsilon(epsilon), "static_samples": static_samples,
+        "dynamic_samples": dynamic_samples, "tests": tests, "rounds": rounds,
+        "horizon": horizon, "periods": periods, "seed": seed, "ev_model": ev_model,
     }
+    parsed_target = parse_target(target)
+    if parsed_target is not None:  # only then: configs without risk.target still work
+        overrides["target"] = parsed_target
     try:
         cfg = with_overrides(load_config(config), method=method, formulation=formulation,
                              **overrides)
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                      TimeElapsedColumn(), console=console, transient=False) as bar:
+        _check_out(out)
+        with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
+                      MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                      transient=False) as bar:
             task = bar.add_task(f"{cfg.name} {cfg.method.value} periods", total=cfg.time.periods)
 
             def tick(period: Any) -> None:
                 bar.advance(task)
-                if period.status.value != "optimal":
-                    console.print(f"[yellow]period {period.t0}: hard problem infeasible; "
-                                  f"soft fallback applied: {'; '.join(period.violations)}")
 
             result = run(cfg, progress=tick, out=out)
     except WdrmpcError as exc:
         _fail(exc)
-        return
     s = result.summary
+    resume = result.loop.resumed_from
+    if resume:
+        how = ("restored from the checkpoint" if result.loop.resume_mode == "restored" else
+               "re-solved (milliseconds each) so the solver state matches an uninterrupted run")
+        console.print(f"resumed from period {resume} of {out / 'periods.json'}: periods "
+                      f"0-{resume - 1} {how}", soft_wrap=True)
+    console.print(_summary_table(s))
+    lines = soft_report_lines(s["periods"]["soft_summary"], s["periods"]["count"],
+                              str(out / "violations.csv"))
+    for line in lines:
+        console.print(line, style="yellow", soft_wrap=True)
+    console.print(f"outputs in {out}")
+    if lines:
+        raise typer.Exit(code=1)
+
+
+def _summary_table(s: dict[str, Any]) -> Any:
+    from rich.table import Table
+
+    cfg = s.get("config", {})
+    risk_cfg = cfg.get("risk", {})
+    risk = s.get("risk", {})
     table = Table(title=f"{s['case']}  {s['method']}  ({s['formulation']})")
     table.add_column("quantity")
     table.add_column("value", justify="right")
+    beta = risk.get("beta", risk_cfg.get("beta"))
+    eps = risk.get("epsilon_used", risk_cfg.get("epsilon"))
+    target = risk.get("target", risk_cfg.get("target"))
+    table.add_row("formulation", str(s["formulation"]))
+    table.add_row("beta", f"{beta:g}" if isinstance(beta, float) else str(beta))
+    table.add_row("epsilon (MW, l1)", f"{eps:g}" if isinstance(eps, float) else str(eps))
+    if target is not None:
+        table.add_row("reliability target", str(target))
     rel = s["reliability"]
     for key in ("joint", "soc", "charging_power", "generator", "voltage"):
         table.add_row(f"reliability {key}", f"{rel[key]:.4f}")
@@ -85,15 +202,14 @@ def run_cmd(
     table.add_row("online per period, median (ms)",
                   f"{1e3 * s['timing']['online_s_per_period']:.1f}")
     table.add_row("soft-fallback periods", str(len(s["periods"]["soft"])))
-    console.print(table)
-    console.print(f"outputs in {out}")
+    return table
 
 
 @app.command("data")
 def data_cmd(
     config: Annotated[str, _CONFIG] = "paper-38bus",
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results/data"),
-    seed: Annotated[int | None, typer.Option(help="Random seed.")] = None,
+    out: Annotated[Path, typer.Option(help="Output folder (created).")] = Path("results/data"),
+    seed: Annotated[int | None, typer.Option(help=f"Random seed. {_UNSET}")] = None,
 ) -> None:
     """Write the scenario's profiles, PV error sets and disturbance set (CSV) and a figure."""
     import numpy as np
@@ -104,6 +220,7 @@ def data_cmd(
 
     try:
         cfg = with_overrides(load_config(config), seed=seed)
+        _check_out(out)
         data = from_config(cfg, np.random.default_rng(cfg.seed))
         for path in write_data_bundle(data, out):
             typer.echo(str(path))
@@ -124,10 +241,15 @@ def reproduce_cmd(
         help="Address of a running dask scheduler (default: a local cluster).")] = None,
 ) -> None:
     """Reproduce the paper's tables I-IV, figures 2-7 and the report, for both cases."""
+    from wdrmpc.errors import WdrmpcError
     from wdrmpc.experiments import reproduce
 
-    written = reproduce(out, quick=quick, progress=typer.echo, scheduler=scheduler,
-                        workers=workers)
+    _check_out(out)
+    try:
+        written = reproduce(out, quick=quick, progress=typer.echo, scheduler=scheduler,
+                            workers=workers)
+    except WdrmpcError as exc:
+        _fail(exc)
     typer.echo(f"report: {written['report_html']}")
 
 

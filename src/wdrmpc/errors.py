@@ -11,6 +11,7 @@ __all__ = [
     "DataError",
     "InfeasibleError",
     "NetworkError",
+    "OutputError",
     "TubeError",
     "WdrmpcError",
 ]
@@ -34,6 +35,10 @@ class DataError(WdrmpcError, ValueError):
 
 class TubeError(WdrmpcError, ValueError):
     """An ambiguity tube does not fit inside the feasible set of a charging station."""
+
+
+class OutputError(WdrmpcError, ValueError):
+    """An output folder cannot be created or written (a file, read-only, no permission)."""
 
 
 class InfeasibleError(WdrmpcError, RuntimeError):

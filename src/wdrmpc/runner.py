@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from wdrmpc._io import write_json_atomic
+from wdrmpc._io import prepare_output_dir, write_json_atomic
 from wdrmpc.config import ScenarioConfig, config_to_dict, load_config, with_overrides
 
 __all__ = ["RunResult", "run"]
@@ -54,7 +54,8 @@ class RunResult:
         return plot_power(self)
 
     def save(self, out: str | os.PathLike[str]) -> list[Path]:
-        """Write ``summary.json``, ``trajectories.nc`` and the PNG figures into ``out``."""
+        """Write ``summary.json``, ``trajectories.nc``, the PNG figures into ``out``, and
+        ``violations.csv`` (every element that needed slack) if a period fell back."""
         out_dir = Path(out)
         out_dir.mkdir(parents=True, exist_ok=True)
         written = []
@@ -69,6 +70,12 @@ class RunResult:
                           ("power.png", self.plot_power())):
             fig.savefig(out_dir / name, dpi=110)
             written.append(out_dir / name)
+        if self.summary["periods"]["soft"]:
+            from wdrmpc.simulation import write_violations_csv
+
+            written.append(write_violations_csv(self.loop, out_dir / "violations.csv"))
+        else:  # not a stale list from an earlier run into the same folder
+            (out_dir / "violations.csv").unlink(missing_ok=True)
         return written
 
 
@@ -154,11 +161,13 @@ def run(
     from wdrmpc.data import from_config
     from wdrmpc.evaluation import evaluate
     from wdrmpc.network import load_network
-    from wdrmpc.simulation import closed_loop
+    from wdrmpc.simulation import closed_loop, soft_report
 
     t_start = time.perf_counter()
     cfg = with_overrides(load_config(config), method=method, formulation=formulation,
                          **overrides)
+    if out is not None:
+        prepare_output_dir(out, what="out")
     network = load_network(cfg.case)
     cfg.validate_against(network.bus_ids, int(network.bus_ids[0]))
     rng = np.random.default_rng(cfg.seed)
@@ -195,6 +204,7 @@ def run(
         "periods": {
             "count": len(loop.periods),
             "soft": soft,
+            "soft_summary": soft_report(loop),
             "objective": [p.objective for p in loop.periods],
         },
         "tube_mode": cfg.solver.tube_mode.value,

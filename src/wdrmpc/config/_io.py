@@ -119,6 +119,11 @@ def load_config(config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus")
     """Load a scenario from a built-in name (``paper-38bus``, ``paper-94bus``) or a TOML path."""
     if isinstance(config, ScenarioConfig):
         return config
+    if not isinstance(config, (str, os.PathLike)):
+        raise ConfigError(
+            f"config = {config!r} ({type(config).__name__}): give a built-in name "
+            f"({', '.join(BUILTIN_CONFIGS)}), a TOML path or a ScenarioConfig"
+        )
     text_name = str(config)
     if text_name in BUILTIN_CONFIGS:
         text = (

@@ -12,7 +12,7 @@ from typing import Any
 
 import pandas as pd
 
-from wdrmpc._io import write_json_atomic
+from wdrmpc._io import prepare_output_dir, write_json_atomic
 from wdrmpc.experiments import _figures as figs
 from wdrmpc.experiments import _tables as tabs
 from wdrmpc.experiments._paper import paper_experiments
@@ -78,8 +78,7 @@ def reproduce(
         ``report_html``.
     """
     t_start = time.perf_counter()
-    out_dir = Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = prepare_output_dir(out)
     records: dict[str, list[dict[str, Any]]] = {}
     from wdrmpc.sweep import connect
 

@@ -9,7 +9,7 @@ from wdrmpc.mpc._dr import (
     build_projected_dr,
 )
 from wdrmpc.mpc._lp import TemplateLP, Triplets
-from wdrmpc.mpc._model import HIGHS_OPTIONS, PeriodResult, PeriodStatus, Stage2Model
+from wdrmpc.mpc._model import HIGHS_OPTIONS, PeriodResult, PeriodStatus, Stage2Model, Violation
 from wdrmpc.mpc._spec import Stage2Spec
 
 __all__ = [
@@ -25,5 +25,6 @@ __all__ = [
     "StepEntries",
     "TemplateLP",
     "Triplets",
+    "Violation",
     "build_projected_dr",
 ]

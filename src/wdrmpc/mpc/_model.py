@@ -26,6 +26,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +35,7 @@ from wdrmpc.mpc._dr import DRTerms, StepCols, StepEntries
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
 from wdrmpc.mpc._spec import Stage2Spec
 
-__all__ = ["PeriodResult", "PeriodStatus", "Stage2Model"]
+__all__ = ["PeriodResult", "PeriodStatus", "Stage2Model", "Violation"]
 
 _SLACK_TOL = 1e-7
 #: Above this many changed matrix entries a period reloads the model (with its basis)
@@ -57,6 +58,24 @@ class PeriodStatus(str, Enum):  # noqa: UP042 (str(x) kept as before)
 
 
 @dataclass(frozen=True)
+class Violation:
+    """One element of a soft-fallback period that needed slack."""
+
+    family: str  # voltage upper/lower, generator upper/lower, SoC lower/upper
+    label: str  # the family in words, e.g. "voltage upper limit (with DR-CVaR margin)"
+    element: str  # "bus", "generator at bus", "station at bus"
+    bus: int
+    step: int  # horizon step of the period
+    slot: int  # absolute slot t0 + step
+    amount: float
+    unit: str  # p.u., MW or MWh
+
+    def __str__(self) -> str:
+        return (f"{self.label} violated by {self.amount:.3g} {self.unit} at step {self.step} "
+                f"(slot {self.slot}) of {self.element} {self.bus}")
+
+
+@dataclass(frozen=True)
 class PeriodResult:
     """What one period returns: status, costs, times, the applied action and the plan."""
 
@@ -70,6 +89,7 @@ class PeriodResult:
     applied: dict[str, np.ndarray]
     plan: dict[str, np.ndarray]
     violations: tuple[str, ...] = field(default=())
+    violation_details: tuple[Violation, ...] = field(default=())
 
     @property
     def online_s(self) -> float:
@@ -170,6 +190,13 @@ class Stage2Model:
         self._soft = False
         self._couple_done = False
         self._synced: tuple[np.ndarray, ...] | None = None
+        # The per-sample forms reload the model with the previous basis every period (their
+        # matrix changes too much for changeCoeff), so a period's solve depends only on its
+        # LP and the basis it starts from: a resumed run restores that basis (resume_from)
+        # and solves exactly as the uninterrupted one. The incremental forms keep HiGHS's
+        # whole state (factors, pricing weights) from period to period instead.
+        self.history_free = self.margins and not getattr(self.dr, "fixed_pattern", False)
+        self._resume_basis: tuple[np.ndarray, np.ndarray] | None = None
         self.build_s = time.perf_counter() - t_build
 
     # ------------------------------------------------------------------ building
@@ -380,12 +407,13 @@ class Stage2Model:
             return
         cost, cl, cu, rl, ru, vals = self._synced
         changed = np.flatnonzero(lp.values != vals)
-        if changed.size > _MAX_COEFF_CHANGES:
+        if self.history_free or changed.size > _MAX_COEFF_CHANGES:
             # many matrix entries moved (the per-sample forms: every sample row of the
             # dropped slot): one changeCoeff per entry costs more than reloading the
             # model; reload it and keep the warm start by handing back the basis (the
             # ring keeps every slot's block where it was, so the basis still fits)
-            basis = h.getBasis()
+            basis = h.getBasis() if self._resume_basis is None else self._highs_basis()
+            self._resume_basis = None
             h.passModel(lp.to_highs_lp())
             h.setBasis(basis)
             for old, new in zip(self._synced, current, strict=True):
@@ -411,6 +439,40 @@ class Stage2Model:
                 change(r, c, v)
         for old, new in zip(self._synced, current, strict=True):
             old[...] = new
+
+    # ------------------------------------------------------------------ resuming
+    def basis_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """HiGHS's current basis as (column, row) status codes (``HighsBasisStatus`` values)."""
+        b = self.highs.getBasis()
+        return (np.array([int(v) for v in b.col_status], dtype=np.int8),
+                np.array([int(v) for v in b.row_status], dtype=np.int8))
+
+    def resume_from(self, basis: tuple[np.ndarray, np.ndarray]) -> None:
+        """Start the next (warm) period from ``basis``, the :meth:`basis_state` a run had
+        after its last finished period; only for :attr:`history_free` models, whose next
+        solve then repeats the uninterrupted run's exactly."""
+        if not self.history_free:
+            raise ValueError("resume_from needs a history-free model (a per-sample form)")
+        col, row = (np.asarray(a) for a in basis)
+        if col.size != self.lp.n_col or row.size != self.lp.n_row:
+            raise ValueError(f"basis of {col.size} columns and {row.size} rows does not fit "
+                             f"the LP's {self.lp.n_col} and {self.lp.n_row}")
+        self._resume_basis = (col, row)
+        self._synced = tuple(a.copy() for a in (self.lp.cost, self.lp.col_lower,
+                                                 self.lp.col_upper, self.lp.row_lower,
+                                                 self.lp.row_upper, self.lp.values))
+
+    def _highs_basis(self) -> Any:
+        assert self._resume_basis is not None
+        status = self._highspy.HighsBasisStatus
+        b = self._highspy.HighsBasis()
+        col, row = self._resume_basis
+        b.col_status = [status(int(v)) for v in col]
+        b.row_status = [status(int(v)) for v in row]
+        b.valid = True
+        b.alien = False  # as getBasis returns it: setBasis then takes it as it is
+        b.was_alien = False
+        return b
 
     # ------------------------------------------------------------------ solving
     def solve(self, t0: int, soc0: np.ndarray, *, warm: bool = True) -> PeriodResult:
@@ -477,7 +539,7 @@ class Stage2Model:
         }
         slack = {name: take(name) for name in lay.slack_names}
         parts["penalty"] = float(sum(np.sum(v) for v in slack.values()) * spec.soft_penalty)
-        violations = self._describe_violations(t0, slack) if status is PeriodStatus.SOFT else ()
+        details = self._describe_violations(t0, slack) if status is PeriodStatus.SOFT else ()
         plan = {
             name: take(name)
             for name in ("pg", "qg", "alpha", "p0", "q0", "v", "uV", "dV", "uG", "dG", "pb",
@@ -488,29 +550,34 @@ class Stage2Model:
         return PeriodResult(
             t0=t0, status=status, objective=float(sum(parts.values())), cost_parts=parts,
             update_s=update_s, solve_s=solve_s, iterations=iters, applied=applied, plan=plan,
-            violations=violations,
+            violations=tuple(str(v) for v in details), violation_details=details,
         )
 
-    def _describe_violations(self, t0: int, slack: dict[str, np.ndarray]) -> tuple[str, ...]:
+    def _describe_violations(self, t0: int, slack: dict[str, np.ndarray]) -> tuple[Violation, ...]:
         spec = self.spec
         lines = np.arange(1, spec.n_nodes)  # slack column i of a voltage family is node i + 1
         names = {
-            "s_vu": ("voltage upper limit (with DR-CVaR margin)", "bus", lines),
-            "s_vl": ("voltage lower limit (with DR-CVaR margin)", "bus", lines),
-            "s_gu": ("generator upper limit (with DR-CVaR margin)", "generator at bus",
-                     spec.gen_nodes),
-            "s_gl": ("generator lower limit (with DR-CVaR margin)", "generator at bus",
-                     spec.gen_nodes),
-            "s_zl": ("tightened SoC set, lower side", "station at bus", spec.station_nodes),
-            "s_zh": ("tightened SoC set, upper side", "station at bus", spec.station_nodes),
+            "s_vu": ("voltage upper", "voltage upper limit (with DR-CVaR margin)", "bus", lines,
+                     "p.u."),
+            "s_vl": ("voltage lower", "voltage lower limit (with DR-CVaR margin)", "bus", lines,
+                     "p.u."),
+            "s_gu": ("generator upper", "generator upper limit (with DR-CVaR margin)",
+                     "generator at bus", spec.gen_nodes, "MW"),
+            "s_gl": ("generator lower", "generator lower limit (with DR-CVaR margin)",
+                     "generator at bus", spec.gen_nodes, "MW"),
+            "s_zl": ("SoC lower", "tightened SoC set, lower side", "station at bus",
+                     spec.station_nodes, "MWh"),
+            "s_zh": ("SoC upper", "tightened SoC set, upper side", "station at bus",
+                     spec.station_nodes, "MWh"),
         }
         out = []
         for key, values in slack.items():
-            label, kind, nodes = names[key]
+            family, label, kind, nodes, unit = names[key]
             for k, i in zip(*np.nonzero(values > _SLACK_TOL), strict=True):
-                bus = spec.bus_of(int(nodes[i]))
-                out.append(f"{label} violated by {values[k, i]:.3g} at step {k} (slot {t0 + k}) "
-                           f"of {kind} {bus}")
+                out.append(Violation(
+                    family=family, label=label, element=kind, bus=int(spec.bus_of(int(nodes[i]))),
+                    step=int(k), slot=t0 + int(k), amount=float(values[k, i]), unit=unit,
+                ))
         return tuple(out)
 
 

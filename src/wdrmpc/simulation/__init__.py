@@ -10,14 +10,24 @@ from wdrmpc.simulation._loop import (
     run_stage1,
     soft_periods,
 )
+from wdrmpc.simulation._report import (
+    clock_time,
+    soft_report,
+    soft_report_lines,
+    write_violations_csv,
+)
 
 __all__ = [
     "TUBE_METHOD",
     "ClosedLoop",
     "build_dr",
     "build_spec",
+    "clock_time",
     "closed_loop",
     "degradation_cost_per_mwh",
     "run_stage1",
     "soft_periods",
+    "soft_report",
+    "soft_report_lines",
+    "write_violations_csv",
 ]

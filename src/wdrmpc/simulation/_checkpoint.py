@@ -8,6 +8,8 @@ finished periods and solves only the rest; a different configuration ignores the
 
 from __future__ import annotations
 
+import base64
+import dataclasses
 import hashlib
 import json
 from pathlib import Path
@@ -17,11 +19,11 @@ import numpy as np
 
 from wdrmpc._io import write_json_atomic
 from wdrmpc.config import ScenarioConfig, config_to_dict
-from wdrmpc.mpc import PeriodResult, PeriodStatus
+from wdrmpc.mpc import PeriodResult, PeriodStatus, Violation
 
-__all__ = ["config_hash", "load_periods", "save_periods"]
+__all__ = ["config_hash", "load_basis", "load_periods", "save_periods"]
 
-_VERSION = 1
+_VERSION = 2  # 2: the solver basis after the last period (exact resumption)
 
 
 def config_hash(config: ScenarioConfig) -> str:
@@ -35,6 +37,7 @@ def _record(p: PeriodResult) -> dict[str, Any]:
         "t0": p.t0, "status": p.status.value, "objective": p.objective,
         "cost_parts": p.cost_parts, "update_s": p.update_s, "solve_s": p.solve_s,
         "iterations": p.iterations, "violations": list(p.violations),
+        "violation_details": [dataclasses.asdict(v) for v in p.violation_details],
         "applied": {k: np.asarray(v).tolist() for k, v in p.applied.items()},
         "v_first": np.asarray(p.plan["v"][0]).tolist(),
     }
@@ -49,25 +52,59 @@ def _period(rec: dict[str, Any]) -> PeriodResult:
         update_s=float(rec["update_s"]), solve_s=float(rec["solve_s"]),
         iterations=int(rec["iterations"]), applied=applied, plan=plan,
         violations=tuple(rec["violations"]),
+        violation_details=tuple(Violation(**v) for v in rec.get("violation_details", [])),
     )
 
 
-def save_periods(path: Path, config: ScenarioConfig, periods: list[PeriodResult]) -> None:
-    """Write the finished periods atomically."""
-    payload = {"version": _VERSION, "config_hash": config_hash(config),
-               "periods": [_record(p) for p in periods]}
+def _pack(a: np.ndarray) -> str:
+    return base64.b64encode(np.asarray(a, dtype=np.int8).tobytes()).decode("ascii")
+
+
+def _unpack(text: str) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(text), dtype=np.int8).copy()
+
+
+def save_periods(
+    path: Path, config: ScenarioConfig, periods: list[PeriodResult],
+    basis: tuple[np.ndarray, np.ndarray] | None = None,
+) -> None:
+    """Write the finished periods atomically, with the solver basis after the last one."""
+    payload: dict[str, Any] = {"version": _VERSION, "config_hash": config_hash(config),
+                               "periods": [_record(p) for p in periods]}
+    if basis is not None:
+        payload["basis"] = {"after_period": periods[-1].t0, "col": _pack(basis[0]),
+                            "row": _pack(basis[1])}
     write_json_atomic(path, payload, indent=None)
+
+
+def _payload(path: Path, config: ScenarioConfig) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    try:
+        payload = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if (not isinstance(payload, dict) or payload.get("version") != _VERSION
+            or payload.get("config_hash") != config_hash(config)):
+        return None
+    return payload
+
+
+def load_basis(
+    path: Path, config: ScenarioConfig, after_period: int
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The saved solver basis after period ``after_period`` (None if there is none)."""
+    payload = _payload(path, config)
+    rec = payload.get("basis") if payload is not None else None
+    if not isinstance(rec, dict) or rec.get("after_period") != after_period:
+        return None
+    return _unpack(rec["col"]), _unpack(rec["row"])
 
 
 def load_periods(path: Path, config: ScenarioConfig) -> list[PeriodResult]:
     """The finished periods of a run of this configuration ([] if none or another run's)."""
-    if not path.is_file():
-        return []
-    try:
-        payload = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return []
-    if payload.get("version") != _VERSION or payload.get("config_hash") != config_hash(config):
+    payload = _payload(path, config)
+    if payload is None:
         return []
     periods = [_period(r) for r in payload.get("periods", [])]
     if [p.t0 for p in periods] != list(range(len(periods))):

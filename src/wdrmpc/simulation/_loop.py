@@ -19,7 +19,7 @@ from wdrmpc.mpc import (
     Stage2Spec,
     build_projected_dr,
 )
-from wdrmpc.simulation._checkpoint import load_periods, save_periods
+from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
 from wdrmpc.tube import Stage1Result
 
 __all__ = [
@@ -83,6 +83,10 @@ class ClosedLoop:
     stage1_s: float
     precompute_s: float
     build_s: float
+    #: the period a resumed run started solving at (0: not resumed)
+    resumed_from: int = 0
+    #: how the finished periods came back: "restored" (with the basis) or "re-solved"
+    resume_mode: str = ""
 
     @property
     def online_s(self) -> np.ndarray:
@@ -225,9 +229,12 @@ def closed_loop(
     (FORMULATION section 7, default mode), so the nominal trajectory does not depend
     on the realisation and out-of-sample tests can be evaluated afterwards in batch.
 
-    With ``checkpoint`` (a JSON path), every finished period is saved atomically and a
-    rerun of the same configuration restores the finished periods and solves only the
-    rest (the first resumed period is solved cold). ``progress`` is called for every
+    With ``checkpoint`` (a JSON path), every finished period is saved atomically, and a
+    rerun of the same configuration resumes with results identical to an uninterrupted
+    run: the per-sample forms restore the finished periods and the solver basis after
+    the last one; the projected form and the deterministic reference (milliseconds per
+    period, whose solver state is more than a basis) solve the finished periods again.
+    ``ClosedLoop.resumed_from`` says where it resumed. ``progress`` is called for every
     period, restored ones included.
     """
     t_off = time.perf_counter()
@@ -244,16 +251,31 @@ def closed_loop(
     soc[0] = [s.soc_init_mwh for s in config.stations]
     ckpt = Path(checkpoint) if checkpoint is not None else None
     results: list[PeriodResult] = load_periods(ckpt, config) if ckpt is not None else []
-    for r in results:
-        soc[r.t0 + 1] = r.applied["soc_next"]
-        if progress is not None:
-            progress(r)
+    resumed_from = len(results)
+    basis = None
+    if results and model.history_free:
+        basis = load_basis(ckpt, config, results[-1].t0)  # type: ignore[arg-type]
+    if basis is not None:
+        # the per-sample forms: each period's solve depends only on its LP and the basis
+        # it starts from, so the finished periods are restored and the next one starts
+        # from the saved basis, exactly as the uninterrupted run
+        model.resume_from(basis)
+        for r in results:
+            soc[r.t0 + 1] = r.applied["soc_next"]
+            if progress is not None:
+                progress(r)
+    else:
+        # the incremental forms carry HiGHS's factors and pricing weights from period to
+        # period: the finished periods are solved again (milliseconds each) so that the
+        # remaining ones see the same solver state as in the uninterrupted run
+        results = []
     for t0 in range(len(results), tl):
         res = model.solve(t0, soc[t0])
         results.append(res)
         soc[t0 + 1] = res.applied["soc_next"]
         if ckpt is not None:
-            save_periods(ckpt, config, results)
+            save_periods(ckpt, config, results,
+                         model.basis_state() if model.history_free else None)
         if progress is not None:
             progress(res)
     stack = lambda key: np.array([r.applied[key] for r in results])  # noqa: E731
@@ -263,6 +285,8 @@ def closed_loop(
         pg=stack("pg"), qg=stack("qg"), alpha=stack("alpha"), p0=stack("p0")[:, 0],
         q0=stack("q0")[:, 0], v=v_full, pb=stack("pb"), soc=soc, offline_s=offline_s,
         stage1_s=stage1_s, precompute_s=precompute_s, build_s=model.build_s,
+        resumed_from=resumed_from,
+        resume_mode="" if not resumed_from else "restored" if basis is not None else "re-solved",
     )
 
 

@@ -11,7 +11,7 @@ __all__ = ["sweep_cmd"]
 
 
 def sweep_cmd(
-    spec: Annotated[Path, typer.Argument(help="Sweep spec (TOML): base, seeds and [grid].")],
+    spec: Annotated[Path, typer.Argument(metavar="SPEC", help="Sweep spec (TOML): base, seeds and [grid].")],
     out: Annotated[Path, typer.Option(help="Output folder (reused to resume).")] = Path(
         "results/sweep"
     ),
@@ -24,17 +24,20 @@ def sweep_cmd(
     from rich.console import Console
     from rich.table import Table
 
+    from wdrmpc._io import prepare_output_dir
     from wdrmpc.errors import WdrmpcError
     from wdrmpc.sweep._sweep import run_sweep
 
-    console = Console()
+    # verbatim: messages quote config sections such as [grid] that markup would eat
+    console = Console(markup=False, highlight=False, emoji=False)
     try:
+        prepare_output_dir(out)
         result = run_sweep(
             spec, out, scheduler=scheduler, progress=True,
             on_dashboard=lambda link: console.print(f"Dask dashboard: {link}"),
         )
     except WdrmpcError as exc:
-        Console(stderr=True).print(f"[bold red]error:[/] {exc}")
+        typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from None
     table = Table(title=f"sweep {spec}")
     table.add_column("points")
@@ -45,7 +48,7 @@ def sweep_cmd(
     table.add_row("failed", str(len(result.errors)))
     console.print(table)
     for pid, err in result.errors.items():
-        console.print(f"[red]failed[/] {pid}: {err['error']}: {err['message']} "
+        console.print(f"failed {pid}: {err['error']}: {err['message']} "
                       f"(see {out / 'points' / pid / 'error.json'})")
     console.print(f"results in {result.csv}; figures in {out / 'plots'}")
     if result.errors:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from wdrmpc._io import prepare_output_dir
 from wdrmpc.sweep._engine import PointsReport, Runner, run_points
 from wdrmpc.sweep._results import write_outputs
 from wdrmpc.sweep._spec import SweepPoint, SweepSpec, load_spec
@@ -94,7 +95,7 @@ def run_sweep(
     base = sweep.load_base()  # shipped to workers: a remote cluster needs no spec files
     points = tuple(sweep.points())
     tasks = [(p.point_id, base, p.overrides) for p in points]
-    out_dir = Path(out)
+    out_dir = prepare_output_dir(out)
     report = run_points(tasks, out_dir, scheduler=scheduler, n_workers=n_workers,
                         retries=retries, client=client, runner=runner, progress=progress,
                         on_dashboard=on_dashboard, description="sweep points")
