@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -162,3 +163,37 @@ def test_rounds_ev_model_and_the_table(tmp_path) -> None:
     assert summary["config"]["risk"]["epsilon"] == 0.002
     for row in ("formulation", "projected", "beta", "0.9", "epsilon (MW, l1)", "0.002"):
         assert row in res.output
+
+
+# --------------------------------------------------------------- soft fallback
+def test_soft_fallback_run_prints_a_short_report_and_fails(tmp_path) -> None:
+    from wdrmpc.config import dump_config, load_config
+
+    cfg = load_config("paper-38bus")
+    heavy = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, load_scale=2.5))
+    path = tmp_path / "heavy.toml"
+    dump_config(heavy, path)
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["run", str(path), "--periods", "2", "--horizon", "3",
+                              "--tests", "50", "--rounds", "1", "--out", str(out)])
+    assert res.exit_code == 1, res.output
+    report = res.output[res.output.index("periods were infeasible"):].splitlines()
+    assert len(report) <= 10
+    assert "voltage lower:" in res.output
+    assert "p.u. at bus" in res.output  # units and the bus
+    assert "08:00" in res.output or "09:00" in res.output or ":00 (slot" in res.output
+    rows = (out / "violations.csv").read_text().splitlines()
+    assert rows[0].startswith("t0,family,element,bus,step,slot,clock,amount,unit")
+    assert len(rows) > len(report)
+    summary = json.loads((out / "summary.json").read_text())
+    fam = summary["periods"]["soft_summary"]["families"]["voltage lower"]
+    assert fam["count"] == len(rows) - 1
+    assert fam["worst"]["unit"] == "p.u."
+
+
+def test_clock_time_of_a_slot() -> None:
+    from wdrmpc.simulation import clock_time
+
+    assert clock_time(3, 8, 1.0) == "11:00"
+    assert clock_time(1, 8, 0.5) == "08:30"
+    assert clock_time(17, 8, 1.0) == "01:00 (+1 d)"

@@ -192,3 +192,15 @@ def test_killed_run_resumes_identically(tmp_path, formulation, mode) -> None:
     # another configuration ignores the checkpoint
     other = run("paper-38bus", out=out, **{**small, "beta": 0.9})
     assert other.loop.resumed_from == 0
+
+def test_grid_without_charging_stations_runs(tmp_path) -> None:
+    cfg = load_config("paper-38bus")
+    no_ev = dataclasses.replace(cfg, stations=())
+    res = run(no_ev, out=tmp_path, periods=2, horizon=3, tests=50, rounds=1,
+              static_samples=6)
+    assert res.loop.pb.shape == (2, 0)
+    assert not res.summary["periods"]["soft"]
+    assert res.summary["reliability"]["soc"] == 1.0
+    assert res.summary["cost"]["charging"] == 0.0
+    assert (tmp_path / "power.png").is_file()
+    assert not (tmp_path / "soc.png").exists()  # no station, no SoC figure

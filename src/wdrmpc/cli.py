@@ -19,7 +19,8 @@ app = typer.Typer(
     help="Wasserstein distributionally robust MPC for distribution grids.",
 )
 
-_CONFIG = typer.Argument(metavar="CONFIG", help="Built-in config name (paper-38bus, paper-94bus) or a TOML path.")
+_CONFIG = typer.Argument(
+    metavar="CONFIG", help="Built-in config name (paper-38bus, paper-94bus) or a TOML path.")
 _UNSET = "Unset: the config's value."
 
 

@@ -6,6 +6,7 @@ from typing import Any
 
 __all__ = [
     "figure_grid", "plot_charging_power", "plot_power", "plot_soc", "power_panel", "soc_panel",
+    "time_axis",
 ]
 
 
@@ -32,12 +33,32 @@ def soc_panel(ax: Any, ds: Any, i: int, soc_min: float, soc_max: float) -> None:
     ax.set_ylabel("SoC (MWh)")
 
 
+def _held(values: Any) -> Any:
+    """A per-slot series with its last value repeated: drawn over ``time_edge`` with
+    ``where="post"``, the last slot's step is drawn to its end like the others."""
+    import numpy as np
+
+    v = np.asarray(values)
+    return np.append(v, v[-1:])
+
+
+def time_axis(ax: Any, ds: Any) -> None:
+    """Clock time of day on the x axis (x: hours from ``ds.attrs['start_hour']``); without
+    that attribute (trajectories written before it existed), hours from the start."""
+    from wdrmpc.data import clock_axis
+
+    if "start_hour" not in ds.attrs:
+        ax.set_xlabel("time (h from the start)")
+        return
+    clock_axis(ax, float(ds.attrs["start_hour"]))
+
+
 def power_panel(ax: Any, ds: Any, i: int, p_min: float, p_max: float) -> None:
     """Station ``i`` of trajectories ``ds``: nominal battery power, V(k) and the limits."""
-    t = ds["time"].values
-    ax.step(t, ds["pb_mw"].values[:, i], "k-", where="post", label="nominal P^B")
-    ax.step(t, ds["v_lo_mw"].values[:, i], "g--", where="post", label="tightened V(k)")
-    ax.step(t, ds["v_hi_mw"].values[:, i], "g--", where="post")
+    t = ds["time_edge"].values
+    ax.step(t, _held(ds["pb_mw"].values[:, i]), "k-", where="post", label="nominal P^B")
+    ax.step(t, _held(ds["v_lo_mw"].values[:, i]), "g--", where="post", label="tightened V(k)")
+    ax.step(t, _held(ds["v_hi_mw"].values[:, i]), "g--", where="post")
     ax.axhline(p_min, color="r", lw=0.8, label="power limits")
     ax.axhline(p_max, color="r", lw=0.8)
     ax.set_ylabel("P^B (MW)")
@@ -51,7 +72,7 @@ def plot_soc(result: Any) -> Any:
     for i, (ax, st) in enumerate(zip(axes[:, 0], cfg.stations, strict=True)):
         soc_panel(ax, ds, i, st.soc_min_mwh, st.capacity_mwh)
         ax.set_title(f"station at bus {st.bus} ({cfg.method.value})")
-    axes[-1, 0].set_xlabel("time (h)")
+        time_axis(ax, ds)
     axes[0, 0].legend(loc="best", fontsize=7)
     return fig
 
@@ -64,7 +85,7 @@ def plot_charging_power(result: Any) -> Any:
     for i, (ax, st) in enumerate(zip(axes[:, 0], cfg.stations, strict=True)):
         power_panel(ax, ds, i, -st.p_discharge_max_mw, st.p_charge_max_mw)
         ax.set_title(f"station at bus {st.bus}")
-    axes[-1, 0].set_xlabel("time (h)")
+        time_axis(ax, ds)
     axes[0, 0].legend(loc="best", fontsize=7)
     return fig
 
@@ -82,7 +103,9 @@ def plot_power(result: Any) -> Any:
     ax.plot(t, ds["ev_demand_pred_mw"].values.sum(axis=1) + ds["pb_mw"].values.sum(axis=1),
             label="charging stations (grid side)")
     ax.axhline(0, color="k", lw=0.5)
-    ax.set_xlabel("time (h)")
+    time_axis(ax, ds)
     ax.set_ylabel("MW")
+    ax.set_title(f"{ds.attrs.get('case', '')} {ds.attrs.get('method', '')}: demand, generation "
+                 "and PV")
     ax.legend(fontsize=7)
     return fig

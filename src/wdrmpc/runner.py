@@ -65,10 +65,12 @@ class RunResult:
         nc = out_dir / "trajectories.nc"
         self.trajectories.to_netcdf(nc, engine="h5netcdf")
         written.append(nc)
-        for name, fig in (("soc.png", self.plot_soc()),
-                          ("charging_power.png", self.plot_charging_power()),
-                          ("power.png", self.plot_power())):
-            fig.savefig(out_dir / name, dpi=110)
+        figures = [("power.png", self.plot_power)]
+        if self.loop.config.stations:  # a grid without charging stations has no SoC
+            figures += [("soc.png", self.plot_soc), ("charging_power.png",
+                                                     self.plot_charging_power)]
+        for name, plot in figures:
+            plot().savefig(out_dir / name, dpi=110)
             written.append(out_dir / name)
         if self.summary["periods"]["soft"]:
             from wdrmpc.simulation import write_violations_csv
@@ -125,7 +127,7 @@ def _trajectories(result: RunResult) -> Any:
         },
         attrs={"case": cfg.case, "method": cfg.method.value,
                "formulation": cfg.solver.formulation.value, "seed": cfg.seed,
-               "tube_mode": cfg.solver.tube_mode.value},
+               "tube_mode": cfg.solver.tube_mode.value, "start_hour": cfg.time.start_hour},
     )
     return ds
 

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wdrmpc.data._scenario import ScenarioData
+from wdrmpc.data._time import clock_axis
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -85,15 +86,17 @@ def plot_profiles(data: ScenarioData) -> object:
     ax[2].set_ylabel("price ($/MWh)")
     lo, hi = data.disturbance_model.support()
     w = data.disturbances_train
+    buses = data.station_buses
     for s in range(data.ev_demand_pred_mw.shape[1]):
         pred = data.ev_demand_pred_mw[:, s]
-        line = ax[3].plot(t, pred, label=f"station {s}")[0]
+        name = f"station at bus {buses[s]}" if s < len(buses) else f"station {s}"
+        line = ax[3].plot(t, pred, label=name)[0]
         q05, q95 = np.quantile(w[:, :, s], [0.05, 0.95], axis=0) / data.dt_h
         ax[3].fill_between(t, pred - q95, pred - q05, color=line.get_color(), alpha=0.25)
         ax[3].plot(t, pred - hi[:, s] / data.dt_h, ls=":", color=line.get_color())
         ax[3].plot(t, pred - lo[:, s] / data.dt_h, ls=":", color=line.get_color())
     ax[3].set_ylabel(f"EV demand (MW)\n[{data.disturbance_model.name}: 5-95 %, support dotted]")
-    ax[3].set_xlabel(f"slot (dt = {data.dt_h:g} h; slot 0 at hour {int(data.hour_of_day[0])})")
+    clock_axis(ax[3], float(data.hour_of_day[0]), data.dt_h)
     ax[3].legend(loc="upper right", fontsize="small")
     return fig
 

@@ -90,7 +90,7 @@ def ev_demand_pred_mw(
     """
     check_builtin_resolution(dt_h, "EV charging demand")
     peak = np.asarray(demand_peak_mw, dtype=float).reshape(-1)
-    if peak.size == 0 or np.any(~np.isfinite(peak)) or np.any(peak < 0):
+    if np.any(~np.isfinite(peak)) or np.any(peak < 0):  # no stations: (H, 0)
         raise DataError(f"station demand_peak_mw = {peak.tolist()} must be >= 0 MW, "
                         "one value per station")
     shape = builtin_ev_day()[hour_of_day(n_slots, dt_h, start_hour)]

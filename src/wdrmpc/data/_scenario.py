@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,8 @@ class ScenarioData:
         Generator of ``w`` (``.sample(rng, n)``, ``.support()``, ``.name``).
     disturbances_train : numpy.ndarray
         ``(N_dyn, H, S)`` MWh per slot, the historical set.
+    station_buses : tuple of int
+        Case bus number of each station (labels; empty if built without a config).
     """
 
     dt_h: float
@@ -71,6 +74,7 @@ class ScenarioData:
     ev_demand_pred_mw: np.ndarray
     disturbance_model: DisturbanceModel
     disturbances_train: np.ndarray
+    station_buses: tuple[int, ...] = ()
 
     @property
     def n_slots(self) -> int:
@@ -302,7 +306,7 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
         raise DataError("config.time needs periods and horizon to size the data")
     pv = _get(config, "pv", ()) or ()
     stations = _get(config, "stations", ()) or ()
-    return build_scenario_data(
+    data = build_scenario_data(
         n_slots=int(periods) + int(horizon),
         dt_h=float(_get(config, "time.dt_h", 1.0)),
         start_hour=float(_get(config, "time.start_hour", 0)),
@@ -321,3 +325,4 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
         pv_source=_get(config, "data.pv_csv"),
         ev_source=_get(config, "data.ev_csv"),
     )
+    return dataclasses.replace(data, station_buses=tuple(int(s.bus) for s in stations))

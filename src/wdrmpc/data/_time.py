@@ -11,7 +11,9 @@ import numpy as np
 
 from wdrmpc.errors import DataError
 
-__all__ = ["check_builtin_resolution", "hour_of_day", "slot_of_day", "slots_per_day"]
+__all__ = [
+    "check_builtin_resolution", "clock_axis", "hour_of_day", "slot_of_day", "slots_per_day",
+]
 
 
 def slots_per_day(dt_h: float) -> int:
@@ -104,3 +106,18 @@ def check_builtin_resolution(dt_h: float, what: str) -> None:
             f"{what} data at {dt_h} h resolution (a CSV or Parquet file with a timestamp "
             "column, see docs/data.md)"
         )
+
+
+def clock_axis(ax: object, start_hour: float, unit_h: float = 1.0) -> None:
+    """Label a matplotlib x axis whose value ``x`` is ``x * unit_h`` hours after
+    ``start_hour`` with the clock time of day (``08:00``, ``14:30``, ...)."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    def label(x: float, _pos: int) -> str:
+        minutes = round((start_hour + x * unit_h) * 60) % (24 * 60)
+        return f"{minutes // 60:02d}:{minutes % 60:02d}"
+
+    axis = ax.xaxis  # type: ignore[attr-defined]
+    axis.set_major_locator(MaxNLocator(nbins=12, steps=[1, 2, 3, 4, 6], integer=True))
+    axis.set_major_formatter(FuncFormatter(label))
+    ax.set_xlabel("time of day")  # type: ignore[attr-defined]

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from wdrmpc.plots import figure_grid, power_panel, soc_panel
+from wdrmpc.plots import figure_grid, power_panel, soc_panel, time_axis
 
 __all__ = ["fig2", "fig3", "fig4", "fig5", "fig_soc", "fig_charging_power"]
 
@@ -91,7 +91,7 @@ def fig5(record: Mapping[str, Any]) -> Any:
     ax.plot(t, ds["pg_mw"].values.sum(axis=1), "b-", label="DG generation")
     ax.plot(t, ds["p_substation_mw"].values, "c--", label="substation import")
     ax.plot(t, ds["pv_forecast_mw"].values.sum(axis=1), "y-", label="PV (forecast)")
-    ax.set_xlabel("time (h from the start hour)")
+    time_axis(ax, ds)
     ax.set_ylabel("MW")
     ax.set_title(f"{ds.attrs.get('case', '')}: demand, generation and PV")
     ax.legend(fontsize=7)
@@ -106,7 +106,7 @@ def fig_soc(record: Mapping[str, Any], soc_limits: Sequence[tuple[float, float]]
     for i in range(n_st):
         soc_panel(axes[i, 0], ds, i, *soc_limits[i])
         axes[i, 0].set_title(f"station at bus {ds['station'].values[i]}")
-    axes[-1, 0].set_xlabel("time (h)")
+        time_axis(axes[i, 0], ds)
     axes[0, 0].legend(fontsize=7)
     return fig
 
@@ -120,6 +120,6 @@ def fig_charging_power(record: Mapping[str, Any],
     for i in range(n_st):
         power_panel(axes[i, 0], ds, i, *power_limits[i])
         axes[i, 0].set_title(f"station at bus {ds['station'].values[i]}")
-    axes[-1, 0].set_xlabel("time (h)")
+        time_axis(axes[i, 0], ds)
     axes[0, 0].legend(fontsize=7)
     return fig

@@ -52,8 +52,9 @@ def soft_report(loop: Any) -> dict[str, Any]:
     soft = [p.t0 for p in loop.periods if p.status is PeriodStatus.SOFT]
     families: dict[str, dict[str, Any]] = {}
     for row in _rows(loop):
-        fam = families.setdefault(row["family"], {"count": 0, "worst": None})
+        fam = families.setdefault(row["family"], {"count": 0, "applied": 0, "worst": None})
         fam["count"] += 1
+        fam["applied"] += row["step"] == 0
         if fam["worst"] is None or row["amount"] > fam["worst"]["amount"]:
             fam["worst"] = {k: row[k] for k in ("t0", "element", "bus", "step", "slot",
                                                 "clock", "amount", "unit")}
@@ -78,12 +79,14 @@ def soft_report_lines(report: dict[str, Any], n_periods: int, where: str | None)
     more = ", ..." if report["count"] > 12 else ""
     lines = [
         f"{report['count']} of {n_periods} periods were infeasible and fell back to the soft "
-        f"problem (periods {periods}{more}); the applied actions violate these limits:",
+        f"problem (periods {periods}{more}); their plans needed slack on these limits "
+        "(step 0 of each plan is applied):",
     ]
     for family, info in sorted(report["families"].items()):
         w = info["worst"]
         lines.append(
-            f"  {family}: {info['count']} violations, worst {w['amount']:.3g} {w['unit']} at "
+            f"  {family}: {info['count']} violations ({info['applied']} at applied steps), "
+            f"worst {w['amount']:.3g} {w['unit']} at "
             f"{w['element']} {w['bus']}, {w['clock']} (slot {w['slot']}, period {w['t0']})"
         )
     if where is not None:

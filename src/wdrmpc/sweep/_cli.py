@@ -11,7 +11,8 @@ __all__ = ["sweep_cmd"]
 
 
 def sweep_cmd(
-    spec: Annotated[Path, typer.Argument(metavar="SPEC", help="Sweep spec (TOML): base, seeds and [grid].")],
+    spec: Annotated[Path, typer.Argument(
+        metavar="SPEC", help="Sweep spec (TOML): base, seeds and [grid].")],
     out: Annotated[Path, typer.Option(help="Output folder (reused to resume).")] = Path(
         "results/sweep"
     ),

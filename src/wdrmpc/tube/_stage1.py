@@ -166,7 +166,7 @@ def compute_stage1(
     if method not in TUBE_METHODS:
         raise ValueError(f"method must be one of {TUBE_METHODS}, got {method!r}")
     w = np.asarray(w_train, dtype=float)
-    if w.ndim != 3 or w.shape[0] < 1 or w.shape[1] < 1 or w.shape[2] < 1:
+    if w.ndim != 3 or w.shape[0] < 1 or w.shape[1] < 1:  # S = 0: a grid without stations
         raise ValueError(f"w_train must have shape (N, T, S), got shape {w.shape}")
     if not np.all(np.isfinite(w)):
         raise ValueError("w_train contains NaN or infinite values")
@@ -215,8 +215,9 @@ def compute_stage1(
         with ProcessPoolExecutor(max_workers=min(int(n_jobs), s)) as pool:
             futures = [pool.submit(_station_bounds, *a) for a in args]
             results = [f.result() for f in futures]
-    lo = np.column_stack([r[0] for r in results])
-    hi = np.column_stack([r[1] for r in results])
+    empty = np.zeros((t + 1, 0))
+    lo = np.column_stack([r[0] for r in results]) if results else empty
+    hi = np.column_stack([r[1] for r in results]) if results else empty
     times = np.array([r[2] for r in results])
     sets = tighten(lo, hi, k, soc_min, soc_max, p_dch_max, p_ch_max, station_names)
     return Stage1Result(
