@@ -98,3 +98,18 @@ def test_unknown_config_name_suggests() -> None:
 def test_unknown_override() -> None:
     with pytest.raises(ConfigError, match="unknown key 'betaa'"):
         with_overrides(load_config(), betaa=0.3)
+
+
+def test_run_without_a_config_is_a_clear_error() -> None:
+    import wdrmpc
+
+    with pytest.raises(ConfigError, match="config = None .*give a built-in name"):
+        wdrmpc.run(None)  # type: ignore[arg-type]
+
+
+def test_numpy_values_are_shown_as_plain_numbers() -> None:
+    import numpy as np
+
+    with pytest.raises(ConfigError) as info:
+        with_overrides(load_config("paper-38bus"), beta=np.float64("nan"))
+    assert "risk.beta = nan must be a finite number" in str(info.value)

@@ -116,3 +116,28 @@ def test_user_sources_at_quarter_hour(tmp_path: Path) -> None:
     assert np.all(d.pv_forecast_mw[:20] == 0)
     assert d.disturbances_train.shape == (20, 96, 1)
     np.testing.assert_allclose(d.ev_demand_pred_mw, 0.05)
+
+
+def test_a_second_ev_column_for_one_station_is_an_error(tmp_path: Path) -> None:
+    ts = pd.date_range("2021-06-01", periods=24, freq="h")
+    pd.DataFrame({"timestamp": ts, "ev_demand_mw_0": 0.05, "ev_demand_mw_1": 0.07}).to_csv(
+        tmp_path / "e.csv", index=False)
+    with pytest.raises(DataError, match=r"\['ev_demand_mw_1'\] match no element"):
+        read_series(tmp_path / "e.csv", columns=["ev_demand_mw_0"], kind="ev",
+                    only_prefix="ev_demand_mw_")
+    with pytest.raises(DataError, match="add the missing \\[\\[stations\\]\\]"):
+        build_scenario_data(
+            n_slots=24, dt_h=1.0, start_hour=0, pv_rating_mw=[0.3],
+            station_demand_peak_mw=[0.1], n_static=6, n_dynamic=20,
+            rng=np.random.default_rng(0), ev_source=tmp_path / "e.csv",
+        )
+
+
+def test_messages_show_plain_numbers_not_numpy_reprs(tmp_path: Path) -> None:
+    df = _frame()
+    df.loc[3, "pv_pu"] = np.nan
+    p = _write(df, tmp_path, "csv")
+    with pytest.raises(DataError) as info:
+        read_series(p, columns=["pv_pu"], kind="pv")
+    assert "value nan (NaN)" in str(info.value)
+    assert "np.float64" not in str(info.value)

@@ -367,3 +367,12 @@ def test_lindistflow_input_errors() -> None:
         lindistflow(net, np.full(4, np.nan), np.zeros(4))
     with pytest.raises(NetworkError, match="v0"):
         lindistflow(net, np.zeros(4), np.zeros(4), v0=0.0)
+
+
+def test_negative_load_is_kept_with_a_warning_naming_the_buses(tmp_path: Path) -> None:
+    path = _write_case(tmp_path, [(1, 2, 0.1, 0.1), (2, 3, 0.1, 0.1), (2, 4, 0.1, 0.1)])
+    text = path.read_text().replace("\t3\t1\t10\t5\t", "\t3\t1\t-10\t5\t")
+    path.write_text(text)
+    with pytest.warns(UserWarning, match=r"negative active load .* at bus\(es\) 3;"):
+        net = load_network(path)
+    assert net.p_load[net.node_indices([3])[0]] < 0

@@ -415,3 +415,9 @@ def test_partly_given_gains_design_only_the_missing_station() -> None:
     assert mixed.gain[1] == designed.gain[1]
     with pytest.raises(TubeError, match=r"gain\[0\]"):
         compute_stage1(w, sup, gain=[-3.0, np.nan], **kw)
+
+
+def test_gain_message_shows_a_plain_number() -> None:
+    with pytest.raises(TubeError) as info:
+        validate_gain(np.array([5.0]), 1.0)
+    assert "gain[0] = 5.0 does not stabilise" in str(info.value)

@@ -14,6 +14,7 @@ __all__ = [
     "OutputError",
     "TubeError",
     "WdrmpcError",
+    "shown",
 ]
 
 
@@ -43,3 +44,14 @@ class OutputError(WdrmpcError, ValueError):
 
 class InfeasibleError(WdrmpcError, RuntimeError):
     """A stage-2 problem has no feasible point even after the documented fallback."""
+
+
+def shown(value: object) -> str:
+    """``repr`` for messages, with numpy scalars as plain numbers (``nan``, ``5.0``, not
+    ``np.float64(nan)``) and numpy arrays as lists."""
+    item = getattr(value, "item", None)
+    if callable(item) and getattr(value, "ndim", None) == 0:
+        value = item()
+    elif callable(getattr(value, "tolist", None)):
+        value = value.tolist()  # type: ignore[attr-defined]
+    return repr(value)

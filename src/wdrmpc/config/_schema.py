@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, fields
 from enum import StrEnum
 from typing import Any
 
-from wdrmpc.errors import ConfigError
+from wdrmpc.errors import ConfigError, shown
 
 __all__ = [
     "DataConfig",
@@ -44,7 +44,7 @@ class _StrEnum(StrEnum):
                 if member.value == key:
                     return member
         choices = ", ".join(repr(m.value) for m in cls)
-        raise ConfigError(f"{field_name} = {value!r} is not one of {choices}")
+        raise ConfigError(f"{field_name} = {shown(value)} is not one of {choices}")
 
 
 class Method(_StrEnum):
@@ -78,12 +78,12 @@ def _check(cond: bool, msg: str) -> None:
 
 def _finite(value: float, name: str) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{name} = {value!r} must be a finite number")
+        raise ConfigError(f"{name} = {shown(value)} must be a finite number")
 
 
 def _int(value: Any, name: str, minimum: int) -> None:
     if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise ConfigError(f"{name} = {value!r} must be an integer >= {minimum}")
+        raise ConfigError(f"{name} = {shown(value)} must be an integer >= {minimum}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wdrmpc.errors import DataError
+from wdrmpc.errors import DataError, shown
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -43,6 +43,7 @@ def read_series(
     dt_h: float = 1.0,
     timestamp_column: str = "timestamp",
     min_rows: int | None = None,
+    only_prefix: str | None = None,
 ) -> pd.DataFrame:
     """Read and validate columns of a time series file.
 
@@ -59,6 +60,10 @@ def read_series(
     timestamp_column : str, default "timestamp"
     min_rows : int, optional
         Fewest rows accepted (e.g. ``H = periods + horizon``).
+    only_prefix : str, optional
+        A column starting with this prefix that is not in ``columns`` is an error (a
+        series for an element the scenario does not have, e.g. ``ev_demand_mw_1`` for a
+        second station), not silently ignored.
 
     Returns
     -------
@@ -92,6 +97,15 @@ def read_series(
     missing = [c for c in (timestamp_column, *columns) if c not in df.columns]
     if missing:
         raise DataError(f"{p}: missing column(s) {missing}; found {list(df.columns)}")
+    if only_prefix is not None:
+        extra = [str(c) for c in df.columns if str(c).startswith(only_prefix)
+                 and c not in columns]
+        if extra:
+            raise DataError(
+                f"{p}: column(s) {extra} match no element of the scenario (expected only "
+                f"{list(columns)}, one per configured unit in order); add the missing "
+                "[[stations]] entries or drop the column(s)"
+            )
     if min_rows is not None and len(df) < min_rows:
         raise DataError(f"{p}: has {len(df)} rows, needs at least {min_rows} "
                         f"(one per slot, H = periods + horizon)")
@@ -121,7 +135,7 @@ def read_series(
         if nan.size:
             r = int(nan[0])
             raise DataError(f"{p}: row {r} (timestamp {ts.iloc[r]}), column {c!r}: missing or "
-                            f"non-numeric value {df[c].iloc[r]!r} (NaN); fill or drop it")
+                            f"non-numeric value {shown(df[c].iloc[r])} (NaN); fill or drop it")
         for bound, side in ((lo, "below"), (hi, "above")):
             if bound is None:
                 continue

@@ -239,7 +239,8 @@ def build_scenario_data(
                                  demand_peak_mw=peaks)
     else:
         cols = [f"ev_demand_mw_{s}" for s in range(n_st)]
-        df = read_series(ev_source, columns=cols, kind="ev", dt_h=dt_h, min_rows=n_slots)
+        df = read_series(ev_source, columns=cols, kind="ev", dt_h=dt_h, min_rows=n_slots,
+                         only_prefix="ev_demand_mw_")
         pred = df[cols].to_numpy()[:n_slots]
 
     if ev_model == "uniform":

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wdrmpc.errors import DataError
+from wdrmpc.errors import DataError, shown
 
 __all__ = [
     "check_builtin_resolution", "clock_axis", "hour_of_day", "slot_of_day", "slots_per_day",
@@ -30,7 +30,7 @@ def slots_per_day(dt_h: float) -> int:
         ``24 / dt_h``.
     """
     if not np.isfinite(dt_h) or dt_h <= 0:
-        raise DataError(f"dt_h = {dt_h!r} must be a positive number of hours")
+        raise DataError(f"dt_h = {shown(dt_h)} must be a positive number of hours")
     n = 24.0 / dt_h
     if abs(n - round(n)) > 1e-9:
         raise DataError(f"dt_h = {dt_h} h does not divide a day (24 / dt_h = {n:g}); "

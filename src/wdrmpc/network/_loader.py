@@ -418,6 +418,16 @@ def load_network(case: str | os.PathLike[str]) -> Network:
         r_node[j] = r[row]
         x_node[j] = x[row]
     rows = [row_of[b] for b in order]
+    negative = [b for b in order if pd_mw[row_of[b]] < 0]
+    if negative:
+        shown_buses = ", ".join(str(b) for b in negative[:20])
+        more = f" and {len(negative) - 20} more" if len(negative) > 20 else ""
+        warnings.warn(
+            f"{source}: negative active load (PD < 0, an injection) at bus(es) "
+            f"{shown_buses}{more}; kept as given (LinDistFlow treats it as generation) - "
+            "check the sign if these buses are meant to be loads",
+            UserWarning, stacklevel=2,
+        )
     return Network.from_arrays(
         bus_ids=np.asarray(order, dtype=np.int64),
         parent=parent,

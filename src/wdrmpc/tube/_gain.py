@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from wdrmpc.errors import TubeError
+from wdrmpc.errors import TubeError, shown
 
 __all__ = ["closed_loop_factor", "design_gain", "stabilising_gain_range", "validate_gain"]
 
@@ -101,7 +101,7 @@ def validate_gain(gain: ArrayLike, dt_h: float) -> NDArray[np.float64]:
         a = 1.0 + dt * kj
         if not np.isfinite(kj) or abs(a) >= 1.0:
             raise TubeError(
-                f"gain[{idx}] = {kj!r} does not stabilise the error dynamics: "
+                f"gain[{idx}] = {shown(kj)} does not stabilise the error dynamics: "
                 f"|1 + dt*K| = |1 + {dt:g}*{kj:g}| = {abs(a):.6g} >= 1 "
                 f"(A + B K must be Schur). Stabilising gains for dt = {dt:g} h are "
                 f"{lo:g} < K < {hi:g}; K = {-1.0 / dt:g} is deadbeat."
