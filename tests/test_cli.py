@@ -177,6 +177,8 @@ def test_soft_fallback_run_prints_a_short_report_and_fails(tmp_path) -> None:
     res = runner.invoke(app, ["run", str(path), "--periods", "2", "--horizon", "3",
                               "--tests", "50", "--rounds", "1", "--out", str(out)])
     assert res.exit_code == 1, res.output
+    assert "pre-flight: INFEASIBLE in 2 of 2 periods" in res.output  # said before stage 1
+    assert res.output.index("pre-flight") < res.output.index("reliability joint")
     report = res.output[res.output.index("periods were infeasible"):].splitlines()
     assert len(report) <= 10
     assert "voltage lower:" in res.output

@@ -121,6 +121,9 @@ def run_cmd(
     ev_model: Annotated[str | None, typer.Option(
         help=f"EV demand error model: uniform or poisson. {_UNSET}")] = None,
     seed: Annotated[int | None, typer.Option(help=f"Random seed. {_UNSET}")] = None,
+    no_check: Annotated[bool, typer.Option(
+        "--no-check", help="Skip the pre-flight feasibility check of the deterministic "
+        "problem.")] = False,
 ) -> None:
     """Run one closed loop and its out-of-sample evaluation; write summary, data and figures.
 
@@ -148,6 +151,8 @@ def run_cmd(
         cfg = with_overrides(load_config(config), method=method, formulation=formulation,
                              **overrides)
         _check_out(out)
+        if not no_check:
+            _preflight(cfg, config, console)
         with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
                       MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                       transient=False) as bar:
@@ -174,6 +179,20 @@ def run_cmd(
     console.print(f"outputs in {out}")
     if lines:
         raise typer.Exit(code=1)
+
+
+def _preflight(cfg: Any, name: str, console: Any) -> None:
+    """Before stage 1: warn (and go on) if even the deterministic problem is infeasible."""
+    from wdrmpc.preflight import check
+
+    report = check(cfg, fixes=False)
+    if report.feasible:
+        return
+    for line in report.lines():
+        console.print(f"pre-flight: {line}", style="yellow", soft_wrap=True)
+    console.print(f"pre-flight: `wdrmpc check {name}` says what would fix it; running anyway "
+                  "(those periods fall back to the soft problem)", style="yellow",
+                  soft_wrap=True)
 
 
 def _summary_table(s: dict[str, Any]) -> Any:
@@ -204,6 +223,33 @@ def _summary_table(s: dict[str, Any]) -> Any:
                   f"{1e3 * s['timing']['online_s_per_period']:.1f}")
     table.add_row("soft-fallback periods", str(len(s["periods"]["soft"])))
     return table
+
+
+@app.command("check")
+def check_cmd(
+    config: Annotated[str, _CONFIG] = "paper-38bus",
+    periods: Annotated[int | None, typer.Option(
+        help=f"Receding-horizon periods Tl, slots. {_UNSET}")] = None,
+    horizon: Annotated[int | None, typer.Option(
+        help=f"MPC horizon Tc, slots. {_UNSET}")] = None,
+) -> None:
+    """Pre-flight: is the deterministic problem feasible; if not, what blocks it and what
+    would fix it (largest feasible load_scale, DG capacity missing, voltage margin).
+
+    Exit code 0 if feasible in every period, 1 if not, 2 for bad input.
+    """
+    from wdrmpc.errors import WdrmpcError
+    from wdrmpc.preflight import check
+
+    try:
+        report = check(config, periods=periods, horizon=horizon)
+    except WdrmpcError as exc:
+        _fail(exc)
+    console = _console()
+    for line in report.lines():
+        console.print(line, soft_wrap=True)
+    if not report.feasible:
+        raise typer.Exit(code=1)
 
 
 @app.command("data")

@@ -1,0 +1,260 @@
+"""Pre-flight feasibility check (``wdrmpc check CONFIG``): can the grid be operated at all?
+
+Before stage 2 of a run, :func:`check` solves the *deterministic* problem of every period
+(the perfect-forecast reference: no DR-CVaR margins, no tube, the configured limits and
+profiles). Every uncertain method only adds margins to it, so if it is infeasible, every
+method falls back to the soft problem in those periods. The check then says
+
+* what blocks it: the limits the least-penalty soft problem has to violate, per family,
+  with the buses, the clock hours and the amount in units (p.u., MW, MWh);
+* what would fix it, each found by bisection on the deterministic problem with the rest
+  of the config as it is: the largest feasible ``grid.load_scale``; the DG capacity
+  missing (MW added to every configured DG's ``p_max_mw``); the largest voltage margin
+  (``grid.voltage_margin_pu``) that can be kept.
+
+A feasible deterministic problem does not guarantee a feasible WDR-MPC run: the margins
+still need room (a smaller ``risk.epsilon`` or ``risk.beta`` gives them more).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from wdrmpc.config import Method, ScenarioConfig, load_config
+
+__all__ = ["CheckReport", "check"]
+
+_BISECT_STEPS = 14
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """Outcome of :func:`check` (plain data; ``lines()`` is the console text)."""
+
+    config: str
+    feasible: bool
+    periods: int
+    infeasible_periods: tuple[int, ...]
+    #: per violated family: count, buses, clock hours, worst element (as soft_report)
+    blocking: dict[str, Any] = field(default_factory=dict)
+    load_scale: float = 1.0
+    max_load_scale: float | None = None
+    dg_missing_mw: float | None = None  # per DG; inf: no DG capacity fixes it
+    voltage_margin_pu: float = 0.0
+    max_voltage_margin_pu: float | None = None
+    error: str | None = None  # even the soft problem failed (hard limits: substation, Q)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The report as plain data (JSON-serialisable)."""
+        return dataclasses.asdict(self)
+
+    def lines(self) -> list[str]:
+        """The report for the console: at most a screen."""
+        out = [f"{self.config}: deterministic problem (no margins, no tube) over "
+               f"{self.periods} periods"]
+        if self.feasible:
+            out.append("feasible in every period.")
+            if self.max_load_scale is not None:
+                out.append(f"largest feasible grid.load_scale: {self.max_load_scale:.3g} "
+                           f"(configured {self.load_scale:g})")
+            out.append("The uncertain methods add DR-CVaR margins and SoC tubes on top; if a "
+                       "run still falls back, lower risk.epsilon or risk.beta.")
+            return out
+        if self.error is not None:
+            out.append(f"infeasible even with every soft limit relaxed: {self.error}")
+            out.append("the hard limits (substation import, DG reactive power, battery "
+                       "power) cannot be met: check grid.substation_p_min_mw/p_max_mw and "
+                       "the generators' q limits")
+            return out
+        periods = ", ".join(str(t) for t in self.infeasible_periods[:12])
+        more = ", ..." if len(self.infeasible_periods) > 12 else ""
+        out.append(f"INFEASIBLE in {len(self.infeasible_periods)} of {self.periods} periods "
+                   f"({periods}{more}); the least violation that would be needed:")
+        for family, info in sorted(self.blocking.items()):
+            w = info["worst"]
+            buses = ", ".join(str(b) for b in info["buses"][:8])
+            if len(info["buses"]) > 8:
+                buses += f" (+{len(info['buses']) - 8})"
+            out.append(f"  {family}: at {info['element']} {buses}, {info['hours']}; worst "
+                       f"{w['amount']:.3g} {w['unit']} at {w['element']} {w['bus']}, "
+                       f"{w['clock']}")
+        if (self.max_load_scale, self.dg_missing_mw, self.max_voltage_margin_pu) != (
+                None, None, None):
+            out.append("what would fix it (each alone, the rest of the config unchanged):")
+        if self.max_load_scale is not None:
+            out.append(f"  grid.load_scale <= {self.max_load_scale:.3g} "
+                       f"(configured {self.load_scale:g})")
+        if self.dg_missing_mw is not None:
+            if np.isfinite(self.dg_missing_mw):
+                out.append(f"  {self.dg_missing_mw:.3g} MW more p_max_mw on every configured "
+                           "DG (or more DGs near the buses above)")
+            else:
+                out.append("  no amount of capacity on the configured DGs (the limits are "
+                           "voltage limits far from them: add DGs near the buses above)")
+        if self.max_voltage_margin_pu is not None:
+            out.append(f"  grid.voltage_margin_pu <= {self.max_voltage_margin_pu:.3g} p.u. "
+                       f"(configured {self.voltage_margin_pu:g}: that AC margin cannot be "
+                       "kept)")
+        return out
+
+
+class _Problem:
+    """The deterministic stage-2 problem of a config, rebuilt cheaply for other values."""
+
+    def __init__(self, cfg: ScenarioConfig) -> None:
+        from wdrmpc.data import from_config
+        from wdrmpc.network import load_network
+        from wdrmpc.simulation import run_stage1
+
+        self.cfg = dataclasses.replace(cfg, method=Method.DETERMINISTIC)
+        self.network = load_network(cfg.case)
+        self.cfg.validate_against(self.network.bus_ids, int(self.network.bus_ids[0]))
+        self.data = from_config(self.cfg, np.random.default_rng(cfg.seed))
+        self.stage1 = run_stage1(self.cfg, self.data)
+
+    def variant(self, *, load_scale: float | None = None, dg_extra_mw: float = 0.0,
+                margin: float | None = None) -> ScenarioConfig:
+        cfg = self.cfg
+        grid = cfg.grid
+        if load_scale is not None:
+            grid = dataclasses.replace(grid, load_scale=load_scale)
+        if margin is not None:
+            grid = dataclasses.replace(grid, voltage_margin_pu=margin)
+        gens = tuple(dataclasses.replace(g, p_max_mw=g.p_max_mw + dg_extra_mw)
+                     for g in cfg.generators)
+        return dataclasses.replace(cfg, grid=grid, generators=gens)
+
+    def solve(self, cfg: ScenarioConfig) -> list[Any]:
+        """Every period's result, each period from the configured initial SoC plan."""
+        from wdrmpc.mpc import Stage2Model
+        from wdrmpc.simulation import build_spec
+
+        data = self.data
+        if cfg.grid.load_scale != self.cfg.grid.load_scale:
+            # the demand multiplier is linear in load_scale (its peak is load_scale)
+            base = self.cfg.grid.load_scale
+            from wdrmpc.data import from_config
+
+            data = (dataclasses.replace(data, demand_multiplier=data.demand_multiplier
+                                        * (cfg.grid.load_scale / base)) if base > 0 else
+                    from_config(cfg, np.random.default_rng(cfg.seed)))
+        spec = build_spec(cfg, self.network, data, self.stage1.sets)
+        model = Stage2Model(spec, None, time_limit_s=cfg.solver.time_limit_s)
+        soc = np.array([s.soc_init_mwh for s in cfg.stations], dtype=float)
+        out = []
+        for t0 in range(cfg.time.periods):
+            res = model.solve(t0, soc)
+            out.append(res)
+            soc = res.applied["soc_next"]
+        return out
+
+    def feasible(self, cfg: ScenarioConfig) -> bool:
+        from wdrmpc.errors import InfeasibleError
+
+        try:
+            return all(p.status.value == "optimal" for p in self.solve(cfg))
+        except InfeasibleError:
+            return False
+
+
+def _bisect(ok: Any, good: float, bad: float) -> float:
+    """The boundary between ``good`` (ok) and ``bad`` (not ok), on the good side."""
+    for _ in range(_BISECT_STEPS):
+        mid = 0.5 * (good + bad)
+        if ok(mid):
+            good = mid
+        else:
+            bad = mid
+    return good
+
+
+def _blocking(periods: list[Any], cfg: ScenarioConfig) -> dict[str, Any]:
+    from wdrmpc.simulation import clock_time
+
+    fams: dict[str, Any] = {}
+    for p in periods:
+        for v in p.violation_details:  # every step: a later step can block a period
+            f = fams.setdefault(v.family, {"element": v.element, "buses": set(),
+                                           "slots": set(), "worst": None})
+            f["buses"].add(v.bus)
+            f["slots"].add(v.slot)
+            if f["worst"] is None or v.amount > f["worst"]["amount"]:
+                f["worst"] = {"element": v.element, "bus": v.bus, "slot": v.slot,
+                              "amount": v.amount, "unit": v.unit,
+                              "clock": clock_time(v.slot, cfg.time.start_hour, cfg.time.dt_h)}
+    for f in fams.values():
+        slots = sorted(f.pop("slots"))
+        f["buses"] = sorted(f["buses"])
+        runs: list[list[int]] = []
+        for t in slots:  # contiguous runs of slots as clock ranges
+            if runs and t == runs[-1][1]:
+                runs[-1][1] = t + 1
+            else:
+                runs.append([t, t + 1])
+        f["hours"] = ", ".join(
+            f"{clock_time(a, cfg.time.start_hour, cfg.time.dt_h)}-"
+            f"{clock_time(b, cfg.time.start_hour, cfg.time.dt_h)}" for a, b in runs[:4]
+        ) + (", ..." if len(runs) > 4 else "")
+        f["slots"] = slots
+    return fams
+
+
+def check(
+    config: str | os.PathLike[str] | ScenarioConfig, *, fixes: bool = True, **overrides: Any
+) -> CheckReport:
+    """Solve the deterministic problem of every period and say what blocks it.
+
+    Parameters
+    ----------
+    config : a built-in name, a TOML path or a :class:`~wdrmpc.config.ScenarioConfig`.
+    fixes : also search the largest feasible ``load_scale``, the missing DG capacity and
+        the largest voltage margin (a few dozen more deterministic solves, about a
+        second on the built-in cases); ``False``: feasibility and the blocking limits only.
+    **overrides : as for :func:`wdrmpc.run` (``periods``, ``horizon``, ...).
+    """
+    from wdrmpc.config import with_overrides
+    from wdrmpc.errors import InfeasibleError
+
+    cfg = with_overrides(load_config(config), **overrides)
+    name = cfg.name if not isinstance(config, (str, os.PathLike)) else str(config)
+    prob = _Problem(cfg)
+    base: dict[str, Any] = dict(config=name, periods=cfg.time.periods,
+                                load_scale=cfg.grid.load_scale,
+                voltage_margin_pu=cfg.grid.voltage_margin_pu)
+    try:
+        periods = prob.solve(prob.cfg)
+    except InfeasibleError as exc:
+        return CheckReport(feasible=False, infeasible_periods=(), error=str(exc), **base)
+    bad = tuple(p.t0 for p in periods if p.status.value != "optimal")
+    scale = cfg.grid.load_scale
+    if not bad:
+        max_scale = None
+        if fixes:  # the headroom: the largest load_scale up to 4x the configured one
+            top = 4.0 * max(scale, 0.25)
+            max_scale = (top if prob.feasible(prob.variant(load_scale=top)) else
+                         _bisect(lambda s: prob.feasible(prob.variant(load_scale=s)), scale, top))
+        return CheckReport(feasible=True, infeasible_periods=(), max_load_scale=max_scale,
+                           **base)
+    report: dict[str, Any] = dict(feasible=False, infeasible_periods=bad,
+                                  blocking=_blocking(periods, cfg), **base)
+    if fixes:
+        ok_scale = lambda s: prob.feasible(prob.variant(load_scale=s))  # noqa: E731
+        good = scale / 2  # halve until feasible (zero load need not be: PV, no reverse flow)
+        while good > scale * 1e-3 and not ok_scale(good):
+            good /= 2
+        report["max_load_scale"] = (_bisect(ok_scale, good, min(2 * good, scale))
+                                    if good > scale * 1e-3 else 0.0)
+        ok_dg = lambda d: prob.feasible(prob.variant(dg_extra_mw=d))  # noqa: E731
+        total_load = float(np.sum(prob.network.p_load)) * max(scale, 1.0) ** 2
+        big = max(1.0, 2.0 * total_load)  # more than the whole feeder's peak load
+        report["dg_missing_mw"] = _bisect(ok_dg, big, 0.0) if ok_dg(big) else float("inf")
+        margin = cfg.grid.voltage_margin_pu
+        if margin > 0 and prob.feasible(prob.variant(margin=0.0)):
+            report["max_voltage_margin_pu"] = _bisect(
+                lambda m: prob.feasible(prob.variant(margin=m)), 0.0, margin)
+    return CheckReport(**report)
