@@ -23,6 +23,22 @@ def test_run_writes_summary(tmp_path) -> None:
     assert summary["formulation"] == "projected"
     assert summary["n_tests"] == 200
     assert "reliability joint" in res.output
+    # the AC check runs in every run, with its own random stream
+    ac = summary["ac"]
+    assert ac["n_scenarios"] == 200  # min(1000, tests)
+    assert 0.0 <= ac["reliability_ac"] <= 1.0
+    assert 0.0 < ac["max_abs_dv_pu"] < 0.05
+    assert 0.9 < ac["v_ac_min_pu"] < 1.0
+    assert "AC: voltage reliability (200 realisations)" in res.output
+    assert summary["timing"]["ac_s"] > 0
+    # --no-ac skips it and leaves the rest of the summary as it was
+    res = runner.invoke(app, ["run", "paper-38bus", "--method", "saa-mpc", "--periods", "2",
+                              "--horizon", "3", "--tests", "200", "--out", str(out), "--no-ac"])
+    assert res.exit_code == 0, res.output
+    again = json.loads((out / "summary.json").read_text())
+    assert "ac" not in again
+    assert again["reliability"] == summary["reliability"]
+    assert "already finished" in res.output
 
 
 def test_bad_beta_is_a_clear_error(tmp_path) -> None:

@@ -121,6 +121,11 @@ def run_cmd(
     ev_model: Annotated[str | None, typer.Option(
         help=f"EV demand error model: uniform or poisson. {_UNSET}")] = None,
     seed: Annotated[int | None, typer.Option(help=f"Random seed. {_UNSET}")] = None,
+    no_ac: Annotated[bool, typer.Option(
+        "--no-ac", help="Skip the AC power-flow check of the voltages.")] = False,
+    ac_scenarios: Annotated[int | None, typer.Option(
+        help="Realisations of the AC power-flow check (power-grid-model). "
+        "Unset: min(1000, tests).")] = None,
     no_check: Annotated[bool, typer.Option(
         "--no-check", help="Skip the pre-flight feasibility check of the deterministic "
         "problem.")] = False,
@@ -161,7 +166,8 @@ def run_cmd(
             def tick(period: Any) -> None:
                 bar.advance(task)
 
-            result = run(cfg, progress=tick, out=out)
+            result = run(cfg, progress=tick, out=out,
+                         ac_scenarios=0 if no_ac else ac_scenarios)
     except WdrmpcError as exc:
         _fail(exc)
     s = result.summary
@@ -169,8 +175,10 @@ def run_cmd(
     if resume:
         how = ("restored from the checkpoint" if result.loop.resume_mode == "restored" else
                "re-solved (milliseconds each) so the solver state matches an uninterrupted run")
-        console.print(f"resumed from period {resume} of {out / 'periods.json'}: periods "
-                      f"0-{resume - 1} {how}", soft_wrap=True)
+        where = out / "periods.json"
+        head = (f"every period was already finished in {where}" if resume >= s["periods"]["count"]
+                else f"resumed from period {resume} of {where}")
+        console.print(f"{head}: periods 0-{resume - 1} {how}", soft_wrap=True)
     console.print(_summary_table(s))
     lines = soft_report_lines(s["periods"]["soft_summary"], s["periods"]["count"],
                               str(out / "violations.csv"))
@@ -217,6 +225,12 @@ def _summary_table(s: dict[str, Any]) -> Any:
         table.add_row(f"reliability {key}", f"{rel[key]:.4f}")
     table.add_row("reliability joint, 95 % interval", f"+/- {rel['ci95']['joint']:.4f}")
     table.add_row("tests x rounds", f"{s['n_tests']} x {rel['n_rounds']}")
+    ac = s.get("ac")
+    if ac is not None:
+        table.add_row(f"AC: voltage reliability ({ac['n_scenarios']} realisations)",
+                      f"{ac['reliability_ac']:.4f}")
+        table.add_row("AC: max |V_ac - V_lin| (p.u.)", f"{ac['max_abs_dv_pu']:.4f}")
+        table.add_row("AC: lowest voltage (p.u.)", f"{ac['v_ac_min_pu']:.4f}")
     table.add_row("cost total ($)", f"{s['cost']['total']:.2f}")
     table.add_row("offline (s)", f"{s['timing']['offline_s']:.3f}")
     table.add_row("online per period, median (ms)",

@@ -132,6 +132,16 @@ def _trajectories(result: RunResult) -> Any:
     return ds
 
 
+def _ac_check(result: RunResult, n: int, seed: int) -> dict[str, Any]:
+    """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched)."""
+    from wdrmpc.evaluation import ac_validate
+
+    ac = ac_validate(result, n_scenarios=n, rng=np.random.default_rng(seed + 1)).as_dict()
+    for key in ("ac_s", "power_flows_per_s", "scenarios_per_s"):  # timing: in "timing"
+        ac.pop(key, None)
+    return ac
+
+
 def run(
     config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus",
     *,
@@ -139,6 +149,7 @@ def run(
     formulation: str | None = None,
     progress: Callable[[Any], None] | None = None,
     out: str | os.PathLike[str] | None = None,
+    ac_scenarios: int | None = None,
     **overrides: Any,
 ) -> RunResult:
     """Run one closed loop of the scenario and evaluate it out of sample.
@@ -153,6 +164,8 @@ def run(
     out : if given, the outputs are written there (see :meth:`RunResult.save`), and every
         finished period is checkpointed to ``out/periods.json``: rerunning the same
         configuration into the same folder resumes a killed run where it stopped.
+    ac_scenarios : test realisations of the AC check of the voltages (power-grid-model,
+        with losses; ``summary["ac"]``); default ``min(1000, tests)``; 0 skips it.
     **overrides : ``beta``, ``epsilon``, ``static_samples``, ``dynamic_samples``,
         ``tests``, ``rounds``, ``horizon``, ``periods``, ``seed``, ``ev_model``.
 
@@ -213,6 +226,13 @@ def run(
         "config": config_to_dict(cfg),
     }
     result = RunResult(summary=summary, loop=loop, data=data, reliability=rel, network=network)
+    n_ac = min(1000, cfg.risk.tests) if ac_scenarios is None else int(ac_scenarios)
+    if n_ac > 0:
+        ac = _ac_check(result, n_ac, cfg.seed)
+        timing: dict[str, Any] = summary["timing"]  # type: ignore[assignment]
+        timing["ac_s"] = ac.pop("total_s")
+        timing["total_s"] = time.perf_counter() - t_start
+        summary["ac"] = ac
     if out is not None:
         result.save(out)
     return result
