@@ -204,6 +204,8 @@ def test_soft_fallback_run_prints_a_short_report_and_fails(tmp_path) -> None:
     assert rows[0].startswith("t0,family,element,bus,step,slot,clock,amount,unit")
     assert len(rows) > len(report)
     summary = json.loads((out / "summary.json").read_text())
+    assert "every AC power flow diverged" in summary["ac"]["error"]  # reported, not fatal
+    assert "AC check: every AC power flow diverged" in res.output
     fam = summary["periods"]["soft_summary"]["families"]["voltage lower"]
     assert fam["count"] == len(rows) - 1
     assert fam["worst"]["unit"] == "p.u."

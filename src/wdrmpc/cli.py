@@ -180,6 +180,8 @@ def run_cmd(
                 else f"resumed from period {resume} of {where}")
         console.print(f"{head}: periods 0-{resume - 1} {how}", soft_wrap=True)
     console.print(_summary_table(s))
+    if "error" in s.get("ac", {}):
+        console.print(f"AC check: {s['ac']['error']}", style="yellow", soft_wrap=True)
     lines = soft_report_lines(s["periods"]["soft_summary"], s["periods"]["count"],
                               str(out / "violations.csv"))
     for line in lines:
@@ -226,7 +228,9 @@ def _summary_table(s: dict[str, Any]) -> Any:
     table.add_row("reliability joint, 95 % interval", f"+/- {rel['ci95']['joint']:.4f}")
     table.add_row("tests x rounds", f"{s['n_tests']} x {rel['n_rounds']}")
     ac = s.get("ac")
-    if ac is not None:
+    if ac is not None and "error" in ac:
+        table.add_row("AC check", "failed (summary.json: ac.error)")
+    elif ac is not None:
         table.add_row(f"AC: voltage reliability ({ac['n_scenarios']} realisations)",
                       f"{ac['reliability_ac']:.4f}")
         table.add_row("AC: max |V_ac - V_lin| (p.u.)", f"{ac['max_abs_dv_pu']:.4f}")

@@ -134,9 +134,14 @@ def _trajectories(result: RunResult) -> Any:
 
 def _ac_check(result: RunResult, n: int, seed: int) -> dict[str, Any]:
     """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched)."""
+    from wdrmpc.errors import WdrmpcError
     from wdrmpc.evaluation import ac_validate
 
-    ac = ac_validate(result, n_scenarios=n, rng=np.random.default_rng(seed + 1)).as_dict()
+    t0 = time.perf_counter()
+    try:
+        ac = ac_validate(result, n_scenarios=n, rng=np.random.default_rng(seed + 1)).as_dict()
+    except WdrmpcError as exc:  # e.g. every flow diverged: the run's result still stands
+        return {"n_scenarios": n, "error": str(exc), "total_s": time.perf_counter() - t0}
     for key in ("ac_s", "power_flows_per_s", "scenarios_per_s"):  # timing: in "timing"
         ac.pop(key, None)
     return ac

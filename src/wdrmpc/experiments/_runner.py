@@ -38,7 +38,7 @@ def measure_run(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
     """Closed loop plus out-of-sample reliability: the run's summary."""
     import wdrmpc
 
-    res = wdrmpc.run(cfg)
+    res = wdrmpc.run(cfg, ac_scenarios=0)  # the reproduction's AC table is measure_ac
     return {"summary": _summary_without_config(res.summary)}
 
 
@@ -46,7 +46,7 @@ def measure_trajectory(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
     """``run`` plus the trajectories (``xarray.Dataset.to_dict``) for the figures."""
     import wdrmpc
 
-    res = wdrmpc.run(cfg)
+    res = wdrmpc.run(cfg, ac_scenarios=0)  # the reproduction's AC table is measure_ac
     ds = res.trajectories
     return {"summary": _summary_without_config(res.summary),
             "trajectories": ds.to_dict(data="list")}
@@ -57,7 +57,7 @@ def measure_ac(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
     import wdrmpc
     from wdrmpc.evaluation._ac import ac_validate
 
-    res = wdrmpc.run(cfg)
+    res = wdrmpc.run(cfg, ac_scenarios=0)  # the reproduction's AC table is measure_ac
     n = int(params.get("ac_scenarios", 10000))
     ac = ac_validate(res, n_scenarios=n, rng=np.random.default_rng(cfg.seed + 1))
     return {"summary": _summary_without_config(res.summary), "ac": ac.as_dict()}
