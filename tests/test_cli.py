@@ -217,3 +217,17 @@ def test_clock_time_of_a_slot() -> None:
     assert clock_time(3, 8, 1.0) == "11:00"
     assert clock_time(1, 8, 0.5) == "08:30"
     assert clock_time(17, 8, 1.0) == "01:00 (+1 d)"
+
+
+def test_resumed_run_says_where_it_resumed(tmp_path) -> None:
+    out = tmp_path / "run"
+    args = ["run", "--periods", "3", "--horizon", "3", "--tests", "50", "--rounds", "1",
+            "--out", str(out)]
+    assert runner.invoke(app, args).exit_code == 0
+    ckpt = json.loads((out / "periods.json").read_text())
+    ckpt["periods"] = ckpt["periods"][:1]
+    (out / "periods.json").write_text(json.dumps(ckpt))
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert f"resumed from period 1 of {out / 'periods.json'}: periods 0-0 re-solved" in " ".join(
+        res.output.split())

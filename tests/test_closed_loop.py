@@ -204,3 +204,16 @@ def test_grid_without_charging_stations_runs(tmp_path) -> None:
     assert res.summary["cost"]["charging"] == 0.0
     assert (tmp_path / "power.png").is_file()
     assert not (tmp_path / "soc.png").exists()  # no station, no SoC figure
+
+
+def test_grid_without_pv_runs_with_zero_margins() -> None:
+    cfg = load_config("paper-38bus")
+    no_pv = dataclasses.replace(cfg, pv=())
+    res = run(no_pv, periods=2, horizon=3, tests=50, rounds=1, static_samples=6)
+    assert not res.summary["periods"]["soft"]
+    # no static uncertainty: the DR-CVaR margins vanish, so the generators and voltages
+    # hold in every realisation
+    for p in res.loop.periods:
+        for key in ("uV", "dV", "uG", "dG"):
+            assert np.all(p.plan[key] == 0.0)
+    assert res.summary["reliability"]["generator"] == 1.0

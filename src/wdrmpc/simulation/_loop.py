@@ -191,8 +191,9 @@ def run_stage1(config: ScenarioConfig, data: object) -> Stage1Result:
 
 
 def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: object) -> object | None:
-    """The DR reformulation unit for the configured formulation (None: deterministic)."""
-    if config.method is Method.DETERMINISTIC:
+    """The DR reformulation unit for the configured formulation (None: deterministic, or
+    no PV: without static uncertainty every DR-CVaR margin is zero)."""
+    if config.method is Method.DETERMINISTIC or spec.pv_nodes.size == 0:
         return None
     m = spec.sensitivity()
     m_rule = m[1:][:, spec.rule_nodes]
