@@ -444,8 +444,9 @@ class Stage2Model:
     def basis_state(self) -> tuple[np.ndarray, np.ndarray]:
         """HiGHS's current basis as (column, row) status codes (``HighsBasisStatus`` values)."""
         b = self.highs.getBasis()
-        return (np.array([int(v) for v in b.col_status], dtype=np.int8),
-                np.array([int(v) for v in b.row_status], dtype=np.int8))
+        col, row = b.col_status, b.row_status  # each attribute access converts the list
+        return (np.fromiter(map(int, col), dtype=np.int8, count=len(col)),
+                np.fromiter(map(int, row), dtype=np.int8, count=len(row)))
 
     def resume_from(self, basis: tuple[np.ndarray, np.ndarray]) -> None:
         """Start the next (warm) period from ``basis``, the :meth:`basis_state` a run had
