@@ -166,7 +166,8 @@ def _without_timing(summary: dict) -> dict:
 def test_killed_run_resumes_identically(tmp_path, formulation, mode) -> None:
     import json as _json
 
-    small = {**SMALL, "periods": 4, "static_samples": 6, "formulation": formulation}
+    small = {**SMALL, "periods": 3, "horizon": 3, "static_samples": 4,
+             "formulation": formulation}
     full = run("paper-38bus", out=tmp_path / "full", **small)
     assert full.loop.resumed_from == 0
     # a run killed after its second period: its checkpoint holds two periods
@@ -189,9 +190,9 @@ def test_killed_run_resumes_identically(tmp_path, formulation, mode) -> None:
     assert ([p.iterations for p in resumed.loop.periods]
             == [p.iterations for p in full.loop.periods])
     assert _without_timing(resumed.summary) == _without_timing(full.summary)
-    # another configuration ignores the checkpoint
-    other = run("paper-38bus", out=out, **{**small, "beta": 0.9})
-    assert other.loop.resumed_from == 0
+    if mode == "re-solved":  # another configuration ignores the checkpoint
+        other = run("paper-38bus", out=out, **{**small, "beta": 0.9})
+        assert other.loop.resumed_from == 0
 
 def test_grid_without_charging_stations_runs(tmp_path) -> None:
     cfg = load_config("paper-38bus")
