@@ -27,7 +27,7 @@ from wdrmpc.config import load_config, with_overrides
 from wdrmpc.data import from_config
 from wdrmpc.mpc import PeriodStatus, Stage2Model, Stage2Spec
 from wdrmpc.network import load_network
-from wdrmpc.simulation import build_dr, build_spec, run_stage1
+from wdrmpc.simulation import build_dr, build_spec, feedback_margins, run_stage1
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
@@ -56,22 +56,25 @@ class Point(NamedTuple):
     precompute_s: float
     network: Any
     sets: Any
+    stage1: Any
 
 
 def pieces(case: str, formulation: str, horizon: int, samples: int, periods: int) -> Point:
     """Config, stage-2 spec, DR unit, data, network and tube sets for one benchmark point."""
+    # the per-row target at the paper's radius: the paper's Table II problem
     cfg = with_overrides(load_config(case), formulation=formulation, horizon=horizon,
-                         static_samples=samples, periods=periods)
+                         static_samples=samples, periods=periods, target="individual",
+                         epsilon=0.001)
     if samples >= WHOLE_YEAR_FROM_N:  # more PV history than the default months hold
         cfg = dataclasses.replace(cfg, data=dataclasses.replace(
             cfg.data, pv_months=tuple(range(1, 13))))
     net = load_network(cfg.case)
     data = from_config(cfg, np.random.default_rng(cfg.seed))
     stage1 = run_stage1(cfg, data)
-    spec = build_spec(cfg, net, data, stage1.sets)
+    spec = feedback_margins(build_spec(cfg, net, data, stage1.sets), stage1)  # as the loop
     t = time.perf_counter()
     dr = build_dr(cfg, spec, data)
-    return Point(cfg, spec, dr, data, time.perf_counter() - t, net, stage1.sets)
+    return Point(cfg, spec, dr, data, time.perf_counter() - t, net, stage1.sets, stage1)
 
 
 def pv_history(cfg: Any) -> str:
@@ -124,7 +127,8 @@ def time_cvxpy(point: Point, socs: list[np.ndarray]) -> dict:
     times, objs = [], []
     for t0, soc in enumerate(socs):
         t = time.perf_counter()
-        ref = reference_stage2(point.cfg, point.network, point.data, point.sets, t0, soc)
+        ref = reference_stage2(point.cfg, point.network, point.data, point.sets, t0, soc,
+                               feedback=point.stage1)
         objs.append(ref.objective)
         times.append(time.perf_counter() - t)
     return {"total_s": float(np.median(times)), "objective": objs}

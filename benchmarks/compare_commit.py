@@ -41,14 +41,15 @@ def _load(name: str, path: Path) -> ModuleType:
 
 
 def _evaluation(old: ModuleType) -> None:
-    from wdrmpc.config import load_config
+    from wdrmpc.config import load_config, with_overrides
     from wdrmpc.data import from_config
     from wdrmpc.evaluation import fast_violations
     from wdrmpc.network import load_network
     from wdrmpc.simulation import closed_loop
 
     for case in ("paper-38bus", "paper-94bus"):
-        cfg = load_config(case)
+        # the per-row target at the paper's radius (one closed loop, as the older commits)
+        cfg = with_overrides(load_config(case), target="individual", epsilon=0.001)
         data = from_config(cfg, np.random.default_rng(cfg.seed))
         loop = closed_loop(cfg, load_network(cfg.case), data)
         rng = np.random.default_rng(0)

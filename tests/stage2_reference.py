@@ -129,6 +129,7 @@ def reference_stage2(
     form: str | None = "default",
     v_tighten: np.ndarray | float = 0.0,
     fix_first: dict[str, np.ndarray] | None = None,
+    feedback: Any = None,
 ) -> ReferenceResult:
     """Solve period ``t0`` from nominal SoC ``soc0`` (MWh) with cvxpy + HiGHS.
 
@@ -206,6 +207,13 @@ def reference_stage2(
                  qg >= [g.q_min_mvar for g in gens], qg <= [g.q_max_mvar for g in gens],
                  p0 >= grid.substation_p_min_mw, p0 <= grid.substation_p_max_mw,
                  alpha >= 0, cp.sum(alpha) == 1]
+        if feedback is not None and s_n:
+            # the realised import p0 + sum_k K_k e_k(t) within its limits for every error
+            # in the tube [lo(t), hi(t)] (``feedback``: the stage-1 result)
+            k_lo = np.asarray(feedback.gain) * np.asarray(feedback.lo)[t]
+            k_hi = np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]
+            cons += [p0 + np.maximum(k_lo, k_hi).sum() <= grid.substation_p_max_mw,
+                     p0 + np.minimum(k_lo, k_hi).sum() >= grid.substation_p_min_mw]
         if form is None:
             up_v = lo_v = up_g = lo_g = 0.0
         else:

@@ -249,3 +249,12 @@ def test_individual_target_keeps_the_paper_run() -> None:
     r = wdrmpc.run("paper-38bus", target="individual", epsilon=0.001, tests=200, rounds=1)
     assert r.summary["risk"]["target"] == "individual"
     assert r.summary["cost"]["total"] == pytest.approx(1027.8905711577281, rel=1e-9)
+
+
+def test_a_tube_that_cannot_fit_the_joint_budget_is_named() -> None:
+    import wdrmpc
+    from wdrmpc.errors import TubeError
+
+    with pytest.raises(TubeError, match="joint target cannot fit the tube of station at bus 2"):
+        wdrmpc.run("paper-38bus", periods=1, horizon=2, tests=10, rounds=1, ev_model="poisson",
+                   epsilon=0.002, beta=0.9)

@@ -43,10 +43,11 @@ from wdrmpc.config import Method, load_config, with_overrides
 from wdrmpc.data import from_config
 from wdrmpc.mpc import PeriodStatus, ProjectedDR, Stage2Model
 from wdrmpc.network import load_network
-from wdrmpc.simulation import build_dr, build_spec, run_stage1
+from wdrmpc.simulation import build_dr, build_spec, feedback_margins, run_stage1
 
 REL_TOL = 1e-6
-SMALL = {"horizon": 3, "periods": 2, "static_samples": 8, "dynamic_samples": 200}
+SMALL = {"horizon": 3, "periods": 2, "static_samples": 8, "dynamic_samples": 200,
+         "target": "individual", "epsilon": 0.001}
 GRID = {"substation_cost_per_mwh": 20.0, "v_min_pu": 0.96}
 CASES = {"paper-38bus": {"load_scale": 0.9}, "paper-94bus": {}}
 START_HOUR = 17
@@ -88,8 +89,9 @@ def _reference(case: str, method: str, form: str | None, t0: int, v_tighten: flo
     cfg = _config(case, method, "projected")
     net, data = _network_and_data(case)
     soc = _soc(case, method, form, t0)
-    return reference_stage2(cfg, net, data, _stage1(case, method).sets, t0, soc, form=form,
-                            v_tighten=v_tighten)
+    s1 = _stage1(case, method)
+    return reference_stage2(cfg, net, data, s1.sets, t0, soc, form=form,
+                            v_tighten=v_tighten, feedback=s1)
 
 
 def _soc(case: str, method: str, form: str | None, t0: int) -> np.ndarray:
@@ -109,8 +111,9 @@ def test_model_matches_the_independent_formulation(case: str, method: str,
                                                    formulation: str) -> None:
     cfg = _config(case, method, formulation)
     net, data = _network_and_data(case)
-    sets = _stage1(case, method).sets
-    spec = build_spec(cfg, net, data, sets)
+    s1 = _stage1(case, method)
+    sets = s1.sets
+    spec = feedback_margins(build_spec(cfg, net, data, sets), s1)  # as the closed loop runs
     dr = build_dr(cfg, spec, data)
     model = Stage2Model(spec, dr)  # one persistent model: period 1 is an in-place update
     form = reference_form(cfg)
@@ -120,7 +123,8 @@ def test_model_matches_the_independent_formulation(case: str, method: str,
         assert res.status is PeriodStatus.OPTIMAL
         ref = _reference(case, method, form, t0)
         decisions = {k: res.applied[k] for k in FIRST_DECISIONS}
-        pinned = reference_stage2(cfg, net, data, sets, t0, soc, form=form, fix_first=decisions)
+        pinned = reference_stage2(cfg, net, data, sets, t0, soc, form=form, fix_first=decisions,
+                                  feedback=s1)
         if formulation == "projected" and form is not None:
             assert isinstance(dr, ProjectedDR)
             bound = 2.0 * float(dr.gap[t0:t0 + cfg.time.horizon].max())
@@ -160,13 +164,14 @@ def test_substation_in_the_decision_rule_matches() -> None:
     case, method = "paper-38bus", "wdr-mpc"
     cfg = _config(case, method, "lipschitz", substation_in_decision_rule=True)
     net, data = _network_and_data(case)
-    sets = _stage1(case, method).sets
-    spec = build_spec(cfg, net, data, sets)
+    s1 = _stage1(case, method)
+    sets = s1.sets
+    spec = feedback_margins(build_spec(cfg, net, data, sets), s1)
     model = Stage2Model(spec, build_dr(cfg, spec, data))
     soc = np.array([s.soc_init_mwh for s in cfg.stations])
     for t0 in range(cfg.time.periods):
         res = model.solve(t0, soc)
-        ref = reference_stage2(cfg, net, data, sets, t0, soc)
+        ref = reference_stage2(cfg, net, data, sets, t0, soc, feedback=s1)
         assert ref.first["alpha"].size == spec.gen_nodes.size + 1
         assert _rel(res.objective, ref.objective) <= REL_TOL
         soc = res.applied["soc_next"]

@@ -11,8 +11,10 @@ __all__ = [
     "DataError",
     "InfeasibleError",
     "NetworkError",
+    "OutputError",
     "TubeError",
     "WdrmpcError",
+    "shown",
 ]
 
 
@@ -36,5 +38,20 @@ class TubeError(WdrmpcError, ValueError):
     """An ambiguity tube does not fit inside the feasible set of a charging station."""
 
 
+class OutputError(WdrmpcError, ValueError):
+    """An output folder cannot be created or written (a file, read-only, no permission)."""
+
+
 class InfeasibleError(WdrmpcError, RuntimeError):
     """A stage-2 problem has no feasible point even after the documented fallback."""
+
+
+def shown(value: object) -> str:
+    """``repr`` for messages, with numpy scalars as plain numbers (``nan``, ``5.0``, not
+    ``np.float64(nan)``) and numpy arrays as lists."""
+    item = getattr(value, "item", None)
+    if callable(item) and getattr(value, "ndim", None) == 0:
+        value = item()
+    elif callable(getattr(value, "tolist", None)):
+        value = value.tolist()  # type: ignore[attr-defined]
+    return repr(value)

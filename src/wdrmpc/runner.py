@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from wdrmpc._io import write_json_atomic
+from wdrmpc._io import prepare_output_dir, write_json_atomic
 from wdrmpc.config import ScenarioConfig, config_to_dict, load_config, with_overrides
 
 __all__ = ["RunResult", "run"]
@@ -55,7 +55,8 @@ class RunResult:
         return plot_power(self)
 
     def save(self, out: str | os.PathLike[str]) -> list[Path]:
-        """Write ``summary.json``, ``trajectories.nc`` and the PNG figures into ``out``."""
+        """Write ``summary.json``, ``trajectories.nc``, the PNG figures into ``out``, and
+        ``violations.csv`` (every element that needed slack) if a period fell back."""
         out_dir = Path(out)
         out_dir.mkdir(parents=True, exist_ok=True)
         written = []
@@ -65,11 +66,19 @@ class RunResult:
         nc = out_dir / "trajectories.nc"
         self.trajectories.to_netcdf(nc, engine="h5netcdf")
         written.append(nc)
-        for name, fig in (("soc.png", self.plot_soc()),
-                          ("charging_power.png", self.plot_charging_power()),
-                          ("power.png", self.plot_power())):
-            fig.savefig(out_dir / name, dpi=110)
+        figures = [("power.png", self.plot_power)]
+        if self.loop.config.stations:  # a grid without charging stations has no SoC
+            figures += [("soc.png", self.plot_soc), ("charging_power.png",
+                                                     self.plot_charging_power)]
+        for name, plot in figures:
+            plot().savefig(out_dir / name, dpi=110)
             written.append(out_dir / name)
+        if self.summary["periods"]["soft"]:
+            from wdrmpc.simulation import write_violations_csv
+
+            written.append(write_violations_csv(self.loop, out_dir / "violations.csv"))
+        else:  # not a stale list from an earlier run into the same folder
+            (out_dir / "violations.csv").unlink(missing_ok=True)
         return written
 
 
@@ -119,7 +128,7 @@ def _trajectories(result: RunResult) -> Any:
         },
         attrs={"case": cfg.case, "method": cfg.method.value,
                "formulation": cfg.solver.formulation.value, "seed": cfg.seed,
-               "tube_mode": cfg.solver.tube_mode.value},
+               "tube_mode": cfg.solver.tube_mode.value, "start_hour": cfg.time.start_hour},
     )
     return ds
 
@@ -169,6 +178,21 @@ def _joint_loop(cfg: ScenarioConfig, network: Any, data: Any,
     return loop, risk
 
 
+def _ac_check(result: RunResult, n: int, seed: int) -> dict[str, Any]:
+    """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched)."""
+    from wdrmpc.errors import WdrmpcError
+    from wdrmpc.evaluation import ac_validate
+
+    t0 = time.perf_counter()
+    try:
+        ac = ac_validate(result, n_scenarios=n, rng=np.random.default_rng(seed + 1)).as_dict()
+    except WdrmpcError as exc:  # e.g. every flow diverged: the run's result still stands
+        return {"n_scenarios": n, "error": str(exc), "total_s": time.perf_counter() - t0}
+    for key in ("ac_s", "power_flows_per_s", "scenarios_per_s"):  # timing: in "timing"
+        ac.pop(key, None)
+    return ac
+
+
 def run(
     config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus",
     *,
@@ -176,6 +200,7 @@ def run(
     formulation: str | None = None,
     progress: Callable[[Any], None] | None = None,
     out: str | os.PathLike[str] | None = None,
+    ac_scenarios: int | None = None,
     **overrides: Any,
 ) -> RunResult:
     """Run one closed loop of the scenario and evaluate it out of sample.
@@ -190,6 +215,8 @@ def run(
     out : if given, the outputs are written there (see :meth:`RunResult.save`), and every
         finished period is checkpointed to ``out/periods.json``: rerunning the same
         configuration into the same folder resumes a killed run where it stopped.
+    ac_scenarios : test realisations of the AC check of the voltages (power-grid-model,
+        with losses; ``summary["ac"]``); default ``min(1000, tests)``; 0 skips it.
     **overrides : ``beta``, ``epsilon``, ``static_samples``, ``dynamic_samples``,
         ``tests``, ``rounds``, ``horizon``, ``periods``, ``seed``, ``ev_model``.
 
@@ -200,11 +227,13 @@ def run(
     from wdrmpc.data import from_config
     from wdrmpc.evaluation import evaluate
     from wdrmpc.network import load_network
-    from wdrmpc.simulation import closed_loop
+    from wdrmpc.simulation import closed_loop, soft_report
 
     t_start = time.perf_counter()
     cfg = with_overrides(load_config(config), method=method, formulation=formulation,
                          **overrides)
+    if out is not None:
+        prepare_output_dir(out, what="out")
     network = load_network(cfg.case)
     cfg.validate_against(network.bus_ids, int(network.bus_ids[0]))
     rng = np.random.default_rng(cfg.seed)
@@ -252,12 +281,20 @@ def run(
         "periods": {
             "count": len(loop.periods),
             "soft": soft,
+            "soft_summary": soft_report(loop),
             "objective": [p.objective for p in loop.periods],
         },
         "tube_mode": cfg.solver.tube_mode.value,
         "config": config_to_dict(cfg),
     }
     result = RunResult(summary=summary, loop=loop, data=data, reliability=rel, network=network)
+    n_ac = min(1000, cfg.risk.tests) if ac_scenarios is None else int(ac_scenarios)
+    if n_ac > 0:
+        ac = _ac_check(result, n_ac, cfg.seed)
+        timing: dict[str, Any] = summary["timing"]  # type: ignore[assignment]
+        timing["ac_s"] = ac.pop("total_s")
+        timing["total_s"] = time.perf_counter() - t_start
+        summary["ac"] = ac
     if out is not None:
         result.save(out)
     return result

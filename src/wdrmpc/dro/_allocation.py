@@ -56,6 +56,7 @@ class RiskAllocation:
     def uniform(
         cls, budget: float, *, slots: int, periods: int, lines: int, gens: int, stations: int,
         uncertain_slot: np.ndarray | None = None, uncertain_error: np.ndarray | None = None,
+        error_floor: np.ndarray | None = None,
     ) -> RiskAllocation:
         """Uniform Bonferroni: ``budget`` split equally over the rows of the applied slots
         that can be violated at all.
@@ -63,17 +64,25 @@ class RiskAllocation:
         ``uncertain_slot`` (slots,) marks the slots whose PV support is not a point (a
         static row of a slot whose errors are identically zero holds for certain and gets
         no budget); ``uncertain_error`` (slots + 1, stations) the same for the tube.
+        ``error_floor`` (slots + 1, stations): a budget each tube side needs at least (the
+        tube must fit the battery's SoC and power ranges); it is reserved first and the
+        rest is split uniformly. Raises ``ValueError`` if the floors exceed ``budget``.
         """
         us = (np.ones(slots, dtype=bool) if uncertain_slot is None
               else np.asarray(uncertain_slot, dtype=bool))
         ue = (np.ones((slots + 1, stations), dtype=bool) if uncertain_error is None
               else np.asarray(uncertain_error, dtype=bool)).copy()
         ue[0] = False  # e(0) = 0 is known
+        floor = (np.zeros((slots + 1, stations)) if error_floor is None
+                 else np.where(ue, np.asarray(error_floor, dtype=float), 0.0))
+        reserved = 2.0 * float(floor[1 : periods + 1].sum())
+        if reserved > budget * (1 + 1e-12):
+            raise ValueError(f"the tube alone needs a budget of {reserved:.4g} > {budget:.4g}")
         count = (int(us[:periods].sum()) * (2 * lines + 2 * gens)
                  + 2 * int(ue[1 : periods + 1].sum()))
-        d = float(budget) / max(count, 1)
+        d = (float(budget) - reserved) / max(count, 1)
         static = np.where(us[:, None], d, 0.0)
-        e = np.where(ue, d, 0.0)
+        e = np.where(ue, floor + d, 0.0)
         return cls(
             v_up=np.repeat(static, lines, axis=1), v_lo=np.repeat(static, lines, axis=1),
             g_up=np.repeat(static, gens, axis=1), g_lo=np.repeat(static, gens, axis=1),
@@ -138,6 +147,7 @@ def iterative_update(
     budget: float,
     *,
     need: RiskAllocation | None = None,
+    floor: RiskAllocation | None = None,
     shrink: float = 0.5,
     active_tol: float = 0.02,
 ) -> tuple[RiskAllocation, int]:
@@ -155,8 +165,8 @@ def iterative_update(
     the budget that would lower their bound (0 for the others, ``inf`` where nothing
     would). Such rows release what they hold; the spare budget first funds them in
     increasing order of need (each gets its need, while it lasts), then is split equally
-    among the active rows. Only the applied slots are updated; the tail copies the last
-    one. Returns the new allocation and the number of active rows (0: nothing to move
+    among the active rows. ``floor`` (optional) holds budgets no row may go below. Only
+    the applied slots are updated; the tail copies the last one. Returns the new allocation and the number of active rows (0: nothing to move
     the budget to, the iteration has converged).
     """
     new: dict[str, np.ndarray] = {}
@@ -170,6 +180,8 @@ def iterative_update(
         want = need.applied(n) if need is not None else np.zeros_like(d)
         stuck = want > 0
         new[n] = np.where(stuck, 0.0, new[n])
+        if floor is not None:  # budgets a row needs at least (the tube must fit)
+            new[n] = np.maximum(new[n], floor.applied(n))
         active[n] = act & ~stuck
         wants[n] = np.where(stuck, want, np.inf)
     spare = float(budget) - float(sum(v.sum() for v in new.values()))

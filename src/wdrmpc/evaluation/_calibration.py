@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from wdrmpc.errors import TubeError
 from wdrmpc.evaluation._reliability import fast_violations, joint_families
 
 __all__ = ["RadiusCalibration", "calibrate_radius", "in_sample_joint", "radius_floor"]
@@ -141,9 +142,13 @@ def calibrate_radius(
             tr_d = np.setdiff1d(np.arange(n_days), held_d)
             tr_w = np.setdiff1d(np.arange(n_seq), seq_parts[f])
             fd = _fold_data(data, tr_d, held_d, tr_w)
-            loop = planner.run(pilot, eps, fd)
-            ok, n = _clean_share(loop, np.asarray(fd.pv_errors_test),
-                                 np.asarray(data.disturbances_train)[held_w])
+            w_held = np.asarray(data.disturbances_train)[held_w]
+            try:
+                loop = planner.run(pilot, eps, fd)
+            except TubeError:  # the fold's tube does not fit: no plan, every pair fails
+                ok, n = 0, int(held_d.size * w_held.shape[0])
+            else:
+                ok, n = _clean_share(loop, np.asarray(fd.pv_errors_test), w_held)
             ok_all += ok
             n_all += n
         pairs = n_all

@@ -39,6 +39,7 @@ from wdrmpc.simulation._loop import (
     run_periods,
     run_stage1,
 )
+from wdrmpc.errors import TubeError
 from wdrmpc.tube import Stage1Result
 from wdrmpc.tube._errors import error_support, propagate_errors
 from wdrmpc.tube._levels import tube_at_levels
@@ -129,21 +130,80 @@ class JointPlanner:
         self.n_gen = spec.gen_nodes.size
         self.n_st = spec.station_nodes.size
         self.model: Stage2Model | None = None
+        self.floor: RiskAllocation | None = None
         self.build_s = 0.0
         self.precompute_s = 0.0
 
     # ------------------------------------------------------------------ allocations
-    def uniform(self, budget: float) -> RiskAllocation:
+    def uniform(self, budget: float, epsilon: float = 0.0) -> RiskAllocation:
         """Uniform Bonferroni over the rows that can be violated within the support."""
         lo, hi = (np.asarray(a) for a in self.data.pv_error_support)
         w_lo, w_hi = self.data.disturbance_model.support()
         e_lo, e_hi = error_support(w_lo, w_hi, self.base_stage1.a_cl)
-        return RiskAllocation.uniform(
-            budget, slots=self.n_slots, periods=self.config.time.periods, lines=self.n_lines,
-            gens=self.n_gen, stations=self.n_st,
-            uncertain_slot=np.any(hi - lo > 1e-12, axis=1),
-            uncertain_error=(e_hi - e_lo) > 1e-12,
-        )
+        floor = self.tube_floor(budget, epsilon)
+        zero = RiskAllocation.zero(slots=self.n_slots, periods=self.config.time.periods,
+                                   lines=self.n_lines, gens=self.n_gen, stations=self.n_st)
+        self.floor = dataclasses.replace(zero, e_up=floor, e_lo=floor.copy())
+        try:
+            return RiskAllocation.uniform(
+                budget, slots=self.n_slots, periods=self.config.time.periods,
+                lines=self.n_lines, gens=self.n_gen, stations=self.n_st,
+                uncertain_slot=np.any(hi - lo > 1e-12, axis=1),
+                uncertain_error=(e_hi - e_lo) > 1e-12, error_floor=floor,
+            )
+        except ValueError as exc:
+            tl = self.config.time.periods
+            tau, j = np.unravel_index(np.argmax(floor[1 : tl + 1]), floor[1 : tl + 1].shape)
+            raise TubeError(
+                f"the joint target cannot fit the SoC tubes within 1 - beta = {budget:g}: "
+                f"{exc}; the tube of station at bus {self.config.stations[int(j)].bus} at step "
+                f"{int(tau) + 1} alone needs {2 * floor[int(tau) + 1, int(j)]:.3g} to fit its "
+                "battery's SoC and power ranges; lower beta, use a larger battery, a smaller "
+                "disturbance model, or risk.target = 'individual'"
+            ) from None
+
+    def tube_floor(self, budget: float, epsilon: float = 0.0, fill: float = 0.9) -> np.ndarray:
+        """(T + 1, S) smallest budget per tube side with which each step's tube fits
+        ``fill`` of its battery's SoC range and (through ``|K|``) its power range."""
+        st = self.config.stations
+        out = np.zeros((self.n_slots + 1, self.n_st))
+        if not self.n_st:
+            return out
+        w = np.asarray(self.data.disturbances_train)
+        w_lo, w_hi = self.data.disturbance_model.support()
+        a_cl = self.base_stage1.a_cl
+        e = propagate_errors(w, a_cl)[:, 1:]  # (N, T, S)
+        e_lo, e_hi = error_support(w_lo, w_hi, a_cl)
+        k = np.abs(np.asarray(self.base_stage1.gain, dtype=float))
+        width_soc = np.array([s.capacity_mwh - s.soc_min_mwh for s in st])
+        width_pow = np.array([s.p_charge_max_mw + s.p_discharge_max_mw for s in st])
+        with np.errstate(divide="ignore"):
+            room = fill * np.minimum(width_soc, np.where(k > 0, width_pow / k, np.inf))
+        n, t, s_n = e.shape
+        x = e.reshape(n, t * s_n)
+        eps = (self.config.risk.epsilon_dynamic if self.config.risk.epsilon_dynamic is not None
+               else epsilon)
+        up = Exact1D(x, eps, e_hi[1:].ravel())
+        dn = Exact1D(-x, eps, -e_lo[1:].ravel())
+
+        def width(delta: np.ndarray) -> np.ndarray:
+            return up.value(delta) + dn.value(delta)
+
+        margin = np.tile(room, t)
+        floor = smallest_budget(width, margin, np.full(t * s_n, budget / 2))
+        bad = width(floor) > margin * (1 + 1e-9)
+        bad = bad.reshape(t, s_n)[: self.config.time.periods]
+        if np.any(bad):
+            tau, j = (int(i) for i in np.argwhere(bad)[0])
+            raise TubeError(
+                f"the joint target cannot fit the tube of station at bus {st[j].bus} at step "
+                f"{tau + 1}: even with the whole budget 1 - beta = {budget:g} on it, the error's "
+                f"tube is {width(floor)[tau * s_n + j]:.4g} MWh wide, more than {fill:.0%} of "
+                f"the room its battery leaves ({room[j] / fill:.4g} MWh of SoC range or power "
+                "range / |K|); lower beta, use a larger battery, or risk.target = 'individual' "
+                "(--target individual)")
+        out[1:] = floor.reshape(t, s_n)
+        return out
 
     def robust(self) -> RiskAllocation:
         return RiskAllocation.zero(slots=self.n_slots, periods=self.config.time.periods,
@@ -158,9 +218,14 @@ class JointPlanner:
         st = cfg.stations
         t0 = time.perf_counter()
         eps_tube = cfg.risk.epsilon_dynamic if cfg.risk.epsilon_dynamic is not None else epsilon
+        e_up, e_lo = np.array(alloc.e_up), np.array(alloc.e_lo)
+        if self.floor is not None:  # the tail beyond the run is outside the budget: any
+            tail = slice(cfg.time.periods + 1, None)  # level is allowed; keep its tube fitting
+            e_up[tail] = np.maximum(e_up[tail], self.floor.e_up[tail])
+            e_lo[tail] = np.maximum(e_lo[tail], self.floor.e_lo[tail])
         stage1 = tube_at_levels(
             self.base_stage1, d.disturbances_train, d.disturbance_model.support(),
-            alloc.e_up, alloc.e_lo, eps_tube,
+            e_up, e_lo, eps_tube,
             soc_min=[s.soc_min_mwh for s in st], soc_max=[s.capacity_mwh for s in st],
             p_ch_max=[s.p_charge_max_mw for s in st],
             p_dch_max=[s.p_discharge_max_mw for s in st],
@@ -325,7 +390,7 @@ class JointPlanner:
             c = _cost(loop)
             step = AllocationStep(0, c, 0.0, 0, _n_soft(loop), time.perf_counter() - t0)
             return JointPlan(alloc, epsilon, loop, (step,), float("nan"))
-        alloc = (start if start is not None else self.uniform(budget)).with_tail()
+        alloc = (start if start is not None else self.uniform(budget, epsilon)).with_tail()
         steps: list[AllocationStep] = []
         best: tuple[float, RiskAllocation, ClosedLoop] | None = None
         fallback: tuple[RiskAllocation, ClosedLoop] | None = None
@@ -338,7 +403,7 @@ class JointPlanner:
             if it == 0:
                 bonf_cost = cost
             used, need = self.used(loop, alloc, epsilon, data)
-            nxt, n_active = iterative_update(alloc, used, budget, need=need)
+            nxt, n_active = iterative_update(alloc, used, budget, need=need, floor=self.floor)
             steps.append(AllocationStep(it, cost, alloc.total(), n_active, soft,
                                         time.perf_counter() - t0))
             if fallback is None:

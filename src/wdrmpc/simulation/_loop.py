@@ -21,7 +21,7 @@ from wdrmpc.mpc import (
     Stage2Spec,
     build_projected_dr,
 )
-from wdrmpc.simulation._checkpoint import load_periods, save_periods
+from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
 from wdrmpc.tube import Stage1Result, TightenedSets
 
 if TYPE_CHECKING:
@@ -93,6 +93,10 @@ class ClosedLoop:
     stage1_s: float
     precompute_s: float
     build_s: float
+    #: the period a resumed run started solving at (0: not resumed)
+    resumed_from: int = 0
+    #: how the finished periods came back: "restored" (with the basis) or "re-solved"
+    resume_mode: str = ""
 
     @property
     def online_s(self) -> np.ndarray:
@@ -229,8 +233,9 @@ def run_stage1(config: ScenarioConfig, data: ScenarioData) -> Stage1Result:
 
 
 def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DRTerms | None:
-    """The DR reformulation unit for the configured formulation (None: deterministic)."""
-    if config.method is Method.DETERMINISTIC:
+    """The DR reformulation unit for the configured formulation (None: deterministic, or
+    no PV: without static uncertainty every DR-CVaR margin is zero)."""
+    if config.method is Method.DETERMINISTIC or spec.pv_nodes.size == 0:
         return None
     m = spec.sensitivity()
     m_rule = m[1:][:, spec.rule_nodes]
@@ -268,9 +273,12 @@ def closed_loop(
     (FORMULATION section 7, default mode), so the nominal trajectory does not depend
     on the realisation and out-of-sample tests can be evaluated afterwards in batch.
 
-    With ``checkpoint`` (a JSON path), every finished period is saved atomically and a
-    rerun of the same configuration restores the finished periods and solves only the
-    rest (the first resumed period is solved cold). ``progress`` is called for every
+    With ``checkpoint`` (a JSON path), every finished period is saved atomically, and a
+    rerun of the same configuration resumes with results identical to an uninterrupted
+    run: the per-sample forms restore the finished periods and the solver basis after
+    the last one; the projected form and the deterministic reference (milliseconds per
+    period, whose solver state is more than a basis) solve the finished periods again.
+    ``ClosedLoop.resumed_from`` says where it resumed. ``progress`` is called for every
     period, restored ones included. ``prepared`` supplies stage 1, the spec and a model
     already built (the joint target's planner); otherwise they are built here.
     """
@@ -290,15 +298,32 @@ def closed_loop(
                                              prepared.offline_s)
     ckpt = Path(checkpoint) if checkpoint is not None else None
     restored: list[PeriodResult] = load_periods(ckpt, config) if ckpt is not None else []
+    resumed_from = len(restored)
+    basis = None
+    if restored and model.history_free and ckpt is not None:
+        basis = load_basis(ckpt, config, restored[-1].t0)
+    if basis is not None:
+        # the per-sample forms: each period's solve depends only on its LP and the basis
+        # it starts from, so the finished periods are restored and the next one starts
+        # from the saved basis, exactly as the uninterrupted run
+        model.resume_from(basis)
+    else:
+        # the incremental forms carry HiGHS's factors and pricing weights from period to
+        # period: the finished periods are solved again (milliseconds each) so that the
+        # remaining ones see the same solver state as in the uninterrupted run
+        restored = []
 
     def save(results: list[PeriodResult]) -> None:
         if ckpt is not None:
-            save_periods(ckpt, config, results)
+            save_periods(ckpt, config, results,
+                         model.basis_state() if model.history_free else None)
 
     results, soc = run_periods(model, config, restored=restored, progress=progress,
                                on_period=save)
+    mode = "" if not resumed_from else "restored" if basis is not None else "re-solved"
     return assemble(config, spec, stage1, results, soc, offline_s=offline_s, stage1_s=stage1_s,
-                    precompute_s=precompute_s, build_s=model.build_s)
+                    precompute_s=precompute_s, build_s=model.build_s,
+                    resumed_from=resumed_from, resume_mode=mode)
 
 
 @dataclass(frozen=True, eq=False)
@@ -345,6 +370,7 @@ def assemble(
     config: ScenarioConfig, spec: Stage2Spec, stage1: Stage1Result,
     results: list[PeriodResult], soc: np.ndarray, *, offline_s: float = 0.0,
     stage1_s: float = 0.0, precompute_s: float = 0.0, build_s: float = 0.0,
+    resumed_from: int = 0, resume_mode: str = "",
 ) -> ClosedLoop:
     """Stack the periods' applied actions into a :class:`ClosedLoop`."""
     stack = lambda key: np.array([r.applied[key] for r in results])  # noqa: E731
@@ -354,6 +380,7 @@ def assemble(
         pg=stack("pg"), qg=stack("qg"), alpha=stack("alpha"), p0=stack("p0")[:, 0],
         q0=stack("q0")[:, 0], v=v_full, pb=stack("pb"), soc=soc, offline_s=offline_s,
         stage1_s=stage1_s, precompute_s=precompute_s, build_s=build_s,
+        resumed_from=resumed_from, resume_mode=resume_mode,
     )
 
 

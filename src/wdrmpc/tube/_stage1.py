@@ -194,7 +194,7 @@ def _checked_disturbances(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """The training disturbances (N, T, S) and their support, each (T, S), validated."""
     w = np.asarray(w_train, dtype=float)
-    if w.ndim != 3 or w.shape[0] < 1 or w.shape[1] < 1 or w.shape[2] < 1:
+    if w.ndim != 3 or w.shape[0] < 1 or w.shape[1] < 1:  # S = 0: a grid without stations
         raise ValueError(f"w_train must have shape (N, T, S), got shape {w.shape}")
     if not np.all(np.isfinite(w)):
         raise ValueError("w_train contains NaN or infinite values")
@@ -261,6 +261,7 @@ def _all_station_bounds(
         with ProcessPoolExecutor(max_workers=min(n_jobs, s)) as pool:
             futures = [pool.submit(_station_bounds, *a) for a in args]
             results = [f.result() for f in futures]
-    lo = np.column_stack([r[0] for r in results])
-    hi = np.column_stack([r[1] for r in results])
+    empty = np.zeros((w.shape[1] + 1, 0))
+    lo = np.column_stack([r[0] for r in results]) if results else empty
+    hi = np.column_stack([r[1] for r in results]) if results else empty
     return lo, hi, np.array([r[2] for r in results])
