@@ -166,8 +166,9 @@ def iterative_update(
     would). Such rows release what they hold; the spare budget first funds them in
     increasing order of need (each gets its need, while it lasts), then is split equally
     among the active rows. ``floor`` (optional) holds budgets no row may go below. Only
-    the applied slots are updated; the tail copies the last one. Returns the new allocation and the number of active rows (0: nothing to move
-    the budget to, the iteration has converged).
+    the applied slots are updated; the tail copies the last one. Returns the new
+    allocation and the number of active rows (0: nothing to move the budget to, the
+    iteration has converged).
     """
     new: dict[str, np.ndarray] = {}
     active: dict[str, np.ndarray] = {}

@@ -28,6 +28,7 @@ import numpy as np
 from wdrmpc.config import ScenarioConfig
 from wdrmpc.dro._allocation import RiskAllocation, iterative_update
 from wdrmpc.dro._levels import Exact1D, LipschitzRows, smallest_budget
+from wdrmpc.errors import TubeError
 from wdrmpc.mpc import PeriodStatus, Stage2Model
 from wdrmpc.mpc._levels import build_level_dr, level_grid
 from wdrmpc.simulation._loop import (
@@ -39,7 +40,6 @@ from wdrmpc.simulation._loop import (
     run_periods,
     run_stage1,
 )
-from wdrmpc.errors import TubeError
 from wdrmpc.tube import Stage1Result
 from wdrmpc.tube._errors import error_support, propagate_errors
 from wdrmpc.tube._levels import tube_at_levels
