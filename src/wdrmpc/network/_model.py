@@ -72,6 +72,15 @@ class Network:
         Base (line-to-line) voltage in kV.
     base_mva : float
         Three-phase power base in MVA.
+    rated_kv : numpy.ndarray of float, shape (n,), optional
+        Rated (line-to-line) voltage of each node in kV, for networks with several
+        voltage levels (a pandapower net with transformers). Impedances stay in p.u.
+        on one power base, each node's voltage in p.u. of its own rated voltage.
+        Default: ``base_kv`` everywhere.
+    voltage_limited : numpy.ndarray of bool, shape (n,), optional
+        Whether the grid's voltage limits apply at each node. Default: every node
+        but the root. The pandapower reader leaves out the nodes at the root's
+        (transmission) voltage level.
 
     Notes
     -----
@@ -89,6 +98,8 @@ class Network:
     q_load: FloatArray
     base_kv: float
     base_mva: float
+    rated_kv: FloatArray | None = None
+    voltage_limited: NDArray[np.bool_] | None = None
     _children: tuple[IntArray, ...] = field(init=False, repr=False)
     _depth_order: IntArray = field(init=False, repr=False)
     _depth: IntArray = field(init=False, repr=False)
@@ -108,6 +119,8 @@ class Network:
         base_kv: float,
         base_mva: float,
         name: str = "custom",
+        rated_kv: ArrayLike | None = None,
+        voltage_limited: ArrayLike | None = None,
     ) -> Network:
         """Build and validate a network from per-node arrays.
 
@@ -126,6 +139,10 @@ class Network:
             Voltage base (kV) and power base (MVA), both > 0.
         name : str, optional
             A label.
+        rated_kv : array_like of float, shape (n,), optional
+            Rated voltage per node, kV (default ``base_kv`` everywhere).
+        voltage_limited : array_like of bool, shape (n,), optional
+            Nodes where the voltage limits apply (default: all but the root).
 
         Returns
         -------
@@ -155,6 +172,8 @@ class Network:
             q_load=q_load,  # type: ignore[arg-type]
             base_kv=base_kv,
             base_mva=base_mva,
+            rated_kv=rated_kv,  # type: ignore[arg-type]
+            voltage_limited=voltage_limited,  # type: ignore[arg-type]
         )
 
     def __post_init__(self) -> None:  # noqa: C901 - one linear validation pass
@@ -230,6 +249,25 @@ class Network:
         if not (np.isfinite(base_mva) and base_mva > 0):
             raise NetworkError(f"base_mva must be a positive number, got {self.base_mva!r}")
 
+        if self.rated_kv is None:
+            rated = np.full(n, base_kv)
+        else:
+            rated = _as_float_vector("rated_kv", self.rated_kv, n)
+            bad_kv = np.flatnonzero(~(np.isfinite(rated) & (rated > 0)))
+            if bad_kv.size:
+                raise NetworkError(
+                    f"rated_kv must be positive at buses {bus[bad_kv].tolist()}"
+                )
+        if self.voltage_limited is None:
+            limited = np.ones(n, dtype=bool)
+            limited[0] = False
+        else:
+            limited = np.asarray(self.voltage_limited, dtype=bool)
+            if limited.shape != (n,):
+                raise NetworkError(
+                    f"voltage_limited must have shape ({n},), got {limited.shape}"
+                )
+
         # children lists and BFS order; nodes never reached lie on a cycle
         # or hang below one (they are not connected to the root).
         order = np.argsort(par[1:], kind="stable") + 1
@@ -270,6 +308,8 @@ class Network:
         setattr_(self, "q_load", _readonly(q))
         setattr_(self, "base_kv", base_kv)
         setattr_(self, "base_mva", base_mva)
+        setattr_(self, "rated_kv", _readonly(rated))
+        setattr_(self, "voltage_limited", _readonly(limited))
         setattr_(self, "_children", children)
         setattr_(self, "_depth_order", _readonly(bfs_arr))
         setattr_(self, "_depth", _readonly(depth))
@@ -313,14 +353,20 @@ class Network:
         return self._depth
 
     @property
+    def z_base_node_ohm(self) -> FloatArray:
+        """Base impedance at each node's rated voltage, ohm: ``rated_kv**2 / base_mva``."""
+        assert self.rated_kv is not None
+        return (self.rated_kv * 1e3) ** 2 / (self.base_mva * 1e6)
+
+    @property
     def r_ohm(self) -> FloatArray:
-        """Line resistance in ohm (entry 0 is 0)."""
-        return self.r * self.z_base_ohm
+        """Line resistance in ohm at the fed node's rated voltage (entry 0 is 0)."""
+        return self.r * self.z_base_node_ohm
 
     @property
     def x_ohm(self) -> FloatArray:
-        """Line reactance in ohm (entry 0 is 0)."""
-        return self.x * self.z_base_ohm
+        """Line reactance in ohm at the fed node's rated voltage (entry 0 is 0)."""
+        return self.x * self.z_base_node_ohm
 
     # --------------------------------------------------------------- methods
     def path_matrix(self) -> FloatArray:
@@ -391,6 +437,8 @@ class Network:
             self.base_kv,
             self.base_mva,
             name=self.name if name is None else name,
+            rated_kv=self.rated_kv,
+            voltage_limited=self.voltage_limited,
         )
 
     def __repr__(self) -> str:
@@ -412,13 +460,17 @@ class Network:
                 self.q_load,
                 self.base_kv,
                 self.base_mva,
+                self.rated_kv,
+                self.voltage_limited,
             ),
         )
 
 
 def _rebuild(name: str, *arrays: Any) -> Network:
-    bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva = arrays
-    return Network.from_arrays(bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva, name=name)
+    bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva, *extra = arrays
+    rated_kv, limited = (extra + [None, None])[:2]
+    return Network.from_arrays(bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva,
+                               name=name, rated_kv=rated_kv, voltage_limited=limited)
 
 
 def _check_v0(v0: float) -> float:

@@ -1,0 +1,173 @@
+"""Build a radial :class:`Network` from buses and branches in per unit.
+
+The readers (:mod:`wdrmpc.network._matpower` for MATPOWER cases,
+:mod:`wdrmpc.network._pandapower` for pandapower nets and SimBench codes) turn
+their input into a :class:`BranchSet`: bus numbers in node order (root first),
+per-bus loads and rated voltages, and branches with per-unit impedances on one
+power base. :func:`build_network` validates the branches, orients the tree from
+the root by breadth-first search and returns the :class:`Network`. Every error
+names the reader's bus numbers.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from wdrmpc.errors import NetworkError
+from wdrmpc.network._model import Network
+
+__all__ = ["Branch", "BranchSet", "build_network"]
+
+
+@dataclass(frozen=True)
+class Branch:
+    """One branch between two buses (bus numbers), impedance in p.u.
+
+    ``label`` names it in messages (e.g. ``"line 2-3"`` or ``"trafo 0 (bus 0-2)"``),
+    ``where`` adds where it came from (e.g. ``"branch row 4"``).
+    """
+
+    from_bus: int
+    to_bus: int
+    r: float
+    x: float
+    label: str
+    where: str = ""
+
+
+@dataclass(frozen=True)
+class BranchSet:
+    """What a reader hands to :func:`build_network`.
+
+    ``bus_order`` lists the in-service buses in node order, the root first; the
+    per-bus arrays follow that order. ``rated_kv`` is the rated voltage of each bus
+    (None: all at ``base_kv``), ``voltage_limited`` whether the grid's voltage limits
+    apply there (None: every bus but the root).
+    """
+
+    name: str
+    source: str
+    bus_order: list[int]
+    branches: list[Branch]
+    p_load: np.ndarray
+    q_load: np.ndarray
+    base_kv: float
+    base_mva: float
+    rated_kv: np.ndarray | None = None
+    voltage_limited: np.ndarray | None = None
+
+
+def _loop_path(par: dict[int, int], a: int, b: int) -> list[int]:
+    """The loop closed by edge a-b: buses lca -> ... -> a, b -> ... (bus numbers)."""
+    up_a = [a]
+    while par[up_a[-1]] != -1:
+        up_a.append(par[up_a[-1]])
+    up_b = [b]
+    seen = set(up_a)
+    while up_b[-1] not in seen:
+        up_b.append(par[up_b[-1]])
+    lca = up_b[-1]
+    # lca -> ... -> a, then b -> ... -> (child of lca)
+    return up_a[: up_a.index(lca) + 1][::-1] + up_b[:-1]
+
+
+def orient_tree(
+    bus_order: list[int], root: int, edges: list[tuple[int, int, int]], source: str,
+    fix_hint: str = "Open one branch (set its status to 0).",
+) -> dict[int, tuple[int, int]]:
+    """Orient edges from the root by BFS: returns ``{bus: (parent_bus, edge_index)}``.
+
+    ``edges`` holds ``(from_bus, to_bus, edge_index)``.
+
+    Raises
+    ------
+    NetworkError
+        A loop or a bus with two parents (naming the buses of the loop), or an island.
+    """
+    adj: dict[int, list[tuple[int, int]]] = {b: [] for b in bus_order}
+    for f, t, k in edges:
+        adj[f].append((t, k))
+        adj[t].append((f, k))
+    par: dict[int, int] = {root: -1}
+    via: dict[int, int] = {root: -1}
+    queue = deque([root])
+    while queue:
+        u = queue.popleft()
+        for w, k in adj[u]:
+            if k == via[u]:
+                continue
+            if w in par:
+                loop = _loop_path(par, u, w)
+                cyc = "-".join(str(b) for b in [*loop, loop[0]])
+                raise NetworkError(
+                    f"{source}: the network is not radial: bus {w} would have two parents "
+                    f"(buses {par[w] if par[w] != -1 else '-'} and {u}); branches form a "
+                    f"loop through buses {cyc}. {fix_hint}"
+                )
+            par[w] = u
+            via[w] = k
+            queue.append(w)
+    missing = [b for b in bus_order if b not in par]
+    if missing:
+        raise NetworkError(
+            f"{source}: buses {missing} are not connected to the root bus {root} "
+            "(an island); remove them or connect them"
+        )
+    return {b: (par[b], via[b]) for b in bus_order}
+
+
+def check_branches(branches: list[Branch], known: set[int], source: str) -> None:
+    """Refuse unknown end buses, self-loops, NaN and zero or negative impedance."""
+    for br in branches:
+        where = f" ({br.where})" if br.where else ""
+        for b in (br.from_bus, br.to_bus):
+            if b not in known:
+                raise NetworkError(
+                    f"{source}: {br.label}{where} ends at bus {b}, which is not an "
+                    "in-service bus"
+                )
+        if br.from_bus == br.to_bus:
+            raise NetworkError(f"{source}: {br.label} connects a bus to itself")
+        if not (np.isfinite(br.r) and np.isfinite(br.x)):
+            raise NetworkError(f"{source}: {br.label} has a NaN resistance or reactance")
+        if br.r < 0 or br.x < 0 or (br.r == 0 and br.x == 0):
+            raise NetworkError(
+                f"{source}: {br.label} has zero or negative impedance "
+                f"(r = {br.r:g}, x = {br.x:g} p.u.)"
+            )
+
+
+def build_network(
+    bs: BranchSet, fix_hint: str = "Open one branch (set its status to 0)."
+) -> Network:
+    """Validate the branches, orient the tree from ``bus_order[0]`` and build the Network."""
+    check_branches(bs.branches, set(bs.bus_order), bs.source)
+    root = bs.bus_order[0]
+    edges = [(br.from_bus, br.to_bus, k) for k, br in enumerate(bs.branches)]
+    tree = orient_tree(bs.bus_order, root, edges, bs.source, fix_hint)
+    node_of = {b: i for i, b in enumerate(bs.bus_order)}
+    n = len(bs.bus_order)
+    parent = np.full(n, -1, dtype=np.int64)
+    r_node = np.zeros(n)
+    x_node = np.zeros(n)
+    for j, b in enumerate(bs.bus_order[1:], start=1):
+        parent_bus, k = tree[b]
+        parent[j] = node_of[parent_bus]
+        r_node[j] = bs.branches[k].r
+        x_node[j] = bs.branches[k].x
+    return Network.from_arrays(
+        bus_ids=np.asarray(bs.bus_order, dtype=np.int64),
+        parent=parent,
+        r=r_node,
+        x=x_node,
+        p_load=bs.p_load,
+        q_load=bs.q_load,
+        base_kv=bs.base_kv,
+        base_mva=bs.base_mva,
+        name=bs.name,
+        rated_kv=bs.rated_kv,
+        voltage_limited=bs.voltage_limited,
+    )
