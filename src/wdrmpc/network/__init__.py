@@ -3,7 +3,9 @@
 Public API
 ----------
 - :class:`Network`: an immutable radial network in per unit.
-- :func:`load_network`: build one from a MATPOWER case (name or ``.m`` path).
+- :func:`load_network`: build one from a MATPOWER case (name or ``.m`` path), a
+  pandapower net or ``"simbench:<code>"`` (optional extra ``wdrmpc[simbench]``).
+- :func:`from_pandapower`: the pandapower conversion with its options.
 - :func:`lindistflow`: linearised voltage magnitudes (FORMULATION section 1).
 - :func:`ac_power_flow`: full AC power flow of the same injections
   (power-grid-model), for checking LinDistFlow.
@@ -16,5 +18,14 @@ from wdrmpc.network._ac import ac_power_flow
 from wdrmpc.network._lindistflow import lindistflow
 from wdrmpc.network._loader import available_cases, load_network
 from wdrmpc.network._model import Network
+from wdrmpc.network._pandapower import bus_map, from_pandapower
 
-__all__ = ["Network", "ac_power_flow", "available_cases", "lindistflow", "load_network"]
+__all__ = [
+    "Network",
+    "ac_power_flow",
+    "available_cases",
+    "bus_map",
+    "from_pandapower",
+    "lindistflow",
+    "load_network",
+]

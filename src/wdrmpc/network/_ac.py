@@ -67,14 +67,27 @@ def _build_model(network: Network, v0: float) -> Any:
     load["type"] = 0  # constant power
     load["p_specified"] = 0.0
     load["q_specified"] = 0.0
-    return PowerGridModel(
-        {
-            ComponentType.node: node,
-            ComponentType.line: line,
-            ComponentType.source: source,
-            ComponentType.sym_load: load,
-        }
-    )
+    data = {
+        ComponentType.node: node,
+        ComponentType.line: line,
+        ComponentType.source: source,
+        ComponentType.sym_load: load,
+    }
+    g_sh = np.asarray(network.g_shunt)
+    b_sh = np.asarray(network.b_shunt)
+    at = np.flatnonzero((g_sh != 0) | (b_sh != 0))
+    if at.size:
+        # shunt admittance to ground (line charging, transformer magnetising): p.u. -> S
+        shunt = initialize_array(DatasetType.input, ComponentType.shunt, at.size)
+        shunt["id"] = n + m + 1 + m + np.arange(at.size)
+        shunt["node"] = at
+        shunt["status"] = 1
+        shunt["g1"] = g_sh[at] / network.z_base_ohm
+        shunt["b1"] = b_sh[at] / network.z_base_ohm
+        shunt["g0"] = 0.0
+        shunt["b0"] = 0.0
+        data[ComponentType.shunt] = shunt
+    return PowerGridModel(data)
 
 
 def _model_for(network: Network, v0: float) -> tuple[Any, _threading.Lock]:
@@ -107,7 +120,10 @@ def ac_power_flow(
     nodes rated ``base_kv``, and each node's net injection as a constant-power
     ``sym_load`` with ``p_specified = -p_inj_mw * 1e6`` W and
     ``q_specified = -q_inj_mvar * 1e6`` var (power-grid-model counts load
-    consumption positive). Losses are included, unlike LinDistFlow.
+    consumption positive). Losses are included, unlike LinDistFlow, and so are
+    the network's shunts (``g_shunt``, ``b_shunt``: line charging and transformer
+    magnetising of pandapower nets; zero for MATPOWER cases) as power-grid-model
+    ``shunt`` components.
 
     Parameters
     ----------

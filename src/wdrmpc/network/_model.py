@@ -81,6 +81,11 @@ class Network:
         Whether the grid's voltage limits apply at each node. Default: every node
         but the root. The pandapower reader leaves out the nodes at the root's
         (transmission) voltage level.
+    g_shunt, b_shunt : numpy.ndarray of float, shape (n,), optional
+        Shunt conductance and susceptance to ground at each node, p.u. on
+        ``base_mva`` (``b > 0`` capacitive: line charging; ``b < 0`` inductive:
+        transformer magnetising). Default 0. Only :func:`ac_power_flow` models them;
+        LinDistFlow (and the MPC built on it) neglects them, see docs/network.md.
 
     Notes
     -----
@@ -100,6 +105,8 @@ class Network:
     base_mva: float
     rated_kv: FloatArray | None = None
     voltage_limited: NDArray[np.bool_] | None = None
+    g_shunt: FloatArray | None = None
+    b_shunt: FloatArray | None = None
     _children: tuple[IntArray, ...] = field(init=False, repr=False)
     _depth_order: IntArray = field(init=False, repr=False)
     _depth: IntArray = field(init=False, repr=False)
@@ -121,6 +128,8 @@ class Network:
         name: str = "custom",
         rated_kv: ArrayLike | None = None,
         voltage_limited: ArrayLike | None = None,
+        g_shunt: ArrayLike | None = None,
+        b_shunt: ArrayLike | None = None,
     ) -> Network:
         """Build and validate a network from per-node arrays.
 
@@ -143,6 +152,8 @@ class Network:
             Rated voltage per node, kV (default ``base_kv`` everywhere).
         voltage_limited : array_like of bool, shape (n,), optional
             Nodes where the voltage limits apply (default: all but the root).
+        g_shunt, b_shunt : array_like of float, shape (n,), optional
+            Shunt admittance to ground per node, p.u. (default 0).
 
         Returns
         -------
@@ -174,6 +185,8 @@ class Network:
             base_mva=base_mva,
             rated_kv=rated_kv,  # type: ignore[arg-type]
             voltage_limited=voltage_limited,  # type: ignore[arg-type]
+            g_shunt=g_shunt,  # type: ignore[arg-type]
+            b_shunt=b_shunt,  # type: ignore[arg-type]
         )
 
     def __post_init__(self) -> None:  # noqa: C901 - one linear validation pass
@@ -268,6 +281,15 @@ class Network:
                     f"voltage_limited must have shape ({n},), got {limited.shape}"
                 )
 
+        shunts = []
+        for nm in ("g_shunt", "b_shunt"):
+            val = getattr(self, nm)
+            arr = np.zeros(n) if val is None else _as_float_vector(nm, val, n)
+            bad_sh = np.flatnonzero(~np.isfinite(arr))
+            if bad_sh.size:
+                raise NetworkError(f"{nm} is not finite at buses {bus[bad_sh].tolist()}")
+            shunts.append(arr)
+
         # children lists and BFS order; nodes never reached lie on a cycle
         # or hang below one (they are not connected to the root).
         order = np.argsort(par[1:], kind="stable") + 1
@@ -310,6 +332,8 @@ class Network:
         setattr_(self, "base_mva", base_mva)
         setattr_(self, "rated_kv", _readonly(rated))
         setattr_(self, "voltage_limited", _readonly(limited))
+        setattr_(self, "g_shunt", _readonly(shunts[0]))
+        setattr_(self, "b_shunt", _readonly(shunts[1]))
         setattr_(self, "_children", children)
         setattr_(self, "_depth_order", _readonly(bfs_arr))
         setattr_(self, "_depth", _readonly(depth))
@@ -439,6 +463,8 @@ class Network:
             name=self.name if name is None else name,
             rated_kv=self.rated_kv,
             voltage_limited=self.voltage_limited,
+            g_shunt=self.g_shunt,
+            b_shunt=self.b_shunt,
         )
 
     def __repr__(self) -> str:
@@ -462,15 +488,18 @@ class Network:
                 self.base_mva,
                 self.rated_kv,
                 self.voltage_limited,
+                self.g_shunt,
+                self.b_shunt,
             ),
         )
 
 
 def _rebuild(name: str, *arrays: Any) -> Network:
     bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva, *extra = arrays
-    rated_kv, limited = (extra + [None, None])[:2]
+    rated_kv, limited, g_sh, b_sh = (extra + [None] * 4)[:4]
     return Network.from_arrays(bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva,
-                               name=name, rated_kv=rated_kv, voltage_limited=limited)
+                               name=name, rated_kv=rated_kv, voltage_limited=limited,
+                               g_shunt=g_sh, b_shunt=b_sh)
 
 
 def _check_v0(v0: float) -> float:

@@ -58,6 +58,8 @@ class BranchSet:
     base_mva: float
     rated_kv: np.ndarray | None = None
     voltage_limited: np.ndarray | None = None
+    g_shunt: np.ndarray | None = None
+    b_shunt: np.ndarray | None = None
 
 
 def _loop_path(par: dict[int, int], a: int, b: int) -> list[int]:
@@ -170,4 +172,6 @@ def build_network(
         name=bs.name,
         rated_kv=bs.rated_kv,
         voltage_limited=bs.voltage_limited,
+        g_shunt=bs.g_shunt,
+        b_shunt=bs.b_shunt,
     )
