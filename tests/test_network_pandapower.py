@@ -24,10 +24,10 @@ from wdrmpc.network import (  # noqa: E402
 
 # (code, nodes after merging, pandapower buses, LinDistFlow-vs-AC bound at full load)
 GRIDS = [
-    ("1-MV-rural--0-sw", 95, 97, 5e-3),
-    ("1-MV-semiurb--0-sw", 115, 117, 5e-3),
-    ("1-MV-urban--0-sw", 139, 144, 8e-3),
-    ("1-MV-comm--0-sw", 104, 107, 4e-3),
+    ("1-MV-rural--0-sw", 95, 97, 6e-3),
+    ("1-MV-semiurb--0-sw", 115, 117, 7e-3),
+    ("1-MV-urban--0-sw", 139, 144, 9e-3),
+    ("1-MV-comm--0-sw", 104, 107, 7e-3),
 ]
 
 
@@ -97,13 +97,19 @@ def test_ac_matches_pandapower_loads_only(grid: tuple) -> None:
     assert err_pi.max() < 1e-8
 
 
-def test_lindistflow_within_documented_error(grid: tuple) -> None:
+@pytest.mark.parametrize(("level", "lo", "hi"), [(0.0, 0.0, 1e-4), (0.5, 5e-4, 2.5e-3),
+                                                 (1.0, 2e-3, None)])
+def test_lindistflow_within_documented_error(
+    grid: tuple, level: float, lo: float, hi: float | None
+) -> None:
+    """docs/network.md: 1e-6..3e-5 without load, 1.2e-3..1.8e-3 at half, 5.1e-3..7.8e-3 full."""
     _, _, ref, conv, _, _, bound = grid
     v0 = float(ref.ext_grid.vm_pu.iloc[0])
-    v_ac = ac_power_flow(conv, -conv.p_load, -conv.q_load, v0=v0)
-    v_lin = lindistflow(conv, -conv.p_load, -conv.q_load, v0=v0)
+    p, q = -level * conv.p_load, -level * conv.q_load
+    v_ac = ac_power_flow(conv, p, q, v0=v0, method="newton_raphson", tolerance=1e-12)
+    v_lin = lindistflow(conv, p, q, v0=v0)
     gap = np.abs(v_lin - v_ac).max()
-    assert 1e-4 < gap < bound  # docs/network.md: 2.7e-3 .. 6.6e-3 at full load
+    assert lo <= gap < (bound if hi is None else hi)
 
 
 def test_per_unit_impedances_equal_pandapower(grid: tuple) -> None:

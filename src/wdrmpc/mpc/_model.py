@@ -295,9 +295,12 @@ class Stage2Model:
     def _balance_rhs(self) -> tuple[np.ndarray, np.ndarray]:
         """(H, n) right-hand sides of the active and reactive balance rows per slot."""
         spec = self.spec
-        mult = np.asarray(spec.demand_multiplier, dtype=float)[:, None]
-        p_rhs = mult * spec.p_load_mw[None, :]
-        q_rhs = mult * spec.q_load_mvar[None, :]
+        p_rhs = spec.load_p_mw
+        q_rhs = spec.load_q_mvar
+        if spec.shunt_p_mw is not None:
+            p_rhs = p_rhs + spec.shunt_p_mw[None, :]
+        if spec.shunt_q_mvar is not None:
+            q_rhs = q_rhs + spec.shunt_q_mvar[None, :]
         n = spec.n_nodes
         # incidence products sum units sharing a node, like np.add.at
         if spec.station_nodes.size:

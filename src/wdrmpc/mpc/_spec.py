@@ -53,6 +53,11 @@ class Stage2Spec:
     sensitivity_pu_per_mw: np.ndarray
     v_margin_pu: float = 0.0
     bus_ids: np.ndarray | None = None
+    # constant shunt consumption at v0 (line charging: negative q), MW / MVAr per node;
+    # enters the LP's balance rows, not load_p_mw / load_q_mvar (the AC check models
+    # the shunts itself)
+    shunt_p_mw: np.ndarray | None = None
+    shunt_q_mvar: np.ndarray | None = None
 
     def bus_of(self, node: int) -> int:
         """The case bus number of node index ``node`` (the index itself without bus ids)."""
@@ -74,7 +79,17 @@ class Stage2Spec:
 
     @property
     def n_slots(self) -> int:
-        return int(self.demand_multiplier.size)
+        return int(self.demand_multiplier.shape[0])
+
+    @property
+    def load_p_mw(self) -> np.ndarray:
+        """``(H, n)`` active loads per slot: the multiplier is ``(H,)`` or per node ``(H, n)``."""
+        return _per_node(self.demand_multiplier, self.p_load_mw)
+
+    @property
+    def load_q_mvar(self) -> np.ndarray:
+        """``(H, n)`` reactive loads per slot (same multiplier as the active loads)."""
+        return _per_node(self.demand_multiplier, self.q_load_mvar)
 
     @property
     def rule_nodes(self) -> np.ndarray:
@@ -90,3 +105,9 @@ class Stage2Spec:
         when the spec is built; stored, not recomputed per call.
         """
         return self.sensitivity_pu_per_mw
+
+
+def _per_node(mult: np.ndarray, load: np.ndarray) -> np.ndarray:
+    m = np.asarray(mult, dtype=float)
+    base = np.asarray(load, dtype=float)
+    return m * base[None, :] if m.ndim == 2 else np.outer(m, base)

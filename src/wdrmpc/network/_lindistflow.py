@@ -47,7 +47,9 @@ def lindistflow(
     are ``P_line = -B p``, ``Q_line = -B q`` and
     ``V = v0 - B^T (R P_line + X Q_line) / v0``. This is the linearised
     voltage-*magnitude* form (not the squared-voltage DistFlow); losses are
-    ignored.
+    ignored. The network's shunts (line charging and transformer magnetising of
+    pandapower nets; none for MATPOWER cases) are added to the injections as
+    constant powers at ``v0`` (:meth:`Network.shunt_injections`).
 
     Parameters
     ----------
@@ -80,6 +82,9 @@ def lindistflow(
     """
     v0 = _check_v0(v0)
     p, q = _check_pair(network, p_inj_mw, q_inj_mvar)
+    if np.any(network.g_shunt) or np.any(network.b_shunt):  # type: ignore[arg-type]
+        p_sh, q_sh = network.shunt_injections(v0)
+        p, q = p + p_sh, q + q_sh
     b = network.path_matrix()
     inv_base = 1.0 / network.base_mva
     # (..., n) @ (n, n-1) -> line flows (..., n-1), p.u.

@@ -449,6 +449,20 @@ class Network:
         m_x = (b.T * self.x[1:]) @ b * scale
         return m_r, m_x
 
+    def shunt_injections(self, v0: float = 1.0) -> tuple[FloatArray, FloatArray]:
+        """Shunt power at ``v0`` as constant net injections ``(p_mw, q_mvar)``, each ``(n,)``.
+
+        ``p = -g_shunt v0^2 base_mva`` (conductance consumes), ``q = b_shunt v0^2
+        base_mva`` (line charging injects). This is how LinDistFlow and the MPC take
+        shunts into account (first order: the AC power flow scales them with ``V^2``).
+        All zero for MATPOWER cases. Fresh arrays; entry 0 (the root) is irrelevant.
+        """
+        v0 = _check_v0(v0)
+        assert self.g_shunt is not None
+        assert self.b_shunt is not None
+        s = v0 * v0 * self.base_mva
+        return -np.asarray(self.g_shunt) * s, np.asarray(self.b_shunt) * s
+
     def with_loads(self, p_load: ArrayLike, q_load: ArrayLike, name: str | None = None) -> Network:
         """Return a copy with other loads (MW, MVAr); the topology is unchanged."""
         return Network.from_arrays(

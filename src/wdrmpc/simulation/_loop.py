@@ -148,7 +148,19 @@ def build_spec(config: ScenarioConfig, network: object, data: object, sets: obje
         sensitivity_pu_per_mw=net.voltage_sensitivity(grid.v0_pu)[0],  # type: ignore[attr-defined]
         v_margin_pu=grid.voltage_margin_pu,
         bus_ids=np.asarray(net.bus_ids),  # type: ignore[attr-defined]
+        **_shunts(net, grid.v0_pu),
     )
+
+
+def _shunts(net: object, v0: float) -> dict[str, np.ndarray]:
+    """Constant shunt consumption at v0 for the LP (none for MATPOWER cases)."""
+    inj = getattr(net, "shunt_injections", None)
+    if inj is None:
+        return {}
+    p_inj, q_inj = inj(v0)
+    if not (np.any(p_inj) or np.any(q_inj)):
+        return {}
+    return {"shunt_p_mw": -p_inj, "shunt_q_mvar": -q_inj}
 
 
 def run_stage1(config: ScenarioConfig, data: object) -> Stage1Result:
