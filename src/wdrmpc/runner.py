@@ -102,7 +102,7 @@ def _trajectories(result: RunResult) -> Any:
             "z_hi_mwh": (("time_edge", "station"), spec.z_hi[: tl + 1]),
             "v_lo_mw": (("time", "station"), spec.v_lo[:tl]),
             "v_hi_mw": (("time", "station"), spec.v_hi[:tl]),
-            "demand_mw": (("time",), spec.demand_multiplier[:tl] * spec.p_load_mw.sum()),
+            "demand_mw": (("time",), spec.load_p_mw[:tl].sum(axis=1)),
             "pv_forecast_mw": (("time", "pv"), spec.pv_forecast_mw[:tl]),
             "ev_demand_pred_mw": (("time", "station"), spec.ev_demand_pred_mw[:tl]),
             "price_per_mwh": (("time",), spec.price_per_mwh[:tl]),

@@ -114,7 +114,7 @@ def reactive_injections(loop: Any) -> np.ndarray:
     spec = loop.spec
     qg = np.asarray(loop.qg, dtype=float)
     tl = qg.shape[0]
-    q = -np.outer(np.asarray(spec.demand_multiplier)[:tl], np.asarray(spec.q_load_mvar))
+    q = -np.asarray(spec.load_q_mvar)[:tl]
     np.add.at(q.T, np.asarray(spec.gen_nodes), qg.T)
     q[:, 0] = 0.0
     return q

@@ -121,8 +121,7 @@ def _injections(
     pg, pb = loop.pg, loop.pb  # type: ignore[attr-defined]
     tl = pg.shape[0]
     n = xi.shape[0]
-    mult = spec.demand_multiplier[:tl]
-    base = -np.outer(mult, spec.p_load_mw)  # (Tl, nodes)
+    base = -spec.load_p_mw[:tl]  # (Tl, nodes)
     np.add.at(base.T, spec.gen_nodes, pg.T)
     np.add.at(base.T, spec.pv_nodes, spec.pv_forecast_mw[:tl].T)
     np.subtract.at(base.T, spec.station_nodes, (spec.ev_demand_pred_mw[:tl] + pb).T)
