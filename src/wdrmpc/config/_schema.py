@@ -161,7 +161,7 @@ class GeneratorConfig:
     cost_per_mwh: float = 30.0
 
     def __post_init__(self) -> None:
-        _int(self.bus, "generators.bus", 1)
+        _int(self.bus, "generators.bus", 0)
         for name in ("p_min_mw", "p_max_mw", "q_min_mvar", "q_max_mvar", "cost_per_mwh"):
             _finite(getattr(self, name), f"generator at bus {self.bus}: {name}")
         _check(self.p_min_mw <= self.p_max_mw,
@@ -179,7 +179,7 @@ class PVConfig:
     rating_mw: float = 0.3
 
     def __post_init__(self) -> None:
-        _int(self.bus, "pv.bus", 1)
+        _int(self.bus, "pv.bus", 0)
         _finite(self.rating_mw, f"pv at bus {self.bus}: rating_mw")
         _check(self.rating_mw > 0,
                f"pv at bus {self.bus}: rating_mw = {self.rating_mw} must be > 0")
@@ -201,7 +201,7 @@ class StationConfig:
     gain: float | None = None
 
     def __post_init__(self) -> None:
-        _int(self.bus, "stations.bus", 1)
+        _int(self.bus, "stations.bus", 0)
         where = f"station at bus {self.bus}"
         for name in ("capacity_mwh", "soc_min_mwh", "soc_init_mwh", "p_charge_max_mw",
                      "p_discharge_max_mw", "demand_peak_mw", "battery_cost_per_kwh", "eta_end"):
@@ -288,8 +288,17 @@ class DataConfig:
     ev_csv: str | None = None
     ev_model: str = "uniform"
     ev_radius: float = 0.2
+    # "simbench": per-node demand and per-unit PV from the SimBench grid of
+    # case = "simbench:<code>" on profile_date (docs/data.md)
+    profile_source: str = "builtin"
+    profile_date: str | None = None
 
     def __post_init__(self) -> None:
+        _check(self.profile_source in ("builtin", "simbench"),
+               f"data.profile_source = {self.profile_source!r} must be 'builtin' or 'simbench'")
+        _check(self.profile_source == "builtin" or isinstance(self.profile_date, str),
+               "data.profile_date ('YYYY-MM-DD' in 2016) is required with "
+               "data.profile_source = 'simbench'")
         object.__setattr__(self, "pv_months", tuple(self.pv_months))
         _check(len(self.pv_months) > 0, "data.pv_months must not be empty")
         for m in self.pv_months:

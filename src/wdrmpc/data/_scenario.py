@@ -38,7 +38,8 @@ class ScenarioData:
     hour_of_day : numpy.ndarray
         ``(H,)`` int, hour of day in which each slot starts.
     demand_multiplier : numpy.ndarray
-        ``(H,)`` multiplier of the case's ``p_load`` and ``q_load``.
+        ``(H,)`` multiplier of the case's ``p_load`` and ``q_load``, or ``(H, n)``
+        one per node (SimBench profiles, ``data.profile_source = "simbench"``).
     pv_rating_mw : numpy.ndarray
         ``(R,)``.
     pv_forecast_mw : numpy.ndarray
@@ -227,6 +228,40 @@ def build_scenario_data(
     forecast = train.mean(axis=0)
     support = (-forecast, rating[None, :] - forecast)
 
+    pred, model, w_train = ev_part(
+        n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+        station_demand_peak_mw=station_demand_peak_mw, n_dynamic=n_dynamic, rng=rng,
+        ev_model=ev_model, ev_radius=ev_radius, ev_source=ev_source)
+
+    return ScenarioData(
+        dt_h=float(dt_h),
+        hour_of_day=hod,
+        demand_multiplier=dm,
+        pv_rating_mw=rating,
+        pv_forecast_mw=forecast,
+        pv_errors_train=train - forecast[None],
+        pv_errors_test=test - forecast[None],
+        pv_error_support=support,
+        price_per_mwh=price,
+        ev_demand_pred_mw=pred,
+        disturbance_model=model,
+        disturbances_train=w_train,
+    )
+
+
+def ev_part(
+    *,
+    n_slots: int,
+    dt_h: float,
+    start_hour: float,
+    station_demand_peak_mw: np.ndarray | list[float] | tuple[float, ...],
+    n_dynamic: int,
+    rng: np.random.Generator,
+    ev_model: str = "uniform",
+    ev_radius: float = 0.2,
+    ev_source: str | Path | None = None,
+) -> tuple[np.ndarray, DisturbanceModel, np.ndarray]:
+    """Predicted EV demand ``(H, S)``, the disturbance model and its training set."""
     peaks = np.asarray(station_demand_peak_mw, dtype=float).reshape(-1)
     n_st = peaks.size
     pred_before: np.ndarray | None = None
@@ -253,21 +288,7 @@ def build_scenario_data(
     if int(n_dynamic) != n_dynamic or n_dynamic < 1:
         raise DataError(f"n_dynamic = {n_dynamic!r} must be a whole number >= 1")
     w_train = model.sample(rng, int(n_dynamic))
-
-    return ScenarioData(
-        dt_h=float(dt_h),
-        hour_of_day=hod,
-        demand_multiplier=dm,
-        pv_rating_mw=rating,
-        pv_forecast_mw=forecast,
-        pv_errors_train=train - forecast[None],
-        pv_errors_test=test - forecast[None],
-        pv_error_support=support,
-        price_per_mwh=price,
-        ev_demand_pred_mw=pred,
-        disturbance_model=model,
-        disturbances_train=w_train,
-    )
+    return pred, model, w_train
 
 
 def _get(obj: Any, dotted: str, default: Any = None) -> Any:
@@ -300,6 +321,8 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
     periods, horizon = _get(config, "time.periods"), _get(config, "time.horizon")
     if periods is None or horizon is None:
         raise DataError("config.time needs periods and horizon to size the data")
+    if _get(config, "data.profile_source", "builtin") == "simbench":
+        return _from_simbench(config, rng)
     pv = _get(config, "pv", ()) or ()
     stations = _get(config, "stations", ()) or ()
     return build_scenario_data(
@@ -320,4 +343,46 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
         price_source=_get(config, "data.price", "builtin"),
         pv_source=_get(config, "data.pv_csv"),
         ev_source=_get(config, "data.ev_csv"),
+    )
+
+
+def _from_simbench(config: Any, rng: np.random.Generator) -> ScenarioData:
+    """Demand and PV from SimBench (``wdrmpc.data._simbench``); price and EV built-in/user.
+
+    The random generator draws the PV split first, then the disturbance set (as
+    :func:`build_scenario_data`).
+    """
+    from wdrmpc.data._simbench import simbench_scenario_parts
+
+    mult, hod, rating, forecast, e_train, pv = simbench_scenario_parts(config, rng)
+    n_slots = int(hod.shape[0])
+    dt_h = float(config.time.dt_h)
+    start_hour = float(config.time.start_hour)
+    price_source = _get(config, "data.price", "builtin")
+    if _is_builtin(price_source):
+        price = price_per_mwh(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour)
+    else:
+        df = read_series(price_source, columns=["price_per_mwh"], kind="price", dt_h=dt_h,
+                         min_rows=n_slots)
+        price = price_per_mwh(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+                              profile=df["price_per_mwh"].to_numpy()[:n_slots])
+    pred, model, w_train = ev_part(
+        n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+        station_demand_peak_mw=[float(s.demand_peak_mw) for s in config.stations],
+        n_dynamic=int(config.risk.dynamic_samples), rng=rng,
+        ev_model=str(config.data.ev_model), ev_radius=float(config.data.ev_radius),
+        ev_source=_get(config, "data.ev_csv"))
+    return ScenarioData(
+        dt_h=dt_h,
+        hour_of_day=hod,
+        demand_multiplier=mult,
+        pv_rating_mw=rating,
+        pv_forecast_mw=forecast,
+        pv_errors_train=e_train,
+        pv_errors_test=pv.test_pu * rating,
+        pv_error_support=(-forecast, rating[None, :] - forecast),
+        price_per_mwh=price,
+        ev_demand_pred_mw=pred,
+        disturbance_model=model,
+        disturbances_train=w_train,
     )
