@@ -42,8 +42,13 @@ def profiles_frame(data: ScenarioData) -> pd.DataFrame:
     """
     import pandas as pd
 
-    df = pd.DataFrame({"slot": np.arange(data.n_slots), "hour_of_day": data.hour_of_day,
-                       "demand_multiplier": data.demand_multiplier})
+    mult = np.asarray(data.demand_multiplier)
+    df = pd.DataFrame({"slot": np.arange(data.n_slots), "hour_of_day": data.hour_of_day})
+    if mult.ndim == 1:
+        df["demand_multiplier"] = mult
+    else:  # one multiplier per node (SimBench profiles): columns by node index
+        for k in range(mult.shape[1]):
+            df[f"demand_multiplier_{k}"] = mult[:, k]
     for r in range(data.pv_forecast_mw.shape[1]):
         df[f"pv_forecast_mw_{r}"] = data.pv_forecast_mw[:, r]
     df["price_per_mwh"] = data.price_per_mwh
@@ -72,7 +77,14 @@ def plot_profiles(data: ScenarioData) -> object:
     t = np.arange(data.n_slots)
     fig = Figure(figsize=(9, 8), layout="constrained")
     ax = fig.subplots(4, 1, sharex=True)
-    ax[0].plot(t, data.demand_multiplier, color="k")
+    mult = np.asarray(data.demand_multiplier)
+    if mult.ndim == 1:
+        ax[0].plot(t, mult, color="k")
+    else:
+        loaded = mult[:, mult.max(axis=0) > 0]
+        ax[0].plot(t, loaded, color="0.7", lw=0.5)
+        ax[0].plot(t, loaded.mean(axis=1), color="k", label="mean over loaded nodes")
+        ax[0].legend(loc="upper right", fontsize="small")
     ax[0].set_ylabel("demand multiplier")
     fc = data.pv_forecast_mw.sum(axis=1)
     tot = data.pv_errors_train.sum(axis=2)
