@@ -212,3 +212,14 @@ def test_missing_extra_names_it(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_unknown_simbench_code() -> None:
     with pytest.raises(NetworkError, match="unknown SimBench code"):
         load_network("simbench:1-MV-rurall--0-sw")
+
+
+def test_pandapower_json_file(tmp_path: object) -> None:
+    net = _small_net()
+    path = tmp_path / "small.json"  # type: ignore[operator]
+    pp.to_json(net, str(path))
+    conv = load_network(path)
+    assert conv.name == "small"
+    assert conv.bus_ids.tolist() == [6, 0, 1, 2, 4]
+    with pytest.raises(NetworkError, match="does not exist"):
+        load_network(tmp_path / "missing.json")  # type: ignore[operator]

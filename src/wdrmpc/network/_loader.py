@@ -37,7 +37,8 @@ def load_network(case: Any) -> Network:
           to a MATPOWER ``.m`` file;
         * ``"simbench:<code>"``, e.g. ``"simbench:1-MV-rural--0-sw"`` (needs the
           ``simbench`` extra: ``pip install wdrmpc[simbench]``);
-        * a ``pandapower`` net (needs pandapower, which the same extra installs).
+        * a ``pandapower`` net, or the path of one saved with ``pandapower.to_json``
+          (a ``.json`` file; needs pandapower, which the same extra installs).
 
     Returns
     -------
@@ -79,4 +80,8 @@ def load_network(case: Any) -> Network:
         from wdrmpc.network._pandapower import from_pandapower
 
         return from_pandapower(case)
+    if os.fspath(case).endswith(".json"):
+        from wdrmpc.network._pandapower import load_pandapower_json
+
+        return load_pandapower_json(case)
     return read_matpower(case)

@@ -37,6 +37,7 @@ __all__ = [
     "SIMBENCH_MV_CODES",
     "bus_map",
     "from_pandapower",
+    "load_pandapower_json",
     "load_simbench",
     "run_pandapower_loads_only",
     "simbench_net",
@@ -107,6 +108,21 @@ def simbench_net(code: str) -> Any:
 def load_simbench(code: str) -> Network:
     """``load_network("simbench:<code>")``: the SimBench grid ``code`` as a Network."""
     return from_pandapower(simbench_net(code), name=f"simbench:{code.strip()}", taps="neutral")
+
+
+def load_pandapower_json(path: Any) -> Network:
+    """``load_network("grid.json")``: a net saved with ``pandapower.to_json``."""
+    from pathlib import Path
+
+    file = Path(path)
+    if not file.is_file():
+        raise NetworkError(f"pandapower file {str(path)!r} does not exist")
+    pp = _require("pandapower")
+    try:
+        net = pp.from_json(str(file))
+    except Exception as exc:
+        raise NetworkError(f"{file.name}: cannot read the pandapower net: {exc}") from exc
+    return from_pandapower(net, name=file.stem)
 
 
 def _on(table: Any) -> Any:
