@@ -223,3 +223,24 @@ def test_pandapower_json_file(tmp_path: object) -> None:
     assert conv.bus_ids.tolist() == [6, 0, 1, 2, 4]
     with pytest.raises(NetworkError, match="does not exist"):
         load_network(tmp_path / "missing.json")  # type: ignore[operator]
+
+
+@pytest.mark.slow
+def test_simbench_mvlv_rural_three_levels_match_pandapower() -> None:
+    """1-MVLV-rural-all-0-sw: 5,479 buses at 110/20/0.4 kV (15 s, 0.9 GB to load)."""
+    code = "1-MVLV-rural-all-0-sw"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        net = ppr.simbench_net(code)
+        conv = load_network(f"simbench:{code}")
+    assert conv.n_nodes == 5477
+    assert sorted(np.unique(conv.rated_kv).tolist()) == [0.4, 20.0, 110.0]
+    assert int(conv.voltage_limited.sum()) == conv.n_nodes - 1
+    res = _pp_loads_only(net)
+    v0 = float(net.ext_grid.vm_pu.iloc[0])
+    v = ac_power_flow(conv, -conv.p_load, -conv.q_load, v0=v0, method="newton_raphson",
+                      tolerance=1e-12)
+    bm = bus_map(net)
+    buses = sorted(bm)
+    idx = conv.node_indices([bm[b] for b in buses])
+    assert np.abs(v[idx] - res.res_bus.vm_pu.loc[buses].to_numpy()).max() < 1e-5  # 2.7e-6
