@@ -145,3 +145,23 @@ def test_simbench_mv_rural_default_run_feasible_and_ac_valid() -> None:
     ac = ac_validate(res, n_scenarios=2000, rng=1)
     assert ac.reliability_ac == 1.0
     assert ac.max_abs_dv_pu < 1e-3  # docs/network.md: 3.3e-4
+
+
+def test_simbench_quarter_hour_run_end_to_end() -> None:
+    """time.dt_h = 0.25: SimBench's own 15-min rows, hourly price/EV held per quarter."""
+    from dataclasses import replace
+
+    import wdrmpc
+    from wdrmpc.evaluation import ac_validate
+    from wdrmpc.simulation._loop import soft_periods
+
+    cfg = load_config("simbench-mv-rural")
+    cfg = replace(cfg, time=replace(cfg.time, dt_h=0.25, periods=4, horizon=8))
+    res = wdrmpc.run(cfg, tests=100, rounds=2)
+    data = res.data
+    assert data.demand_multiplier.shape[0] == 12
+    # 15-min demand differs within the hour; the built-in price is held over it
+    assert not np.allclose(data.demand_multiplier[0], data.demand_multiplier[1])
+    np.testing.assert_allclose(data.price_per_mwh[:4], data.price_per_mwh[0])
+    assert soft_periods(res.loop) == []
+    assert ac_validate(res, n_scenarios=100, rng=1).reliability_ac == 1.0

@@ -260,21 +260,40 @@ def ev_part(
     ev_model: str = "uniform",
     ev_radius: float = 0.2,
     ev_source: str | Path | None = None,
+    hold_hourly: bool = False,
 ) -> tuple[np.ndarray, DisturbanceModel, np.ndarray]:
-    """Predicted EV demand ``(H, S)``, the disturbance model and its training set."""
+    """Predicted EV demand ``(H, S)``, the disturbance model and its training set.
+
+    ``hold_hourly``: with the built-in shape and ``dt_h != 1``, hold each hour's value
+    over the hour's slots instead of refusing the resolution (the SimBench scenarios).
+    """
     peaks = np.asarray(station_demand_peak_mw, dtype=float).reshape(-1)
     n_st = peaks.size
     pred_before: np.ndarray | None = None
-    if ev_source is None or _is_builtin(ev_source):
+    builtin_ev = ev_source is None or _is_builtin(ev_source)
+    if builtin_ev and hold_hourly and dt_h != 1:
+        pred = builtin_ev_day()[hour_of_day(n_slots, dt_h, start_hour)][:, None] * peaks[None, :]
+        if ev_model == "poisson":
+            from wdrmpc.data._ev import PoissonSessionParams
+
+            n_warm = int(np.ceil(PoissonSessionParams().stay_max_h / dt_h))
+            t_h = start_hour + (np.arange(n_warm) - n_warm) * dt_h
+            before_h = np.floor(t_h).astype(int) % 24
+            pred_before = builtin_ev_day()[before_h][:, None] * peaks[None, :]
+            model: DisturbanceModel = PoissonSessionDisturbance(pred, dt_h,
+                                                                pred_before_mw=pred_before)
+            return pred, model, _train(model, n_dynamic, rng)
+    elif builtin_ev:
         pred = ev_demand_pred_mw(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
                                  demand_peak_mw=peaks)
     else:
+        assert ev_source is not None
         cols = [f"ev_demand_mw_{s}" for s in range(n_st)]
         df = read_series(ev_source, columns=cols, kind="ev", dt_h=dt_h, min_rows=n_slots)
         pred = df[cols].to_numpy()[:n_slots]
 
     if ev_model == "uniform":
-        model: DisturbanceModel = UniformDisturbance(pred, dt_h, float(ev_radius))
+        model = UniformDisturbance(pred, dt_h, float(ev_radius))
     elif ev_model == "poisson":
         if ev_source is None or _is_builtin(ev_source):
             from wdrmpc.data._ev import PoissonSessionParams
@@ -285,10 +304,13 @@ def ev_part(
         model = PoissonSessionDisturbance(pred, dt_h, pred_before_mw=pred_before)
     else:
         raise DataError(f"ev_model = {ev_model!r} is not one of {EV_MODELS}")
+    return pred, model, _train(model, n_dynamic, rng)
+
+
+def _train(model: DisturbanceModel, n_dynamic: int, rng: np.random.Generator) -> np.ndarray:
     if int(n_dynamic) != n_dynamic or n_dynamic < 1:
         raise DataError(f"n_dynamic = {n_dynamic!r} must be a whole number >= 1")
-    w_train = model.sample(rng, int(n_dynamic))
-    return pred, model, w_train
+    return model.sample(rng, int(n_dynamic))
 
 
 def _get(obj: Any, dotted: str, default: Any = None) -> Any:
@@ -360,7 +382,11 @@ def _from_simbench(config: Any, rng: np.random.Generator) -> ScenarioData:
     start_hour = float(config.time.start_hour)
     price_source = _get(config, "data.price", "builtin")
     if _is_builtin(price_source):
-        price = price_per_mwh(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour)
+        # the built-in hourly day, each hour's price held over its slots (dt_h < 1)
+        from wdrmpc.data._price import builtin_price_day
+
+        price = price_per_mwh(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+                              profile=builtin_price_day()[hod])
     else:
         df = read_series(price_source, columns=["price_per_mwh"], kind="price", dt_h=dt_h,
                          min_rows=n_slots)
@@ -371,7 +397,7 @@ def _from_simbench(config: Any, rng: np.random.Generator) -> ScenarioData:
         station_demand_peak_mw=[float(s.demand_peak_mw) for s in config.stations],
         n_dynamic=int(config.risk.dynamic_samples), rng=rng,
         ev_model=str(config.data.ev_model), ev_radius=float(config.data.ev_radius),
-        ev_source=_get(config, "data.ev_csv"))
+        ev_source=_get(config, "data.ev_csv"), hold_hourly=True)
     return ScenarioData(
         dt_h=dt_h,
         hour_of_day=hod,
