@@ -38,6 +38,8 @@ def run_cmd(
     horizon: Annotated[int | None, typer.Option(help="MPC horizon Tc.")] = None,
     periods: Annotated[int | None, typer.Option(help="Receding-horizon periods Tl.")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed.")] = None,
+    ev_model: Annotated[str | None, typer.Option(help="EV disturbances: uniform, poisson or "
+                                                 "acn (real ACN-Data days).")] = None,
 ) -> None:
     """Run one closed loop and its out-of-sample evaluation; write summary, data and figures."""
     from rich.console import Console
@@ -52,7 +54,7 @@ def run_cmd(
     overrides: dict[str, Any] = {
         "beta": beta, "epsilon": epsilon, "static_samples": static_samples,
         "dynamic_samples": dynamic_samples, "tests": tests, "horizon": horizon,
-        "periods": periods, "seed": seed,
+        "periods": periods, "seed": seed, "ev_model": ev_model,
     }
     try:
         cfg = with_overrides(load_config(config), method=method, formulation=formulation,

@@ -304,8 +304,8 @@ class DataConfig:
         for m in self.pv_months:
             _check(isinstance(m, int) and 1 <= m <= 12,
                    f"data.pv_months: {m!r} is not a month 1-12")
-        _check(self.ev_model in ("uniform", "poisson"),
-               f"data.ev_model = {self.ev_model!r} must be 'uniform' or 'poisson'")
+        _check(self.ev_model in ("uniform", "poisson", "acn"),
+               f"data.ev_model = {self.ev_model!r} must be 'uniform', 'poisson' or 'acn'")
         _finite(self.ev_radius, "data.ev_radius")
         _check(0 <= self.ev_radius < 1, f"data.ev_radius = {self.ev_radius} must be in [0, 1)")
 

@@ -24,7 +24,7 @@ from wdrmpc.errors import DataError
 
 __all__ = ["EV_MODELS", "ScenarioData", "build_scenario_data", "from_config"]
 
-EV_MODELS = ("uniform", "poisson")
+EV_MODELS = ("uniform", "poisson", "acn")
 
 
 @dataclass(frozen=True, eq=False)
@@ -271,6 +271,18 @@ def ev_part(
     n_st = peaks.size
     pred_before: np.ndarray | None = None
     builtin_ev = ev_source is None or _is_builtin(ev_source)
+    if ev_model == "acn":
+        # real ACN-Data days: prediction = mean of the training days (docs/data.md)
+        from wdrmpc.data._acn import acn_model
+
+        if not builtin_ev:
+            raise DataError("data.ev_model = 'acn' builds the EV prediction from ACN-Data; "
+                            "drop data.ev_csv")
+        acn = acn_model(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour, peaks_mw=peaks,
+                        rng=rng)
+        if int(n_dynamic) != n_dynamic or n_dynamic < 1:
+            raise DataError(f"n_dynamic = {n_dynamic!r} must be a whole number >= 1")
+        return acn.pred_mw, acn, acn.sample_train(rng, int(n_dynamic))
     if builtin_ev and hold_hourly and dt_h != 1:
         pred = builtin_ev_day()[hour_of_day(n_slots, dt_h, start_hour)][:, None] * peaks[None, :]
         if ev_model == "poisson":
