@@ -6,13 +6,15 @@ Conversion (docs/network.md, "pandapower and SimBench"):
   index); open switches and out-of-service elements drop out (an open line or
   transformer switch drops that branch);
 * lines: ``(r_ohm_per_km + j x_ohm_per_km) * length_km / parallel`` in p.u. of the
-  from-bus rated voltage; shunt capacitance and conductance are neglected;
+  from-bus rated voltage; their charging and conductance, half at each end, become the
+  Network's shunts (``g_shunt``, ``b_shunt``);
 * two-winding transformers from their rated short-circuit impedance
   (``vk_percent``, ``vkr_percent``, ``sn_mva``, ``parallel``), referred to the low-
   voltage side as pandapower does; the magnetising branch (``pfe_kw``,
-  ``i0_percent``) is neglected; the tap position enters through the ratio, which
-  must be nominal (an off-nominal ratio is refused); the phase shift does not
-  change voltage magnitudes in a radial network and is ignored;
+  ``i0_percent``) is included as shunts, half at each side (pandapower's pi model);
+  the tap position enters through the ratio, which must be nominal (refused, or
+  ``taps="neutral"``); the phase shift does not change voltage magnitudes in a radial
+  network and is ignored;
 * parallel branches between the same two (merged) buses are combined into one
   (admittances add);
 * the ext_grid bus is the root; loads (``p_mw * scaling``) of merged buses add up.
