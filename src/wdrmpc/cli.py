@@ -119,7 +119,8 @@ def run_cmd(
     periods: Annotated[int | None, typer.Option(
         help=f"Receding-horizon periods Tl, slots. {_UNSET}")] = None,
     ev_model: Annotated[str | None, typer.Option(
-        help=f"EV demand error model: uniform or poisson. {_UNSET}")] = None,
+        help="EV demand error model: uniform, poisson or acn (real ACN-Data days). "
+        f"{_UNSET}")] = None,
     seed: Annotated[int | None, typer.Option(help=f"Random seed. {_UNSET}")] = None,
     no_ac: Annotated[bool, typer.Option(
         "--no-ac", help="Skip the AC power-flow check of the voltages.")] = False,

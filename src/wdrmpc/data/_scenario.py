@@ -25,7 +25,7 @@ from wdrmpc.errors import DataError
 
 __all__ = ["EV_MODELS", "ScenarioData", "build_scenario_data", "from_config"]
 
-EV_MODELS = ("uniform", "poisson")
+EV_MODELS = ("uniform", "poisson", "acn")
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,7 +39,8 @@ class ScenarioData:
     hour_of_day : numpy.ndarray
         ``(H,)`` int, hour of day in which each slot starts.
     demand_multiplier : numpy.ndarray
-        ``(H,)`` multiplier of the case's ``p_load`` and ``q_load``.
+        ``(H,)`` multiplier of the case's ``p_load`` and ``q_load``, or ``(H, n)``
+        one per node (SimBench profiles, ``data.profile_source = "simbench"``).
     pv_rating_mw : numpy.ndarray
         ``(R,)``.
     pv_forecast_mw : numpy.ndarray
@@ -231,33 +232,10 @@ def build_scenario_data(
     forecast = train.mean(axis=0)
     support = (-forecast, rating[None, :] - forecast)
 
-    peaks = np.asarray(station_demand_peak_mw, dtype=float).reshape(-1)
-    n_st = peaks.size
-    pred_before: np.ndarray | None = None
-    if ev_source is None or _is_builtin(ev_source):
-        pred = ev_demand_pred_mw(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
-                                 demand_peak_mw=peaks)
-    else:
-        cols = [f"ev_demand_mw_{s}" for s in range(n_st)]
-        df = read_series(ev_source, columns=cols, kind="ev", dt_h=dt_h, min_rows=n_slots,
-                         only_prefix="ev_demand_mw_")
-        pred = df[cols].to_numpy()[:n_slots]
-
-    if ev_model == "uniform":
-        model: DisturbanceModel = UniformDisturbance(pred, dt_h, float(ev_radius))
-    elif ev_model == "poisson":
-        if ev_source is None or _is_builtin(ev_source):
-            from wdrmpc.data._ev import PoissonSessionParams
-
-            n_warm = int(np.ceil(PoissonSessionParams().stay_max_h / dt_h))
-            before_h = (start_hour - n_warm + np.arange(n_warm)) % 24
-            pred_before = builtin_ev_day()[before_h.astype(int)][:, None] * peaks[None, :]
-        model = PoissonSessionDisturbance(pred, dt_h, pred_before_mw=pred_before)
-    else:
-        raise DataError(f"ev_model = {ev_model!r} is not one of {EV_MODELS}")
-    if int(n_dynamic) != n_dynamic or n_dynamic < 1:
-        raise DataError(f"n_dynamic = {n_dynamic!r} must be a whole number >= 1")
-    w_train = model.sample(rng, int(n_dynamic))
+    pred, model, w_train = ev_part(
+        n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+        station_demand_peak_mw=station_demand_peak_mw, n_dynamic=n_dynamic, rng=rng,
+        ev_model=ev_model, ev_radius=ev_radius, ev_source=ev_source)
 
     return ScenarioData(
         dt_h=float(dt_h),
@@ -273,6 +251,83 @@ def build_scenario_data(
         disturbance_model=model,
         disturbances_train=w_train,
     )
+
+
+def ev_part(
+    *,
+    n_slots: int,
+    dt_h: float,
+    start_hour: float,
+    station_demand_peak_mw: np.ndarray | list[float] | tuple[float, ...],
+    n_dynamic: int,
+    rng: np.random.Generator,
+    ev_model: str = "uniform",
+    ev_radius: float = 0.2,
+    ev_source: str | Path | None = None,
+    hold_hourly: bool = False,
+) -> tuple[np.ndarray, DisturbanceModel, np.ndarray]:
+    """Predicted EV demand ``(H, S)``, the disturbance model and its training set.
+
+    ``hold_hourly``: with the built-in shape and ``dt_h != 1``, hold each hour's value
+    over the hour's slots instead of refusing the resolution (the SimBench scenarios).
+    """
+    peaks = np.asarray(station_demand_peak_mw, dtype=float).reshape(-1)
+    n_st = peaks.size
+    pred_before: np.ndarray | None = None
+    builtin_ev = ev_source is None or _is_builtin(ev_source)
+    if ev_model == "acn":
+        # real ACN-Data days: prediction = mean of the training days (docs/data.md)
+        from wdrmpc.data._acn import acn_model
+
+        if not builtin_ev:
+            raise DataError("data.ev_model = 'acn' builds the EV prediction from ACN-Data; "
+                            "drop data.ev_csv")
+        acn = acn_model(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour, peaks_mw=peaks,
+                        rng=rng)
+        if int(n_dynamic) != n_dynamic or n_dynamic < 1:
+            raise DataError(f"n_dynamic = {n_dynamic!r} must be a whole number >= 1")
+        return acn.pred_mw, acn, acn.sample_train(rng, int(n_dynamic))
+    if builtin_ev and hold_hourly and dt_h != 1:
+        pred = builtin_ev_day()[hour_of_day(n_slots, dt_h, start_hour)][:, None] * peaks[None, :]
+        if ev_model == "poisson":
+            from wdrmpc.data._ev import PoissonSessionParams
+
+            n_warm = int(np.ceil(PoissonSessionParams().stay_max_h / dt_h))
+            t_h = start_hour + (np.arange(n_warm) - n_warm) * dt_h
+            before_h = np.floor(t_h).astype(int) % 24
+            pred_before = builtin_ev_day()[before_h][:, None] * peaks[None, :]
+            model: DisturbanceModel = PoissonSessionDisturbance(pred, dt_h,
+                                                                pred_before_mw=pred_before)
+            return pred, model, _train(model, n_dynamic, rng)
+    elif builtin_ev:
+        pred = ev_demand_pred_mw(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+                                 demand_peak_mw=peaks)
+    else:
+        assert ev_source is not None
+        cols = [f"ev_demand_mw_{s}" for s in range(n_st)]
+        df = read_series(ev_source, columns=cols, kind="ev", dt_h=dt_h, min_rows=n_slots,
+                         only_prefix="ev_demand_mw_")
+        pred = df[cols].to_numpy()[:n_slots]
+
+    if ev_model == "uniform":
+        model = UniformDisturbance(pred, dt_h, float(ev_radius))
+    elif ev_model == "poisson":
+        if ev_source is None or _is_builtin(ev_source):
+            from wdrmpc.data._ev import PoissonSessionParams
+
+            n_warm = int(np.ceil(PoissonSessionParams().stay_max_h / dt_h))
+            before_h = (start_hour - n_warm + np.arange(n_warm)) % 24
+            pred_before = builtin_ev_day()[before_h.astype(int)][:, None] * peaks[None, :]
+        model = PoissonSessionDisturbance(pred, dt_h, pred_before_mw=pred_before)
+    else:
+        raise DataError(f"ev_model = {ev_model!r} is not one of {EV_MODELS}")
+    return pred, model, _train(model, n_dynamic, rng)
+
+
+def _train(model: DisturbanceModel, n_dynamic: int, rng: np.random.Generator) -> np.ndarray:
+    if int(n_dynamic) != n_dynamic or n_dynamic < 1:
+        raise DataError(f"n_dynamic = {n_dynamic!r} must be a whole number >= 1")
+    return model.sample(rng, int(n_dynamic))
 
 
 def _get(obj: Any, dotted: str, default: Any = None) -> Any:
@@ -305,6 +360,8 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
     periods, horizon = _get(config, "time.periods"), _get(config, "time.horizon")
     if periods is None or horizon is None:
         raise DataError("config.time needs periods and horizon to size the data")
+    if _get(config, "data.profile_source", "builtin") == "simbench":
+        return _from_simbench(config, rng)
     pv = _get(config, "pv", ()) or ()
     stations = _get(config, "stations", ()) or ()
     data = build_scenario_data(
@@ -327,3 +384,50 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
         ev_source=_get(config, "data.ev_csv"),
     )
     return dataclasses.replace(data, station_buses=tuple(int(s.bus) for s in stations))
+
+
+def _from_simbench(config: Any, rng: np.random.Generator) -> ScenarioData:
+    """Demand and PV from SimBench (``wdrmpc.data._simbench``); price and EV built-in/user.
+
+    The random generator draws the PV split first, then the disturbance set (as
+    :func:`build_scenario_data`).
+    """
+    from wdrmpc.data._simbench import simbench_scenario_parts
+
+    mult, hod, rating, forecast, e_train, pv = simbench_scenario_parts(config, rng)
+    n_slots = int(hod.shape[0])
+    dt_h = float(config.time.dt_h)
+    start_hour = float(config.time.start_hour)
+    price_source = _get(config, "data.price", "builtin")
+    if _is_builtin(price_source):
+        # the built-in hourly day, each hour's price held over its slots (dt_h < 1)
+        from wdrmpc.data._price import builtin_price_day
+
+        price = price_per_mwh(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+                              profile=builtin_price_day()[hod])
+    else:
+        df = read_series(price_source, columns=["price_per_mwh"], kind="price", dt_h=dt_h,
+                         min_rows=n_slots)
+        price = price_per_mwh(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+                              profile=df["price_per_mwh"].to_numpy()[:n_slots])
+    pred, model, w_train = ev_part(
+        n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+        station_demand_peak_mw=[float(s.demand_peak_mw) for s in config.stations],
+        n_dynamic=int(config.risk.dynamic_samples), rng=rng,
+        ev_model=str(config.data.ev_model), ev_radius=float(config.data.ev_radius),
+        ev_source=_get(config, "data.ev_csv"), hold_hourly=True)
+    return ScenarioData(
+        dt_h=dt_h,
+        hour_of_day=hod,
+        demand_multiplier=mult,
+        pv_rating_mw=rating,
+        pv_forecast_mw=forecast,
+        pv_errors_train=e_train,
+        pv_errors_test=pv.test_pu * rating,
+        pv_error_support=(-forecast, rating[None, :] - forecast),
+        price_per_mwh=price,
+        ev_demand_pred_mw=pred,
+        disturbance_model=model,
+        disturbances_train=w_train,
+        station_buses=tuple(int(s.bus) for s in config.stations),
+    )

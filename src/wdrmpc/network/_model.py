@@ -72,6 +72,20 @@ class Network:
         Base (line-to-line) voltage in kV.
     base_mva : float
         Three-phase power base in MVA.
+    rated_kv : numpy.ndarray of float, shape (n,), optional
+        Rated (line-to-line) voltage of each node in kV, for networks with several
+        voltage levels (a pandapower net with transformers). Impedances stay in p.u.
+        on one power base, each node's voltage in p.u. of its own rated voltage.
+        Default: ``base_kv`` everywhere.
+    voltage_limited : numpy.ndarray of bool, shape (n,), optional
+        Whether the grid's voltage limits apply at each node. Default: every node
+        but the root. The pandapower reader leaves out the nodes at the root's
+        (transmission) voltage level.
+    g_shunt, b_shunt : numpy.ndarray of float, shape (n,), optional
+        Shunt conductance and susceptance to ground at each node, p.u. on
+        ``base_mva`` (``b > 0`` capacitive: line charging; ``b < 0`` inductive:
+        transformer magnetising). Default 0. Only :func:`ac_power_flow` models them;
+        LinDistFlow (and the MPC built on it) neglects them, see docs/network.md.
 
     Notes
     -----
@@ -89,6 +103,10 @@ class Network:
     q_load: FloatArray
     base_kv: float
     base_mva: float
+    rated_kv: FloatArray | None = None
+    voltage_limited: NDArray[np.bool_] | None = None
+    g_shunt: FloatArray | None = None
+    b_shunt: FloatArray | None = None
     _children: tuple[IntArray, ...] = field(init=False, repr=False)
     _depth_order: IntArray = field(init=False, repr=False)
     _depth: IntArray = field(init=False, repr=False)
@@ -108,6 +126,10 @@ class Network:
         base_kv: float,
         base_mva: float,
         name: str = "custom",
+        rated_kv: ArrayLike | None = None,
+        voltage_limited: ArrayLike | None = None,
+        g_shunt: ArrayLike | None = None,
+        b_shunt: ArrayLike | None = None,
     ) -> Network:
         """Build and validate a network from per-node arrays.
 
@@ -126,6 +148,12 @@ class Network:
             Voltage base (kV) and power base (MVA), both > 0.
         name : str, optional
             A label.
+        rated_kv : array_like of float, shape (n,), optional
+            Rated voltage per node, kV (default ``base_kv`` everywhere).
+        voltage_limited : array_like of bool, shape (n,), optional
+            Nodes where the voltage limits apply (default: all but the root).
+        g_shunt, b_shunt : array_like of float, shape (n,), optional
+            Shunt admittance to ground per node, p.u. (default 0).
 
         Returns
         -------
@@ -155,6 +183,10 @@ class Network:
             q_load=q_load,  # type: ignore[arg-type]
             base_kv=base_kv,
             base_mva=base_mva,
+            rated_kv=rated_kv,  # type: ignore[arg-type]
+            voltage_limited=voltage_limited,  # type: ignore[arg-type]
+            g_shunt=g_shunt,  # type: ignore[arg-type]
+            b_shunt=b_shunt,  # type: ignore[arg-type]
         )
 
     def __post_init__(self) -> None:  # noqa: C901 - one linear validation pass
@@ -230,6 +262,34 @@ class Network:
         if not (np.isfinite(base_mva) and base_mva > 0):
             raise NetworkError(f"base_mva must be a positive number, got {self.base_mva!r}")
 
+        if self.rated_kv is None:
+            rated = np.full(n, base_kv)
+        else:
+            rated = _as_float_vector("rated_kv", self.rated_kv, n)
+            bad_kv = np.flatnonzero(~(np.isfinite(rated) & (rated > 0)))
+            if bad_kv.size:
+                raise NetworkError(
+                    f"rated_kv must be positive at buses {bus[bad_kv].tolist()}"
+                )
+        if self.voltage_limited is None:
+            limited = np.ones(n, dtype=bool)
+            limited[0] = False
+        else:
+            limited = np.asarray(self.voltage_limited, dtype=bool)
+            if limited.shape != (n,):
+                raise NetworkError(
+                    f"voltage_limited must have shape ({n},), got {limited.shape}"
+                )
+
+        shunts = []
+        for nm in ("g_shunt", "b_shunt"):
+            val = getattr(self, nm)
+            arr = np.zeros(n) if val is None else _as_float_vector(nm, val, n)
+            bad_sh = np.flatnonzero(~np.isfinite(arr))
+            if bad_sh.size:
+                raise NetworkError(f"{nm} is not finite at buses {bus[bad_sh].tolist()}")
+            shunts.append(arr)
+
         # children lists and BFS order; nodes never reached lie on a cycle
         # or hang below one (they are not connected to the root).
         order = np.argsort(par[1:], kind="stable") + 1
@@ -270,6 +330,10 @@ class Network:
         setattr_(self, "q_load", _readonly(q))
         setattr_(self, "base_kv", base_kv)
         setattr_(self, "base_mva", base_mva)
+        setattr_(self, "rated_kv", _readonly(rated))
+        setattr_(self, "voltage_limited", _readonly(limited))
+        setattr_(self, "g_shunt", _readonly(shunts[0]))
+        setattr_(self, "b_shunt", _readonly(shunts[1]))
         setattr_(self, "_children", children)
         setattr_(self, "_depth_order", _readonly(bfs_arr))
         setattr_(self, "_depth", _readonly(depth))
@@ -308,14 +372,20 @@ class Network:
         return self._depth
 
     @property
+    def z_base_node_ohm(self) -> FloatArray:
+        """Base impedance at each node's rated voltage, ohm: ``rated_kv**2 / base_mva``."""
+        assert self.rated_kv is not None
+        return (self.rated_kv * 1e3) ** 2 / (self.base_mva * 1e6)
+
+    @property
     def r_ohm(self) -> FloatArray:
-        """Line resistance in ohm (entry 0 is 0)."""
-        return self.r * self.z_base_ohm
+        """Line resistance in ohm at the fed node's rated voltage (entry 0 is 0)."""
+        return self.r * self.z_base_node_ohm
 
     @property
     def x_ohm(self) -> FloatArray:
-        """Line reactance in ohm (entry 0 is 0)."""
-        return self.x * self.z_base_ohm
+        """Line reactance in ohm at the fed node's rated voltage (entry 0 is 0)."""
+        return self.x * self.z_base_node_ohm
 
     # --------------------------------------------------------------- methods
     def path_matrix(self) -> FloatArray:
@@ -374,6 +444,20 @@ class Network:
         m_x = (b.T * self.x[1:]) @ b * scale
         return m_r, m_x
 
+    def shunt_injections(self, v0: float = 1.0) -> tuple[FloatArray, FloatArray]:
+        """Shunt power at ``v0`` as constant net injections ``(p_mw, q_mvar)``, each ``(n,)``.
+
+        ``p = -g_shunt v0^2 base_mva`` (conductance consumes), ``q = b_shunt v0^2
+        base_mva`` (line charging injects). This is how LinDistFlow and the MPC take
+        shunts into account (first order: the AC power flow scales them with ``V^2``).
+        All zero for MATPOWER cases. Fresh arrays; entry 0 (the root) is irrelevant.
+        """
+        v0 = _check_v0(v0)
+        assert self.g_shunt is not None
+        assert self.b_shunt is not None
+        s = v0 * v0 * self.base_mva
+        return -np.asarray(self.g_shunt) * s, np.asarray(self.b_shunt) * s
+
     def with_loads(self, p_load: ArrayLike, q_load: ArrayLike, name: str | None = None) -> Network:
         """Return a copy with other loads (MW, MVAr); the topology is unchanged."""
         return Network.from_arrays(
@@ -386,6 +470,10 @@ class Network:
             self.base_kv,
             self.base_mva,
             name=self.name if name is None else name,
+            rated_kv=self.rated_kv,
+            voltage_limited=self.voltage_limited,
+            g_shunt=self.g_shunt,
+            b_shunt=self.b_shunt,
         )
 
     def __repr__(self) -> str:
@@ -407,13 +495,20 @@ class Network:
                 self.q_load,
                 self.base_kv,
                 self.base_mva,
+                self.rated_kv,
+                self.voltage_limited,
+                self.g_shunt,
+                self.b_shunt,
             ),
         )
 
 
 def _rebuild(name: str, *arrays: Any) -> Network:
-    bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva = arrays
-    return Network.from_arrays(bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva, name=name)
+    bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva, *extra = arrays
+    rated_kv, limited, g_sh, b_sh = (extra + [None] * 4)[:4]
+    return Network.from_arrays(bus_ids, parent, r, x, p_load, q_load, base_kv, base_mva,
+                               name=name, rated_kv=rated_kv, voltage_limited=limited,
+                               g_shunt=g_sh, b_shunt=b_sh)
 
 
 def _check_v0(v0: float) -> float:
