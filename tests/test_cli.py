@@ -189,7 +189,8 @@ def test_soft_fallback_run_prints_a_short_report_and_fails(tmp_path) -> None:
     from wdrmpc.config import dump_config, load_config
 
     cfg = load_config("paper-38bus")
-    heavy = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, load_scale=2.5))
+    # 6.25 x the case load: so heavy that even the AC power flows diverge
+    heavy = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, load_scale=6.25))
     path = tmp_path / "heavy.toml"
     dump_config(heavy, path)
     out = tmp_path / "o"

@@ -213,4 +213,6 @@ def test_from_config_getattr() -> None:
     assert d.pv_errors_train.shape == (20, 24, 2)
     assert d.pv_errors_test.shape == (31 - 20, 24, 2)
     assert d.disturbances_train.shape == (50, 24, 1)
-    assert d.demand_multiplier.max() == pytest.approx(0.9)
+    # the multiplier is the profile's shape (peak 1): grid.load_scale scales the case loads
+    # once, in the stage-2 spec (it was applied in both places, squaring it)
+    assert d.demand_multiplier.max() == pytest.approx(1.0)

@@ -137,15 +137,7 @@ class _Problem:
         from wdrmpc.mpc import Stage2Model
         from wdrmpc.simulation import build_spec
 
-        data = self.data
-        if cfg.grid.load_scale != self.cfg.grid.load_scale:
-            # the demand multiplier is linear in load_scale (its peak is load_scale)
-            base = self.cfg.grid.load_scale
-            from wdrmpc.data import from_config
-
-            data = (dataclasses.replace(data, demand_multiplier=data.demand_multiplier
-                                        * (cfg.grid.load_scale / base)) if base > 0 else
-                    from_config(cfg, np.random.default_rng(cfg.seed)))
+        data = self.data  # the demand profile's shape: load_scale enters in the spec
         spec = build_spec(cfg, self.network, data, self.stage1.sets)
         model = Stage2Model(spec, None, time_limit_s=cfg.solver.time_limit_s)
         soc = np.array([s.soc_init_mwh for s in cfg.stations], dtype=float)

@@ -342,7 +342,7 @@ def _get(obj: Any, dotted: str, default: Any = None) -> Any:
 def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
     """Build :class:`ScenarioData` from a ``wdrmpc.config.ScenarioConfig``.
 
-    Reads ``time.{dt_h, horizon, periods, start_hour}``, ``grid.load_scale``,
+    Reads ``time.{dt_h, horizon, periods, start_hour}``,
     ``pv[*].rating_mw``, ``stations[*].demand_peak_mw``,
     ``risk.{static_samples, dynamic_samples}`` and
     ``data.{demand, price, pv_weather, pv_months, pv_csv, ev_csv, ev_model, ev_radius}``;
@@ -373,7 +373,9 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
         n_static=int(_get(config, "risk.static_samples", 30)),
         n_dynamic=int(_get(config, "risk.dynamic_samples", 500)),
         rng=rng,
-        load_scale=float(_get(config, "grid.load_scale", 1.0)),
+        # the profile's shape (peak 1): grid.load_scale scales the case loads once, in
+        # the stage-2 spec (it used to be applied here as well, squaring it)
+        load_scale=1.0,
         pv_weather=str(_get(config, "data.pv_weather", "723170TYA.CSV")),
         pv_months=tuple(_get(config, "data.pv_months", (6, 7, 8))),
         ev_model=str(_get(config, "data.ev_model", "uniform")),

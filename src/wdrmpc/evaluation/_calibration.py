@@ -9,11 +9,18 @@ The estimate is the pooled share of held-out pairs with no violation in any fami
 chosen radius is the smallest candidate whose estimate reaches ``beta``. The held-out
 *test* days of the scenario are never read.
 
-Candidates are ``floor * 2^k``. The floor, ``eps_min = spread / N``, is the Wasserstein
-distance by which the empirical distribution moves when one of its ``N`` training days
-moves by the typical spread (``spread``: the mean l1 distance of the training errors to
-their mean, over the slots where they vary): a radius below it is smaller than the
-sampling resolution of the data, and it shrinks as the history grows.
+Candidates are ``floor * 2^k``. The floor is the a-priori concentration rate of
+Mohajerin Esfahani & Kuhn (2018, Thm. 3.4) for a one-dimensional loss, the form every DR
+row has (the DG rows see the total error, a voltage row ``c^T xi``):
+``eps_min = spread * sqrt(log(1 / (1 - beta)) / N)``, with ``spread`` the mean l1
+distance of the training errors to their mean over the slots where they vary (the
+theorem's constants are not computable; the spread sets the scale, as in
+:func:`wdrmpc.dro.select_radius` with ``method="concentration"``). It shrinks like
+``N^(-1/2)`` as the history grows. A radius below it certifies the empirical tail of a
+few dozen days, which a held-out estimate on the same few days cannot check: on seed 0
+of the 38-bus case the 30 training noons miss the 10 driest of the 62 held-out noons,
+every fold's estimate reads 1.000, and a radius of ``spread / N`` delivered 0.87 out of
+sample on a one-PV feeder.
 
 The allocation used inside the folds is the one iterative risk allocation found on the
 whole training set at the floor (the rows that bind do not change with the radius);
@@ -60,14 +67,16 @@ class RadiusCalibration:
                 "heldout_pairs": self.heldout_pairs, "reached": self.reached}
 
 
-def radius_floor(pv_errors_train: np.ndarray) -> float:
-    """``spread / N``: see the module docstring (MW, l1 over the PV units)."""
+def radius_floor(pv_errors_train: np.ndarray, beta: float = 0.95) -> float:
+    """``spread * sqrt(log(1 / (1 - beta)) / N)``: see the module docstring (MW, l1)."""
     x = np.asarray(pv_errors_train, dtype=float)
     n = x.shape[0]
     dist = np.abs(x - x.mean(axis=0, keepdims=True)).sum(axis=2).mean(axis=0)  # (H,)
     varying = dist > 1e-9
     spread = float(dist[varying].mean()) if np.any(varying) else 0.0
-    return spread / n if spread > 0 else 1e-6
+    if spread <= 0:
+        return 1e-6
+    return spread * float(np.sqrt(np.log(1.0 / (1.0 - beta)) / n))
 
 
 def _fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
@@ -126,7 +135,7 @@ def calibrate_radius(
     gen = np.random.default_rng(seed)
     day_parts = np.array_split(gen.permutation(n_days), k)
     seq_parts = np.array_split(gen.permutation(n_seq), k)
-    floor = radius_floor(data.pv_errors_train)
+    floor = radius_floor(data.pv_errors_train, beta)
     pilot_plan = planner.allocate(floor)
     pilot = pilot_plan.allocation
     cands: list[float] = []
