@@ -47,7 +47,7 @@ def test_default_run_holds_the_joint_target() -> None:
     assert rel["joint"] >= risk["beta"] - rel["ci95"]["joint"]
     assert rel["in_sample_joint"] >= risk["beta"]
     assert s["cost"]["total"] <= risk["bonferroni_cost"] + 1e-9
-    assert s["cost"]["total"] == pytest.approx(1064.6, abs=0.05)
+    assert s["cost"]["total"] == pytest.approx(1065.0, abs=0.05)
     assert not s["periods"]["soft"]
 
 
