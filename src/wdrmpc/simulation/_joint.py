@@ -190,7 +190,11 @@ class JointPlanner:
             return up.value(delta) + dn.value(delta)
 
         margin = np.tile(room, t)
-        floor = smallest_budget(width, margin, np.full(t * s_n, budget / 2))
+        # the applied errors share the budget; the tail beyond the run is outside it (any
+        # level up to 1/2 keeps the tube a two-sided CVaR interval)
+        cap = np.full((t, s_n), 0.5)
+        cap[: self.config.time.periods] = budget / 2
+        floor = smallest_budget(width, margin, cap.ravel())
         bad = width(floor) > margin * (1 + 1e-9)
         bad = bad.reshape(t, s_n)[: self.config.time.periods]
         if np.any(bad):
