@@ -258,3 +258,28 @@ def test_a_tube_that_cannot_fit_the_joint_budget_is_named() -> None:
     with pytest.raises(TubeError, match="joint target cannot fit the tube of station at bus 2"):
         wdrmpc.run("paper-38bus", periods=1, horizon=2, tests=10, rounds=1, ev_model="poisson",
                    epsilon=0.002, beta=0.9)
+
+
+def test_level_cuts_stay_finite_at_zero_budget() -> None:
+    """A row released to zero budget whose reference point has ``c = 0`` (Lipschitz finite
+    there, infinite elsewhere on the grid) gets the robust function's finite cuts."""
+    from wdrmpc.mpc._levels import build_level_dr, level_grid
+
+    rng = np.random.default_rng(5)
+    m_rule = np.array([[0.01, 0.03], [0.02, 0.02]])  # node 1: one point (degenerate)
+    m_res = np.array([[0.02], [0.02]])  # node 0's kink inside its interval
+    samples = rng.uniform(-0.1, 0.05, size=(20, 2, 1))
+    support = (np.full((2, 1), -0.2), np.full((2, 1), 0.1))
+    alloc = RiskAllocation.zero(slots=2, periods=2, lines=2, gens=2, stations=0)
+    grid = level_grid(m_rule, m_res)
+    dr = build_level_dr(m_rule=m_rule, m_res=m_res, samples=samples, support=support,
+                        epsilon=0.01, allocation=alloc, n_gen=2, grid=grid,
+                        m_ref=np.full((2, 2), 0.02))  # c = 0 at the reference point
+    for a in (dr.up_slope, dr.up_intercept, dr.lo_slope, dr.lo_intercept):
+        assert np.all(np.isfinite(a))
+    # the robust function over the box at node 0: max over xi of (0.02 - m) xi
+    m = grid[0]
+    rob = np.maximum((0.02 - m) * -0.2, (0.02 - m) * 0.1)
+    cuts = np.max(dr.up_slope[0, 0][None, :] * m[:, None] + dr.up_intercept[0, 0][None, :],
+                  axis=1)
+    np.testing.assert_allclose(cuts, rob, atol=1e-12)

@@ -129,7 +129,10 @@ def build_level_dr(
             lip, rob = _voltage_values(x_t, m_res, grid, delta, epsilon, lo_s[t], hi_s[t], sign)
             lip_r, rob_r = _voltage_values(x_t, m_res, np.asarray(m_t)[:, None], delta,
                                            epsilon, lo_s[t], hi_s[t], sign)
-            phi = np.where((lip_r <= rob_r), lip, rob)  # (L, P), one choice per row
+            # one choice per row; the Lipschitz bound only where it is finite on the whole
+            # grid (at delta = 0 it is infinite wherever ||c||_inf > 0)
+            use_lip = (lip_r <= rob_r) & np.all(np.isfinite(lip), axis=1, keepdims=True)
+            phi = np.where(use_lip, lip, rob)  # (L, P)
             with np.errstate(divide="ignore", invalid="ignore"):
                 p = np.where(flat, 0.0, np.diff(phi, axis=1) / np.where(flat, 1.0, dm))
             q = phi[:, :-1] - p * grid[:, :-1]
