@@ -61,16 +61,8 @@ def load_network(case: Any) -> Network:
 
     Notes
     -----
-    Branches with ``BR_STATUS == 0`` (e.g. the five tie switches of
-    ``case33bw``) and buses with ``BUS_TYPE == 4`` are not part of the network.
-    Trailing MATLAB conversions (ohm to p.u. with ``Vbase = bus(1, BASE_KV)``,
-    kW to MW, a power factor) are detected in the file text and reproduced.
-
-    Examples
-    --------
-    >>> net = load_network("case33bw")
-    >>> net.n_nodes, round(float(net.p_load.sum()), 3)
-    (33, 3.715)
+    The MATPOWER reading (out-of-service elements, the trailing MATLAB unit conversions,
+    an example) is documented at :func:`wdrmpc.network._matpower.read_matpower`.
     """
     if isinstance(case, str) and case.startswith(SIMBENCH_PREFIX):
         from wdrmpc.network._pandapower import load_simbench
