@@ -308,3 +308,13 @@ def test_a_point_whose_summary_cannot_be_written_is_named(
     (line,) = [r.getMessage() for r in caplog.records if "p-circular" in r.getMessage()]
     assert f"point p-circular finished but writing {summary} failed (ValueError" in line
     assert "the next run recomputes it" in line
+
+
+def test_grid_keys_are_the_run_overrides() -> None:
+    """Every ``wdrmpc run`` override but ``seed`` is a grid key (target, allocation and an
+    ``"auto"`` radius included)."""
+    from wdrmpc.config import OVERRIDE_FIELDS
+    from wdrmpc.sweep._spec import GRID_FIELDS
+
+    assert set(GRID_FIELDS) == set(OVERRIDE_FIELDS) - {"seed"}
+    assert str in GRID_FIELDS["epsilon"]

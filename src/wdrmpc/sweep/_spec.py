@@ -31,7 +31,7 @@ __all__ = ["GRID_FIELDS", "SweepPoint", "SweepSpec", "load_spec", "point_id"]
 #: Grid keys and the Python types their values must have (the ``wdrmpc run`` options
 #: of :data:`wdrmpc.config.OVERRIDE_FIELDS` except ``seed``, which has its own list).
 GRID_FIELDS: dict[str, tuple[type, ...]] = {
-    "epsilon": (float, int),
+    "epsilon": (float, int, str),  # a radius in MW or "auto"
     "beta": (float, int),
     "static_samples": (int,),
     "dynamic_samples": (int,),
@@ -42,6 +42,8 @@ GRID_FIELDS: dict[str, tuple[type, ...]] = {
     "method": (str,),
     "formulation": (str,),
     "ev_model": (str,),
+    "target": (str,),
+    "allocation": (str,),
 }
 
 _SPEC_KEYS = ("base", "seeds", "grid")
