@@ -71,6 +71,8 @@ def _check_value(name: str, value: Any, types: tuple[type, ...], where: str) -> 
             f"{where} must hold {_type_name(types)} values, got {value!r} "
             f"({type(value).__name__})"
         )
+    if name == "epsilon" and isinstance(value, str) and value != "auto":
+        raise ConfigError(f"{where} must hold radii in MW or 'auto', got {value!r}")
     if float in types and isinstance(value, int):
         return float(value)
     return value
