@@ -283,3 +283,24 @@ def test_level_cuts_stay_finite_at_zero_budget() -> None:
     cuts = np.max(dr.up_slope[0, 0][None, :] * m[:, None] + dr.up_intercept[0, 0][None, :],
                   axis=1)
     np.testing.assert_allclose(cuts, rob, atol=1e-12)
+
+
+def test_a_target_the_data_cannot_support_warns_with_the_numbers(monkeypatch) -> None:
+    """If no radius's held-out estimate reaches beta, the run says so (summary and warning).
+
+    The held-out check is made to fail every pair (as a history too short or too unlike
+    its own held-out days would), with one candidate radius only."""
+    import wdrmpc
+    from wdrmpc import evaluation
+    from wdrmpc.evaluation import _calibration
+
+    real = _calibration.calibrate_radius
+    monkeypatch.setattr(_calibration, "_clean_share", lambda loop, xi, w: (0, xi.shape[0]))
+    monkeypatch.setattr(evaluation, "calibrate_radius",
+                        lambda planner, **kw: real(planner, **{**kw, "max_doublings": 0}))
+    with pytest.warns(UserWarning, match="cannot support beta = 0.95"):
+        r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)
+    risk = r.summary["risk"]
+    assert risk["calibration"]["reached"] is False
+    assert risk["estimate_joint"] == 0.0
+    assert "held-out pairs" in risk["warning"]
