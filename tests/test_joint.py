@@ -304,3 +304,21 @@ def test_a_target_the_data_cannot_support_warns_with_the_numbers(monkeypatch) ->
     assert risk["calibration"]["reached"] is False
     assert risk["estimate_joint"] == 0.0
     assert "held-out pairs" in risk["warning"]
+
+
+def test_an_infeasible_grid_does_not_inflate_the_radius() -> None:
+    """When the calibration's plans fall back to the soft problem, a larger radius cannot
+    help: the scan stops at that radius and the warning names the grid, not the data."""
+    import dataclasses
+
+    import wdrmpc
+    from wdrmpc.config import load_config
+
+    cfg = load_config("paper-38bus")
+    heavy = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, load_scale=2.5))
+    with pytest.warns(UserWarning, match="fall back to the soft problem"):
+        r = wdrmpc.run(heavy, periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)
+    cal = r.summary["risk"]["calibration"]
+    assert cal["candidates"] == [cal["floor"]]  # no doubling
+    assert cal["soft_periods"] > 0
+    assert r.summary["risk"]["allocation"]["method"] == "iterative"

@@ -161,14 +161,23 @@ def _joint_loop(cfg: ScenarioConfig, network: Any, data: Any,
             progress(p)
     risk: dict[str, Any] = {
         "target": "joint", "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
-        "epsilon_used": eps, "allocation": plan.allocation.as_dict(),
+        "epsilon_used": eps,
+        "allocation": {**plan.allocation.as_dict(), "method": cfg.risk.allocation,
+                       "kept_iterate": plan.allocation.label},
         "estimate_joint": cal.estimate if cal is not None else None,
         "calibration": cal.as_dict() if cal is not None else None,
         "bonferroni_cost": plan.bonferroni_cost,
         "allocation_steps": [dataclasses.asdict(s) for s in plan.steps],
         "planning_s": time.perf_counter() - t0,
     }
-    if cal is not None and not cal.reached:
+    if cal is not None and not cal.reached and cal.soft_periods:
+        msg = (f"beta = {cfg.risk.beta} cannot be reached because the plans fall back to the "
+               f"soft problem ({cal.soft_periods} soft periods in the calibration folds at "
+               f"radius {cal.epsilon:.4g} MW; held-out estimate {cal.estimates[-1]:.3f}): the "
+               "grid's limits block it, not the data; see wdrmpc check")
+        risk["warning"] = msg
+        warnings.warn(msg, stacklevel=3)
+    elif cal is not None and not cal.reached:
         msg = (f"the training data cannot support beta = {cfg.risk.beta}: the held-out "
                f"estimate of the joint reliability reaches only {cal.estimates[-1]:.3f} at "
                f"the largest radius tried ({cal.epsilon:.4g} MW, {cal.heldout_pairs} "

@@ -55,6 +55,9 @@ class RadiusCalibration:
     #: the plan allocated on the whole training set at the floor (reused by the run when
     #: the floor is the chosen radius)
     pilot: Any = field(default=None, repr=False, compare=False)
+    #: soft-fallback periods of the fold plans at the last radius (the scan stops there:
+    #: the problem, not the radius, blocks the target)
+    soft_periods: int = 0
 
     @property
     def estimate(self) -> float:
@@ -64,7 +67,8 @@ class RadiusCalibration:
     def as_dict(self) -> dict[str, object]:
         return {"floor": self.floor, "candidates": list(self.candidates),
                 "estimates": list(self.estimates), "folds": self.folds,
-                "heldout_pairs": self.heldout_pairs, "reached": self.reached}
+                "heldout_pairs": self.heldout_pairs, "reached": self.reached,
+                "soft_periods": self.soft_periods}
 
 
 def radius_floor(pv_errors_train: np.ndarray, beta: float = 0.95) -> float:
@@ -143,9 +147,10 @@ def calibrate_radius(
     pairs = 0
     chosen = floor
     reached = False
+    blocked = 0
     for j in range(max_doublings + 1):
         eps = floor * 2.0**j
-        ok_all = n_all = 0
+        ok_all = n_all = soft = 0
         for f in range(k):
             held_d, held_w = day_parts[f], seq_parts[f][:max_w_per_fold]
             tr_d = np.setdiff1d(np.arange(n_days), held_d)
@@ -156,8 +161,10 @@ def calibrate_radius(
                 loop = planner.run(pilot, eps, fd)
             except TubeError:  # the fold's tube does not fit: no plan, every pair fails
                 ok, n = 0, int(held_d.size * w_held.shape[0])
+                soft += 1
             else:
                 ok, n = _clean_share(loop, np.asarray(fd.pv_errors_test), w_held)
+                soft += sum(p.status.value == "soft" for p in loop.periods)
             ok_all += ok
             n_all += n
         pairs = n_all
@@ -167,6 +174,9 @@ def calibrate_radius(
         if ok_all / n_all >= beta:
             reached = True
             break
+        if soft:  # the plans already fall back to the soft problem: a larger radius only
+            blocked = soft  # tightens the margins further; the problem blocks, not the data
+            break
     return RadiusCalibration(epsilon=chosen, floor=floor, candidates=tuple(cands),
                              estimates=tuple(ests), folds=k, heldout_pairs=pairs,
-                             reached=reached, pilot=pilot_plan)
+                             reached=reached, pilot=pilot_plan, soft_periods=blocked)
