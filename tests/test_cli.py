@@ -236,3 +236,16 @@ def test_resumed_run_says_where_it_resumed(tmp_path) -> None:
     assert res.exit_code == 0, res.output
     assert f"resumed from period 1 of {out / 'periods.json'}: periods 0-0 re-solved" in " ".join(
         res.output.split())
+
+
+def test_no_highs_banner_on_stdout() -> None:
+    """HiGHS's start-up banner no longer heads every command (wdrmpc._highs)."""
+    import subprocess
+    import sys
+
+    code = ("from wdrmpc._highs import quiet_highs; quiet_highs(); quiet_highs(); "
+            "print('done')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.strip() == "done"
+    assert "Running HiGHS" not in out.stdout + out.stderr

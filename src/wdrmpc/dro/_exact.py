@@ -13,6 +13,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike
 from scipy.optimize import linprog
 
+from wdrmpc._highs import quiet_highs
 from wdrmpc.dro._cvar import empirical_cvar_rows, exact_cvar_columns_1d
 from wdrmpc.dro._validate import (
     FloatArray,
@@ -173,7 +174,7 @@ class _CvarLPs:
         lp.a_matrix_.start_ = csc.indptr
         lp.a_matrix_.index_ = csc.indices
         lp.a_matrix_.value_ = csc.data
-        h = highspy.Highs()
+        h = quiet_highs()
         h.setOptionValue("output_flag", False)
         h.setOptionValue("log_to_console", False)
         h.passModel(lp)

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from wdrmpc._highs import quiet_highs
 from wdrmpc.errors import InfeasibleError
 from wdrmpc.mpc._dr import DRTerms, StepCols, StepEntries
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
@@ -173,7 +174,7 @@ class Stage2Model:
         self._dr_pos = [self.lp.positions(e.rows, e.cols) for e in self._dr_patterns]
         self._set_static_bounds()
         self._p_rhs, self._q_rhs = self._balance_rhs()
-        self.highs = highspy.Highs()
+        self.highs = quiet_highs()
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("time_limit", float(time_limit_s))
         for key, value in {**HIGHS_OPTIONS, **(highs_options or {})}.items():
