@@ -170,18 +170,18 @@ def _joint_loop(cfg: ScenarioConfig, network: Any, data: Any,
         "allocation_steps": [dataclasses.asdict(s) for s in plan.steps],
         "planning_s": time.perf_counter() - t0,
     }
-    if cal is not None and not cal.reached and cal.soft_periods:
-        msg = (f"beta = {cfg.risk.beta} cannot be reached because the plans fall back to the "
-               f"soft problem ({cal.soft_periods} soft periods in the calibration folds at "
-               f"radius {cal.epsilon:.4g} MW; held-out estimate {cal.estimates[-1]:.3f}): the "
-               "grid's limits block it, not the data; see wdrmpc check")
-        risk["warning"] = msg
-        warnings.warn(msg, stacklevel=3)
-    elif cal is not None and not cal.reached:
-        msg = (f"the training data cannot support beta = {cfg.risk.beta}: the held-out "
-               f"estimate of the joint reliability reaches only {cal.estimates[-1]:.3f} at "
-               f"the largest radius tried ({cal.epsilon:.4g} MW, {cal.heldout_pairs} "
-               "held-out pairs); add training days (risk.static_samples) or lower beta")
+    if cal is not None and not cal.reached:
+        if cal.soft_periods:
+            msg = (f"beta = {cfg.risk.beta} cannot be reached because the plans fall back to "
+                   f"the soft problem ({cal.soft_periods} soft periods in the calibration folds "
+                   f"at radius {cal.epsilon:.4g} MW; held-out estimate "
+                   f"{cal.estimates[-1]:.3f}): the grid's limits block it, not the data; see "
+                   "wdrmpc check")
+        else:
+            msg = (f"the training data cannot support beta = {cfg.risk.beta}: the held-out "
+                   f"estimate of the joint reliability reaches only {cal.estimates[-1]:.3f} at "
+                   f"the largest radius tried ({cal.epsilon:.4g} MW, {cal.heldout_pairs} "
+                   "held-out pairs); add training days (risk.static_samples) or lower beta")
         risk["warning"] = msg
         warnings.warn(msg, stacklevel=3)
     return loop, risk
