@@ -262,3 +262,18 @@ def test_grid_without_pv_runs_with_zero_margins() -> None:
         for key in ("uV", "dV", "uG", "dG"):
             assert np.all(p.plan[key] == 0.0)
     assert res.summary["reliability"]["generator"] == 1.0
+
+
+def test_ac_violations_the_plan_does_not_see_are_named(tmp_path) -> None:
+    """case33bw without an AC-loss margin: LinDistFlow holds, AC does not; the run says so
+    and suggests the margin (the user guide's feeder uses 0.006 p.u.)."""
+    toml = tmp_path / "feeder.toml"
+    toml.write_text(
+        'case = "case33bw"\n[time]\nstart_hour = 8\nperiods = 3\nhorizon = 4\n'
+        "[grid]\nload_scale = 0.9\n[[generators]]\nbus = 18\n[[generators]]\nbus = 33\n"
+        "[[pv]]\nbus = 6\n[[stations]]\nbus = 10\n", encoding="utf-8")
+    with pytest.warns(UserWarning, match="raise it to about 0.006"):
+        res = run(str(toml), tests=200, rounds=1, ac_scenarios=200, **PAPER)
+    ac = res.summary["ac"]
+    assert ac["reliability_ac"] < ac["reliability_lin"]
+    assert "voltage_margin_pu" in ac["warning"]

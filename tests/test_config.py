@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 
@@ -114,3 +115,25 @@ def test_numpy_values_are_shown_as_plain_numbers() -> None:
     with pytest.raises(ConfigError) as info:
         with_overrides(load_config("paper-38bus"), beta=np.float64("nan"))
     assert "risk.beta = nan must be a finite number" in str(info.value)
+
+
+def test_relative_paths_in_a_toml_are_beside_it(tmp_path, monkeypatch) -> None:
+    """A config's case and data files are found beside the TOML, from any folder."""
+    import shutil
+
+    from wdrmpc.network import load_network
+    from wdrmpc.network._matpower import _resolve
+
+    sub = tmp_path / "project"
+    sub.mkdir()
+    shutil.copy(_resolve("case33bw")[0], sub / "my-feeder.m")
+    (sub / "feeder.toml").write_text(
+        'case = "my-feeder.m"\n[[generators]]\nbus = 18\n', encoding="utf-8")
+    monkeypatch.chdir(tmp_path)  # not the TOML's folder
+    cfg = load_config("project/feeder.toml")
+    assert Path(cfg.case) == (sub / "my-feeder.m").resolve()
+    assert load_network(cfg.case).n_nodes == 33
+    # a MATPOWER package name is left as it is
+    (sub / "named.toml").write_text('case = "case69"\n[[generators]]\nbus = 18\n',
+                                    encoding="utf-8")
+    assert load_config("project/named.toml").case == "case69"

@@ -202,6 +202,24 @@ def _ac_check(result: RunResult, n: int, seed: int) -> dict[str, Any]:
     return ac
 
 
+def _warn_ac_gap(ac: dict[str, Any], cfg: ScenarioConfig) -> None:
+    """Warn when the AC power flow finds voltage violations LinDistFlow does not see."""
+    import warnings
+
+    if "error" in ac or ac.get("lin_ok_ac_violated", 0) == 0:
+        return
+    margin = cfg.grid.voltage_margin_pu
+    need = float(ac["max_abs_dv_pu"])
+    msg = (f"the AC power flow finds voltage violations the LinDistFlow plan does not see: "
+           f"AC voltage reliability {ac['reliability_ac']:.4f} against "
+           f"{ac['reliability_lin']:.4f} under LinDistFlow ({ac['lin_ok_ac_violated']} of "
+           f"{ac['n_scenarios']} realisations; lowest AC voltage {ac['v_ac_min_pu']:.4f} p.u.); "
+           f"max |V_ac - V_lin| = {need:.4f} p.u. against grid.voltage_margin_pu = "
+           f"{margin:g}: raise it to about {np.ceil(need * 1000) / 1000:g} (docs/network.md)")
+    ac["warning"] = msg
+    warnings.warn(msg, stacklevel=3)
+
+
 def run(
     config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus",
     *,
@@ -304,6 +322,7 @@ def run(
         timing["ac_s"] = ac.pop("total_s")
         timing["total_s"] = time.perf_counter() - t_start
         summary["ac"] = ac
+        _warn_ac_gap(ac, cfg)
     if out is not None:
         result.save(out)
     return result

@@ -148,10 +148,35 @@ def load_config(config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus")
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{where}: invalid TOML: {exc}") from None
+    if text_name not in BUILTIN_CONFIGS:
+        _resolve_paths(data, Path(config).parent)
     try:
         return config_from_dict(data)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+#: File keys of a TOML resolved against the TOML's folder: the network and the data files.
+_PATH_KEYS = (("case",), ("data", "demand"), ("data", "price"), ("data", "pv_csv"),
+              ("data", "ev_csv"))
+
+
+def _resolve_paths(data: dict[str, Any], root: Path) -> None:
+    """A relative file path in a TOML names a file beside the TOML when one is there
+    (as a sweep's ``base``); otherwise it is left as written (the current folder, a
+    MATPOWER case name, ``"builtin"``)."""
+    for keys in _PATH_KEYS:
+        table: Any = data
+        for k in keys[:-1]:
+            table = table.get(k) if isinstance(table, dict) else None
+        if not isinstance(table, dict):
+            continue
+        value = table.get(keys[-1])
+        if not isinstance(value, str) or value == "builtin" or Path(value).is_absolute():
+            continue
+        beside = root / value
+        if beside.is_file():
+            table[keys[-1]] = str(beside.resolve())
 
 
 def with_overrides(config: ScenarioConfig, **overrides: Any) -> ScenarioConfig:
