@@ -212,7 +212,8 @@ def _summary_table(s: dict[str, Any]) -> Any:
     cfg = s.get("config", {})
     risk_cfg = cfg.get("risk", {})
     risk = s.get("risk", {})
-    table = Table(title=f"{s['case']}  {s['method']}  ({s['formulation']})")
+    case = Path(s["case"]).name if Path(s["case"]).suffix else s["case"]  # a file: its name
+    table = Table(title=f"{case}  {s['method']}  ({s['formulation']})")
     table.add_column("quantity")
     table.add_column("value", justify="right")
     beta = risk.get("beta", risk_cfg.get("beta"))
