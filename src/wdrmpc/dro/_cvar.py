@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from wdrmpc.dro._levels import Exact1D
 from wdrmpc.dro._validate import (
     FloatArray,
     Support,
@@ -100,33 +101,13 @@ def exact_cvar_columns_1d(x: FloatArray, beta: float, epsilon: float, hi: FloatA
     and fully vectorised. Columns with ``hi = +inf`` get the Lipschitz value
     ``CVaR_emp + epsilon / (1 - beta)``, which is then exact.
     """
-    n, m = x.shape
+    m = x.shape[1]
     out = np.empty(m)
     fin = np.isfinite(hi)
     if np.any(~fin):
         out[~fin] = empirical_cvar_rows(x[:, ~fin].T, beta) + epsilon / (1.0 - beta)
-    if not np.any(fin):
-        return out
-    xs = -np.sort(-x[:, fin], axis=0)  # descending, (n, mf)
-    h = hi[fin]
-    mf = xs.shape[1]
-    cap = np.maximum(h - xs, 0.0)  # (n, mf)
-    s_cum = np.vstack([np.zeros((1, mf)), np.cumsum(cap, axis=0)])  # S_0..S_N
-    budget = n * epsilon
-    t = np.count_nonzero(s_cum <= budget, axis=0) - 1  # in 0..N
-    cols = np.arange(mf)
-    t_safe = np.minimum(t, n - 1)
-    cap_next = cap[t_safe, cols]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(
-            t < n, (budget - s_cum[t, cols]) / np.where(cap_next > 0, cap_next, 1.0), 0.0
-        )
-    k = np.arange(1, n + 1)[:, None]  # (n, 1)
-    w = xs  # candidate w = x_(k)
-    top = np.cumsum(xs, axis=0) - k * w  # sum_{i<=k} (x_(i) - w)
-    gain = np.where(k <= t, s_cum[1:] + (h - w) * (t - k + frac), budget)
-    vals = w + (top + gain) / (n * (1.0 - beta))
-    out[fin] = np.minimum(vals.min(axis=0), h)
+    if np.any(fin):  # the knapsack formula, one implementation for every level
+        out[fin] = Exact1D(x[:, fin], epsilon, hi[fin]).value(1.0 - beta)
     return out
 
 

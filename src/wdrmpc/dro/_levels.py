@@ -129,7 +129,7 @@ class Exact1D:
         top = np.cumsum(xs, axis=0) - k * xs
         gain = np.where(k <= t, s_cum[1:] + (hf - xs) * (t - k + frac), budget)
         self.xs = xs
-        self.num = (top + gain) / n  # vals = xs + num / delta
+        self.top_gain = top + gain  # vals = xs + top_gain / (N delta)
         self.hf = hf
 
     def value(self, delta: ArrayLike) -> FloatArray:
@@ -140,7 +140,8 @@ class Exact1D:
         if np.any(self.fin):
             df = d[self.fin]
             safe = np.where(df > 0, df, 1.0)
-            res = np.minimum((self.xs + self.num / safe[None, :]).min(axis=0), self.hf)
+            vals = self.xs + self.top_gain / (self.n * safe[None, :])
+            res = np.minimum(vals.min(axis=0), self.hf)
             out[self.fin] = np.where(df > 0, res, self.hf)
         return out
 
@@ -159,9 +160,10 @@ def cvar_levels_1d(x: FloatArray, delta: ArrayLike, eps: ArrayLike, hi: ArrayLik
 
 
 def robust_rows(c: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
-    """``max_{lo <= xi <= hi} c_i^T xi`` for each row of ``c`` (m, d)."""
+    """``max_{lo <= xi <= hi} c_i^T xi`` for each row of ``c`` (m, d); the box ``lo, hi``
+    is (d,) for every row or (m, d) per row."""
     cc = np.asarray(c, dtype=float)
-    out: FloatArray = np.maximum(cc * lo[None, :], cc * hi[None, :]).sum(axis=1)
+    out: FloatArray = np.maximum(cc * lo, cc * hi).sum(axis=1)
     return out
 
 
