@@ -29,7 +29,7 @@ from wdrmpc.dro._allocation import RiskAllocation
 from wdrmpc.dro._levels import cvar_levels_1d, lipschitz_levels, robust_rows
 from wdrmpc.mpc._dr import ProjectedDR
 
-__all__ = ["LEVEL_GRID_POINTS", "build_level_dr", "level_grid", "voltage_bound_at"]
+__all__ = ["LEVEL_GRID_POINTS", "build_level_dr", "level_grid"]
 
 #: Grid points of ``m`` per node (``points - 1`` cuts per node, side and slot).
 LEVEL_GRID_POINTS = 9
@@ -74,16 +74,6 @@ def _voltage_values(
     lip = lipschitz_levels(vals, d, eps * np.abs(c2).max(axis=1)).reshape(n_l, n_p)
     rob = robust_rows(c2, lo, hi).reshape(n_l, n_p)
     return lip, rob
-
-
-def voltage_bound_at(
-    samples: np.ndarray, m_res: np.ndarray, m: np.ndarray, delta: np.ndarray, eps: float,
-    lo: np.ndarray, hi: np.ndarray, sign: float,
-) -> np.ndarray:
-    """``min(Lipschitz, robust)`` worst-case CVaR of each node's row at its own ``m`` (L,)."""
-    lip, rob = _voltage_values(samples, m_res, m[:, None], delta, eps, lo, hi, sign)
-    out: np.ndarray = np.minimum(lip, rob)[:, 0]
-    return out
 
 
 def build_level_dr(

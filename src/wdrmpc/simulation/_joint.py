@@ -20,14 +20,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from wdrmpc.config import ScenarioConfig
 from wdrmpc.dro._allocation import RiskAllocation, iterative_update
-from wdrmpc.dro._levels import Exact1D, LipschitzRows, smallest_budget
+from wdrmpc.dro._levels import Exact1D, LipschitzRows, robust_rows, smallest_budget
 from wdrmpc.errors import TubeError
 from wdrmpc.mpc import PeriodStatus, Stage2Model
 from wdrmpc.mpc._levels import build_level_dr, level_grid
@@ -68,7 +68,6 @@ class JointPlan:
     loop: ClosedLoop
     steps: tuple[AllocationStep, ...]
     bonferroni_cost: float
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def _cost(loop: ClosedLoop) -> float:
@@ -132,7 +131,6 @@ class JointPlanner:
         self.model: Stage2Model | None = None
         self.floor: RiskAllocation | None = None
         self.build_s = 0.0
-        self.precompute_s = 0.0
 
     # ------------------------------------------------------------------ allocations
     def uniform(self, budget: float, epsilon: float = 0.0) -> RiskAllocation:
@@ -243,7 +241,6 @@ class JointPlanner:
             grid=self.grid, m_ref=m_ref,
         )
         t2 = time.perf_counter()
-        self.precompute_s = t2 - t1
         if self.model is None:
             self.model = Stage2Model(spec, dr, time_limit_s=cfg.solver.time_limit_s)
             self.build_s = self.model.build_s
@@ -310,8 +307,7 @@ class JointPlanner:
         hi_rep = np.repeat(hi_s, self.n_lines, axis=0)
         for name, sign, margin in (("v_up", 1.0, hi_row[:tl] - v),
                                    ("v_lo", -1.0, v - lo_row[:tl])):
-            cs = sign * c2
-            rob = np.maximum(cs * lo_rep, cs * hi_rep).sum(axis=1)
+            rob = robust_rows(sign * c2, lo_rep, hi_rep)
             lip = LipschitzRows(sign * vals, epsilon * np.abs(c2).max(axis=1))
             u, nd = _row_budgets(lambda d, lip=lip, rob=rob: np.minimum(lip.value(d), rob),
                                  margin.ravel(), alloc.applied(name).ravel(), budget)
@@ -426,9 +422,8 @@ class JointPlanner:
             costs = [st.cost for st in steps if st.soft_periods == 0]
             if len(costs) > 3 and min(costs[:-3]) - min(costs) < rel_tol * 0.1 * abs(costs[0]):
                 break
-            m_ref = np.vstack([self.m_rule @ loop.alpha[t] for t in range(loop.alpha.shape[0])]
-                              + [self.m_rule @ loop.alpha[-1]] * (self.n_slots
-                                                                   - loop.alpha.shape[0]))
+            m_app = loop.alpha @ self.m_rule.T  # (Tl, L): each applied slot's m
+            m_ref = np.vstack([m_app, np.repeat(m_app[-1:], self.n_slots - len(m_app), axis=0)])
             alloc = nxt
         if best is None:
             assert fallback is not None
