@@ -16,7 +16,7 @@ def _toy_loop(soc_nominal: list[float], a_cl: float) -> SimpleNamespace:
     """One station on a 2-node feeder, no generator or PV effect, Tl = len(soc) - 1."""
     tl = len(soc_nominal) - 1
     spec = SimpleNamespace(
-        sensitivity=lambda: np.zeros((2, 2)), pv_nodes=np.array([1]),
+        sensitivity_to=lambda nodes, **_: np.zeros((2, np.size(nodes))), pv_nodes=np.array([1]),
         rule_nodes=np.array([1]), station_nodes=np.array([1]), gen_nodes=np.array([1]),
         demand_multiplier=np.ones(tl), p_load_mw=np.zeros(2),
         pv_forecast_mw=np.zeros((tl, 1)), ev_demand_pred_mw=np.zeros((tl, 1)),

@@ -128,3 +128,17 @@ def test_sensitivity_matches_lindistflow_and_batch(net: Network, seed: int, v0: 
     # more load never raises a voltage (r, x >= 0, sensitivities >= 0)
     assert np.all(m_r >= 0)
     assert np.all(m_x >= 0)
+
+
+@SETTINGS
+@given(radial_networks(), st.integers(0, 10**6), st.floats(0.9, 1.1))
+def test_sensitivity_columns_equal_the_dense_product(net: Network, seed: int, v0: float) -> None:
+    """The level-by-level column form is the dense ``B^T R B / (v0 S)`` it replaces."""
+    b = net.path_matrix()
+    np.testing.assert_array_equal(net.path_matrix_sparse().toarray(), b)
+    dense_r = (b.T * net.r[1:]) @ b / (v0 * net.base_mva)
+    dense_x = (b.T * net.x[1:]) @ b / (v0 * net.base_mva)
+    cols = np.random.default_rng(seed).integers(0, net.n_nodes, size=7)
+    m_r, m_x = net.voltage_sensitivity_to(cols, v0)
+    np.testing.assert_allclose(m_r, dense_r[:, cols], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(m_x, dense_x[:, cols], rtol=1e-12, atol=1e-15)

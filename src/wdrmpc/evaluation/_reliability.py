@@ -118,12 +118,11 @@ def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     pb = pb_nom[None] + fb
     s = xi.sum(axis=2)  # (n, Tl)
     pg_real = pg[None] - alpha[None, :, : pg.shape[1]] * s[:, :, None]
-    m = spec.sensitivity()
-    dv = np.einsum("kr,ntr->ntk", m[:, spec.pv_nodes], xi)
-    m_rule = m[:, spec.rule_nodes]  # (n_nodes, A)
+    dv = np.einsum("kr,ntr->ntk", spec.sensitivity_to(spec.pv_nodes), xi)
+    m_rule = spec.sensitivity_to(spec.rule_nodes)  # (n_nodes, A)
     dv -= np.einsum("ka,ta,nt->ntk", m_rule, alpha, s)
     if spec.station_nodes.size:
-        dv -= np.einsum("ks,nts->ntk", m[:, spec.station_nodes], fb)
+        dv -= np.einsum("ks,nts->ntk", spec.sensitivity_to(spec.station_nodes), fb)
     v = v_nom[None] + dv
     p_inj = _injections(loop, xi, fb, alpha, s)
     p0 = loop.p0[None] - (1.0 - alpha[None, :, : pg.shape[1]].sum(axis=2)) * s + fb.sum(axis=2)
@@ -206,11 +205,11 @@ def fast_violations(
     a_cl = col(stage1.a_cl)
     gain = col(stage1.gain)
     g_lo, g_hi = col(spec.gen_p_min_mw), col(spec.gen_p_max_mw)
-    m = spec.sensitivity()[1:]  # non-root rows
-    m_rule = m[:, spec.rule_nodes]  # (L, A)
+    m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]  # (L, A), non-root rows
+    m_res = spec.sensitivity_to(spec.pv_nodes)[1:]
+    m_st = spec.sensitivity_to(spec.station_nodes)[1:]
     # V - V_mid = (V_nom - V_mid) + [M_res, -M_rule alpha, -M_st] @ [xi; s; K e], per slot
-    weights = [np.hstack([m[:, spec.pv_nodes], -(m_rule @ alpha[t])[:, None],
-                          -m[:, spec.station_nodes]]) for t in range(tl)]
+    weights = [np.hstack([m_res, -(m_rule @ alpha[t])[:, None], -m_st]) for t in range(tl)]
     v_off = [col(v_nom[t, 1:] - 0.5 * (spec.v_min_pu + spec.v_max_pu)) for t in range(tl)]
     v_half = 0.5 * (spec.v_max_pu - spec.v_min_pu)
     share0 = 1.0 - alpha[:, :n_gen].sum(axis=1)  # substation's share of 1^T xi per slot

@@ -50,7 +50,12 @@ class Stage2Spec:
     v_lo: np.ndarray
     v_hi: np.ndarray
     soft_penalty: float = 1.0e5
+    #: Columns of the LinDistFlow sensitivity for the nodes ``sensitivity_nodes`` (sorted,
+    #: unique; every DG, PV, station and rule node): ``(n, C)`` p.u. per MW (``m_r``) and
+    #: per MVAr (``m_x``). Never the ``n x n`` matrix (240 MB at 5,477 nodes).
+    sensitivity_nodes: np.ndarray
     sensitivity_pu_per_mw: np.ndarray
+    sensitivity_x_pu_per_mvar: np.ndarray
     v_margin_pu: float = 0.0
     bus_ids: np.ndarray | None = None
     #: Per-slot substation import bounds (H,) replacing the static ones: the limits
@@ -106,13 +111,25 @@ class Stage2Spec:
             return np.concatenate([self.gen_nodes, [0]]).astype(np.int64)
         return np.asarray(self.gen_nodes, dtype=np.int64)
 
-    def sensitivity(self) -> np.ndarray:
-        """LinDistFlow sensitivity ``M[k, j] = dV_k / dp_j`` in p.u. per MW (row/col 0 zero).
+    def sensitivity_to(self, nodes: np.ndarray, *, reactive: bool = False) -> np.ndarray:
+        """``(n, len(nodes))`` columns ``M[:, nodes]`` of the LinDistFlow sensitivity
+        ``M[k, j] = dV_k / dp_j`` (p.u. per MW; per MVAr with ``reactive``), row 0 zero.
 
-        ``M = B^T R B / (V0 S_base)``, from :meth:`wdrmpc.network.Network.voltage_sensitivity`
-        when the spec is built; stored, not recomputed per call.
+        ``nodes`` must be among :attr:`sensitivity_nodes` (the units' nodes); the columns
+        come from :meth:`wdrmpc.network.Network.voltage_sensitivity_to` when the spec is
+        built.
         """
-        return self.sensitivity_pu_per_mw
+        nodes = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        pos = np.searchsorted(self.sensitivity_nodes, nodes)
+        pos = np.minimum(pos, max(self.sensitivity_nodes.size - 1, 0))
+        if nodes.size and (self.sensitivity_nodes.size == 0
+                           or np.any(self.sensitivity_nodes[pos] != nodes)):
+            missing = sorted(set(nodes.tolist()) - set(self.sensitivity_nodes.tolist()))
+            raise ValueError(f"no sensitivity columns for nodes {missing}: the spec holds "
+                             f"columns for {self.sensitivity_nodes.tolist()} only")
+        m = self.sensitivity_x_pu_per_mvar if reactive else self.sensitivity_pu_per_mw
+        out: np.ndarray = m[:, pos]
+        return out
 
 
 def _per_node(mult: np.ndarray, load: np.ndarray) -> np.ndarray:

@@ -85,10 +85,13 @@ def lindistflow(
     if np.any(network.g_shunt) or np.any(network.b_shunt):  # type: ignore[arg-type]
         p_sh, q_sh = network.shunt_injections(v0)
         p, q = p + p_sh, q + q_sh
-    b = network.path_matrix()
+    b = network.path_matrix_sparse()
     inv_base = 1.0 / network.base_mva
-    # (..., n) @ (n, n-1) -> line flows (..., n-1), p.u.
-    p_line = -(p @ b.T) * inv_base
-    q_line = -(q @ b.T) * inv_base
-    drop = (network.r[1:] * p_line + network.x[1:] * q_line) @ b
-    return np.asarray(v0 - drop / v0, dtype=np.float64)
+    shape = p.shape
+    p2, q2 = p.reshape(-1, shape[-1]).T, q.reshape(-1, shape[-1]).T  # (n, S)
+    # line flows (n-1, S) p.u. = subtree sums (B @ injections), then the drops summed
+    # down each path (B^T @ ...): sparse, sum(depth) nonzeros, never n x n
+    p_line = -(b @ p2) * inv_base
+    q_line = -(b @ q2) * inv_base
+    drop = b.T @ (network.r[1:, None] * p_line + network.x[1:, None] * q_line)
+    return np.asarray(v0 - drop.T.reshape(shape) / v0, dtype=np.float64)

@@ -110,7 +110,8 @@ class Network:
     _children: tuple[IntArray, ...] = field(init=False, repr=False)
     _depth_order: IntArray = field(init=False, repr=False)
     _depth: IntArray = field(init=False, repr=False)
-    _path: FloatArray = field(init=False, repr=False)
+    _path: FloatArray | None = field(init=False, repr=False)
+    _path_sparse: Any = field(init=False, repr=False)
     _index: dict[int, int] = field(init=False, repr=False)
 
     # ------------------------------------------------------------------ build
@@ -314,12 +315,6 @@ class Network:
             )
         bfs_arr = np.asarray(bfs, dtype=np.int64)
 
-        path = np.zeros((n - 1, n), dtype=np.float64)
-        # B[l-1, j] = 1 iff line l on path root->j: each node inherits its parent's column
-        for j in bfs_arr[1:]:
-            path[:, j] = path[:, par[j]]
-            path[j - 1, j] = 1.0
-
         setattr_ = object.__setattr__
         setattr_(self, "name", str(self.name))
         setattr_(self, "bus_ids", _readonly(bus))
@@ -337,7 +332,8 @@ class Network:
         setattr_(self, "_children", children)
         setattr_(self, "_depth_order", _readonly(bfs_arr))
         setattr_(self, "_depth", _readonly(depth))
-        setattr_(self, "_path", _readonly(path))
+        setattr_(self, "_path", None)
+        setattr_(self, "_path_sparse", None)
         setattr_(self, "_index", {int(b): k for k, b in enumerate(bus)})
 
     # ------------------------------------------------------------ properties
@@ -394,9 +390,43 @@ class Network:
         Row ``l-1`` is line ``l`` (the line feeding node ``l``);
         ``B[l-1, j] = 1`` when line ``l`` lies on the path from the root to node
         ``j``, else 0. Column 0 (the root) is zero. The array is read-only
-        (cached); copy it to modify.
+        (cached); copy it to modify. It is dense, ``8 n^2`` bytes (240 MB for 5,477
+        nodes): the library itself only uses :meth:`path_matrix_sparse` and
+        :meth:`voltage_sensitivity_to`.
         """
+        if self._path is None:
+            object.__setattr__(self, "_path", _readonly(self.path_matrix_sparse().toarray()))
+        assert self._path is not None
         return self._path
+
+    def path_matrix_sparse(self) -> Any:
+        """:meth:`path_matrix` as a read-only ``scipy.sparse.csr_array`` (cached).
+
+        Its ``sum(depth)`` nonzeros are the lines on each node's path to the root.
+        """
+        if self._path_sparse is None:
+            import scipy.sparse as sp
+
+            n = self.n_nodes
+            cols = [np.zeros(0, dtype=np.int64)]
+            rows = [np.zeros(0, dtype=np.int64)]
+            # walk every node up to the root one level at a time (all nodes at once)
+            node = np.arange(1, n)
+            cur = node.copy()
+            while cur.size:
+                rows.append(cur - 1)
+                cols.append(node)
+                up = self.parent[cur]
+                keep = up > 0
+                cur, node = up[keep], node[keep]
+            r = np.concatenate(rows)
+            c = np.concatenate(cols)
+            b = sp.csr_array((np.ones(r.size), (r, c)), shape=(n - 1, n))
+            b.sort_indices()
+            for a in (b.data, b.indices, b.indptr):
+                a.setflags(write=False)
+            object.__setattr__(self, "_path_sparse", b)
+        return self._path_sparse
 
     def node_index(self, bus_id: int) -> int:
         """Node index of a case bus number.
@@ -438,11 +468,79 @@ class Network:
             0 are zero. Fresh (writable) arrays.
         """
         v0 = _check_v0(v0)
-        b = self._path
+        return self.voltage_sensitivity_to(np.arange(self.n_nodes), v0)
+
+    def voltage_sensitivity_to(self, nodes: ArrayLike, v0: float = 1.0
+                               ) -> tuple[FloatArray, FloatArray]:
+        """The columns ``nodes`` of :meth:`voltage_sensitivity`, without the ``n x n`` matrix.
+
+        On a tree ``M[k, j] = R(lca(k, j)) / (v0 S_base)``, the resistance from the root
+        to the deepest common ancestor of ``k`` and ``j`` (likewise with ``x``). Each
+        column is one pass down the tree, level by level: ``O(n)`` work and memory per
+        column instead of the ``O(n^2)`` dense product ``B^T R B``.
+
+        Parameters
+        ----------
+        nodes : array_like of int, shape (C,)
+            Node indices (not bus numbers), repeats allowed.
+        v0 : float, optional
+            Root voltage (p.u.).
+
+        Returns
+        -------
+        m_r, m_x : numpy.ndarray, shape (n, C)
+            ``m_r[k, c] = dV_k / dp_{nodes[c]}`` (p.u. per MW), ``m_x`` per MVAr.
+        """
+        v0 = _check_v0(v0)
+        cols = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        n = self.n_nodes
+        if cols.size and (cols.min() < 0 or cols.max() >= n):
+            raise NetworkError(f"node indices must lie in [0, {n - 1}], got {cols.tolist()}")
+        cum_r, cum_x = self._cumulative_impedance()
+        # on_path[k, c]: k is an ancestor of (or equal to) nodes[c]
+        tin, tout = self._euler()
+        on_path = (tin[:, None] <= tin[cols][None, :]) & (tin[cols][None, :] < tout[:, None])
+        lca_r = np.zeros((n, cols.size))
+        lca_x = np.zeros((n, cols.size))
+        order = self._depth_order
+        depth = self._depth
+        # nodes grouped by depth, in BFS order: each level reads its parents' finished rows
+        bounds = np.searchsorted(depth[order], np.arange(1, int(depth.max(initial=0)) + 2))
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+            lev = order[lo:hi]
+            par = self.parent[lev]
+            mask = on_path[lev]
+            lca_r[lev] = np.where(mask, cum_r[lev][:, None], lca_r[par])
+            lca_x[lev] = np.where(mask, cum_x[lev][:, None], lca_x[par])
         scale = 1.0 / (v0 * self.base_mva)
-        m_r = (b.T * self.r[1:]) @ b * scale
-        m_x = (b.T * self.x[1:]) @ b * scale
-        return m_r, m_x
+        return lca_r * scale, lca_x * scale
+
+    def _cumulative_impedance(self) -> tuple[FloatArray, FloatArray]:
+        """Resistance and reactance (p.u.) of each node's path to the root."""
+        cum_r = np.zeros(self.n_nodes)
+        cum_x = np.zeros(self.n_nodes)
+        for j in self._depth_order[1:]:
+            p = self.parent[j]
+            cum_r[j] = cum_r[p] + self.r[j]
+            cum_x[j] = cum_x[p] + self.x[j]
+        return cum_r, cum_x
+
+    def _euler(self) -> tuple[IntArray, IntArray]:
+        """Preorder entry index and subtree end of each node (``k`` is an ancestor of ``j``
+        iff ``tin[k] <= tin[j] < tout[k]``)."""
+        n = self.n_nodes
+        tin = np.zeros(n, dtype=np.int64)
+        size = np.ones(n, dtype=np.int64)
+        for j in self._depth_order[::-1][:-1]:
+            size[self.parent[j]] += size[j]
+        stack = [0]
+        t = 0
+        while stack:
+            k = stack.pop()
+            tin[k] = t
+            t += 1
+            stack.extend(int(c) for c in self._children[k][::-1])
+        return tin, tin + size
 
     def shunt_injections(self, v0: float = 1.0) -> tuple[FloatArray, FloatArray]:
         """Shunt power at ``v0`` as constant net injections ``(p_mw, q_mvar)``, each ``(n,)``.

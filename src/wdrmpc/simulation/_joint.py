@@ -120,9 +120,8 @@ class JointPlanner:
         self.base_stage1 = run_stage1(gain_cfg, data)
         self.stage1_s = time.perf_counter() - t0
         spec = build_spec(config, network, data, self.base_stage1.sets)
-        m = spec.sensitivity()
-        self.m_rule = m[1:][:, spec.rule_nodes]
-        self.m_res = m[1:][:, spec.pv_nodes]
+        self.m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
+        self.m_res = spec.sensitivity_to(spec.pv_nodes)[1:]
         self.grid = level_grid(self.m_rule, self.m_res)
         self.n_slots = spec.n_slots
         self.n_lines = spec.n_nodes - 1

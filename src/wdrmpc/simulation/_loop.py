@@ -161,11 +161,21 @@ def build_spec(
         v_lo=np.asarray(sets.v_lo),
         v_hi=np.asarray(sets.v_hi),
         soft_penalty=config.solver.soft_penalty_per_unit,
-        sensitivity_pu_per_mw=net.voltage_sensitivity(grid.v0_pu)[0],
+        **_sensitivity(net, grid.v0_pu, config),
         v_margin_pu=grid.voltage_margin_pu,
         bus_ids=np.asarray(net.bus_ids),
         **_shunts(net, grid.v0_pu),
     )
+
+
+def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, np.ndarray]:
+    """The sensitivity columns of every unit's node (and the root), never ``n x n``."""
+    buses = [g.bus for g in config.generators] + [p.bus for p in config.pv] + [
+        s.bus for s in config.stations]
+    nodes = np.unique(np.concatenate([[0], net.node_indices(buses)])).astype(np.int64)
+    m_r, m_x = net.voltage_sensitivity_to(nodes, v0)
+    return {"sensitivity_nodes": nodes, "sensitivity_pu_per_mw": m_r,
+            "sensitivity_x_pu_per_mvar": m_x}
 
 
 def _shunts(net: Network, v0: float) -> dict[str, np.ndarray]:
@@ -203,7 +213,7 @@ def feedback_margins(spec: Stage2Spec, stage1: Stage1Result, *, voltage: bool = 
         "p0_hi_mw": spec.substation_p_max_mw - k_max.sum(axis=1),
     }
     if voltage and spec.station_nodes.size:
-        m_st = spec.sensitivity()[1:][:, spec.station_nodes]  # (L, S), >= 0
+        m_st = spec.sensitivity_to(spec.station_nodes)[1:]  # (L, S), >= 0
         changes["v_row_hi_pu"] = spec.v_plan_max_pu + k_min @ m_st.T
         changes["v_row_lo_pu"] = spec.v_plan_min_pu + k_max @ m_st.T
     return dataclasses.replace(spec, **changes)
@@ -249,9 +259,8 @@ def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DR
     no PV: without static uncertainty every DR-CVaR margin is zero)."""
     if config.method is Method.DETERMINISTIC or spec.pv_nodes.size == 0:
         return None
-    m = spec.sensitivity()
-    m_rule = m[1:][:, spec.rule_nodes]
-    m_res = m[1:][:, spec.pv_nodes]
+    m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
+    m_res = spec.sensitivity_to(spec.pv_nodes)[1:]
     samples = np.asarray(data.pv_errors_train)
     support = data.pv_error_support
     risk = config.risk
