@@ -212,8 +212,8 @@ def test_substation_counts_in_joint_when_its_limits_are_finite(short_38) -> None
     from wdrmpc.simulation import JointPlanner
 
     cfg, net, data = short_38
-    loop = JointPlanner(cfg, net, data).run(RiskAllocation.zero(
-        slots=8, periods=4, lines=37, gens=3, stations=1), 2e-4)
+    planner = JointPlanner(cfg, net, data)
+    loop = planner.run(planner.robust(), 2e-4)
     assert "substation" in joint_families(loop.spec)
     free = dataclasses.replace(loop.spec, substation_p_min_mw=-np.inf,
                                substation_p_max_mw=np.inf)

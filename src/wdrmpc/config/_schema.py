@@ -361,6 +361,9 @@ class SolverConfig:
     dr_reformulation: str = "lipschitz"
     tube_mode: TubeMode = TubeMode.ABSOLUTE
     soft_penalty_per_unit: float = 1.0e5
+    #: "screened": voltage rows only where a limit can bind (exact, docs/performance.md,
+    #: "Thousands of nodes"); "all": a row pair at every non-root node (the full model).
+    voltage_rows: str = "screened"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "formulation",
@@ -375,6 +378,8 @@ class SolverConfig:
         _check(self.dr_reformulation in ("exact", "lipschitz"),
                "solver.dr_reformulation must be 'exact' or 'lipschitz'")
         _finite(self.soft_penalty_per_unit, "solver.soft_penalty_per_unit")
+        _check(self.voltage_rows in ("screened", "all"),
+               f"solver.voltage_rows must be 'screened' or 'all', got {self.voltage_rows!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

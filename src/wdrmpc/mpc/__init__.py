@@ -10,6 +10,7 @@ from wdrmpc.mpc._dr import (
 )
 from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, PeriodResult, PeriodStatus, Stage2Model, Violation
+from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
 from wdrmpc.mpc._spec import Stage2Spec
 
 __all__ = [
@@ -26,5 +27,8 @@ __all__ = [
     "TemplateLP",
     "Triplets",
     "Violation",
+    "VoltageRows",
     "build_projected_dr",
+    "constant_voltages",
+    "voltage_rows",
 ]

@@ -332,8 +332,15 @@ def build_projected_dr(
     for t in range(n_slots):
         sup = None if support is None else (support[0][t], support[1][t])
         kp[t], km[t] = kappa(samples[:, t, :], beta, epsilon, support=sup, method=method)
+        if m_rule.shape[0] == 0:  # no voltage row can bind: generator rows only
+            continue
         cuts.append(voltage_cuts(m_res, m_lo, m_hi, samples[:, t, :], beta, epsilon,
                                  support=sup, method=method, tol=tol, max_points=max_points))
+    if not cuts:
+        none = np.zeros((n_slots, 0, 1))
+        return ProjectedDR(m_rule=m_rule, kappa_plus=kp, kappa_minus=km, up_slope=none,
+                           up_intercept=none, lo_slope=none, lo_intercept=none,
+                           gap=np.zeros((n_slots, 0)), n_gen=n_gen)
     n_j = max(max(c.p_upper.shape[1], c.p_lower.shape[1]) for c in cuts)
     j_index = np.arange(n_j)
     active = np.stack([

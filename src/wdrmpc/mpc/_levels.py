@@ -68,7 +68,7 @@ def _voltage_values(
     """
     n_l, n_p = m.shape
     c = sign * (m_res[:, None, :] - m[:, :, None])  # (L, P, R)
-    c2 = c.reshape(n_l * n_p, -1)
+    c2 = c.reshape(n_l * n_p, c.shape[-1])
     vals = c2 @ samples.T  # (L P, N)
     d = np.repeat(delta, n_p)
     lip = lipschitz_levels(vals, d, eps * np.abs(c2).max(axis=1)).reshape(n_l, n_p)

@@ -1,14 +1,25 @@
 """The stage-2 MPC problem of one period, built once and updated each period.
 
 Variables per horizon step ``k`` (absolute slot ``t = t0 + k``), in one block:
-``pg, qg`` (DGs), ``alpha`` (decision-rule shares), ``p0, q0`` (substation),
-``pl, ql`` (line flows into each non-root node), ``v`` (voltages), ``uV, dV``
-(voltage DR-CVaR margins), ``uG, dG`` (generator margins), ``pb, pb_abs`` (nominal
-battery power and its magnitude), ``soc`` (nominal SoC at ``t + 1``), ``soc_prev``
-(the SoC the step starts from), soft slacks, then the DR unit's auxiliary variables.
-Rows per step: active/reactive balance at every node, the voltage recursion, margin
-rows, ``sum alpha = 1``, SoC dynamics, the link ``soc_prev = soc`` of the previous
-step, the tightened SoC set, ``|pb|`` rows, then the DR unit's rows.
+``pg, qg`` (DGs), ``alpha`` (decision-rule shares), ``p0, q0`` (substation), ``fp,
+fq, v`` (decision part of the line flows, and voltages, on the reduced tree), ``uV, dV``
+(DR-CVaR margins of the row nodes), ``uG, dG`` (generator margins), ``pb, pb_abs``
+(nominal battery power and its magnitude), ``soc`` (nominal SoC at ``t + 1``),
+``soc_prev`` (the SoC the step starts from), soft slacks, then the DR unit's auxiliary
+variables. Rows per step: the active and reactive power balance of the whole feeder
+(LinDistFlow is lossless), the flow balance and the voltage recursion on the reduced
+tree, margin rows, ``sum alpha = 1``, SoC dynamics, the link ``soc_prev = soc`` of the
+previous step, the tightened SoC set, ``|pb|`` rows, then the DR unit's rows.
+
+The voltage rows are those of :attr:`Stage2Spec.row_nodes`: every non-root node, or the
+few whose limits can bind (:func:`wdrmpc.mpc.voltage_rows`). The recursion runs on
+:func:`~wdrmpc.mpc.reduced_tree` of the units and the row nodes: the fixed injections
+(loads, PV forecast, predicted charging) enter as the constant voltages ``v_const(t)``
+(:func:`~wdrmpc.mpc.constant_voltages`), so only the decisions flow through the tree,
+and between two kept nodes their flow is constant. With every node kept this is the
+LinDistFlow recursion of the whole network; with the screened rows its size follows
+the units and the binding rows, not the number of nodes. The plan's voltages of every
+node follow from the sensitivities after the solve.
 
 The step blocks form a ring: slot ``t`` lives in block ``t mod Tc``. Moving from
 period ``t0`` to ``t0 + 1`` leaves the blocks of slots ``t0+1 .. t0+Tc-1`` untouched;
@@ -34,6 +45,7 @@ from wdrmpc._highs import quiet_highs
 from wdrmpc.errors import InfeasibleError
 from wdrmpc.mpc._dr import DRTerms, StepCols, StepEntries
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
+from wdrmpc.mpc._rows import ReducedTree, balance_loads, constant_voltages, reduced_tree
 from wdrmpc.mpc._spec import Stage2Spec
 
 __all__ = ["PeriodResult", "PeriodStatus", "Stage2Model", "Violation"]
@@ -101,19 +113,22 @@ class PeriodResult:
 class _Layout:
     """Column and row offsets inside one step block."""
 
-    def __init__(self, spec: Stage2Spec, dr: DRTerms) -> None:
-        n, g = spec.n_nodes, spec.gen_nodes.size
+    def __init__(self, spec: Stage2Spec, dr: DRTerms, tree: ReducedTree) -> None:
+        g = spec.gen_nodes.size
         a, s = spec.rule_nodes.size, spec.station_nodes.size
-        lines = n - 1
+        lines = spec.row_nodes.size
+        edges = tree.nodes.size - 1
         col_sizes = [
-            ("pg", g), ("qg", g), ("alpha", a), ("p0", 1), ("q0", 1), ("pl", lines),
-            ("ql", lines), ("v", lines), ("uV", lines), ("dV", lines), ("uG", g), ("dG", g),
+            ("pg", g), ("qg", g), ("alpha", a), ("p0", 1), ("q0", 1),
+            ("fp", edges), ("fq", edges), ("v", edges),
+            ("uV", lines), ("dV", lines), ("uG", g), ("dG", g),
             ("pb", s), ("pb_abs", s), ("soc", s), ("soc_prev", s),
             ("s_vu", lines), ("s_vl", lines), ("s_gu", g), ("s_gl", g), ("s_zl", s), ("s_zh", s),
             ("aux", dr.aux_per_step),
         ]
         row_sizes = [
-            ("bal_p", n), ("bal_q", n), ("volt", lines), ("v_up", lines), ("v_lo", lines),
+            ("bal_p", 1), ("bal_q", 1), ("flow_p", edges), ("flow_q", edges), ("volt", edges),
+            ("v_up", lines), ("v_lo", lines),
             ("g_up", g), ("g_lo", g), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s),
             ("z_lo", s), ("z_hi", s),
             ("abs_pos", s), ("abs_neg", s), ("dr", dr.rows_per_step),
@@ -166,14 +181,17 @@ class Stage2Model:
         self.dr: DRTerms = dr if dr is not None else _NoDR()
         self.margins = dr is not None
         self.tc = spec.horizon
-        self.lay = _Layout(spec, self.dr)
-        self._children = [np.flatnonzero(spec.parent == j) for j in range(spec.n_nodes)]
+        self.tree = reduced_tree(spec.parent, spec.r_pu, spec.x_pu, np.concatenate(
+            [spec.gen_nodes, spec.station_nodes, spec.row_nodes]))
+        self.lay = _Layout(spec, self.dr, self.tree)
+        self._sens = _Sensitivities(spec)
+        self._row_pos = self.tree.position(spec.row_nodes) - 1  # v column of each row node
         trip = Triplets()
         self._build_static(trip)
         self.lp = TemplateLP(self.lay.n_col * self.tc, self.lay.n_row * self.tc, trip)
         self._dr_pos = [self.lp.positions(e.rows, e.cols) for e in self._dr_patterns]
         self._set_static_bounds()
-        self._p_rhs, self._q_rhs = self._balance_rhs()
+        self._p_rhs, self._q_rhs, self._v_const = self._balance_rhs()
         self.highs = quiet_highs()
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("time_limit", float(time_limit_s))
@@ -206,44 +224,45 @@ class Stage2Model:
                         lay.c(k, "dG"))
 
     def _build_static(self, trip: Triplets) -> None:
-        spec, lay = self.spec, self.lay
-        n = spec.n_nodes
+        spec, lay, tree = self.spec, self.lay, self.tree
         inv_v0 = 1.0 / (spec.v0_pu * spec.base_mva)
+        e = np.arange(1, tree.nodes.size)  # reduced-tree node i has flow/voltage column i-1
+        tpar = tree.parent[e]
+        inner = tpar > 0  # the parent is a non-root node (a voltage column)
+        unit_pos = {"pg": tree.position(spec.gen_nodes), "pb": tree.position(spec.station_nodes)}
         self._dr_patterns: list[StepEntries] = []
         for k in range(self.tc):
             c = lambda name, k=k: lay.c(k, name)  # noqa: E731
             r = lambda name, k=k: lay.r(k, name)  # noqa: E731
-            # active balance: node j>0: pl_j - sum_children pl_c + pg_j - pb_j = load + ev - pv
-            for kind, flow, gen, sub in (("bal_p", "pl", "pg", "p0"), ("bal_q", "ql", "qg", "q0")):
-                rows_b = r(kind)
-                flows = c(flow)  # index j-1 for node j
-                for j in range(n):
-                    ch = self._children[j]
-                    if j > 0:
-                        trip.add([rows_b[j]], [flows[j - 1]], 1.0)
-                    else:
-                        trip.add([rows_b[0]], c(sub), 1.0)
-                    if ch.size:
-                        trip.add(np.full(ch.size, rows_b[j]), flows[ch - 1], -1.0)
-                gnodes = spec.gen_nodes
-                trip.add(rows_b[gnodes], c(gen), 1.0)
-                if kind == "bal_p" and spec.station_nodes.size:
-                    trip.add(rows_b[spec.station_nodes], c("pb"), -1.0)
-            # voltage recursion: v_j - v_parent + (r_j pl_j + x_j ql_j)/(V0 S) = 0 (V_root = V0)
-            rv = r("volt")
-            v = c("v")
-            for j in range(1, n):
-                p = int(spec.parent[j])
-                trip.add([rv[j - 1]], [v[j - 1]], 1.0)
-                if p > 0:
-                    trip.add([rv[j - 1]], [v[p - 1]], -1.0)
-            trip.add(rv, c("pl"), spec.r_pu[1:] * inv_v0)
-            trip.add(rv, c("ql"), spec.x_pu[1:] * inv_v0)
+            # the feeder's balance: p0 + sum pg - sum pb = loads + ev - pv (+ shunts)
+            for kind, gen, sub in (("bal_p", "pg", "p0"), ("bal_q", "qg", "q0")):
+                row = r(kind)[0]
+                trip.add([row], c(sub), 1.0)
+                trip.add(np.full(spec.gen_nodes.size, row), c(gen), 1.0)
+            if spec.station_nodes.size:
+                trip.add(np.full(spec.station_nodes.size, r("bal_p")[0]), c("pb"), -1.0)
+            # reduced tree, decision flows: f_i - sum_children f_c + pg_i - pb_i = 0 (the
+            # fixed injections are in v_const), and the voltage recursion
+            # v_i - v_parent + (r_i fp_i + x_i fq_i) / (V0 S) = v_const_i - v_const_parent
+            for kind, flow in (("flow_p", "fp"), ("flow_q", "fq")):
+                rows_f, flows = r(kind), c(flow)
+                trip.add(rows_f, flows, 1.0)
+                trip.add(rows_f[tpar[inner] - 1], flows[inner], -1.0)
+            for unit, kind, gen_col, sign in (("pg", "flow_p", "pg", 1.0), ("pg", "flow_q", "qg", 1.0),
+                                              ("pb", "flow_p", "pb", -1.0)):
+                pos = unit_pos[unit]
+                at = pos > 0  # a unit at the root moves no voltage
+                trip.add(r(kind)[pos[at] - 1], c(gen_col)[at], sign)
+            rv, v = r("volt"), c("v")
+            trip.add(rv, v, 1.0)
+            trip.add(rv[inner], v[tpar[inner] - 1], -1.0)
+            trip.add(rv, c("fp"), tree.r[1:] * inv_v0)
+            trip.add(rv, c("fq"), tree.x[1:] * inv_v0)
             # voltage margins: v + uV - s_vu <= vmax ; v - dV + s_vl >= vmin
-            trip.add(r("v_up"), c("v"), 1.0)
+            trip.add(r("v_up"), c("v")[self._row_pos], 1.0)
             trip.add(r("v_up"), c("uV"), 1.0)
             trip.add(r("v_up"), c("s_vu"), -1.0)
-            trip.add(r("v_lo"), c("v"), 1.0)
+            trip.add(r("v_lo"), c("v")[self._row_pos], 1.0)
             trip.add(r("v_lo"), c("dV"), -1.0)
             trip.add(r("v_lo"), c("s_vl"), 1.0)
             # generator margins: pg + uG - s_gu <= pmax ; pg - dG + s_gl >= pmin
@@ -303,12 +322,9 @@ class Stage2Model:
             lp.cost[c("pg")] = spec.gen_cost_per_mwh * spec.dt_h
             lp.cost[c("p0")] = spec.substation_cost_per_mwh * spec.dt_h
             lp.cost[c("pb_abs")] = spec.degradation_cost_per_mwh * spec.dt_h
-            for name in ("volt", "soc_dyn", "soc_link", "alpha_sum"):
+            for name in ("flow_p", "flow_q", "volt", "soc_dyn", "soc_link", "alpha_sum"):
                 lp.row_lower[r(name)] = 0.0
                 lp.row_upper[r(name)] = 0.0
-            root_children = np.flatnonzero(spec.parent[1:] == 0)
-            lp.row_lower[r("volt")[root_children]] = spec.v0_pu
-            lp.row_upper[r("volt")[root_children]] = spec.v0_pu
             lp.row_lower[r("alpha_sum")] = 1.0
             lp.row_upper[r("alpha_sum")] = 1.0
             lp.row_upper[r("v_up")] = spec.v_plan_max_pu
@@ -340,35 +356,34 @@ class Stage2Model:
             self.dr = dr
         if spec.n_nodes != self.spec.n_nodes or spec.horizon != self.spec.horizon:
             raise ValueError("reconfigure needs a spec of the same network and horizon")
+        if not np.array_equal(spec.row_nodes, self.spec.row_nodes):
+            raise ValueError("reconfigure needs a spec with the same voltage rows; build a "
+                             "new Stage2Model for other rows")
         self.spec = spec
-        self._p_rhs, self._q_rhs = self._balance_rhs()
+        self._p_rhs, self._q_rhs, self._v_const = self._balance_rhs()
         self._block_slot[:] = -1
         self._couple_done = False
 
     # ------------------------------------------------------------------ updating
-    def _balance_rhs(self) -> tuple[np.ndarray, np.ndarray]:
-        """(H, n) right-hand sides of the active and reactive balance rows per slot."""
-        spec = self.spec
-        p_rhs = spec.load_p_mw
-        q_rhs = spec.load_q_mvar
-        if spec.shunt_p_mw is not None:
-            p_rhs = p_rhs + spec.shunt_p_mw[None, :]
-        if spec.shunt_q_mvar is not None:
-            q_rhs = q_rhs + spec.shunt_q_mvar[None, :]
-        n = spec.n_nodes
-        # incidence products sum units sharing a node, like np.add.at
-        if spec.station_nodes.size:
-            p_rhs = p_rhs + spec.ev_demand_pred_mw @ np.eye(n)[spec.station_nodes]
-        if spec.pv_nodes.size:
-            p_rhs = p_rhs - spec.pv_forecast_mw @ np.eye(n)[spec.pv_nodes]
-        return p_rhs, q_rhs
+    def _balance_rhs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(H,) right-hand sides of the active and reactive balance rows per slot, and the
+        (H, n) voltages of the fixed injections (:func:`~wdrmpc.mpc.constant_voltages`)."""
+        p, q = balance_loads(self.spec)
+        vc = self._vc = constant_voltages(self.spec)
+        # right-hand side of each reduced-tree voltage row: v_const_i - v_const_parent,
+        # with the root's (fixed) voltage V0 = v_const_root moved to the right
+        nodes, tpar = self.tree.nodes, self.tree.parent
+        inner = tpar[1:] > 0
+        rhs = vc[:, nodes[1:]] - np.where(inner, vc[:, nodes[np.maximum(tpar[1:], 0)]], 0.0)
+        return p.sum(axis=1), q.sum(axis=1), rhs
 
     def _write_block(self, b: int, t: int) -> None:
         """Write the numbers of absolute slot ``t`` into ring block ``b``."""
         spec, lay, lp = self.spec, self.lay, self.lp
-        rp, rq = lay.r(b, "bal_p"), lay.r(b, "bal_q")
+        rp, rq, rv = lay.r(b, "bal_p"), lay.r(b, "bal_q"), lay.r(b, "volt")
         lp.row_lower[rp] = lp.row_upper[rp] = self._p_rhs[t]
         lp.row_lower[rq] = lp.row_upper[rq] = self._q_rhs[t]
+        lp.row_lower[rv] = lp.row_upper[rv] = self._v_const[t]
         lp.row_lower[lay.r(b, "z_lo")] = spec.z_lo[t + 1]
         lp.row_upper[lay.r(b, "z_hi")] = spec.z_hi[t + 1]
         pb = lay.c(b, "pb")
@@ -380,8 +395,8 @@ class Stage2Model:
             lp.col_lower[p0] = spec.p0_lo_mw[t]
             lp.col_upper[p0] = spec.p0_hi_mw[t]
         if spec.v_row_lo_pu is not None and spec.v_row_hi_pu is not None:
-            lp.row_upper[lay.r(b, "v_up")] = spec.v_row_hi_pu[t]
-            lp.row_lower[lay.r(b, "v_lo")] = spec.v_row_lo_pu[t]
+            lp.row_upper[lay.r(b, "v_up")] = spec.v_row_hi_pu[t, spec.row_nodes - 1]
+            lp.row_lower[lay.r(b, "v_lo")] = spec.v_row_lo_pu[t, spec.row_nodes - 1]
         if not self.margins:
             return
         row0 = lay.row["dr"].start + b * lay.n_row
@@ -580,9 +595,11 @@ class Stage2Model:
         details = self._describe_violations(t0, slack) if status is PeriodStatus.SOFT else ()
         plan = {
             name: take(name)
-            for name in ("pg", "qg", "alpha", "p0", "q0", "v", "uV", "dV", "uG", "dG", "pb",
+            for name in ("pg", "qg", "alpha", "p0", "q0", "uV", "dV", "uG", "dG", "pb",
                          "soc")
         }
+        plan["v"] = self._sens.voltages(self._vc[t0:t0 + self.tc], plan["pg"], plan["qg"],
+                                        plan["pb"])
         applied = {name: plan[name][0].copy() for name in ("pg", "qg", "alpha", "p0", "q0", "pb")}
         applied["soc_next"] = plan["soc"][0].copy()
         return PeriodResult(
@@ -593,7 +610,7 @@ class Stage2Model:
 
     def _describe_violations(self, t0: int, slack: dict[str, np.ndarray]) -> tuple[Violation, ...]:
         spec = self.spec
-        lines = np.arange(1, spec.n_nodes)  # slack column i of a voltage family is node i + 1
+        lines = spec.row_nodes  # slack column i of a voltage family is row node i
         names = {
             "s_vu": ("voltage upper", "voltage upper limit (with DR-CVaR margin)", "bus", lines,
                      "p.u."),
@@ -617,6 +634,22 @@ class Stage2Model:
                     step=int(k), slot=t0 + int(k), amount=float(values[k, i]), unit=unit,
                 ))
         return tuple(out)
+
+
+class _Sensitivities:
+    """The spec's sensitivity columns the LP and the plan's voltages use."""
+
+    def __init__(self, spec: Stage2Spec) -> None:
+        self.all_r_gen = spec.sensitivity_to(spec.gen_nodes)[1:]  # (L, G), every non-root
+        self.all_x_gen = spec.sensitivity_to(spec.gen_nodes, reactive=True)[1:]
+        self.all_r_st = spec.sensitivity_to(spec.station_nodes)[1:]
+
+    def voltages(self, v_const: np.ndarray, pg: np.ndarray, qg: np.ndarray, pb: np.ndarray
+                 ) -> np.ndarray:
+        """(Tc, L) LinDistFlow voltages of every non-root node at the plan's injections."""
+        out: np.ndarray = (v_const[:, 1:] + pg @ self.all_r_gen.T + qg @ self.all_x_gen.T
+                           - pb @ self.all_r_st.T)
+        return out
 
 
 class _NoDR:

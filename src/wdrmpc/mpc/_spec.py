@@ -71,6 +71,17 @@ class Stage2Spec:
     # the shunts itself)
     shunt_p_mw: np.ndarray | None = None
     shunt_q_mvar: np.ndarray | None = None
+    #: Nodes whose voltage limits get rows in the LP (sorted non-root indices), from
+    #: :func:`wdrmpc.mpc.voltage_rows`; None: every non-root node. The plan's voltages
+    #: cover every node either way.
+    voltage_rows: np.ndarray | None = None
+
+    @property
+    def row_nodes(self) -> np.ndarray:
+        """The nodes with voltage rows (:attr:`voltage_rows`, default every non-root node)."""
+        if self.voltage_rows is None:
+            return np.arange(1, self.n_nodes, dtype=np.int64)
+        return np.asarray(self.voltage_rows, dtype=np.int64)
 
     def bus_of(self, node: int) -> int:
         """The case bus number of node index ``node`` (the index itself without bus ids)."""

@@ -17,11 +17,12 @@ from __future__ import annotations
 from wdrmpc.network._ac import ac_power_flow
 from wdrmpc.network._lindistflow import lindistflow
 from wdrmpc.network._loader import available_cases, load_network
-from wdrmpc.network._model import Network
+from wdrmpc.network._model import Network, path_matrix_from_parent
 from wdrmpc.network._pandapower import bus_map, from_pandapower
 
 __all__ = [
     "Network",
+    "path_matrix_from_parent",
     "ac_power_flow",
     "available_cases",
     "bus_map",

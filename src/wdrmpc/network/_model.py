@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from wdrmpc.errors import NetworkError
 
-__all__ = ["Network"]
+__all__ = ["Network", "path_matrix_from_parent"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -405,27 +405,7 @@ class Network:
         Its ``sum(depth)`` nonzeros are the lines on each node's path to the root.
         """
         if self._path_sparse is None:
-            import scipy.sparse as sp
-
-            n = self.n_nodes
-            cols = [np.zeros(0, dtype=np.int64)]
-            rows = [np.zeros(0, dtype=np.int64)]
-            # walk every node up to the root one level at a time (all nodes at once)
-            node = np.arange(1, n)
-            cur = node.copy()
-            while cur.size:
-                rows.append(cur - 1)
-                cols.append(node)
-                up = self.parent[cur]
-                keep = up > 0
-                cur, node = up[keep], node[keep]
-            r = np.concatenate(rows)
-            c = np.concatenate(cols)
-            b = sp.csr_array((np.ones(r.size), (r, c)), shape=(n - 1, n))
-            b.sort_indices()
-            for a in (b.data, b.indices, b.indptr):
-                a.setflags(write=False)
-            object.__setattr__(self, "_path_sparse", b)
+            object.__setattr__(self, "_path_sparse", path_matrix_from_parent(self.parent))
         return self._path_sparse
 
     def node_index(self, bus_id: int) -> int:
@@ -599,6 +579,37 @@ class Network:
                 self.b_shunt,
             ),
         )
+
+
+def path_matrix_from_parent(parent: ArrayLike) -> Any:
+    """Sparse path matrix ``B`` (``(n-1, n)`` ``csr_array``, read-only) of a tree given by
+    its parent array (``parent[0] = -1``, a valid tree: see :class:`Network`).
+
+    ``B[l-1, j] = 1`` when line ``l`` (feeding node ``l``) lies on the path from the root
+    to node ``j``; ``sum(depth)`` nonzeros, built by walking all nodes up one level at a
+    time.
+    """
+    import scipy.sparse as sp
+
+    par = np.asarray(parent, dtype=np.int64)
+    n = par.size
+    rows = [np.zeros(0, dtype=np.int64)]
+    cols = [np.zeros(0, dtype=np.int64)]
+    node = np.arange(1, n)
+    cur = node.copy()
+    while cur.size:
+        rows.append(cur - 1)
+        cols.append(node)
+        up = par[cur]
+        keep = up > 0
+        cur, node = up[keep], node[keep]
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    b = sp.csr_array((np.ones(r.size), (r, c)), shape=(n - 1, n))
+    b.sort_indices()
+    for a in (b.data, b.indices, b.indptr):
+        a.setflags(write=False)
+    return b
 
 
 def _rebuild(name: str, *arrays: Any) -> Network:

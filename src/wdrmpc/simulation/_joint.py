@@ -39,6 +39,7 @@ from wdrmpc.simulation._loop import (
     feedback_margins,
     run_periods,
     run_stage1,
+    select_voltage_rows,
 )
 from wdrmpc.tube import Stage1Result
 from wdrmpc.tube._errors import error_support, propagate_errors
@@ -120,11 +121,24 @@ class JointPlanner:
         self.base_stage1 = run_stage1(gain_cfg, data)
         self.stage1_s = time.perf_counter() - t0
         spec = build_spec(config, network, data, self.base_stage1.sets)
-        self.m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
-        self.m_res = spec.sensitivity_to(spec.pv_nodes)[1:]
+        # the voltage rows, screened with the widest bounds any allocation can give: the
+        # untightened battery powers and the feedback over the error's whole support
+        st = config.stations
+        w_lo, w_hi = data.disturbance_model.support()
+        e_lo, e_hi = error_support(w_lo, w_hi, self.base_stage1.a_cl)
+        shape = np.shape(spec.v_lo)
+        wide = feedback_margins(dataclasses.replace(
+            spec, v_lo=np.broadcast_to(-np.array([s.p_discharge_max_mw for s in st]), shape),
+            v_hi=np.broadcast_to(np.array([s.p_charge_max_mw for s in st]), shape)),
+            dataclasses.replace(self.base_stage1, lo=e_lo, hi=e_hi), voltage=True)
+        self.voltage_rows = select_voltage_rows(config, spec, data,
+                                                bounds_from=wide).voltage_rows
+        self.rows = dataclasses.replace(spec, voltage_rows=self.voltage_rows).row_nodes
+        self.m_rule = spec.sensitivity_to(spec.rule_nodes)[self.rows]
+        self.m_res = spec.sensitivity_to(spec.pv_nodes)[self.rows]
         self.grid = level_grid(self.m_rule, self.m_res)
         self.n_slots = spec.n_slots
-        self.n_lines = spec.n_nodes - 1
+        self.n_lines = self.rows.size  # the voltage rows (all non-root nodes unscreened)
         self.n_gen = spec.gen_nodes.size
         self.n_st = spec.station_nodes.size
         self.model: Stage2Model | None = None
@@ -231,8 +245,9 @@ class JointPlanner:
             p_ch_max=[s.p_charge_max_mw for s in st],
             p_dch_max=[s.p_discharge_max_mw for s in st],
         )
-        spec = feedback_margins(build_spec(cfg, self.network, d, stage1.sets), stage1,
-                                voltage=True)
+        spec = dataclasses.replace(
+            feedback_margins(build_spec(cfg, self.network, d, stage1.sets), stage1,
+                             voltage=True), voltage_rows=self.voltage_rows)
         t1 = time.perf_counter()
         dr = build_level_dr(
             m_rule=self.m_rule, m_res=self.m_res, samples=np.asarray(d.pv_errors_train),
@@ -293,15 +308,15 @@ class JointPlanner:
             out[name][:tl], need[name][:tl] = u.reshape(tl, g), nd.reshape(tl, g)
 
         # voltage rows at the applied m = M[k, rule] alpha, every slot at once
-        v = loop.v[:, 1:]
-        hi_row = spec.v_row_hi_pu if spec.v_row_hi_pu is not None else np.full(
+        v = loop.v[:, self.rows]
+        hi_row = spec.v_row_hi_pu[:, self.rows - 1] if spec.v_row_hi_pu is not None else np.full(
             (spec.n_slots, self.n_lines), spec.v_plan_max_pu)
-        lo_row = spec.v_row_lo_pu if spec.v_row_lo_pu is not None else np.full(
+        lo_row = spec.v_row_lo_pu[:, self.rows - 1] if spec.v_row_lo_pu is not None else np.full(
             (spec.n_slots, self.n_lines), spec.v_plan_min_pu)
         m_t = loop.alpha @ self.m_rule.T  # (Tl, L)
         c = self.m_res[None, :, :] - m_t[:, :, None]  # (Tl, L, R)
-        vals = np.einsum("tlr,ntr->tln", c, xs).reshape(tl * self.n_lines, -1)
-        c2 = c.reshape(tl * self.n_lines, -1)
+        vals = np.einsum("tlr,ntr->tln", c, xs).reshape(tl * self.n_lines, xs.shape[0])
+        c2 = c.reshape(tl * self.n_lines, c.shape[-1])
         lo_rep = np.repeat(lo_s, self.n_lines, axis=0)
         hi_rep = np.repeat(hi_s, self.n_lines, axis=0)
         for name, sign, margin in (("v_up", 1.0, hi_row[:tl] - v),

@@ -20,6 +20,7 @@ from wdrmpc.mpc import (
     Stage2Model,
     Stage2Spec,
     build_projected_dr,
+    voltage_rows,
 )
 from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
 from wdrmpc.tube import Stage1Result, TightenedSets
@@ -40,6 +41,7 @@ __all__ = [
     "degradation_cost_per_mwh",
     "feedback_margins",
     "run_stage1",
+    "select_voltage_rows",
     "soft_periods",
 ]
 
@@ -254,13 +256,37 @@ def run_stage1(config: ScenarioConfig, data: ScenarioData) -> Stage1Result:
     return result
 
 
+def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData,
+                        *, bounds_from: Stage2Spec | None = None) -> Stage2Spec:
+    """The spec with :attr:`~wdrmpc.mpc.Stage2Spec.voltage_rows` set to the rows whose
+    limits can bind (:func:`wdrmpc.mpc.voltage_rows`); unchanged under
+    ``solver.voltage_rows = "all"``. ``bounds_from`` screens with another spec's bounds
+    (the joint planner's widest ones, valid for every allocation it tries)."""
+    import dataclasses
+
+    if config.solver.voltage_rows == "all":
+        return spec
+    form = config.solver.formulation
+    lipschitz = form is Formulation.LIPSCHITZ or (
+        form is Formulation.PROJECTED and config.solver.dr_reformulation == "lipschitz")
+    rows = voltage_rows(
+        spec if bounds_from is None else bounds_from, data.pv_error_support,
+        samples=np.asarray(data.pv_errors_train), beta=config.risk.beta,
+        epsilon=0.0 if config.risk.auto_epsilon else config.risk.radius,
+        lipschitz=lipschitz and config.risk.target == "individual",
+        margins=config.method is not Method.DETERMINISTIC,
+    )
+    return dataclasses.replace(spec, voltage_rows=rows.nodes)
+
+
 def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DRTerms | None:
     """The DR reformulation unit for the configured formulation (None: deterministic, or
     no PV: without static uncertainty every DR-CVaR margin is zero)."""
     if config.method is Method.DETERMINISTIC or spec.pv_nodes.size == 0:
         return None
-    m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
-    m_res = spec.sensitivity_to(spec.pv_nodes)[1:]
+    rows = spec.row_nodes
+    m_rule = spec.sensitivity_to(spec.rule_nodes)[rows]
+    m_res = spec.sensitivity_to(spec.pv_nodes)[rows]
     samples = np.asarray(data.pv_errors_train)
     support = data.pv_error_support
     risk = config.risk
@@ -309,6 +335,7 @@ def closed_loop(
         stage1_s = time.perf_counter() - t_off
         spec = feedback_margins(build_spec(config, network, data, stage1.sets), stage1)
         t_pre = time.perf_counter()
+        spec = select_voltage_rows(config, spec, data)
         dr = build_dr(config, spec, data)
         precompute_s = time.perf_counter() - t_pre
         model = Stage2Model(spec, dr, time_limit_s=config.solver.time_limit_s)

@@ -1,0 +1,284 @@
+"""Which voltage limits get rows in the stage-2 LP: screening and dominance, both exact.
+
+A distribution system has thousands of nodes but only a few whose voltage can reach a
+limit. Two exact reductions pick the rows (FORMULATION section 4 rows, per non-root node
+``k`` and slot ``t``: ``v_k + u_k <= v_max`` and ``v_k - d_k >= v_min`` with the DR-CVaR
+margins ``u_k, d_k``):
+
+* **Screening.** With injections ``p`` the LinDistFlow voltage is
+  ``v_k = v_const_k(t) + M_r[k, G] p_g + M_x[k, G] q_g - M_r[k, S] p_b`` (DGs ``G``,
+  stations ``S``; ``M >= 0`` on a tree with ``r, x >= 0``), so over every decision within
+  its bounds ``v_k`` lies in ``[v_const + M_r p_min + M_x q_min - M_r[k, S] p_b_max,
+  v_const + M_r p_max + M_x q_max - M_r[k, S] p_b_min]``. Every margin the LP can ask
+  for is at most ``cap_k(t)``: the support's worst case ``max_{xi in box, alpha in
+  simplex} c_k(alpha)^T xi`` bounds every support-aware worst-case CVaR; the Lipschitz
+  reformulations, which ignore the support, are bounded by their own value at the ends
+  of the interval of ``m_k = M[k, rule] alpha`` (it is convex in ``m_k``). A side whose
+  interval plus cap stays inside its limit in every slot cannot bind: it gets no row,
+  and the LP's optimum is unchanged (tested against the full model).
+* **Dominance.** Nodes with identical rows of ``[M_r[:, G ∪ S ∪ PV], M_x[:, G]]`` have
+  identical margins and move together with every decision and every error: their
+  voltages differ by a constant per slot (the loads between them). Of such a group only
+  the node nearest to the limit in some slot can bind first; the others' violation
+  events lie inside its event, so they need neither a row nor a share of a joint
+  target's budget.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wdrmpc.dro._levels import lipschitz_levels
+from wdrmpc.mpc._spec import Stage2Spec
+from wdrmpc.network import path_matrix_from_parent
+
+__all__ = ["VoltageRows", "constant_voltages", "decision_voltage_range", "voltage_rows"]
+
+#: A side is screened out only when it stays this far (p.u.) inside its limit.
+SCREEN_TOL_PU = 1e-6
+
+
+@dataclass(frozen=True)
+class VoltageRows:
+    """The kept voltage rows and what was left out.
+
+    ``nodes`` (K,) the nodes (non-root indices into the network) that keep rows;
+    ``n_candidates`` the non-root nodes considered; ``n_groups`` their distinct
+    sensitivity rows; ``n_screened`` nodes left out because neither side can bind;
+    ``n_dominated`` nodes left out because another node of their group binds first.
+    """
+
+    nodes: np.ndarray
+    n_candidates: int
+    n_groups: int
+    n_screened: int
+    n_dominated: int
+
+    def summary(self) -> dict[str, int]:
+        return {"rows": int(self.nodes.size), "candidates": self.n_candidates,
+                "groups": self.n_groups, "screened": self.n_screened,
+                "dominated": self.n_dominated}
+
+
+def constant_voltages(spec: Stage2Spec) -> np.ndarray:
+    """``(H, n)`` LinDistFlow voltages of the fixed injections alone (loads, shunts, the
+    predicted charging demand and the PV forecast), every decision at zero."""
+    p_rhs, q_rhs = balance_loads(spec)
+    b = path_matrix_from_parent(spec.parent)
+    scale = 1.0 / (spec.v0_pu * spec.base_mva)
+    drop = b.T @ (spec.r_pu[1:, None] * (b @ p_rhs.T) + spec.x_pu[1:, None] * (b @ q_rhs.T))
+    out: np.ndarray = spec.v0_pu - drop.T * scale
+    return out
+
+
+def balance_loads(spec: Stage2Spec) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, n)`` fixed net consumption per node: loads and shunts, plus the predicted
+    charging demand, less the PV forecast (MW), and the reactive part (MVAr)."""
+    p = np.array(spec.load_p_mw, dtype=float)
+    q = np.array(spec.load_q_mvar, dtype=float)
+    if spec.shunt_p_mw is not None:
+        p += spec.shunt_p_mw[None, :]
+    if spec.shunt_q_mvar is not None:
+        q += spec.shunt_q_mvar[None, :]
+    if spec.station_nodes.size:
+        np.add.at(p.T, spec.station_nodes, np.asarray(spec.ev_demand_pred_mw).T)
+    if spec.pv_nodes.size:
+        np.subtract.at(p.T, spec.pv_nodes, np.asarray(spec.pv_forecast_mw).T)
+    return p, q
+
+
+def decision_voltage_range(spec: Stage2Spec, v_const: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, n)`` lowest and highest nominal voltage any decision within its bounds gives."""
+    vc = constant_voltages(spec) if v_const is None else v_const
+    mr_g = spec.sensitivity_to(spec.gen_nodes)
+    mx_g = spec.sensitivity_to(spec.gen_nodes, reactive=True)
+    mr_s = spec.sensitivity_to(spec.station_nodes)
+    hi = vc + (mr_g @ spec.gen_p_max_mw + mx_g @ spec.gen_q_max_mvar)[None, :]
+    lo = vc + (mr_g @ spec.gen_p_min_mw + mx_g @ spec.gen_q_min_mvar)[None, :]
+    if spec.station_nodes.size:  # a station draws p_b: more charging, lower voltage
+        hi = hi - np.asarray(spec.v_lo) @ mr_s.T
+        lo = lo - np.asarray(spec.v_hi) @ mr_s.T
+    return lo, hi
+
+
+def _margin_caps(
+    spec: Stage2Spec, nodes: np.ndarray, support: tuple[np.ndarray, np.ndarray],
+    samples: np.ndarray | None, beta: float, epsilon: float, lipschitz: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, len(nodes))`` upper bounds of the upper- and lower-side margins over alpha."""
+    m_res = spec.sensitivity_to(spec.pv_nodes)[nodes]  # (K, R)
+    m_rule = spec.sensitivity_to(spec.rule_nodes)[nodes]  # (K, A)
+    lo_s, hi_s = (np.asarray(a, dtype=float) for a in support)
+    n_k, h = nodes.size, lo_s.shape[0]
+    up = np.zeros((h, n_k))
+    dn = np.zeros((h, n_k))
+    if m_res.shape[1] == 0 or n_k == 0:
+        return up, dn
+    ends = np.stack([m_rule.min(axis=1), m_rule.max(axis=1)], axis=1)  # (K, 2)
+    c = (m_res[:, None, :] - ends[:, :, None]).reshape(2 * n_k, -1)  # (2K, R)
+    cp, cn = np.maximum(c, 0.0), np.minimum(c, 0.0)
+    # max over the box of c^T xi and of -c^T xi, per slot: (2K, H)
+    rob_up = cp @ hi_s.T + cn @ lo_s.T
+    rob_dn = -(cn @ hi_s.T + cp @ lo_s.T)
+    up = rob_up.reshape(n_k, 2, h).max(axis=1).T
+    dn = rob_dn.reshape(n_k, 2, h).max(axis=1).T
+    if lipschitz and samples is not None:
+        en = epsilon * np.abs(c).max(axis=1)
+        for t in range(h):
+            vals = c @ np.asarray(samples)[:, t, :].T  # (2K, N)
+            lu = lipschitz_levels(vals, 1.0 - beta, en).reshape(n_k, 2).max(axis=1)
+            ld = lipschitz_levels(-vals, 1.0 - beta, en).reshape(n_k, 2).max(axis=1)
+            up[t] = np.maximum(up[t], lu)
+            dn[t] = np.maximum(dn[t], ld)
+    return up, dn
+
+
+def _groups(spec: Stage2Spec, nodes: np.ndarray) -> np.ndarray:
+    """Group label per node: equal labels for equal sensitivity rows (exact comparison)."""
+    key = np.hstack([
+        spec.sensitivity_to(spec.gen_nodes)[nodes],
+        spec.sensitivity_to(spec.gen_nodes, reactive=True)[nodes],
+        spec.sensitivity_to(spec.station_nodes)[nodes],
+        spec.sensitivity_to(spec.pv_nodes)[nodes],
+    ])
+    if key.shape[1] == 0:
+        return np.zeros(nodes.size, dtype=np.int64)
+    _, label = np.unique(key, axis=0, return_inverse=True)
+    return np.asarray(label, dtype=np.int64).reshape(-1)
+
+
+def voltage_rows(
+    spec: Stage2Spec,
+    support: tuple[np.ndarray, np.ndarray] | None,
+    *,
+    samples: np.ndarray | None = None,
+    beta: float = 0.95,
+    epsilon: float = 0.0,
+    lipschitz: bool = False,
+    margins: bool = True,
+) -> VoltageRows:
+    """The voltage rows the stage-2 LP needs (module docstring), from the spec's bounds.
+
+    ``support`` (each (H, R)) is the PV error box; ``margins = False`` (no DR rows, the
+    deterministic reference) caps every margin at 0. ``lipschitz`` adds the Lipschitz
+    bound at level ``beta`` and radius ``epsilon`` of ``samples`` (N, H, R) to the caps
+    (the Lipschitz reformulations can exceed the support's worst case).
+    """
+    n = spec.n_nodes
+    cand = np.arange(1, n)
+    vc = constant_voltages(spec)
+    v_lo, v_hi = decision_voltage_range(spec, vc)
+    h = spec.n_slots
+    if margins and support is not None and spec.pv_nodes.size:
+        cap_up, cap_dn = _margin_caps(spec, cand, support, samples, beta, epsilon, lipschitz)
+    else:
+        cap_up = cap_dn = np.zeros((h, cand.size))
+    hi_row = (np.asarray(spec.v_row_hi_pu) if spec.v_row_hi_pu is not None
+              else np.full((h, cand.size), spec.v_plan_max_pu))
+    lo_row = (np.asarray(spec.v_row_lo_pu) if spec.v_row_lo_pu is not None
+              else np.full((h, cand.size), spec.v_plan_min_pu))
+    can_up = np.any(v_hi[:, cand] + cap_up > hi_row - SCREEN_TOL_PU, axis=0)
+    can_lo = np.any(v_lo[:, cand] - cap_dn < lo_row + SCREEN_TOL_PU, axis=0)
+    label = _groups(spec, cand)
+    keep = np.zeros(cand.size, dtype=bool)
+    # dominance: per group and slot, the node nearest to each limit (its slack is smallest)
+    slack_up = np.where(can_up[None, :], hi_row - vc[:, cand], np.inf)
+    slack_lo = np.where(can_lo[None, :], vc[:, cand] - lo_row, np.inf)
+    order = np.argsort(label, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(label[order]) != 0])
+    bounds = np.r_[starts, order.size]
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        members = order[a:b]
+        for slack, can in ((slack_up, can_up), (slack_lo, can_lo)):
+            if not np.any(can[members]):
+                continue
+            keep[members[np.argmin(slack[:, members], axis=1)]] = True
+    screened = ~(can_up | can_lo)
+    return VoltageRows(
+        nodes=cand[keep], n_candidates=int(cand.size), n_groups=int(starts.size),
+        n_screened=int(screened.sum()), n_dominated=int((~keep & ~screened).sum()),
+    )
+
+
+@dataclass(frozen=True)
+class ReducedTree:
+    """The tree spanned by a set of key nodes, with the chains between them contracted.
+
+    ``nodes`` (E + 1,) network node indices, ``nodes[0] = 0`` (the root), parents before
+    children; ``parent`` (E + 1,) position of each node's parent in ``nodes`` (-1 for the
+    root); ``r``, ``x`` (E + 1,) resistance and reactance (p.u.) of the path from each
+    node's parent to it (the sum of the contracted lines; 0 at the root).
+    """
+
+    nodes: np.ndarray
+    parent: np.ndarray
+    r: np.ndarray
+    x: np.ndarray
+
+    def position(self, nodes: np.ndarray) -> np.ndarray:
+        """Positions in :attr:`nodes` of network nodes that are in the reduced tree."""
+        order = np.argsort(self.nodes)
+        pos = order[np.searchsorted(self.nodes[order], nodes)]
+        if not np.array_equal(self.nodes[pos], nodes):
+            raise ValueError("some nodes are not in the reduced tree")
+        out: np.ndarray = pos
+        return out
+
+
+def reduced_tree(parent: np.ndarray, r: np.ndarray, x: np.ndarray, keys: np.ndarray
+                 ) -> ReducedTree:
+    """The root, the ``keys`` and every node where the paths to two keys part (so the tree
+    is closed under lowest common ancestors); each kept node hangs from its nearest kept
+    ancestor by the series impedance of the path between them.
+
+    Decisions enter LinDistFlow only at the keys (the units), so the decision part of a
+    line's flow is constant along a contracted chain and this tree's flow recursion is
+    exactly the whole network's for the decision part of every kept node's voltage.
+    """
+    par = np.asarray(parent, dtype=np.int64)
+    n = par.size
+    key = np.zeros(n, dtype=bool)
+    key[np.asarray(keys, dtype=np.int64)] = True
+    key[0] = True
+    order = _bfs(par)
+    below = key.astype(np.int64)  # keys in each subtree
+    branches = np.zeros(n, dtype=np.int64)  # children whose subtree holds a key
+    for j in order[::-1][:-1]:
+        p = par[j]
+        if below[j] > 0:
+            branches[p] += 1
+        below[p] += below[j]
+    kept = key | (branches >= 2)
+    cum_r = np.zeros(n)
+    cum_x = np.zeros(n)
+    anc = np.zeros(n, dtype=np.int64)  # nearest kept ancestor-or-self
+    for j in order[1:]:
+        p = par[j]
+        cum_r[j] = cum_r[p] + r[j]
+        cum_x[j] = cum_x[p] + x[j]
+        anc[j] = j if kept[j] else anc[p]
+    nodes = order[kept[order]]
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[nodes] = np.arange(nodes.size)
+    up = np.r_[-1, anc[par[nodes[1:]]]]
+    tpar = np.r_[-1, pos[up[1:]]]
+    dr = np.r_[0.0, cum_r[nodes[1:]] - cum_r[up[1:]]]
+    dx = np.r_[0.0, cum_x[nodes[1:]] - cum_x[up[1:]]]
+    return ReducedTree(nodes=nodes, parent=tpar, r=dr, x=dx)
+
+
+def _bfs(par: np.ndarray) -> np.ndarray:
+    """Breadth-first order of a valid parent array (root first)."""
+    n = par.size
+    kids = np.argsort(par[1:], kind="stable") + 1
+    starts = np.searchsorted(par[kids], np.arange(n + 1))
+    out = [0]
+    head = 0
+    while head < len(out):
+        k = out[head]
+        head += 1
+        out.extend(kids[starts[k]:starts[k + 1]].tolist())
+    return np.asarray(out, dtype=np.int64)
