@@ -107,10 +107,11 @@ class _Problem:
     """The deterministic stage-2 problem of a config, rebuilt cheaply for other values."""
 
     def __init__(self, cfg: ScenarioConfig) -> None:
-        from wdrmpc.data import from_config
+        from wdrmpc.data import expand_pv_units, from_config
         from wdrmpc.network import load_network
         from wdrmpc.simulation import run_stage1
 
+        cfg = expand_pv_units(cfg)  # data.pv_units = "simbench": SimBench's PV sites
         # no margins and no tube: the risk settings do not enter (radius 0, per-row target)
         self.cfg = dataclasses.replace(
             cfg, method=Method.DETERMINISTIC,

@@ -251,14 +251,14 @@ def run(
     -------
     RunResult
     """
-    from wdrmpc.data import from_config
+    from wdrmpc.data import expand_pv_units, from_config
     from wdrmpc.evaluation import evaluate
     from wdrmpc.network import load_network
     from wdrmpc.simulation import closed_loop, soft_report
 
     t_start = time.perf_counter()
-    cfg = with_overrides(load_config(config), method=method, formulation=formulation,
-                         **overrides)
+    cfg = expand_pv_units(with_overrides(load_config(config), method=method,
+                                         formulation=formulation, **overrides))
     if out is not None:
         prepare_output_dir(out, what="out")
     network = load_network(cfg.case)

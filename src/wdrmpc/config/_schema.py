@@ -74,6 +74,8 @@ class TubeMode(_StrEnum):
 #: ``risk.target`` values and ``risk.allocation`` methods (docs/reliability.md).
 TARGETS = ("joint", "individual")
 ALLOCATIONS = ("iterative", "bonferroni", "robust")
+#: ``data.pv_units``: the ``[[pv]]`` tables, or every PV site of the SimBench grid.
+PV_UNITS = ("listed", "simbench")
 
 
 def _check(cond: bool, msg: str) -> None:
@@ -332,10 +334,20 @@ class DataConfig:
     # case = "simbench:<code>" on profile_date (docs/data.md)
     profile_source: str = "builtin"
     profile_date: str | None = None
+    # "listed": the [[pv]] tables; "simbench": one PV unit per node with SimBench PV
+    # generators, rated at their p_mw x scaling (expanded in the data stage)
+    pv_units: str = "listed"
 
     def __post_init__(self) -> None:
         _check(self.profile_source in ("builtin", "simbench"),
                f"data.profile_source = {self.profile_source!r} must be 'builtin' or 'simbench'")
+        _check(self.pv_units in PV_UNITS,
+               f"data.pv_units = {shown(self.pv_units)} must be one of "
+               f"{', '.join(repr(u) for u in PV_UNITS)}")
+        _check(self.pv_units != "simbench" or self.profile_source == "simbench",
+               "data.pv_units = 'simbench' takes the PV units and their profiles from the "
+               "SimBench grid: set data.profile_source = 'simbench' (and data.profile_date), "
+               "or list the PV units as [[pv]] tables")
         _check(self.profile_source == "builtin" or isinstance(self.profile_date, str),
                "data.profile_date ('YYYY-MM-DD' in 2016) is required with "
                "data.profile_source = 'simbench'")
@@ -403,6 +415,13 @@ class ScenarioConfig:
         _check(len(self.generators) > 0 or self.grid.substation_in_decision_rule,
                "generators: at least one generator is needed to absorb PV forecast errors "
                "(or set grid.substation_in_decision_rule = true)")
+        if self.data.pv_units == "simbench":
+            _check(self.case.startswith("simbench:"),
+                   f"data.pv_units = 'simbench' needs a SimBench grid, case = 'simbench:<code>'; "
+                   f"got case = {self.case!r}: list its PV units as [[pv]] tables instead")
+            _check(not self.pv,
+                   f"data.pv_units = 'simbench' puts one PV unit at every SimBench PV site; "
+                   f"remove the {len(self.pv)} [[pv]] table(s) or set data.pv_units = 'listed'")
         for name in ("generators", "pv", "stations"):
             buses = [item.bus for item in getattr(self, name)]
             dup = sorted({b for b in buses if buses.count(b) > 1})

@@ -61,6 +61,12 @@ class ScenarioData:
         ``(N_dyn, H, S)`` MWh per slot, the historical set.
     station_buses : tuple of int
         Case bus number of each station (labels; empty if built without a config).
+    pv_profile_index : numpy.ndarray or None
+        ``(R,)`` int: the per-unit profile of each PV unit among the distinct ones. Units
+        with the same index have collinear errors, ``xi_u = rating_u e_p``
+        (``pv_errors_train[..., u] / pv_rating_mw[u]`` is the same for all of them).
+        All 0 for the built-in and user PV (one weather for every unit); SimBench:
+        one index per distinct capacity-weighted profile mix. None if not known.
     """
 
     dt_h: float
@@ -76,6 +82,7 @@ class ScenarioData:
     disturbance_model: DisturbanceModel
     disturbances_train: np.ndarray
     station_buses: tuple[int, ...] = ()
+    pv_profile_index: np.ndarray | None = None
 
     @property
     def n_slots(self) -> int:
@@ -250,6 +257,7 @@ def build_scenario_data(
         ev_demand_pred_mw=pred,
         disturbance_model=model,
         disturbances_train=w_train,
+        pv_profile_index=np.zeros(rating.size, dtype=np.int64),
     )
 
 
@@ -346,7 +354,9 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
     ``pv[*].rating_mw``, ``stations[*].demand_peak_mw``,
     ``risk.{static_samples, dynamic_samples}`` and
     ``data.{demand, price, pv_weather, pv_months, pv_csv, ev_csv, ev_model, ev_radius}``;
-    ``n_slots = periods + horizon``.
+    ``n_slots = periods + horizon``. With ``data.pv_units = "simbench"`` the PV units are
+    SimBench's (:func:`expand_pv_units`); pass the same expanded config to the stages
+    after this one (``wdrmpc.run`` and ``wdrmpc check`` expand it first).
 
     Parameters
     ----------
@@ -432,4 +442,5 @@ def _from_simbench(config: Any, rng: np.random.Generator) -> ScenarioData:
         disturbance_model=model,
         disturbances_train=w_train,
         station_buses=tuple(int(s.bus) for s in config.stations),
+        pv_profile_index=pv.profile_index,
     )

@@ -17,7 +17,9 @@ but the values ignore DST).
 * **PV**: a configured PV unit at bus ``b`` takes the per-unit profile of the PV
   generators that SimBench places at ``b`` (types ``PV*`` and the aggregated LV feeders'
   ``lv_*`` renewable profiles; capacity-weighted when several), times its
-  ``rating_mw``. Units with different profiles have distinct, correlated errors.
+  ``rating_mw``. Units with different profiles have distinct, correlated errors;
+  units with the same profile have collinear ones. ``data.pv_units = "simbench"``
+  configures one unit per node with PV generators (:func:`expand_pv_units`).
 * **Samples**: every day of the year whose month is in ``pv_months`` (except the run
   day) gives one sample: the ``H`` slots from ``start_hour`` on, in calendar time. The
   days are split at random into ``n_static`` training days and held-out test days
@@ -45,6 +47,8 @@ __all__ = [
     "SIMBENCH_YEAR",
     "SimbenchYear",
     "dispatchable_units",
+    "expand_pv_units",
+    "pv_sites",
     "simbench_demand_multiplier",
     "simbench_pv_samples",
     "simbench_year",
@@ -217,27 +221,103 @@ def simbench_demand_multiplier(
     return mult
 
 
-def _unit_profiles(year: SimbenchYear, pv_buses: list[int]) -> np.ndarray:
-    """``(T, R)`` per-unit PV profile of each configured PV bus."""
+def _pv_mixtures(
+    year: SimbenchYear, pv_buses: list[int]
+) -> tuple[tuple[tuple[tuple[str, float], ...], ...], np.ndarray]:
+    """The distinct per-unit PV profiles of the configured PV buses and each unit's one.
+
+    A bus's profile is the capacity-weighted mix of the SimBench PV generators there
+    (``((renewable profile, weight), ...)``, weights summing to 1). Returns the distinct
+    mixes (first appearance order) and ``(R,)`` the index of each unit's mix: units with
+    the same index have the same per-unit profile, so their errors are collinear.
+    """
     col = {nm: i for i, nm in enumerate(year.renewable_names)}
-    out = np.zeros((year.n_steps, len(pv_buses)))
-    pv_sites = sorted({b for b, _, pr, _ in year.sgen if pr.startswith(_PV_PREFIXES)})
+    cap: dict[int, dict[str, float]] = {}
+    for b, _, pr, p in year.sgen:
+        if pr.startswith(_PV_PREFIXES) and pr in col and p > 0:
+            site = cap.setdefault(b, {})
+            site[pr] = site.get(pr, 0.0) + p
+    mixes: dict[tuple[tuple[str, float], ...], int] = {}
+    index = np.zeros(len(pv_buses), dtype=np.int64)
     for r, bus in enumerate(pv_buses):
-        units = [(pr, p) for b, _, pr, p in year.sgen
-                 if b == bus and pr.startswith(_PV_PREFIXES) and pr in col and p > 0]
+        units = cap.get(int(bus))
         if not units:
             raise DataError(
                 f"pv at bus {bus}: SimBench {year.code} has no PV generator there; buses "
-                f"with PV profiles: {pv_sites}")
-        total = sum(p for _, p in units)
-        for pr, p in units:
-            out[:, r] += year.renewables[:, col[pr]].astype(float) * (p / total)
+                f"with PV profiles: {sorted(cap)}")
+        total = sum(units.values())
+        key = tuple((pr, p / total) for pr, p in sorted(units.items()))
+        index[r] = mixes.setdefault(key, len(mixes))
+    return tuple(mixes), index
+
+
+def _mix_rows(year: SimbenchYear, mixes: tuple[tuple[tuple[str, float], ...], ...],
+              rows: np.ndarray) -> np.ndarray:
+    """``rows.shape + (P,)``: the distinct PV profiles at the quarter-hour ``rows``."""
+    col = {nm: i for i, nm in enumerate(year.renewable_names)}
+    out = np.zeros(rows.shape + (len(mixes),))
+    for p, mix in enumerate(mixes):
+        for pr, w in mix:
+            out[..., p] += year.renewables[rows, col[pr]].astype(float) * w
     return out
+
+
+def _unit_profiles(year: SimbenchYear, pv_buses: list[int]) -> np.ndarray:
+    """``(T, R)`` per-unit PV profile of each configured PV bus over the whole year.
+
+    The reference form (``T x R`` floats: 160 MB for the 569 units of
+    ``1-MVLV-rural-all-0-sw``); :func:`simbench_pv_samples` reads only the sample days'
+    rows of the distinct profiles instead.
+    """
+    mixes, index = _pv_mixtures(year, pv_buses)
+    return _mix_rows(year, mixes, np.arange(year.n_steps))[:, index]
+
+
+def pv_sites(case: str) -> list[tuple[int, float]]:
+    """Every node of a SimBench grid with in-service PV generators, and their capacity.
+
+    The PV generators are those :func:`simbench_pv_samples` takes profiles from (types
+    ``PV*``, and the aggregated LV feeders' ``lv_*`` renewables) with ``p_mw > 0``.
+    Returns ``[(node bus id, sum of p_mw x scaling MW), ...]`` sorted by bus id.
+    """
+    year = simbench_year(case)
+    names = set(year.renewable_names)
+    out: dict[int, float] = {}
+    for b, _, pr, p in year.sgen:
+        if pr.startswith(_PV_PREFIXES) and pr in names and p > 0:
+            out[b] = out.get(b, 0.0) + p
+    return sorted(out.items())
+
+
+def expand_pv_units(config: Any) -> Any:
+    """The config with ``data.pv_units = "simbench"`` resolved into its ``[[pv]]`` list.
+
+    One PV unit per node with SimBench PV generators (:func:`pv_sites`), rated at their
+    summed ``p_mw x scaling``; the result has ``data.pv_units = "listed"``, so expanding
+    twice changes nothing. Any other config is returned as it is.
+    """
+    import dataclasses
+
+    from wdrmpc.config import PVConfig
+
+    if getattr(config.data, "pv_units", "listed") != "simbench":
+        return config
+    sites = pv_sites(str(config.case))
+    if not sites:
+        raise DataError(f"data.pv_units = 'simbench': SimBench {config.case} has no in-service "
+                        "PV generator; list the PV units as [[pv]] tables")
+    pv = tuple(PVConfig(bus=int(b), rating_mw=float(p)) for b, p in sites)
+    return dataclasses.replace(config, pv=pv,
+                               data=dataclasses.replace(config.data, pv_units="listed"))
 
 
 @dataclass(frozen=True)
 class PVSamples:
-    """Per-unit PV samples split into training and test days, with the run's forecast."""
+    """Per-unit PV samples split into training and test days, with the run's forecast.
+
+    ``profile_index`` ``(R,)``: each unit's profile among the distinct ones (units with
+    the same index have identical per-unit errors).
+    """
 
     train_pu: np.ndarray  # (N_static, H, R) errors, per unit of rating
     test_pu: np.ndarray  # (N_test, H, R)
@@ -245,6 +325,7 @@ class PVSamples:
     train_days: np.ndarray
     test_days: np.ndarray
     clipped_fraction: float
+    profile_index: np.ndarray  # (R,) int
 
 
 def simbench_pv_samples(
@@ -259,8 +340,12 @@ def simbench_pv_samples(
     n_static: int,
     rng: np.random.Generator,
 ) -> PVSamples:
-    """Training/test PV error samples (per unit) and the run day's forecast; see module doc."""
-    prof = _unit_profiles(year, pv_buses)
+    """Training/test PV error samples (per unit) and the run day's forecast; see module doc.
+
+    Everything is computed on the distinct profiles (a handful, however many units share
+    them) at the sample days' rows only, then spread to the units.
+    """
+    mixes, index = _pv_mixtures(year, pv_buses)
     rows0 = _slot_rows(0, n_slots, dt_h, start_hour)
     span_days = int(np.ceil((rows0.max() + 1) / 96))
     days = np.arange(year.n_days - span_days + 1)
@@ -277,7 +362,7 @@ def simbench_pv_samples(
 
     def samples(ds: np.ndarray) -> np.ndarray:
         idx = ds[:, None, None] * 96 + rows0[None]  # (D, H, k)
-        return prof[idx].mean(axis=2)  # (D, H, R)
+        return _mix_rows(year, mixes, idx).mean(axis=2)  # (D, H, P)
 
     train = samples(train_days)
     test = samples(test_days)
@@ -297,9 +382,10 @@ def simbench_pv_samples(
         fcs = np.stack([fc_of.get(int(m), forecast) for m in ms])
         return x - fcs
 
-    e_train = errors(train, train_days)
+    e_train = errors(train, train_days)[..., index]
     # test days of a month without training days use the run month's forecast
-    e_test = errors(test, test_days)
+    e_test = errors(test, test_days)[..., index]
+    forecast = forecast[:, index]
     lo, hi = -forecast, 1.0 - forecast
     clipped = float(np.mean((e_train < lo) | (e_train > hi)))
     return PVSamples(
@@ -309,13 +395,18 @@ def simbench_pv_samples(
         train_days=train_days,
         test_days=test_days,
         clipped_fraction=clipped,
+        profile_index=index,
     )
 
 
 def simbench_scenario_parts(
     config: Any, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, PVSamples]:
-    """Demand multiplier ``(H, n)``, hour of day, PV rating, forecast and errors (MW)."""
+    """Demand multiplier ``(H, n)``, hour of day, PV rating, forecast and errors (MW).
+
+    ``data.pv_units = "simbench"`` is expanded first (:func:`expand_pv_units`).
+    """
+    config = expand_pv_units(config)
     case = str(config.case)
     tcfg, dcfg = config.time, config.data
     n_slots = int(tcfg.periods) + int(tcfg.horizon)

@@ -1,0 +1,115 @@
+"""``data.pv_units = "simbench"``: every SimBench PV site as a PV unit, without [[pv]] tables."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from wdrmpc.config import config_from_dict, load_config
+from wdrmpc.errors import ConfigError
+
+MV = "simbench:1-MV-rural--0-sw"
+BASE = {
+    "case": MV,
+    "generators": [{"bus": 44}],
+    "data": {"profile_source": "simbench", "profile_date": "2016-06-18",
+             "pv_units": "simbench", "pv_months": [5, 6, 7, 8]},
+}
+
+
+def _cfg(**changes: object) -> dict:
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in BASE.items()}
+    for key, value in changes.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key].update(value)  # type: ignore[union-attr]
+        else:
+            out[key] = value
+    return out
+
+
+@pytest.mark.parametrize(
+    ("changes", "needle"),
+    [
+        ({"case": "case38si"}, "data.pv_units = 'simbench' needs a SimBench grid"),
+        ({"data": {"profile_source": "builtin"}}, "set data.profile_source = 'simbench'"),
+        ({"pv": [{"bus": 28}]}, "remove the 1 [[pv]] table(s) or set data.pv_units = 'listed'"),
+        ({"data": {"pv_units": "all"}}, "data.pv_units = 'all' must be one of 'listed', "
+                                        "'simbench'"),
+    ],
+)
+def test_pv_units_errors_name_the_key_and_the_fix(changes: dict, needle: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(_cfg(**changes))
+    assert needle in str(err.value)
+
+
+def test_pv_units_default_is_listed() -> None:
+    assert load_config("paper-38bus").data.pv_units == "listed"
+
+
+pytest.importorskip("pandapower")
+pytest.importorskip("simbench")
+
+
+@pytest.fixture(scope="module")
+def expanded() -> object:
+    from wdrmpc.data import expand_pv_units
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return expand_pv_units(config_from_dict(BASE))
+
+
+def test_expansion_is_one_unit_per_pv_site(expanded: object) -> None:
+    from wdrmpc.data import expand_pv_units
+    from wdrmpc.network import bus_map
+    from wdrmpc.network._pandapower import simbench_net
+
+    net = simbench_net("1-MV-rural--0-sw")
+    bm = bus_map(net)
+    sg = net.sgen[net.sgen["in_service"].astype(bool)]
+    pv = sg[sg["profile"].str.startswith(("PV", "lv_"))]
+    want: dict[int, float] = {}
+    for b, p, s in zip(pv["bus"], pv["p_mw"], pv["scaling"], strict=True):
+        want[bm[int(b)]] = want.get(bm[int(b)], 0.0) + float(p) * float(s)
+    cfg = expanded
+    assert [u.bus for u in cfg.pv] == sorted(want)  # type: ignore[attr-defined]
+    np.testing.assert_allclose([u.rating_mw for u in cfg.pv],  # type: ignore[attr-defined]
+                               [want[b] for b in sorted(want)])
+    assert cfg.data.pv_units == "listed"  # type: ignore[attr-defined]
+    assert expand_pv_units(cfg) is cfg  # a second expansion changes nothing
+
+
+def test_expanded_data_equals_listed_data_and_shares_profiles(expanded: object) -> None:
+    from wdrmpc.data import from_config
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        lazy = from_config(config_from_dict(BASE), np.random.default_rng(0))  # expands too
+        data = from_config(expanded, np.random.default_rng(0))
+    np.testing.assert_array_equal(lazy.pv_errors_train, data.pv_errors_train)
+    cfg = expanded
+    r = len(cfg.pv)  # type: ignore[attr-defined]
+    assert data.pv_errors_train.shape[2] == r == data.pv_profile_index.shape[0]
+    # units sharing a profile have collinear errors: xi_u = rating_u e_p
+    per_unit = data.pv_errors_train / data.pv_rating_mw
+    idx = data.pv_profile_index
+    assert 1 < idx.max() + 1 < r
+    for p in range(idx.max() + 1):
+        cols = per_unit[..., idx == p]
+        np.testing.assert_allclose(cols, cols[..., :1].repeat(cols.shape[-1], axis=-1),
+                                   atol=1e-12)
+    # distinct profiles differ
+    firsts = [int(np.flatnonzero(idx == p)[0]) for p in range(idx.max() + 1)]
+    for a in firsts:
+        for b in firsts:
+            assert a == b or not np.allclose(per_unit[..., a], per_unit[..., b])
+
+
+def test_builtin_pv_is_one_profile() -> None:
+    from wdrmpc.data import from_config
+
+    data = from_config(load_config("paper-38bus"), np.random.default_rng(0))
+    np.testing.assert_array_equal(data.pv_profile_index, np.zeros(5, dtype=int))
