@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -113,3 +114,23 @@ def test_builtin_pv_is_one_profile() -> None:
 
     data = from_config(load_config("paper-38bus"), np.random.default_rng(0))
     np.testing.assert_array_equal(data.pv_profile_index, np.zeros(5, dtype=int))
+
+
+def test_mvlv_rural_builtin_takes_every_pv_site() -> None:
+    """The built-in on the 5,477-node MV/LV grid: 571 PV units (569 LV + 2 MV), 7 profiles."""
+    from wdrmpc.data import expand_pv_units
+    from wdrmpc.data._simbench import _pv_mixtures, simbench_year
+
+    cfg = load_config("simbench-mvlv-rural")
+    assert cfg.pv == ()
+    assert cfg.data.pv_units == "simbench"
+    assert len(cfg.stations) >= 20
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        full = expand_pv_units(cfg)
+        mixes, index = _pv_mixtures(simbench_year(cfg.case), [u.bus for u in full.pv])
+    assert len(full.pv) == 571
+    assert sum(u.rating_mw for u in full.pv) == pytest.approx(12.870906)
+    assert len(mixes) == 7
+    assert index.shape == (571,)
+    assert dataclasses.replace(full, pv=()).data.pv_units == "listed"

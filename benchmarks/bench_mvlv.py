@@ -1,0 +1,87 @@
+"""Data and stage 1 of whole SimBench MV/LV systems (issue 15): time and memory per step.
+
+Run: ``.venv/bin/python benchmarks/bench_mvlv.py [CONFIG_OR_CODE ...]`` (needs the simbench
+extra; default ``simbench-mvlv-rural``). A SimBench code (``1-MVLV-urban-all-0-sw``) runs the
+built-in's settings on that grid with its PV sites and no stations. Per step: wall time, the
+process's peak RSS after it, and the peak of Python/numpy allocations during it
+(``tracemalloc``; run separately for that). Steps: the grid (``load_network``: SimBench load and
+conversion), its relative profiles (``simbench_year``), the PV sites (``expand_pv_units``), the
+scenario data (``from_config``: demand, PV samples, EV), the same PV samples through the
+full-year ``(T, R)`` profile array (``_unit_profiles``, for comparison), and stage 1 (tubes and
+gains). Numbers in docs/network.md ("simbench-mvlv-rural") come from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import resource
+import sys
+import time
+import tracemalloc
+import warnings
+
+import numpy as np
+
+from wdrmpc.config import load_config
+from wdrmpc.data import expand_pv_units, from_config
+from wdrmpc.data._simbench import _unit_profiles, simbench_year
+from wdrmpc.network import load_network
+from wdrmpc.simulation import run_stage1
+
+
+def _rss() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _step(name: str, fn, trace: bool):  # type: ignore[no-untyped-def]
+    if trace:
+        tracemalloc.start()
+    t0 = time.perf_counter()
+    out = fn()
+    dt = time.perf_counter() - t0
+    peak = ""
+    if trace:
+        peak = f", allocations peak {tracemalloc.get_traced_memory()[1] / 2**20:.0f} MiB"
+        tracemalloc.stop()
+    print(f"  {name}: {dt:.2f} s, peak RSS {_rss():.0f} MiB{peak}", flush=True)
+    return out
+
+
+def main(names: list[str], trace: bool) -> None:
+    warnings.simplefilter("ignore")
+    for name in names:
+        _one(name, trace)
+
+
+def _one(name: str, trace: bool) -> None:
+    if name.startswith("1-"):
+        base = load_config("simbench-mvlv-rural")
+        cfg = dataclasses.replace(base, name=name, case=f"simbench:{name}", generators=(),
+                                  stations=(),
+                                  grid=dataclasses.replace(
+                                      base.grid, substation_in_decision_rule=True),
+                                  risk=dataclasses.replace(base.risk, target="individual",
+                                                           epsilon=0.001))
+    else:
+        cfg = load_config(name)
+    print(f"{cfg.name} ({cfg.case})", flush=True)
+    net = _step("load_network", lambda: load_network(cfg.case), trace)
+    _step("simbench_year", lambda: simbench_year(cfg.case), trace)
+    full = _step("expand_pv_units", lambda: expand_pv_units(cfg), trace)
+    full = dataclasses.replace(full, risk=dataclasses.replace(
+        full.risk, target="individual", epsilon=0.001))  # stage 1 needs a radius
+    data = _step("from_config", lambda: from_config(full, np.random.default_rng(0)), trace)
+    _step("(T, R) profiles", lambda: _unit_profiles(simbench_year(cfg.case),
+                                                   [u.bus for u in full.pv]), trace)
+    if full.stations:
+        _step("stage 1", lambda: run_stage1(full, data), trace)
+    print(f"  nodes {net.n_nodes}, PV units {len(full.pv)}, profiles "
+          f"{int(data.pv_profile_index.max()) + 1}, stations {len(full.stations)}, "
+          f"pv_errors_train {data.pv_errors_train.shape} "
+          f"({data.pv_errors_train.nbytes / 2**20:.1f} MiB), demand_multiplier "
+          f"{data.demand_multiplier.shape}", flush=True)
+
+
+if __name__ == "__main__":
+    args = [a for a in sys.argv[1:] if a != "--trace"]
+    main(args or ["simbench-mvlv-rural"], trace="--trace" in sys.argv[1:])
