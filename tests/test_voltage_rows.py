@@ -126,7 +126,7 @@ def test_tighter_limits_keep_more_rows_and_none_without_risk() -> None:
     sup = data.pv_error_support  # type: ignore[attr-defined]
     base = voltage_rows(spec, sup)  # type: ignore[arg-type]
     wide = voltage_rows(dataclasses.replace(spec, v_min_pu=0.5, v_max_pu=1.5), sup)  # type: ignore[type-var]
-    none = voltage_rows(spec, sup, margins=False)  # type: ignore[arg-type]
+    none = voltage_rows(spec, sup, cap="none")  # type: ignore[arg-type]
     assert wide.nodes.size == 0
     assert wide.n_screened == wide.n_candidates
     assert 0 < none.nodes.size <= base.nodes.size < base.n_candidates

@@ -315,11 +315,14 @@ def build_projected_dr(
     n_gen: int,
     tol: float = 1e-4,
     max_points: int = 65,
+    sides: np.ndarray | None = None,
 ) -> ProjectedDR:
     """Precompute the projected form for every slot: ``kappa`` and the voltage cuts.
 
     ``samples`` has shape (N, H, R). ``method`` (``"exact"`` or ``"lipschitz"``) is the
     reformulation used to evaluate ``kappa_t`` and ``phi_k`` at the grid points.
+    ``sides`` (2, L): whether each node's upper / lower limit can bind
+    (:class:`~wdrmpc.mpc.VoltageRows`); a side that cannot gets no cut rows.
     """
     from wdrmpc.dro import kappa, voltage_cuts
 
@@ -348,6 +351,9 @@ def build_projected_dr(
                   j_index[None, :] < c.n_cuts_lower[:, None]])
         for c in cuts
     ])
+
+    if sides is not None:
+        active &= np.asarray(sides, dtype=bool)[None, :, :, None]
 
     def pad(a: np.ndarray) -> np.ndarray:
         return np.concatenate([a, np.repeat(a[:, -1:], n_j - a.shape[1], axis=1)], axis=1)

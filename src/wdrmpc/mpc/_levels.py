@@ -87,12 +87,14 @@ def build_level_dr(
     n_gen: int,
     grid: np.ndarray,
     m_ref: np.ndarray | None = None,
+    sides: np.ndarray | None = None,
 ) -> ProjectedDR:
     """Projected DR rows for every slot at the allocation's levels.
 
     ``samples`` (N, H, R) PV errors, ``support`` each (H, R), ``grid`` from
     :func:`level_grid`, ``m_ref`` (H, L) the reference ``m`` of each row (default: the
-    midpoint of its interval).
+    midpoint of its interval), ``sides`` (2, L) which limits can bind (the others get no
+    cut rows).
     """
     lo_s, hi_s = support
     n, h, _ = samples.shape
@@ -133,4 +135,6 @@ def build_level_dr(
         m_rule=m_rule, kappa_plus=kp, kappa_minus=km,
         up_slope=slopes[0], up_intercept=inter[0], lo_slope=slopes[1], lo_intercept=inter[1],
         gap=np.zeros((h, n_l)), n_gen=n_gen,
+        active=None if sides is None else np.broadcast_to(
+            np.asarray(sides, dtype=bool)[None, :, :, None], (h, 2, n_l, n_p - 1)).copy(),
     )

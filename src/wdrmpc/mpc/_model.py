@@ -186,6 +186,8 @@ class Stage2Model:
         self.lay = _Layout(spec, self.dr, self.tree)
         self._sens = _Sensitivities(spec)
         self._row_pos = self.tree.position(spec.row_nodes) - 1  # v column of each row node
+        self._sides = (np.ones((2, spec.row_nodes.size), dtype=bool)
+                       if spec.voltage_sides is None else np.asarray(spec.voltage_sides, bool))
         trip = Triplets()
         self._build_static(trip)
         self.lp = TemplateLP(self.lay.n_col * self.tc, self.lay.n_row * self.tc, trip)
@@ -327,8 +329,13 @@ class Stage2Model:
                 lp.row_upper[r(name)] = 0.0
             lp.row_lower[r("alpha_sum")] = 1.0
             lp.row_upper[r("alpha_sum")] = 1.0
-            lp.row_upper[r("v_up")] = spec.v_plan_max_pu
-            lp.row_lower[r("v_lo")] = spec.v_plan_min_pu
+            lp.row_upper[r("v_up")] = np.where(self._sides[0], spec.v_plan_max_pu, INF)
+            lp.row_lower[r("v_lo")] = np.where(self._sides[1], spec.v_plan_min_pu, -INF)
+            keep = getattr(self.dr, "keep", None)  # projected: (2, K, J) cut rows kept
+            if self.margins and keep is not None:
+                for side, name in ((0, "uV"), (1, "dV")):  # no cut rows: no margin
+                    cols = c(name)[~keep[side].any(axis=1)]
+                    lp.col_lower[cols] = lp.col_upper[cols] = 0.0
             lp.row_upper[r("g_up")] = spec.gen_p_max_mw
             lp.row_lower[r("g_lo")] = spec.gen_p_min_mw
             lp.row_lower[r("abs_pos")] = 0.0
@@ -395,8 +402,10 @@ class Stage2Model:
             lp.col_lower[p0] = spec.p0_lo_mw[t]
             lp.col_upper[p0] = spec.p0_hi_mw[t]
         if spec.v_row_lo_pu is not None and spec.v_row_hi_pu is not None:
-            lp.row_upper[lay.r(b, "v_up")] = spec.v_row_hi_pu[t, spec.row_nodes - 1]
-            lp.row_lower[lay.r(b, "v_lo")] = spec.v_row_lo_pu[t, spec.row_nodes - 1]
+            lp.row_upper[lay.r(b, "v_up")] = np.where(
+                self._sides[0], spec.v_row_hi_pu[t, spec.row_nodes - 1], INF)
+            lp.row_lower[lay.r(b, "v_lo")] = np.where(
+                self._sides[1], spec.v_row_lo_pu[t, spec.row_nodes - 1], -INF)
         if not self.margins:
             return
         row0 = lay.row["dr"].start + b * lay.n_row

@@ -10,12 +10,15 @@ margins ``u_k, d_k``):
   stations ``S``; ``M >= 0`` on a tree with ``r, x >= 0``), so over every decision within
   its bounds ``v_k`` lies in ``[v_const + M_r p_min + M_x q_min - M_r[k, S] p_b_max,
   v_const + M_r p_max + M_x q_max - M_r[k, S] p_b_min]``. Every margin the LP can ask
-  for is at most ``cap_k(t)``: the support's worst case ``max_{xi in box, alpha in
-  simplex} c_k(alpha)^T xi`` bounds every support-aware worst-case CVaR; the Lipschitz
-  reformulations, which ignore the support, are bounded by their own value at the ends
-  of the interval of ``m_k = M[k, rule] alpha`` (it is convex in ``m_k``). A side whose
-  interval plus cap stays inside its limit in every slot cannot bind: it gets no row,
-  and the LP's optimum is unchanged (tested against the full model).
+  for is at most a cap ``cap_k(t)`` (``cap``): the Lipschitz bound ``CVaR_emp + eps
+  ||c||_inf / (1 - beta)`` at the ends of the interval of ``m_k = M[k, rule] alpha``
+  (it is convex in ``m_k``, so that is its maximum over every alpha) for the Lipschitz
+  reformulations, whose margin it is; the smaller of that and the support's worst case
+  ``max_{xi in box} c_k^T xi`` for the exact one (both bound the exact worst case);
+  the support's worst case alone under a joint target, whose rows carry levels of their
+  own (a row left out can then not be violated by any error in the support at all). A
+  side whose interval plus cap stays inside its limit in every slot cannot bind: it
+  gets no row, and the LP's optimum is unchanged (tested against the full model).
 * **Dominance.** Nodes with identical rows of ``[M_r[:, G ∪ S ∪ PV], M_x[:, G]]`` have
   identical margins and move together with every decision and every error: their
   voltages differ by a constant per slot (the loads between them). Of such a group only
@@ -55,11 +58,16 @@ class VoltageRows:
     n_groups: int
     n_screened: int
     n_dominated: int
+    n_upper: int = 0
+    n_lower: int = 0
+    #: (2, K) whether the upper (row 0) and lower (row 1) side of each kept node can bind
+    sides: np.ndarray | None = None
 
     def summary(self) -> dict[str, int]:
         return {"rows": int(self.nodes.size), "candidates": self.n_candidates,
                 "groups": self.n_groups, "screened": self.n_screened,
-                "dominated": self.n_dominated}
+                "dominated": self.n_dominated, "upper_can_bind": self.n_upper,
+                "lower_can_bind": self.n_lower}
 
 
 def constant_voltages(spec: Stage2Spec) -> np.ndarray:
@@ -104,9 +112,13 @@ def decision_voltage_range(spec: Stage2Spec, v_const: np.ndarray | None = None
     return lo, hi
 
 
+#: The margin caps :func:`voltage_rows` can screen with (module docstring).
+CAPS = ("robust", "lipschitz", "exact", "none")
+
+
 def _margin_caps(
     spec: Stage2Spec, nodes: np.ndarray, support: tuple[np.ndarray, np.ndarray],
-    samples: np.ndarray | None, beta: float, epsilon: float, lipschitz: bool,
+    samples: np.ndarray | None, beta: float, epsilon: float, cap: str,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(H, len(nodes))`` upper bounds of the upper- and lower-side margins over alpha."""
     m_res = spec.sensitivity_to(spec.pv_nodes)[nodes]  # (K, R)
@@ -125,14 +137,19 @@ def _margin_caps(
     rob_dn = -(cn @ hi_s.T + cp @ lo_s.T)
     up = rob_up.reshape(n_k, 2, h).max(axis=1).T
     dn = rob_dn.reshape(n_k, 2, h).max(axis=1).T
-    if lipschitz and samples is not None:
-        en = epsilon * np.abs(c).max(axis=1)
-        for t in range(h):
-            vals = c @ np.asarray(samples)[:, t, :].T  # (2K, N)
-            lu = lipschitz_levels(vals, 1.0 - beta, en).reshape(n_k, 2).max(axis=1)
-            ld = lipschitz_levels(-vals, 1.0 - beta, en).reshape(n_k, 2).max(axis=1)
-            up[t] = np.maximum(up[t], lu)
-            dn[t] = np.maximum(dn[t], ld)
+    if cap == "robust":
+        return up, dn
+    if samples is None:
+        raise ValueError(f"cap = {cap!r} needs the samples")
+    en = epsilon * np.abs(c).max(axis=1)
+    for t in range(h):
+        vals = c @ np.asarray(samples)[:, t, :].T  # (2K, N)
+        lu = lipschitz_levels(vals, 1.0 - beta, en).reshape(n_k, 2).max(axis=1)
+        ld = lipschitz_levels(-vals, 1.0 - beta, en).reshape(n_k, 2).max(axis=1)
+        if cap == "lipschitz":
+            up[t], dn[t] = lu, ld
+        else:  # exact: both bound the exact worst case
+            up[t], dn[t] = np.minimum(up[t], lu), np.minimum(dn[t], ld)
     return up, dn
 
 
@@ -157,23 +174,24 @@ def voltage_rows(
     samples: np.ndarray | None = None,
     beta: float = 0.95,
     epsilon: float = 0.0,
-    lipschitz: bool = False,
-    margins: bool = True,
+    cap: str = "robust",
 ) -> VoltageRows:
     """The voltage rows the stage-2 LP needs (module docstring), from the spec's bounds.
 
-    ``support`` (each (H, R)) is the PV error box; ``margins = False`` (no DR rows, the
-    deterministic reference) caps every margin at 0. ``lipschitz`` adds the Lipschitz
-    bound at level ``beta`` and radius ``epsilon`` of ``samples`` (N, H, R) to the caps
-    (the Lipschitz reformulations can exceed the support's worst case).
+    ``support`` (each (H, R)) is the PV error box. ``cap`` (:data:`CAPS`) bounds the
+    margins: ``"robust"`` the support's worst case, ``"lipschitz"`` the Lipschitz bound
+    at level ``beta`` and radius ``epsilon`` of ``samples`` (N, H, R), ``"exact"`` the
+    smaller of the two, ``"none"`` zero (no DR rows: the deterministic reference).
     """
+    if cap not in CAPS:
+        raise ValueError(f"cap = {cap!r} must be one of {CAPS}")
     n = spec.n_nodes
     cand = np.arange(1, n)
     vc = constant_voltages(spec)
     v_lo, v_hi = decision_voltage_range(spec, vc)
     h = spec.n_slots
-    if margins and support is not None and spec.pv_nodes.size:
-        cap_up, cap_dn = _margin_caps(spec, cand, support, samples, beta, epsilon, lipschitz)
+    if cap != "none" and support is not None and spec.pv_nodes.size:
+        cap_up, cap_dn = _margin_caps(spec, cand, support, samples, beta, epsilon, cap)
     else:
         cap_up = cap_dn = np.zeros((h, cand.size))
     hi_row = (np.asarray(spec.v_row_hi_pu) if spec.v_row_hi_pu is not None
@@ -200,6 +218,8 @@ def voltage_rows(
     return VoltageRows(
         nodes=cand[keep], n_candidates=int(cand.size), n_groups=int(starts.size),
         n_screened=int(screened.sum()), n_dominated=int((~keep & ~screened).sum()),
+        n_upper=int(can_up.sum()), n_lower=int(can_lo.sum()),
+        sides=np.stack([can_up[keep], can_lo[keep]]),
     )
 
 

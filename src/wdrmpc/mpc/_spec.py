@@ -75,6 +75,9 @@ class Stage2Spec:
     #: :func:`wdrmpc.mpc.voltage_rows`; None: every non-root node. The plan's voltages
     #: cover every node either way.
     voltage_rows: np.ndarray | None = None
+    #: (2, K) whether the upper / lower limit of each row node can bind (a side that
+    #: cannot gets a free row and no margin cuts); None: both everywhere
+    voltage_sides: np.ndarray | None = None
 
     @property
     def row_nodes(self) -> np.ndarray:

@@ -11,6 +11,7 @@ from wdrmpc.simulation._loop import (
     degradation_cost_per_mwh,
     feedback_margins,
     run_stage1,
+    select_voltage_rows,
     soft_periods,
 )
 from wdrmpc.simulation._report import (
@@ -34,6 +35,7 @@ __all__ = [
     "degradation_cost_per_mwh",
     "feedback_margins",
     "run_stage1",
+    "select_voltage_rows",
     "soft_periods",
     "soft_report",
     "soft_report_lines",

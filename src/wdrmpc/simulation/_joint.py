@@ -131,8 +131,8 @@ class JointPlanner:
             spec, v_lo=np.broadcast_to(-np.array([s.p_discharge_max_mw for s in st]), shape),
             v_hi=np.broadcast_to(np.array([s.p_charge_max_mw for s in st]), shape)),
             dataclasses.replace(self.base_stage1, lo=e_lo, hi=e_hi), voltage=True)
-        self.voltage_rows = select_voltage_rows(config, spec, data,
-                                                bounds_from=wide).voltage_rows
+        screened = select_voltage_rows(config, spec, data, bounds_from=wide)
+        self.voltage_rows, self.voltage_sides = screened.voltage_rows, screened.voltage_sides
         self.rows = dataclasses.replace(spec, voltage_rows=self.voltage_rows).row_nodes
         self.m_rule = spec.sensitivity_to(spec.rule_nodes)[self.rows]
         self.m_res = spec.sensitivity_to(spec.pv_nodes)[self.rows]
@@ -247,12 +247,13 @@ class JointPlanner:
         )
         spec = dataclasses.replace(
             feedback_margins(build_spec(cfg, self.network, d, stage1.sets), stage1,
-                             voltage=True), voltage_rows=self.voltage_rows)
+                             voltage=True), voltage_rows=self.voltage_rows,
+            voltage_sides=self.voltage_sides)
         t1 = time.perf_counter()
         dr = build_level_dr(
             m_rule=self.m_rule, m_res=self.m_res, samples=np.asarray(d.pv_errors_train),
             support=d.pv_error_support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
-            grid=self.grid, m_ref=m_ref,
+            grid=self.grid, m_ref=m_ref, sides=self.voltage_sides,
         )
         t2 = time.perf_counter()
         if self.model is None:

@@ -269,14 +269,18 @@ def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: Scenario
     form = config.solver.formulation
     lipschitz = form is Formulation.LIPSCHITZ or (
         form is Formulation.PROJECTED and config.solver.dr_reformulation == "lipschitz")
+    if config.method is Method.DETERMINISTIC:
+        cap = "none"
+    elif config.risk.target != "individual":
+        cap = "robust"  # rows at levels of their own: keep every row the support can reach
+    else:
+        cap = "lipschitz" if lipschitz else "exact"
     rows = voltage_rows(
         spec if bounds_from is None else bounds_from, data.pv_error_support,
         samples=np.asarray(data.pv_errors_train), beta=config.risk.beta,
-        epsilon=0.0 if config.risk.auto_epsilon else config.risk.radius,
-        lipschitz=lipschitz and config.risk.target == "individual",
-        margins=config.method is not Method.DETERMINISTIC,
+        epsilon=0.0 if config.risk.auto_epsilon else config.risk.radius, cap=cap,
     )
-    return dataclasses.replace(spec, voltage_rows=rows.nodes)
+    return dataclasses.replace(spec, voltage_rows=rows.nodes, voltage_sides=rows.sides)
 
 
 def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DRTerms | None:
@@ -296,7 +300,7 @@ def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DR
         return build_projected_dr(
             m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=risk.beta,
             epsilon=risk.radius, method=config.solver.dr_reformulation, n_gen=n_gen,
-            tol=config.solver.projection_tol,
+            tol=config.solver.projection_tol, sides=spec.voltage_sides,
         )
     return PerSampleDR(
         m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=risk.beta,
