@@ -70,8 +70,10 @@ EPSILON = 0.001
 WHOLE_YEAR_FROM_N = 60
 SYNTHETIC_BASE = "paper-38bus"
 SYNTHETIC_COPIES = (1, 4, 16, 64)
-#: MV/LV built-ins looked for in the checkout (the first that exists of each tuple).
-MVLV = (("simbench-mvlv-rural",), ("simbench-mvlv-urban", "simbench-mvlv-urban-all"))
+#: MV/LV built-ins looked for in the checkout: the first name of each tuple that exists,
+#: else any built-in whose name holds every word of the last entry.
+MVLV = (("simbench-mvlv-rural", ("mvlv", "rural")),
+        ("simbench-mvlv-urban", "simbench-mvlv-urban-all", ("mvlv", "urban")))
 
 _RESULT = "RESULT "
 
@@ -86,11 +88,14 @@ def _points() -> dict[str, dict[str, Any]]:
                           "series": "synthetic"}
     for name in ("paper-38bus", "paper-94bus", "simbench-mv-rural"):
         pts[name] = {"kind": "builtin", "config": name, "tc": 12, "n": 30, "series": "real"}
+    pts["simbench-mv-urban"] = {"kind": "simbench", "code": "1-MV-urban--0-sw", "tc": 12,
+                                "n": 30, "series": "real"}
     pts["simbench-mv-rural@16"] = {"kind": "builtin", "config": "simbench-mv-rural", "tc": 16,
                                    "n": 100, "series": "real"}
     for names in MVLV:
-        pts[names[0]] = {"kind": "builtin", "config": names[0], "alternatives": list(names),
-                         "tc": 16, "n": 100, "series": "real"}
+        pts[str(names[0])] = {"kind": "builtin", "config": names[0],
+                              "alternatives": list(names[:-1]), "words": list(names[-1]),
+                              "tc": 16, "n": 100, "series": "real"}
     return pts
 
 
@@ -112,31 +117,48 @@ def _builtin_name(point: dict[str, Any]) -> str | None:
     for name in point.get("alternatives", [point["config"]]):
         if name in BUILTIN_CONFIGS:
             return str(name)
+    words = point.get("words")
+    if words:
+        for name in BUILTIN_CONFIGS:
+            if all(w in name for w in words):
+                return str(name)
     return None
 
 
-# ------------------------------------------------------------------------ child: build
-def _scenario(point: dict[str, Any], workdir: Path) -> tuple[Any, Any, dict[str, Any]]:
-    """The point's config (overrides applied) and network, and what was done to them."""
-    from wdrmpc.config import load_config, with_overrides
+def _base_config(point: dict[str, Any], workdir: Path) -> tuple[Any, dict[str, Any]]:
+    """The point's scenario as its source defines it (before the benchmark's overrides)."""
+    from wdrmpc.config import load_config
     from wdrmpc.network import load_network
 
     info: dict[str, Any] = {}
-    t = time.perf_counter()
     if point["kind"] == "synthetic":
         from synthetic_feeder import replicate, write_feeder
 
         base = load_config(SYNTHETIC_BASE)
         feeder = replicate(base, load_network(base.case), int(point["copies"]))
-        toml, case = write_feeder(feeder, workdir)
+        toml, _ = write_feeder(feeder, workdir)
         info.update(copies=feeder.copies, scaled=list(feeder.scaled), toml=str(toml))
-        cfg = load_config(toml)
-    else:
-        name = _builtin_name(point)
-        if name is None:
-            raise LookupError(f"no built-in {' / '.join(point.get('alternatives', []))}")
-        cfg = load_config(name)
-        info["builtin"] = name
+        return load_config(toml), info
+    if point["kind"] == "simbench":
+        from synthetic_feeder import simbench_mv_config
+
+        info["generated_from"] = "simbench-mv-rural"
+        return simbench_mv_config(point["code"]), info
+    name = _builtin_name(point)
+    if name is None:
+        raise LookupError(f"no built-in {' / '.join(point.get('alternatives', []))}")
+    info["builtin"] = name
+    return load_config(name), info
+
+
+# ------------------------------------------------------------------------ child: build
+def _scenario(point: dict[str, Any], workdir: Path) -> tuple[Any, Any, dict[str, Any]]:
+    """The point's config (overrides applied) and network, and what was done to them."""
+    from wdrmpc.config import with_overrides
+    from wdrmpc.network import load_network
+
+    t = time.perf_counter()
+    cfg, info = _base_config(point, workdir)
     info["builtin_target"] = {"target": cfg.risk.target, "epsilon": cfg.risk.epsilon}
     cfg = with_overrides(cfg, formulation="projected", horizon=int(point["tc"]),
                          static_samples=int(point["n"]), target="individual", epsilon=EPSILON)
@@ -241,6 +263,8 @@ def _child_lp(point: dict[str, Any], workdir: Path, profile: Path | None) -> dic
         objective=[float(r.objective) for r, _ in res],
         soft_periods=[int(r.t0) for r, _ in res if r.status is not PeriodStatus.OPTIMAL],
         peak_rss_mb=_rss_mb())
+    # what the precomputation, the LP and its solves added on top of data, stage 1 and spec
+    out["stage2_rss_mb"] = out["peak_rss_mb"] - out["rss_mb"]["after_spec"]
     return out
 
 
@@ -272,7 +296,7 @@ def _child_cvxpy(point: dict[str, Any], workdir: Path) -> dict[str, Any]:
 
 def _child_joint(point: dict[str, Any], workdir: Path) -> dict[str, Any]:
     """The built-in's own risk target (joint, calibrated radius) as ``wdrmpc run`` plans it."""
-    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.config import with_overrides
     from wdrmpc.data import from_config
     from wdrmpc.runner import _joint_loop
 
@@ -280,7 +304,7 @@ def _child_joint(point: dict[str, Any], workdir: Path) -> dict[str, Any]:
     target = info["builtin_target"]
     if target["target"] != "joint":
         return {"joint_note": f"built-in target {target['target']}"}
-    base = load_config(info["toml"]) if "toml" in info else load_config(info["builtin"])
+    base, _ = _base_config(point, workdir)
     joint = with_overrides(base, formulation="projected", horizon=cfg.time.horizon,
                            static_samples=cfg.risk.static_samples)
     cfg = dataclasses.replace(joint, data=cfg.data)  # the same PV history as the LP point
@@ -350,8 +374,8 @@ def _fmt(v: Any, scale: float = 1.0, digits: int = 1) -> str:
 def _table(rows: list[dict[str, Any]]) -> list[str]:
     lines = ["| point | nodes | DGs / PV / stations | Tc | N | precompute s | build s | "
              "first period s | per period mean ms | max ms | LP rows | cols | nonzeros | "
-             "peak RSS MiB | cvxpy 1 period s | cvxpy gap | joint planner s | note |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "peak RSS MiB | stage-2 MiB | cvxpy 1 period s | cvxpy gap | joint planner s | note |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         units = (f"{r['dgs']} / {r['pv']} / {r['stations']}" if "dgs" in r else "")
         gap = r.get("cvxpy_gap")
@@ -362,7 +386,8 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
             f"{_fmt(r.get('build_s'), digits=2)} | {_fmt(r.get('first_s'), digits=2)} | "
             f"{_fmt(r.get('per_period_mean_s'), 1e3)} | {_fmt(r.get('per_period_max_s'), 1e3)} "
             f"| {_fmt(r.get('rows'))} | {_fmt(r.get('cols'))} | {_fmt(r.get('nnz'))} | "
-            f"{_fmt(r.get('peak_rss_mb'), digits=0)} | {cvx} | "
+            f"{_fmt(r.get('peak_rss_mb'), digits=0)} | "
+            f"{_fmt(r.get('stage2_rss_mb'), digits=0)} | {cvx} | "
             f"{'' if gap is None else f'{gap:.1e}'} | {_fmt(r.get('joint_s'), digits=1)} | "
             f"{r.get('note', '')} |")
     return lines
@@ -374,33 +399,33 @@ def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(11, 4.3))
-    for series, marker in (("synthetic", "o"), ("real", "s")):
-        sel = [r for r in rows if r.get("series") == series and r.get("per_period_mean_s")]
-        if not sel:
-            continue
-        x = [r["nodes"] for r in sel]
-        label = "synthetic (case38si copies)" if series == "synthetic" else "real systems"
-        ax_t.loglog(x, [r["per_period_mean_s"] for r in sel], marker, ls="-" if series ==
-                    "synthetic" else "none", label=label)
-        ax_m.loglog(x, [r["peak_rss_mb"] for r in sel], marker, ls="-" if series ==
-                    "synthetic" else "none", label=label)
-        if series == "real":
-            for r in sel:
-                ax_t.annotate(r["name"], (r["nodes"], r["per_period_mean_s"]), fontsize=7,
-                              xytext=(3, -8), textcoords="offset points")
-    for ax, key, unit in ((ax_t, "per_period_mean_s", "s"), (ax_m, "peak_rss_mb", "MiB")):
-        fit = _fit(rows, key)
-        if fit is not None:
-            b, c = fit
-            xs = np.array([30, max(r.get("nodes") or 0 for r in rows) * 1.2])
-            ax.loglog(xs, c * xs ** b, "k:", lw=1,
-                      label=f"fit over the synthetic series: {unit} ~ n^{b:.2f}")
+    fig, (ax_t, ax_m) = plt.subplots(1, 2, figsize=(11, 4.6))
+    done = [r for r in rows if r.get("per_period_mean_s")]
+    syn = [r for r in done if r.get("series") == "synthetic"]
+    if syn:
+        x = [r["nodes"] for r in syn]
+        ax_t.loglog(x, [r["per_period_mean_s"] for r in syn], "o-", color="C0",
+                    label="synthetic: case38si copies on one root")
+        ax_m.loglog(x, [r["peak_rss_mb"] for r in syn], "o-", color="C0",
+                    label="synthetic: case38si copies on one root")
+    markers = "sD^vP*Xh"
+    for i, r in enumerate(r for r in done if r.get("series") != "synthetic"):
+        style = {"marker": markers[i % len(markers)], "ls": "none", "color": f"C{i + 1}",
+                 "label": f"{r['name']} (Tc = {r['tc']}, N = {r['n']})"}
+        ax_t.loglog([r["nodes"]], [r["per_period_mean_s"]], **style)
+        ax_m.loglog([r["nodes"]], [r["peak_rss_mb"]], **style)
+    fit = _fit(rows, "per_period_mean_s")
+    if fit is not None:
+        b, c = fit
+        xs = np.array([30, max(r["nodes"] for r in done) * 1.2])
+        ax_t.loglog(xs, c * xs ** b, "k:", lw=1,
+                    label=f"least-squares fit, synthetic series: time ~ n^{b:.2f}")
+    ax_t.set_ylabel("stage 2 per period (update + solve, mean), s")
+    ax_m.set_ylabel("peak RSS of the point's process, MiB")
+    for ax in (ax_t, ax_m):
         ax.set_xlabel("nodes")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    ax_t.set_ylabel("stage 2 per period (update + solve), s")
-    ax_m.set_ylabel("peak RSS of the point's process, MiB")
+        ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -409,11 +434,12 @@ def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
 
 def _commit() -> str:
     try:
-        head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"],
-                              capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "src"],
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return head + (" (src modified)" if dirty else "")
+        git = lambda *a: subprocess.run(["git", "-C", str(REPO), *a], capture_output=True,  # noqa: E731
+                                        text=True, check=True).stdout.strip()
+        head, src = git("rev-parse", "--short", "HEAD"), git("log", "-1", "--format=%h", "--",
+                                                             "src")
+        dirty = git("status", "--porcelain", "--", "src")
+        return f"{head} (src/ at {src}{', modified' if dirty else ''})"
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -424,7 +450,7 @@ def main() -> None:
     ap.add_argument("--sizes", nargs="+", help="points to run (default: all; see --list)")
     ap.add_argument("--quick", action="store_true",
                     help="small points only: syn38, syn149, paper-38bus, paper-94bus, "
-                         "simbench-mv-rural")
+                         "simbench-mv-rural, simbench-mv-urban")
     ap.add_argument("--list", action="store_true", help="print the known points and exit")
     ap.add_argument("--timeout", type=float, default=600.0,
                     help="seconds per point's LP measurement (default 600)")
@@ -452,7 +478,8 @@ def main() -> None:
             print(f"{name}: {p}")
         return
     names = args.sizes or (["syn38", "syn149", "paper-38bus", "paper-94bus",
-                            "simbench-mv-rural"] if args.quick else list(_points()))
+                            "simbench-mv-rural", "simbench-mv-urban"] if args.quick
+                           else list(_points()))
     points = [_point(n) for n in names]
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)

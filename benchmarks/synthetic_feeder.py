@@ -169,3 +169,46 @@ def write_feeder(feeder: Feeder, folder: str | Path) -> tuple[Path, Path]:
     toml = folder / f"{feeder.config.name}.toml"
     dump_config(dataclasses.replace(feeder.config, case=str(case)), toml)
     return toml, case
+
+
+def simbench_mv_config(code: str, *, template: str = "simbench-mv-rural",
+                       stations: int = 3) -> Any:
+    """A scenario for a SimBench MV grid that has no built-in (``1-MV-urban--0-sw``: 144
+    buses), made from the ``simbench-mv-rural`` built-in the same way:
+
+    * its biomass and hydro plants are the DGs (``p_max`` their SimBench ``p_mw``,
+      ``q`` limits +-half of it);
+    * one PV unit per distinct SimBench PV profile, the largest unit of each (so the
+      errors are distinct and correlated, as in the built-in);
+    * ``stations`` charging stations at the buses of the largest of those PV units,
+      sized as the built-in's;
+    * the voltage limits and root set point from the grid's own bus table and ext_grid;
+      time, risk, data (SimBench profiles on the built-in's date) and solver as the
+      template.
+    """
+    from wdrmpc.config import GeneratorConfig, PVConfig, load_config
+    from wdrmpc.data._simbench import dispatchable_units, simbench_year
+    from wdrmpc.network._pandapower import simbench_net
+
+    base = load_config(template)
+    case = f"simbench:{code}"
+    gens = tuple(GeneratorConfig(bus=int(b), p_max_mw=float(p), q_min_mvar=-0.5 * float(p),
+                                 q_max_mvar=0.5 * float(p), cost_per_mwh=30.0 + 2.0 * i)
+                 for i, (b, _, p) in enumerate(dispatchable_units(case)))
+    largest: dict[str, tuple[int, float]] = {}
+    for bus, _typ, profile, p in simbench_year(case).sgen:
+        if profile.startswith(("PV", "lv_")) and p > largest.get(profile, (0, 0.0))[1]:
+            largest[profile] = (int(bus), float(p))
+    units = sorted(largest.values(), key=lambda u: -u[1])
+    gen_buses = {g.bus for g in gens}
+    pv = tuple(PVConfig(bus=b, rating_mw=round(p, 4)) for b, p in units)
+    st_buses = [b for b, _ in units if b not in gen_buses][:stations]
+    st = tuple(dataclasses.replace(base.stations[i % len(base.stations)], bus=b)
+               for i, b in enumerate(st_buses))
+    net = simbench_net(code)
+    mv = net.bus[net.bus.vn_kv < 100]
+    grid = dataclasses.replace(base.grid, v_min_pu=float(mv.min_vm_pu.max()),
+                               v_max_pu=float(mv.max_vm_pu.min()),
+                               v0_pu=float(net.ext_grid.vm_pu.iloc[0]))
+    return dataclasses.replace(base, name=f"simbench-{code}", case=case, generators=gens,
+                               pv=pv, stations=st, grid=grid)
