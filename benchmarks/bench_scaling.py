@@ -171,8 +171,38 @@ def _scenario(point: dict[str, Any], workdir: Path) -> tuple[Any, Any, dict[str,
     return cfg, network, info
 
 
+_PEAK = [0.0]
+
+
 def _rss_mb() -> float:
+    """The process's peak resident memory so far, MiB: the kernel's high-water mark, and
+    the largest value read before a :func:`_reset_peak`."""
+    _PEAK[0] = max(_PEAK[0], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    return _PEAK[0]
+
+
+def _phase_peak_mb() -> float:
+    """The kernel's high-water mark now (since the last :func:`_reset_peak`), MiB."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _reset_peak() -> bool:
+    """Reset the kernel's peak-RSS mark of this process (Linux >= 4.0: ``clear_refs`` 5),
+    so that the peak of a later phase can be read; False where that is not possible."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        return False
+    return True
+
+
+def _current_rss_mb() -> float:
+    """The process's resident memory now, MiB (Linux ``/proc``; NaN elsewhere)."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
 def lp_size(model: Any) -> dict[str, int | None]:
@@ -204,6 +234,8 @@ def _prepare(cfg: Any, network: Any) -> tuple[dict[str, Any], dict[str, float], 
     spec = feedback_margins(build_spec(cfg, network, data, stage1.sets), stage1)
     times["spec_s"] = time.perf_counter() - t
     rss["after_spec"] = _rss_mb()
+    rss["current_after_spec"] = _current_rss_mb()
+    rss["hwm_reset"] = float(_reset_peak())  # stage 2's own peak from here on
     t = time.perf_counter()
     dr = build_dr(cfg, spec, data)
     times["precompute_s"] = time.perf_counter() - t
@@ -263,8 +295,10 @@ def _child_lp(point: dict[str, Any], workdir: Path, profile: Path | None) -> dic
         objective=[float(r.objective) for r, _ in res],
         soft_periods=[int(r.t0) for r, _ in res if r.status is not PeriodStatus.OPTIMAL],
         peak_rss_mb=_rss_mb())
-    # what the precomputation, the LP and its solves added on top of data, stage 1 and spec
-    out["stage2_rss_mb"] = out["peak_rss_mb"] - out["rss_mb"]["after_spec"]
+    # the peak of the precomputation, the LP and its solves above what the process held
+    # when they started (data, stage 1, spec, imports), with the peak mark reset there
+    if out["rss_mb"]["hwm_reset"]:
+        out["stage2_rss_mb"] = _phase_peak_mb() - out["rss_mb"]["current_after_spec"]
     return out
 
 
