@@ -221,6 +221,11 @@ def _prepare(cfg: Any, network: Any) -> tuple[dict[str, Any], dict[str, float], 
     from wdrmpc.data import from_config
     from wdrmpc.simulation import build_dr, build_spec, feedback_margins, run_stage1
 
+    try:  # the voltage rows that can bind (issue 15); absent before it
+        from wdrmpc.simulation import select_voltage_rows
+    except ImportError:
+        select_voltage_rows = None
+
     times: dict[str, float] = {}
     rss: dict[str, float] = {}
     t = time.perf_counter()
@@ -237,6 +242,9 @@ def _prepare(cfg: Any, network: Any) -> tuple[dict[str, Any], dict[str, float], 
     rss["current_after_spec"] = _current_rss_mb()
     rss["hwm_reset"] = float(_reset_peak())  # stage 2's own peak from here on
     t = time.perf_counter()
+    if select_voltage_rows is not None:
+        spec = select_voltage_rows(cfg, spec, data)
+    times["screen_s"] = time.perf_counter() - t
     dr = build_dr(cfg, spec, data)
     times["precompute_s"] = time.perf_counter() - t
     rss["after_precompute"] = _rss_mb()
@@ -262,6 +270,8 @@ def _child_lp(point: dict[str, Any], workdir: Path, profile: Path | None) -> dic
     out["model_build_s"] = float(getattr(model, "build_s", out["build_s"]))
     out["rss_mb"]["after_build"] = _rss_mb()
     out.update(lp_size(model))
+    out["voltage_rows"] = int(np.asarray(getattr(parts["spec"], "row_nodes", np.arange(
+        network.n_nodes - 1))).size)
     soc = np.array([s.soc_init_mwh for s in cfg.stations])
     res = []
     prof = None
@@ -407,9 +417,9 @@ def _fmt(v: Any, scale: float = 1.0, digits: int = 1) -> str:
 
 def _table(rows: list[dict[str, Any]]) -> list[str]:
     lines = ["| point | nodes | DGs / PV / stations | Tc | N | precompute s | build s | "
-             "first period s | per period mean ms | max ms | LP rows | cols | nonzeros | "
+             "first period s | per period mean ms | max ms | voltage rows | LP rows | cols | nonzeros | "
              "peak RSS MiB | stage-2 MiB | cvxpy 1 period s | cvxpy gap | joint planner s | note |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         units = (f"{r['dgs']} / {r['pv']} / {r['stations']}" if "dgs" in r else "")
         gap = r.get("cvxpy_gap")
@@ -419,7 +429,8 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
             f"{r.get('n', '')} | {_fmt(r.get('precompute_s'), digits=2)} | "
             f"{_fmt(r.get('build_s'), digits=2)} | {_fmt(r.get('first_s'), digits=2)} | "
             f"{_fmt(r.get('per_period_mean_s'), 1e3)} | {_fmt(r.get('per_period_max_s'), 1e3)} "
-            f"| {_fmt(r.get('rows'))} | {_fmt(r.get('cols'))} | {_fmt(r.get('nnz'))} | "
+            f"| {_fmt(r.get('voltage_rows'))} | {_fmt(r.get('rows'))} | {_fmt(r.get('cols'))} | "
+            f"{_fmt(r.get('nnz'))} | "
             f"{_fmt(r.get('peak_rss_mb'), digits=0)} | "
             f"{_fmt(r.get('stage2_rss_mb'), digits=0)} | {cvx} | "
             f"{'' if gap is None else f'{gap:.1e}'} | {_fmt(r.get('joint_s'), digits=1)} | "
