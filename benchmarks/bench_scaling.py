@@ -417,7 +417,8 @@ def _fmt(v: Any, scale: float = 1.0, digits: int = 1) -> str:
 
 def _table(rows: list[dict[str, Any]]) -> list[str]:
     lines = ["| point | nodes | DGs / PV / stations | Tc | N | precompute s | build s | "
-             "first period s | per period mean ms | max ms | voltage rows | LP rows | cols | nonzeros | "
+             "first period s | per period mean ms | max ms | voltage rows | LP rows | cols | "
+             "nonzeros | "
              "peak RSS MiB | stage-2 MiB | cvxpy 1 period s | cvxpy gap | joint planner s | note |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

@@ -250,7 +250,8 @@ class Stage2Model:
                 rows_f, flows = r(kind), c(flow)
                 trip.add(rows_f, flows, 1.0)
                 trip.add(rows_f[tpar[inner] - 1], flows[inner], -1.0)
-            for unit, kind, gen_col, sign in (("pg", "flow_p", "pg", 1.0), ("pg", "flow_q", "qg", 1.0),
+            for unit, kind, gen_col, sign in (("pg", "flow_p", "pg", 1.0),
+                                              ("pg", "flow_q", "qg", 1.0),
                                               ("pb", "flow_p", "pb", -1.0)):
                 pos = unit_pos[unit]
                 at = pos > 0  # a unit at the root moves no voltage
