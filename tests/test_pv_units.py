@@ -134,3 +134,32 @@ def test_mvlv_rural_builtin_takes_every_pv_site() -> None:
     assert len(mixes) == 7
     assert index.shape == (571,)
     assert dataclasses.replace(full, pv=()).data.pv_units == "listed"
+
+
+def test_mvlv_urban_builtin_takes_every_pv_site() -> None:
+    """The built-in on the 10,453-node urban MV/LV grid: 805 LV PV units, 8 profiles; the
+    hydro unit and the 25 stations sit at nodes of the grid (17 MV buses, 8 LV busbars)."""
+    from wdrmpc.data import expand_pv_units
+    from wdrmpc.data._simbench import _pv_mixtures, dispatchable_units, simbench_year
+    from wdrmpc.network._pandapower import bus_map, simbench_net
+
+    cfg = load_config("simbench-mvlv-urban")
+    assert cfg.pv == ()
+    assert cfg.data.pv_units == "simbench"
+    assert cfg.grid.substation_in_decision_rule
+    assert len(cfg.stations) >= 20
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        full = expand_pv_units(cfg)
+        mixes, index = _pv_mixtures(simbench_year(cfg.case), [u.bus for u in full.pv])
+        units = dispatchable_units(cfg.case)
+        net = simbench_net(cfg.case.removeprefix("simbench:"))
+    assert len(full.pv) == 805
+    assert sum(u.rating_mw for u in full.pv) == pytest.approx(10.66915)
+    assert len(mixes) == 8
+    assert index.shape == (805,)
+    assert [(g.bus, g.p_max_mw) for g in cfg.generators] == [(b, p) for b, _, p in units]
+    nodes = set(bus_map(net).values())
+    kv = net.bus["vn_kv"]
+    assert all(s.bus in nodes for s in cfg.stations)
+    assert sorted(float(kv[s.bus]) for s in cfg.stations) == [0.4] * 8 + [10.0] * 17

@@ -29,7 +29,9 @@ __all__ = [
     "with_overrides",
 ]
 
-BUILTIN_CONFIGS = ("paper-38bus", "paper-94bus", "simbench-mv-rural", "simbench-mvlv-rural")
+BUILTIN_CONFIGS = (
+    "paper-38bus", "paper-94bus", "simbench-mv-rural", "simbench-mvlv-rural", "simbench-mvlv-urban",
+)
 
 #: Overrides accepted by ``wdrmpc run`` and sweeps: name -> (section, field).
 OVERRIDE_FIELDS: dict[str, tuple[str | None, str]] = {

@@ -34,6 +34,8 @@ class StepCols:
     d_v: np.ndarray
     u_g: np.ndarray
     d_g: np.ndarray
+    #: the model's ``m_j = sum_a M[j, a] alpha_a`` of each row node (units with ``uses_m``)
+    m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,9 @@ class ProjectedDR:
 
     name = "projected"
     fixed_pattern = True  # the entries' positions do not depend on the slot
+    #: the cut rows read the model's ``m_j`` columns (:attr:`StepCols.m`): the model
+    #: defines them by a recursion on the tree, ``O(nodes)`` entries instead of ``L x A``
+    uses_m = True
 
     def __init__(
         self,
@@ -118,31 +123,36 @@ class ProjectedDR:
 
     @property
     def rows_per_step(self) -> int:
-        return self.n_lines + self.n_cut_rows + 2 * self.n_gen
+        return self.n_cut_rows + 2 * self.n_gen
 
     @property
     def aux_per_step(self) -> int:
-        return self.n_lines  # m_j = sum_a M[j, a] alpha_a, one per non-root node
+        return 0  # m_j is the model's column (StepCols.m)
+
+    def m_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``m_j`` lies in ``[min_a M[j, a], max_a M[j, a]]`` for alpha on the simplex,
+        where the cuts are valid (bounds the model may state; they never bind)."""
+        return self.m_rule.min(axis=1), self.m_rule.max(axis=1)
 
     def _structure(self, cols: StepCols, row0: int, aux0: int) -> tuple[np.ndarray, ...]:
-        """Rows: ``m_j`` definitions, then the kept voltage cuts, then the kappa rows.
+        """Rows: the kept voltage cuts, then the kappa rows.
 
-        The definitions ``m_j - sum_a M[j, a] alpha_a = 0`` have constant coefficients; a
-        cut row ``margin - p m_j >= q`` has one coefficient that changes with the slot,
+        A cut row ``margin - p m_j >= q`` has one coefficient that changes with the slot,
         so a period changes one matrix entry per cut instead of one per participant.
         """
-        n_l, n_j, n_a, n_g = self.n_lines, self.n_cuts, self.n_rule, self.n_gen
+        if cols.m is None:
+            raise ValueError("the projected DR unit needs the model's m columns (StepCols.m)")
+        n_l, n_j, n_g = self.n_lines, self.n_cuts, self.n_gen
         n_k = self.n_cut_rows
-        m_cols = aux0 + np.arange(n_l)
-        def_rows = row0 + np.arange(n_l)
-        r_def = np.concatenate([def_rows, np.repeat(def_rows, n_a)])
-        c_def = np.concatenate([m_cols, np.tile(cols.alpha, n_l)])
-        cut_rows = row0 + n_l + np.arange(n_k)
+        m_cols = np.asarray(cols.m)
+        empty = np.zeros(0, dtype=np.int64)
+        r_def, c_def = empty, empty
+        cut_rows = row0 + np.arange(n_k)
         margin_cols = np.stack([cols.u_v, cols.d_v])[:, :, None].repeat(n_j, axis=2)
         node_of = np.broadcast_to(np.arange(n_l)[None, :, None], self.keep.shape)[self.keep]
         r_cut = np.concatenate([cut_rows, cut_rows])
         c_cut = np.concatenate([margin_cols[self.keep], m_cols[node_of]])
-        g0 = row0 + n_l + n_k
+        g0 = row0 + n_k
         g_rows = g0 + np.arange(2 * n_g)
         r_g = np.concatenate([g_rows, g_rows])
         c_g = np.concatenate([cols.u_g, cols.d_g, cols.alpha[:n_g], cols.alpha[:n_g]])
@@ -150,10 +160,9 @@ class ProjectedDR:
 
     def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
         r_d, c_d, r_c, c_c, r_g, c_g = self._structure(cols, row0, aux0)
-        n_l = self.n_lines
         slopes = np.stack([self.up_slope[t], self.lo_slope[t]])[self.keep]  # (K,)
         intercepts = np.stack([self.up_intercept[t], self.lo_intercept[t]])
-        v_def = np.concatenate([np.ones(n_l), -self.m_rule.ravel()])
+        v_def = np.zeros(0)
         v_cut = np.concatenate([np.ones(slopes.size), -slopes])
         v_g = np.concatenate(
             [np.ones(2 * self.n_gen),
@@ -164,12 +173,9 @@ class ProjectedDR:
         cols_all = np.concatenate([c_d, c_c, c_g])
         vals = np.concatenate([v_def, v_cut, v_g])
         cut_lower = np.where(self.active[t], intercepts, -INF)[self.keep]
-        lower = np.concatenate([np.zeros(n_l), cut_lower, np.zeros(2 * self.n_gen)])
-        upper = np.concatenate([np.zeros(n_l), np.full(cut_lower.size + 2 * self.n_gen, INF)])
-        # m_j lies in [min_a M[j, a], max_a M[j, a]] for alpha on the simplex, where the
-        # cuts are valid; the bounds state it (they never bind)
-        return StepEntries(rows, cols_all, vals, lower, upper,
-                           self.m_rule.min(axis=1), self.m_rule.max(axis=1))
+        lower = np.concatenate([cut_lower, np.zeros(2 * self.n_gen)])
+        upper = np.full(cut_lower.size + 2 * self.n_gen, INF)
+        return StepEntries(rows, cols_all, vals, lower, upper, np.zeros(0), np.zeros(0))
 
     def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries:
         return self.entries(0, cols, row0, aux0)

@@ -118,9 +118,10 @@ class _Layout:
         a, s = spec.rule_nodes.size, spec.station_nodes.size
         lines = spec.row_nodes.size
         edges = tree.nodes.size - 1
+        m_edges = edges if getattr(dr, "uses_m", False) else 0
         col_sizes = [
             ("pg", g), ("qg", g), ("alpha", a), ("p0", 1), ("q0", 1),
-            ("fp", edges), ("fq", edges), ("v", edges),
+            ("fp", edges), ("fq", edges), ("v", edges), ("fa", m_edges), ("m", m_edges),
             ("uV", lines), ("dV", lines), ("uG", g), ("dG", g),
             ("pb", s), ("pb_abs", s), ("soc", s), ("soc_prev", s),
             ("s_vu", lines), ("s_vl", lines), ("s_gu", g), ("s_gl", g), ("s_zl", s), ("s_zh", s),
@@ -128,6 +129,7 @@ class _Layout:
         ]
         row_sizes = [
             ("bal_p", 1), ("bal_q", 1), ("flow_p", edges), ("flow_q", edges), ("volt", edges),
+            ("flow_a", m_edges), ("m_rec", m_edges),
             ("v_up", lines), ("v_lo", lines),
             ("g_up", g), ("g_lo", g), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s),
             ("z_lo", s), ("z_hi", s),
@@ -222,8 +224,9 @@ class Stage2Model:
     # ------------------------------------------------------------------ building
     def _step_cols(self, k: int) -> StepCols:
         lay = self.lay
+        m = lay.c(k, "m")[self._row_pos] if lay.col["m"].stop > lay.col["m"].start else None
         return StepCols(lay.c(k, "alpha"), lay.c(k, "uV"), lay.c(k, "dV"), lay.c(k, "uG"),
-                        lay.c(k, "dG"))
+                        lay.c(k, "dG"), m)
 
     def _build_static(self, trip: Triplets) -> None:
         spec, lay, tree = self.spec, self.lay, self.tree
@@ -232,6 +235,7 @@ class Stage2Model:
         tpar = tree.parent[e]
         inner = tpar > 0  # the parent is a non-root node (a voltage column)
         unit_pos = {"pg": tree.position(spec.gen_nodes), "pb": tree.position(spec.station_nodes)}
+        tree_rule_pos = tree.position(spec.rule_nodes)
         self._dr_patterns: list[StepEntries] = []
         for k in range(self.tc):
             c = lambda name, k=k: lay.c(k, name)  # noqa: E731
@@ -261,6 +265,20 @@ class Stage2Model:
             trip.add(rv[inner], v[tpar[inner] - 1], -1.0)
             trip.add(rv, c("fp"), tree.r[1:] * inv_v0)
             trip.add(rv, c("fq"), tree.x[1:] * inv_v0)
+            if lay.col["m"].stop > lay.col["m"].start:
+                # the DR rows' m_j = sum_a M[j, a] alpha_a by the same recursion, with the
+                # shares as injections: fa_i - sum_children fa_c - alpha_i = 0 and
+                # m_i - m_parent - r_i fa_i / (V0 S) = 0 (M[j, a] = R(lca(j, a)) / (V0 S))
+                ra, fa = r("flow_a"), c("fa")
+                trip.add(ra, fa, 1.0)
+                trip.add(ra[tpar[inner] - 1], fa[inner], -1.0)
+                rule = tree_rule_pos
+                at = rule > 0
+                trip.add(ra[rule[at] - 1], c("alpha")[at], -1.0)
+                rm, m = r("m_rec"), c("m")
+                trip.add(rm, m, 1.0)
+                trip.add(rm[inner], m[tpar[inner] - 1], -1.0)
+                trip.add(rm, fa, -tree.r[1:] * inv_v0)
             # voltage margins: v + uV - s_vu <= vmax ; v - dV + s_vl >= vmin
             trip.add(r("v_up"), c("v")[self._row_pos], 1.0)
             trip.add(r("v_up"), c("uV"), 1.0)
@@ -325,13 +343,18 @@ class Stage2Model:
             lp.cost[c("pg")] = spec.gen_cost_per_mwh * spec.dt_h
             lp.cost[c("p0")] = spec.substation_cost_per_mwh * spec.dt_h
             lp.cost[c("pb_abs")] = spec.degradation_cost_per_mwh * spec.dt_h
-            for name in ("flow_p", "flow_q", "volt", "soc_dyn", "soc_link", "alpha_sum"):
+            for name in ("flow_p", "flow_q", "volt", "flow_a", "m_rec", "soc_dyn", "soc_link",
+                         "alpha_sum"):
                 lp.row_lower[r(name)] = 0.0
                 lp.row_upper[r(name)] = 0.0
             lp.row_lower[r("alpha_sum")] = 1.0
             lp.row_upper[r("alpha_sum")] = 1.0
             lp.row_upper[r("v_up")] = np.where(self._sides[0], spec.v_plan_max_pu, INF)
             lp.row_lower[r("v_lo")] = np.where(self._sides[1], spec.v_plan_min_pu, -INF)
+            if lay.col["m"].stop > lay.col["m"].start and hasattr(self.dr, "m_bounds"):
+                m_lo, m_hi = self.dr.m_bounds()
+                cols = c("m")[self._row_pos]
+                lp.col_lower[cols], lp.col_upper[cols] = m_lo, m_hi
             keep = getattr(self.dr, "keep", None)  # projected: (2, K, J) cut rows kept
             if self.margins and keep is not None:
                 for side, name in ((0, "uV"), (1, "dV")):  # no cut rows: no margin
