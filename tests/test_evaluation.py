@@ -120,3 +120,198 @@ def test_interval_covers_the_rate_of_the_pv_day_distribution(result) -> None:
         assert rel.ci95["joint"] >= rel.ci95["voltage"]
     # the Wald interval at n = 62, p = 0.7 covers about 94 %; 200 replications: +-3.4 %
     assert covered / reps >= 0.85
+
+
+# --- the reductions at scale (docs/performance.md, "Evaluation at scale") ---------------
+
+
+def _random_feeder_loop(result, seed: int = 11, n: int = 80):
+    """The 94-bus fixture's plan moved onto a random radial feeder built to exercise every
+    reduction: long unit-free laterals (nodes with identical sensitivity rows), PV units on
+    three shared profiles (one with a negative factor), two units of their own and one
+    with no error, and a nominal voltage that is LinDistFlow of the nominal injections."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from wdrmpc.network import Network
+
+    loop, data = result.loop, result.data
+    spec = loop.spec
+    rng = np.random.default_rng(seed)
+    parent = np.r_[-1, [rng.integers(max(0, j - 4), j) for j in range(1, n)]]
+    net = Network.from_arrays(
+        bus_ids=np.arange(n), parent=parent, r=np.r_[0.0, rng.uniform(1e-3, 2e-2, n - 1)],
+        x=np.r_[0.0, rng.uniform(1e-3, 2e-2, n - 1)], p_load=rng.uniform(0, 0.05, n),
+        q_load=rng.uniform(0, 0.02, n), base_kv=12.66, base_mva=10.0, name="random")
+    g, s = spec.gen_nodes.size, spec.station_nodes.size
+    # units on the first half of the nodes only: the second half's laterals share rows
+    nodes = rng.choice(np.arange(1, n // 2), size=g + s + 12, replace=False)
+    gen_nodes, st_nodes, pv_nodes = nodes[:g], nodes[g:g + s], nodes[g + s:]
+    pv_nodes[1] = pv_nodes[0]  # two units on one node
+    r_pv = pv_nodes.size
+    profile = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 4, 5])  # 3, 4: own; 5: no error
+    rating = rng.uniform(0.05, 0.3, r_pv) * np.where(np.arange(r_pv) == 8, -1.0, 1.0)
+    h = spec.pv_forecast_mw.shape[0]
+    n_days = 25
+    per_unit = rng.normal(0.0, 0.15, (n_days, h, 6))
+    per_unit[:, :, 5] = 0.0
+    days = per_unit[:, :, profile] * rating  # (D, H, R)
+    cols = np.unique(np.r_[0, nodes])
+    m_r, m_x = net.voltage_sensitivity_to(cols, spec.v0_pu)
+    spec2 = dataclasses.replace(
+        spec, parent=np.asarray(net.parent), r_pu=np.asarray(net.r), x_pu=np.asarray(net.x),
+        base_mva=net.base_mva, p_load_mw=np.asarray(net.p_load),
+        q_load_mvar=np.asarray(net.q_load), gen_nodes=gen_nodes, pv_nodes=pv_nodes,
+        station_nodes=st_nodes, pv_forecast_mw=np.abs(rng.normal(0.1, 0.05, (h, r_pv))),
+        sensitivity_nodes=cols, sensitivity_pu_per_mw=m_r, sensitivity_x_pu_per_mvar=m_x,
+        bus_ids=None, v_row_lo_pu=None, v_row_hi_pu=None, shunt_p_mw=None,
+        shunt_q_mvar=None, demand_multiplier=np.asarray(spec.demand_multiplier))
+    tl = loop.pg.shape[0]
+    p = -spec2.load_p_mw[:tl].copy()
+    np.add.at(p.T, gen_nodes, loop.pg.T)
+    np.add.at(p.T, pv_nodes, spec2.pv_forecast_mw[:tl].T)
+    np.subtract.at(p.T, st_nodes, (spec2.ev_demand_pred_mw[:tl] + loop.pb).T)
+    q = -spec2.load_q_mvar[:tl].copy()
+    np.add.at(q.T, gen_nodes, loop.qg.T)
+    v = lindistflow(net, p, q, v0=spec2.v0_pu)
+    # limits just outside the nominal range: PV errors and the feedback push over them
+    spec2 = dataclasses.replace(spec2, v_min_pu=float(v[:, 1:].min()) - 0.0005,
+                                v_max_pu=float(v[:, 1:].max()) + 0.0005)
+    fake = SimpleNamespace(config=loop.config, spec=spec2, stage1=loop.stage1, pg=loop.pg,
+                           qg=loop.qg, alpha=loop.alpha, p0=-p.sum(axis=1), v=v,
+                           pb=loop.pb, soc=loop.soc)
+    return fake, net, days, data
+
+
+def _same(a: dict, b: dict, atol: float = 1e-12) -> None:
+    for key in b:
+        np.testing.assert_allclose(a[key], b[key], rtol=0, atol=atol, err_msg=key)
+        np.testing.assert_array_equal(a[key] > 1e-7, b[key] > 1e-7, err_msg=key)
+
+
+def test_reductions_equal_the_plain_form_on_a_random_feeder(result) -> None:
+    from wdrmpc.evaluation._reliability import _fold, _voltage_groups
+
+    loop, net, days, data = _random_feeder_loop(result)
+    rng = np.random.default_rng(4)
+    n = 400
+    w = data.disturbance_model.sample(rng, n) * 4.0
+    day_of = rng.integers(0, days.shape[0], size=n)
+    xi = days[day_of]
+    plain = violations(loop, realise(loop, w, xi))
+    assert plain["voltage"].max() > 1e-4
+    assert (plain["voltage"] == 0).mean() > 0.05
+    fast = fast_violations(loop, w, xi)
+    _same(fast, plain)
+    _same(fast_violations(loop, w, days, day_of=day_of), plain)
+    _same(fast_violations(loop, w, xi, chunk=7), plain)
+    # and against one realisation at a time from the definitions (LinDistFlow per slot)
+    few = _plain(loop, {"net": net}, w[:12], xi[:12])
+    _same(fast_violations(loop, w[:12], xi[:12]), few, atol=1e-9)
+    # the test does exercise the reductions: folded units and grouped nodes
+    fold = _fold(days[:, :loop.pg.shape[0]])
+    assert fold.refs.size == 5  # 3 shared profiles + 2 units of their own
+    assert fold.weight[11] == 0.0
+    assert fold.weight[8] < 0
+    groups = _voltage_groups(loop, fold)
+    assert groups.n_groups < (net.n_nodes - 1) * 0.8
+
+
+def test_the_equality_check_fails_on_a_wrong_reduction(result, monkeypatch) -> None:
+    """The comparison above can fail: folding units that are not proportional, or skipping
+    groups that can violate, or judging a group of nodes by anything but its extremes,
+    changes the numbers it compares."""
+    import dataclasses
+
+    import wdrmpc.evaluation._reliability as rel
+
+    loop, _, days, data = _random_feeder_loop(result)
+    rng = np.random.default_rng(4)
+    w = data.disturbance_model.sample(rng, 400) * 4.0
+    xi = days[rng.integers(0, days.shape[0], size=400)]
+    plain = violations(loop, realise(loop, w, xi))
+    _same(fast_violations(loop, w, xi), plain)
+    r = xi.shape[2]
+    with monkeypatch.context() as m:  # every unit folded into the first one's feature
+        m.setattr(rel, "_fold", lambda x: rel._Fold(
+            refs=np.zeros(1, dtype=np.int64), cls=np.zeros(r, dtype=np.int64),
+            weight=np.ones(r)))
+        with pytest.raises(AssertionError):
+            _same(fast_violations(loop, w, xi), plain)
+    with monkeypatch.context() as m:  # a skip test that drops every group
+        m.setattr(rel, "_SKIP_PU", -1.0)
+        with pytest.raises(AssertionError):
+            _same(fast_violations(loop, w, xi), plain)
+    real_groups = rel._voltage_groups
+    with monkeypatch.context() as m:  # each group judged by its mean nominal voltage
+        def mean_voltage(lp, fold):
+            g = real_groups(lp, fold)
+            mid = 0.5 * (g.v_hi + g.v_lo)
+            return dataclasses.replace(g, v_hi=mid, v_lo=mid)
+
+        m.setattr(rel, "_voltage_groups", mean_voltage)
+        with pytest.raises(AssertionError):
+            _same(fast_violations(loop, w, xi), plain)
+
+
+def test_fast_equals_plain_on_the_builtins() -> None:
+    """Default-sized runs of the two paper cases: the same violations as ``realise`` +
+    ``violations``, at the errors the tests draw and at 3x (violations in every family)."""
+    from wdrmpc.config import load_config, with_overrides
+
+    for case in ("paper-38bus", "paper-94bus"):
+        res = run(with_overrides(load_config(case), periods=4, tests=50, target="individual",
+                                 epsilon=0.001))
+        rng = np.random.default_rng(8)
+        w = res.data.disturbance_model.sample(rng, 300)
+        xi = res.data.sample_pv_errors_test(rng, 300)
+        for k in (1.0, 3.0):
+            _same(fast_violations(res.loop, w * k, xi * k),
+                  violations(res.loop, realise(res.loop, w * k, xi * k)))
+
+
+def test_test_days_are_drawn_as_sample_pv_errors_test(result) -> None:
+    from wdrmpc.evaluation._reliability import _test_days
+
+    data = result.data
+    a = data.sample_pv_errors_test(np.random.default_rng(9), 333)
+    idx = _test_days(data, np.random.default_rng(9), 333)
+    np.testing.assert_array_equal(a, np.asarray(data.pv_errors_test)[idx])
+
+
+def test_evaluate_equals_plain_realisations(result) -> None:
+    """``evaluate`` (day indices, folded and grouped) gives the rates and worst violations
+    of drawing the same realisations and judging them with ``realise`` + ``violations``."""
+    import dataclasses
+
+    from wdrmpc.evaluation import evaluate, joint_families
+
+    feeder, _, days, _ = _random_feeder_loop(result)
+    cases = [(result.loop, result.data),
+             (feeder, dataclasses.replace(result.data, pv_errors_test=days))]
+    for loop, data in cases:
+        rel = evaluate(loop, data, tests=250, rounds=2, rng=np.random.default_rng(12),
+                       chunk=100)
+        rng = np.random.default_rng(12)
+        ok: dict[str, list[float]] = {}
+        worst: dict[str, float] = {}
+        for _ in range(2):
+            bad: dict[str, np.ndarray] = {}
+            for n in (100, 100, 50):
+                w = data.disturbance_model.sample(rng, n)
+                xi = data.sample_pv_errors_test(rng, n)
+                for k, v in violations(loop, realise(loop, w, xi)).items():
+                    bad[k] = np.r_[bad.get(k, np.zeros(0, dtype=bool)), v > 1e-7]
+                    worst[k] = max(worst.get(k, 0.0), float(v.max()))
+            joint = np.zeros(250, dtype=bool)
+            for k in joint_families(loop.spec):
+                joint |= bad[k]
+            bad["joint"] = joint
+            for k, v in bad.items():
+                ok.setdefault(k, []).append(1.0 - v.mean())
+        if loop is feeder:  # the feeder's plan is at its voltage limits
+            assert 0.2 < rel.rates["voltage"] < 0.8
+        for k, v in ok.items():
+            assert rel.rates[k] == pytest.approx(float(np.mean(v)), abs=1e-15), k
+        for k, v in worst.items():
+            assert rel.max_violation[k] == pytest.approx(v, abs=1e-12), k

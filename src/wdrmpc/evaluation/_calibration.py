@@ -99,10 +99,10 @@ def _fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
 def _clean_share(loop: Any, xi_days: np.ndarray, w: np.ndarray) -> tuple[int, int]:
     """(clean pairs, pairs) over every (day, sequence) pair."""
     n_d, n_w = xi_days.shape[0], w.shape[0]
-    xi = np.repeat(xi_days, n_w, axis=0)
     ww = np.tile(w, (n_d, 1, 1))
-    viol = fast_violations(loop, ww, xi)
-    bad = np.zeros(xi.shape[0], dtype=bool)
+    # pair i has day i // n_w: the days are passed once, not repeated per sequence
+    viol = fast_violations(loop, ww, xi_days, day_of=np.repeat(np.arange(n_d), n_w))
+    bad = np.zeros(ww.shape[0], dtype=bool)
     for k in joint_families(loop.spec):
         bad |= viol[k] > 1e-7
     return int((~bad).sum()), int(bad.size)
