@@ -149,3 +149,28 @@ def test_ac_validate_input_errors(run38: object) -> None:
         ac_validate(run38.loop, n_scenarios=10)  # type: ignore[attr-defined]
     with pytest.raises(ValueError, match="n_scenarios"):
         ac_validate(run38, n_scenarios=0)
+
+
+def test_ac_result_does_not_depend_on_the_memory_bound(run38: object) -> None:
+    """Batches bounded by ``max_chunk_mb`` (here one realisation each) give the numbers of
+    one batch per block: same draws, same verdicts, same statistics; with lower limits
+    just under the plan's range, where LinDistFlow (0.1 mV under) and AC (2 mV, its
+    losses) see some realisations violate."""
+    loop = run38.loop  # type: ignore[attr-defined]
+    lo = float(loop.v[:, 1:].min())
+    seen = {"reliability_lin": [], "reliability_ac": []}
+    for below in (1e-4, 2e-3):
+        tight = dataclasses.replace(loop, spec=dataclasses.replace(
+            loop.spec, v_min_pu=lo - below))
+        args = (tight, run38.data, run38.network)  # type: ignore[attr-defined]
+        one = ac_validate(*args, n_scenarios=150, rng=4).as_dict()
+        many = ac_validate(*args, n_scenarios=150, rng=4, max_chunk_mb=0.01).as_dict()
+        for key, value in one.items():
+            if not (key.endswith("_s") or key.endswith("per_s")):
+                assert many[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+        for key, rates in seen.items():
+            rates.append(one[key])
+    assert any(0.0 < r < 1.0 for r in seen["reliability_lin"])
+    assert any(0.0 < r < 1.0 for r in seen["reliability_ac"])
+    with pytest.raises(ValueError, match="max_chunk_mb"):
+        ac_validate(run38, n_scenarios=10, max_chunk_mb=0)

@@ -15,8 +15,9 @@ applied period ``t``:
   DG reactive set-points; the stations and PV units draw no reactive power, as in the
   stage-2 model), identical in every realisation;
 * LinDistFlow voltages: ``realise(...).v`` (what the reliability estimator uses);
-* AC voltages: one power-grid-model batch over all ``n * Tl`` (realisation, period)
-  pairs (chunked to bound memory).
+* AC voltages: power-grid-model batches over the ``n * Tl`` (realisation, period) pairs,
+  chunked so that one batch's working memory stays below ``max_chunk_mb`` (the whole
+  5,477-node SimBench MV/LV system: about 1,000 flows a batch at the default 512 MiB).
 """
 
 from __future__ import annotations
@@ -28,11 +29,15 @@ from typing import Any
 import numpy as np
 
 from wdrmpc.errors import WdrmpcError
-from wdrmpc.evaluation._reliability import realise
+from wdrmpc.evaluation._reliability import _test_days, realise
 
 __all__ = ["ACValidation", "ac_validate", "reactive_injections"]
 
 _TOL = 1e-7
+#: Working memory per node and (realisation, period) power flow of one batch: about a
+#: dozen float64 arrays of that size live at once (realised injections and LinDistFlow
+#: voltages and their temporaries, power-grid-model's input copies and its output).
+_BYTES_PER_NODE_FLOW = 96
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,6 +148,7 @@ def ac_validate(
     n_scenarios: int = 10000,
     rng: np.random.Generator | int | None = None,
     chunk_flows: int = 120_000,
+    max_chunk_mb: float = 512.0,
     threading: int = 0,
     tolerance: float = 1e-8,
 ) -> ACValidation:
@@ -161,7 +167,16 @@ def ac_validate(
     rng : numpy.random.Generator or int, optional
         Random source (an int seeds a new generator; ``None`` means seed 0).
     chunk_flows : int, optional
-        At most this many (realisation, period) power flows per power-grid-model batch.
+        Realisations are drawn in blocks of ``chunk_flows // Tl`` (the random stream, and
+        so the result, does not depend on ``max_chunk_mb``), at most this many
+        (realisation, period) power flows per power-grid-model batch.
+    max_chunk_mb : float, optional
+        Bound on the working memory of one batch (MiB, estimated at
+        ``_BYTES_PER_NODE_FLOW`` bytes per node and power flow: the injections, their
+        copies for power-grid-model, its voltages and the LinDistFlow ones): a block is
+        solved in batches of at most ``max_chunk_mb / (nodes * Tl * 96 B)`` realisations.
+        512 MiB holds the whole default block (120,000 flows) up to 46 nodes, and about
+        1,000 flows at 5,477 nodes.
     threading : int, optional
         power-grid-model threading (0: one thread per core).
     tolerance : float, optional
@@ -177,7 +192,7 @@ def ac_validate(
     TypeError
         A bare loop without ``data`` or ``network``.
     ValueError
-        ``n_scenarios`` or ``chunk_flows`` below 1.
+        ``n_scenarios`` or ``chunk_flows`` below 1, ``max_chunk_mb`` not positive.
 
     Examples
     --------
@@ -192,6 +207,8 @@ def ac_validate(
         raise ValueError(f"n_scenarios = {n_scenarios!r} must be a whole number >= 1")
     if chunk_flows < 1:
         raise ValueError(f"chunk_flows = {chunk_flows!r} must be >= 1")
+    if not max_chunk_mb > 0:
+        raise ValueError(f"max_chunk_mb = {max_chunk_mb!r} must be > 0")
     loop, data, network = _parts(result_or_loop, data, network)
     if not isinstance(rng, np.random.Generator):
         rng = np.random.default_rng(0 if rng is None else rng)
@@ -202,7 +219,11 @@ def ac_validate(
     n_nodes = int(network.n_nodes)
     q_t = reactive_injections(loop)  # (Tl, nodes)
     v_min, v_max = float(spec.v_min_pu), float(spec.v_max_pu)
-    per_chunk = max(1, chunk_flows // tl)
+    days = getattr(data, "pv_errors_test", None)
+    # draws in blocks of chunk_flows // Tl realisations (the random stream does not depend
+    # on the memory bound), solved in sub-chunks of at most max_chunk_mb working memory
+    per_draw = max(1, chunk_flows // tl)
+    per_solve = max(1, int(max_chunk_mb * 2**20) // (_BYTES_PER_NODE_FLOW * n_nodes * tl))
     ok_lin = np.empty(int(n_scenarios), dtype=bool)
     ok_ac = np.empty(int(n_scenarios), dtype=bool)
     stats = {"dv_max": 0.0, "dv_sum": 0.0, "ac_min": np.inf, "ac_max": -np.inf,
@@ -211,33 +232,49 @@ def ac_validate(
     ac_s = 0.0
     done = 0
     while done < n_scenarios:
-        n = min(per_chunk, int(n_scenarios) - done)
-        w = data.disturbance_model.sample(rng, n)
-        xi = data.sample_pv_errors_test(rng, n)
-        real = realise(loop, w, xi)
-        p = real.p_inj.reshape(n * tl, n_nodes)
-        q = np.broadcast_to(q_t, (n, tl, n_nodes)).reshape(n * tl, n_nodes)
-        t_ac = time.perf_counter()
-        v_flat = ac_power_flow(network, p, q, v0=float(spec.v0_pu), threading=threading,
-                               tolerance=tolerance, on_divergence="nan")
-        v_ac = v_flat.reshape(n, tl, n_nodes)[:, :, 1:]
-        ac_s += time.perf_counter() - t_ac
-        v_lin = real.v[:, :, 1:]
-        bad_flow = np.isnan(v_ac).any(axis=(1, 2))
-        diverged += int(np.isnan(v_ac).any(axis=2).sum())
-        over_ac = np.maximum(np.maximum(v_min - v_ac, v_ac - v_max), 0.0)
-        over_lin = np.maximum(np.maximum(v_min - v_lin, v_lin - v_max), 0.0)
-        ok_ac[done:done + n] = ~bad_flow & ~(np.nan_to_num(over_ac) > _TOL).any(axis=(1, 2))
-        ok_lin[done:done + n] = ~(over_lin > _TOL).any(axis=(1, 2))
-        dv = np.abs(v_ac - v_lin)
-        stats["dv_max"] = max(stats["dv_max"], float(np.nanmax(dv, initial=0.0)))
-        stats["dv_sum"] += float(np.nansum(dv))
-        stats["ac_min"] = min(stats["ac_min"], float(np.nanmin(v_ac)))
-        stats["ac_max"] = max(stats["ac_max"], float(np.nanmax(v_ac)))
-        stats["lin_min"] = min(stats["lin_min"], float(v_lin.min()))
-        stats["lin_max"] = max(stats["lin_max"], float(v_lin.max()))
-        stats["viol"] = max(stats["viol"], float(np.nanmax(over_ac, initial=0.0)))
-        done += n
+        n_draw = min(per_draw, int(n_scenarios) - done)
+        w_all = data.disturbance_model.sample(rng, n_draw)
+        if days is None:  # data that only samples: the errors of the whole block
+            xi_all = data.sample_pv_errors_test(rng, n_draw)
+        else:  # the day of each realisation (= sample_pv_errors_test(rng, n_draw))
+            day_of = _test_days(data, rng, n_draw)
+        for a in range(0, n_draw, per_solve):
+            b = min(n_draw, a + per_solve)
+            n = b - a
+            xi = xi_all[a:b] if days is None else days[day_of[a:b]]
+            real = realise(loop, w_all[a:b], xi)
+            p = real.p_inj.reshape(n * tl, n_nodes)
+            q = np.broadcast_to(q_t, (n, tl, n_nodes)).reshape(n * tl, n_nodes)
+            t_ac = time.perf_counter()
+            v_flat = ac_power_flow(network, p, q, v0=float(spec.v0_pu), threading=threading,
+                                   tolerance=tolerance, on_divergence="nan")
+            ac_s += time.perf_counter() - t_ac
+            del p, q
+            v_ac = v_flat.reshape(n, tl, n_nodes)[:, :, 1:]
+            v_lin = real.v[:, :, 1:]
+            row_nan = np.asarray(np.isnan(v_ac).any(axis=2))  # (n, Tl)
+            diverged += int(row_nan.sum())
+            bad_flow = row_nan.any(axis=1)
+            # violations from each flow's extremes (no more (n, Tl, nodes) temporaries); a
+            # diverged flow is NaN at every node
+            hi_ac, lo_ac = v_ac.max(axis=2), v_ac.min(axis=2)  # (n, Tl)
+            over_ac = np.maximum(np.maximum(v_min - lo_ac, hi_ac - v_max), 0.0)
+            hi_lin, lo_lin = v_lin.max(axis=2), v_lin.min(axis=2)
+            over_lin = np.maximum(np.maximum(v_min - lo_lin, hi_lin - v_max), 0.0)
+            ok_ac[done + a:done + b] = ~bad_flow & ~(np.nan_to_num(over_ac) > _TOL).any(axis=1)
+            ok_lin[done + a:done + b] = ~(over_lin > _TOL).any(axis=1)
+            if not row_nan.all():
+                stats["ac_min"] = min(stats["ac_min"], float(np.nanmin(lo_ac)))
+                stats["ac_max"] = max(stats["ac_max"], float(np.nanmax(hi_ac)))
+            stats["lin_min"] = min(stats["lin_min"], float(lo_lin.min()))
+            stats["lin_max"] = max(stats["lin_max"], float(hi_lin.max()))
+            stats["viol"] = max(stats["viol"], float(np.nanmax(over_ac, initial=0.0)))
+            np.subtract(v_ac, v_lin, out=v_ac)  # in place: v_ac is not needed any more
+            np.abs(v_ac, out=v_ac)
+            stats["dv_max"] = max(stats["dv_max"], float(np.nanmax(v_ac, initial=0.0)))
+            stats["dv_sum"] += float(np.nansum(v_ac))
+            del real, v_flat, v_ac, v_lin, xi
+        done += n_draw
     if not np.isfinite(stats["ac_min"]):
         raise WdrmpcError("every AC power flow diverged; the realised loading is infeasible")
     n_total = int(n_scenarios)

@@ -118,12 +118,12 @@ def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     pb = pb_nom[None] + fb
     s = xi.sum(axis=2)  # (n, Tl)
     pg_real = pg[None] - alpha[None, :, : pg.shape[1]] * s[:, :, None]
-    dv = np.einsum("kr,ntr->ntk", spec.sensitivity_to(spec.pv_nodes), xi)
-    m_rule = spec.sensitivity_to(spec.rule_nodes)  # (n_nodes, A)
-    dv -= np.einsum("ka,ta,nt->ntk", m_rule, alpha, s)
+    # matrix products (BLAS) over the units' columns: (n, Tl, units) @ (units, nodes)
+    v = xi @ spec.sensitivity_to(spec.pv_nodes).T
+    v -= (s[:, :, None] * alpha[None]) @ spec.sensitivity_to(spec.rule_nodes).T
     if spec.station_nodes.size:
-        dv -= np.einsum("ks,nts->ntk", spec.sensitivity_to(spec.station_nodes), fb)
-    v = v_nom[None] + dv
+        v -= fb @ spec.sensitivity_to(spec.station_nodes).T
+    v += v_nom[None]
     p_inj = _injections(loop, xi, fb, alpha, s)
     p0 = loop.p0[None] - (1.0 - alpha[None, :, : pg.shape[1]].sum(axis=2)) * s + fb.sum(axis=2)
     return Realisations(soc=soc, pb=pb, pg=pg_real, v=v, p_inj=p_inj, p0=p0)
