@@ -118,11 +118,16 @@ def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     pb = pb_nom[None] + fb
     s = xi.sum(axis=2)  # (n, Tl)
     pg_real = pg[None] - alpha[None, :, : pg.shape[1]] * s[:, :, None]
-    # matrix products (BLAS) over the units' columns: (n, Tl, units) @ (units, nodes)
-    v = xi @ spec.sensitivity_to(spec.pv_nodes).T
-    v -= (s[:, :, None] * alpha[None]) @ spec.sensitivity_to(spec.rule_nodes).T
+    # one BLAS product per term over the units' columns: (n Tl, units) @ (units, nodes)
+    def times(x: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+        flat = np.ascontiguousarray(x).reshape(n * tl, x.shape[-1])
+        out: np.ndarray = (flat @ spec.sensitivity_to(nodes).T).reshape(n, tl, -1)
+        return out
+
+    v = times(xi, spec.pv_nodes)
+    v -= times(s[:, :, None] * alpha[None], spec.rule_nodes)
     if spec.station_nodes.size:
-        v -= fb @ spec.sensitivity_to(spec.station_nodes).T
+        v -= times(fb, spec.station_nodes)
     v += v_nom[None]
     p_inj = _injections(loop, xi, fb, alpha, s)
     p0 = loop.p0[None] - (1.0 - alpha[None, :, : pg.shape[1]].sum(axis=2)) * s + fb.sum(axis=2)
