@@ -122,7 +122,7 @@ def test_interval_covers_the_rate_of_the_pv_day_distribution(result) -> None:
     assert covered / reps >= 0.85
 
 
-# --- the reductions at scale (docs/performance.md, "Evaluation at scale") ---------------
+# --- the reductions at scale (docs/performance.md, "Evaluation and AC check at scale") ---
 
 
 def _random_feeder_loop(result, seed: int = 11, n: int = 80):

@@ -326,7 +326,7 @@ def fast_violations(
     ``day_of[i]`` (what :func:`evaluate` passes: the test days and the drawn indices).
 
     The same affine model, slot by slot, with the realisation axis last (contiguous),
-    reduced exactly for large networks (docs/performance.md, "Evaluation at scale"):
+    reduced exactly for large networks (docs/performance.md, "Evaluation and AC check at scale"):
 
     * PV units whose errors are proportional on every given row (units sharing a profile:
       ``rating * the same per-unit error``; found by testing, not assumed) are one
