@@ -135,11 +135,14 @@ class _Problem:
 
     def solve(self, cfg: ScenarioConfig) -> list[Any]:
         """Every period's result, each period from the configured initial SoC plan."""
-        from wdrmpc.mpc import Stage2Model
+        from wdrmpc.mpc import Stage2Model, voltage_rows
         from wdrmpc.simulation import build_spec
 
         data = self.data  # the demand profile's shape: load_scale enters in the spec
         spec = build_spec(cfg, self.network, data, self.stage1.sets)
+        if cfg.solver.voltage_rows == "screened":  # no margins here: nothing to cap
+            rows = voltage_rows(spec, None, cap="none")
+            spec = dataclasses.replace(spec, voltage_rows=rows.nodes, voltage_sides=rows.sides)
         model = Stage2Model(spec, None, time_limit_s=cfg.solver.time_limit_s)
         soc = np.array([s.soc_init_mwh for s in cfg.stations], dtype=float)
         out = []

@@ -312,6 +312,11 @@ def run(
             "objective": [p.objective for p in loop.periods],
         },
         "tube_mode": cfg.solver.tube_mode.value,
+        # the voltage limits the LP keeps rows for (solver.voltage_rows; the others cannot
+        # bind: docs/performance.md, "Thousands of nodes")
+        "stage2": {"nodes": int(network.n_nodes),
+                   "voltage_rows": int(loop.spec.row_nodes.size),
+                   "voltage_rows_mode": cfg.solver.voltage_rows},
         "config": config_to_dict(cfg),
     }
     result = RunResult(summary=summary, loop=loop, data=data, reliability=rel, network=network)

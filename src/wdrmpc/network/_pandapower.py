@@ -74,6 +74,11 @@ def _require(module: str) -> Any:
 _NET_CACHE: dict[str, tuple[Any, float]] = {}
 
 
+#: converted Networks of the cached nets, keyed like ``_NET_CACHE`` (with the net they came
+#: from, so an evicted and reloaded net is converted again)
+_NETWORK_CACHE: dict[str, tuple[Network, Any]] = {}
+
+
 def simbench_net(code: str) -> Any:
     """The pandapower net of a SimBench code (``simbench.get_simbench_net``), cached.
 
@@ -108,8 +113,22 @@ def simbench_net(code: str) -> Any:
 
 
 def load_simbench(code: str) -> Network:
-    """``load_network("simbench:<code>")``: the SimBench grid ``code`` as a Network."""
-    return from_pandapower(simbench_net(code), name=f"simbench:{code.strip()}", taps="neutral")
+    """``load_network("simbench:<code>")``: the SimBench grid ``code`` as a Network.
+
+    Cached beside the net (a Network is immutable): the runner, the pre-flight check and
+    the profile reader each ask for it, and converting a 10,000-node MV/LV grid takes
+    seconds.
+    """
+    code = code.strip()
+    hit = _NETWORK_CACHE.get(code)
+    if hit is not None and code in _NET_CACHE and hit[1] is _NET_CACHE[code][0]:
+        return hit[0]
+    net = simbench_net(code)
+    network = from_pandapower(net, name=f"simbench:{code}", taps="neutral")
+    _NETWORK_CACHE[code] = (network, net)
+    for stale in [k for k in _NETWORK_CACHE if k not in _NET_CACHE]:
+        del _NETWORK_CACHE[stale]
+    return network
 
 
 def load_pandapower_json(path: Any) -> Network:
