@@ -159,6 +159,12 @@ def _scenario(point: dict[str, Any], workdir: Path) -> tuple[Any, Any, dict[str,
 
     t = time.perf_counter()
     cfg, info = _base_config(point, workdir)
+    try:  # data.pv_units = "simbench": the PV units listed (as a run does)
+        from wdrmpc.data import expand_pv_units
+    except ImportError:
+        pass
+    else:
+        cfg = expand_pv_units(cfg)
     info["builtin_target"] = {"target": cfg.risk.target, "epsilon": cfg.risk.epsilon}
     cfg = with_overrides(cfg, formulation="projected", horizon=int(point["tc"]),
                          static_samples=int(point["n"]), target="individual", epsilon=EPSILON)

@@ -160,7 +160,10 @@ class ProjectedDR:
 
     def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
         r_d, c_d, r_c, c_c, r_g, c_g = self._structure(cols, row0, aux0)
-        slopes = np.stack([self.up_slope[t], self.lo_slope[t]])[self.keep]  # (K,)
+        # an inactive cut (padding, or a side that cannot bind in this slot) is a free row
+        # with slope 0, so it changes no matrix entry between such slots
+        slopes = np.where(self.active[t], np.stack([self.up_slope[t], self.lo_slope[t]]),
+                          0.0)[self.keep]  # (K,)
         intercepts = np.stack([self.up_intercept[t], self.lo_intercept[t]])
         v_def = np.zeros(0)
         v_cut = np.concatenate([np.ones(slopes.size), -slopes])
@@ -327,8 +330,9 @@ def build_projected_dr(
 
     ``samples`` has shape (N, H, R). ``method`` (``"exact"`` or ``"lipschitz"``) is the
     reformulation used to evaluate ``kappa_t`` and ``phi_k`` at the grid points.
-    ``sides`` (2, L): whether each node's upper / lower limit can bind
-    (:class:`~wdrmpc.mpc.VoltageRows`); a side that cannot gets no cut rows.
+    ``sides`` (H, 2, L): whether each node's upper / lower limit can bind in each slot
+    (:class:`~wdrmpc.mpc.VoltageRows`); a side that cannot gets free cut rows there, and
+    none where it cannot in any slot.
     """
     from wdrmpc.dro import kappa, voltage_cuts
 
@@ -359,7 +363,7 @@ def build_projected_dr(
     ])
 
     if sides is not None:
-        active &= np.asarray(sides, dtype=bool)[None, :, :, None]
+        active &= np.asarray(sides, dtype=bool)[:, :, :, None]
 
     def pad(a: np.ndarray) -> np.ndarray:
         return np.concatenate([a, np.repeat(a[:, -1:], n_j - a.shape[1], axis=1)], axis=1)

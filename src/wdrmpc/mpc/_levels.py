@@ -93,8 +93,8 @@ def build_level_dr(
 
     ``samples`` (N, H, R) PV errors, ``support`` each (H, R), ``grid`` from
     :func:`level_grid`, ``m_ref`` (H, L) the reference ``m`` of each row (default: the
-    midpoint of its interval), ``sides`` (2, L) which limits can bind (the others get no
-    cut rows).
+    midpoint of its interval), ``sides`` (H, 2, L) which limits can bind in each slot
+    (free cut rows where one cannot).
     """
     lo_s, hi_s = support
     n, h, _ = samples.shape
@@ -136,5 +136,5 @@ def build_level_dr(
         up_slope=slopes[0], up_intercept=inter[0], lo_slope=slopes[1], lo_intercept=inter[1],
         gap=np.zeros((h, n_l)), n_gen=n_gen,
         active=None if sides is None else np.broadcast_to(
-            np.asarray(sides, dtype=bool)[None, :, :, None], (h, 2, n_l, n_p - 1)).copy(),
+            np.asarray(sides, dtype=bool)[:h, :, :, None], (h, 2, n_l, n_p - 1)).copy(),
     )

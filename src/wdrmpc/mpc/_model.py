@@ -188,7 +188,7 @@ class Stage2Model:
         self.lay = _Layout(spec, self.dr, self.tree)
         self._sens = _Sensitivities(spec)
         self._row_pos = self.tree.position(spec.row_nodes) - 1  # v column of each row node
-        self._sides = (np.ones((2, spec.row_nodes.size), dtype=bool)
+        self._sides = (np.ones((spec.n_slots, 2, spec.row_nodes.size), dtype=bool)
                        if spec.voltage_sides is None else np.asarray(spec.voltage_sides, bool))
         trip = Triplets()
         self._build_static(trip)
@@ -349,8 +349,8 @@ class Stage2Model:
                 lp.row_upper[r(name)] = 0.0
             lp.row_lower[r("alpha_sum")] = 1.0
             lp.row_upper[r("alpha_sum")] = 1.0
-            lp.row_upper[r("v_up")] = np.where(self._sides[0], spec.v_plan_max_pu, INF)
-            lp.row_lower[r("v_lo")] = np.where(self._sides[1], spec.v_plan_min_pu, -INF)
+            lp.row_upper[r("v_up")] = spec.v_plan_max_pu  # per slot: _write_block
+            lp.row_lower[r("v_lo")] = spec.v_plan_min_pu
             if lay.col["m"].stop > lay.col["m"].start and hasattr(self.dr, "m_bounds"):
                 m_lo, m_hi = self.dr.m_bounds()
                 cols = c("m")[self._row_pos]
@@ -425,11 +425,14 @@ class Stage2Model:
             p0 = lay.c(b, "p0")
             lp.col_lower[p0] = spec.p0_lo_mw[t]
             lp.col_upper[p0] = spec.p0_hi_mw[t]
+        hi_row: Any = spec.v_plan_max_pu
+        lo_row: Any = spec.v_plan_min_pu
         if spec.v_row_lo_pu is not None and spec.v_row_hi_pu is not None:
-            lp.row_upper[lay.r(b, "v_up")] = np.where(
-                self._sides[0], spec.v_row_hi_pu[t, spec.row_nodes - 1], INF)
-            lp.row_lower[lay.r(b, "v_lo")] = np.where(
-                self._sides[1], spec.v_row_lo_pu[t, spec.row_nodes - 1], -INF)
+            hi_row = spec.v_row_hi_pu[t, spec.row_nodes - 1]
+            lo_row = spec.v_row_lo_pu[t, spec.row_nodes - 1]
+        # a side that cannot bind in this slot: a free row
+        lp.row_upper[lay.r(b, "v_up")] = np.where(self._sides[t, 0], hi_row, INF)
+        lp.row_lower[lay.r(b, "v_lo")] = np.where(self._sides[t, 1], lo_row, -INF)
         if not self.margins:
             return
         row0 = lay.row["dr"].start + b * lay.n_row

@@ -25,6 +25,10 @@ margins ``u_k, d_k``):
   the node nearest to the limit in some slot can bind first; the others' violation
   events lie inside its event, so they need neither a row nor a share of a joint
   target's budget.
+
+The screen is per slot and side too: a kept node's side that cannot bind in a slot gets,
+in that slot, a free row and free cut rows (slope 0), so the ring's blocks change few
+matrix entries from period to period.
 """
 
 from __future__ import annotations
@@ -60,7 +64,8 @@ class VoltageRows:
     n_dominated: int
     n_upper: int = 0
     n_lower: int = 0
-    #: (2, K) whether the upper (row 0) and lower (row 1) side of each kept node can bind
+    #: (H, 2, K) whether the upper (0) and lower (1) side of each kept node can bind in
+    #: each slot
     sides: np.ndarray | None = None
 
     def summary(self) -> dict[str, int]:
@@ -198,8 +203,9 @@ def voltage_rows(
               else np.full((h, cand.size), spec.v_plan_max_pu))
     lo_row = (np.asarray(spec.v_row_lo_pu) if spec.v_row_lo_pu is not None
               else np.full((h, cand.size), spec.v_plan_min_pu))
-    can_up = np.any(v_hi[:, cand] + cap_up > hi_row - SCREEN_TOL_PU, axis=0)
-    can_lo = np.any(v_lo[:, cand] - cap_dn < lo_row + SCREEN_TOL_PU, axis=0)
+    can_up_t = v_hi[:, cand] + cap_up > hi_row - SCREEN_TOL_PU  # (H, L) per slot
+    can_lo_t = v_lo[:, cand] - cap_dn < lo_row + SCREEN_TOL_PU
+    can_up, can_lo = can_up_t.any(axis=0), can_lo_t.any(axis=0)
     label = _groups(spec, cand)
     keep = np.zeros(cand.size, dtype=bool)
     # dominance: per group and slot, the node nearest to each limit (its slack is smallest)
@@ -219,7 +225,7 @@ def voltage_rows(
         nodes=cand[keep], n_candidates=int(cand.size), n_groups=int(starts.size),
         n_screened=int(screened.sum()), n_dominated=int((~keep & ~screened).sum()),
         n_upper=int(can_up.sum()), n_lower=int(can_lo.sum()),
-        sides=np.stack([can_up[keep], can_lo[keep]]),
+        sides=np.stack([can_up_t[:, keep], can_lo_t[:, keep]], axis=1),
     )
 
 

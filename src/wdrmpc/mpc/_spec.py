@@ -75,8 +75,8 @@ class Stage2Spec:
     #: :func:`wdrmpc.mpc.voltage_rows`; None: every non-root node. The plan's voltages
     #: cover every node either way.
     voltage_rows: np.ndarray | None = None
-    #: (2, K) whether the upper / lower limit of each row node can bind (a side that
-    #: cannot gets a free row and no margin cuts); None: both everywhere
+    #: (H, 2, K) whether the upper / lower limit of each row node can bind in each slot (a
+    #: side that cannot gets a free row and free margin cuts there); None: everywhere
     voltage_sides: np.ndarray | None = None
 
     @property

@@ -124,7 +124,19 @@ class ClosedLoop:
 def build_spec(
     config: ScenarioConfig, network: Network, data: ScenarioData, sets: TightenedSets
 ) -> Stage2Spec:
-    """Assemble the stage-2 data from the scenario, the network, the data and the tube sets."""
+    """Assemble the stage-2 data from the scenario, the network, the data and the tube sets.
+
+    A config with ``data.pv_units = "simbench"`` is expanded here as the data were
+    (:func:`wdrmpc.data.expand_pv_units`), so its PV units match the data's columns.
+    """
+    from wdrmpc.data import expand_pv_units
+    from wdrmpc.errors import ConfigError
+
+    config = expand_pv_units(config)
+    n_pv = np.shape(data.pv_forecast_mw)[1]
+    if len(config.pv) != n_pv:
+        raise ConfigError(f"the config has {len(config.pv)} PV units but the scenario data "
+                          f"{n_pv}: build the data from this config (wdrmpc.data.from_config)")
     net = network
     gens = config.generators
     grid = config.grid
