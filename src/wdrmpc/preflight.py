@@ -141,7 +141,8 @@ class _Problem:
         data = self.data  # the demand profile's shape: load_scale enters in the spec
         spec = build_spec(cfg, self.network, data, self.stage1.sets)
         if cfg.solver.voltage_rows == "screened":  # no margins here: nothing to cap
-            rows = voltage_rows(spec, None, cap="none")
+            # every node that can bind, so that the report names each (no dominance)
+            rows = voltage_rows(spec, None, cap="none", dominance=False)
             spec = dataclasses.replace(spec, voltage_rows=rows.nodes, voltage_sides=rows.sides)
         model = Stage2Model(spec, None, time_limit_s=cfg.solver.time_limit_s)
         soc = np.array([s.soc_init_mwh for s in cfg.stations], dtype=float)

@@ -180,6 +180,7 @@ def voltage_rows(
     beta: float = 0.95,
     epsilon: float = 0.0,
     cap: str = "robust",
+    dominance: bool = True,
 ) -> VoltageRows:
     """The voltage rows the stage-2 LP needs (module docstring), from the spec's bounds.
 
@@ -187,6 +188,11 @@ def voltage_rows(
     margins: ``"robust"`` the support's worst case, ``"lipschitz"`` the Lipschitz bound
     at level ``beta`` and radius ``epsilon`` of ``samples`` (N, H, R), ``"exact"`` the
     smaller of the two, ``"none"`` zero (no DR rows: the deterministic reference).
+
+    ``dominance = False`` keeps every node that can bind. The optimum is the same either
+    way; the soft fallback differs: its penalty sums the slack of the rows there are, so
+    with dominance a group's violation counts once, at its worst node, and the violation
+    report names that node (the pre-flight check keeps every node, to name them all).
     """
     if cap not in CAPS:
         raise ValueError(f"cap = {cap!r} must be one of {CAPS}")
@@ -214,6 +220,9 @@ def voltage_rows(
     order = np.argsort(label, kind="stable")
     starts = np.flatnonzero(np.r_[True, np.diff(label[order]) != 0])
     bounds = np.r_[starts, order.size]
+    if not dominance:
+        keep = can_up | can_lo
+        bounds = np.zeros(1, dtype=np.int64)  # no groups to walk
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         members = order[a:b]
         for slack, can in ((slack_up, can_up), (slack_lo, can_lo)):
