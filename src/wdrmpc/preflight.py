@@ -135,15 +135,13 @@ class _Problem:
 
     def solve(self, cfg: ScenarioConfig) -> list[Any]:
         """Every period's result, each period from the configured initial SoC plan."""
-        from wdrmpc.mpc import Stage2Model, voltage_rows
-        from wdrmpc.simulation import build_spec
+        from wdrmpc.mpc import Stage2Model
+        from wdrmpc.simulation import build_spec, select_voltage_rows
 
         data = self.data  # the demand profile's shape: load_scale enters in the spec
         spec = build_spec(cfg, self.network, data, self.stage1.sets)
-        if cfg.solver.voltage_rows == "screened":  # no margins here: nothing to cap
-            # every node that can bind, so that the report names each (no dominance)
-            rows = voltage_rows(spec, None, cap="none", dominance=False)
-            spec = dataclasses.replace(spec, voltage_rows=rows.nodes, voltage_sides=rows.sides)
+        # no margins here; every node that can bind, so that the report names each
+        spec = select_voltage_rows(cfg, spec, data, margins=False, dominance=False)
         model = Stage2Model(spec, None, time_limit_s=cfg.solver.time_limit_s)
         soc = np.array([s.soc_init_mwh for s in cfg.stations], dtype=float)
         out = []

@@ -134,7 +134,7 @@ class ProjectedDR:
         where the cuts are valid (bounds the model may state; they never bind)."""
         return self.m_rule.min(axis=1), self.m_rule.max(axis=1)
 
-    def _structure(self, cols: StepCols, row0: int, aux0: int) -> tuple[np.ndarray, ...]:
+    def _structure(self, cols: StepCols, row0: int) -> tuple[np.ndarray, ...]:
         """Rows: the kept voltage cuts, then the kappa rows.
 
         A cut row ``margin - p m_j >= q`` has one coefficient that changes with the slot,
@@ -145,8 +145,6 @@ class ProjectedDR:
         n_l, n_j, n_g = self.n_lines, self.n_cuts, self.n_gen
         n_k = self.n_cut_rows
         m_cols = np.asarray(cols.m)
-        empty = np.zeros(0, dtype=np.int64)
-        r_def, c_def = empty, empty
         cut_rows = row0 + np.arange(n_k)
         margin_cols = np.stack([cols.u_v, cols.d_v])[:, :, None].repeat(n_j, axis=2)
         node_of = np.broadcast_to(np.arange(n_l)[None, :, None], self.keep.shape)[self.keep]
@@ -156,25 +154,24 @@ class ProjectedDR:
         g_rows = g0 + np.arange(2 * n_g)
         r_g = np.concatenate([g_rows, g_rows])
         c_g = np.concatenate([cols.u_g, cols.d_g, cols.alpha[:n_g], cols.alpha[:n_g]])
-        return r_def, c_def, r_cut, c_cut, r_g, c_g
+        return r_cut, c_cut, r_g, c_g
 
     def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
-        r_d, c_d, r_c, c_c, r_g, c_g = self._structure(cols, row0, aux0)
+        r_c, c_c, r_g, c_g = self._structure(cols, row0)
         # an inactive cut (padding, or a side that cannot bind in this slot) is a free row
         # with slope 0, so it changes no matrix entry between such slots
         slopes = np.where(self.active[t], np.stack([self.up_slope[t], self.lo_slope[t]]),
                           0.0)[self.keep]  # (K,)
         intercepts = np.stack([self.up_intercept[t], self.lo_intercept[t]])
-        v_def = np.zeros(0)
         v_cut = np.concatenate([np.ones(slopes.size), -slopes])
         v_g = np.concatenate(
             [np.ones(2 * self.n_gen),
              -np.broadcast_to(self.kappa_minus[t], (self.n_gen,)),
              -np.broadcast_to(self.kappa_plus[t], (self.n_gen,))]
         )
-        rows = np.concatenate([r_d, r_c, r_g])
-        cols_all = np.concatenate([c_d, c_c, c_g])
-        vals = np.concatenate([v_def, v_cut, v_g])
+        rows = np.concatenate([r_c, r_g])
+        cols_all = np.concatenate([c_c, c_g])
+        vals = np.concatenate([v_cut, v_g])
         cut_lower = np.where(self.active[t], intercepts, -INF)[self.keep]
         lower = np.concatenate([cut_lower, np.zeros(2 * self.n_gen)])
         upper = np.full(cut_lower.size + 2 * self.n_gen, INF)

@@ -118,7 +118,9 @@ class _Layout:
         a, s = spec.rule_nodes.size, spec.station_nodes.size
         lines = spec.row_nodes.size
         edges = tree.nodes.size - 1
-        m_edges = edges if getattr(dr, "uses_m", False) else 0
+        #: the DR unit's m_j come from the model's recursion (:attr:`ProjectedDR.uses_m`)
+        self.uses_m = bool(getattr(dr, "uses_m", False))
+        m_edges = edges if self.uses_m else 0
         col_sizes = [
             ("pg", g), ("qg", g), ("alpha", a), ("p0", 1), ("q0", 1),
             ("fp", edges), ("fq", edges), ("v", edges), ("fa", m_edges), ("m", m_edges),
@@ -195,7 +197,7 @@ class Stage2Model:
         self.lp = TemplateLP(self.lay.n_col * self.tc, self.lay.n_row * self.tc, trip)
         self._dr_pos = [self.lp.positions(e.rows, e.cols) for e in self._dr_patterns]
         self._set_static_bounds()
-        self._p_rhs, self._q_rhs, self._v_const = self._balance_rhs()
+        self._p_rhs, self._q_rhs, self._volt_rhs = self._balance_rhs()
         self.highs = quiet_highs()
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("time_limit", float(time_limit_s))
@@ -224,7 +226,7 @@ class Stage2Model:
     # ------------------------------------------------------------------ building
     def _step_cols(self, k: int) -> StepCols:
         lay = self.lay
-        m = lay.c(k, "m")[self._row_pos] if lay.col["m"].stop > lay.col["m"].start else None
+        m = lay.c(k, "m")[self._row_pos] if lay.uses_m else None
         return StepCols(lay.c(k, "alpha"), lay.c(k, "uV"), lay.c(k, "dV"), lay.c(k, "uG"),
                         lay.c(k, "dG"), m)
 
@@ -265,7 +267,7 @@ class Stage2Model:
             trip.add(rv[inner], v[tpar[inner] - 1], -1.0)
             trip.add(rv, c("fp"), tree.r[1:] * inv_v0)
             trip.add(rv, c("fq"), tree.x[1:] * inv_v0)
-            if lay.col["m"].stop > lay.col["m"].start:
+            if lay.uses_m:
                 # the DR rows' m_j = sum_a M[j, a] alpha_a by the same recursion, with the
                 # shares as injections: fa_i - sum_children fa_c - alpha_i = 0 and
                 # m_i - m_parent - r_i fa_i / (V0 S) = 0 (M[j, a] = R(lca(j, a)) / (V0 S))
@@ -351,7 +353,7 @@ class Stage2Model:
             lp.row_upper[r("alpha_sum")] = 1.0
             lp.row_upper[r("v_up")] = spec.v_plan_max_pu  # per slot: _write_block
             lp.row_lower[r("v_lo")] = spec.v_plan_min_pu
-            if lay.col["m"].stop > lay.col["m"].start and hasattr(self.dr, "m_bounds"):
+            if lay.uses_m and hasattr(self.dr, "m_bounds"):
                 m_lo, m_hi = self.dr.m_bounds()
                 cols = c("m")[self._row_pos]
                 lp.col_lower[cols], lp.col_upper[cols] = m_lo, m_hi
@@ -391,7 +393,7 @@ class Stage2Model:
             raise ValueError("reconfigure needs a spec with the same voltage rows; build a "
                              "new Stage2Model for other rows")
         self.spec = spec
-        self._p_rhs, self._q_rhs, self._v_const = self._balance_rhs()
+        self._p_rhs, self._q_rhs, self._volt_rhs = self._balance_rhs()
         self._block_slot[:] = -1
         self._couple_done = False
 
@@ -414,7 +416,7 @@ class Stage2Model:
         rp, rq, rv = lay.r(b, "bal_p"), lay.r(b, "bal_q"), lay.r(b, "volt")
         lp.row_lower[rp] = lp.row_upper[rp] = self._p_rhs[t]
         lp.row_lower[rq] = lp.row_upper[rq] = self._q_rhs[t]
-        lp.row_lower[rv] = lp.row_upper[rv] = self._v_const[t]
+        lp.row_lower[rv] = lp.row_upper[rv] = self._volt_rhs[t]
         lp.row_lower[lay.r(b, "z_lo")] = spec.z_lo[t + 1]
         lp.row_upper[lay.r(b, "z_hi")] = spec.z_hi[t + 1]
         pb = lay.c(b, "pb")

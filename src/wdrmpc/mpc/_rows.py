@@ -39,7 +39,12 @@ import numpy as np
 
 from wdrmpc.dro._levels import lipschitz_levels
 from wdrmpc.mpc._spec import Stage2Spec
-from wdrmpc.network import path_matrix_from_parent
+from wdrmpc.network import (
+    breadth_first,
+    cumulative_impedance,
+    path_matrix_from_parent,
+    tree_voltages,
+)
 
 __all__ = ["VoltageRows", "constant_voltages", "decision_voltage_range", "voltage_rows"]
 
@@ -79,11 +84,8 @@ def constant_voltages(spec: Stage2Spec) -> np.ndarray:
     """``(H, n)`` LinDistFlow voltages of the fixed injections alone (loads, shunts, the
     predicted charging demand and the PV forecast), every decision at zero."""
     p_rhs, q_rhs = balance_loads(spec)
-    b = path_matrix_from_parent(spec.parent)
-    scale = 1.0 / (spec.v0_pu * spec.base_mva)
-    drop = b.T @ (spec.r_pu[1:, None] * (b @ p_rhs.T) + spec.x_pu[1:, None] * (b @ q_rhs.T))
-    out: np.ndarray = spec.v0_pu - drop.T * scale
-    return out
+    return tree_voltages(path_matrix_from_parent(spec.parent), spec.r_pu, spec.x_pu,
+                         spec.base_mva, -p_rhs, -q_rhs, spec.v0_pu)
 
 
 def balance_loads(spec: Stage2Spec) -> tuple[np.ndarray, np.ndarray]:
@@ -278,7 +280,7 @@ def reduced_tree(parent: np.ndarray, r: np.ndarray, x: np.ndarray, keys: np.ndar
     key = np.zeros(n, dtype=bool)
     key[np.asarray(keys, dtype=np.int64)] = True
     key[0] = True
-    order = _bfs(par)
+    order = breadth_first(par)[1]
     below = key.astype(np.int64)  # keys in each subtree
     branches = np.zeros(n, dtype=np.int64)  # children whose subtree holds a key
     for j in order[::-1][:-1]:
@@ -287,14 +289,10 @@ def reduced_tree(parent: np.ndarray, r: np.ndarray, x: np.ndarray, keys: np.ndar
             branches[p] += 1
         below[p] += below[j]
     kept = key | (branches >= 2)
-    cum_r = np.zeros(n)
-    cum_x = np.zeros(n)
+    cum_r, cum_x = cumulative_impedance(par, r, x, order)
     anc = np.zeros(n, dtype=np.int64)  # nearest kept ancestor-or-self
     for j in order[1:]:
-        p = par[j]
-        cum_r[j] = cum_r[p] + r[j]
-        cum_x[j] = cum_x[p] + x[j]
-        anc[j] = j if kept[j] else anc[p]
+        anc[j] = j if kept[j] else anc[par[j]]
     nodes = order[kept[order]]
     pos = np.full(n, -1, dtype=np.int64)
     pos[nodes] = np.arange(nodes.size)
@@ -304,16 +302,3 @@ def reduced_tree(parent: np.ndarray, r: np.ndarray, x: np.ndarray, keys: np.ndar
     dx = np.r_[0.0, cum_x[nodes[1:]] - cum_x[up[1:]]]
     return ReducedTree(nodes=nodes, parent=tpar, r=dr, x=dx)
 
-
-def _bfs(par: np.ndarray) -> np.ndarray:
-    """Breadth-first order of a valid parent array (root first)."""
-    n = par.size
-    kids = np.argsort(par[1:], kind="stable") + 1
-    starts = np.searchsorted(par[kids], np.arange(n + 1))
-    out = [0]
-    head = 0
-    while head < len(out):
-        k = out[head]
-        head += 1
-        out.extend(kids[starts[k]:starts[k + 1]].tolist())
-    return np.asarray(out, dtype=np.int64)

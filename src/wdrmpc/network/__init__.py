@@ -15,13 +15,20 @@ Public API
 from __future__ import annotations
 
 from wdrmpc.network._ac import ac_power_flow
-from wdrmpc.network._lindistflow import lindistflow
+from wdrmpc.network._lindistflow import lindistflow, tree_voltages
 from wdrmpc.network._loader import available_cases, load_network
-from wdrmpc.network._model import Network, path_matrix_from_parent
+from wdrmpc.network._model import (
+    Network,
+    breadth_first,
+    cumulative_impedance,
+    path_matrix_from_parent,
+)
 from wdrmpc.network._pandapower import bus_map, from_pandapower
 
 __all__ = [
     "Network",
+    "breadth_first",
+    "cumulative_impedance",
     "path_matrix_from_parent",
     "ac_power_flow",
     "available_cases",
@@ -29,4 +36,5 @@ __all__ = [
     "from_pandapower",
     "lindistflow",
     "load_network",
+    "tree_voltages",
 ]

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wdrmpc.errors import DataError
 from wdrmpc.network._model import Network, _check_v0
 
-__all__ = ["lindistflow"]
+__all__ = ["lindistflow", "tree_voltages"]
 
 
 def _as_injections(name: str, values: ArrayLike, n: int) -> NDArray[np.float64]:
@@ -85,13 +87,26 @@ def lindistflow(
     if np.any(network.g_shunt) or np.any(network.b_shunt):  # type: ignore[arg-type]
         p_sh, q_sh = network.shunt_injections(v0)
         p, q = p + p_sh, q + q_sh
-    b = network.path_matrix_sparse()
-    inv_base = 1.0 / network.base_mva
+    return tree_voltages(network.path_matrix_sparse(), network.r, network.x,
+                         network.base_mva, p, q, v0)
+
+
+def tree_voltages(path: Any, r: np.ndarray, x: np.ndarray, base_mva: float, p: np.ndarray,
+                  q: np.ndarray, v0: float) -> np.ndarray:
+    """The LinDistFlow recursion of :func:`lindistflow` on a sparse path matrix ``path``
+    (:func:`~wdrmpc.network.path_matrix_from_parent`), without a :class:`Network`.
+
+    ``r, x`` (n,) p.u. per node (entry 0 unused); ``p, q`` (..., n) net injections in MW /
+    MVAr (no shunts added). Returns (..., n) voltages in p.u.
+    """
+    inv_base = 1.0 / base_mva
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
     shape = p.shape
     p2, q2 = p.reshape(-1, shape[-1]).T, q.reshape(-1, shape[-1]).T  # (n, S)
     # line flows (n-1, S) p.u. = subtree sums (B @ injections), then the drops summed
     # down each path (B^T @ ...): sparse, sum(depth) nonzeros, never n x n
-    p_line = -(b @ p2) * inv_base
-    q_line = -(b @ q2) * inv_base
-    drop = b.T @ (network.r[1:, None] * p_line + network.x[1:, None] * q_line)
+    p_line = -(path @ p2) * inv_base
+    q_line = -(path @ q2) * inv_base
+    drop = path.T @ (np.asarray(r)[1:, None] * p_line + np.asarray(x)[1:, None] * q_line)
     return np.asarray(v0 - drop.T.reshape(shape) / v0, dtype=np.float64)

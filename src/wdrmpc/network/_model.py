@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from wdrmpc.errors import NetworkError
 
-__all__ = ["Network", "path_matrix_from_parent"]
+__all__ = ["Network", "breadth_first", "cumulative_impedance", "path_matrix_from_parent"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -293,27 +293,14 @@ class Network:
 
         # children lists and BFS order; nodes never reached lie on a cycle
         # or hang below one (they are not connected to the root).
-        order = np.argsort(par[1:], kind="stable") + 1
-        starts = np.searchsorted(par[order], np.arange(n + 1))
-        children = tuple(_readonly(np.sort(order[starts[k] : starts[k + 1]])) for k in range(n))
-        depth = np.full(n, -1, dtype=np.int64)
-        depth[0] = 0
-        bfs = [0]
-        head = 0
-        while head < len(bfs):
-            k = bfs[head]
-            head += 1
-            for c in children[k]:
-                depth[c] = depth[k] + 1
-                bfs.append(int(c))
-        if len(bfs) != n:
+        children, bfs_arr, depth = breadth_first(par)
+        if bfs_arr.size != n:
             unreached = np.flatnonzero(depth < 0)
             cycle = _describe_cycle(par, int(unreached[0]), bus)
             raise NetworkError(
                 f"the parent array is not a tree: buses {bus[unreached].tolist()} are not "
                 f"connected to the root bus {bus[0]} (loop {cycle})"
             )
-        bfs_arr = np.asarray(bfs, dtype=np.int64)
 
         setattr_ = object.__setattr__
         setattr_(self, "name", str(self.name))
@@ -497,13 +484,7 @@ class Network:
 
     def _cumulative_impedance(self) -> tuple[FloatArray, FloatArray]:
         """Resistance and reactance (p.u.) of each node's path to the root."""
-        cum_r = np.zeros(self.n_nodes)
-        cum_x = np.zeros(self.n_nodes)
-        for j in self._depth_order[1:]:
-            p = self.parent[j]
-            cum_r[j] = cum_r[p] + self.r[j]
-            cum_x[j] = cum_x[p] + self.x[j]
-        return cum_r, cum_x
+        return cumulative_impedance(self.parent, self.r, self.x, self._depth_order)
 
     def _euler(self) -> tuple[IntArray, IntArray]:
         """Preorder entry index and subtree end of each node (``k`` is an ancestor of ``j``
@@ -579,6 +560,47 @@ class Network:
                 self.b_shunt,
             ),
         )
+
+
+def breadth_first(parent: ArrayLike) -> tuple[tuple[IntArray, ...], IntArray, IntArray]:
+    """Children (sorted, read-only), breadth-first order and depth of a parent array.
+
+    ``parent[0] = -1`` is the root. The order holds the nodes reached from the root
+    (every parent before its children); the depth is -1 at a node never reached (on a
+    cycle, or below one): :class:`Network` reports those.
+    """
+    par = np.asarray(parent, dtype=np.int64)
+    n = par.size
+    order = np.argsort(par[1:], kind="stable") + 1
+    starts = np.searchsorted(par[order], np.arange(n + 1))
+    children = tuple(_readonly(np.sort(order[starts[k] : starts[k + 1]])) for k in range(n))
+    depth = np.full(n, -1, dtype=np.int64)
+    depth[0] = 0
+    bfs = [0]
+    head = 0
+    while head < len(bfs):
+        k = bfs[head]
+        head += 1
+        for c in children[k]:
+            depth[c] = depth[k] + 1
+            bfs.append(int(c))
+    return children, np.asarray(bfs, dtype=np.int64), depth
+
+
+def cumulative_impedance(parent: ArrayLike, r: ArrayLike, x: ArrayLike, order: ArrayLike
+                         ) -> tuple[FloatArray, FloatArray]:
+    """Resistance and reactance (p.u.) of each node's path to the root, given a
+    breadth-first ``order`` (:func:`breadth_first`)."""
+    par = np.asarray(parent, dtype=np.int64)
+    rr = np.asarray(r, dtype=float)
+    xx = np.asarray(x, dtype=float)
+    cum_r = np.zeros(par.size)
+    cum_x = np.zeros(par.size)
+    for j in np.asarray(order)[1:]:
+        p = par[j]
+        cum_r[j] = cum_r[p] + rr[j]
+        cum_x[j] = cum_x[p] + xx[j]
+    return cum_r, cum_x
 
 
 def path_matrix_from_parent(parent: ArrayLike) -> Any:

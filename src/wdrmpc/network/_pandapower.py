@@ -71,12 +71,8 @@ def _require(module: str) -> Any:
                            f"{EXTRA_HINT}") from exc
 
 
-_NET_CACHE: dict[str, tuple[Any, float]] = {}
-
-
-#: converted Networks of the cached nets, keyed like ``_NET_CACHE`` (with the net they came
-#: from, so an evicted and reloaded net is converted again)
-_NETWORK_CACHE: dict[str, tuple[Network, Any]] = {}
+#: code -> (pandapower net, time cached, its converted Network once asked for)
+_NET_CACHE: dict[str, tuple[Any, float, Network | None]] = {}
 
 
 def simbench_net(code: str) -> Any:
@@ -108,7 +104,7 @@ def simbench_net(code: str) -> Any:
     if len(_NET_CACHE) >= 4:
         oldest = min(_NET_CACHE, key=lambda k: _NET_CACHE[k][1])
         del _NET_CACHE[oldest]
-    _NET_CACHE[code] = (net, time.monotonic())
+    _NET_CACHE[code] = (net, time.monotonic(), None)
     return net
 
 
@@ -120,14 +116,13 @@ def load_simbench(code: str) -> Network:
     seconds.
     """
     code = code.strip()
-    hit = _NETWORK_CACHE.get(code)
-    if hit is not None and code in _NET_CACHE and hit[1] is _NET_CACHE[code][0]:
-        return hit[0]
     net = simbench_net(code)
+    entry = _NET_CACHE.get(code)
+    if entry is not None and entry[2] is not None:
+        return entry[2]
     network = from_pandapower(net, name=f"simbench:{code}", taps="neutral")
-    _NETWORK_CACHE[code] = (network, net)
-    for stale in [k for k in _NETWORK_CACHE if k not in _NET_CACHE]:
-        del _NETWORK_CACHE[stale]
+    if entry is not None:  # beside its net: evicted with it
+        _NET_CACHE[code] = (entry[0], entry[1], network)
     return network
 
 

@@ -133,7 +133,7 @@ class JointPlanner:
             dataclasses.replace(self.base_stage1, lo=e_lo, hi=e_hi), voltage=True)
         screened = select_voltage_rows(config, spec, data, bounds_from=wide)
         self.voltage_rows, self.voltage_sides = screened.voltage_rows, screened.voltage_sides
-        self.rows = dataclasses.replace(spec, voltage_rows=self.voltage_rows).row_nodes
+        self.rows = screened.row_nodes
         self.m_rule = spec.sensitivity_to(spec.rule_nodes)[self.rows]
         self.m_res = spec.sensitivity_to(spec.pv_nodes)[self.rows]
         self.grid = level_grid(self.m_rule, self.m_res)

@@ -269,11 +269,14 @@ def run_stage1(config: ScenarioConfig, data: ScenarioData) -> Stage1Result:
 
 
 def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData,
-                        *, bounds_from: Stage2Spec | None = None) -> Stage2Spec:
+                        *, bounds_from: Stage2Spec | None = None, margins: bool = True,
+                        dominance: bool = True) -> Stage2Spec:
     """The spec with :attr:`~wdrmpc.mpc.Stage2Spec.voltage_rows` set to the rows whose
     limits can bind (:func:`wdrmpc.mpc.voltage_rows`); unchanged under
     ``solver.voltage_rows = "all"``. ``bounds_from`` screens with another spec's bounds
-    (the joint planner's widest ones, valid for every allocation it tries)."""
+    (the joint planner's widest ones, valid for every allocation it tries);
+    ``margins = False`` for an LP without DR margins (the pre-flight check's), and
+    ``dominance = False`` keeps every node that can bind."""
     import dataclasses
 
     if config.solver.voltage_rows == "all":
@@ -281,7 +284,7 @@ def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: Scenario
     form = config.solver.formulation
     lipschitz = form is Formulation.LIPSCHITZ or (
         form is Formulation.PROJECTED and config.solver.dr_reformulation == "lipschitz")
-    if config.method is Method.DETERMINISTIC:
+    if config.method is Method.DETERMINISTIC or not margins:
         cap = "none"
     elif config.risk.target != "individual":
         cap = "robust"  # rows at levels of their own: keep every row the support can reach
@@ -291,6 +294,7 @@ def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: Scenario
         spec if bounds_from is None else bounds_from, data.pv_error_support,
         samples=np.asarray(data.pv_errors_train), beta=config.risk.beta,
         epsilon=0.0 if config.risk.auto_epsilon else config.risk.radius, cap=cap,
+        dominance=dominance,
     )
     return dataclasses.replace(spec, voltage_rows=rows.nodes, voltage_sides=rows.sides)
 
