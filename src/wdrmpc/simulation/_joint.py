@@ -323,7 +323,7 @@ class JointPlanner:
         for name, sign, margin in (("v_up", 1.0, hi_row[:tl] - v),
                                    ("v_lo", -1.0, v - lo_row[:tl])):
             rob = robust_rows(sign * c2, lo_rep, hi_rep)
-            lip = LipschitzRows(sign * vals, epsilon * np.abs(c2).max(axis=1))
+            lip = LipschitzRows(sign * vals, epsilon * np.abs(c2).max(axis=1, initial=0.0))
             u, nd = _row_budgets(lambda d, lip=lip, rob=rob: np.minimum(lip.value(d), rob),
                                  margin.ravel(), alloc.applied(name).ravel(), budget)
             out[name][:tl] = u.reshape(tl, self.n_lines)
