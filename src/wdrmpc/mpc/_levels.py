@@ -71,7 +71,7 @@ def _voltage_values(
     c2 = c.reshape(n_l * n_p, c.shape[-1])
     vals = c2 @ samples.T  # (L P, N)
     d = np.repeat(delta, n_p)
-    lip = lipschitz_levels(vals, d, eps * np.abs(c2).max(axis=1)).reshape(n_l, n_p)
+    lip = lipschitz_levels(vals, d, eps * np.abs(c2).max(axis=1, initial=0.0)).reshape(n_l, n_p)
     rob = robust_rows(c2, lo, hi).reshape(n_l, n_p)
     return lip, rob
 
