@@ -51,3 +51,105 @@ def test_a_grid_without_pv_runs_under_the_joint_target(tmp_path, epsilon) -> Non
     assert summary["periods"]["count"] == 3
     assert 0.0 <= summary["reliability"]["joint"] <= 1.0
     assert (out / "trajectories.nc").exists()
+
+
+# ---------------------------------------------------------------- exit codes
+SHORT = ["--periods", "2", "--horizon", "3", "--tests", "50", "--rounds", "1", "--no-ac",
+         "--no-check"]
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--seed", "99999999999999999999999"], "seed = 99999999999999999999999 must be below"),
+    (["--static-samples", "1"], "risk.static_samples = 1"),
+])
+def test_bad_input_that_used_to_crash_is_exit_2(tmp_path, args, needle) -> None:
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["run", *SHORT, *args, "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert needle in res.output
+    assert not (out / "summary.json").exists()
+
+
+def test_a_toml_that_is_not_utf8_is_exit_2(tmp_path) -> None:
+    path = tmp_path / "latin1.toml"
+    path.write_bytes('name = "Gr\u00fcn"\n'.encode("latin-1"))
+    for cmd in (["run", str(path), "--out", str(tmp_path / "o")], ["check", str(path)]):
+        res = runner.invoke(app, cmd)
+        assert res.exit_code == 2, res.output
+        assert "not a UTF-8 text file" in res.output
+
+
+def test_an_internal_failure_has_an_exit_code_of_its_own(tmp_path, monkeypatch) -> None:
+    import wdrmpc.runner
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(wdrmpc.runner, "run", broken)
+    res = runner.invoke(app, ["run", *SHORT, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 3, res.output
+    assert "internal error: ZeroDivisionError: a bug" in res.output
+    assert "Traceback" in res.output
+
+
+def test_the_exit_codes_are_in_the_help() -> None:
+    res = runner.invoke(app, ["run", "--help"])
+    text = " ".join(res.output.split())
+    for code in ("1 if a period", "2 for bad input", "3 for an internal error", "130 if"):
+        assert code in text
+
+
+# ---------------------------------------------------------------- output folders
+def test_out_onto_another_scenarios_run_is_refused_without_force(tmp_path) -> None:
+    out = tmp_path / "o"
+    first = ["run", *SHORT, "--target", "individual", "--epsilon", "0.001", "--out", str(out)]
+    assert runner.invoke(app, first).exit_code == 0
+    before = (out / "summary.json").read_text()
+    other = tmp_path / "other.toml"
+    other.write_text(NO_PV.replace('name = "no-pv"', 'name = "other"'))
+    res = runner.invoke(app, ["run", str(other), *SHORT, "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    text = " ".join(res.output.split())
+    assert "holds a finished run of another scenario ('paper-38bus'" in text
+    assert "--force" in text
+    assert (out / "summary.json").read_text() == before  # untouched
+    res = runner.invoke(app, ["run", str(other), *SHORT, "--out", str(out), "--force"])
+    assert res.exit_code == 0, res.output
+    assert json.loads((out / "summary.json").read_text())["config"]["name"] == "other"
+
+
+def test_the_default_output_folder_is_per_scenario(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    cfg = tmp_path / "no-pv.toml"
+    cfg.write_text(NO_PV)
+    res = runner.invoke(app, ["run", str(cfg), *SHORT])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "results" / "no-pv" / "summary.json").exists()
+    assert "outputs in results/no-pv" in res.output
+
+
+# ---------------------------------------------------------------- interrupted saving
+def test_an_interrupted_save_leaves_no_summary_and_says_how_to_resume(tmp_path,
+                                                                      monkeypatch) -> None:
+    import wdrmpc.runner
+
+    def interrupted(self):
+        raise KeyboardInterrupt
+
+    out = tmp_path / "o"
+    args = ["run", *SHORT, "--target", "individual", "--epsilon", "0.001", "--out", str(out)]
+    assert runner.invoke(app, args).exit_code == 0  # an earlier, complete run
+    monkeypatch.setattr(wdrmpc.runner.RunResult, "plot_power", interrupted)
+    res = runner.invoke(app, args)
+    assert res.exit_code == 130, res.output
+    assert not (out / "summary.json").exists()  # no summary without the figures
+    assert not list(out.glob(".*.tmp"))
+    text = " ".join(res.output.split())
+    assert f"the finished periods are kept in {out / 'periods.json'}" in text
+    assert "rerun the same command" in text
+    monkeypatch.undo()
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert "already finished" in res.output
+    assert (out / "summary.json").exists()
+    assert (out / "power.png").exists()

@@ -1,15 +1,34 @@
 """The ``wdrmpc`` command line: a thin layer over the Python API.
 
 Every message and help text is printed verbatim (no rich markup: config sections such
-as ``[time]`` must survive), errors go to stderr as ``error: ...`` with exit code 2.
+as ``[time]`` must survive). Exit codes: 0 success, 1 the work finished but not cleanly
+(a period fell back to the soft problem, the check found an infeasible period, a sweep
+point failed), 2 bad input (``error: ...`` on stderr), 3 an internal error (a bug:
+``internal error: ...`` and the traceback on stderr), 130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, NoReturn
+from typing import Annotated, Any, NoReturn, TypeVar
 
 import typer
+
+from wdrmpc.config._io import BUILTIN_CONFIGS
+
+#: Exit codes of every command (docs/user-guide.md, "Exit codes").
+EXIT_UNCLEAN = 1
+EXIT_INPUT = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
+
+_EXIT_CODES = (
+    "Exit codes: 0 success; 1 finished, but a period fell back to the soft problem; "
+    "2 bad input or an unusable --out; 3 internal error (a bug: please report it with the "
+    "traceback); 130 interrupted."
+)
 
 app = typer.Typer(
     add_completion=False,
@@ -20,7 +39,8 @@ app = typer.Typer(
 )
 
 _CONFIG = typer.Argument(
-    metavar="CONFIG", help="Built-in config name (paper-38bus, paper-94bus) or a TOML path.")
+    metavar="CONFIG", help=f"Built-in config name ({', '.join(BUILTIN_CONFIGS)}) or a TOML "
+    "path.")
 _UNSET = "Unset: the config's value."
 
 
@@ -44,7 +64,39 @@ def _main(
 def _fail(exc: Exception | str) -> NoReturn:
     """Print ``error: <message>`` verbatim to stderr and exit with code 2."""
     typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(code=2)
+    raise typer.Exit(code=EXIT_INPUT)
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def guarded(command: _F) -> _F:
+    """Map what escapes a command to its exit code: a wdrmpc error (bad input) to 2, any
+    other exception (a bug) to 3 with ``internal error: ...`` and the traceback."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        import click
+
+        from wdrmpc.errors import WdrmpcError
+
+        try:
+            return command(*args, **kwargs)
+        except (typer.Exit, typer.Abort, click.exceptions.Exit,
+                click.exceptions.ClickException, click.exceptions.Abort):
+            raise
+        except WdrmpcError as exc:
+            _fail(exc)
+        except Exception as exc:  # noqa: BLE001 - every other failure is a bug: say so
+            import traceback
+
+            typer.echo("".join(traceback.format_exception(exc)).rstrip(), err=True)
+            typer.echo(f"internal error: {type(exc).__name__}: {exc}\n"
+                       "This is a bug in wdrmpc, not in your input: please report it with the "
+                       "command and the traceback above.", err=True)
+            raise typer.Exit(code=EXIT_INTERNAL) from None
+
+    return wrapper  # type: ignore[return-value]
 
 
 def _check_out(out: Path) -> None:
@@ -56,6 +108,24 @@ def _check_out(out: Path) -> None:
         prepare_output_dir(out)
     except OutputError as exc:
         _fail(exc)
+
+
+def _check_run_out(out: Path, cfg: Any, force: bool) -> None:
+    """Refuse ``--out`` onto a finished run of another scenario (unless ``--force``)."""
+    import json
+
+    summary = out / "summary.json"
+    if not force and summary.is_file():
+        try:
+            old = json.loads(summary.read_text(encoding="utf-8")).get("config", {})
+        except (OSError, ValueError, AttributeError):
+            old = {}
+        name, case = old.get("name"), old.get("case")
+        if name is not None and (name, case) != (cfg.name, cfg.case):
+            _fail(f"--out {str(out)!r} holds a finished run of another scenario ({name!r} on "
+                  f"{case!r}; this one is {cfg.name!r} on {cfg.case!r}); give another --out "
+                  "(unset: results/<scenario name>) or --force to overwrite it")
+    _check_out(out)
 
 
 def _console(stderr: bool = False) -> Any:
@@ -89,16 +159,20 @@ def parse_target(text: str | None) -> str | None:
     return key
 
 
-@app.command("run")
+@app.command("run", short_help="Run one closed loop and its out-of-sample evaluation.")
+@guarded
 def run_cmd(
     config: Annotated[str, _CONFIG] = "paper-38bus",
     method: Annotated[str | None, typer.Option(
         help=f"wdr-mpc, saa-mpc, normal-mpc, static or deterministic. {_UNSET}")] = None,
     formulation: Annotated[str | None, typer.Option(
         help=f"projected, exact or lipschitz. {_UNSET}")] = None,
-    out: Annotated[Path, typer.Option(
-        help="Output folder (created; rerunning into it resumes a killed run).")] = Path(
-        "results/run"),
+    out: Annotated[Path | None, typer.Option(
+        help="Output folder (created; rerunning into it resumes a killed run). Unset: "
+        "results/<scenario name>.")] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Write into --out even if it holds a finished run of another "
+        "scenario.")] = False,
     beta: Annotated[float | None, typer.Option(
         help=f"CVaR level, in (0, 1). {_UNSET}")] = None,
     epsilon: Annotated[str | None, typer.Option(
@@ -133,9 +207,11 @@ def run_cmd(
 ) -> None:
     """Run one closed loop and its out-of-sample evaluation; write summary, data and figures.
 
-    Options not given keep the config's value. Exit code 1 if a period's problem was
-    infeasible and fell back to the soft problem (the summary says which limits; the
-    full list is written to OUT/violations.csv), 2 for bad input.
+    Options not given keep the config's value. Exit code 0 success; 1 if a period's
+    problem was infeasible and fell back to the soft problem (the summary says which
+    limits; the full list is written to OUT/violations.csv); 2 for bad input or an
+    unusable --out; 3 for an internal error (a bug); 130 if interrupted (rerun the same
+    command to resume).
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -156,7 +232,8 @@ def run_cmd(
     try:
         cfg = with_overrides(load_config(config), method=method, formulation=formulation,
                              **overrides)
-        _check_out(out)
+        out = Path("results") / cfg.name if out is None else out
+        _check_run_out(out, cfg, force)
         if not no_check:
             _preflight(cfg, config, console)
         with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
@@ -171,6 +248,8 @@ def run_cmd(
                          ac_scenarios=0 if no_ac else ac_scenarios)
     except WdrmpcError as exc:
         _fail(exc)
+    except KeyboardInterrupt:
+        _interrupted(out)
     s = result.summary
     resume = result.loop.resumed_from
     if resume:
@@ -190,6 +269,20 @@ def run_cmd(
     console.print(f"outputs in {out}")
     if lines:
         raise typer.Exit(code=1)
+
+
+def _interrupted(out: Path | None) -> NoReturn:
+    """Ctrl-C: say what was kept and how to go on, exit 130."""
+    if out is None:
+        typer.echo("interrupted before any work: nothing was written", err=True)
+    elif (out / "periods.json").is_file():
+        typer.echo(f"interrupted: the finished periods are kept in {out / 'periods.json'}; "
+                   "rerun the same command (same config, options and --out) to resume "
+                   "from there", err=True)
+    else:
+        typer.echo(f"interrupted: no period was checkpointed in {out}; rerun the same "
+                   "command to start again", err=True)
+    raise typer.Exit(code=EXIT_INTERRUPTED)
 
 
 def _preflight(cfg: Any, name: str, console: Any) -> None:
@@ -245,7 +338,9 @@ def _summary_table(s: dict[str, Any]) -> Any:
     return table
 
 
-@app.command("check")
+@app.command("check", short_help="Pre-flight: is the deterministic problem feasible, "
+             "what would fix it.")
+@guarded
 def check_cmd(
     config: Annotated[str, _CONFIG] = "paper-38bus",
     periods: Annotated[int | None, typer.Option(
@@ -256,7 +351,8 @@ def check_cmd(
     """Pre-flight: is the deterministic problem feasible; if not, what blocks it and what
     would fix it (largest feasible load_scale, DG capacity missing, voltage margin).
 
-    Exit code 0 if feasible in every period, 1 if not, 2 for bad input.
+    Exit code 0 if feasible in every period, 1 if not, 2 for bad input, 3 for an
+    internal error (a bug).
     """
     from wdrmpc.errors import WdrmpcError
     from wdrmpc.preflight import check
@@ -272,7 +368,9 @@ def check_cmd(
         raise typer.Exit(code=1)
 
 
-@app.command("data")
+@app.command("data", short_help="Write the scenario's profiles and uncertainty sets (CSV) "
+             "and a figure.")
+@guarded
 def data_cmd(
     config: Annotated[str, _CONFIG] = "paper-38bus",
     out: Annotated[Path, typer.Option(help="Output folder (created).")] = Path("results/data"),
@@ -295,7 +393,8 @@ def data_cmd(
         _fail(exc)
 
 
-@app.command("reproduce")
+@app.command("reproduce", short_help="Reproduce the paper's tables and figures, for both cases.")
+@guarded
 def reproduce_cmd(
     quick: Annotated[bool, typer.Option(
         "--quick", help="Small counts: every table and figure in a few minutes.")] = False,
@@ -324,7 +423,8 @@ def _register_optional_commands() -> None:
     from wdrmpc.sweep._cli import sweep_cmd
 
     app.command("sweep", help="Run a sweep of closed-loop runs on dask.distributed "
-                "(resumable).")(sweep_cmd)
+                "(resumable).", short_help="Run a sweep of closed-loop runs on dask "
+                "(resumable).")(guarded(sweep_cmd))
 
 
 _register_optional_commands()

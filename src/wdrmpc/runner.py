@@ -6,6 +6,7 @@ The command line (``wdrmpc run``) is a thin layer over :func:`run`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import time
 from collections.abc import Callable
@@ -55,23 +56,27 @@ class RunResult:
         return plot_power(self)
 
     def save(self, out: str | os.PathLike[str]) -> list[Path]:
-        """Write ``summary.json``, ``trajectories.nc``, the PNG figures into ``out``, and
-        ``violations.csv`` (every element that needed slack) if a period fell back."""
+        """Write ``trajectories.nc``, the PNG figures, ``violations.csv`` (every element that
+        needed slack, if a period fell back) and, last, ``summary.json`` into ``out``.
+
+        Each file appears whole (written under a temporary name, then renamed), and an
+        earlier run's summary is removed first: a ``summary.json`` in the folder means
+        every other output of the same run is there too.
+        """
         out_dir = Path(out)
         out_dir.mkdir(parents=True, exist_ok=True)
-        written = []
         path = out_dir / "summary.json"
-        write_json_atomic(path, self.summary)
-        written.append(path)
+        path.unlink(missing_ok=True)
+        written = []
         nc = out_dir / "trajectories.nc"
-        self.trajectories.to_netcdf(nc, engine="h5netcdf")
+        _atomic(nc, lambda tmp: self.trajectories.to_netcdf(tmp, engine="h5netcdf"))
         written.append(nc)
         figures = [("power.png", self.plot_power)]
         if self.loop.config.stations:  # a grid without charging stations has no SoC
             figures += [("soc.png", self.plot_soc), ("charging_power.png",
                                                      self.plot_charging_power)]
         for name, plot in figures:
-            plot().savefig(out_dir / name, dpi=110)
+            _atomic(out_dir / name, functools.partial(_savefig, plot()))
             written.append(out_dir / name)
         if self.summary["periods"]["soft"]:
             from wdrmpc.simulation import write_violations_csv
@@ -79,7 +84,23 @@ class RunResult:
             written.append(write_violations_csv(self.loop, out_dir / "violations.csv"))
         else:  # not a stale list from an earlier run into the same folder
             (out_dir / "violations.csv").unlink(missing_ok=True)
+        write_json_atomic(path, self.summary)
+        written.append(path)
         return written
+
+
+def _savefig(fig: Any, path: Path) -> None:
+    fig.savefig(path, dpi=110, format="png")
+
+
+def _atomic(target: Path, write: Callable[[Path], Any]) -> None:
+    """``write(tmp)`` to a temporary file beside ``target``, then rename it to ``target``."""
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _trajectories(result: RunResult) -> Any:

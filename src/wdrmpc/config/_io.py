@@ -144,7 +144,13 @@ def load_config(config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus")
                 f"config {text_name!r} is neither a built-in name "
                 f"({', '.join(BUILTIN_CONFIGS)}) nor an existing TOML file{hint}"
             )
-        text = path.read_text(encoding="utf-8")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ConfigError(
+                f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason}); a scenario "
+                "is a TOML file saved as UTF-8"
+            ) from None
         where = str(path)
     try:
         data = tomllib.loads(text)

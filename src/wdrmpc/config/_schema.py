@@ -415,6 +415,13 @@ class ScenarioConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", Method.parse(self.method, "method"))
         _int(self.seed, "seed", 0)
+        _check(self.seed < 2**63, f"seed = {self.seed} must be below 2**63 = {2**63} (it is "
+               "stored as a 64-bit integer in trajectories.nc)")
+        if self.risk.auto_epsilon:
+            _check(self.risk.static_samples >= 2,
+                   f"risk.static_samples = {self.risk.static_samples}: risk.epsilon = 'auto' "
+                   "chooses the radius by cross-validation over the training days and needs "
+                   "at least 2 (--static-samples 2), or give a radius (--epsilon 0.001)")
         for name in ("generators", "pv", "stations"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         _check(len(self.generators) > 0 or self.grid.substation_in_decision_rule,
