@@ -44,6 +44,8 @@ class CheckReport:
     blocking: dict[str, Any] = field(default_factory=dict)
     load_scale: float = 1.0
     max_load_scale: float | None = None
+    #: the load_scale search stopped at its cap, feasible there: the true limit is higher
+    max_load_scale_capped: bool = False
     dg_missing_mw: float | None = None  # per DG; inf: no DG capacity fixes it
     voltage_margin_pu: float = 0.0
     max_voltage_margin_pu: float | None = None
@@ -60,8 +62,10 @@ class CheckReport:
         if self.feasible:
             out.append("feasible in every period.")
             if self.max_load_scale is not None:
-                out.append(f"largest feasible grid.load_scale: {self.max_load_scale:.3g} "
-                           f"(configured {self.load_scale:g})")
+                at_least = ">= " if self.max_load_scale_capped else ""
+                cap = " (still feasible there, where the search stops)" if at_least else ""
+                out.append(f"largest feasible grid.load_scale: {at_least}"
+                           f"{self.max_load_scale:.3g} (configured {self.load_scale:g}){cap}")
             out.append("The uncertain methods add DR-CVaR margins and SoC tubes on top; if a "
                        "run still falls back, lower risk.epsilon or risk.beta.")
             return out
@@ -231,13 +235,14 @@ def check(
     bad = tuple(p.t0 for p in periods if p.status.value != "optimal")
     scale = cfg.grid.load_scale
     if not bad:
-        max_scale = None
+        max_scale, capped = None, False
         if fixes:  # the headroom: the largest load_scale up to 4x the configured one
             top = 4.0 * max(scale, 0.25)
-            max_scale = (top if prob.feasible(prob.variant(load_scale=top)) else
+            capped = prob.feasible(prob.variant(load_scale=top))
+            max_scale = (top if capped else
                          _bisect(lambda s: prob.feasible(prob.variant(load_scale=s)), scale, top))
         return CheckReport(feasible=True, infeasible_periods=(), max_load_scale=max_scale,
-                           **base)
+                           max_load_scale_capped=capped, **base)
     report: dict[str, Any] = dict(feasible=False, infeasible_periods=bad,
                                   blocking=_blocking(periods, cfg), **base)
     if fixes:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import os
+import re
 import tomllib
 from enum import Enum
 from importlib import resources
@@ -69,6 +70,11 @@ def _build(cls: type, table: Any, where: str) -> Any:
     try:
         return cls(**table)
     except TypeError as exc:  # missing required field, e.g. bus
+        missing = re.findall(r"'(\w+)'", str(exc)) if "missing" in str(exc) else []
+        if missing:
+            keys = ", ".join(repr(m) for m in missing)
+            what = " (the case bus it is connected to)" if missing == ["bus"] else ""
+            raise ConfigError(f"{where}: missing required key {keys}{what}") from None
         raise ConfigError(f"{where}: {exc}") from None
 
 

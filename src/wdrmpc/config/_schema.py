@@ -417,6 +417,13 @@ class ScenarioConfig:
         _int(self.seed, "seed", 0)
         _check(self.seed < 2**63, f"seed = {self.seed} must be below 2**63 = {2**63} (it is "
                "stored as a 64-bit integer in trajectories.nc)")
+        dt = self.time.dt_h
+        for st in self.stations:  # the tube's error dynamics 1 + dt K must be stable
+            _check(st.gain is None or abs(1.0 + dt * st.gain) < 1.0,
+                   f"station at bus {st.bus}: gain = {st.gain} does not stabilise the SoC "
+                   f"error dynamics (|1 + time.dt_h * gain| = {abs(1.0 + dt * (st.gain or 0)):g}"
+                   f" >= 1); with time.dt_h = {dt:g} h it must lie in ({-2.0 / dt:g}, 0), "
+                   f"{-1.0 / dt:g} is deadbeat; or leave it out to have it designed")
         if self.risk.auto_epsilon:
             _check(self.risk.static_samples >= 2,
                    f"risk.static_samples = {self.risk.static_samples}: risk.epsilon = 'auto' "

@@ -122,7 +122,7 @@ def _check_pred(pred_mw: np.ndarray, dt_h: float) -> np.ndarray:
     if np.any(~np.isfinite(pred)) or np.any(pred < 0):
         raise DataError("predicted charging demand must be finite and >= 0 MW")
     if not dt_h > 0:
-        raise DataError(f"dt_h = {dt_h} must be positive")
+        raise DataError(f"time.dt_h = {dt_h} must be positive")
     return pred
 
 

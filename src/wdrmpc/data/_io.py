@@ -156,6 +156,9 @@ def _values(p: Path, raw: pd.Series, c: str, ts: pd.Series, kind: str) -> np.nda
     nan = np.flatnonzero(~np.isfinite(vals))
     if nan.size:
         r = int(nan[0])
+        if np.isinf(vals[r]):
+            raise DataError(f"{p}: row {r} (timestamp {ts.iloc[r]}), column {c!r}: infinite "
+                            f"value {shown(raw.iloc[r])}; give a finite number")
         raise DataError(f"{p}: row {r} (timestamp {ts.iloc[r]}), column {c!r}: missing or "
                         f"non-numeric value {shown(raw.iloc[r])} (NaN); fill or drop it")
     for bound, side in ((lo, "below"), (hi, "above")):

@@ -178,8 +178,9 @@ def split_pv_days(days_pu: np.ndarray, n_train: int, rng: np.random.Generator) -
     n_days = days_pu.shape[0]
     if not 1 <= n_train < n_days:
         raise DataError(
-            f"n_static = {n_train} training days leaves no test day: the PV history has "
-            f"{n_days} days; choose 1 <= n_static < {n_days} or more pv_months"
+            f"risk.static_samples = {n_train} training days leaves no test day: the PV "
+            f"history has {n_days} days; choose 1 <= risk.static_samples < {n_days}, or more "
+            "months of PV history (data.pv_months, --pv-months 4-9)"
         )
     perm = rng.permutation(n_days)
     tr, te = np.sort(perm[:n_train]), np.sort(perm[n_train:])

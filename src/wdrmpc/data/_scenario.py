@@ -212,9 +212,12 @@ def build_scenario_data(
     else:
         df = read_series(demand_source, columns=["demand"], kind="demand", dt_h=dt_h,
                          min_rows=n_slots)
-        dm = demand_multiplier(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
-                               load_scale=load_scale,
-                               profile=df["demand"].to_numpy()[:n_slots])
+        try:
+            dm = demand_multiplier(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour,
+                                   load_scale=load_scale,
+                                   profile=df["demand"].to_numpy()[:n_slots])
+        except DataError as exc:
+            raise DataError(f"data.demand = {str(demand_source)!r}: {exc}") from None
 
     if _is_builtin(price_source):
         price = price_per_mwh(n_slots=n_slots, dt_h=dt_h, start_hour=start_hour)

@@ -30,10 +30,10 @@ def slots_per_day(dt_h: float) -> int:
         ``24 / dt_h``.
     """
     if not np.isfinite(dt_h) or dt_h <= 0:
-        raise DataError(f"dt_h = {shown(dt_h)} must be a positive number of hours")
+        raise DataError(f"time.dt_h = {shown(dt_h)} must be a positive number of hours")
     n = 24.0 / dt_h
     if abs(n - round(n)) > 1e-9:
-        raise DataError(f"dt_h = {dt_h} h does not divide a day (24 / dt_h = {n:g}); "
+        raise DataError(f"time.dt_h = {dt_h} h does not divide a day (24 / dt_h = {n:g}); "
                         "use a slot length such as 1, 0.5 or 0.25 h")
     return round(n)
 
@@ -60,7 +60,7 @@ def slot_of_day(n_slots: int, dt_h: float, start_hour: float) -> np.ndarray:
     per_day = slots_per_day(dt_h)
     first = start_hour / dt_h
     if abs(first - round(first)) > 1e-9:
-        raise DataError(f"start_hour = {start_hour} is not a multiple of dt_h = {dt_h}")
+        raise DataError(f"time.start_hour = {start_hour} is not a multiple of time.dt_h = {dt_h}")
     return (round(first) + np.arange(n_slots)) % per_day
 
 
@@ -102,7 +102,7 @@ def check_builtin_resolution(dt_h: float, what: str) -> None:
     """
     if abs(dt_h - 1.0) > 1e-12:
         raise DataError(
-            f"the built-in {what} profile is hourly, but dt_h = {dt_h} h; pass your own "
+            f"the built-in {what} profile is hourly, but time.dt_h = {dt_h} h; pass your own "
             f"{what} data at {dt_h} h resolution (a CSV or Parquet file with a timestamp "
             "column, see docs/data.md)"
         )

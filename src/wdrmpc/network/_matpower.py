@@ -50,6 +50,9 @@ def _resolve(case: str | os.PathLike[str]) -> tuple[Path, str]:
     if path.is_file():
         return path, path.stem
     text = os.fspath(case)
+    if path.is_dir():
+        raise NetworkError(f"case {text!r} is a folder, not a MATPOWER .m file; give the path "
+                           "of the .m file in it")
     looks_like_path = text.endswith(".m") or os.sep in text or "/" in text
     if looks_like_path:
         raise NetworkError(f"MATPOWER file {text!r} does not exist")
@@ -262,6 +265,7 @@ def _parse(
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
         raise NetworkError(f"cannot read {path}: {exc}") from exc
+    _check_matrices(text, source)
     conv = _detect_conversions(text, source)
 
     from matpowercaseframes import CaseFrames
@@ -288,6 +292,39 @@ def _parse(
     for c in _REQUIRED_BRANCH:
         _column(branch_df, c, "branch", source)
     return bus_df, branch_df, base_mva, conv
+
+
+def _check_matrices(text: str, source: str) -> None:
+    """The ``mpc.bus`` and ``mpc.branch`` matrices exist, are closed and have rows of
+    one width (what a truncated or garbled file breaks first)."""
+    if not re.search(r"^\s*function\s+mpc\s*=", text, re.M):
+        raise NetworkError(f"{source}: not a MATPOWER case file (no 'function mpc = ...' "
+                           "line); give a MATPOWER .m case")
+    for name in ("bus", "branch"):
+        start = re.search(rf"^\s*mpc\.{name}\s*=\s*\[", text, re.M)
+        if start is None:
+            raise NetworkError(f"{source}: the file defines no mpc.{name} matrix (is it "
+                               "truncated?)")
+        body_end = re.compile(r"\]\s*;?").search(_strip_comments(text[start.end():]))
+        if body_end is None:
+            raise NetworkError(f"{source}: the mpc.{name} matrix is not closed by '];' (is "
+                               "the file truncated?)")
+        body = _strip_comments(text[start.end():])[:body_end.start()]
+        rows = [r.split() for r in re.split(r"[;\n]", body) if r.strip()]
+        widths = [len(r) for r in rows]
+        if not widths:
+            raise NetworkError(f"{source}: the mpc.{name} matrix is empty")
+        common = max(set(widths), key=widths.count)
+        odd = [i for i, w in enumerate(widths) if w != common]
+        if odd:
+            i = odd[0]
+            raise NetworkError(
+                f"{source}: mpc.{name} row {i + 1} has {widths[i]} columns, the other rows "
+                f"{common} (row {i + 1}: {' '.join(rows[i])!r}); complete or remove it")
+
+
+def _strip_comments(text: str) -> str:
+    return "\n".join(line.split("%", 1)[0] for line in text.splitlines())
 
 
 @dataclass(frozen=True)

@@ -133,11 +133,19 @@ def load_pandapower_json(path: Any) -> Network:
     file = Path(path)
     if not file.is_file():
         raise NetworkError(f"pandapower file {str(path)!r} does not exist")
+    if file.is_dir():
+        raise NetworkError(f"case {str(path)!r} is a folder, not a pandapower .json file")
     pp = _require("pandapower")
+    not_a_net = (f"{file.name} is not a pandapower net: give a file written by "
+                 "pandapower.to_json(net, path)")
     try:
         net = pp.from_json(str(file))
+    except (AttributeError, KeyError, TypeError):  # valid JSON, but not pandapower's format
+        raise NetworkError(not_a_net) from None
     except Exception as exc:
         raise NetworkError(f"{file.name}: cannot read the pandapower net: {exc}") from exc
+    if not all(hasattr(net, t) for t in ("bus", "line", "ext_grid")):
+        raise NetworkError(not_a_net)
     return from_pandapower(net, name=file.stem)
 
 
