@@ -151,3 +151,40 @@ def test_the_load_scale_search_cap_is_a_lower_bound(tmp_path) -> None:
     res = runner.invoke(app, ["check", str(path)])
     assert res.exit_code == 0, res.output
     assert "largest feasible grid.load_scale: >= 1.2 (configured 0.3)" in _one_line(res.output)
+
+
+# ---------------------------------------------------------------- silent acceptance
+def test_a_negative_ac_scenario_count_is_refused(tmp_path) -> None:
+    res = runner.invoke(app, ["run", "--ac-scenarios", "-5", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    assert "--ac-scenarios -5 must be >= 0" in res.output
+    import wdrmpc
+
+    with pytest.raises(ConfigError, match="must be a whole number >= 0"):
+        wdrmpc.run("paper-38bus", ac_scenarios=-5, periods=1, horizon=2)
+
+
+@pytest.mark.parametrize(("kind", "column", "value"), [
+    ("demand", "demand", "1.0"), ("pv", "pv_pu", "0.5"), ("price", "price_per_mwh", "40")])
+def test_an_extra_column_is_a_named_warning_in_every_series_file(tmp_path, kind, column,
+                                                                 value) -> None:
+    from wdrmpc.data import read_series
+
+    path = tmp_path / f"{kind}.csv"
+    rows = [f"2024-06-01 {h:02d}:00,{value},3" for h in range(24)]
+    path.write_text("\n".join([f"timestamp,{column},notes", *rows]) + "\n")
+    with pytest.warns(UserWarning, match=r"column\(s\) \['notes'\] are not read"):
+        read_series(path, columns=[column], kind=kind)
+
+
+def test_the_cli_prints_a_warning_without_its_source_line(tmp_path) -> None:
+    path = tmp_path / "demand.csv"
+    rows = [f"2024-06-01 {h:02d}:00,{1 + h % 5},3" for h in range(24)]
+    path.write_text("\n".join(["timestamp,demand,notes", *rows]) + "\n")
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('name = "s"\ncase = "case33bw"\n[time]\nperiods = 2\nhorizon = 2\n'
+                   f'[data]\ndemand = "{path.name}"\n[[generators]]\nbus = 18\n')
+    res = runner.invoke(app, ["check", str(cfg)])
+    assert f"warning: {path}: column(s) ['notes'] are not read" in _one_line(res.output)
+    assert "UserWarning" not in res.output
+    assert "warnings.warn" not in res.output

@@ -10,6 +10,7 @@ point failed), 2 bad input (``error: ...`` on stderr), 3 an internal error (a bu
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, NoReturn, TypeVar
@@ -70,6 +71,12 @@ def _fail(exc: Exception | str) -> NoReturn:
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str,
+                  lineno: int, file: Any = None, line: str | None = None) -> None:
+    """A warning as ``warning: <message>`` on stderr (not Python's source line)."""
+    typer.echo(f"warning: {message}", err=True)
+
+
 def guarded(command: _F) -> _F:
     """Map what escapes a command to its exit code: a wdrmpc error (bad input) to 2, any
     other exception (a bug) to 3 with ``internal error: ...`` and the traceback."""
@@ -81,7 +88,9 @@ def guarded(command: _F) -> _F:
         from wdrmpc.errors import WdrmpcError
 
         try:
-            return command(*args, **kwargs)
+            with warnings.catch_warnings():
+                warnings.showwarning = _show_warning
+                return command(*args, **kwargs)
         except (typer.Exit, typer.Abort, click.exceptions.Exit,
                 click.exceptions.ClickException, click.exceptions.Abort):
             raise
@@ -220,6 +229,9 @@ def run_cmd(
     from wdrmpc.runner import run
     from wdrmpc.simulation import soft_report_lines
 
+    if ac_scenarios is not None and ac_scenarios < 0:
+        _fail(f"--ac-scenarios {ac_scenarios} must be >= 0 (0, or --no-ac, skips the AC "
+              "check)")
     console = _console()
     overrides: dict[str, Any] = {
         "beta": beta, "epsilon": parse_epsilon(epsilon), "static_samples": static_samples,

@@ -273,11 +273,16 @@ def run(
     RunResult
     """
     from wdrmpc.data import expand_pv_units, from_config
+    from wdrmpc.errors import ConfigError
     from wdrmpc.evaluation import evaluate
     from wdrmpc.network import load_network
     from wdrmpc.simulation import closed_loop, soft_report
 
     t_start = time.perf_counter()
+    if ac_scenarios is not None and (isinstance(ac_scenarios, bool) or not isinstance(
+            ac_scenarios, (int, np.integer)) or ac_scenarios < 0):
+        raise ConfigError(f"ac_scenarios (--ac-scenarios) = {ac_scenarios!r} must be a whole "
+                          "number >= 0 (0, or --no-ac, skips the AC check)")
     cfg = expand_pv_units(with_overrides(load_config(config), method=method,
                                          formulation=formulation, **overrides))
     if out is not None:

@@ -7,6 +7,7 @@ the row (its timestamp) and the column.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -94,6 +95,12 @@ def read_series(
                 f"{list(columns)}, one per configured unit in order); add the missing "
                 "[[stations]] entries or drop the column(s)"
             )
+    ignored = [str(c) for c in df.columns if c not in (timestamp_column, *columns)
+               and not (only_prefix is not None and str(c).startswith(only_prefix))]
+    if ignored:
+        warnings.warn(f"{p}: column(s) {ignored} are not read (a {kind} file gives "
+                      f"{timestamp_column!r} and {list(columns)}); remove them or check the "
+                      "column names", UserWarning, stacklevel=2)
     if min_rows is not None and len(df) < min_rows:
         raise DataError(f"{p}: has {len(df)} rows, needs at least {min_rows} "
                         f"(one per slot, H = periods + horizon)")
