@@ -153,3 +153,34 @@ def test_an_interrupted_save_leaves_no_summary_and_says_how_to_resume(tmp_path,
     assert "already finished" in res.output
     assert (out / "summary.json").exists()
     assert (out / "power.png").exists()
+
+
+# ---------------------------------------------------------------- run size
+def test_a_run_too_large_for_memory_is_refused_before_any_work(tmp_path, monkeypatch) -> None:
+    import wdrmpc.preflight
+
+    monkeypatch.setattr(wdrmpc.preflight, "available_memory", lambda: 2e9)
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["run", "--periods", "1000000", "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    text = " ".join(res.output.split())
+    assert "time.periods = 1000000 needs about 1.14 TB of memory" in text
+    assert "more than the 2 GB available; lower time.periods (--periods) to at most" in text
+    assert not (out / "summary.json").exists()
+
+
+def test_the_memory_estimate_names_the_largest_run_that_fits() -> None:
+    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.errors import ConfigError
+    from wdrmpc.preflight import check_memory, memory_estimate
+
+    cfg = with_overrides(load_config("paper-38bus"), periods=5000)
+    need = memory_estimate(cfg, 38)
+    check_memory(cfg, 38, available=need)  # fits exactly: no error
+    with pytest.raises(ConfigError, match=r"to at most (\d+)") as err:
+        check_memory(cfg, 38, available=need / 2)
+    fit = int(str(err.value).split("to at most ")[1].split(",")[0])
+    assert memory_estimate(with_overrides(cfg, periods=fit), 38) <= need / 2
+    assert memory_estimate(with_overrides(cfg, periods=fit + 2), 38) > need / 2
+    # the default run is far from any machine's limit
+    assert memory_estimate(load_config("paper-38bus"), 38) < 1e9

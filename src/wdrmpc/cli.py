@@ -246,6 +246,7 @@ def run_cmd(
                              **overrides)
         out = Path("results") / cfg.name if out is None else out
         _check_run_out(out, cfg, force)
+        _check_memory(cfg)
         if not no_check:
             _preflight(cfg, config, console)
         with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
@@ -281,6 +282,15 @@ def run_cmd(
     console.print(f"outputs in {out}")
     if lines:
         raise typer.Exit(code=1)
+
+
+def _check_memory(cfg: Any) -> None:
+    """Refuse a run whose arrays would not fit in memory, before the pre-flight builds any."""
+    from wdrmpc.data import expand_pv_units
+    from wdrmpc.network import load_network
+    from wdrmpc.preflight import check_memory
+
+    check_memory(expand_pv_units(cfg), int(load_network(cfg.case).n_nodes))
 
 
 def _interrupted(out: Path | None) -> NoReturn:

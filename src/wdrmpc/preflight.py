@@ -27,7 +27,7 @@ import numpy as np
 
 from wdrmpc.config import Method, ScenarioConfig, load_config
 
-__all__ = ["CheckReport", "check"]
+__all__ = ["CheckReport", "available_memory", "check", "check_memory", "memory_estimate"]
 
 _BISECT_STEPS = 14
 
@@ -107,6 +107,89 @@ class CheckReport:
         return out
 
 
+#: Python, numpy, the solver and a network: what a run holds before its arrays.
+_BASE_BYTES = 300e6
+_EVAL_CHUNK, _VIOLATION_CHUNK = 25000, 16384  # wdrmpc.evaluation.evaluate's blocks
+
+
+def memory_estimate(cfg: ScenarioConfig, n_nodes: int, *, evaluation: bool = True) -> float:
+    """Bytes the largest arrays of a run of ``cfg`` on ``n_nodes`` nodes take (a rough,
+    conservative estimate; every term grows with the slots ``periods + horizon``).
+
+    The terms: the PV error days laid over the run (training and test, every unit), the
+    disturbance sequences (every station), the joint target's per-row sorted samples
+    (every voltage row and slot), and, with ``evaluation``, the larger of one block of
+    out-of-sample realisations and the in-sample pairs (every training day with up to
+    500 training sequences, evaluated at once). On paper-38bus (per-row target, 1000
+    tests, one round) it says 423 MB at 100 periods and 751 MB at 400, where the peak
+    resident memory measured 330 MB and 560 MB (the in-sample pairs dominate).
+    """
+    import calendar
+
+    n_slots = cfg.time.periods + cfg.time.horizon
+    r, n_st = max(len(cfg.pv), 1), len(cfg.stations)
+    days = sum(calendar.monthrange(2023, m)[1] for m in cfg.data.pv_months)
+    n_train = cfg.risk.static_samples
+    per_slot = 8.0 * (2 * max(days, n_train + 1) * r + 2 * cfg.risk.dynamic_samples * n_st)
+    if cfg.risk.target == "joint":
+        per_slot += 8.0 * 4 * max(n_nodes - 1, 1) * (n_train + r)
+    if evaluation:
+        pairs = n_train * min(cfg.risk.dynamic_samples, 500)
+        per_slot += 8.0 * max(_block(min(cfg.risk.tests, _EVAL_CHUNK), r, n_st),
+                              _block(pairs, r, n_st))
+    return _BASE_BYTES + per_slot * n_slots
+
+
+def _block(n: int, r: int, n_st: int) -> float:
+    """Numbers per slot of evaluating ``n`` realisations: their disturbances, and per
+    block of the violation pass a transposed copy and the features ``[u; s; K e]``."""
+    c = min(n, _VIOLATION_CHUNK)
+    return float(n * n_st + c * n_st + c * (r + 1 + n_st))
+
+
+def available_memory() -> float | None:
+    """Bytes of memory available to a new allocation now (Linux ``MemAvailable``, else
+    the physical memory), or None where neither can be read."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_memory(cfg: ScenarioConfig, n_nodes: int, *, evaluation: bool = True,
+                 available: float | None = None) -> None:
+    """Refuse a run whose arrays would not fit in memory, before any is allocated
+    (:class:`~wdrmpc.errors.ConfigError` naming the sizes and the largest periods that fit).
+    """
+    from wdrmpc.errors import ConfigError
+
+    avail = available_memory() if available is None else available
+    need = memory_estimate(cfg, n_nodes, evaluation=evaluation)
+    if avail is None or need <= avail:
+        return
+    per_slot = (need - _BASE_BYTES) / (cfg.time.periods + cfg.time.horizon)
+    fit = int((avail - _BASE_BYTES) / per_slot) - cfg.time.horizon
+    hint = (f"lower time.periods (--periods) to at most {fit}" if fit >= 1 else
+            "lower risk.tests (--tests) or risk.dynamic_samples (--dynamic-samples)")
+    raise ConfigError(
+        f"time.periods = {cfg.time.periods} needs about {_size(need)} of memory "
+        f"({cfg.time.periods + cfg.time.horizon} slots x {len(cfg.pv)} PV units, "
+        f"{len(cfg.stations)} stations, {n_nodes} nodes, risk.tests = {cfg.risk.tests}, "
+        f"risk.dynamic_samples = {cfg.risk.dynamic_samples}), more than the "
+        f"{_size(avail)} available; {hint}, or run it on a larger machine")
+
+
+def _size(n_bytes: float) -> str:
+    return f"{n_bytes / 1e12:.3g} TB" if n_bytes >= 1e12 else f"{n_bytes / 1e9:.3g} GB"
+
+
 class _Problem:
     """The deterministic stage-2 problem of a config, rebuilt cheaply for other values."""
 
@@ -122,6 +205,7 @@ class _Problem:
             risk=dataclasses.replace(cfg.risk, target="individual", epsilon=0.0))
         self.network = load_network(cfg.case)
         self.cfg.validate_against(self.network.bus_ids, int(self.network.bus_ids[0]))
+        check_memory(self.cfg, int(self.network.n_nodes), evaluation=False)
         self.data = from_config(self.cfg, np.random.default_rng(cfg.seed))
         self.stage1 = run_stage1(self.cfg, self.data)
 

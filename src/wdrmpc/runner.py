@@ -276,6 +276,7 @@ def run(
     from wdrmpc.errors import ConfigError
     from wdrmpc.evaluation import evaluate
     from wdrmpc.network import load_network
+    from wdrmpc.preflight import check_memory
     from wdrmpc.simulation import closed_loop, soft_report
 
     t_start = time.perf_counter()
@@ -289,6 +290,7 @@ def run(
         prepare_output_dir(out, what="out")
     network = load_network(cfg.case)
     cfg.validate_against(network.bus_ids, int(network.bus_ids[0]))
+    check_memory(cfg, int(network.n_nodes))  # before the arrays: a named error, not swap
     rng = np.random.default_rng(cfg.seed)
     data = from_config(cfg, rng)
     checkpoint = Path(out) / "periods.json" if out is not None else None
