@@ -188,3 +188,53 @@ def test_the_cli_prints_a_warning_without_its_source_line(tmp_path) -> None:
     assert f"warning: {path}: column(s) ['notes'] are not read" in _one_line(res.output)
     assert "UserWarning" not in res.output
     assert "warnings.warn" not in res.output
+
+
+# ---------------------------------------------------------------- docs and help
+def test_submodules_are_attributes_without_an_import() -> None:
+    import subprocess
+    import sys
+
+    code = ("import wdrmpc; r = wdrmpc.preflight.check('paper-38bus', periods=1, horizon=2, "
+            "fixes=False); print(r.feasible, wdrmpc.plots.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=False)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "wdrmpc.plots"]
+
+
+@pytest.mark.parametrize("command", ["run", "check", "data"])
+def test_the_help_lists_every_builtin(command) -> None:
+    from wdrmpc.config import BUILTIN_CONFIGS
+
+    res = runner.invoke(app, [command, "--help"])
+    text = "".join(res.output.split())
+    for name in BUILTIN_CONFIGS:
+        assert name in text, name
+
+
+def test_the_top_level_help_does_not_cut_the_summaries() -> None:
+    res = runner.invoke(app, ["--help"], env={"COLUMNS": "100"})
+    assert res.exit_code == 0
+    commands = res.output[res.output.index("Commands:"):]
+    assert "..." not in commands
+    text = _one_line(res.output)
+    assert "run Run one closed loop and its out-of-sample evaluation." in text
+
+
+def test_pv_months_give_the_history_for_a_hundred_training_days(tmp_path) -> None:
+    from wdrmpc.cli import parse_months
+    from wdrmpc.config import with_overrides
+    from wdrmpc.data import from_config
+
+    assert parse_months("4-9") == (4, 5, 6, 7, 8, 9)
+    assert parse_months("6,7,8") == (6, 7, 8)
+    assert parse_months("4-6, 9") == (4, 5, 6, 9)
+    cfg = with_overrides(load_config("paper-38bus"), static_samples=100,
+                         pv_months=(4, 5, 6, 7, 8, 9))
+    data = from_config(cfg, np.random.default_rng(0))
+    assert data.pv_errors_train.shape[0] == 100
+    assert data.pv_errors_test.shape[0] == 83  # 183 days of April-September
+    res = runner.invoke(app, ["run", "--pv-months", "13", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert "--pv-months '13': give months 1-12" in res.output

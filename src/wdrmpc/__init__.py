@@ -46,7 +46,15 @@ __all__ = [
 ]
 
 
+#: subpackages and modules reachable as attributes (``wdrmpc.preflight.check(...)``)
+# without an import of their own; imported on first use
+_SUBMODULES = ("config", "data", "dro", "evaluation", "experiments", "mpc", "network",
+               "plots", "preflight", "simulation", "sweep", "tube")
+
+
 def __getattr__(name: str) -> Any:
+    if name in _SUBMODULES:
+        return import_module(f"wdrmpc.{name}")
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'wdrmpc' has no attribute {name!r}")
@@ -56,4 +64,4 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_LAZY) | set(_SUBMODULES))

@@ -155,6 +155,24 @@ def parse_epsilon(text: str | None) -> float | str | None:
         _fail(f"--epsilon {text!r} is neither 'auto' nor a number (the Wasserstein radius, MW)")
 
 
+def parse_months(text: str | None) -> tuple[int, ...] | None:
+    """``--pv-months``: months of the PV history, ``4-9``, ``6,7,8`` or ``4-6,9``."""
+    if text is None:
+        return None
+    months: list[int] = []
+    try:
+        for part in text.replace(" ", "").split(","):
+            lo, _, hi = part.partition("-")
+            first, last = int(lo), int(hi or lo)
+            if not 1 <= first <= last <= 12:
+                raise ValueError
+            months += range(first, last + 1)
+    except ValueError:
+        _fail(f"--pv-months {text!r}: give months 1-12 as a range or a list, e.g. 4-9 "
+              "(April-September) or 6,7,8")
+    return tuple(sorted(set(months)))
+
+
 TARGETS = ("joint", "individual")
 
 
@@ -204,6 +222,9 @@ def run_cmd(
     ev_model: Annotated[str | None, typer.Option(
         help="EV demand error model: uniform, poisson or acn (real ACN-Data days). "
         f"{_UNSET}")] = None,
+    pv_months: Annotated[str | None, typer.Option(
+        help="Months of the PV history whose days are the samples, e.g. 4-9 (183 days, "
+        f"enough for --static-samples 100) or 6,7,8. {_UNSET}")] = None,
     seed: Annotated[int | None, typer.Option(help=f"Random seed. {_UNSET}")] = None,
     no_ac: Annotated[bool, typer.Option(
         "--no-ac", help="Skip the AC power-flow check of the voltages.")] = False,
@@ -237,6 +258,7 @@ def run_cmd(
         "beta": beta, "epsilon": parse_epsilon(epsilon), "static_samples": static_samples,
         "dynamic_samples": dynamic_samples, "tests": tests, "rounds": rounds,
         "horizon": horizon, "periods": periods, "seed": seed, "ev_model": ev_model,
+        "pv_months": parse_months(pv_months),
     }
     parsed_target = parse_target(target)
     if parsed_target is not None:  # only then: configs without risk.target still work
