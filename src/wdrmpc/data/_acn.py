@@ -20,8 +20,9 @@ Model (docs/data.md, "ACN-Data"):
   least one session are days (weekends and the COVID-19 closure are another regime);
 * the days of each site are split at random into training and held-out halves,
   disjoint;
-* prediction ``pred_s(t)`` = the mean of the training days, scaled so its peak equals
-  the station's ``demand_peak_mw`` (every day of the site by the same factor);
+* every day of the site is scaled by one factor, so that the largest demand of any day
+  (training or held-out, at any slot of the run) equals the station's
+  ``demand_peak_mw``; prediction ``pred_s(t)`` = the mean of the scaled training days;
   station ``s`` uses site ``("caltech", "jpl")[s % 2]``;
 * ``w(t) = dt (pred(t) - actual(t))`` MWh: the historical set draws training days (with
   replacement, independently per station), :meth:`AcnDisturbance.sample` (the test
@@ -193,12 +194,14 @@ def acn_model(
     pred, train, test, cap = [], [], [], []
     for s, peak in enumerate(peaks):
         tr, te = split[ACN_SITES[s % 2]]
-        mean = tr.mean(axis=0)
-        scale = peak / mean.max() if mean.max() > 0 else 0.0
-        pred.append(mean * scale)
+        top = np.maximum(tr.max(axis=0), te.max(axis=0))  # the site's busiest demand per slot
+        # the station's demand peak is the largest demand of any day: the garage's sessions
+        # shrunk to one station (the mean day then peaks lower)
+        scale = peak / top.max() if top.max() > 0 else 0.0
+        pred.append(tr.mean(axis=0) * scale)
         train.append(tr * scale)
         test.append(te * scale)
-        cap.append(np.maximum(tr.max(axis=0), te.max(axis=0)) * scale)
+        cap.append(top * scale)
     return AcnDisturbance(pred_mw=np.stack(pred, axis=1), dt_h=float(dt_h),
                           train_mw=tuple(train), test_mw=tuple(test),
                           cap_mw=np.stack(cap, axis=1))
