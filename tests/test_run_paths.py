@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -184,3 +185,62 @@ def test_the_memory_estimate_names_the_largest_run_that_fits() -> None:
     assert memory_estimate(with_overrides(cfg, periods=fit + 2), 38) > need / 2
     # the default run is far from any machine's limit
     assert memory_estimate(load_config("paper-38bus"), 38) < 1e9
+
+
+# ---------------------------------------------------------------- outputs an engineer reads
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    import wdrmpc
+
+    out = tmp_path_factory.mktemp("outputs")
+    res = wdrmpc.run("paper-38bus", periods=3, horizon=3, tests=100, rounds=1,
+                     ac_scenarios=50, out=out)
+    return res, out
+
+
+def test_every_run_writes_a_voltage_and_a_generator_figure(short_run) -> None:
+    _, out = short_run
+    for name in ("voltage.png", "generators.png", "power.png", "soc.png",
+                 "charging_power.png"):
+        assert (out / name).stat().st_size > 10_000, name
+
+
+def test_trajectories_follow_cf_conventions(short_run) -> None:
+    import xarray as xr
+
+    res, out = short_run
+    ds = xr.open_dataset(out / "trajectories.nc", engine="h5netcdf")
+    assert ds.attrs["Conventions"].startswith("CF-")
+    for name, var in ds.variables.items():
+        assert var.attrs.get("long_name"), name
+        if var.dtype.kind == "f":
+            assert var.attrs.get("units"), name
+    # the battery-power bounds are named as such (no v_* that reads like a voltage)
+    assert "pb_tight_lo_mw" in ds
+    assert "v_lo_mw" not in ds
+    assert ds["pb_tight_hi_mw"].attrs["units"] == "MW"
+    assert list(ds["clock"].values) == ["08:00", "09:00", "10:00"]
+    assert list(ds["clock_edge"].values)[-1] == "11:00"
+    # the AC check's voltage range per period and bus, beside the plan's
+    lo, hi = ds["v_ac_min_pu"].values, ds["v_ac_max_pu"].values
+    assert lo.shape == hi.shape == ds["v_pu"].shape
+    assert np.all(lo <= hi)
+    assert 0.9 < float(lo[:, 1:].min()) == pytest.approx(res.summary["ac"]["v_ac_min_pu"])
+
+
+def test_figures_name_the_run_and_keep_the_legend_off_the_data(short_run) -> None:
+    res, _ = short_run
+    for plot in (res.plot_voltage, res.plot_generators, res.plot_power,
+                 res.plot_charging_power, res.plot_soc):
+        fig = plot()
+        title = fig._suptitle.get_text()
+        assert "paper-38bus" in title
+        assert "joint target, beta = 0.95, radius" in title
+        fig.canvas.draw()
+        for ax in fig.axes:
+            legend = ax.get_legend()
+            if legend is not None:
+                assert legend.get_window_extent().x0 >= ax.get_window_extent().x1 - 1
+        labels = [t.get_text() for ax in fig.axes for t in ax.texts]
+        labels += [ax.get_ylabel() for ax in fig.axes]
+        assert not any("P^B" in text for text in labels)

@@ -1,13 +1,25 @@
-"""Figures of a closed-loop run (matplotlib ``Figure`` objects, no pyplot state)."""
+"""Figures of a closed-loop run (matplotlib ``Figure`` objects, no pyplot state).
+
+Every figure of a run is drawn over clock time of day, with powers as steps (a slot's
+value holds over the slot), its title naming the scenario, the method, the reliability
+target, beta and the radius used, and its legend beside the axes, not over the data.
+Sign convention: a power is positive into the feeder for DGs, PV and the substation
+import, and drawn from it for loads and battery charging (battery power > 0: charging).
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 __all__ = [
-    "figure_grid", "plot_charging_power", "plot_power", "plot_soc", "power_panel", "soc_panel",
-    "time_axis",
+    "figure_grid", "plot_charging_power", "plot_generators", "plot_power", "plot_soc",
+    "plot_voltage", "power_panel", "run_title", "soc_panel", "time_axis",
 ]
+
+_LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 7,
+           "borderaxespad": 0.0}
 
 
 def figure_grid(n_rows: int, n_cols: int = 1, height: float = 2.8, width: float = 8.0) -> Any:
@@ -19,6 +31,20 @@ def figure_grid(n_rows: int, n_cols: int = 1, height: float = 2.8, width: float 
     return fig, axes
 
 
+def run_title(result: Any, what: str) -> str:
+    """``what`` with the scenario, method, target, beta and the radius used."""
+    cfg = result.loop.config
+    risk = result.summary.get("risk", {})
+    eps = risk.get("epsilon_used")
+    radius = f"radius {eps:.3g} MW" if isinstance(eps, (int, float)) else "radius -"
+    from pathlib import Path
+
+    case = Path(cfg.case).name if Path(cfg.case).suffix else cfg.case
+    name = cfg.name if cfg.name == case else f"{cfg.name} ({case})"
+    return (f"{name}: {what}\n{cfg.method.value}, {risk.get('target', cfg.risk.target)} "
+            f"target, beta = {risk.get('beta', cfg.risk.beta):g}, {radius}")
+
+
 def soc_panel(ax: Any, ds: Any, i: int, soc_min: float, soc_max: float) -> None:
     """Station ``i`` of trajectories ``ds``: nominal SoC, its tube, Z(k) and the limits."""
     t = ds["time_edge"].values
@@ -26,8 +52,9 @@ def soc_panel(ax: Any, ds: Any, i: int, soc_min: float, soc_max: float) -> None:
     ax.fill_between(t, z + ds["tube_lo_mwh"].values[:, i], z + ds["tube_hi_mwh"].values[:, i],
                     alpha=0.3, label="nominal + tube")
     ax.plot(t, z, "k-", label="nominal SoC z")
-    ax.step(t, ds["z_lo_mwh"].values[:, i], "g--", where="mid", label="tightened set Z(k)")
-    ax.step(t, ds["z_hi_mwh"].values[:, i], "g--", where="mid")
+    ax.step(t, ds["soc_tight_lo_mwh"].values[:, i], "g--", where="mid",
+            label="tightened set Z(k)")
+    ax.step(t, ds["soc_tight_hi_mwh"].values[:, i], "g--", where="mid")
     ax.axhline(soc_min, color="r", lw=0.8, label="SoC limits")
     ax.axhline(soc_max, color="r", lw=0.8)
     ax.set_ylabel("SoC (MWh)")
@@ -36,10 +63,8 @@ def soc_panel(ax: Any, ds: Any, i: int, soc_min: float, soc_max: float) -> None:
 def _held(values: Any) -> Any:
     """A per-slot series with its last value repeated: drawn over ``time_edge`` with
     ``where="post"``, the last slot's step is drawn to its end like the others."""
-    import numpy as np
-
     v = np.asarray(values)
-    return np.append(v, v[-1:])
+    return np.append(v, v[-1:], axis=0)
 
 
 def time_axis(ax: Any, ds: Any) -> None:
@@ -56,12 +81,14 @@ def time_axis(ax: Any, ds: Any) -> None:
 def power_panel(ax: Any, ds: Any, i: int, p_min: float, p_max: float) -> None:
     """Station ``i`` of trajectories ``ds``: nominal battery power, V(k) and the limits."""
     t = ds["time_edge"].values
-    ax.step(t, _held(ds["pb_mw"].values[:, i]), "k-", where="post", label="nominal P^B")
-    ax.step(t, _held(ds["v_lo_mw"].values[:, i]), "g--", where="post", label="tightened V(k)")
-    ax.step(t, _held(ds["v_hi_mw"].values[:, i]), "g--", where="post")
+    ax.step(t, _held(ds["pb_mw"].values[:, i]), "k-", where="post",
+            label="nominal battery power")
+    ax.step(t, _held(ds["pb_tight_lo_mw"].values[:, i]), "g--", where="post",
+            label="tightened set V(k)")
+    ax.step(t, _held(ds["pb_tight_hi_mw"].values[:, i]), "g--", where="post")
     ax.axhline(p_min, color="r", lw=0.8, label="power limits")
     ax.axhline(p_max, color="r", lw=0.8)
-    ax.set_ylabel("P^B (MW)")
+    ax.set_ylabel("battery power (MW)\n+ charging, - discharging")
 
 
 def plot_soc(result: Any) -> Any:
@@ -71,9 +98,10 @@ def plot_soc(result: Any) -> Any:
     fig, axes = figure_grid(len(cfg.stations))
     for i, (ax, st) in enumerate(zip(axes[:, 0], cfg.stations, strict=True)):
         soc_panel(ax, ds, i, st.soc_min_mwh, st.capacity_mwh)
-        ax.set_title(f"station at bus {st.bus} ({cfg.method.value})")
+        ax.set_title(f"station at bus {st.bus}", fontsize=9)
         time_axis(ax, ds)
-    axes[0, 0].legend(loc="best", fontsize=7)
+    axes[0, 0].legend(**_LEGEND)
+    fig.suptitle(run_title(result, "state of charge"), fontsize=10)
     return fig
 
 
@@ -84,28 +112,137 @@ def plot_charging_power(result: Any) -> Any:
     fig, axes = figure_grid(len(cfg.stations))
     for i, (ax, st) in enumerate(zip(axes[:, 0], cfg.stations, strict=True)):
         power_panel(ax, ds, i, -st.p_discharge_max_mw, st.p_charge_max_mw)
-        ax.set_title(f"station at bus {st.bus}")
+        ax.set_title(f"station at bus {st.bus}", fontsize=9)
         time_axis(ax, ds)
-    axes[0, 0].legend(loc="best", fontsize=7)
+    axes[0, 0].legend(**_LEGEND)
+    fig.suptitle(run_title(result, "battery power"), fontsize=10)
     return fig
 
 
 def plot_power(result: Any) -> Any:
     """Demand, DG generation, substation import, PV forecast and charging demand."""
     ds = result.trajectories
-    fig, axes = figure_grid(1, height=3.6)
+    fig, axes = figure_grid(1, height=3.8)
     ax = axes[0, 0]
-    t = ds["time"].values
-    ax.plot(t, ds["demand_mw"].values, label="demand (without EVs)")
-    ax.plot(t, ds["pg_mw"].values.sum(axis=1), label="DG generation")
-    ax.plot(t, ds["p_substation_mw"].values, label="substation import")
-    ax.plot(t, ds["pv_forecast_mw"].values.sum(axis=1), label="PV forecast")
-    ax.plot(t, ds["ev_demand_pred_mw"].values.sum(axis=1) + ds["pb_mw"].values.sum(axis=1),
-            label="charging stations (grid side)")
+    t = ds["time_edge"].values
+    series = [
+        ("demand (without EVs)", ds["demand_mw"].values),
+        ("DG generation", ds["pg_mw"].values.sum(axis=1)),
+        ("substation import", ds["p_substation_mw"].values),
+        ("PV forecast", ds["pv_forecast_mw"].values.sum(axis=1)),
+        ("charging stations (grid side)",
+         ds["ev_demand_pred_mw"].values.sum(axis=1) + ds["pb_mw"].values.sum(axis=1)),
+    ]
+    for label, values in series:
+        ax.step(t, _held(values), where="post", label=label)
     ax.axhline(0, color="k", lw=0.5)
     time_axis(ax, ds)
-    ax.set_ylabel("MW")
-    ax.set_title(f"{ds.attrs.get('case', '')} {ds.attrs.get('method', '')}: demand, generation "
-                 "and PV")
-    ax.legend(fontsize=7)
+    ax.set_ylabel("MW\n+ into the feeder (DG, PV, import)\n+ drawn (demand, stations)",
+                  fontsize=8)
+    ax.legend(**_LEGEND)
+    fig.suptitle(run_title(result, "demand, generation and PV"), fontsize=10)
     return fig
+
+
+def _limit_lines(ax: Any, lo: float, hi: float, values: Any) -> str:
+    """Draw the limits that lie near the data; name the ones off the scale."""
+    span = float(np.ptp(values)) if np.size(values) else 0.0
+    near = max(1.0, 5.0 * span + float(np.max(np.abs(values), initial=0.0)))
+    off = []
+    for value, name in ((lo, "min"), (hi, "max")):
+        if abs(value) <= near:
+            ax.axhline(value, color="r", lw=0.8)
+        else:
+            off.append(f"{name} {value:g} MW")
+    return f" (limits off the scale: {', '.join(off)})" if off else ""
+
+
+def plot_generators(result: Any) -> Any:
+    """Each DG's output against its limits, and the substation import against its own."""
+    ds = result.trajectories
+    cfg = result.loop.config
+    spec = result.loop.spec
+    t = ds["time_edge"].values
+    n = len(cfg.generators)
+    fig, axes = figure_grid(n + 1, height=2.2)
+    for i, (ax, g) in enumerate(zip(axes[:n, 0], cfg.generators, strict=True)):
+        pg = ds["pg_mw"].values[:, i]
+        ax.step(t, _held(pg), "b-", where="post", label="output (applied, nominal)")
+        ax.axhline(g.p_min_mw, color="r", lw=0.8, label="limits")
+        ax.axhline(g.p_max_mw, color="r", lw=0.8)
+        ax.set_ylabel("MW")
+        ax.set_title(f"DG at bus {g.bus}: {g.p_min_mw:g}-{g.p_max_mw:g} MW", fontsize=9)
+        time_axis(ax, ds)
+    ax = axes[n, 0]
+    p0 = ds["p_substation_mw"].values
+    ax.step(t, _held(p0), "c-", where="post", label="substation import (nominal)")
+    note = _limit_lines(ax, float(spec.substation_p_min_mw), float(spec.substation_p_max_mw),
+                        p0)
+    ax.set_ylabel("MW")
+    ax.set_title(f"substation import, + into the feeder{note}", fontsize=9)
+    time_axis(ax, ds)
+    axes[0, 0].legend(**_LEGEND)
+    axes[n, 0].legend(**_LEGEND)
+    fig.suptitle(run_title(result, "DG output and substation import against their limits"),
+                 fontsize=10)
+    return fig
+
+
+def _path_resistance_ohm(network: Any) -> Any:
+    """Resistance of each node's path to the substation (ohm)."""
+    r = np.asarray(network.r_ohm, dtype=float)
+    out = np.zeros(network.n_nodes)
+    for k in network.depth_order[1:]:
+        out[k] = out[network.parent[k]] + r[k]
+    return out
+
+
+def plot_voltage(result: Any) -> Any:
+    """Voltage magnitudes along the feeder and over the day, with the limits, the plan's
+    (LinDistFlow) and, where the AC check ran, the AC power flow's range."""
+    ds = result.trajectories
+    spec = result.loop.spec
+    v = ds["v_pu"].values  # (Tl, nodes)
+    ac = "v_ac_min_pu" in ds
+    fig, axes = figure_grid(2, height=3.2)
+    ax = axes[0, 0]
+    dist = _path_resistance_ohm(result.network)
+    order = np.argsort(dist, kind="stable")
+    d = dist[order]
+    ax.plot(d, v.min(axis=0)[order], "b.", ms=4, label="plan, lowest over the day")
+    ax.plot(d, v.max(axis=0)[order], "b+", ms=4, label="plan, highest over the day")
+    if ac:
+        ax.plot(d, np.nanmin(ds["v_ac_min_pu"].values, axis=0)[order], "mv", ms=3,
+                label="AC check, lowest")
+        ax.plot(d, np.nanmax(ds["v_ac_max_pu"].values, axis=0)[order], "m^", ms=3,
+                label="AC check, highest")
+    _voltage_limits(ax, spec)
+    ax.set_xlabel("resistance of the path to the substation (ohm)")
+    ax.set_ylabel("voltage (p.u.)")
+    ax.set_title("along the feeder: every bus", fontsize=9)
+    ax.legend(**_LEGEND)
+    ax = axes[1, 0]
+    t = ds["time_edge"].values
+    ax.step(t, _held(v[:, 1:].min(axis=1)), "b-", where="post", label="plan, lowest bus")
+    ax.step(t, _held(v[:, 1:].max(axis=1)), "b--", where="post", label="plan, highest bus")
+    if ac:
+        ax.step(t, _held(np.nanmin(ds["v_ac_min_pu"].values[:, 1:], axis=1)), "m-",
+                where="post", label="AC check, lowest")
+        ax.step(t, _held(np.nanmax(ds["v_ac_max_pu"].values[:, 1:], axis=1)), "m--",
+                where="post", label="AC check, highest")
+    _voltage_limits(ax, spec)
+    time_axis(ax, ds)
+    ax.set_ylabel("voltage (p.u.)")
+    ax.set_title("over the day: the lowest and highest bus of each hour", fontsize=9)
+    ax.legend(**_LEGEND)
+    fig.suptitle(run_title(result, "voltage magnitudes"), fontsize=10)
+    return fig
+
+
+def _voltage_limits(ax: Any, spec: Any) -> None:
+    ax.axhline(float(spec.v_min_pu), color="r", lw=0.8, label="limits")
+    ax.axhline(float(spec.v_max_pu), color="r", lw=0.8)
+    if float(spec.v_plan_min_pu) > float(spec.v_min_pu):
+        ax.axhline(float(spec.v_plan_min_pu), color="r", lw=0.6, ls=":",
+                   label="limits less the AC-loss margin")
+        ax.axhline(float(spec.v_plan_max_pu), color="r", lw=0.6, ls=":")

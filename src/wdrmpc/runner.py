@@ -31,6 +31,8 @@ class RunResult:
     data: Any
     reliability: Any
     network: Any
+    #: the AC check's lowest and highest voltage per (period, node), or None
+    ac_voltages: tuple[Any, Any] | None = None
 
     @property
     def trajectories(self) -> Any:
@@ -55,6 +57,19 @@ class RunResult:
 
         return plot_power(self)
 
+    def plot_voltage(self) -> Any:
+        """Voltages along the feeder and over the day, the plan's and the AC check's, with
+        the limits (a Figure)."""
+        from wdrmpc.plots import plot_voltage
+
+        return plot_voltage(self)
+
+    def plot_generators(self) -> Any:
+        """Each DG's output and the substation import against their limits (a Figure)."""
+        from wdrmpc.plots import plot_generators
+
+        return plot_generators(self)
+
     def save(self, out: str | os.PathLike[str]) -> list[Path]:
         """Write ``trajectories.nc``, the PNG figures, ``violations.csv`` (every element that
         needed slack, if a period fell back) and, last, ``summary.json`` into ``out``.
@@ -71,7 +86,8 @@ class RunResult:
         nc = out_dir / "trajectories.nc"
         _atomic(nc, lambda tmp: self.trajectories.to_netcdf(tmp, engine="h5netcdf"))
         written.append(nc)
-        figures = [("power.png", self.plot_power)]
+        figures = [("power.png", self.plot_power), ("voltage.png", self.plot_voltage),
+                   ("generators.png", self.plot_generators)]
         if self.loop.config.stations:  # a grid without charging stations has no SoC
             figures += [("soc.png", self.plot_soc), ("charging_power.png",
                                                      self.plot_charging_power)]
@@ -103,53 +119,107 @@ def _atomic(target: Path, write: Callable[[Path], Any]) -> None:
         tmp.unlink(missing_ok=True)
 
 
+#: units and long_name of every variable of ``trajectories.nc`` (CF conventions); the
+#: power sign convention: positive = into the feeder (DG, substation, PV) or drawn from
+#: it (loads, battery charging)
+_VARIABLES: dict[str, tuple[str, str]] = {
+    "pg_mw": ("MW", "DG active power output, applied"),
+    "qg_mvar": ("MVAr", "DG reactive power output, applied"),
+    "alpha": ("1", "share of the total PV forecast error each participant absorbs "
+              "(decision rule)"),
+    "p_substation_mw": ("MW", "active power imported at the substation, nominal "
+                        "(positive into the feeder)"),
+    "q_substation_mvar": ("MVAr", "reactive power imported at the substation, nominal"),
+    "v_pu": ("1", "voltage magnitude of the plan (LinDistFlow, nominal), per unit"),
+    "v_ac_min_pu": ("1", "lowest voltage magnitude over the AC check's realisations "
+                    "(AC power flow, losses included), per unit"),
+    "v_ac_max_pu": ("1", "highest voltage magnitude over the AC check's realisations "
+                    "(AC power flow, losses included), per unit"),
+    "pb_mw": ("MW", "battery power of each station, nominal (positive = charging)"),
+    "soc_mwh": ("MWh", "battery state of charge, nominal, at the slot edges"),
+    "tube_lo_mwh": ("MWh", "lower end of the SoC error tube (offset from the nominal SoC)"),
+    "tube_hi_mwh": ("MWh", "upper end of the SoC error tube (offset from the nominal SoC)"),
+    "soc_tight_lo_mwh": ("MWh", "tightened lower SoC limit of the nominal SoC, Z(k)"),
+    "soc_tight_hi_mwh": ("MWh", "tightened upper SoC limit of the nominal SoC, Z(k)"),
+    "pb_tight_lo_mw": ("MW", "tightened lower limit of the nominal battery power, V(k)"),
+    "pb_tight_hi_mw": ("MW", "tightened upper limit of the nominal battery power, V(k)"),
+    "demand_mw": ("MW", "total active load of the feeder (without EV charging)"),
+    "pv_forecast_mw": ("MW", "PV output forecast of each unit"),
+    "ev_demand_pred_mw": ("MW", "predicted EV charging demand of each station"),
+    "price_per_mwh": ("USD/MWh", "substation energy price"),
+}
+
+
 def _trajectories(result: RunResult) -> Any:
     import xarray as xr
+
+    from wdrmpc.simulation import clock_time
 
     loop = result.loop
     cfg: ScenarioConfig = loop.config
     spec = loop.spec
     tl = loop.pg.shape[0]
     stage1 = loop.stage1
-    time_h = np.arange(tl) * cfg.time.dt_h
-    edge_h = np.arange(tl + 1) * cfg.time.dt_h
+    dt, start = cfg.time.dt_h, cfg.time.start_hour
     bus = np.asarray(result.network.bus_ids)
     station = [s.bus for s in cfg.stations]
     gen = [g.bus for g in cfg.generators]
     rule = gen + (["substation"] if cfg.grid.substation_in_decision_rule else [])
+    data: dict[str, Any] = {
+        "pg_mw": (("time", "generator"), loop.pg),
+        "qg_mvar": (("time", "generator"), loop.qg),
+        "alpha": (("time", "participant"), loop.alpha),
+        "p_substation_mw": (("time",), loop.p0),
+        "q_substation_mvar": (("time",), loop.q0),
+        "v_pu": (("time", "node"), loop.v),
+        "pb_mw": (("time", "station"), loop.pb),
+        "soc_mwh": (("time_edge", "station"), loop.soc),
+        "tube_lo_mwh": (("time_edge", "station"), np.asarray(stage1.lo)[: tl + 1]),
+        "tube_hi_mwh": (("time_edge", "station"), np.asarray(stage1.hi)[: tl + 1]),
+        "soc_tight_lo_mwh": (("time_edge", "station"), spec.z_lo[: tl + 1]),
+        "soc_tight_hi_mwh": (("time_edge", "station"), spec.z_hi[: tl + 1]),
+        "pb_tight_lo_mw": (("time", "station"), spec.v_lo[:tl]),
+        "pb_tight_hi_mw": (("time", "station"), spec.v_hi[:tl]),
+        "demand_mw": (("time",), spec.load_p_mw[:tl].sum(axis=1)),
+        "pv_forecast_mw": (("time", "pv"), spec.pv_forecast_mw[:tl]),
+        "ev_demand_pred_mw": (("time", "station"), spec.ev_demand_pred_mw[:tl]),
+        "price_per_mwh": (("time",), spec.price_per_mwh[:tl]),
+    }
+    if result.ac_voltages is not None:
+        data["v_ac_min_pu"] = (("time", "node"), np.asarray(result.ac_voltages[0]))
+        data["v_ac_max_pu"] = (("time", "node"), np.asarray(result.ac_voltages[1]))
+    data = {k: (dims, vals, dict(zip(("units", "long_name"), _VARIABLES[k], strict=True)))
+            for k, (dims, vals) in data.items()}
     ds = xr.Dataset(
-        {
-            "pg_mw": (("time", "generator"), loop.pg),
-            "qg_mvar": (("time", "generator"), loop.qg),
-            "alpha": (("time", "participant"), loop.alpha),
-            "p_substation_mw": (("time",), loop.p0),
-            "q_substation_mvar": (("time",), loop.q0),
-            "v_pu": (("time", "node"), loop.v),
-            "pb_mw": (("time", "station"), loop.pb),
-            "soc_mwh": (("time_edge", "station"), loop.soc),
-            "tube_lo_mwh": (("time_edge", "station"), np.asarray(stage1.lo)[: tl + 1]),
-            "tube_hi_mwh": (("time_edge", "station"), np.asarray(stage1.hi)[: tl + 1]),
-            "z_lo_mwh": (("time_edge", "station"), spec.z_lo[: tl + 1]),
-            "z_hi_mwh": (("time_edge", "station"), spec.z_hi[: tl + 1]),
-            "v_lo_mw": (("time", "station"), spec.v_lo[:tl]),
-            "v_hi_mw": (("time", "station"), spec.v_hi[:tl]),
-            "demand_mw": (("time",), spec.load_p_mw[:tl].sum(axis=1)),
-            "pv_forecast_mw": (("time", "pv"), spec.pv_forecast_mw[:tl]),
-            "ev_demand_pred_mw": (("time", "station"), spec.ev_demand_pred_mw[:tl]),
-            "price_per_mwh": (("time",), spec.price_per_mwh[:tl]),
-        },
+        data,
         coords={
-            "time": ("time", time_h, {"units": "h"}),
-            "time_edge": ("time_edge", edge_h, {"units": "h"}),
-            "node": ("node", bus),
-            "station": ("station", station),
-            "generator": ("generator", gen),
-            "participant": ("participant", [str(r) for r in rule]),
-            "pv": ("pv", [p.bus for p in cfg.pv]),
+            "time": ("time", np.arange(tl) * dt,
+                     {"units": "hours", "long_name": "start of the slot, hours after the "
+                      "first period's start (clock: the clock coordinate)"}),
+            "time_edge": ("time_edge", np.arange(tl + 1) * dt,
+                          {"units": "hours", "long_name": "slot edge, hours after the first "
+                           "period's start"}),
+            "clock": ("time", [clock_time(k, start, dt) for k in range(tl)],
+                      {"long_name": "clock time of day at the start of the slot"}),
+            "clock_edge": ("time_edge", [clock_time(k, start, dt) for k in range(tl + 1)],
+                           {"long_name": "clock time of day at the slot edge"}),
+            "node": ("node", bus, {"long_name": "bus number in the case (the substation "
+                                   "first)"}),
+            "station": ("station", station, {"long_name": "bus of the charging station"}),
+            "generator": ("generator", gen, {"long_name": "bus of the DG"}),
+            "participant": ("participant", [str(r) for r in rule],
+                            {"long_name": "bus of the DG (or substation) in the decision "
+                             "rule"}),
+            "pv": ("pv", [p.bus for p in cfg.pv], {"long_name": "bus of the PV unit"}),
         },
-        attrs={"case": cfg.case, "method": cfg.method.value,
+        attrs={"Conventions": "CF-1.8",
+               "title": f"wdrmpc closed-loop run of {cfg.name} ({cfg.case})",
+               "case": cfg.case, "scenario": cfg.name, "method": cfg.method.value,
                "formulation": cfg.solver.formulation.value, "seed": cfg.seed,
-               "tube_mode": cfg.solver.tube_mode.value, "start_hour": cfg.time.start_hour},
+               "tube_mode": cfg.solver.tube_mode.value, "start_hour": start,
+               "sign_convention": "power positive into the feeder for DGs, PV and the "
+                                  "substation; drawn from it for loads and battery "
+                                  "charging (pb_mw > 0: charging)"},
     )
     return ds
 
@@ -208,19 +278,22 @@ def _joint_loop(cfg: ScenarioConfig, network: Any, data: Any,
     return loop, risk
 
 
-def _ac_check(result: RunResult, n: int, seed: int) -> dict[str, Any]:
-    """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched)."""
+def _ac_check(result: RunResult, n: int, seed: int
+              ) -> tuple[dict[str, Any], tuple[Any, Any] | None]:
+    """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched):
+    the summary's ``ac`` and the per-(period, node) voltage envelope."""
     from wdrmpc.errors import WdrmpcError
     from wdrmpc.evaluation import ac_validate
 
     t0 = time.perf_counter()
     try:
-        ac = ac_validate(result, n_scenarios=n, rng=np.random.default_rng(seed + 1)).as_dict()
+        val = ac_validate(result, n_scenarios=n, rng=np.random.default_rng(seed + 1))
     except WdrmpcError as exc:  # e.g. every flow diverged: the run's result still stands
-        return {"n_scenarios": n, "error": str(exc), "total_s": time.perf_counter() - t0}
+        return {"n_scenarios": n, "error": str(exc), "total_s": time.perf_counter() - t0}, None
+    ac = val.as_dict()
     for key in ("ac_s", "power_flows_per_s", "scenarios_per_s"):  # timing: in "timing"
         ac.pop(key, None)
-    return ac
+    return ac, (val.v_node_min_pu, val.v_node_max_pu)
 
 
 def _warn_ac_gap(ac: dict[str, Any], cfg: ScenarioConfig) -> None:
@@ -350,7 +423,8 @@ def run(
     result = RunResult(summary=summary, loop=loop, data=data, reliability=rel, network=network)
     n_ac = min(1000, cfg.risk.tests) if ac_scenarios is None else int(ac_scenarios)
     if n_ac > 0:
-        ac = _ac_check(result, n_ac, cfg.seed)
+        ac, envelope = _ac_check(result, n_ac, cfg.seed)
+        result = dataclasses.replace(result, ac_voltages=envelope)
         timing: dict[str, Any] = summary["timing"]  # type: ignore[assignment]
         timing["ac_s"] = ac.pop("total_s")
         timing["total_s"] = time.perf_counter() - t_start

@@ -71,6 +71,11 @@ class ACValidation:
         Wall time of the AC batch (s).
     total_s : float
         Wall time including sampling and preparing injections (s).
+    v_node_min_pu, v_node_max_pu : numpy.ndarray, optional
+        ``(Tl, n_nodes)``: the lowest and highest AC voltage of each node in each period
+        over the realisations (the root at ``v0``; NaN where every flow diverged). Not
+        in :meth:`as_dict` (the summary); the run's ``trajectories.nc`` and voltage
+        figure carry them.
     """
 
     n_scenarios: int
@@ -89,6 +94,8 @@ class ACValidation:
     diverged: int
     ac_s: float
     total_s: float
+    v_node_min_pu: np.ndarray | None = None
+    v_node_max_pu: np.ndarray | None = None
 
     @property
     def power_flows_per_s(self) -> float:
@@ -104,6 +111,7 @@ class ACValidation:
         """Plain-data form (for JSON)."""
         out: dict[str, float | int] = {
             k: getattr(self, k) for k in self.__dataclass_fields__
+            if not k.startswith("v_node_")
         }
         out["power_flows_per_s"] = self.power_flows_per_s
         out["scenarios_per_s"] = self.scenarios_per_s
@@ -231,6 +239,8 @@ def ac_validate(
     diverged = 0
     ac_s = 0.0
     done = 0
+    node_lo = np.full((tl, n_nodes - 1), np.nan)  # fmin/fmax: NaN only where all diverged
+    node_hi = np.full((tl, n_nodes - 1), np.nan)
     while done < n_scenarios:
         n_draw = min(per_draw, int(n_scenarios) - done)
         w_all = data.disturbance_model.sample(rng, n_draw)
@@ -263,6 +273,8 @@ def ac_validate(
             over_lin = np.maximum(np.maximum(v_min - lo_lin, hi_lin - v_max), 0.0)
             ok_ac[done + a:done + b] = ~bad_flow & ~(np.nan_to_num(over_ac) > _TOL).any(axis=1)
             ok_lin[done + a:done + b] = ~(over_lin > _TOL).any(axis=1)
+            np.fmin(node_lo, np.fmin.reduce(v_ac, axis=0), out=node_lo)
+            np.fmax(node_hi, np.fmax.reduce(v_ac, axis=0), out=node_hi)
             if not row_nan.all():
                 stats["ac_min"] = min(stats["ac_min"], float(np.nanmin(lo_ac)))
                 stats["ac_max"] = max(stats["ac_max"], float(np.nanmax(hi_ac)))
@@ -295,4 +307,6 @@ def ac_validate(
         diverged=diverged,
         ac_s=ac_s,
         total_s=time.perf_counter() - t_start,
+        v_node_min_pu=np.hstack([np.full((tl, 1), float(spec.v0_pu)), node_lo]),
+        v_node_max_pu=np.hstack([np.full((tl, 1), float(spec.v0_pu)), node_hi]),
     )

@@ -87,7 +87,7 @@ def fig5(record: Mapping[str, Any]) -> Any:
     t = ds["time"].values
     ev = ds["ev_demand_pred_mw"].values.sum(axis=1) + ds["pb_mw"].values.sum(axis=1)
     ax.plot(t, ds["demand_mw"].values, "k-", label="load demand")
-    ax.plot(t, ev, "m-", label="charging stations (pred. + P^B)")
+    ax.plot(t, ev, "m-", label="charging stations (pred. + battery power)")
     ax.plot(t, ds["pg_mw"].values.sum(axis=1), "b-", label="DG generation")
     ax.plot(t, ds["p_substation_mw"].values, "c--", label="substation import")
     ax.plot(t, ds["pv_forecast_mw"].values.sum(axis=1), "y-", label="PV (forecast)")
