@@ -200,8 +200,8 @@ def short_run(tmp_path_factory):
 
 def test_every_run_writes_a_voltage_and_a_generator_figure(short_run) -> None:
     _, out = short_run
-    for name in ("voltage.png", "generators.png", "power.png", "soc.png",
-                 "charging_power.png"):
+    for name in ("voltage.png", "generators.png", "violations_by_hour.png", "power.png",
+                 "soc.png", "charging_power.png"):
         assert (out / name).stat().st_size > 10_000, name
 
 
@@ -230,7 +230,7 @@ def test_trajectories_follow_cf_conventions(short_run) -> None:
 
 def test_figures_name_the_run_and_keep_the_legend_off_the_data(short_run) -> None:
     res, _ = short_run
-    for plot in (res.plot_voltage, res.plot_generators, res.plot_power,
+    for plot in (res.plot_voltage, res.plot_generators, res.plot_violations, res.plot_power,
                  res.plot_charging_power, res.plot_soc):
         fig = plot()
         title = fig._suptitle.get_text()
@@ -244,3 +244,21 @@ def test_figures_name_the_run_and_keep_the_legend_off_the_data(short_run) -> Non
         labels = [t.get_text() for ax in fig.axes for t in ax.texts]
         labels += [ax.get_ylabel() for ax in fig.axes]
         assert not any("P^B" in text for text in labels)
+
+
+def test_violations_per_hour_add_up_to_the_reliability() -> None:
+    import wdrmpc
+
+    # the per-row reading at seed 0 misses its DG rows often enough to count per hour
+    res = wdrmpc.run("paper-38bus", target="individual", epsilon=0.001, periods=6,
+                     tests=400, rounds=1, ac_scenarios=0)
+    rel = res.summary["reliability"]
+    per_slot = rel["violated_per_slot"]
+    assert set(per_slot) == {"joint", "soc", "charging_power", "generator", "voltage",
+                             "substation"}
+    for k, shares in per_slot.items():
+        assert len(shares) == 6
+        missed = 1.0 - rel[k]  # a realisation violating in some slot
+        assert max(shares) <= missed + 1e-12, k
+        assert missed <= sum(shares) + 1e-12, k
+    assert rel["joint"] < 1.0  # so the bound above is not vacuous

@@ -15,7 +15,7 @@ import numpy as np
 
 __all__ = [
     "figure_grid", "plot_charging_power", "plot_generators", "plot_power", "plot_soc",
-    "plot_voltage", "power_panel", "run_title", "soc_panel", "time_axis",
+    "plot_violations", "plot_voltage", "power_panel", "run_title", "soc_panel", "time_axis",
 ]
 
 _LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 7,
@@ -246,3 +246,31 @@ def _voltage_limits(ax: Any, spec: Any) -> None:
         ax.axhline(float(spec.v_plan_min_pu), color="r", lw=0.6, ls=":",
                    label="limits less the AC-loss margin")
         ax.axhline(float(spec.v_plan_max_pu), color="r", lw=0.6, ls=":")
+
+
+def plot_violations(result: Any) -> Any:
+    """Share of the out-of-sample realisations that violate each family of limits in each
+    hour (the SoC at the hour's end), and any limit (``joint``)."""
+    rel = result.reliability
+    ds = result.trajectories
+    per_slot = rel.per_slot or {}
+    fig, axes = figure_grid(1, height=3.4)
+    ax = axes[0, 0]
+    t = ds["time"].values
+    dt = float(t[1] - t[0]) if t.size > 1 else float(result.loop.config.time.dt_h)
+    fams = [k for k in ("soc", "charging_power", "generator", "voltage", "substation")
+            if k in per_slot]
+    width = 0.8 * dt / max(len(fams), 1)
+    for i, k in enumerate(fams):
+        ax.bar(t + (i + 0.5) * width + 0.1 * dt, 100 * np.asarray(per_slot[k]), width,
+               align="center", label=k.replace("_", " "))
+    if "joint" in per_slot:
+        ax.step(ds["time_edge"].values, _held(100 * np.asarray(per_slot["joint"])), "k-",
+                where="post", label="any limit (joint)")
+    time_axis(ax, ds)
+    ax.set_ylabel("realisations violating (%)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"out of sample: {rel.n_tests} x {rel.n_rounds} realisations", fontsize=9)
+    ax.legend(**_LEGEND)
+    fig.suptitle(run_title(result, "violations per hour"), fontsize=10)
+    return fig

@@ -64,6 +64,12 @@ class RunResult:
 
         return plot_voltage(self)
 
+    def plot_violations(self) -> Any:
+        """Share of out-of-sample realisations violating each family per hour (a Figure)."""
+        from wdrmpc.plots import plot_violations
+
+        return plot_violations(self)
+
     def plot_generators(self) -> Any:
         """Each DG's output and the substation import against their limits (a Figure)."""
         from wdrmpc.plots import plot_generators
@@ -87,7 +93,8 @@ class RunResult:
         _atomic(nc, lambda tmp: self.trajectories.to_netcdf(tmp, engine="h5netcdf"))
         written.append(nc)
         figures = [("power.png", self.plot_power), ("voltage.png", self.plot_voltage),
-                   ("generators.png", self.plot_generators)]
+                   ("generators.png", self.plot_generators),
+                   ("violations_by_hour.png", self.plot_violations)]
         if self.loop.config.stations:  # a grid without charging stations has no SoC
             figures += [("soc.png", self.plot_soc), ("charging_power.png",
                                                      self.plot_charging_power)]

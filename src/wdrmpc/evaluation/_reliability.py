@@ -83,16 +83,23 @@ class Reliability:
     max_violation: dict[str, float]
     n_tests: int
     n_rounds: int
+    #: per family and ``joint``: the share of realisations violating it in each applied
+    #: slot (the SoC at the slot's end), ``(Tl,)`` each
+    per_slot: dict[str, np.ndarray] | None = None
 
     def as_dict(self) -> dict[str, object]:
         """Plain-data form for ``summary.json``."""
-        return {
+        out: dict[str, object] = {
             **{k: float(v) for k, v in self.rates.items()},
             "ci95": {k: float(v) for k, v in self.ci95.items()},
             "max_violation": {k: float(v) for k, v in self.max_violation.items()},
             "n_tests": self.n_tests,
             "n_rounds": self.n_rounds,
         }
+        if self.per_slot is not None:
+            out["violated_per_slot"] = {k: [float(x) for x in v]
+                                        for k, v in self.per_slot.items()}
+        return out
 
 
 def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
@@ -374,7 +381,10 @@ def _distinct(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _violations(
     loop: ClosedLoop, w: np.ndarray, xi: np.ndarray, day_of: np.ndarray | None,
     fold: _Fold, groups: _VoltageGroups, chunk: int,
+    per_slot: dict[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
+    """Largest violation of each family per realisation; with ``per_slot`` (family and
+    ``joint`` -> ``(Tl,)`` counts), also add the realisations violating it in each slot."""
     spec = loop.spec
     stage1 = loop.stage1
     cfg = loop.config
@@ -422,22 +432,36 @@ def _violations(
             np.multiply(gain, e, out=fb)  # K e(t)
             s = feats[t, n_p]
             pb = pb_nom[t][:, None] + fb
-            np.maximum(o["charging_power"],
-                       np.maximum(-p_dch - pb, pb - p_ch).max(axis=0, initial=0.0),
-                       out=o["charging_power"])
+            slot = {"charging_power": np.maximum(-p_dch - pb, pb - p_ch).max(axis=0,
+                                                                            initial=0.0)}
             e = a_cl * e + w_c[t]
             soc = soc_nom[t + 1][:, None] + e
-            np.maximum(o["soc"], np.maximum(lo_soc - soc, soc - hi_soc).max(axis=0, initial=0.0),
-                       out=o["soc"])
+            slot["soc"] = np.maximum(lo_soc - soc, soc - hi_soc).max(axis=0, initial=0.0)
             pg_t = pg[t][:, None] - alpha[t, :n_gen][:, None] * s
-            gen = np.maximum(g_lo - pg_t, pg_t - g_hi).max(axis=0, initial=0.0)
-            np.maximum(o["generator"], gen, out=o["generator"])
+            slot["generator"] = np.maximum(g_lo - pg_t, pg_t - g_hi).max(axis=0, initial=0.0)
             p0_t = p0_nom[t] - share0[t] * s + fb.sum(axis=0)
-            np.maximum(o["substation"], np.maximum(spec.substation_p_min_mw - p0_t,
-                                                   p0_t - spec.substation_p_max_mw),
-                       out=o["substation"])
-            _voltage_slot(weights[t], up[t], dn[t], feats[t], o["voltage"])
+            slot["substation"] = np.maximum(spec.substation_p_min_mw - p0_t,
+                                            p0_t - spec.substation_p_max_mw)
+            slot["voltage"] = np.zeros(c)
+            _voltage_slot(weights[t], up[t], dn[t], feats[t], slot["voltage"])
+            for k, amount in slot.items():
+                np.maximum(o[k], amount, out=o[k])
+            if per_slot is not None:
+                _count_slot(per_slot, slot, t, joint_families(spec))
     return {k: np.maximum(v, 0.0) for k, v in out.items()}
+
+
+def _count_slot(per_slot: dict[str, np.ndarray], slot: dict[str, np.ndarray], t: int,
+                in_joint: tuple[str, ...]) -> None:
+    """Add the realisations violating each family (and any joint one) in slot ``t``."""
+    joint = None
+    for k, amount in slot.items():
+        bad = amount > _TOL
+        per_slot[k][t] += int(bad.sum())
+        if k in in_joint:
+            joint = bad if joint is None else joint | bad
+    if joint is not None:
+        per_slot["joint"][t] += int(joint.sum())
 
 
 def _voltage_slot(wt: np.ndarray, up: np.ndarray, dn: np.ndarray, f: np.ndarray,
@@ -489,6 +513,7 @@ def evaluate(
     groups = _voltage_groups(loop, fold)
     per_round: dict[str, list[float]] = {k: [] for k in ("joint", *FAMILIES, *DIAGNOSTICS)}
     worst = dict.fromkeys((*FAMILIES, *DIAGNOSTICS), 0.0)
+    per_slot = {k: np.zeros(tl, dtype=np.int64) for k in per_round}
     for _ in range(rounds):
         ok = {k: 0 for k in per_round}
         done = 0
@@ -496,7 +521,7 @@ def evaluate(
             n = min(chunk, tests - done)
             w = data.disturbance_model.sample(rng, n)
             day_of = _test_days(data, rng, n)
-            viol = _violations(loop, w, days, day_of, fold, groups, 16384)
+            viol = _violations(loop, w, days, day_of, fold, groups, 16384, per_slot)
             joint = np.zeros(n, dtype=bool)
             for k, amount in viol.items():
                 bad = amount > _TOL
@@ -521,4 +546,5 @@ def evaluate(
         for k, v in arrays.items():
             ci[k] = max(ci[k], float(1.96 * v.std(ddof=1) / np.sqrt(rounds)))
     return Reliability(rates=rates, ci95=ci, per_round=arrays, max_violation=worst,
-                       n_tests=tests, n_rounds=rounds)
+                       n_tests=tests, n_rounds=rounds,
+                       per_slot={k: v / n_total for k, v in per_slot.items()})
