@@ -262,3 +262,34 @@ def test_violations_per_hour_add_up_to_the_reliability() -> None:
         assert max(shares) <= missed + 1e-12, k
         assert missed <= sum(shares) + 1e-12, k
     assert rel["joint"] < 1.0  # so the bound above is not vacuous
+
+
+def test_frontier_point_labels_do_not_overlap() -> None:
+    import pandas as pd
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from wdrmpc.experiments._figures import fig_frontier
+
+    def rec(variant, knob, x, joint, cost):
+        return {"swept": {"variant": variant, knob: x, "seed": 0},
+                "result": {"summary": {"reliability": {"joint": joint},
+                                       "cost": {"total": cost}}}}
+
+    # two curves whose points crowd near reliability 1 (as the real frontier's do)
+    records = {
+        "frontier-38-wdr": [rec("wdr-joint", "beta", b, 0.99 + 0.001 * i, 1060 + 0.2 * i)
+                            for i, b in enumerate((0.5, 0.7, 0.8, 0.9, 0.95, 0.99, 0.995))]
+        + [rec("wdr-joint", "beta", 0.2, 0.6, 1000.0)],  # a far point: the rest crowd
+        "frontier-38-ind": [rec("wdr-individual", "epsilon", e, 0.991 + 0.001 * i,
+                                1060.1 + 0.2 * i)
+                            for i, e in enumerate((0.001, 0.002, 0.005, 0.01, 0.02))],
+    }
+    fig = fig_frontier(records, pd.DataFrame())
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    boxes = [t.get_window_extent(renderer) for ax in fig.axes for t in ax.texts]
+    assert len(boxes) == 13
+    overlaps = [(i, j) for i in range(len(boxes)) for j in range(i)
+                if boxes[i].overlaps(boxes[j])]
+    assert overlaps == []

@@ -129,6 +129,7 @@ def fig_frontier(records: Records, table: pd.DataFrame) -> Any:
     """Cost against out-of-sample joint reliability: each method a curve over its knob
     (means over the seeds of each knob value), the fixed variants as points."""
     fig, axes = figure_grid(1, 2, height=3.6, width=11)
+    labels: list[Any] = []
     for ax, case in zip(axes[0], _CASES, strict=True):
         for key in sorted(k for k in records if k.startswith(f"frontier-{case}-")):
             recs = records[key]
@@ -145,8 +146,9 @@ def fig_frontier(records: Records, table: pd.DataFrame) -> Any:
             cost = [float(np.mean([p[1] for p in pts[x]])) for x in xs]
             line = ax.plot(rel, cost, "o-", label=f"{recs[0]['swept']['variant']} ({knob})")[0]
             for x, rr, cc in zip(xs, rel, cost, strict=True):
-                ax.annotate(f"{x:g}", (rr, cc), fontsize=6, color=line.get_color(),
-                            xytext=(2, 2), textcoords="offset points")
+                labels.append(ax.annotate(f"{x:g}", (rr, cc), fontsize=6,
+                                          color=line.get_color(), xytext=(2, 2),
+                                          textcoords="offset points"))
         sub = table[table["case"] == f"{case}-bus"] if len(table) else table
         for row in sub.itertuples(index=False):
             if row.variant in ("robust", "wdr-joint-bonferroni"):
@@ -158,4 +160,37 @@ def fig_frontier(records: Records, table: pd.DataFrame) -> Any:
         ax.set_ylabel("applied cost over the run ($)")
         ax.set_title(f"{case}-bus")
         ax.legend(fontsize=7)
+    declutter(fig, labels)
     return fig
+
+
+#: Offsets (points) tried in turn for a point label: rings of growing distance.
+_OFFSETS = [(dx, dy) for ring in (1, 2, 3, 4) for dx, dy in
+            ((2, 2 + 8 * (ring - 1)), (2, -8 * ring), (-14 * ring, 2), (-14 * ring, -8),
+             (2 + 12 * ring, -3), (-14 * ring, 2 + 8 * ring), (-14 * ring, -8 * ring),
+             (2 + 12 * ring, 2 + 8 * ring), (2 + 12 * ring, -8 * ring))]
+
+
+def declutter(fig: Any, labels: Sequence[Any]) -> None:
+    """Move each point label to the nearest offset where it overlaps no label placed
+    before it (in the figure's drawn layout); failing that, the one with fewest overlaps."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if not labels:
+        return
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    placed: list[Any] = []
+    for label in labels:
+        best, best_hits = _OFFSETS[0], None
+        for offset in _OFFSETS:
+            label.xyann = offset
+            box = label.get_window_extent(renderer)
+            hits = sum(box.overlaps(other) for other in placed)
+            if best_hits is None or hits < best_hits:
+                best, best_hits = offset, hits
+            if hits == 0:
+                break
+        label.xyann = best
+        placed.append(label.get_window_extent(renderer))
