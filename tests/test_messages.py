@@ -223,18 +223,28 @@ def test_the_top_level_help_does_not_cut_the_summaries() -> None:
 
 
 def test_pv_months_give_the_history_for_a_hundred_training_days(tmp_path) -> None:
+    import dataclasses
+
     from wdrmpc.cli import parse_months
-    from wdrmpc.config import with_overrides
     from wdrmpc.data import from_config
 
     assert parse_months("4-9") == (4, 5, 6, 7, 8, 9)
     assert parse_months("6,7,8") == (6, 7, 8)
     assert parse_months("4-6, 9") == (4, 5, 6, 9)
-    cfg = with_overrides(load_config("paper-38bus"), static_samples=100,
-                         pv_months=(4, 5, 6, 7, 8, 9))
+    base = load_config("paper-38bus")
+    cfg = dataclasses.replace(base, risk=dataclasses.replace(base.risk, static_samples=100),
+                              data=dataclasses.replace(base.data, pv_months=parse_months("4-9")))
     data = from_config(cfg, np.random.default_rng(0))
     assert data.pv_errors_train.shape[0] == 100
     assert data.pv_errors_test.shape[0] == 83  # 183 days of April-September
     res = runner.invoke(app, ["run", "--pv-months", "13", "--out", str(tmp_path / "o")])
     assert res.exit_code == 2
     assert "--pv-months '13': give months 1-12" in res.output
+    # the option reaches the data: 100 training days pass the check and the run
+    res = runner.invoke(app, ["run", "--pv-months", "4-9", "--static-samples", "100",
+                              "--target", "individual", "--epsilon", "0.001", "--periods",
+                              "1", "--horizon", "2", "--tests", "50", "--rounds", "1",
+                              "--no-ac", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["config"]["data"]["pv_months"] == [4, 5, 6, 7, 8, 9]

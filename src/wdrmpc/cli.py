@@ -9,6 +9,7 @@ point failed), 2 bad input (``error: ...`` on stderr), 3 an internal error (a bu
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import warnings
 from collections.abc import Callable
@@ -258,7 +259,6 @@ def run_cmd(
         "beta": beta, "epsilon": parse_epsilon(epsilon), "static_samples": static_samples,
         "dynamic_samples": dynamic_samples, "tests": tests, "rounds": rounds,
         "horizon": horizon, "periods": periods, "seed": seed, "ev_model": ev_model,
-        "pv_months": parse_months(pv_months),
     }
     parsed_target = parse_target(target)
     if parsed_target is not None:  # only then: configs without risk.target still work
@@ -266,6 +266,9 @@ def run_cmd(
     try:
         cfg = with_overrides(load_config(config), method=method, formulation=formulation,
                              **overrides)
+        months = parse_months(pv_months)
+        if months is not None:
+            cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, pv_months=months))
         out = Path("results") / cfg.name if out is None else out
         _check_run_out(out, cfg, force)
         _check_memory(cfg)
