@@ -93,6 +93,18 @@ def test_an_internal_failure_has_an_exit_code_of_its_own(tmp_path, monkeypatch) 
     assert "Traceback" in res.output
 
 
+def test_ctrl_c_is_exit_130_in_every_command(monkeypatch) -> None:
+    import wdrmpc.preflight
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(wdrmpc.preflight, "check", interrupted)
+    res = runner.invoke(app, ["check", "paper-38bus"])
+    assert res.exit_code == 130, res.output
+    assert "interrupted" in res.output
+
+
 def test_the_exit_codes_are_in_the_help() -> None:
     res = runner.invoke(app, ["run", "--help"])
     text = " ".join(res.output.split())

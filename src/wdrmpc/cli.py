@@ -97,6 +97,9 @@ def guarded(command: _F) -> _F:
             raise
         except WdrmpcError as exc:
             _fail(exc)
+        except KeyboardInterrupt:
+            typer.echo("interrupted", err=True)
+            raise typer.Exit(code=EXIT_INTERRUPTED) from None
         except Exception as exc:  # noqa: BLE001 - every other failure is a bug: say so
             import traceback
 
