@@ -33,11 +33,14 @@ class RunResult:
     network: Any
     #: the AC check's lowest and highest voltage per (period, node), or None
     ac_voltages: tuple[Any, Any] | None = None
+    _cache: dict[str, Any] = dataclasses.field(default_factory=dict, init=False, repr=False)
 
     @property
     def trajectories(self) -> Any:
         """Applied actions and nominal states as an xarray Dataset (time, node, station...)."""
-        return _trajectories(self)
+        if "trajectories" not in self._cache:  # built once: every figure reads it
+            self._cache["trajectories"] = _trajectories(self)
+        return self._cache["trajectories"].copy(deep=False)
 
     def plot_soc(self) -> Any:
         """SoC of each station with its tube bounds and the tightened set (a Figure)."""
