@@ -141,6 +141,13 @@ def test_the_default_output_folder_is_per_scenario(tmp_path, monkeypatch) -> Non
     assert "outputs in results/no-pv" in res.output
 
 
+def test_the_data_command_defaults_to_a_folder_per_scenario(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, ["data", "paper-38bus"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "results" / "paper-38bus" / "data" / "profiles.csv").exists()
+
+
 # ---------------------------------------------------------------- interrupted saving
 def test_an_interrupted_save_leaves_no_summary_and_says_how_to_resume(tmp_path,
                                                                       monkeypatch) -> None:

@@ -423,7 +423,8 @@ def check_cmd(
 @guarded
 def data_cmd(
     config: Annotated[str, _CONFIG] = "paper-38bus",
-    out: Annotated[Path, typer.Option(help="Output folder (created).")] = Path("results/data"),
+    out: Annotated[Path | None, typer.Option(
+        help="Output folder (created). Unset: results/<scenario name>/data.")] = None,
     seed: Annotated[int | None, typer.Option(help=f"Random seed. {_UNSET}")] = None,
 ) -> None:
     """Write the scenario's profiles, PV error sets and disturbance set (CSV) and a figure."""
@@ -435,9 +436,10 @@ def data_cmd(
 
     try:
         cfg = with_overrides(load_config(config), seed=seed)
-        _check_out(out)
+        folder = Path("results") / cfg.name / "data" if out is None else out
+        _check_out(folder)
         data = from_config(cfg, np.random.default_rng(cfg.seed))
-        for path in write_data_bundle(data, out):
+        for path in write_data_bundle(data, folder):
             typer.echo(str(path))
     except WdrmpcError as exc:
         _fail(exc)
