@@ -1,13 +1,17 @@
-"""Joint reliability and cost across training draws: the evidence for risk.target = "joint".
+"""The price of reliability: joint reliability and cost over training draws.
 
-For each case and seed (one training draw of PV days and disturbance sequences), runs
-WDR-MPC with the joint target (calibrated radius, iterative risk allocation), the same
-with uniform Bonferroni and with no budget (the robust box schedule), WDR-MPC with the
-per-row target at the paper's radius, SAA-MPC and Normal MPC (per-row target), and
-prints mean and worst out-of-sample joint reliability, mean cost and the cost premium
-over the per-row WDR-MPC run, with the soft-fallback periods.
+For each case, history (``N30``: 30 training days of June-August; ``N100``: 100 of
+April-September) and seed (one training draw of PV days and disturbance sequences), it
+runs the joint target (conformal calibration, marginal guarantee) at every beta asked, the
+confident guarantee at beta 0.95, the robust box schedule, and the paper's per-row runs
+(WDR-MPC, SAA-MPC, Normal MPC at ``epsilon = 0.001``, beta 0.95). It prints, per cell,
+the mean and worst out-of-sample joint reliability, the share of draws at or above beta,
+the mean cost, the premium over the per-row WDR-MPC run and over the box, the knob chosen
+and the planning time. Runs are kept in ``--out`` as they finish: a rerun resumes.
 
-    .venv/bin/python benchmarks/bench_reliability.py --seeds 10 --tests 5000
+    .venv/bin/python benchmarks/bench_reliability.py --seeds 20 --jobs 2
+    .venv/bin/python benchmarks/bench_reliability.py --cases paper-38bus --histories N100 \\
+        --betas 0.8 0.9 0.95 0.99 --seeds 20          # beta as a knob
 """
 
 from __future__ import annotations
@@ -15,71 +19,131 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-import wdrmpc
-
-METHODS = {
-    "wdr joint (auto, iterative)": dict(method="wdr-mpc", target="joint"),
-    "wdr joint (auto, bonferroni)": dict(method="wdr-mpc", target="joint", allocation="bonferroni"),
-    "robust box": dict(method="wdr-mpc", target="joint", allocation="robust"),
-    "wdr individual (eps 0.001)": dict(method="wdr-mpc", target="individual", epsilon=0.001),
-    "saa-mpc (individual)": dict(method="saa-mpc", target="individual", epsilon=0.001),
-    "normal-mpc (individual)": dict(method="normal-mpc", target="individual", epsilon=0.001),
-}
+HISTORIES = {"N30": dict(static_samples=30, pv_months=(6, 7, 8)),
+             "N100": dict(static_samples=100, pv_months=(4, 5, 6, 7, 8, 9))}
+PAPER = dict(target="individual", epsilon=0.001, beta=0.95)
 
 
-def one(case: str, seed: int, tests: int, opts: dict) -> dict:
-    import dataclasses
+def variants(betas: list[float], confident: bool) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for b in betas:
+        out[f"joint marginal beta {b:g}"] = dict(target="joint", epsilon="auto", beta=b)
+    if confident:
+        out["joint confident beta 0.95 (0.9)"] = dict(target="joint", epsilon="auto", beta=0.95,
+                                                      guarantee="confident", confidence=0.9)
+    out["robust box"] = dict(target="joint", allocation="robust", beta=0.95)
+    out["wdr-mpc per row (paper)"] = dict(method="wdr-mpc", **PAPER)
+    out["saa-mpc per row"] = dict(method="saa-mpc", **PAPER)
+    out["normal-mpc per row"] = dict(method="normal-mpc", **PAPER)
+    return out
 
-    from wdrmpc.config import load_config, with_overrides
 
-    opts = dict(opts)
-    alloc = opts.pop("allocation", None)
-    cfg = with_overrides(load_config(case), seed=seed, tests=tests, rounds=1, **opts)
-    if alloc is not None:
-        cfg = dataclasses.replace(cfg, risk=dataclasses.replace(cfg.risk, allocation=alloc))
+def one(case: str, history: str, seed: int, tests: int, opts: dict) -> dict:
+    import wdrmpc
+
+    warnings.simplefilter("ignore")
     t0 = time.perf_counter()
-    r = wdrmpc.run(cfg)
+    r = wdrmpc.run(case, seed=seed, tests=tests, rounds=1, ac_scenarios=0,
+                   **HISTORIES[history], **opts)
     s = r.summary
+    risk = s["risk"]
     return {"joint": s["reliability"]["joint"], "cost": s["cost"]["total"],
-            "soft": len(s["periods"]["soft"]), "eps": s["risk"]["epsilon_used"],
-            "in_sample": s["reliability"]["in_sample_joint"],
-            "estimate": s["risk"].get("estimate_joint"), "wall_s": time.perf_counter() - t0}
+            "soft": len(s["periods"]["soft"]), "eps": risk.get("epsilon_used"),
+            "level": risk.get("level_used"), "box": bool(risk.get("box")),
+            "estimate": risk.get("estimate_joint"), "planning_s": risk.get("planning_s"),
+            "online_s": s["timing"]["online_s_per_period"], "wall_s": time.perf_counter() - t0}
+
+
+def _key(case: str, history: str, name: str, seed: int) -> str:
+    return f"{case}|{history}|{name}|{seed}"
+
+
+def table(done: dict, cases: list[str], hists: list[str], names: list[str],
+          seeds: int) -> list[str]:
+    lines = ["| case | history | method | draws | mean joint | worst joint | draws >= beta | "
+             "mean cost ($) | premium vs per-row | premium vs box | share of box premium | "
+             "mean radius (MW) | box draws | planning (s) |",
+             "|" + "---|" * 14]
+    for case in cases:
+        for hist in hists:
+            def runs(name: str, case: str = case, hist: str = hist) -> list[dict]:
+                return [done[k] for s in range(seeds)
+                        if (k := _key(case, hist, name, s)) in done]
+            base = runs("wdr-mpc per row (paper)")
+            box = runs("robust box")
+            if not base:
+                continue
+            c_base = np.mean([x["cost"] for x in base])
+            c_box = np.mean([x["cost"] for x in box]) if box else float("nan")
+            for name in names:
+                res = runs(name)
+                if not res:
+                    continue
+                beta = 0.95
+                if "beta" in name:
+                    beta = float(name.split("beta ")[1].split()[0])
+                j = np.array([x["joint"] for x in res])
+                c = float(np.mean([x["cost"] for x in res]))
+                prem = 100 * (c / c_base - 1)
+                prem_box = 100 * (c / c_box - 1)
+                share = (c - c_base) / (c_box - c_base) if c_box > c_base else float("nan")
+                eps = [x["eps"] for x in res if x["eps"] is not None]
+                plan = [x["planning_s"] for x in res if x["planning_s"] is not None]
+                lines.append(
+                    f"| {case} | {hist} | {name} | {len(res)} | {j.mean():.3f} | {j.min():.3f} | "
+                    f"{int((j >= beta - 1e-12).sum())}/{j.size} | {c:.1f} | {prem:+.2f} % | "
+                    f"{prem_box:+.2f} % | {share:.2f} | "
+                    f"{np.mean(eps) if eps else float('nan'):.4f} | "
+                    f"{sum(x['box'] for x in res)}/{len(res)} | "
+                    f"{np.mean(plan) if plan else 0.0:.1f} |")
+    return lines
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", nargs="+", default=["paper-38bus", "paper-94bus"])
-    ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--tests", type=int, default=5000)
-    ap.add_argument("--out", type=Path, default=Path("results/bench_reliability.json"))
+    ap.add_argument("--histories", nargs="+", default=list(HISTORIES), choices=list(HISTORIES))
+    ap.add_argument("--betas", nargs="+", type=float, default=[0.9, 0.95])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--tests", type=int, default=2000)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--no-confident", action="store_true")
+    ap.add_argument("--only", nargs="*", default=None, help="run only these method names")
+    ap.add_argument("--out", type=Path, default=Path("results/bench/reliability.json"))
     args = ap.parse_args()
-    rows = {}
-    for case in args.cases:
-        for name, opts in METHODS.items():
-            res = [one(case, s, args.tests, opts) for s in range(args.seeds)]
-            rows[(case, name)] = res
-            print(case, name, [round(x["joint"], 3) for x in res], flush=True)
+    names = variants(args.betas, not args.no_confident)
+    if args.only:
+        names = {k: v for k, v in names.items() if k in args.only}
+    done: dict = json.loads(args.out.read_text()) if args.out.exists() else {}
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    todo = [(c, h, n, s) for c in args.cases for h in args.histories for n in names
+            for s in seeds if _key(c, h, n, s) not in done]
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({f"{c}|{m}": v for (c, m), v in rows.items()}, indent=1))
-    beta = 0.95
+    print(f"{len(todo)} runs to do, {len(done)} kept in {args.out}", flush=True)
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        futs = {pool.submit(one, c, h, s, args.tests, names[n]): (c, h, n, s)
+                for c, h, n, s in todo}
+        for i, fut in enumerate(futs):
+            c, h, n, s = futs[fut]
+            try:
+                done[_key(c, h, n, s)] = fut.result()
+            except Exception as exc:  # a failed run is reported and skipped, not fatal
+                print(f"FAILED {c} {h} {n} seed {s}: {type(exc).__name__}: {exc}", flush=True)
+                continue
+            args.out.write_text(json.dumps(done, indent=1))
+            x = done[_key(c, h, n, s)]
+            print(f"[{i + 1}/{len(todo)}] {c} {h} {n} seed {s}: joint {x['joint']:.3f} "
+                  f"cost {x['cost']:.1f} eps {x['eps']} wall {x['wall_s']:.1f} s", flush=True)
     print()
-    print(f"| case | method | mean joint | worst joint | seeds >= {beta} | mean cost ($) "
-          "| premium | soft periods | mean eps (MW) | mean wall (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for case in args.cases:
-        base = np.mean([x["cost"] for x in rows[(case, "wdr individual (eps 0.001)")]])
-        for name in METHODS:
-            res = rows[(case, name)]
-            j = np.array([x["joint"] for x in res])
-            c = np.mean([x["cost"] for x in res])
-            print(f"| {case} | {name} | {j.mean():.3f} | {j.min():.3f} | "
-                  f"{int((j >= beta).sum())}/{j.size} | {c:.1f} | {100 * (c / base - 1):+.1f} % | "
-                  f"{sum(x['soft'] for x in res)} | {np.mean([x['eps'] for x in res]):.4g} | "
-                  f"{np.mean([x['wall_s'] for x in res]):.1f} |")
+    print("\n".join(table(done, args.cases, args.histories, list(names),
+                          args.first_seed + args.seeds)))
 
 
 if __name__ == "__main__":

@@ -147,7 +147,7 @@ def short_38():
 
 
 def test_allocation_is_never_costlier_than_uniform_bonferroni(short_38) -> None:
-    from wdrmpc.simulation import JointPlanner
+    from wdrmpc.joint import JointPlanner
 
     cfg, net, data = short_38
     planner = JointPlanner(cfg, net, data)
@@ -160,8 +160,8 @@ def test_allocation_is_never_costlier_than_uniform_bonferroni(short_38) -> None:
 
 
 def test_reconfigure_equals_a_fresh_model(short_38) -> None:
+    from wdrmpc.joint import JointPlanner
     from wdrmpc.mpc import Stage2Model
-    from wdrmpc.simulation import JointPlanner
 
     cfg, net, data = short_38
     planner = JointPlanner(cfg, net, data)
@@ -176,7 +176,7 @@ def test_reconfigure_equals_a_fresh_model(short_38) -> None:
 
 
 def test_tube_at_uniform_levels_is_the_wdr_tube(short_38) -> None:
-    from wdrmpc.simulation import JointPlanner
+    from wdrmpc.joint import JointPlanner
     from wdrmpc.simulation._loop import run_stage1
     from wdrmpc.tube._levels import tube_at_levels
 
@@ -195,8 +195,7 @@ def test_tube_at_uniform_levels_is_the_wdr_tube(short_38) -> None:
 
 
 def test_calibration_never_reads_the_test_days(short_38) -> None:
-    from wdrmpc.evaluation import calibrate_radius
-    from wdrmpc.simulation import JointPlanner
+    from wdrmpc.joint import JointPlanner, calibrate_radius
 
     cfg, net, data = short_38
     a = calibrate_radius(JointPlanner(cfg, net, data), beta=0.95, folds=3, max_doublings=3)
@@ -209,7 +208,7 @@ def test_calibration_never_reads_the_test_days(short_38) -> None:
 
 def test_substation_counts_in_joint_when_its_limits_are_finite(short_38) -> None:
     from wdrmpc.evaluation import joint_families
-    from wdrmpc.simulation import JointPlanner
+    from wdrmpc.joint import JointPlanner
 
     cfg, net, data = short_38
     planner = JointPlanner(cfg, net, data)

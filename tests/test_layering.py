@@ -8,7 +8,7 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src" / "wdrmpc"
 #: Stages in the order of the algorithm; shared basics may be imported by every stage.
 STAGES = ("config", "network", "data", "dro", "tube", "mpc", "simulation", "evaluation",
-          "plots", "preflight", "runner", "sweep", "experiments", "cli")
+          "joint", "plots", "preflight", "runner", "sweep", "experiments", "cli")
 BASICS = ("errors", "_io", "_highs")
 
 
@@ -52,3 +52,27 @@ def test_basics_import_no_stage() -> None:
     for name in BASICS:
         mods = _imports(SRC / f"{name}.py")
         assert not mods & set(STAGES), (name, mods)
+
+
+def _private_imports(path: Path) -> set[str]:
+    """``wdrmpc.<package>._<module>`` paths that ``path`` imports from."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+        elif isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+    return {n for n in names if n.startswith("wdrmpc.") and len(n.split(".")) > 2
+            and n.split(".")[2].startswith("_")}
+
+
+def test_no_stage_reaches_into_another_stage_private_module() -> None:
+    bad = []
+    for path in sorted(SRC.rglob("*.py")):
+        own = path.relative_to(SRC).parts[0].removesuffix(".py")
+        for mod in _private_imports(path):
+            if mod.split(".")[1] != own:
+                bad.append(f"{path.relative_to(SRC)} imports {mod}: import it from "
+                           f"wdrmpc.{mod.split('.')[1]} (its __init__ exports)")
+    assert not bad, "\n".join(bad)

@@ -321,7 +321,7 @@ def reproduce_cmd(
 
 
 def _register_optional_commands() -> None:
-    from wdrmpc.sweep._cli import sweep_cmd
+    from wdrmpc.sweep import sweep_cmd
 
     app.command("sweep", help="Run a sweep of closed-loop runs on dask.distributed "
                 "(resumable).")(sweep_cmd)

@@ -5,7 +5,6 @@ The command line (``wdrmpc run``) is a thin layer over :func:`run`.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
 from collections.abc import Callable
@@ -133,60 +132,6 @@ def _trajectories(result: RunResult) -> Any:
     return ds
 
 
-def _joint_loop(cfg: ScenarioConfig, network: Any, data: Any,
-                progress: Callable[[Any], None] | None) -> tuple[Any, dict[str, Any]]:
-    """The joint target: radius (calibrated for ``"auto"``), allocation, closed loop."""
-    import warnings
-
-    from wdrmpc.evaluation import calibrate_radius
-    from wdrmpc.simulation import JointPlanner
-
-    t0 = time.perf_counter()
-    planner = JointPlanner(cfg, network, data)
-    cal = None
-    if cfg.risk.auto_epsilon:
-        cal = calibrate_radius(planner, beta=cfg.risk.beta, folds=cfg.risk.folds,
-                               seed=cfg.seed)
-        eps = cal.epsilon
-    else:
-        eps = cfg.risk.radius
-    if (cal is not None and eps == cal.floor and cfg.risk.allocation == "iterative"
-            and cal.pilot is not None):
-        plan = cal.pilot  # the calibration's own allocation at this radius, same data
-    else:
-        plan = planner.allocate(eps, method=cfg.risk.allocation)
-    loop = plan.loop
-    if progress is not None:
-        for p in loop.periods:
-            progress(p)
-    risk: dict[str, Any] = {
-        "target": "joint", "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
-        "epsilon_used": eps,
-        "allocation": {**plan.allocation.as_dict(), "method": cfg.risk.allocation,
-                       "kept_iterate": plan.allocation.label},
-        "estimate_joint": cal.estimate if cal is not None else None,
-        "calibration": cal.as_dict() if cal is not None else None,
-        "bonferroni_cost": plan.bonferroni_cost,
-        "allocation_steps": [dataclasses.asdict(s) for s in plan.steps],
-        "planning_s": time.perf_counter() - t0,
-    }
-    if cal is not None and not cal.reached:
-        if cal.soft_periods:
-            msg = (f"beta = {cfg.risk.beta} cannot be reached because the plans fall back to "
-                   f"the soft problem ({cal.soft_periods} soft periods in the calibration folds "
-                   f"at radius {cal.epsilon:.4g} MW; held-out estimate "
-                   f"{cal.estimates[-1]:.3f}): the grid's limits block it, not the data; see "
-                   "wdrmpc check")
-        else:
-            msg = (f"the training data cannot support beta = {cfg.risk.beta}: the held-out "
-                   f"estimate of the joint reliability reaches only {cal.estimates[-1]:.3f} at "
-                   f"the largest radius tried ({cal.epsilon:.4g} MW, {cal.heldout_pairs} "
-                   "held-out pairs); add training days (risk.static_samples) or lower beta")
-        risk["warning"] = msg
-        warnings.warn(msg, stacklevel=3)
-    return loop, risk
-
-
 def _ac_check(result: RunResult, n: int, seed: int) -> dict[str, Any]:
     """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched)."""
     from wdrmpc.errors import WdrmpcError
@@ -267,7 +212,10 @@ def run(
     data = from_config(cfg, rng)
     checkpoint = Path(out) / "periods.json" if out is not None else None
     if cfg.risk.target == "joint":
-        loop, risk = _joint_loop(cfg, network, data, progress)
+        from wdrmpc.joint import plan_joint
+
+        joint = plan_joint(cfg, network, data, progress=progress, checkpoint=checkpoint)
+        loop, risk, data = joint.loop, joint.risk, joint.data
     else:
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint)
         risk = {"target": "individual", "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
@@ -276,7 +224,7 @@ def run(
     t_eval = time.perf_counter()
     rel = evaluate(loop, data, tests=cfg.risk.tests, rounds=cfg.risk.rounds, rng=rng)
     eval_s = time.perf_counter() - t_eval
-    from wdrmpc.evaluation import in_sample_joint
+    from wdrmpc.joint import in_sample_joint
 
     rel_dict = rel.as_dict()
     rel_dict["in_sample_joint"] = in_sample_joint(loop, data)

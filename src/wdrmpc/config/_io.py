@@ -39,6 +39,8 @@ OVERRIDE_FIELDS: dict[str, tuple[str | None, str]] = {
     "epsilon": ("risk", "epsilon"),
     "target": ("risk", "target"),
     "allocation": ("risk", "allocation"),
+    "guarantee": ("risk", "guarantee"),
+    "confidence": ("risk", "confidence"),
     "static_samples": ("risk", "static_samples"),
     "dynamic_samples": ("risk", "dynamic_samples"),
     "tests": ("risk", "tests"),
@@ -49,6 +51,7 @@ OVERRIDE_FIELDS: dict[str, tuple[str | None, str]] = {
     "method": (None, "method"),
     "formulation": ("solver", "formulation"),
     "ev_model": ("data", "ev_model"),
+    "pv_months": ("data", "pv_months"),
 }
 
 

@@ -73,7 +73,8 @@ class TubeMode(_StrEnum):
 
 #: ``risk.target`` values and ``risk.allocation`` methods (docs/reliability.md).
 TARGETS = ("joint", "individual")
-ALLOCATIONS = ("iterative", "bonferroni", "robust")
+ALLOCATIONS = ("conformal", "iterative", "bonferroni", "robust")
+GUARANTEES = ("marginal", "confident")
 #: ``data.pv_units``: the ``[[pv]]`` tables, or every PV site of the SimBench grid.
 PV_UNITS = ("listed", "simbench")
 
@@ -257,9 +258,17 @@ class RiskConfig:
     """Risk and sample settings.
 
     ``target = "joint"``: ``beta`` is the probability that the whole closed-loop run has no
-    violation (risk allocated over the rows, docs/reliability.md); ``"individual"``: each
-    uncertain row gets ``1 - beta`` (the paper's reading). ``epsilon = "auto"`` chooses
-    the radius from the training days (joint target only).
+    violation (docs/reliability.md); ``"individual"``: each uncertain row gets
+    ``1 - beta`` (the paper's reading). ``epsilon = "auto"`` chooses the radius from the
+    training days (joint target only).
+
+    Under the joint target, ``allocation = "conformal"`` (default) keeps every row at
+    ``1 - beta`` and calibrates one knob (the radius for ``"auto"``, else the per-row
+    level) on the closed loop's outcome on held-out training days; ``guarantee`` says
+    which promise: ``"marginal"`` (on average over the draw of the training days) or
+    ``"confident"`` (for at least ``confidence`` of the draws). ``"iterative"`` and
+    ``"bonferroni"`` split ``1 - beta`` over the rows (union bound); ``"robust"`` gives
+    every row zero budget (the support box schedule).
     """
 
     beta: float = 0.95
@@ -270,8 +279,10 @@ class RiskConfig:
     tests: int = 5000
     rounds: int = 50
     target: str = "individual"
-    allocation: str = "iterative"
+    allocation: str = "conformal"
     folds: int = 5
+    guarantee: str = "marginal"
+    confidence: float = 0.9
 
     def __post_init__(self) -> None:
         _finite(self.beta, "risk.beta")
@@ -280,6 +291,16 @@ class RiskConfig:
                f"risk.target = {self.target!r} must be one of {', '.join(TARGETS)}")
         _check(self.allocation in ALLOCATIONS,
                f"risk.allocation = {self.allocation!r} must be one of {', '.join(ALLOCATIONS)}")
+        _check(self.guarantee in GUARANTEES,
+               f"risk.guarantee = {self.guarantee!r} must be one of {', '.join(GUARANTEES)}")
+        _finite(self.confidence, "risk.confidence")
+        _check(0 < self.confidence < 1,
+               f"risk.confidence = {self.confidence} must be in (0, 1): the share of training "
+               "draws on which a confident run holds beta (e.g. 0.9)")
+        _check(self.guarantee == "marginal" or self.allocation in ("conformal", "robust"),
+               f"risk.guarantee = 'confident' is certified by the conformal calibration (or the "
+               f"robust box); risk.allocation = {self.allocation!r} makes no confident promise: "
+               "set risk.allocation = 'conformal'")
         if isinstance(self.epsilon, str):
             _check(self.epsilon == "auto",
                    f"risk.epsilon = {self.epsilon!r} must be a number >= 0 (MW) or 'auto'")

@@ -100,8 +100,7 @@ def _code_of(case: str) -> str:
 @functools.lru_cache(maxsize=2)
 def simbench_year(case: str) -> SimbenchYear:
     """Read the relative profiles of ``case = "simbench:<code>"`` (cached, ~30 MB for MV)."""
-    from wdrmpc.network import load_network
-    from wdrmpc.network._pandapower import bus_map, simbench_net
+    from wdrmpc.network import bus_map, load_network, simbench_net
 
     code = _code_of(case)
     net = simbench_net(code)

@@ -1,12 +1,6 @@
 """Out-of-sample reliability of closed-loop runs and its batch AC power-flow validation."""
 
 from wdrmpc.evaluation._ac import ACValidation, ac_validate, reactive_injections
-from wdrmpc.evaluation._calibration import (
-    RadiusCalibration,
-    calibrate_radius,
-    in_sample_joint,
-    radius_floor,
-)
 from wdrmpc.evaluation._reliability import (
     DIAGNOSTICS,
     FAMILIES,
@@ -23,16 +17,12 @@ __all__ = [
     "DIAGNOSTICS",
     "FAMILIES",
     "ACValidation",
-    "RadiusCalibration",
     "Realisations",
     "Reliability",
     "ac_validate",
-    "calibrate_radius",
     "evaluate",
     "fast_violations",
-    "in_sample_joint",
     "joint_families",
-    "radius_floor",
     "reactive_injections",
     "realise",
     "violations",

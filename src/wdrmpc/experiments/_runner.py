@@ -55,7 +55,7 @@ def measure_trajectory(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
 def measure_ac(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
     """``run`` plus :func:`wdrmpc.evaluation._ac.ac_validate` of its applied actions."""
     import wdrmpc
-    from wdrmpc.evaluation._ac import ac_validate
+    from wdrmpc.evaluation import ac_validate
 
     res = wdrmpc.run(cfg, ac_scenarios=0)  # the reproduction's AC table is measure_ac
     n = int(params.get("ac_scenarios", 10000))

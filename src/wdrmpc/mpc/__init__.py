@@ -8,12 +8,16 @@ from wdrmpc.mpc._dr import (
     StepEntries,
     build_projected_dr,
 )
+from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, PeriodResult, PeriodStatus, Stage2Model, Violation
 from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
 from wdrmpc.mpc._spec import Stage2Spec
 
 __all__ = [
+    "LEVEL_GRID_POINTS",
+    "build_level_dr",
+    "level_grid",
     "DRTerms",
     "HIGHS_OPTIONS",
     "PerSampleDR",

@@ -25,8 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wdrmpc.dro._allocation import RiskAllocation
-from wdrmpc.dro._levels import cvar_levels_1d, lipschitz_levels, robust_rows
+from wdrmpc.dro import RiskAllocation, cvar_levels_1d, lipschitz_levels, robust_rows
 from wdrmpc.mpc._dr import ProjectedDR
 
 __all__ = ["LEVEL_GRID_POINTS", "build_level_dr", "level_grid"]

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wdrmpc.dro._levels import lipschitz_levels
+from wdrmpc.dro import lipschitz_levels
 from wdrmpc.mpc._spec import Stage2Spec
 from wdrmpc.network import (
     breadth_first,

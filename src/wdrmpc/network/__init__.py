@@ -23,7 +23,7 @@ from wdrmpc.network._model import (
     cumulative_impedance,
     path_matrix_from_parent,
 )
-from wdrmpc.network._pandapower import bus_map, from_pandapower
+from wdrmpc.network._pandapower import bus_map, from_pandapower, simbench_net
 
 __all__ = [
     "Network",
@@ -33,6 +33,7 @@ __all__ = [
     "ac_power_flow",
     "available_cases",
     "bus_map",
+    "simbench_net",
     "from_pandapower",
     "lindistflow",
     "load_network",

@@ -1,15 +1,16 @@
 """The closed loop (Algorithm 1): stage 1 once, then the receding-horizon stage-2 solves."""
 
-from wdrmpc.simulation._joint import AllocationStep, JointPlan, JointPlanner
 from wdrmpc.simulation._loop import (
     TUBE_METHOD,
     ClosedLoop,
     Prepared,
+    assemble,
     build_dr,
     build_spec,
     closed_loop,
     degradation_cost_per_mwh,
     feedback_margins,
+    run_periods,
     run_stage1,
     select_voltage_rows,
     soft_periods,
@@ -23,17 +24,16 @@ from wdrmpc.simulation._report import (
 
 __all__ = [
     "TUBE_METHOD",
-    "AllocationStep",
     "ClosedLoop",
-    "JointPlan",
-    "JointPlanner",
     "Prepared",
+    "assemble",
     "build_dr",
     "build_spec",
     "clock_time",
     "closed_loop",
     "degradation_cost_per_mwh",
     "feedback_margins",
+    "run_periods",
     "run_stage1",
     "select_voltage_rows",
     "soft_periods",

@@ -8,6 +8,7 @@ sweep runs.
 
 from __future__ import annotations
 
+from wdrmpc.sweep._cli import sweep_cmd
 from wdrmpc.sweep._engine import (
     PointsReport,
     Task,
@@ -28,6 +29,7 @@ __all__ = [
     "SweepResult",
     "SweepSpec",
     "Task",
+    "sweep_cmd",
     "connect",
     "flatten_summary",
     "load_spec",

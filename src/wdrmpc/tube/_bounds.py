@@ -34,7 +34,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from wdrmpc.dro._validate import check_beta, check_epsilon
+from wdrmpc.dro import check_beta, check_epsilon
 
 __all__ = ["TUBE_METHODS", "TubeMethod", "tube_bounds"]
 

@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from wdrmpc.dro._levels import cvar_levels_1d
+from wdrmpc.dro import cvar_levels_1d
 from wdrmpc.tube._errors import error_support, propagate_errors
 from wdrmpc.tube._sets import tighten
 from wdrmpc.tube._stage1 import Stage1Result

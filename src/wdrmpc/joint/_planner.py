@@ -26,12 +26,17 @@ from typing import Any
 import numpy as np
 
 from wdrmpc.config import ScenarioConfig
-from wdrmpc.dro._allocation import RiskAllocation, iterative_update
-from wdrmpc.dro._levels import Exact1D, LipschitzRows, robust_rows, smallest_budget
+from wdrmpc.dro import (
+    Exact1D,
+    LipschitzRows,
+    RiskAllocation,
+    iterative_update,
+    robust_rows,
+    smallest_budget,
+)
 from wdrmpc.errors import TubeError
-from wdrmpc.mpc import PeriodStatus, Stage2Model
-from wdrmpc.mpc._levels import build_level_dr, level_grid
-from wdrmpc.simulation._loop import (
+from wdrmpc.mpc import PeriodStatus, Stage2Model, build_level_dr, level_grid
+from wdrmpc.simulation import (
     ClosedLoop,
     Prepared,
     assemble,
@@ -41,9 +46,7 @@ from wdrmpc.simulation._loop import (
     run_stage1,
     select_voltage_rows,
 )
-from wdrmpc.tube import Stage1Result
-from wdrmpc.tube._errors import error_support, propagate_errors
-from wdrmpc.tube._levels import tube_at_levels
+from wdrmpc.tube import Stage1Result, error_support, propagate_errors, tube_at_levels
 
 __all__ = ["AllocationStep", "JointPlanner", "JointPlan"]
 

@@ -29,14 +29,14 @@ the final plan is allocated afresh at the chosen radius.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from wdrmpc.errors import TubeError
-from wdrmpc.evaluation._reliability import fast_violations, joint_families
+from wdrmpc.evaluation import fast_violations, joint_families
+from wdrmpc.joint._conformal import fold_data
 
 __all__ = ["RadiusCalibration", "calibrate_radius", "in_sample_joint", "radius_floor"]
 
@@ -81,19 +81,6 @@ def radius_floor(pv_errors_train: np.ndarray, beta: float = 0.95) -> float:
     if spread <= 0:
         return 1e-6
     return spread * float(np.sqrt(np.log(1.0 / (1.0 - beta)) / n))
-
-
-def _fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
-               train_w: np.ndarray) -> Any:
-    """The scenario data of one fold: forecast, errors and support from its training days."""
-    actual = np.asarray(data.pv_forecast_mw)[None] + np.asarray(data.pv_errors_train)
-    fc = actual[train_days].mean(axis=0)
-    rating = np.asarray(data.pv_rating_mw, dtype=float)[None, :]
-    return dataclasses.replace(
-        data, pv_forecast_mw=fc, pv_errors_train=actual[train_days] - fc[None],
-        pv_errors_test=actual[held_days] - fc[None], pv_error_support=(-fc, rating - fc),
-        disturbances_train=np.asarray(data.disturbances_train)[train_w],
-    )
 
 
 def _clean_share(loop: Any, xi_days: np.ndarray, w: np.ndarray) -> tuple[int, int]:
@@ -155,7 +142,7 @@ def calibrate_radius(
             held_d, held_w = day_parts[f], seq_parts[f][:max_w_per_fold]
             tr_d = np.setdiff1d(np.arange(n_days), held_d)
             tr_w = np.setdiff1d(np.arange(n_seq), seq_parts[f])
-            fd = _fold_data(data, tr_d, held_d, tr_w)
+            fd = fold_data(data, tr_d, held_d, tr_w)
             w_held = np.asarray(data.disturbances_train)[held_w]
             try:
                 loop = planner.run(pilot, eps, fd)

@@ -1,0 +1,54 @@
+"""The joint target: ``beta`` is the probability that the whole closed-loop run holds.
+
+A stage after the evaluation: it plans closed loops (:class:`JointPlanner`, one
+persistent LP at any per-row levels and radius), scores them on held-out training days
+with the evaluation's violation check, and chooses the plan. Two ways to choose:
+
+* conformal calibration of one knob on the closed loop's own outcome
+  (:func:`calibrate_knob`; ``risk.allocation = "conformal"``, the default), with a
+  marginal or a confident guarantee (``risk.guarantee``);
+* the union bound over the run's rows (:meth:`JointPlanner.allocate`, iterative risk
+  allocation or uniform Bonferroni) with the radius from :func:`calibrate_radius`.
+
+:func:`plan_joint` is the driver the runner calls. See docs/reliability.md.
+"""
+
+from __future__ import annotations
+
+from wdrmpc.joint._conformal import (
+    GUARANTEES,
+    Candidate,
+    KnobCalibration,
+    calibrate_knob,
+    crc_allowed_loss,
+    fold_data,
+    hb_p_value,
+    knob_candidates,
+    min_confident_days,
+    per_row_allocation,
+)
+from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
+from wdrmpc.joint._target import JointRun, plan_joint
+from wdrmpc.joint._union import RadiusCalibration, calibrate_radius, in_sample_joint, radius_floor
+
+__all__ = [
+    "GUARANTEES",
+    "AllocationStep",
+    "Candidate",
+    "JointPlan",
+    "JointPlanner",
+    "JointRun",
+    "KnobCalibration",
+    "RadiusCalibration",
+    "calibrate_knob",
+    "calibrate_radius",
+    "crc_allowed_loss",
+    "fold_data",
+    "hb_p_value",
+    "in_sample_joint",
+    "knob_candidates",
+    "min_confident_days",
+    "per_row_allocation",
+    "plan_joint",
+    "radius_floor",
+]

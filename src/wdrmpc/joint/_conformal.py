@@ -1,0 +1,360 @@
+"""Calibrating the joint target on the closed loop itself, one scalar knob at a time.
+
+The union bound (:mod:`wdrmpc.joint._union`) spends ``1 - beta`` over a thousand rows and
+ends at the support box. Here every uncertain row keeps the per-row level ``1 - beta``
+(the paper's plan) and one scalar knob moves the plan from that per-row plan towards the
+box: the Wasserstein radius (``risk.epsilon = "auto"``) or, with a fixed radius, the
+per-row level. The knob is chosen from the *closed loop's own outcome* on training days
+it was not planned on (FORMULATION 8b), so the receding horizon's many rows and periods
+need no union bound.
+
+Losses. A calibration day ``d`` is paired with its own block of held-out disturbance
+sequences; its loss ``L_d(theta)`` is the share of those pairs on which the closed loop
+planned at knob value ``theta`` (on the other days) violates any limit of the run. The
+knob's candidates are ordered from the box (loss 0: the support holds) down to the
+per-row plan, and each loss is made non-increasing in conservativeness by a running
+maximum from the box end.
+
+* ``guarantee = "marginal"`` (conformal risk control, Angelopoulos et al. 2024):
+  the least conservative candidate with ``n/(n+1) mean_d L_d + 1/(n+1) <= 1 - beta``
+  holds with probability ``>= beta`` on average over the draw of the training days and
+  the test day (days exchangeable). Cross-validated over ``folds`` folds, so all ``n = N``
+  days are calibration days and the deployed plan is planned on all ``N``: the fold plans
+  differ from it by a fifth of the days, which the exact split guarantee does not cover
+  (a CV+ reading; the benchmark measures what it delivers). Reachable only when
+  ``(n + 1)(1 - beta) > 1``: 20 days at beta 0.95.
+* ``guarantee = "confident"`` (Learn then Test, Angelopoulos et al. 2021, with the
+  Hoeffding-Bentkus p-value of Bates et al. 2021): on a split (the plan is planned on the
+  fit days and deployed as such, the other days calibrate), candidates are tested in
+  order from the box, ``H0: E L(theta) > 1 - beta``, and the run uses the last rejected
+  one. The run then holds with probability ``>= beta`` for at least ``confidence`` of
+  training draws. With ``n`` calibration days nothing is rejected unless
+  ``beta^n <= 1 - confidence`` (45 days at beta 0.95, confidence 0.9): with fewer days
+  only the support certifies, and the run uses the box and says so.
+
+The held-out *test* days of the scenario are never read. Every candidate is a warm update
+of the planner's one persistent LP.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from wdrmpc.dro import RiskAllocation
+from wdrmpc.errors import TubeError
+from wdrmpc.evaluation import fast_violations, joint_families
+from wdrmpc.mpc import PeriodStatus
+
+__all__ = [
+    "GUARANTEES",
+    "Candidate",
+    "KnobCalibration",
+    "calibrate_knob",
+    "crc_allowed_loss",
+    "fold_data",
+    "hb_p_value",
+    "knob_candidates",
+    "min_confident_days",
+    "per_row_allocation",
+]
+
+GUARANTEES = ("marginal", "confident")
+
+#: radii of the knob, relative to ``level * spread`` (``spread``: the mean l1 distance of
+#: the training errors to their mean): the largest plans at the box on both paper cases
+_RADIUS_TOP = 8.0
+#: steps of ``1 / sqrt(2)`` below the top (down to ``2^-10`` of it), then radius 0
+_RADIUS_STEPS = 20
+_RATIO = 2.0**-0.5
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One knob value: every uncertain row at ``level`` (0: the box) and radius ``epsilon``."""
+
+    level: float
+    epsilon: float
+
+    @property
+    def is_box(self) -> bool:
+        return self.level == 0.0
+
+
+@dataclass(frozen=True)
+class KnobCalibration:
+    """The knob chosen for the joint target, with every candidate tried.
+
+    ``candidates`` run from the box (index 0) to the least conservative; ``losses`` and
+    ``p_values`` are NaN for the candidates the scan did not reach.
+    """
+
+    guarantee: str
+    knob: str
+    beta: float
+    confidence: float | None
+    candidates: tuple[Candidate, ...]
+    losses: tuple[float, ...]
+    p_values: tuple[float, ...]
+    chosen: int
+    allowed_loss: float
+    calibration_days: int
+    fit_days: int
+    sequences_per_day: int
+    folds: int
+    box_reason: str | None = None
+    #: the scenario data the deployed plan is planned and evaluated on: the scenario's own
+    #: for marginal and for the box; for confident, the fit days' (forecast = their mean,
+    #: the test days' errors taken against it)
+    plan_data: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def candidate(self) -> Candidate:
+        return self.candidates[self.chosen]
+
+    @property
+    def estimate(self) -> float:
+        """Training-only estimate of the joint reliability at the chosen candidate."""
+        loss = self.losses[self.chosen]
+        return float("nan") if math.isnan(loss) else 1.0 - loss
+
+    def as_dict(self) -> dict[str, object]:
+        def num(x: float) -> float | None:
+            return None if math.isnan(x) else float(x)
+
+        return {
+            "guarantee": self.guarantee, "knob": self.knob, "beta": self.beta,
+            "confidence": self.confidence,
+            "candidates": [{"level": c.level, "epsilon": c.epsilon} for c in self.candidates],
+            "losses": [num(x) for x in self.losses],
+            "p_values": [num(x) for x in self.p_values],
+            "chosen": self.chosen, "level_used": self.candidate.level,
+            "epsilon_used": self.candidate.epsilon, "box": self.candidate.is_box,
+            "box_reason": self.box_reason, "allowed_loss": self.allowed_loss,
+            "calibration_days": self.calibration_days, "fit_days": self.fit_days,
+            "sequences_per_day": self.sequences_per_day, "folds": self.folds,
+        }
+
+
+# --------------------------------------------------------------------------- statistics
+def crc_allowed_loss(n: int, beta: float) -> float:
+    """Largest mean calibration loss conformal risk control accepts with ``n`` days:
+    ``((n + 1)(1 - beta) - 1) / n`` (negative: no candidate but the box)."""
+    return ((n + 1) * (1.0 - beta) - 1.0) / n
+
+
+def hb_p_value(mean_loss: float, n: int, alpha: float) -> float:
+    """Hoeffding-Bentkus p-value of ``H0: E L > alpha`` from ``n`` losses in ``[0, 1]``."""
+    r = min(float(mean_loss), alpha)
+    if r <= 0.0:
+        hoeffding = (1.0 - alpha) ** n
+    else:
+        h1 = r * math.log(r / alpha) + (1 - r) * math.log((1 - r) / (1 - alpha))
+        hoeffding = math.exp(-n * h1)
+    bentkus = math.e * float(stats.binom.cdf(math.ceil(n * float(mean_loss) - 1e-9), n, alpha))
+    return min(hoeffding, bentkus, 1.0)
+
+
+def min_confident_days(beta: float, confidence: float) -> int:
+    """Calibration days below which no plan but the box can be certified:
+    the smallest ``n`` with ``beta^n <= 1 - confidence``."""
+    return int(math.ceil(math.log(1.0 - confidence) / math.log(beta) - 1e-12))
+
+
+# --------------------------------------------------------------------------- the knob
+def per_row_allocation(planner: Any, level: float) -> RiskAllocation:
+    """Every uncertain row of every slot at ``level`` (no union bound; 0: the box)."""
+    zero = planner.robust()
+    fill = {n: np.full_like(getattr(zero, n), level) for n in ("v_up", "v_lo", "g_up", "g_lo")}
+    e = np.full_like(zero.e_up, level)
+    e[0] = 0.0  # e(0) = 0 is known
+    return dataclasses.replace(zero, **fill, e_up=e, e_lo=e.copy(),
+                               label="box" if level == 0 else "per-row")
+
+
+def _spread(pv_errors_train: np.ndarray) -> float:
+    x = np.asarray(pv_errors_train, dtype=float)
+    dist = np.abs(x - x.mean(axis=0, keepdims=True)).sum(axis=2).mean(axis=0)
+    varying = dist > 1e-9
+    return float(dist[varying].mean()) if np.any(varying) else 0.0
+
+
+def knob_candidates(pv_errors_train: np.ndarray, beta: float,
+                    epsilon: float | None) -> tuple[str, tuple[Candidate, ...]]:
+    """The knob and its candidates, from the box to the least conservative.
+
+    ``epsilon = None`` (``"auto"``): the radius at level ``1 - beta``, from
+    ``8 (1 - beta) spread`` down in steps of ``1/sqrt(2)`` to ``2^-10`` of that, then 0. A
+    fixed radius: the per-row level from ``2^-10 (1 - beta)`` up to ``1 - beta`` in steps
+    of ``sqrt(2)``, after the box.
+    """
+    level = round(1.0 - beta, 12)
+    box = Candidate(0.0, 0.0 if epsilon is None else float(epsilon))
+    if epsilon is None:
+        top = _RADIUS_TOP * level * max(_spread(pv_errors_train), 1e-6)
+        radii = [top * _RATIO**k for k in range(_RADIUS_STEPS + 1)] + [0.0]
+        return "radius", (box, *(Candidate(level, r) for r in radii))
+    levels = [level * _RATIO**k for k in range(_RADIUS_STEPS, -1, -1)]
+    return "level", (box, *(Candidate(d, float(epsilon)) for d in levels))
+
+
+def fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
+              train_w: np.ndarray) -> Any:
+    """The scenario data of one fold: forecast, errors and support from its training days."""
+    actual = np.asarray(data.pv_forecast_mw)[None] + np.asarray(data.pv_errors_train)
+    fc = actual[train_days].mean(axis=0)
+    rating = np.asarray(data.pv_rating_mw, dtype=float)[None, :]
+    return dataclasses.replace(
+        data, pv_forecast_mw=fc, pv_errors_train=actual[train_days] - fc[None],
+        pv_errors_test=actual[held_days] - fc[None], pv_error_support=(-fc, rating - fc),
+        disturbances_train=np.asarray(data.disturbances_train)[train_w],
+    )
+
+
+def _day_losses(loop: Any, xi_days: np.ndarray, w: np.ndarray,
+                blocks: list[np.ndarray]) -> np.ndarray:
+    """Per day ``d``, the share of its block of sequences on which the run fails."""
+    day_of = np.concatenate([np.full(b.size, d) for d, b in enumerate(blocks)])
+    ww = w[np.concatenate(blocks)]
+    viol = fast_violations(loop, ww, xi_days, day_of=day_of)
+    bad = np.zeros(ww.shape[0], dtype=bool)
+    for k in joint_families(loop.spec):
+        bad |= viol[k] > 1e-7
+    if any(p.status is PeriodStatus.SOFT for p in loop.periods):
+        bad[:] = True  # a plan that already breaks a limit nominally
+    return np.array([bad[day_of == d].mean() for d in range(len(blocks))])
+
+
+@dataclass
+class _Split:
+    """One fold: the days and sequences it plans on and those it is scored on."""
+
+    data: Any
+    held_xi: np.ndarray
+    held_w: np.ndarray
+    blocks: list[np.ndarray]
+
+
+def _splits(data: Any, parts: list[np.ndarray], seq_parts: list[np.ndarray],
+            max_w: int) -> list[_Split]:
+    n_days = int(np.asarray(data.pv_errors_train).shape[0])
+    n_seq = int(np.asarray(data.disturbances_train).shape[0])
+    out = []
+    for held_d, held_s in zip(parts, seq_parts, strict=True):
+        tr_d = np.setdiff1d(np.arange(n_days), held_d)
+        tr_w = np.setdiff1d(np.arange(n_seq), held_s)
+        fd = fold_data(data, tr_d, held_d, tr_w)
+        w = np.asarray(data.disturbances_train)[held_s[:max_w]]
+        idx = np.arange(w.shape[0])
+        out.append(_Split(fd, np.asarray(fd.pv_errors_test), w,
+                          list(np.array_split(idx, held_d.size))))
+    return out
+
+
+def _losses_at(planner: Any, cand: Candidate, splits: list[_Split]) -> np.ndarray:
+    """Per calibration day (folds concatenated), the loss of the plan at ``cand``."""
+    alloc = per_row_allocation(planner, cand.level)
+    out = []
+    for sp in splits:
+        try:
+            loop = planner.run(alloc, cand.epsilon, sp.data)
+        except TubeError:  # the fold's tube does not fit its battery: every pair fails
+            out.append(np.ones(len(sp.blocks)))
+            continue
+        out.append(_day_losses(loop, sp.held_xi, sp.held_w, sp.blocks))
+    return np.concatenate(out)
+
+
+def calibrate_knob(
+    planner: Any,
+    *,
+    beta: float,
+    guarantee: str = "marginal",
+    confidence: float = 0.9,
+    epsilon: float | None = None,
+    folds: int = 5,
+    seed: int = 0,
+    max_w_per_fold: int = 100,
+) -> KnobCalibration:
+    """Choose the joint target's knob from the training days (see the module docstring).
+
+    ``planner`` is a :class:`~wdrmpc.joint.JointPlanner`; ``epsilon = None`` calibrates
+    the radius, a number fixes it and calibrates the per-row level.
+    """
+    if guarantee not in GUARANTEES:
+        raise ValueError(f"guarantee = {guarantee!r} must be one of {', '.join(GUARANTEES)}")
+    data = planner.data
+    n_days = int(np.asarray(data.pv_errors_train).shape[0])
+    n_seq = int(np.asarray(data.disturbances_train).shape[0])
+    knob, cands = knob_candidates(data.pv_errors_train, beta, epsilon)
+    gen = np.random.default_rng(seed)
+    perm_d, perm_s = gen.permutation(n_days), gen.permutation(n_seq)
+    alpha = 1.0 - beta
+    if guarantee == "marginal":
+        k = int(min(folds, n_days))
+        if k < 2:
+            raise ValueError(f"calibrating the joint target needs at least 2 training days, "
+                             f"got {n_days}")
+        parts, seq_parts = np.array_split(perm_d, k), np.array_split(perm_s, k)
+        n_cal, n_fit, conf = n_days, n_days - n_days // k, None
+        allowed = crc_allowed_loss(n_cal, beta)
+        short = (None if allowed >= 0 else
+                 f"conformal risk control needs (n + 1)(1 - beta) > 1, i.e. at least "
+                 f"{math.ceil(beta / alpha)} training days at beta = {beta:g}; the data have "
+                 f"{n_days}")
+    else:
+        n_cal = n_days - n_days // 2
+        n_fit = n_days - n_cal
+        parts, seq_parts = [perm_d[n_fit:]], [perm_s[n_seq - max(n_seq // 5, 1):]]
+        k, conf, allowed = 1, float(confidence), alpha
+        need = min_confident_days(beta, confidence)
+        short = (None if n_cal >= need else
+                 f"a confident guarantee (beta = {beta:g} for {confidence:.0%} of training "
+                 f"draws) needs at least {need} calibration days with no failure "
+                 f"(beta^n <= 1 - confidence); {n_days} training days give {n_cal} (half "
+                 f"calibrate, half plan): only the support certifies, so the plan is the box. "
+                 f"{2 * need} training days or guarantee = 'marginal' would allow more")
+    splits = _splits(data, parts, seq_parts, max_w_per_fold)
+    losses = [float("nan")] * len(cands)
+    pvals = [float("nan")] * len(cands)
+    chosen = 0
+    running: np.ndarray | None = None
+    if short is None:
+        for j in range(1, len(cands)):
+            day = _losses_at(planner, cands[j], splits)
+            running = day if running is None else np.maximum(running, day)
+            if guarantee == "marginal":
+                losses[j] = float(running.mean())
+                ok = losses[j] <= allowed + 1e-12
+            else:
+                losses[j] = float(day.mean())
+                pvals[j] = hb_p_value(losses[j], day.size, alpha)
+                ok = pvals[j] <= 1.0 - confidence
+            if not ok:
+                break
+            chosen = j
+    reason = short
+    if chosen == 0 and reason is None:
+        what = ("mean held-out loss" if guarantee == "marginal" else "Hoeffding-Bentkus p-value")
+        got = losses[1] if guarantee == "marginal" else pvals[1]
+        lim = allowed if guarantee == "marginal" else 1.0 - confidence
+        reason = (f"even the most conservative plan below the box fails the test on the "
+                  f"training days ({what} {got:.4f} > {lim:.4f} at {knob} "
+                  f"{cands[1].epsilon if knob == 'radius' else cands[1].level:.4g})")
+    seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))
+    plan_data = data
+    if guarantee == "confident" and chosen > 0:  # deployed as certified: planned on the fit
+        fit = splits[0].data  # days, so the test days' errors are taken against its forecast
+        actual = np.asarray(data.pv_forecast_mw)[None] + np.asarray(data.pv_errors_test)
+        plan_data = dataclasses.replace(
+            fit, pv_errors_test=actual - np.asarray(fit.pv_forecast_mw)[None])
+    return KnobCalibration(
+        guarantee=guarantee, knob=knob, beta=beta, confidence=conf, candidates=cands,
+        losses=tuple(losses), p_values=tuple(pvals), chosen=chosen, allowed_loss=allowed,
+        calibration_days=n_cal, fit_days=n_fit, sequences_per_day=seq_per_day, folds=k,
+        box_reason=reason if chosen == 0 else None, plan_data=plan_data)

@@ -1,0 +1,156 @@
+"""The joint target as a stage: choose the plan's knob, then run the closed loop.
+
+:func:`plan_joint` turns a joint-target scenario into its closed loop and the ``risk``
+section of the run's summary. The final loop runs through
+:func:`wdrmpc.simulation.closed_loop` on the planner's warm model, so it checkpoints,
+resumes and reports progress like the per-row path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wdrmpc.config import ScenarioConfig
+from wdrmpc.joint._conformal import calibrate_knob, per_row_allocation
+from wdrmpc.joint._planner import JointPlanner
+from wdrmpc.joint._union import calibrate_radius
+from wdrmpc.mpc import PeriodResult
+from wdrmpc.simulation import ClosedLoop, closed_loop
+
+__all__ = ["JointRun", "plan_joint"]
+
+
+@dataclass(frozen=True, eq=False)
+class JointRun:
+    """The joint target's closed loop, the summary's ``risk`` section, and the scenario
+    data the plan was made on (the scenario's own, except for a confident plan deployed
+    from its fit days: their forecast, the test days' errors taken against it)."""
+
+    loop: ClosedLoop
+    risk: dict[str, Any]
+    data: Any
+
+
+def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: Any,
+               progress: Callable[[PeriodResult], None] | None,
+               checkpoint: Path | None, t0: float) -> JointRun:
+    risk = cfg.risk
+    cal = calibrate_knob(planner, beta=risk.beta, guarantee=risk.guarantee,
+                         confidence=risk.confidence,
+                         epsilon=None if risk.auto_epsilon else risk.radius,
+                         folds=risk.folds, seed=cfg.seed)
+    cand = cal.candidate
+    alloc = per_row_allocation(planner, cand.level)
+    prep = planner.prepare(alloc, cand.epsilon, cal.plan_data)
+    loop = closed_loop(cfg, network, cal.plan_data, progress=progress, checkpoint=checkpoint,
+                       prepared=prep)
+    out: dict[str, Any] = {
+        "target": "joint", "guarantee": risk.guarantee,
+        "confidence": risk.confidence if risk.guarantee == "confident" else None,
+        "beta": risk.beta, "epsilon": risk.epsilon, "epsilon_used": cand.epsilon,
+        "level_used": cand.level, "box": cand.is_box,
+        "allocation": {**alloc.as_dict(), "method": "conformal",
+                       "kept_iterate": alloc.label},
+        "estimate_joint": None if cand.is_box else cal.estimate,
+        "calibration": cal.as_dict(),
+        "planned_on_days": int(np.asarray(cal.plan_data.pv_errors_train).shape[0]),
+        "planning_s": time.perf_counter() - t0,
+    }
+    if cal.box_reason is not None:
+        msg = f"the joint target uses the support box schedule: {cal.box_reason}"
+        out["warning"] = msg
+        warnings.warn(msg, stacklevel=4)
+    return JointRun(loop, out, cal.plan_data)
+
+
+def _union(cfg: ScenarioConfig, planner: JointPlanner,
+           progress: Callable[[PeriodResult], None] | None, t0: float) -> JointRun:
+    cal = None
+    if cfg.risk.auto_epsilon:
+        cal = calibrate_radius(planner, beta=cfg.risk.beta, folds=cfg.risk.folds,
+                               seed=cfg.seed)
+        eps = cal.epsilon
+    else:
+        eps = cfg.risk.radius
+    if (cal is not None and eps == cal.floor and cfg.risk.allocation == "iterative"
+            and cal.pilot is not None):
+        plan = cal.pilot  # the calibration's own allocation at this radius, same data
+    else:
+        plan = planner.allocate(eps, method=cfg.risk.allocation)
+    loop = plan.loop
+    if progress is not None:
+        for p in loop.periods:
+            progress(p)
+    risk: dict[str, Any] = {
+        "target": "joint", "guarantee": cfg.risk.guarantee, "confidence": None,
+        "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon, "epsilon_used": eps,
+        "level_used": None, "box": cfg.risk.allocation == "robust",
+        "allocation": {**plan.allocation.as_dict(), "method": cfg.risk.allocation,
+                       "kept_iterate": plan.allocation.label},
+        "estimate_joint": cal.estimate if cal is not None else None,
+        "calibration": cal.as_dict() if cal is not None else None,
+        "bonferroni_cost": plan.bonferroni_cost,
+        "allocation_steps": [dataclasses.asdict(s) for s in plan.steps],
+        "planning_s": time.perf_counter() - t0,
+    }
+    if cal is not None and not cal.reached:
+        if cal.soft_periods:
+            msg = (f"beta = {cfg.risk.beta} cannot be reached because the plans fall back to "
+                   f"the soft problem ({cal.soft_periods} soft periods in the calibration folds "
+                   f"at radius {cal.epsilon:.4g} MW; held-out estimate "
+                   f"{cal.estimates[-1]:.3f}): the grid's limits block it, not the data; see "
+                   "wdrmpc check")
+        else:
+            msg = (f"the training data cannot support beta = {cfg.risk.beta}: the held-out "
+                   f"estimate of the joint reliability reaches only {cal.estimates[-1]:.3f} at "
+                   f"the largest radius tried ({cal.epsilon:.4g} MW, {cal.heldout_pairs} "
+                   "held-out pairs); add training days (risk.static_samples) or lower beta")
+        risk["warning"] = msg
+        warnings.warn(msg, stacklevel=4)
+    return JointRun(loop, risk, planner.data)
+
+
+def plan_joint(
+    cfg: ScenarioConfig,
+    network: Any,
+    data: Any,
+    *,
+    progress: Callable[[PeriodResult], None] | None = None,
+    checkpoint: str | Path | None = None,
+) -> JointRun:
+    """The closed loop of a joint-target scenario and the summary's ``risk`` section.
+
+    ``risk.allocation = "conformal"`` (default) calibrates the knob
+    (:func:`~wdrmpc.joint.calibrate_knob`) and runs the final loop through
+    :func:`~wdrmpc.simulation.closed_loop` (``checkpoint`` resumes a killed run);
+    ``"robust"`` is the support box schedule; ``"iterative"`` and ``"bonferroni"`` the
+    union-bound allocation (:meth:`~wdrmpc.joint.JointPlanner.allocate`).
+    """
+    t0 = time.perf_counter()
+    planner = JointPlanner(cfg, network, data)
+    ckpt = Path(checkpoint) if checkpoint is not None else None
+    if cfg.risk.allocation == "robust":
+        alloc = planner.robust()
+        eps = 0.0 if cfg.risk.auto_epsilon else cfg.risk.radius
+        loop = closed_loop(cfg, network, data, progress=progress, checkpoint=ckpt,
+                           prepared=planner.prepare(alloc, eps))
+        return JointRun(loop, {
+            "target": "joint", "guarantee": cfg.risk.guarantee,
+            "confidence": cfg.risk.confidence if cfg.risk.guarantee == "confident" else None,
+            "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon, "epsilon_used": eps,
+            "level_used": 0.0, "box": True,
+            "allocation": {**alloc.as_dict(), "method": "robust", "kept_iterate": "robust"},
+            "estimate_joint": None, "calibration": None,
+            "planning_s": time.perf_counter() - t0,
+        }, data)
+    if cfg.risk.allocation == "conformal":
+        return _conformal(cfg, planner, network, data, progress, ckpt, t0)
+    return _union(cfg, planner, progress, t0)
