@@ -45,12 +45,18 @@ def variants(betas: list[float], confident: bool) -> dict[str, dict]:
 
 
 def one(case: str, history: str, seed: int, tests: int, opts: dict) -> dict:
+    import dataclasses
+
     import wdrmpc
+    from wdrmpc.config import load_config
 
     warnings.simplefilter("ignore")
+    hist = dict(HISTORIES[history])
+    cfg = load_config(case)
+    cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data,
+                                                            pv_months=hist.pop("pv_months")))
     t0 = time.perf_counter()
-    r = wdrmpc.run(case, seed=seed, tests=tests, rounds=1, ac_scenarios=0,
-                   **HISTORIES[history], **opts)
+    r = wdrmpc.run(cfg, seed=seed, tests=tests, rounds=1, ac_scenarios=0, **hist, **opts)
     s = r.summary
     risk = s["risk"]
     return {"joint": s["reliability"]["joint"], "cost": s["cost"]["total"],

@@ -51,7 +51,6 @@ OVERRIDE_FIELDS: dict[str, tuple[str | None, str]] = {
     "method": (None, "method"),
     "formulation": ("solver", "formulation"),
     "ev_model": ("data", "ev_model"),
-    "pv_months": ("data", "pv_months"),
 }
 
 

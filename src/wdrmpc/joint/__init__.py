@@ -25,7 +25,9 @@ from wdrmpc.joint._conformal import (
     hb_p_value,
     knob_candidates,
     min_confident_days,
+    min_marginal_days,
     per_row_allocation,
+    scan,
 )
 from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
 from wdrmpc.joint._target import JointRun, plan_joint
@@ -48,7 +50,9 @@ __all__ = [
     "in_sample_joint",
     "knob_candidates",
     "min_confident_days",
+    "min_marginal_days",
     "per_row_allocation",
     "plan_joint",
     "radius_floor",
+    "scan",
 ]

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,7 +62,9 @@ __all__ = [
     "hb_p_value",
     "knob_candidates",
     "min_confident_days",
+    "min_marginal_days",
     "per_row_allocation",
+    "scan",
 ]
 
 GUARANTEES = ("marginal", "confident")
@@ -145,7 +148,8 @@ class KnobCalibration:
 def crc_allowed_loss(n: int, beta: float) -> float:
     """Largest mean calibration loss conformal risk control accepts with ``n`` days:
     ``((n + 1)(1 - beta) - 1) / n`` (negative: no candidate but the box)."""
-    return ((n + 1) * (1.0 - beta) - 1.0) / n
+    out = ((n + 1) * (1.0 - beta) - 1.0) / n
+    return 0.0 if abs(out) < 1e-12 else out
 
 
 def hb_p_value(mean_loss: float, n: int, alpha: float) -> float:
@@ -160,6 +164,12 @@ def hb_p_value(mean_loss: float, n: int, alpha: float) -> float:
     return min(hoeffding, bentkus, 1.0)
 
 
+def min_marginal_days(beta: float) -> int:
+    """Training days below which conformal risk control accepts nothing but the box:
+    the smallest ``n`` with ``(n + 1)(1 - beta) >= 1``."""
+    return max(int(math.ceil(1.0 / (1.0 - beta) - 1.0 - 1e-9)), 1)
+
+
 def min_confident_days(beta: float, confidence: float) -> int:
     """Calibration days below which no plan but the box can be certified:
     the smallest ``n`` with ``beta^n <= 1 - confidence``."""
@@ -167,11 +177,20 @@ def min_confident_days(beta: float, confidence: float) -> int:
 
 
 # --------------------------------------------------------------------------- the knob
-def per_row_allocation(planner: Any, level: float) -> RiskAllocation:
-    """Every uncertain row of every slot at ``level`` (no union bound; 0: the box)."""
+def per_row_allocation(planner: Any, level: float, epsilon: float = 0.0,
+                       beta: float | None = None) -> RiskAllocation:
+    """Every uncertain row of every slot at ``level`` (no union bound; 0: the box).
+
+    With ``beta``, each tube side gets at least the level its step's tube needs to fit
+    its battery (:meth:`~wdrmpc.joint.JointPlanner.tube_floor`, at most ``1 - beta``; a
+    TubeError naming the station when even that does not fit): the box's tube is then
+    the widest that fits, not the error's whole support.
+    """
     zero = planner.robust()
     fill = {n: np.full_like(getattr(zero, n), level) for n in ("v_up", "v_lo", "g_up", "g_lo")}
     e = np.full_like(zero.e_up, level)
+    if beta is not None and planner.n_st:
+        e = np.maximum(e, planner.tube_floor(2.0 * (1.0 - beta), epsilon))
     e[0] = 0.0  # e(0) = 0 is known
     return dataclasses.replace(zero, **fill, e_up=e, e_lo=e.copy(),
                                label="box" if level == 0 else "per-row")
@@ -256,18 +275,63 @@ def _splits(data: Any, parts: list[np.ndarray], seq_parts: list[np.ndarray],
     return out
 
 
-def _losses_at(planner: Any, cand: Candidate, splits: list[_Split]) -> np.ndarray:
-    """Per calibration day (folds concatenated), the loss of the plan at ``cand``."""
-    alloc = per_row_allocation(planner, cand.level)
+def _losses_at(planner: Any, cand: Candidate, splits: list[_Split], beta: float
+               ) -> tuple[np.ndarray, int]:
+    """Per calibration day (folds concatenated), the loss of the plan at ``cand``, and
+    the soft-fallback periods of the fold plans."""
     out = []
+    soft = 0
+    try:
+        alloc = per_row_allocation(planner, cand.level, cand.epsilon, beta)
+    except TubeError:  # the tube does not fit its battery at this radius: no plan
+        return np.ones(sum(len(sp.blocks) for sp in splits)), 0
     for sp in splits:
         try:
             loop = planner.run(alloc, cand.epsilon, sp.data)
         except TubeError:  # the fold's tube does not fit its battery: every pair fails
             out.append(np.ones(len(sp.blocks)))
             continue
+        soft += sum(p.status is PeriodStatus.SOFT for p in loop.periods)
         out.append(_day_losses(loop, sp.held_xi, sp.held_w, sp.blocks))
-    return np.concatenate(out)
+    return np.concatenate(out), soft
+
+
+def scan(
+    losses_at: Callable[[int], tuple[np.ndarray, int]],
+    n_candidates: int,
+    *,
+    guarantee: str,
+    allowed: float,
+    alpha: float,
+    delta: float,
+) -> tuple[int, list[float], list[float], int]:
+    """Walk the candidates from the box (index 0, never evaluated) towards the least
+    conservative and return ``(chosen, losses, p_values, soft)``.
+
+    ``losses_at(j)`` gives the per-day losses at candidate ``j`` and the soft periods of
+    its plans. Marginal: the losses are made non-increasing in conservativeness by a
+    running maximum, and the walk goes on while their mean is at most ``allowed``.
+    Confident: fixed-sequence testing, on while the Hoeffding-Bentkus p-value of
+    ``H0: E L > alpha`` is at most ``delta``. The last accepted candidate is chosen.
+    """
+    losses = [float("nan")] * n_candidates
+    pvals = [float("nan")] * n_candidates
+    chosen, soft = 0, 0
+    running: np.ndarray | None = None
+    for j in range(1, n_candidates):
+        day, soft = losses_at(j)
+        running = day if running is None else np.maximum(running, day)
+        if guarantee == "marginal":
+            losses[j] = float(running.mean())
+            ok = losses[j] <= allowed + 1e-12
+        else:
+            losses[j] = float(day.mean())
+            pvals[j] = hb_p_value(losses[j], day.size, alpha)
+            ok = pvals[j] <= delta
+        if not ok:
+            break
+        chosen = j
+    return chosen, losses, pvals, soft
 
 
 def calibrate_knob(
@@ -304,8 +368,8 @@ def calibrate_knob(
         n_cal, n_fit, conf = n_days, n_days - n_days // k, None
         allowed = crc_allowed_loss(n_cal, beta)
         short = (None if allowed >= 0 else
-                 f"conformal risk control needs (n + 1)(1 - beta) > 1, i.e. at least "
-                 f"{math.ceil(beta / alpha)} training days at beta = {beta:g}; the data have "
+                 f"conformal risk control needs (n + 1)(1 - beta) >= 1, i.e. at least "
+                 f"{min_marginal_days(beta)} training days at beta = {beta:g}; the data have "
                  f"{n_days}")
     else:
         n_cal = n_days - n_days // 2
@@ -322,24 +386,17 @@ def calibrate_knob(
     splits = _splits(data, parts, seq_parts, max_w_per_fold)
     losses = [float("nan")] * len(cands)
     pvals = [float("nan")] * len(cands)
-    chosen = 0
-    running: np.ndarray | None = None
+    chosen, soft = 0, 0
     if short is None:
-        for j in range(1, len(cands)):
-            day = _losses_at(planner, cands[j], splits)
-            running = day if running is None else np.maximum(running, day)
-            if guarantee == "marginal":
-                losses[j] = float(running.mean())
-                ok = losses[j] <= allowed + 1e-12
-            else:
-                losses[j] = float(day.mean())
-                pvals[j] = hb_p_value(losses[j], day.size, alpha)
-                ok = pvals[j] <= 1.0 - confidence
-            if not ok:
-                break
-            chosen = j
+        chosen, losses, pvals, soft = scan(
+            lambda j: _losses_at(planner, cands[j], splits, beta), len(cands),
+            guarantee=guarantee, allowed=allowed, alpha=alpha, delta=1.0 - confidence)
     reason = short
-    if chosen == 0 and reason is None:
+    if chosen == 0 and reason is None and soft:
+        reason = (f"the fold plans fall back to the soft problem ({soft} soft periods at "
+                  f"{knob} {cands[1].epsilon if knob == 'radius' else cands[1].level:.4g}): "
+                  "the grid's limits block the target, not the data; see wdrmpc check")
+    elif chosen == 0 and reason is None:
         what = ("mean held-out loss" if guarantee == "marginal" else "Hoeffding-Bentkus p-value")
         got = losses[1] if guarantee == "marginal" else pvals[1]
         lim = allowed if guarantee == "marginal" else 1.0 - confidence

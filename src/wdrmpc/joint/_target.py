@@ -48,7 +48,7 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: A
                          epsilon=None if risk.auto_epsilon else risk.radius,
                          folds=risk.folds, seed=cfg.seed)
     cand = cal.candidate
-    alloc = per_row_allocation(planner, cand.level)
+    alloc = per_row_allocation(planner, cand.level, cand.epsilon, risk.beta)
     prep = planner.prepare(alloc, cand.epsilon, cal.plan_data)
     loop = closed_loop(cfg, network, cal.plan_data, progress=progress, checkpoint=checkpoint,
                        prepared=prep)
@@ -138,8 +138,8 @@ def plan_joint(
     planner = JointPlanner(cfg, network, data)
     ckpt = Path(checkpoint) if checkpoint is not None else None
     if cfg.risk.allocation == "robust":
-        alloc = planner.robust()
         eps = 0.0 if cfg.risk.auto_epsilon else cfg.risk.radius
+        alloc = per_row_allocation(planner, 0.0, eps, cfg.risk.beta)
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=ckpt,
                            prepared=planner.prepare(alloc, eps))
         return JointRun(loop, {

@@ -44,6 +44,8 @@ GRID_FIELDS: dict[str, tuple[type, ...]] = {
     "ev_model": (str,),
     "target": (str,),
     "allocation": (str,),
+    "guarantee": (str,),
+    "confidence": (float,),
 }
 
 _SPEC_KEYS = ("base", "seeds", "grid")
