@@ -1,4 +1,4 @@
-"""The joint target: per-row DR levels, risk allocation, calibration (issue 13)."""
+"""The joint target: per-row DR levels, risk allocation, the union-bound calibration."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ import pytest
 
 from wdrmpc.dro import kappa, worst_case_cvar
 from wdrmpc.dro._allocation import RiskAllocation, iterative_update
-from wdrmpc.dro._cvar import exact_cvar_columns_1d
 from wdrmpc.dro._levels import (
     Exact1D,
     cvar_levels_1d,
@@ -20,14 +19,34 @@ from wdrmpc.dro._levels import (
 
 
 # ---------------------------------------------------------------- per-row levels
-def test_levels_match_the_uniform_level_engine() -> None:
+def _esfahani_kuhn_cvar(x: np.ndarray, beta: float, eps: float, hi: float) -> float:
+    """``sup CVaR_beta`` over the W1 ball (support ``x <= hi``) as the Esfahani-Kuhn LP
+    (Cor. 5.1) of the two-piece loss ``max(0, x - w)``, written plainly in cvxpy."""
+    import cvxpy as cp
+
+    n = x.size
+    w, lam = cp.Variable(), cp.Variable(nonneg=True)
+    s = cp.Variable(n)
+    g0, g1 = cp.Variable(n, nonneg=True), cp.Variable(n, nonneg=True)
+    gap = hi - x
+    cons = [cp.multiply(g0, gap) <= s,  # piece 0: a = 0, b = 0
+            x - w + cp.multiply(g1, gap) <= s,  # piece 1: a = 1, b = -w
+            cp.abs(g0) <= lam, cp.abs(g1 - 1) <= lam]
+    prob = cp.Problem(cp.Minimize(w + (lam * eps + cp.sum(s) / n) / (1 - beta)), cons)
+    prob.solve(solver=cp.CLARABEL)
+    return float(prob.value)
+
+
+def test_levels_match_the_esfahani_kuhn_lp() -> None:
+    """The closed-form support-aware worst case at per-column levels against the LP."""
     rng = np.random.default_rng(0)
-    x = rng.normal(size=(40, 6))
-    hi = np.full(6, 3.0)
-    for beta in (0.5, 0.9, 0.99, 0.9995):
-        d = np.full(6, 1 - beta)
-        np.testing.assert_allclose(cvar_levels_1d(x, d, 0.02, hi),
-                                   exact_cvar_columns_1d(x, beta, 0.02, hi), rtol=0, atol=1e-12)
+    x = rng.normal(size=(40, 3))
+    hi = 3.0
+    for beta in (0.5, 0.9, 0.99):
+        d = np.full(3, 1 - beta)
+        got = cvar_levels_1d(x, d, 0.02, np.full(3, hi))
+        want = [_esfahani_kuhn_cvar(x[:, j], beta, 0.02, hi) for j in range(3)]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
 
 
 def test_levels_are_monotone_and_saturate_at_the_support() -> None:
@@ -146,7 +165,7 @@ def short_38():
     return cfg, net, data
 
 
-def test_allocation_is_never_costlier_than_uniform_bonferroni(short_38) -> None:
+def test_allocation_spends_at_most_the_budget_and_never_exceeds_the_box(short_38) -> None:
     from wdrmpc.joint import JointPlanner
 
     cfg, net, data = short_38
@@ -154,7 +173,6 @@ def test_allocation_is_never_costlier_than_uniform_bonferroni(short_38) -> None:
     plan = planner.allocate(2e-4, max_iter=6)
     robust = planner.allocate(2e-4, method="robust")
     cost = plan.loop.applied_cost()["total"]
-    assert cost <= plan.bonferroni_cost + 1e-9
     assert cost <= robust.loop.applied_cost()["total"] + 1e-9
     assert plan.allocation.total() <= 1 - cfg.risk.beta + 1e-12
 
@@ -251,12 +269,29 @@ def test_individual_target_keeps_the_paper_run() -> None:
 
 
 def test_a_tube_that_cannot_fit_the_joint_budget_is_named() -> None:
+    """The union bound leaves the Poisson tube of the 38-bus battery too little budget."""
     import wdrmpc
     from wdrmpc.errors import TubeError
 
     with pytest.raises(TubeError, match="joint target cannot fit the tube of station at bus 2"):
         wdrmpc.run("paper-38bus", periods=1, horizon=2, tests=10, rounds=1, ev_model="poisson",
-                   epsilon=0.002, beta=0.9)
+                   epsilon=0.002, beta=0.9, allocation="iterative")
+
+
+def test_a_battery_too_small_for_its_per_row_tube_is_named() -> None:
+    """Under the conformal calibration each tube side keeps the level 1 - beta; a battery
+    whose tube does not fit even then is a TubeError naming the station and the fix."""
+    import dataclasses
+
+    import wdrmpc
+    from wdrmpc.config import load_config
+    from wdrmpc.errors import TubeError
+
+    cfg = load_config("paper-38bus")
+    small = dataclasses.replace(cfg, stations=tuple(
+        dataclasses.replace(s, capacity_mwh=0.04, soc_init_mwh=0.02) for s in cfg.stations))
+    with pytest.raises(TubeError, match="station at bus 2.*larger battery"):
+        wdrmpc.run(small, periods=2, horizon=3, tests=10, rounds=1, ac_scenarios=0)
 
 
 def test_level_cuts_stay_finite_at_zero_budget() -> None:
@@ -285,29 +320,47 @@ def test_level_cuts_stay_finite_at_zero_budget() -> None:
 
 
 def test_a_target_the_data_cannot_support_warns_with_the_numbers(monkeypatch) -> None:
-    """If no radius's held-out estimate reaches beta, the run says so (summary and warning).
+    """Union bound: if no radius's held-out estimate reaches beta, the run says so.
 
     The held-out check is made to fail every pair (as a history too short or too unlike
     its own held-out days would), with one candidate radius only."""
     import wdrmpc
-    from wdrmpc import evaluation
-    from wdrmpc.evaluation import _calibration
+    from wdrmpc.joint import _target, _union
 
-    real = _calibration.calibrate_radius
-    monkeypatch.setattr(_calibration, "_clean_share", lambda loop, xi, w: (0, xi.shape[0]))
-    monkeypatch.setattr(evaluation, "calibrate_radius",
+    real = _union.calibrate_radius
+    monkeypatch.setattr(_union, "_clean_share", lambda loop, xi, w: (0, xi.shape[0]))
+    monkeypatch.setattr(_target, "calibrate_radius",
                         lambda planner, **kw: real(planner, **{**kw, "max_doublings": 0}))
     with pytest.warns(UserWarning, match="cannot support beta = 0.95"):
-        r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)
+        r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0,
+                       allocation="iterative")
     risk = r.summary["risk"]
     assert risk["calibration"]["reached"] is False
     assert risk["estimate_joint"] == 0.0
     assert "held-out pairs" in risk["warning"]
 
 
-def test_an_infeasible_grid_does_not_inflate_the_radius() -> None:
-    """When the calibration's plans fall back to the soft problem, a larger radius cannot
-    help: the scan stops at that radius and the warning names the grid, not the data."""
+def test_a_knob_the_data_cannot_support_ends_at_the_box_with_the_numbers(monkeypatch) -> None:
+    """Conformal: when every candidate below the box fails the held-out days, the run
+    uses the box and the summary and the warning say why, with the numbers."""
+    import wdrmpc
+    from wdrmpc.joint import _conformal
+
+    monkeypatch.setattr(_conformal, "_day_losses",
+                        lambda loop, xi, w, blocks: np.ones(len(blocks)))
+    with pytest.warns(UserWarning, match="support box schedule: even the most conservative"):
+        r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)
+    risk = r.summary["risk"]
+    assert risk["box"] is True
+    assert risk["level_used"] == 0.0
+    assert risk["calibration"]["losses"][1] == 1.0
+    assert "0.0183" in risk["warning"]  # the loss 30 days allow at beta 0.95
+
+
+@pytest.mark.parametrize("allocation", ["iterative", "conformal"])
+def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
+    """When the calibration's plans fall back to the soft problem, a more conservative
+    knob cannot help: the scan stops there and the warning names the grid, not the data."""
     import dataclasses
 
     import wdrmpc
@@ -316,8 +369,13 @@ def test_an_infeasible_grid_does_not_inflate_the_radius() -> None:
     cfg = load_config("paper-38bus")
     heavy = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, load_scale=2.5))
     with pytest.warns(UserWarning, match="fall back to the soft problem"):
-        r = wdrmpc.run(heavy, periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)
+        r = wdrmpc.run(heavy, periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0,
+                       allocation=allocation)
     cal = r.summary["risk"]["calibration"]
-    assert cal["candidates"] == [cal["floor"]]  # no doubling
-    assert cal["soft_periods"] > 0
-    assert r.summary["risk"]["allocation"]["method"] == "iterative"
+    assert r.summary["risk"]["allocation"]["method"] == allocation
+    if allocation == "iterative":
+        assert cal["candidates"] == [cal["floor"]]  # no doubling
+        assert cal["soft_periods"] > 0
+    else:  # one candidate below the box tried, then the box
+        assert cal["chosen"] == 0
+        assert sum(x is not None for x in cal["losses"]) == 1

@@ -106,6 +106,12 @@ def run_cmd(
         f"{_UNSET}")] = None,
     target: Annotated[str | None, typer.Option(
         help=f"Reliability target of beta: joint or individual. {_UNSET}")] = None,
+    guarantee: Annotated[str | None, typer.Option(
+        help="Joint target's promise: marginal (beta on average over training draws) or "
+        f"confident (beta on --confidence of the draws). {_UNSET}")] = None,
+    confidence: Annotated[float | None, typer.Option(
+        help=f"Share of training draws a confident run holds beta on, in (0, 1). {_UNSET}"
+    )] = None,
     static_samples: Annotated[int | None, typer.Option(
         help=f"PV error samples N (days). {_UNSET}")] = None,
     dynamic_samples: Annotated[int | None, typer.Option(
@@ -149,6 +155,7 @@ def run_cmd(
         "beta": beta, "epsilon": parse_epsilon(epsilon), "static_samples": static_samples,
         "dynamic_samples": dynamic_samples, "tests": tests, "rounds": rounds,
         "horizon": horizon, "periods": periods, "seed": seed, "ev_model": ev_model,
+        "guarantee": guarantee, "confidence": confidence,
     }
     parsed_target = parse_target(target)
     if parsed_target is not None:  # only then: configs without risk.target still work
@@ -162,12 +169,22 @@ def run_cmd(
         with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
                       MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                       transient=False) as bar:
+            cal_task = None
+            if cfg.risk.target == "joint" and cfg.risk.allocation == "conformal":
+                cal_task = bar.add_task("calibrating the joint target (candidates)", total=None)
             task = bar.add_task(f"{cfg.name} {cfg.method.value} periods", total=cfg.time.periods)
 
             def tick(period: Any) -> None:
+                if cal_task is not None:  # the calibration is over once periods run
+                    done = next(t.completed for t in bar.tasks if t.id == cal_task)
+                    bar.update(cal_task, total=done)
                 bar.advance(task)
 
-            result = run(cfg, progress=tick, out=out,
+            def calibrated(j: int, n: int) -> None:
+                if cal_task is not None:
+                    bar.update(cal_task, completed=j)
+
+            result = run(cfg, progress=tick, out=out, calibration_progress=calibrated,
                          ac_scenarios=0 if no_ac else ac_scenarios)
     except WdrmpcError as exc:
         _fail(exc)
@@ -224,6 +241,17 @@ def _summary_table(s: dict[str, Any]) -> Any:
     table.add_row("epsilon (MW, l1)", f"{eps:g}" if isinstance(eps, float) else str(eps))
     if target is not None:
         table.add_row("reliability target", str(target))
+    if target == "joint" and risk.get("guarantee") is not None:
+        conf = risk.get("confidence")
+        table.add_row("joint guarantee", str(risk["guarantee"]) + (
+            f" ({conf:.0%} of training draws)" if conf else ""))
+        if risk.get("box"):
+            table.add_row("plan", "support box schedule")
+        elif risk.get("level_used") is not None:
+            table.add_row("per-row level 1 - beta_i", f"{risk['level_used']:g}")
+        est = risk.get("estimate_joint")
+        if est is not None:
+            table.add_row("joint, held-out training days", f"{est:.4f}")
     rel = s["reliability"]
     for key in ("joint", "soc", "charging_power", "generator", "voltage"):
         table.add_row(f"reliability {key}", f"{rel[key]:.4f}")

@@ -173,6 +173,7 @@ def run(
     progress: Callable[[Any], None] | None = None,
     out: str | os.PathLike[str] | None = None,
     ac_scenarios: int | None = None,
+    calibration_progress: Callable[[int, int], None] | None = None,
     **overrides: Any,
 ) -> RunResult:
     """Run one closed loop of the scenario and evaluate it out of sample.
@@ -184,6 +185,8 @@ def run(
         or ``deterministic``.
     formulation : ``projected`` (default), ``exact`` or ``lipschitz``.
     progress : called with each period's :class:`~wdrmpc.mpc.PeriodResult`.
+    calibration_progress : joint target: called as ``(j, n)`` after each of the ``n``
+        calibration candidates scored (the scan may stop before ``n``).
     out : if given, the outputs are written there (see :meth:`RunResult.save`), and every
         finished period is checkpointed to ``out/periods.json``: rerunning the same
         configuration into the same folder resumes a killed run where it stopped.
@@ -214,7 +217,8 @@ def run(
     if cfg.risk.target == "joint":
         from wdrmpc.joint import plan_joint
 
-        joint = plan_joint(cfg, network, data, progress=progress, checkpoint=checkpoint)
+        joint = plan_joint(cfg, network, data, progress=progress, checkpoint=checkpoint,
+                           calibration_progress=calibration_progress)
         loop, risk, data = joint.loop, joint.risk, joint.data
     else:
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint)

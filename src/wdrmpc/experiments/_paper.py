@@ -46,7 +46,7 @@ TABLE2_PV_MONTHS = (4, 5, 6, 7, 8, 9)
 #: The cost/reliability curves: each method over its knob (full and quick values).
 FRONTIER: tuple[tuple[str, str, tuple[Any, ...], tuple[Any, ...]], ...] = (
     ("wdr-individual", "epsilon", (0.0003, 0.001, 0.003, 0.01, 0.03), (0.001, 0.01)),
-    ("wdr-joint", "beta", (0.8, 0.9, 0.95, 0.99), (0.9, 0.95)),
+    ("wdr-joint-conformal", "beta", (0.8, 0.9, 0.95, 0.99), (0.9, 0.95)),
     ("saa-mpc", "static_samples", (10, 20, 30, 45, 60), (10, 30)),
 )
 

@@ -29,6 +29,8 @@ EXTRA_KEYS = ("stations", "pv_months", "ac_scenarios", "variant")
 #: ``variant`` values: a method with its risk settings (the reliability comparison,
 #: docs/reliability.md). The radius of ``robust`` does not matter (no budget anywhere).
 VARIANTS: dict[str, dict[str, Any]] = {
+    "wdr-joint-conformal": {"method": "wdr-mpc", "target": "joint", "epsilon": "auto",
+                            "allocation": "conformal"},
     "wdr-joint": {"method": "wdr-mpc", "target": "joint", "epsilon": "auto",
                   "allocation": "iterative"},
     "wdr-joint-bonferroni": {"method": "wdr-mpc", "target": "joint", "epsilon": "auto",

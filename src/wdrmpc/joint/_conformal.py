@@ -344,11 +344,13 @@ def calibrate_knob(
     folds: int = 5,
     seed: int = 0,
     max_w_per_fold: int = 100,
+    progress: Callable[[int, int], None] | None = None,
 ) -> KnobCalibration:
     """Choose the joint target's knob from the training days (see the module docstring).
 
     ``planner`` is a :class:`~wdrmpc.joint.JointPlanner`; ``epsilon = None`` calibrates
-    the radius, a number fixes it and calibrates the per-row level.
+    the radius, a number fixes it and calibrates the per-row level. ``progress(j, n)`` is
+    called after candidate ``j`` of ``n`` has been scored (the scan may stop early).
     """
     if guarantee not in GUARANTEES:
         raise ValueError(f"guarantee = {guarantee!r} must be one of {', '.join(GUARANTEES)}")
@@ -388,8 +390,14 @@ def calibrate_knob(
     pvals = [float("nan")] * len(cands)
     chosen, soft = 0, 0
     if short is None:
+        def losses_at(j: int) -> tuple[np.ndarray, int]:
+            out = _losses_at(planner, cands[j], splits, beta)
+            if progress is not None:
+                progress(j, len(cands) - 1)
+            return out
+
         chosen, losses, pvals, soft = scan(
-            lambda j: _losses_at(planner, cands[j], splits, beta), len(cands),
+            losses_at, len(cands),
             guarantee=guarantee, allowed=allowed, alpha=alpha, delta=1.0 - confidence)
     reason = short
     if chosen == 0 and reason is None and soft:

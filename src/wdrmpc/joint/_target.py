@@ -41,12 +41,13 @@ class JointRun:
 
 def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: Any,
                progress: Callable[[PeriodResult], None] | None,
-               checkpoint: Path | None, t0: float) -> JointRun:
+               checkpoint: Path | None, t0: float,
+               calibration_progress: Callable[[int, int], None] | None) -> JointRun:
     risk = cfg.risk
     cal = calibrate_knob(planner, beta=risk.beta, guarantee=risk.guarantee,
                          confidence=risk.confidence,
                          epsilon=None if risk.auto_epsilon else risk.radius,
-                         folds=risk.folds, seed=cfg.seed)
+                         folds=risk.folds, seed=cfg.seed, progress=calibration_progress)
     cand = cal.candidate
     alloc = per_row_allocation(planner, cand.level, cand.epsilon, risk.beta)
     prep = planner.prepare(alloc, cand.epsilon, cal.plan_data)
@@ -125,6 +126,7 @@ def plan_joint(
     *,
     progress: Callable[[PeriodResult], None] | None = None,
     checkpoint: str | Path | None = None,
+    calibration_progress: Callable[[int, int], None] | None = None,
 ) -> JointRun:
     """The closed loop of a joint-target scenario and the summary's ``risk`` section.
 
@@ -133,6 +135,7 @@ def plan_joint(
     :func:`~wdrmpc.simulation.closed_loop` (``checkpoint`` resumes a killed run);
     ``"robust"`` is the support box schedule; ``"iterative"`` and ``"bonferroni"`` the
     union-bound allocation (:meth:`~wdrmpc.joint.JointPlanner.allocate`).
+    ``calibration_progress(j, n)``: after each calibration candidate scored.
     """
     t0 = time.perf_counter()
     planner = JointPlanner(cfg, network, data)
@@ -152,5 +155,6 @@ def plan_joint(
             "planning_s": time.perf_counter() - t0,
         }, data)
     if cfg.risk.allocation == "conformal":
-        return _conformal(cfg, planner, network, data, progress, ckpt, t0)
+        return _conformal(cfg, planner, network, data, progress, ckpt, t0,
+                          calibration_progress)
     return _union(cfg, planner, progress, t0)

@@ -1,0 +1,234 @@
+"""The joint target's conformal calibration: the statistics, the scan, the plan it picks.
+
+The statistical parts are checked against what they promise on synthetic data where the
+truth is known (a uniform score, Bernoulli losses), so that a wrong threshold, a flipped
+inequality or a p-value in the wrong tail fails here, not only in the benchmark.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from wdrmpc.joint import (
+    crc_allowed_loss,
+    hb_p_value,
+    knob_candidates,
+    min_confident_days,
+    min_marginal_days,
+    scan,
+)
+
+
+def test_conformal_threshold_and_day_counts() -> None:
+    # (n + 1)(1 - beta) - 1 over n: 30 days at beta 0.95 allow a mean loss of 0.55/30
+    assert crc_allowed_loss(30, 0.95) == pytest.approx(0.55 / 30)
+    assert crc_allowed_loss(19, 0.95) == 0.0  # exactly one "free" day: no loss allowed
+    assert crc_allowed_loss(10, 0.95) < 0
+    assert min_marginal_days(0.95) == 19
+    assert min_marginal_days(0.9) == 9
+    # beta^n <= 1 - confidence: 0.95^45 = 0.0994, 0.95^44 = 0.1047
+    assert min_confident_days(0.95, 0.9) == 45
+    assert hb_p_value(0.0, 45, 0.05) <= 0.1 < hb_p_value(0.0, 44, 0.05)
+
+
+def test_hb_p_value_is_valid_at_the_null_boundary() -> None:
+    """Under ``E L = alpha`` (the boundary of H0) the p-value is at most delta with
+    probability at most delta: Bernoulli and uniform-scaled losses, 4000 draws each."""
+    rng = np.random.default_rng(0)
+    alpha, delta, n = 0.1, 0.1, 60
+    for draw in (lambda: (rng.random(n) < alpha).astype(float),
+                 lambda: rng.random(n) * 2 * alpha):  # mean alpha, values in [0, 2 alpha]
+        rej = np.mean([hb_p_value(float(draw().mean()), n, alpha) <= delta
+                       for _ in range(4000)])
+        assert rej <= delta + 3 * math.sqrt(delta * (1 - delta) / 4000)
+    # and it has power: a loss well below alpha is rejected
+    assert hb_p_value(0.01, 200, 0.1) < 1e-6
+
+
+def _synthetic_scan(rng: np.random.Generator, n: int, beta: float, grid: np.ndarray,
+                    guarantee: str, delta: float = 0.1) -> tuple[float, float]:
+    """One training draw of a toy plan: a day fails at knob theta when its score (uniform
+    on [0, 1]) exceeds theta. Returns (chosen theta, its true failure probability)."""
+    scores = rng.random(n)
+    desc = grid[::-1]  # candidate 0 is the box (theta = 1: never fails)
+
+    def losses_at(j: int) -> tuple[np.ndarray, int]:
+        return (scores > desc[j]).astype(float), 0
+
+    allowed = crc_allowed_loss(n, beta) if guarantee == "marginal" else 1 - beta
+    chosen, *_ = scan(losses_at, desc.size, guarantee=guarantee, allowed=allowed,
+                      alpha=1 - beta, delta=delta)
+    theta = float(desc[chosen])
+    return theta, 1.0 - theta
+
+
+def test_marginal_scan_holds_beta_on_average_and_not_much_more() -> None:
+    """Conformal risk control: mean failure over draws <= 1 - beta, and close to it."""
+    rng = np.random.default_rng(1)
+    grid = np.linspace(0.0, 1.0, 401)
+    fails = np.array([_synthetic_scan(rng, 30, 0.9, grid, "marginal")[1]
+                      for _ in range(3000)])
+    assert fails.mean() <= 0.1 + 3 * fails.std() / math.sqrt(fails.size)
+    assert fails.mean() >= 0.1 - 1 / 31 - 0.01  # the order statistic's slack is 1/(n+1)
+
+
+def test_confident_scan_holds_beta_on_the_asked_share_of_draws() -> None:
+    rng = np.random.default_rng(2)
+    grid = np.linspace(0.0, 1.0, 201)
+    fails = np.array([_synthetic_scan(rng, 100, 0.9, grid, "confident", delta=0.2)[1]
+                      for _ in range(2000)])
+    share_ok = np.mean(fails <= 0.1)
+    assert share_ok >= 0.8 - 3 * math.sqrt(0.16 / fails.size)
+
+
+def test_scan_stops_at_the_first_failure_and_never_evaluates_the_box() -> None:
+    seen: list[int] = []
+
+    def losses_at(j: int) -> tuple[np.ndarray, int]:
+        seen.append(j)
+        return np.full(10, 0.0 if j < 3 else 1.0), 0
+
+    chosen, losses, _, _ = scan(losses_at, 8, guarantee="marginal", allowed=0.01,
+                                alpha=0.05, delta=0.1)
+    assert chosen == 2
+    assert seen == [1, 2, 3]
+    assert math.isnan(losses[0])
+    assert losses[3] == 1.0
+
+
+def test_marginal_losses_are_monotonised_from_the_box() -> None:
+    """A candidate looser than one that failed a day inherits that day's failure."""
+    def losses_at(j: int) -> tuple[np.ndarray, int]:
+        day = np.zeros(20)
+        day[0] = 1.0 if j == 1 else 0.0  # fails at the conservative end only
+        return day, 0
+
+    _, losses, _, _ = scan(losses_at, 4, guarantee="marginal", allowed=0.1, alpha=0.05,
+                           delta=0.1)
+    assert losses[1] == losses[2] == losses[3] == pytest.approx(0.05)
+
+
+def test_knob_candidates_run_from_the_box_to_the_per_row_plan() -> None:
+    rng = np.random.default_rng(3)
+    xi = rng.normal(0, 0.05, size=(30, 4, 2))
+    knob, cands = knob_candidates(xi, 0.95, None)
+    assert knob == "radius"
+    assert cands[0].is_box
+    radii = [c.epsilon for c in cands[1:]]
+    assert radii == sorted(radii, reverse=True)
+    assert radii[-1] == 0.0
+    assert {c.level for c in cands[1:]} == {0.05}
+    knob, cands = knob_candidates(xi, 0.9, 0.002)
+    levels = [c.level for c in cands]
+    assert knob == "level"
+    assert levels[0] == 0.0
+    assert levels[-1] == pytest.approx(0.1)
+    assert levels == sorted(levels)
+    assert {c.epsilon for c in cands} == {0.002}
+
+
+# --------------------------------------------------------------------------- the real plan
+@pytest.fixture(scope="module")
+def short_38():
+    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.data import from_config
+    from wdrmpc.network import load_network
+
+    cfg = with_overrides(load_config("paper-38bus"), periods=4, horizon=4, seed=3)
+    net = load_network(cfg.case)
+    return cfg, net, from_config(cfg, np.random.default_rng(cfg.seed))
+
+
+def test_calibration_never_reads_the_test_days(short_38) -> None:
+    from wdrmpc.joint import JointPlanner, calibrate_knob
+
+    cfg, net, data = short_38
+    other = dataclasses.replace(data, pv_errors_test=np.zeros_like(data.pv_errors_test) + 0.3)
+    a = calibrate_knob(JointPlanner(cfg, net, data), beta=0.9)
+    b = calibrate_knob(JointPlanner(cfg, net, other), beta=0.9)
+    assert a.chosen == b.chosen
+    assert a.losses == pytest.approx(b.losses, nan_ok=True)
+
+
+def test_a_higher_beta_buys_a_costlier_plan(short_38) -> None:
+    from wdrmpc.joint import JointPlanner, calibrate_knob, per_row_allocation
+
+    cfg, net, data = short_38
+    planner = JointPlanner(cfg, net, data)
+    costs = []
+    for beta in (0.8, 0.95):
+        cand = calibrate_knob(planner, beta=beta).candidate
+        assert not cand.is_box
+        loop = planner.run(per_row_allocation(planner, cand.level, cand.epsilon, beta),
+                           cand.epsilon)
+        costs.append(loop.applied_cost()["total"])
+    assert costs[1] > costs[0]
+
+
+def test_confident_on_few_days_is_the_box_with_the_numbers(short_38) -> None:
+    from wdrmpc.joint import JointPlanner, calibrate_knob
+
+    cfg, net, data = short_38  # 30 training days: 15 calibrate, 45 would be needed
+    cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.95, guarantee="confident")
+    assert cal.candidate.is_box
+    assert cal.plan_data is data
+    assert "needs at least 45 calibration days" in cal.box_reason
+    assert "15" in cal.box_reason
+
+
+def test_confident_plan_is_deployed_from_its_fit_days(short_38) -> None:
+    """At beta 0.8 fifteen days can certify (0.8^15 = 0.035 <= 0.1): the deployed plan is
+    the one planned on the fit days, evaluated against their forecast."""
+    from wdrmpc.joint import JointPlanner, calibrate_knob
+
+    cfg, net, data = short_38
+    cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.8, guarantee="confident")
+    assert not cal.candidate.is_box
+    assert np.nanmin(cal.p_values[1 : cal.chosen + 1]) <= 0.1
+    pd = cal.plan_data
+    assert pd.pv_errors_train.shape[0] == cal.fit_days == 15
+    actual = data.pv_forecast_mw[None] + data.pv_errors_test
+    np.testing.assert_allclose(pd.pv_forecast_mw[None] + pd.pv_errors_test, actual)
+
+
+@pytest.mark.parametrize(("key", "value", "match"), [
+    ("guarantee", "pac", "risk.guarantee"),
+    ("confidence", 1.5, "risk.confidence"),
+    ("confidence", float("nan"), "risk.confidence"),
+])
+def test_bad_guarantee_settings_are_named(key, value, match) -> None:
+    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=match):
+        with_overrides(load_config("paper-38bus"), **{key: value})
+
+
+def test_confident_needs_the_conformal_calibration() -> None:
+    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="makes no confident promise"):
+        with_overrides(load_config("paper-38bus"), guarantee="confident",
+                       allocation="bonferroni")
+
+
+def test_a_joint_run_checkpoints_and_resumes(tmp_path) -> None:
+    """The final loop of the joint target runs through closed_loop: periods.json is
+    written, and a rerun into the same folder resumes with the same plan and cost."""
+    import wdrmpc
+
+    kw = dict(periods=3, horizon=3, tests=50, rounds=1, ac_scenarios=0)
+    seen: list[tuple[int, int]] = []
+    first = wdrmpc.run("paper-38bus", out=tmp_path, calibration_progress=lambda j, n:
+                       seen.append((j, n)), **kw)
+    assert (tmp_path / "periods.json").is_file()
+    assert seen and seen[0][0] == 1 and all(n == seen[0][1] for _, n in seen)
+    again = wdrmpc.run("paper-38bus", out=tmp_path, **kw)
+    assert again.loop.resumed_from == 3
+    assert again.summary["cost"]["total"] == pytest.approx(first.summary["cost"]["total"],
+                                                           rel=1e-12)
