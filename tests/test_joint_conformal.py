@@ -227,7 +227,9 @@ def test_a_joint_run_checkpoints_and_resumes(tmp_path) -> None:
     first = wdrmpc.run("paper-38bus", out=tmp_path, calibration_progress=lambda j, n:
                        seen.append((j, n)), **kw)
     assert (tmp_path / "periods.json").is_file()
-    assert seen and seen[0][0] == 1 and all(n == seen[0][1] for _, n in seen)
+    assert seen
+    assert seen[0][0] == 1
+    assert all(n == seen[0][1] for _, n in seen)
     again = wdrmpc.run("paper-38bus", out=tmp_path, **kw)
     assert again.loop.resumed_from == 3
     assert again.summary["cost"]["total"] == pytest.approx(first.summary["cost"]["total"],
