@@ -111,6 +111,52 @@ def table(done: dict, cases: list[str], hists: list[str], names: list[str],
     return lines
 
 
+def plot(done: dict, cases: list[str], hists: list[str], path: Path) -> None:
+    """Cost against out-of-sample joint reliability: every variant's mean over the draws,
+    the joint target's points joined over beta, one panel per case and history."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(cases), len(hists), figsize=(5.2 * len(hists),
+                             4.2 * len(cases)), squeeze=False)
+    for i, case in enumerate(cases):
+        for k, hist in enumerate(hists):
+            ax = axes[i][k]
+            groups: dict[str, list[dict]] = {}
+            for key, x in done.items():
+                c, h, name, _ = key.split("|")
+                if c == case and h == hist:
+                    groups.setdefault(name, []).append(x)
+            joint = sorted((float(n.split("beta ")[1]), v) for n, v in groups.items()
+                           if n.startswith("joint marginal"))
+            if joint:
+                xs = [np.mean([r["joint"] for r in v]) for _, v in joint]
+                ys = [np.mean([r["cost"] for r in v]) for _, v in joint]
+                ax.plot(xs, ys, "o-", color="C0", label="joint target, marginal (beta)")
+                for (b, _), xx, yy in zip(joint, xs, ys, strict=True):
+                    ax.annotate(f"{b:g}", (xx, yy), fontsize=7, color="C0",
+                                xytext=(-14, 4), textcoords="offset points")
+            marks = {"joint confident beta 0.95 (0.9)": ("s", "C1"),
+                     "robust box": ("^", "k"), "wdr-mpc per row (paper)": ("D", "C2"),
+                     "saa-mpc per row": ("v", "C3"), "normal-mpc per row": ("x", "C4")}
+            for name, (m, col) in marks.items():
+                if name in groups:
+                    v = groups[name]
+                    ax.plot(np.mean([r["joint"] for r in v]), np.mean([r["cost"] for r in v]),
+                            m, color=col, label=name)
+            ax.set_xlabel("out-of-sample joint reliability (mean over draws)")
+            ax.set_ylabel("applied cost over the run ($, mean)")
+            n = max((len(v) for v in groups.values()), default=0)
+            ax.set_title(f"{case}, {hist} ({n} draws)")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", nargs="+", default=["paper-38bus", "paper-94bus"])
@@ -123,6 +169,8 @@ def main() -> None:
     ap.add_argument("--no-confident", action="store_true")
     ap.add_argument("--only", nargs="*", default=None, help="run only these method names")
     ap.add_argument("--out", type=Path, default=Path("results/bench/reliability.json"))
+    ap.add_argument("--plot", type=Path, default=None, help="write the frontier figure here")
+    ap.add_argument("--table-only", action="store_true", help="print the kept runs' table")
     args = ap.parse_args()
     names = variants(args.betas, not args.no_confident)
     if args.only:
@@ -130,7 +178,7 @@ def main() -> None:
     done: dict = json.loads(args.out.read_text()) if args.out.exists() else {}
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     todo = [(c, h, n, s) for c in args.cases for h in args.histories for n in names
-            for s in seeds if _key(c, h, n, s) not in done]
+            for s in seeds if _key(c, h, n, s) not in done and not args.table_only]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     print(f"{len(todo)} runs to do, {len(done)} kept in {args.out}", flush=True)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
@@ -150,6 +198,9 @@ def main() -> None:
     print()
     print("\n".join(table(done, args.cases, args.histories, list(names),
                           args.first_seed + args.seeds)))
+    if args.plot is not None:
+        plot(done, args.cases, args.histories, args.plot)
+        print(f"figure: {args.plot}")
 
 
 if __name__ == "__main__":
