@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wdrmpc.errors import DataError, NetworkError
+from wdrmpc.errors import DataError, NetworkError, NetworkValidationError
 from wdrmpc.network import Network, available_cases, lindistflow, load_network
 
 # ---------------------------------------------------------------- real cases
@@ -304,6 +304,60 @@ def test_from_arrays_errors() -> None:
     for change, match in bad:
         with pytest.raises(NetworkError, match=match):
             Network.from_arrays(**{**ok, **change})  # type: ignore[arg-type]
+
+
+def test_from_arrays_reports_every_problem() -> None:
+    with pytest.raises(NetworkValidationError) as info:
+        Network.from_arrays(bus_ids=[1, 2, 3, 4], parent=[-1, 0, 1, 2], r=[0, -0.1, 0.1, 0.1],
+                            x=[0, 0.1, np.nan, 0.1], p_load=[0, 1, np.inf, 1], q_load=[0, 1, 1],
+                            base_kv=0.0, base_mva=1.0, rated_kv=[10, 10, 10, -1], name="bad")
+    err = info.value
+    assert isinstance(err, NetworkError)
+    assert [(p.element, p.field, p.ids) for p in err.problems] == [
+        ("line", "r", (2,)), ("line", "x", (3,)), ("bus", "p_load", (3,)),
+        ("network", "q_load", ()), ("network", "base_kv", ()), ("bus", "rated_kv", (4,))]
+    msg = str(err)
+    assert msg.startswith("network 'bad' has 6 problems:")
+    for text in ("r is negative on line 1-2 (-0.1)", "x is not finite on line 2-3",
+                 "p_load is not finite at buses [3]", "q_load must have shape (4,)",
+                 "base_kv must be a positive number", "rated_kv must be positive at buses [4]"):
+        assert text in msg
+    clone = pickle.loads(pickle.dumps(err))
+    assert clone.problems == err.problems
+    assert str(clone) == msg
+
+
+def test_bad_parent_still_reports_the_other_arrays() -> None:
+    # the parent array cannot name the lines, so they are named by the bus they feed;
+    # the tree check is skipped instead of reporting follow-on loops
+    with pytest.raises(NetworkValidationError) as info:
+        Network.from_arrays(bus_ids=[1, 2, 2, 4], parent=[-1, 0, 7, 2], r=[0, 0.1, 0, 0.1],
+                            x=[0, 0.1, 0, 0.1], p_load=[0, 1, 1, 1], q_load=[0, 1, 1, 1],
+                            base_kv=10.0, base_mva=1.0, g_shunt=[0, np.nan, 0, 0])
+    problems = info.value.problems
+    assert [(p.field, p.ids) for p in problems] == [
+        ("bus_ids", (2,)), ("parent", (2,)), ("r, x", (2,)), ("g_shunt", (2,))]
+    assert "zero impedance (r = x = 0) on the line feeding bus 2" in problems[2].message
+    assert "not connected" not in str(info.value)
+
+
+def test_loop_is_reported_beside_value_problems() -> None:
+    with pytest.raises(NetworkValidationError) as info:
+        Network.from_arrays(bus_ids=[1, 2, 3, 4], parent=[-1, 0, 3, 2], r=[0, 0.1, 0.1, 0.1],
+                            x=[0, 0.1, 0.1, 0.1], p_load=[0, 1, 1, 1], q_load=[0, 1, 1, 1],
+                            base_kv=10.0, base_mva=1.0, voltage_limited=[True, False])
+    problems = info.value.problems
+    assert [p.field for p in problems] == ["voltage_limited", "parent"]
+    assert problems[1].ids == (3, 4)
+    assert "(loop 3-4-3)" in problems[1].message
+
+
+def test_unreadable_bus_ids_stop_the_checks() -> None:
+    with pytest.raises(NetworkValidationError) as info:
+        Network.from_arrays(bus_ids=[1, 2.5, 3], parent=[0, 0], r=[1], x=[1], p_load=[1],
+                            q_load=[1], base_kv=-1.0, base_mva=1.0)
+    assert [p.field for p in info.value.problems] == ["bus_ids"]
+    assert str(info.value) == "bus_ids must be integers, got [1.0, 2.5, 3.0]"
 
 
 def test_network_is_immutable() -> None:

@@ -6,13 +6,18 @@ and, where one exists, the fix.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from dataclasses import dataclass
+
 __all__ = [
     "ConfigError",
     "DataError",
     "InfeasibleError",
     "NetworkError",
+    "NetworkValidationError",
     "OutputError",
     "TubeError",
+    "ValidationProblem",
     "WdrmpcError",
     "shown",
 ]
@@ -24,6 +29,47 @@ class WdrmpcError(Exception):
 
 class NetworkError(WdrmpcError, ValueError):
     """The network is not a valid radial distribution network."""
+
+
+@dataclass(frozen=True)
+class ValidationProblem:
+    """One problem a validation found: which element, which field, which ids, and why.
+
+    ``element`` is the kind of thing at fault (``"bus"``, ``"line"``, or ``"network"`` for
+    a whole array or a scalar), ``field`` the input it was read from (``"r"``,
+    ``"parent"``, ``"base_kv"``), ``ids`` the bus numbers involved (a line is named by the
+    bus it feeds; empty for a whole array) and ``message`` the sentence a user reads.
+    """
+
+    element: str
+    field: str
+    ids: tuple[int, ...]
+    message: str
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class NetworkValidationError(NetworkError):
+    """A network's arrays hold one or more problems, every one of them listed.
+
+    ``problems`` holds each :class:`ValidationProblem`; the message is the one problem's
+    sentence, or a numbered list of all of them.
+    """
+
+    def __init__(self, problems: Iterable[ValidationProblem], network: str = "") -> None:
+        self.problems = tuple(problems)
+        self.network = network
+        if len(self.problems) == 1:
+            text = self.problems[0].message
+        else:
+            where = f"network {network!r}" if network else "the network"
+            text = f"{where} has {len(self.problems)} problems:\n" + "\n".join(
+                f"  {i}. {p.message}" for i, p in enumerate(self.problems, 1))
+        super().__init__(text)
+
+    def __reduce__(self) -> tuple[object, ...]:
+        return (type(self), (self.problems, self.network))
 
 
 class ConfigError(WdrmpcError, ValueError):

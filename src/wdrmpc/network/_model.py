@@ -4,7 +4,9 @@ The network is a rooted tree. Node 0 is the root (the substation / slack bus);
 every other node ``j`` has exactly one parent ``parent[j]`` and is fed by the
 line called *line j*, whose per-unit resistance and reactance are ``r[j]`` and
 ``x[j]``.  All arrays are read-only; derived structures (children, topological
-order, path matrix) are computed once in ``__post_init__``.
+order, path matrix) are computed once in ``__post_init__``, after
+:func:`~wdrmpc.network._validate.validate_network` has checked the inputs (every
+problem reported together).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wdrmpc.errors import NetworkError
+from wdrmpc.network._validate import breadth_first, validate_network
 
 __all__ = ["Network", "breadth_first", "cumulative_impedance", "path_matrix_from_parent"]
 
@@ -28,26 +31,6 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     a = np.array(a, copy=True)
     a.setflags(write=False)
     return a
-
-
-def _as_float_vector(name: str, values: ArrayLike, n: int) -> FloatArray:
-    try:
-        a = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise NetworkError(f"{name} must be numeric, got {values!r}") from exc
-    if a.shape != (n,):
-        raise NetworkError(f"{name} must have shape ({n},) (one entry per node), got {a.shape}")
-    return a
-
-
-def _describe_cycle(parent: np.ndarray, start: int, bus_ids: np.ndarray) -> str:
-    seen: list[int] = []
-    node = start
-    while node not in seen:
-        seen.append(node)
-        node = int(parent[node])
-    cycle = seen[seen.index(node) :]
-    return "-".join(str(int(bus_ids[k])) for k in [*cycle, cycle[0]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,9 +145,10 @@ class Network:
 
         Raises
         ------
-        NetworkError
-            If the arrays do not describe a tree rooted at node 0 or hold invalid
-            values; the message names the buses involved.
+        NetworkValidationError
+            (a :class:`~wdrmpc.errors.NetworkError`) if the arrays do not describe a
+            tree rooted at node 0 or hold invalid values: every problem found, each
+            naming the buses or lines involved, in ``problems`` and in the message.
 
         Examples
         --------
@@ -190,138 +174,26 @@ class Network:
             b_shunt=b_shunt,  # type: ignore[arg-type]
         )
 
-    def __post_init__(self) -> None:  # noqa: C901 - one linear validation pass
-        bus_raw = np.asarray(self.bus_ids)
-        if bus_raw.ndim != 1 or bus_raw.size < 1:
-            raise NetworkError(f"bus_ids must be a non-empty 1-D array, got shape {bus_raw.shape}")
-        if not np.issubdtype(bus_raw.dtype, np.integer):
-            as_float = np.asarray(bus_raw, dtype=np.float64)
-            if not np.all(np.isfinite(as_float)) or np.any(as_float != np.round(as_float)):
-                raise NetworkError(f"bus_ids must be integers, got {bus_raw.tolist()}")
-        bus = np.asarray(bus_raw, dtype=np.int64)
-        n = bus.size
-        uniq, counts = np.unique(bus, return_counts=True)
-        if np.any(counts > 1):
-            raise NetworkError(f"bus numbers must be unique; repeated: {uniq[counts > 1].tolist()}")
-
-        par_raw = np.asarray(self.parent)
-        if par_raw.shape != (n,):
-            raise NetworkError(f"parent must have shape ({n},), got {par_raw.shape}")
-        par = np.asarray(par_raw, dtype=np.int64)
-        if np.any(par != par_raw):
-            raise NetworkError("parent must hold integer node indices")
-        if par[0] != -1:
-            raise NetworkError(
-                f"node 0 (bus {bus[0]}) must be the root with parent -1, got parent {par[0]}"
-            )
-        others = par[1:]
-        bad = np.flatnonzero((others < 0) | (others >= n)) + 1
-        if bad.size:
-            raise NetworkError(
-                "parent index out of range [0, n-1] (or a second root) for buses "
-                f"{bus[bad].tolist()}: {par[bad].tolist()}"
-            )
-        self_loop = np.flatnonzero(par == np.arange(n))
-        if self_loop.size:
-            raise NetworkError(f"buses {bus[self_loop].tolist()} are their own parent")
-
-        r = _as_float_vector("r", self.r, n)
-        x = _as_float_vector("x", self.x, n)
-        p = _as_float_vector("p_load", self.p_load, n)
-        q = _as_float_vector("q_load", self.q_load, n)
-        for nm, arr in (("r", r), ("x", x)):
-            if arr[0] != 0.0:
-                raise NetworkError(f"{nm}[0] must be 0 (no line feeds the root), got {arr[0]}")
-
-        def line(k: int) -> str:
-            return f"line {bus[par[k]]}-{bus[k]}"
-
-        for nm, arr in (("r", r), ("x", x)):
-            nan = np.flatnonzero(~np.isfinite(arr))
-            if nan.size:
-                raise NetworkError(f"{nm} is not finite on " + ", ".join(line(int(k)) for k in nan))
-            neg = np.flatnonzero(arr < 0)
-            if neg.size:
-                raise NetworkError(
-                    f"{nm} is negative on " + ", ".join(f"{line(int(k))} ({arr[k]:g})" for k in neg)
-                )
-        zero = np.flatnonzero((r[1:] == 0) & (x[1:] == 0)) + 1
-        if zero.size:
-            raise NetworkError(
-                "zero impedance (r = x = 0) on "
-                + ", ".join(line(int(k)) for k in zero)
-                + "; merge the two buses instead"
-            )
-        for nm, arr in (("p_load", p), ("q_load", q)):
-            nan = np.flatnonzero(~np.isfinite(arr))
-            if nan.size:
-                raise NetworkError(f"{nm} is not finite at buses {bus[nan].tolist()}")
-        base_kv = float(self.base_kv)
-        base_mva = float(self.base_mva)
-        if not (np.isfinite(base_kv) and base_kv > 0):
-            raise NetworkError(f"base_kv must be a positive number, got {self.base_kv!r}")
-        if not (np.isfinite(base_mva) and base_mva > 0):
-            raise NetworkError(f"base_mva must be a positive number, got {self.base_mva!r}")
-
-        if self.rated_kv is None:
-            rated = np.full(n, base_kv)
-        else:
-            rated = _as_float_vector("rated_kv", self.rated_kv, n)
-            bad_kv = np.flatnonzero(~(np.isfinite(rated) & (rated > 0)))
-            if bad_kv.size:
-                raise NetworkError(
-                    f"rated_kv must be positive at buses {bus[bad_kv].tolist()}"
-                )
-        if self.voltage_limited is None:
-            limited = np.ones(n, dtype=bool)
-            limited[0] = False
-        else:
-            limited = np.asarray(self.voltage_limited, dtype=bool)
-            if limited.shape != (n,):
-                raise NetworkError(
-                    f"voltage_limited must have shape ({n},), got {limited.shape}"
-                )
-
-        shunts = []
-        for nm in ("g_shunt", "b_shunt"):
-            val = getattr(self, nm)
-            arr = np.zeros(n) if val is None else _as_float_vector(nm, val, n)
-            bad_sh = np.flatnonzero(~np.isfinite(arr))
-            if bad_sh.size:
-                raise NetworkError(f"{nm} is not finite at buses {bus[bad_sh].tolist()}")
-            shunts.append(arr)
-
-        # children lists and BFS order; nodes never reached lie on a cycle
-        # or hang below one (they are not connected to the root).
-        children, bfs_arr, depth = breadth_first(par)
-        if bfs_arr.size != n:
-            unreached = np.flatnonzero(depth < 0)
-            cycle = _describe_cycle(par, int(unreached[0]), bus)
-            raise NetworkError(
-                f"the parent array is not a tree: buses {bus[unreached].tolist()} are not "
-                f"connected to the root bus {bus[0]} (loop {cycle})"
-            )
-
+    def __post_init__(self) -> None:
+        ok = validate_network(
+            name=self.name, bus_ids=self.bus_ids, parent=self.parent, r=self.r, x=self.x,
+            p_load=self.p_load, q_load=self.q_load, base_kv=self.base_kv,
+            base_mva=self.base_mva, rated_kv=self.rated_kv,
+            voltage_limited=self.voltage_limited, g_shunt=self.g_shunt, b_shunt=self.b_shunt)
         setattr_ = object.__setattr__
         setattr_(self, "name", str(self.name))
-        setattr_(self, "bus_ids", _readonly(bus))
-        setattr_(self, "parent", _readonly(par))
-        setattr_(self, "r", _readonly(r))
-        setattr_(self, "x", _readonly(x))
-        setattr_(self, "p_load", _readonly(p))
-        setattr_(self, "q_load", _readonly(q))
-        setattr_(self, "base_kv", base_kv)
-        setattr_(self, "base_mva", base_mva)
-        setattr_(self, "rated_kv", _readonly(rated))
-        setattr_(self, "voltage_limited", _readonly(limited))
-        setattr_(self, "g_shunt", _readonly(shunts[0]))
-        setattr_(self, "b_shunt", _readonly(shunts[1]))
-        setattr_(self, "_children", children)
-        setattr_(self, "_depth_order", _readonly(bfs_arr))
-        setattr_(self, "_depth", _readonly(depth))
+        for attr, value in (("bus_ids", ok.bus), ("parent", ok.parent), ("r", ok.r),
+                            ("x", ok.x), ("p_load", ok.p_load), ("q_load", ok.q_load),
+                            ("rated_kv", ok.rated_kv), ("voltage_limited", ok.voltage_limited),
+                            ("g_shunt", ok.g_shunt), ("b_shunt", ok.b_shunt),
+                            ("_depth_order", ok.order), ("_depth", ok.depth)):
+            setattr_(self, attr, _readonly(value))
+        setattr_(self, "base_kv", ok.base_kv)
+        setattr_(self, "base_mva", ok.base_mva)
+        setattr_(self, "_children", ok.children)
         setattr_(self, "_path", None)
         setattr_(self, "_path_sparse", None)
-        setattr_(self, "_index", {int(b): k for k, b in enumerate(bus)})
+        setattr_(self, "_index", {int(b): k for k, b in enumerate(ok.bus)})
 
     # ------------------------------------------------------------ properties
     @property
@@ -560,31 +432,6 @@ class Network:
                 self.b_shunt,
             ),
         )
-
-
-def breadth_first(parent: ArrayLike) -> tuple[tuple[IntArray, ...], IntArray, IntArray]:
-    """Children (sorted, read-only), breadth-first order and depth of a parent array.
-
-    ``parent[0] = -1`` is the root. The order holds the nodes reached from the root
-    (every parent before its children); the depth is -1 at a node never reached (on a
-    cycle, or below one): :class:`Network` reports those.
-    """
-    par = np.asarray(parent, dtype=np.int64)
-    n = par.size
-    order = np.argsort(par[1:], kind="stable") + 1
-    starts = np.searchsorted(par[order], np.arange(n + 1))
-    children = tuple(_readonly(np.sort(order[starts[k] : starts[k + 1]])) for k in range(n))
-    depth = np.full(n, -1, dtype=np.int64)
-    depth[0] = 0
-    bfs = [0]
-    head = 0
-    while head < len(bfs):
-        k = bfs[head]
-        head += 1
-        for c in children[k]:
-            depth[c] = depth[k] + 1
-            bfs.append(int(c))
-    return children, np.asarray(bfs, dtype=np.int64), depth
 
 
 def cumulative_impedance(parent: ArrayLike, r: ArrayLike, x: ArrayLike, order: ArrayLike
