@@ -1,15 +1,15 @@
 """Benchmarks of the DR-CVaR routines.
 
-Run ``python benchmarks/bench_dro.py [--json out.json]``; prints a table of the best of
-``--repeat`` wall times per case.
+Run ``python benchmarks/bench_dro.py [--repeat 3]`` (part of ``make bench``); prints a
+table of the best of ``--repeat`` wall times per case and writes
+``results/bench/dro.json``.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import time
-from collections.abc import Callable
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -20,20 +20,15 @@ from wdrmpc.dro import (
     worst_case_cvar_columns,
 )
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-def _best(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    best, out = np.inf, None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+from _harness import best_of, write_results  # noqa: E402
 
 
 def main() -> None:
     """Run all cases and print the table."""
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--out", default=None, help="results folder (default results/bench)")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
@@ -41,22 +36,24 @@ def main() -> None:
 
     x500 = rng.normal(size=(500, 5))
     c10k = rng.normal(size=(10_000, 5))
-    t, _ = _best(lambda: worst_case_cvar_batch(x500, c10k, 0.95, 0.05), args.repeat)
+    t, _ = best_of(lambda: worst_case_cvar_batch(x500, c10k, 0.95, 0.05), args.repeat)
     rows.append({"case": "lipschitz batch, 10000 vectors, N=500, d=5", "seconds": t})
 
     cols = rng.normal(size=(500, 120))
     hi = np.full(120, 6.0)
-    t, _ = _best(lambda: worst_case_cvar_columns(cols, 0.95, 0.05, support=(-hi, hi)), args.repeat)
+    t, _ = best_of(lambda: worst_case_cvar_columns(cols, 0.95, 0.05, support=(-hi, hi)),
+                   args.repeat)
     rows.append({"case": "exact 1-D columns, 120 columns, N=500", "seconds": t})
 
     box = (-np.ones(5), np.ones(5))
     for n in (30, 100):
         xs = np.clip(rng.normal(scale=0.4, size=(n, 5)), -1, 1)
         c = rng.normal(size=5)
-        t, _ = _best(lambda xs=xs, c=c: worst_case_cvar(xs, c, 0.95, 0.1, support=box), args.repeat)
+        t, _ = best_of(lambda xs=xs, c=c: worst_case_cvar(xs, c, 0.95, 0.1, support=box),
+                       args.repeat)
         rows.append({"case": f"exact worst_case_cvar, d=5, N={n} (one LP)", "seconds": t})
         cm = rng.normal(size=(50, 5))
-        t, _ = _best(
+        t, _ = best_of(
             lambda xs=xs, cm=cm: worst_case_cvar_batch(
                 xs, cm, 0.95, 0.1, support=box, method="exact"
             ),
@@ -68,7 +65,7 @@ def main() -> None:
     mr = rng.uniform(0.0, 0.05, size=(38, 5))
     mg = rng.uniform(0.0, 0.05, size=(38, 3))
     for meth in ("lipschitz", "exact"):
-        t, vc = _best(
+        t, vc = best_of(
             lambda meth=meth: voltage_cuts(
                 mr,
                 mg.min(axis=1),
@@ -96,9 +93,7 @@ def main() -> None:
     for r in rows:
         extra = {k: v for k, v in r.items() if k not in ("case", "seconds")}
         print(f"{r['case']!s:<{width}}  {float(r['seconds']):8.4f}  {extra if extra else ''}")  # type: ignore[arg-type]
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(rows, fh, indent=2)
+    write_results("dro", {"repeat": args.repeat, "rows": rows}, out=args.out)
 
 
 if __name__ == "__main__":

@@ -1,169 +1,144 @@
 """Evaluation throughput: ``wdrmpc.evaluation.evaluate`` and ``fast_violations``.
 
-``eval_throughput`` (used by ``run.py``): realisations per second of ``evaluate`` on the
-default 38-bus run.
+``python benchmarks/bench_eval.py [--throughput 250000]`` (part of ``make bench``):
+realisations per second of ``evaluate`` on the default 38-bus run.
 
-``python benchmarks/bench_eval.py [--rev 55d5af9] [--tests 5000] [--repeat 3]`` prints the
-before/after table: ``fast_violations`` of commit ``REV`` (its ``_reliability.py`` loaded
-by file path beside the current one) against this tree, on the same ``tests``
-realisations (``w`` from the disturbance model, ``xi`` drawn from the test days), best of
-``repeat``, alternating, in one process; the largest difference of the violation amounts
-and whether every pass/fail verdict agrees; then ``evaluate`` (``tests`` x 1 round, fresh
-draws, set-up included) old and new, with its peak traced memory (``tracemalloc``, which
-numpy reports to; a separate call, as tracing slows it down). Cases: the 12-period runs of
-``paper-38bus`` and ``paper-94bus`` (per-row target, paper radius), ``simbench-mv-rural``
-(the same) and the made-up plan on the 5,477-node SimBench MV/LV system
-(``benchmarks/mvlv_plan.py``; ``--no-large`` leaves it out).
+``python benchmarks/bench_eval.py --cases [NAME ...] [--large] [--rev REV] [--tests 5000]
+[--repeat 3]`` prints the per-case table: ``fast_violations`` on ``tests`` realisations
+(``w`` from the disturbance model, ``xi`` drawn from the test days), best of ``repeat``,
+then ``evaluate`` (``tests`` x 1 round, fresh draws, set-up included) with its peak
+traced memory (``tracemalloc``, which numpy reports to; a separate call, as tracing slows
+it down). The cases are the closed loops of the named cases (:data:`_harness.CASES`,
+per-row target at the paper's radius; default ``paper-38bus paper-94bus
+simbench-mv-rural``; ``--large`` adds ``simbench-mvlv-rural``, 5,477 nodes, the simbench
+extra). With ``--rev REV`` every timing is taken for that revision's
+``evaluation/_reliability.py`` too (loaded beside this tree's, :class:`_harness.Revision`),
+alternating with this tree's in one process, with the largest difference of the violation
+amounts and whether every pass/fail verdict and every rate agrees.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
-import subprocess
 import sys
-import tempfile
-import time
-import tracemalloc
 from functools import partial
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _harness import (  # noqa: E402
+    Revision,
+    alternate,
+    best_of,
+    markdown_table,
+    planned_loop,
+    traced_peak_mb,
+    write_results,
+)
+
+DEFAULT_CASES = ("paper-38bus", "paper-94bus", "simbench-mv-rural")
+LARGE_CASE = "simbench-mvlv-rural"
 
 
-def eval_throughput(tests: int = 250_000) -> dict:
+def eval_throughput(tests: int = 250_000) -> dict[str, float]:
     """Run the default 38-bus loop once, then time ``evaluate`` on ``tests`` realisations."""
     import wdrmpc
     from wdrmpc.evaluation import evaluate
 
-    res = wdrmpc.run("paper-38bus", tests=200)
-    t = time.perf_counter()
-    evaluate(res.loop, res.data, tests=tests, rounds=1, rng=np.random.default_rng(1))
-    dt = time.perf_counter() - t
+    res = wdrmpc.run("paper-38bus", tests=200, ac_scenarios=0)
+    dt, _ = best_of(lambda: evaluate(res.loop, res.data, tests=tests, rounds=1,
+                                     rng=np.random.default_rng(1)), 1)
     return {"tests": tests, "seconds": dt, "per_second": tests / dt}
 
 
-def _old_module(rev: str) -> ModuleType:
-    root = Path(__file__).resolve().parent.parent
-    text = subprocess.run(["git", "show", f"{rev}:src/wdrmpc/evaluation/_reliability.py"],
-                          cwd=root, check=True, capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp()) / "old_reliability.py"
-    path.write_text(text)
-    spec = importlib.util.spec_from_file_location("old_reliability", path)
-    if spec is None or spec.loader is None:
-        raise ImportError(path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["old_reliability"] = module
-    spec.loader.exec_module(module)
-    return module
+def _evaluate(module: Any, loop: Any, data: Any, tests: int) -> Any:
+    return module.evaluate(loop, data, tests=tests, rounds=1, rng=np.random.default_rng(1))
 
 
-def _cases(large: bool) -> list[tuple[str, Any, Any]]:
-    from wdrmpc.config import load_config, with_overrides
-    from wdrmpc.data import from_config
-    from wdrmpc.network import load_network
-    from wdrmpc.simulation import closed_loop
+def case_row(name: str, tests: int, repeat: int, old: Any | None) -> dict[str, Any]:
+    """One case's timings (this tree's and, with ``old``, the other revision's module)."""
+    import wdrmpc.evaluation as new
 
-    out = []
-    for case in ("paper-38bus", "paper-94bus", "simbench-mv-rural"):
-        cfg = with_overrides(load_config(case), target="individual", epsilon=0.001)
-        data = from_config(cfg, np.random.default_rng(cfg.seed))
-        loop = closed_loop(cfg, load_network(cfg.case), data)
-        out.append((case, loop, data))
-    if large:
-        from mvlv_plan import mvlv_plan
-
-        d = mvlv_plan()
-        out.append(("mvlv-rural (made-up plan)", d["loop"], d["data"]))
-    return out
-
-
-def _best(f: Any, repeat: int) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        f()
-        best = min(best, time.perf_counter() - t)
-    return best
-
-
-def _alternate(fs: list[Any], repeat: int) -> list[float]:
-    """Best wall time of each call, the calls alternating ``repeat`` times."""
-    best = [np.inf] * len(fs)
-    for _ in range(repeat):
-        for i, f in enumerate(fs):
-            best[i] = min(best[i], _best(f, 1))
-    return best
+    d = planned_loop(name)
+    loop, data = d["loop"], d["data"]
+    rng = np.random.default_rng(0)
+    w = data.disturbance_model.sample(rng, tests)
+    xi = data.sample_pv_errors_test(rng, tests)
+    mods = [new] if old is None else [old, new]
+    fast = alternate([partial(m.fast_violations, loop, w, xi) for m in mods], repeat)
+    row: dict[str, Any] = {
+        "case": name, "nodes": int(loop.spec.n_nodes), "pv": int(loop.spec.pv_nodes.size),
+        "periods": int(loop.pg.shape[0]), "fast_s": fast[-1],
+        "eval_s": best_of(partial(_evaluate, new, loop, data, tests), 1)[0],
+        "eval_mb": traced_peak_mb(partial(_evaluate, new, loop, data, tests))[0]}
+    if old is not None:
+        a, b = old.fast_violations(loop, w, xi), new.fast_violations(loop, w, xi)
+        row.update(
+            fast_old_s=fast[0], max_diff=max(float(np.abs(a[k] - b[k]).max()) for k in a),
+            same_verdicts=all(np.array_equal(a[k] > 1e-7, b[k] > 1e-7) for k in a),
+            eval_old_s=best_of(partial(_evaluate, old, loop, data, tests), 1)[0],
+            eval_old_mb=traced_peak_mb(partial(_evaluate, old, loop, data, tests))[0],
+            same_rates=(_evaluate(old, loop, data, tests).rates
+                        == _evaluate(new, loop, data, tests).rates))
+    return row
 
 
-def _peak_mb(f: Any) -> float:
-    tracemalloc.start()
-    f()
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return peak / 2**20
-
-
-def compare(rev: str, tests: int, repeat: int, large: bool) -> list[dict]:
-    """The before/after rows (see the module doc)."""
-    from wdrmpc.evaluation import evaluate, fast_violations
-
-    old = _old_module(rev)
-    rows = []
-    for name, loop, data in _cases(large):
-        rng = np.random.default_rng(0)
-        w = data.disturbance_model.sample(rng, tests)
-        xi = data.sample_pv_errors_test(rng, tests)
-        a, b = old.fast_violations(loop, w, xi), fast_violations(loop, w, xi)
-        diff = max(float(np.abs(a[k] - b[k]).max()) for k in a)
-        same = all(np.array_equal(a[k] > 1e-7, b[k] > 1e-7) for k in a)
-        t_old, t_new = _alternate([partial(old.fast_violations, loop, w, xi),
-                                   partial(fast_violations, loop, w, xi)], repeat)
-        del xi
-
-        def ev(mod: Any, loop: Any = loop, data: Any = data) -> Any:
-            return mod.evaluate(loop, data, tests=tests, rounds=1,
-                                rng=np.random.default_rng(1))
-
-        e_old = _best(lambda: ev(old), 1)
-        e_new = _best(lambda: ev(sys.modules["wdrmpc.evaluation._reliability"]), 1)
-        r_old = ev(old).rates
-        r_new = evaluate(loop, data, tests=tests, rounds=1, rng=np.random.default_rng(1)).rates
-        rows.append({
-            "case": name, "nodes": int(loop.spec.n_nodes), "pv": int(loop.spec.pv_nodes.size),
-            "stations": int(loop.spec.station_nodes.size), "periods": int(loop.pg.shape[0]),
-            "fast_old_s": t_old, "fast_new_s": t_new, "max_diff": diff, "same_verdicts": same,
-            "eval_old_s": e_old, "eval_new_s": e_new, "same_rates": r_old == r_new,
-            "eval_old_mb": _peak_mb(lambda: ev(old)),
-            "eval_new_mb": _peak_mb(lambda: ev(sys.modules["wdrmpc.evaluation._reliability"])),
-        })
-        r = rows[-1]
-        print(f"| {name} | {r['nodes']} | {r['pv']} | {t_old * 1e3:.1f} | {t_new * 1e3:.1f} | "
-              f"{t_old / t_new:.1f}x | {diff:.1e} | {same} | {e_old:.2f} | {e_new:.2f} | "
-              f"{r['eval_old_mb']:.0f} | {r['eval_new_mb']:.0f} | {r['same_rates']} |",
-              flush=True)
-    return rows
+def case_table(rows: list[dict[str, Any]], rev: str | None) -> list[str]:
+    """The per-case table; before/after columns with a revision."""
+    if rev is None:
+        return markdown_table(
+            ["case", "nodes", "PV units", "fast_violations ms", "evaluate s", "peak MiB"],
+            [[r["case"], r["nodes"], r["pv"], f"{r['fast_s'] * 1e3:.1f}", f"{r['eval_s']:.2f}",
+              f"{r['eval_mb']:.0f}"] for r in rows])
+    return markdown_table(
+        ["case", "nodes", "PV units", f"fast_violations {rev} (ms)", "this tree (ms)",
+         "speed-up", "max diff", "same verdicts", f"evaluate {rev} (s)", "this tree (s)",
+         f"peak {rev} (MiB)", "this tree (MiB)", "same rates"],
+        [[r["case"], r["nodes"], r["pv"], f"{r['fast_old_s'] * 1e3:.1f}",
+          f"{r['fast_s'] * 1e3:.1f}", f"{r['fast_old_s'] / r['fast_s']:.1f}x",
+          f"{r['max_diff']:.1e}", r["same_verdicts"], f"{r['eval_old_s']:.2f}",
+          f"{r['eval_s']:.2f}", f"{r['eval_old_mb']:.0f}", f"{r['eval_mb']:.0f}",
+          r["same_rates"]] for r in rows])
 
 
 def main() -> None:
+    """Parse the options; print the throughput or the per-case table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rev", default="55d5af9", help="the 'before' commit")
+    ap.add_argument("--throughput", type=int, default=250_000, metavar="N",
+                    help="realisations of the throughput line (without --cases / --rev)")
+    ap.add_argument("--cases", nargs="*", default=None, metavar="NAME",
+                    help=f"the per-case table (default {' '.join(DEFAULT_CASES)})")
+    ap.add_argument("--large", action="store_true", help=f"add {LARGE_CASE} to the cases")
+    ap.add_argument("--rev", default=None, help="also time this git revision's evaluation")
     ap.add_argument("--tests", type=int, default=5000)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--no-large", action="store_true", help="leave out the MV/LV plan")
+    ap.add_argument("--out", default=None, help="results folder (default results/bench)")
     args = ap.parse_args()
-    print(f"{args.tests} realisations; before = {args.rev}; {os.cpu_count()} CPUs; "
-          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
-    print("| case | nodes | PV units | fast_violations before (ms) | after (ms) | speed-up | "
-          "max diff | same verdicts | evaluate before (s) | after (s) | "
-          "peak before (MiB) | after (MiB) | same rates |")
-    print("|---" * 13 + "|")
-    compare(args.rev, args.tests, args.repeat, not args.no_large)
+    if args.cases is None and args.rev is None and not args.large:
+        ev = eval_throughput(args.throughput)
+        lines = markdown_table(["case", "realisations", "evaluate s", "realisations per s"],
+                               [["paper-38bus", f"{ev['tests']:,}", f"{ev['seconds']:.2f}",
+                                 f"{ev['per_second']:,.0f}"]])
+        write_results("evaluation", {"evaluation": ev}, lines, args.out)
+        print("\n".join(lines))
+        return
+    names = list(args.cases or DEFAULT_CASES) + ([LARGE_CASE] if args.large else [])
+    print(f"{args.tests} realisations; {os.cpu_count()} CPUs; OPENBLAS_NUM_THREADS="
+          f"{os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}", flush=True)
+    rows = []
+    if args.rev is None:
+        rows = [case_row(n, args.tests, args.repeat, None) for n in names]
+    else:
+        with Revision(args.rev) as rev:
+            old = rev.module("evaluation/_reliability.py")
+            rows = [case_row(n, args.tests, args.repeat, old) for n in names]
+    lines = case_table(rows, args.rev)
+    write_results("evaluation-cases", {"rev": args.rev, "cases": rows}, lines, args.out)
+    print("\n".join(lines))
 
 
 if __name__ == "__main__":

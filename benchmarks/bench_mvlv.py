@@ -1,24 +1,24 @@
 """Data and stage 1 of whole SimBench MV/LV systems (issue 15): time and memory per step.
 
-Run: ``.venv/bin/python benchmarks/bench_mvlv.py [CONFIG_OR_CODE ...]`` (needs the simbench
-extra; default ``simbench-mvlv-rural``). A SimBench code (``1-MVLV-urban-all-0-sw``) runs the
-built-in's settings on that grid with its PV sites and no stations. Per step: wall time, the
-process's peak RSS after it, and the peak of Python/numpy allocations during it
-(``tracemalloc``; run separately for that). Steps: the grid (``load_network``: SimBench load and
-conversion), its relative profiles (``simbench_year``), the PV sites (``expand_pv_units``), the
-scenario data (``from_config``: demand, PV samples, EV), the same PV samples through the
-full-year ``(T, R)`` profile array (``_unit_profiles``, for comparison), and stage 1 (tubes and
+Run: ``.venv/bin/python benchmarks/bench_mvlv.py [--trace] [CONFIG_OR_CODE ...]`` (needs
+the simbench extra; default ``simbench-mvlv-rural``). A SimBench code
+(``1-MVLV-urban-all-0-sw``) runs the built-in's settings on that grid with its PV sites
+and no stations. Per step: wall time, the process's peak RSS after it and, with
+``--trace``, the peak of Python/numpy allocations during it (``tracemalloc``, which slows
+the step down: run once without it for the times). Steps: the grid (``load_network``:
+SimBench load and conversion), its relative profiles (``simbench_year``), the PV sites
+(``expand_pv_units``), the scenario data (``from_config``: demand, PV samples, EV), the
+same PV samples through the full-year ``(T, R)`` profile array (``_unit_profiles``, for
+comparison), and stage 1 (tubes and
 gains). Numbers in docs/network.md ("simbench-mvlv-rural") come from it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import resource
 import sys
-import time
-import tracemalloc
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -28,22 +28,19 @@ from wdrmpc.data._simbench import _unit_profiles, simbench_year
 from wdrmpc.network import load_network
 from wdrmpc.simulation import run_stage1
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-def _rss() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+from _harness import best_of, peak_rss_mb, traced_peak_mb  # noqa: E402
 
 
 def _step(name: str, fn, trace: bool):  # type: ignore[no-untyped-def]
+    # one call (the steps cache their results): traced, its time includes the tracing
     if trace:
-        tracemalloc.start()
-    t0 = time.perf_counter()
-    out = fn()
-    dt = time.perf_counter() - t0
-    peak = ""
-    if trace:
-        peak = f", allocations peak {tracemalloc.get_traced_memory()[1] / 2**20:.0f} MiB"
-        tracemalloc.stop()
-    print(f"  {name}: {dt:.2f} s, peak RSS {_rss():.0f} MiB{peak}", flush=True)
+        mb, (dt, out) = traced_peak_mb(lambda: best_of(fn, 1))
+        peak = f", allocations peak {mb:.0f} MiB"
+    else:
+        (dt, out), peak = best_of(fn, 1), ""
+    print(f"  {name}: {dt:.2f} s, peak RSS {peak_rss_mb():.0f} MiB{peak}", flush=True)
     return out
 
 

@@ -33,11 +33,11 @@ subprocess capped at ``--cvxpy-timeout`` seconds, the plain cvxpy formulation of
 projected optimum lies between it and the same with tightened voltage limits, so the
 relative gap is reported, not checked).
 
-Writes ``benchmarks/results/scaling.{json,md}`` and the log-log plot ``docs/scaling.png``
+Writes ``results/bench/scaling.{json,md}`` and the log-log plot ``docs/scaling.png``
 (``--plot``) of per-period time and peak memory against nodes, with the least-squares
 exponent of per-period time over the synthetic series in the legend. ``--profile P``
 writes a cProfile of the warm periods of point ``P`` to
-``benchmarks/results/profile-P.txt``. Exit status 1 when a point raised (timeouts and
+``results/bench/profile-P.txt``. Exit status 1 when a point raised (timeouts and
 missing built-ins are reported in the table, not failures).
 """
 
@@ -46,10 +46,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import re
-import resource
-import subprocess
 import sys
 import tempfile
 import time
@@ -58,24 +55,33 @@ from typing import Any
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-RESULTS = HERE / "results"
-sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _harness import (  # noqa: E402
+    PER_ROW,
+    REPO,
+    RESULTS,
+    WHOLE_YEAR_FROM_N,
+    commit,
+    current_rss_mb,
+    emit,
+    meta,
+    peak_rss_mb,
+    reset_peak_rss,
+    run_child,
+    write_results,
+)
+
 sys.path.insert(0, str(REPO / "tests"))
 
 #: Fixed radius of the per-row target (the paper's, as ``bench_stage2.py``).
-EPSILON = 0.001
-#: From this sample count on, built-in PV data use the whole TMY year (``bench_stage2.py``).
-WHOLE_YEAR_FROM_N = 60
+EPSILON = float(PER_ROW["epsilon"])
 SYNTHETIC_BASE = "paper-38bus"
 SYNTHETIC_COPIES = (1, 4, 16, 64)
 #: MV/LV built-ins looked for in the checkout: the first name of each tuple that exists,
 #: else any built-in whose name holds every word of the last entry.
 MVLV = (("simbench-mvlv-rural", ("mvlv", "rural")),
         ("simbench-mvlv-urban", "simbench-mvlv-urban-all", ("mvlv", "urban")))
-
-_RESULT = "RESULT "
 
 
 # ----------------------------------------------------------------------------- points
@@ -182,33 +188,9 @@ _PEAK = [0.0]
 
 def _rss_mb() -> float:
     """The process's peak resident memory so far, MiB: the kernel's high-water mark, and
-    the largest value read before a :func:`_reset_peak`."""
-    _PEAK[0] = max(_PEAK[0], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+    the largest value read before a :func:`_harness.reset_peak_rss`."""
+    _PEAK[0] = max(_PEAK[0], peak_rss_mb())
     return _PEAK[0]
-
-
-def _phase_peak_mb() -> float:
-    """The kernel's high-water mark now (since the last :func:`_reset_peak`), MiB."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-def _reset_peak() -> bool:
-    """Reset the kernel's peak-RSS mark of this process (Linux >= 4.0: ``clear_refs`` 5),
-    so that the peak of a later phase can be read; False where that is not possible."""
-    try:
-        Path("/proc/self/clear_refs").write_text("5")
-    except OSError:
-        return False
-    return True
-
-
-def _current_rss_mb() -> float:
-    """The process's resident memory now, MiB (Linux ``/proc``; NaN elsewhere)."""
-    try:
-        pages = int(Path("/proc/self/statm").read_text().split()[1])
-    except (OSError, ValueError, IndexError):
-        return float("nan")
-    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
 def lp_size(model: Any) -> dict[str, int | None]:
@@ -245,8 +227,8 @@ def _prepare(cfg: Any, network: Any) -> tuple[dict[str, Any], dict[str, float], 
     spec = feedback_margins(build_spec(cfg, network, data, stage1.sets), stage1)
     times["spec_s"] = time.perf_counter() - t
     rss["after_spec"] = _rss_mb()
-    rss["current_after_spec"] = _current_rss_mb()
-    rss["hwm_reset"] = float(_reset_peak())  # stage 2's own peak from here on
+    rss["current_after_spec"] = current_rss_mb()
+    rss["hwm_reset"] = float(reset_peak_rss())  # stage 2's own peak from here on
     t = time.perf_counter()
     if select_voltage_rows is not None:
         spec = select_voltage_rows(cfg, spec, data)
@@ -314,7 +296,7 @@ def _child_lp(point: dict[str, Any], workdir: Path, profile: Path | None) -> dic
     # the peak of the precomputation, the LP and its solves above what the process held
     # when they started (data, stage 1, spec, imports), with the peak mark reset there
     if out["rss_mb"]["hwm_reset"]:
-        out["stage2_rss_mb"] = _phase_peak_mb() - out["rss_mb"]["current_after_spec"]
+        out["stage2_rss_mb"] = peak_rss_mb() - out["rss_mb"]["current_after_spec"]
     return out
 
 
@@ -346,24 +328,23 @@ def _child_cvxpy(point: dict[str, Any], workdir: Path) -> dict[str, Any]:
 
 def _child_joint(point: dict[str, Any], workdir: Path) -> dict[str, Any]:
     """The built-in's own risk target (joint, calibrated radius) as ``wdrmpc run`` plans it."""
+    import wdrmpc
     from wdrmpc.config import with_overrides
-    from wdrmpc.data import from_config
-    from wdrmpc.runner import _joint_loop
 
-    cfg, network, info = _scenario(point, workdir)
+    cfg, _, info = _scenario(point, workdir)
     target = info["builtin_target"]
     if target["target"] != "joint":
         return {"joint_note": f"built-in target {target['target']}"}
     base, _ = _base_config(point, workdir)
     joint = with_overrides(base, formulation="projected", horizon=cfg.time.horizon,
                            static_samples=cfg.risk.static_samples)
-    cfg = dataclasses.replace(joint, data=cfg.data)  # the same PV history as the LP point
-    data = from_config(cfg, np.random.default_rng(cfg.seed))
+    joint = dataclasses.replace(joint, data=cfg.data)  # the same PV history as the LP point
     t = time.perf_counter()
-    loop, risk = _joint_loop(cfg, network, data, None)
+    res = wdrmpc.run(joint, tests=100, ac_scenarios=0)  # the evaluation kept small
+    risk = res.summary["risk"]
     return {"joint_s": time.perf_counter() - t, "joint_planning_s": risk.get("planning_s"),
             "joint_epsilon": risk.get("epsilon_used"),
-            "joint_per_period_median_s": float(np.median(loop.online_s[1:])),
+            "joint_per_period_median_s": float(np.median(res.loop.online_s[1:])),
             "joint_peak_rss_mb": _rss_mb()}
 
 
@@ -377,29 +358,18 @@ def _child(args: argparse.Namespace) -> None:
             out = _child_cvxpy(point, work)
         else:
             out = _child_joint(point, work)
-    print(_RESULT + json.dumps(out), flush=True)
+    emit(out)
 
 
 # ------------------------------------------------------------------------------ parent
 def _run_child(point: dict[str, Any], mode: str, timeout: float, extra: list[str]
                ) -> dict[str, Any]:
     """Run one measurement in a fresh interpreter; its JSON, or an error / timeout note."""
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", json.dumps(point),
-           "--mode", mode, *extra]
-    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    t = time.perf_counter()
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env,
-                              check=False)
-    except subprocess.TimeoutExpired:
-        return {"status": "timeout", "note": f"{mode}: over {timeout:.0f} s (killed)"}
-    wall = time.perf_counter() - t
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(_RESULT)]
-    if proc.returncode != 0 or not lines:
-        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
-        return {"status": "error", "note": f"{mode}: exit {proc.returncode}: {tail[0][:300]}",
-                "stderr": proc.stderr[-4000:]}
-    return {"status": "ok", "process_wall_s": wall, **json.loads(lines[-1][len(_RESULT):])}
+    res = run_child([sys.executable, str(Path(__file__).resolve()), "--child",
+                     json.dumps(point), "--mode", mode, *extra], timeout)
+    if res["status"] != "ok":
+        res["note"] = f"{mode}: {res['note']}"
+    return res
 
 
 def _fit(rows: list[dict[str, Any]], key: str) -> tuple[float, float] | None:
@@ -440,8 +410,8 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
             f"{_fmt(r.get('nnz'))} | "
             f"{_fmt(r.get('peak_rss_mb'), digits=0)} | "
             f"{_fmt(r.get('stage2_rss_mb'), digits=0)} | {cvx} | "
-            f"{'' if gap is None else f'{gap:.1e}'} | {_fmt(r.get('joint_s'), digits=1)} | "
-            f"{r.get('note', '')} |")
+            f"{'' if gap is None else f'{gap:.1e}'} | "
+            f"{_fmt(r.get('joint_planning_s'), digits=1)} | {r.get('note', '')} |")
     return lines
 
 
@@ -482,18 +452,6 @@ def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-
-
-def _commit() -> str:
-    try:
-        git = lambda *a: subprocess.run(["git", "-C", str(REPO), *a], capture_output=True,  # noqa: E731
-                                        text=True, check=True).stdout.strip()
-        head, src = git("rev-parse", "--short", "HEAD"), git("log", "-1", "--format=%h", "--",
-                                                             "src")
-        dirty = git("status", "--porcelain", "--", "src")
-        return f"{head} (src/ at {src}{', modified' if dirty else ''})"
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main() -> None:
@@ -537,8 +495,8 @@ def main() -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     failed = []
-    commit = _commit()
-    print(f"commit {commit}; {len(points)} points, {args.timeout:.0f} s each at most",
+    head = commit()
+    print(f"commit {head}; {len(points)} points, {args.timeout:.0f} s each at most",
           flush=True)
     for p in points:
         row: dict[str, Any] = {"name": p["name"], "series": p["series"], "tc": p["tc"],
@@ -586,13 +544,11 @@ def main() -> None:
         print(json.dumps({k: v for k, v in row.items()
                           if k not in ("objective", "iterations", "rss_mb")}), flush=True)
     fit_t, fit_m = _fit(rows, "per_period_mean_s"), _fit(rows, "peak_rss_mb")
-    meta = {"commit": commit, "date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
-            "python": sys.version.split()[0], "epsilon": EPSILON, "formulation": "projected",
+    info = {**meta(), "epsilon": EPSILON, "formulation": "projected",
             "target": "individual", "fit_per_period_exponent": fit_t and fit_t[0],
             "fit_peak_rss_exponent": fit_m and fit_m[0]}
-    (out_dir / "scaling.json").write_text(json.dumps({"meta": meta, "points": rows}, indent=1))
     lines = _table(rows)
-    lines.append(f"\ncommit {commit}, {meta['date']}, {meta['cpus']} CPUs; projected "
+    lines.append(f"\ncommit {head}, {info['date']}, {info['cpus']} CPUs; projected "
                  f"formulation, per-row target at epsilon = {EPSILON}; per period = build "
                  "update + solve, mean and max over the periods after the first; peak RSS: "
                  "the point's own process (ru_maxrss); cvxpy: the plain per-sample Lipschitz "
@@ -602,10 +558,10 @@ def main() -> None:
         lines.append(f"Least-squares fit over the synthetic series: per period ~ "
                      f"n^{fit_t[0]:.2f}" + ("" if fit_m is None else
                                              f", peak RSS ~ n^{fit_m[0]:.2f}") + ".")
-    (out_dir / "scaling.md").write_text("\n".join(lines) + "\n")
+    write_results("scaling", {"meta": info, "points": rows}, lines, out_dir)
     print("\n".join(lines), flush=True)
     if any(r.get("per_period_mean_s") for r in rows) and args.plot:
-        _plot(rows, Path(args.plot), f"wdrmpc stage 2 (projected) against nodes; commit {commit}")
+        _plot(rows, Path(args.plot), f"wdrmpc stage 2 (projected) against nodes; commit {head}")
         print(f"plot: {args.plot}", flush=True)
     if failed:
         print(f"FAILED: {', '.join(failed)}", file=sys.stderr, flush=True)

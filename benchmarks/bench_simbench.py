@@ -11,24 +11,32 @@ flow at 0 / 0.5 / 1.0 x the nominal loads. The numbers in docs/network.md come f
 from __future__ import annotations
 
 import copy
-import resource
 import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
 from wdrmpc.network import ac_power_flow, bus_map, lindistflow, load_network
 from wdrmpc.network._pandapower import SIMBENCH_MV_CODES, run_pandapower_loads_only, simbench_net
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _harness import markdown_table, peak_rss_mb  # noqa: E402
+
 
 def main(codes: list[str]) -> None:
     warnings.simplefilter("ignore")
+    print("\n".join(markdown_table(
+        ["code", "pandapower buses", "nodes", "get_simbench_net", "conversion", "peak RSS",
+         "max |dV| vs pandapower (t model)", "(pi model)", "LinDistFlow gap 0 x load",
+         "0.5 x load", "1.0 x load", "min V p.u."], [])), flush=True)
     for code in codes:
         t0 = time.perf_counter()
         net = simbench_net(code)
         t_sb = time.perf_counter() - t0
-        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        rss = peak_rss_mb()
         t0 = time.perf_counter()
         conv = load_network(f"simbench:{code}")
         t_conv = time.perf_counter() - t0

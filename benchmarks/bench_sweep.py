@@ -7,6 +7,7 @@ The serial loop runs in a fresh process and pays the imports and first-call set-
 the cluster pays its start and the same set-up once per worker, all included in
 "cluster total". The machine may be
 shared with other jobs, so repeat and read the load average printed with the table.
+Writes ``results/bench/sweep.json``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,10 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _harness import write_results  # noqa: E402
 
 
 def _tasks(n: int, periods: int | None, tests: int, case: str = "paper-38bus"
@@ -115,6 +120,10 @@ def main() -> None:
           f"{(cluster_s - start_s) / serial_s:>8.2f}")
     verdict = "meets" if cluster_s <= 0.6 * serial_s else "misses"
     print(f"target cluster total <= 0.6 x serial: {verdict}")
+    write_results("sweep", {"case": args.case, "points": args.points, "periods": args.periods,
+                            "tests": args.tests, "workers": args.workers,
+                            "serial_runs": serial, "cluster_runs": cluster,
+                            "load_average": [load0, load1], "meets_target": verdict == "meets"})
 
 
 if __name__ == "__main__":

@@ -2,18 +2,24 @@
 
 Run: ``.venv/bin/python benchmarks/bench_tube.py [--repeat 3] [--n-jobs 1]``.
 Times the gain design (once, cached afterwards) separately from the per-station
-work (error propagation + WDR bounds) and the whole ``compute_stage1`` call.
+work (error propagation + WDR bounds) and the whole ``compute_stage1`` call (its own
+timers, ``time_s``), best of ``--repeat``. Writes ``results/bench/stage1.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import platform
-import time
+import sys
+from pathlib import Path
 
 import numpy as np
 
 from wdrmpc.tube import compute_stage1, design_gain
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _harness import best_of, write_results  # noqa: E402
 
 
 def _data(n: int, t: int, s: int, seed: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
@@ -31,9 +37,7 @@ def main() -> None:
     parser.add_argument("--n-jobs", type=int, default=1, help="worker processes")
     args = parser.parse_args()
     t = 24
-    t0 = time.perf_counter()
-    k = design_gain(1.0)
-    t_gain = time.perf_counter() - t0
+    t_gain, k = best_of(lambda: design_gain(1.0), 1)
     print(
         f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )
@@ -41,6 +45,7 @@ def main() -> None:
     print(f"T = {t}, beta = 0.95, eps = 0.001, method = wdr, n_jobs = {args.n_jobs}, "
           f"best of {args.repeat}")  # fmt: skip
     print(f"{'stations':>8} {'N':>6} {'reform.':>10} {'total_s':>10} {'per_station_s':>14}")
+    rows = []
     for s in (1, 2, 4, 6):
         for n in (500, 5000):
             w, sup = _data(n, t, s, seed=s * 10 + n)
@@ -54,7 +59,12 @@ def main() -> None:
                     )  # fmt: skip
                     best_total = min(best_total, res.time_s)
                     best_per = min(best_per, float(res.time_s_per_station.mean()))
-                print(f"{s:>8} {n:>6} {ref:>10} {best_total:>10.4f} {best_per:>14.4f}")
+                print(f"{s:>8} {n:>6} {ref:>10} {best_total:>10.4f} {best_per:>14.4f}",
+                      flush=True)
+                rows.append({"stations": s, "N": n, "reformulation": ref,
+                             "total_s": best_total, "per_station_s": best_per})
+    write_results("stage1", {"gain_s": t_gain, "gain": k, "repeat": args.repeat,
+                             "n_jobs": args.n_jobs, "rows": rows})
 
 
 if __name__ == "__main__":
