@@ -10,8 +10,8 @@ first. Best of ``--repeat`` runs. Writes ``results/bench/ac.json``.
 With ``--deviation`` it instead prints max |V_lin - V_ac| (p.u.) at uniform load
 levels 0.1/0.25/0.5/0.75/1.0 x the case load (the table in docs/network.md).
 
-With ``--large N`` it times the whole AC check (``ac_validate``, ``N`` realisations x 12
-periods) of the planned closed loop of the named case ``simbench-mvlv-rural`` (5,477
+With ``--large N`` it times the whole AC check (``ac_validate``, ``N`` realisations x the
+applied periods) of the planned closed loop of the named case ``simbench-mvlv-rural`` (5,477
 nodes; the simbench extra), one child process per ``--chunk-mb`` value, with its peak RSS;
 ``--rev REV`` adds that git revision's ``evaluation/_ac.py`` (``--rev-scenarios``
 realisations) and this tree's at the same count. Writes ``results/bench/ac-large.json``.

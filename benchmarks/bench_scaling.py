@@ -454,13 +454,11 @@ def _plot(rows: list[dict[str, Any]], path: Path, title: str) -> None:
     fig.savefig(path, dpi=120)
 
 
-def main() -> None:
-    """Parse the options; run every point (or, with ``--child``, one measurement)."""
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", nargs="+", help="points to run (default: all; see --list)")
     ap.add_argument("--quick", action="store_true",
-                    help="small points only: syn38, syn149, paper-38bus, paper-94bus, "
-                         "simbench-mv-rural, simbench-mv-urban")
+                    help="small points only: " + ", ".join(QUICK))
     ap.add_argument("--list", action="store_true", help="print the known points and exit")
     ap.add_argument("--timeout", type=float, default=600.0,
                     help="seconds per point's LP measurement (default 600)")
@@ -473,76 +471,76 @@ def main() -> None:
     ap.add_argument("--joint-max-nodes", type=int, default=600)
     ap.add_argument("--profile", nargs="*", default=[], metavar="POINT",
                     help="cProfile the warm periods of these points")
-    ap.add_argument("--plot", default=str(REPO / "docs" / "scaling.png"))
+    ap.add_argument("--plot", default=str(REPO / "docs" / "scaling.png"),
+                    help="the log-log plot ('' for none)")
     ap.add_argument("--out", default=str(RESULTS), help="folder of scaling.{json,md}")
     ap.add_argument("--workdir", help="keep the synthetic feeders' files here")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--mode", default="lp", help=argparse.SUPPRESS)
     ap.add_argument("--profile-out", help=argparse.SUPPRESS)
-    args = ap.parse_args()
-    if args.child:
-        _child(args)
-        return
-    if args.list:
-        for name, p in _points().items():
-            print(f"{name}: {p}")
-        return
-    names = args.sizes or (["syn38", "syn149", "paper-38bus", "paper-94bus",
-                            "simbench-mv-rural", "simbench-mv-urban"] if args.quick
-                           else list(_points()))
-    points = [_point(n) for n in names]
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rows: list[dict[str, Any]] = []
-    failed = []
-    head = commit()
-    print(f"commit {head}; {len(points)} points, {args.timeout:.0f} s each at most",
-          flush=True)
-    for p in points:
-        row: dict[str, Any] = {"name": p["name"], "series": p["series"], "tc": p["tc"],
-                               "n": p["n"]}
-        if p["kind"] == "builtin" and _builtin_name(p) is None:
-            row["note"] = (f"skipped: no built-in {' / '.join(p.get('alternatives', []))} "
-                           "in this checkout")
-            print(f"NOTE {p['name']}: {row['note']}", flush=True)
-            rows.append(row)
-            continue
-        extra = ["--workdir", args.workdir] if args.workdir else []
-        if p["name"] in args.profile:
-            extra += ["--profile-out", str(out_dir / f"profile-{p['name']}.txt")]
-        res = _run_child(p, "lp", args.timeout, extra)
-        if res["status"] != "ok":
-            row["note"] = res["note"]
-            if res["status"] == "error":
-                failed.append(p["name"])
-                print(res.get("stderr", ""), file=sys.stderr, flush=True)
-            print(f"NOTE {p['name']}: {row['note']}", flush=True)
-            rows.append(row)
-            continue
-        row.update({k: v for k, v in res.items() if k != "status"})
-        if row["soft_periods"]:
-            row["note"] = f"soft periods {row['soft_periods']}"
-        if args.cvxpy_timeout > 0 and row["nodes"] <= args.cvxpy_max_nodes:
-            c = _run_child(p, "cvxpy", args.cvxpy_timeout, extra)
-            if c["status"] == "ok":
-                row.update(cvxpy_s=c["cvxpy_s"], cvxpy_objective=c["cvxpy_objective"],
-                           cvxpy_peak_rss_mb=c["cvxpy_peak_rss_mb"],
-                           cvxpy_gap=(row["objective"][0] - c["cvxpy_objective"])
-                           / abs(c["cvxpy_objective"]))
-            else:
-                row["cvxpy_note"] = ("timeout" if c["status"] == "timeout" else "error")
-                row["cvxpy_detail"] = c["note"]
-                print(f"NOTE {p['name']}: cvxpy {c['note']}", flush=True)
-        if args.joint and row["nodes"] <= args.joint_max_nodes:
-            j = _run_child(p, "joint", args.timeout, extra)
-            if j["status"] == "ok":
-                row.update({k: v for k, v in j.items() if k.startswith("joint")})
-            else:
-                row["joint_note"] = j["note"]
-                print(f"NOTE {p['name']}: joint {j['note']}", flush=True)
-        rows.append(row)
-        print(json.dumps({k: v for k, v in row.items()
-                          if k not in ("objective", "iterations", "rss_mb")}), flush=True)
+    return ap
+
+
+#: The points of ``--quick``.
+QUICK = ("syn38", "syn149", "paper-38bus", "paper-94bus", "simbench-mv-rural",
+         "simbench-mv-urban")
+
+
+def _note(row: dict[str, Any], name: str, note: str) -> None:
+    row["note"] = note
+    print(f"NOTE {name}: {note}", flush=True)
+
+
+def _measure(p: dict[str, Any], args: argparse.Namespace, out_dir: Path,
+             failed: list[str]) -> dict[str, Any]:
+    """One point's row: the LP measurement, then the cvxpy period and the joint planner."""
+    row: dict[str, Any] = {"name": p["name"], "series": p["series"], "tc": p["tc"],
+                           "n": p["n"]}
+    if p["kind"] == "builtin" and _builtin_name(p) is None:
+        _note(row, p["name"], f"skipped: no built-in {' / '.join(p.get('alternatives', []))} "
+              "in this checkout")
+        return row
+    extra = ["--workdir", args.workdir] if args.workdir else []
+    if p["name"] in args.profile:
+        extra += ["--profile-out", str(out_dir / f"profile-{p['name']}.txt")]
+    res = _run_child(p, "lp", args.timeout, extra)
+    if res["status"] != "ok":
+        if res["status"] == "error":
+            failed.append(p["name"])
+            print(res.get("stderr", ""), file=sys.stderr, flush=True)
+        _note(row, p["name"], res["note"])
+        return row
+    row.update({k: v for k, v in res.items() if k != "status"})
+    if row["soft_periods"]:
+        row["note"] = f"soft periods {row['soft_periods']}"
+    if args.cvxpy_timeout > 0 and row["nodes"] <= args.cvxpy_max_nodes:
+        _cvxpy(row, p, args.cvxpy_timeout, extra)
+    if args.joint and row["nodes"] <= args.joint_max_nodes:
+        j = _run_child(p, "joint", args.timeout, extra)
+        if j["status"] == "ok":
+            row.update({k: v for k, v in j.items() if k.startswith("joint")})
+        else:
+            row["joint_note"] = j["note"]
+            print(f"NOTE {p['name']}: joint {j['note']}", flush=True)
+    return row
+
+
+def _cvxpy(row: dict[str, Any], p: dict[str, Any], timeout: float, extra: list[str]) -> None:
+    """The plain cvxpy period of a point, into its row."""
+    c = _run_child(p, "cvxpy", timeout, extra)
+    if c["status"] == "ok":
+        row.update(cvxpy_s=c["cvxpy_s"], cvxpy_objective=c["cvxpy_objective"],
+                   cvxpy_peak_rss_mb=c["cvxpy_peak_rss_mb"],
+                   cvxpy_gap=(row["objective"][0] - c["cvxpy_objective"])
+                   / abs(c["cvxpy_objective"]))
+    else:
+        row["cvxpy_note"] = ("timeout" if c["status"] == "timeout" else "error")
+        row["cvxpy_detail"] = c["note"]
+        print(f"NOTE {p['name']}: cvxpy {c['note']}", flush=True)
+
+
+def _report(rows: list[dict[str, Any]], head: str, out_dir: Path) -> list[str]:
+    """Write ``scaling.{json,md}``; the table's lines."""
     fit_t, fit_m = _fit(rows, "per_period_mean_s"), _fit(rows, "peak_rss_mb")
     info = {**meta(), "epsilon": EPSILON, "formulation": "projected",
             "target": "individual", "fit_per_period_exponent": fit_t and fit_t[0],
@@ -559,7 +557,32 @@ def main() -> None:
                      f"n^{fit_t[0]:.2f}" + ("" if fit_m is None else
                                              f", peak RSS ~ n^{fit_m[0]:.2f}") + ".")
     write_results("scaling", {"meta": info, "points": rows}, lines, out_dir)
-    print("\n".join(lines), flush=True)
+    return lines
+
+
+def main() -> None:
+    """Parse the options; run every point (or, with ``--child``, one measurement)."""
+    args = _parser().parse_args()
+    if args.child:
+        _child(args)
+        return
+    if args.list:
+        for name, p in _points().items():
+            print(f"{name}: {p}")
+        return
+    names = args.sizes or (list(QUICK) if args.quick else list(_points()))
+    points = [_point(n) for n in names]
+    out_dir = Path(args.out)
+    failed: list[str] = []
+    head = commit()
+    print(f"commit {head}; {len(points)} points, {args.timeout:.0f} s each at most",
+          flush=True)
+    rows = []
+    for p in points:
+        rows.append(_measure(p, args, out_dir, failed))
+        print(json.dumps({k: v for k, v in rows[-1].items()
+                          if k not in ("objective", "iterations", "rss_mb")}), flush=True)
+    print("\n".join(_report(rows, head, out_dir)), flush=True)
     if any(r.get("per_period_mean_s") for r in rows) and args.plot:
         _plot(rows, Path(args.plot), f"wdrmpc stage 2 (projected) against nodes; commit {head}")
         print(f"plot: {args.plot}", flush=True)
