@@ -453,8 +453,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               False),
     Benchmark("simbench", "bench_simbench.py", (), ("1-MV-rural--0-sw",),
               "SimBench MV grids against pandapower", False),
-    Benchmark("reliability", "bench_reliability.py", ("--seeds", "10", "--tests", "5000"),
-              ("--seeds", "1", "--tests", "500"), "joint reliability across draws", False),
+    Benchmark("reliability", "bench_reliability.py", ("--seeds", "20", "--tests", "2000"),
+              ("--seeds", "1", "--tests", "300", "--histories", "N30", "--cases",
+               "paper-38bus", "--out", "results/bench/reliability-quick.json"),
+              "the price of reliability: joint reliability and cost across draws", False),
     Benchmark("compare", "compare_commit.py", (), (),
               "stage 2 and evaluation of another revision (REV argument)", False),
 )

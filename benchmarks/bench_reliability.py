@@ -141,11 +141,15 @@ def plot(done: dict, cases: list[str], hists: list[str], path: Path) -> None:
             marks = {"joint confident beta 0.95 (0.9)": ("s", "C1"),
                      "robust box": ("^", "k"), "wdr-mpc per row (paper)": ("D", "C2"),
                      "saa-mpc per row": ("v", "C3"), "normal-mpc per row": ("x", "C4")}
+            left = 0.5  # points further left are drawn at the edge with their value
             for name, (m, col) in marks.items():
                 if name in groups:
                     v = groups[name]
-                    ax.plot(np.mean([r["joint"] for r in v]), np.mean([r["cost"] for r in v]),
-                            m, color=col, label=name)
+                    xj = float(np.mean([r["joint"] for r in v]))
+                    yc = float(np.mean([r["cost"] for r in v]))
+                    ax.plot(max(xj, left), yc, m, color=col,
+                            label=name if xj >= left else f"{name} (at {xj:.3f}, off scale)")
+            ax.set_xlim(left - 0.01, 1.01)
             ax.set_xlabel("out-of-sample joint reliability (mean over draws)")
             ax.set_ylabel("applied cost over the run ($, mean)")
             n = max((len(v) for v in groups.values()), default=0)
