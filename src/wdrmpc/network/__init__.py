@@ -10,11 +10,21 @@ Public API
 - :func:`ac_power_flow`: full AC power flow of the same injections
   (power-grid-model), for checking LinDistFlow.
 - :func:`available_cases`: the MATPOWER case names that :func:`load_network` knows.
+
+Three-phase feeders (optional extra ``wdrmpc[threephase]``, FORMULATION section 10)
+------------------------------------------------------------------------------------
+- :class:`PhaseNetwork`: a radial unbalanced feeder, one node per (bus, phase).
+- :func:`load_feeder`: ``"ieee13" | "ieee34" | "ieee123" | "ieee9500" | "dss:<path>"``
+  (also through :func:`load_network`); :func:`available_feeders` lists the names.
+- :func:`lindist3flow`, :class:`LinDist3Flow`: LinDist3Flow voltages and their sparse
+  sensitivities.
+- :func:`base_voltages`: LinDist3Flow against OpenDSS at the feeder's own loads.
 """
 
 from __future__ import annotations
 
 from wdrmpc.network._ac import ac_power_flow
+from wdrmpc.network._lindist3flow import LinDist3Flow, base_voltages, lindist3flow
 from wdrmpc.network._lindistflow import lindistflow, tree_voltages
 from wdrmpc.network._loader import available_cases, load_network
 from wdrmpc.network._model import (
@@ -24,9 +34,16 @@ from wdrmpc.network._model import (
     path_matrix_from_parent,
 )
 from wdrmpc.network._pandapower import bus_map, from_pandapower
+from wdrmpc.network._threephase import PhaseNetwork, available_feeders, load_feeder
 
 __all__ = [
+    "LinDist3Flow",
     "Network",
+    "PhaseNetwork",
+    "available_feeders",
+    "base_voltages",
+    "lindist3flow",
+    "load_feeder",
     "breadth_first",
     "cumulative_impedance",
     "path_matrix_from_parent",

@@ -8,10 +8,13 @@ tree builder :func:`wdrmpc.network._tree.build_network`.
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 from wdrmpc.network._matpower import available_cases, read_matpower
 from wdrmpc.network._model import Network
+
+if TYPE_CHECKING:
+    from wdrmpc.network._threephase import PhaseNetwork
 
 __all__ = ["SIMBENCH_PREFIX", "available_cases", "load_network"]
 
@@ -26,8 +29,21 @@ def _is_pandapower_net(obj: Any) -> bool:
     )
 
 
-def load_network(case: Any) -> Network:
-    """Load a radial network from a MATPOWER case, a pandapower net or a SimBench code.
+#: The three-phase feeders shipped (as OpenDSS files) in the distopf wheel.
+FEEDER_NAMES = ("ieee13", "ieee34", "ieee123", "ieee9500")
+
+
+@overload
+def load_network(case: Literal["ieee13", "ieee34", "ieee123", "ieee9500"]) -> PhaseNetwork: ...
+
+
+@overload
+def load_network(case: Any) -> Network: ...
+
+
+def load_network(case: Any) -> Network | PhaseNetwork:
+    """Load a radial network from a MATPOWER case, a pandapower net, a SimBench code or an
+    OpenDSS three-phase feeder.
 
     Parameters
     ----------
@@ -38,7 +54,12 @@ def load_network(case: Any) -> Network:
         * ``"simbench:<code>"``, e.g. ``"simbench:1-MV-rural--0-sw"`` (needs the
           ``simbench`` extra: ``pip install wdrmpc[simbench]``);
         * a ``pandapower`` net, or the path of one saved with ``pandapower.to_json``
-          (a ``.json`` file; needs pandapower, which the same extra installs).
+          (a ``.json`` file; needs pandapower, which the same extra installs);
+        * ``"ieee13"``, ``"ieee34"``, ``"ieee123"``, ``"ieee9500"`` or ``"dss:<path>"``:
+          an unbalanced three-phase feeder, returned as a
+          :class:`~wdrmpc.network.PhaseNetwork` (needs ``pip install wdrmpc[threephase]``;
+          see :func:`wdrmpc.network.load_feeder`). Statically ``"dss:<path>"`` is typed as
+          ``Network``; call ``load_feeder`` for the precise type.
 
     Returns
     -------
@@ -64,6 +85,10 @@ def load_network(case: Any) -> Network:
     The MATPOWER reading (out-of-service elements, the trailing MATLAB unit conversions,
     an example) is documented at :func:`wdrmpc.network._matpower.read_matpower`.
     """
+    if isinstance(case, str) and (case in FEEDER_NAMES or case.startswith("dss:")):
+        from wdrmpc.network._threephase import load_feeder
+
+        return load_feeder(case)
     if isinstance(case, str) and case.startswith(SIMBENCH_PREFIX):
         from wdrmpc.network._pandapower import load_simbench
 

@@ -1,0 +1,130 @@
+"""LinDist3Flow voltages and their sparse sensitivities (FORMULATION section 10).
+
+With ``A`` the parent-selection matrix (``A[k, parent(k)] = 1``), ``N = diag(ratio^2)``
+and the consumption ``c = -injection`` per node, the flows into each node are
+``F = (I - A^T)^{-1} c`` (the subtree sums) and the squared magnitudes solve
+
+    (I - N A) w = M_P F_P + M_Q F_Q,      w_root = v0^2.
+
+Both matrices are triangular in the network's breadth-first node order, so a
+voltage solve and a column of the sensitivities ``dw/dp``, ``dw/dq`` cost two sparse
+triangular solves, ``O(nodes)``, and nothing of size ``nodes^2`` is ever formed:
+this is what lets the model scale to the 9,500-node feeder.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+import pandas as pd
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+from scipy.sparse.linalg import splu
+
+from wdrmpc.errors import DataError
+from wdrmpc.network._threephase import PhaseNetwork
+
+__all__ = ["LinDist3Flow", "base_voltages", "lindist3flow"]
+
+
+class LinDist3Flow:
+    """The factorised LinDist3Flow operator of one :class:`PhaseNetwork`."""
+
+    def __init__(self, network: PhaseNetwork) -> None:
+        self.network = network
+        n = network.n_nodes
+        child = np.flatnonzero(network.parent >= 0)
+        a = sp.csc_matrix((np.ones(child.size), (child, network.parent[child])), shape=(n, n))
+        eye = sp.identity(n, format="csc")
+        self._flows = splu((eye - a.T).tocsc(), permc_spec="NATURAL")
+        self._volts = splu((eye - network.t).tocsc(), permc_spec="NATURAL")
+        self._root = np.zeros(n)
+        self._root[network.root_nodes] = network.v0**2
+
+    def _check(self, name: str, values: ArrayLike) -> NDArray[np.float64]:
+        x = np.asarray(values, dtype=np.float64)
+        n = self.network.n_nodes
+        if x.ndim not in (1, 2) or x.shape[-1] != n:
+            raise DataError(f"{name} must have shape (n,) or (S, n) with n = {n} phase nodes, "
+                            f"got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise DataError(f"{name} contains NaN or infinite values")
+        return x
+
+    def squared(self, p_inj: ArrayLike, q_inj: ArrayLike) -> NDArray[np.float64]:
+        """``w = |V|^2`` per node for per-unit injections of shape (n,) or (S, n)."""
+        p = self._check("p_inj", p_inj)
+        q = self._check("q_inj", q_inj)
+        if p.shape != q.shape:
+            raise DataError(f"p_inj {p.shape} and q_inj {q.shape} must have the same shape")
+        c = np.stack([-p, -q]).reshape(2, -1, self.network.n_nodes).transpose(0, 2, 1)
+        fp = self._flows.solve(np.ascontiguousarray(c[0]))
+        fq = self._flows.solve(np.ascontiguousarray(c[1]))
+        rhs = self.network.m_p @ fp + self.network.m_q @ fq + self._root[:, None]
+        w = self._volts.solve(rhs)
+        return w[:, 0] if p.ndim == 1 else w.T
+
+    def sensitivities(
+        self, nodes: ArrayLike
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``dw/dp`` and ``dw/dq`` (n x len(nodes)) of per-unit injections at ``nodes``."""
+        cols = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
+        n = self.network.n_nodes
+        if cols.size and (cols.min() < 0 or cols.max() >= n):
+            raise DataError(f"sensitivity nodes must lie in [0, {n}), got {cols.tolist()}")
+        e = np.zeros((n, cols.size))
+        e[cols, np.arange(cols.size)] = -1.0  # an injection is a negative consumption
+        f = self._flows.solve(e)
+        kp = self._volts.solve(np.asarray(self.network.m_p @ f))
+        kq = self._volts.solve(np.asarray(self.network.m_q @ f))
+        return kp, kq
+
+    @cached_property
+    def base_injections(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The feeder's own per-unit injections: fixed injections less nominal loads."""
+        net = self.network
+        return net.p_fixed - net.p_load, net.q_fixed - net.q_load
+
+
+def lindist3flow(
+    network: PhaseNetwork,
+    p_inj: ArrayLike | None = None,
+    q_inj: ArrayLike | None = None,
+    *,
+    squared: bool = False,
+) -> NDArray[np.float64]:
+    """LinDist3Flow voltage magnitudes per phase node (p.u. of each bus's line-to-neutral base).
+
+    Parameters
+    ----------
+    network : PhaseNetwork
+    p_inj, q_inj : array_like, shape (n,) or (S, n), optional
+        Net per-phase injections in per unit of ``network.base_kva_phase`` (injection
+        positive). Default: the feeder's own, ``p_fixed - p_load`` and ``q_fixed - q_load``.
+    squared : bool
+        Return ``w = |V|^2`` (linear in the injections) instead of ``sqrt(w)``.
+    """
+    op = LinDist3Flow(network)
+    base_p, base_q = op.base_injections
+    w = op.squared(base_p if p_inj is None else p_inj, base_q if q_inj is None else q_inj)
+    return w if squared else np.sqrt(np.maximum(w, 0.0))
+
+
+def base_voltages(network: PhaseNetwork) -> pd.DataFrame:
+    """LinDist3Flow against OpenDSS at the feeder's own loads, per OpenDSS node.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Indexed by OpenDSS's node names (``"bus.phase"``, lower case, in the order of
+        ``Circuit.AllNodeNames()``; nodes the model does not cover, such as neutrals, are
+        left out), columns ``lindistflow`` (``sqrt(w)`` of :func:`lindist3flow` at the
+        feeder's own injections) and ``ac`` (OpenDSS's solve of the original file), both
+        in p.u. of each bus's line-to-neutral base.
+    """
+    v = lindist3flow(network)
+    return pd.DataFrame(
+        {"lindistflow": v[network.dss_node_index], "ac": network.ac_vm_pu},
+        index=pd.Index(network.dss_nodes, name="node"),
+    )

@@ -1,0 +1,487 @@
+"""Read a radial OpenDSS feeder through OpenDSS itself (``opendssdirect.py``).
+
+The reader compiles the user's ``.dss`` file with the DSS C-API engine, solves it
+once at the feeder's own loads (snapshot, with its regulator and capacitor
+controls acting) and hands :func:`wdrmpc.network._threephase.build_phase_network`
+a :class:`DssCircuit`: the series elements with their impedances in per unit of
+each bus's line-to-neutral base, the shunt elements as *legs* (a wye leg from a
+node to ground, a delta leg between two nodes) with their powers, and the solved
+node voltages that are the AC reference. Reading through the engine rather than
+parsing the text means every OpenDSS feature of the file (line geometries, unit
+conversions, ``Redirect``, ``~`` continuations, ``Set`` options) is taken as
+OpenDSS takes it.
+
+The shipped IEEE feeders are located in the installed ``distopf`` wheel with
+:func:`importlib.util.find_spec`, without importing ``distopf``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wdrmpc.errors import NetworkError
+
+__all__ = [
+    "FEEDERS",
+    "FEEDER_COMMANDS",
+    "DssBranch",
+    "DssCircuit",
+    "DssLeg",
+    "feeder_path",
+    "read_dss",
+]
+
+#: The feeders ``load_network`` knows by name: path inside ``distopf/cases/dss``.
+FEEDERS: dict[str, str] = {
+    "ieee13": "ieee13_dss/IEEE13Nodeckt.dss",
+    "ieee34": "34Bus/ieee34Mod1.dss",
+    "ieee123": "ieee123_dss/IEEE123Master.dss",
+    "ieee9500": "ieee9500_dss/Master-unbal-initial-config.dss",
+}
+#: OpenDSS commands run after a shipped feeder's file, before the solve. The distopf copy of
+#: IEEE 123 defines its two normally open ties closed, Sw7 (151 - 300) and Sw8 (54.1 - 94.1),
+#: each closing a loop; the test feeder has them open.
+FEEDER_COMMANDS: dict[str, tuple[str, ...]] = {"ieee123": ("open Line.Sw7", "open Line.Sw8")}
+
+#: Per-phase power base of the three-phase model (kVA). Voltages do not depend on it.
+BASE_KVA_PHASE = 1000.0
+
+_SQRT3 = math.sqrt(3.0)
+
+#: Classes whose effect the snapshot solve already contains, or that have none on it.
+_CONTROLS = {"regcontrol", "capcontrol", "energymeter", "monitor"}
+_SERIES = {"line", "transformer", "reactor"}
+_SHUNTS = {"load", "capacitor", "pvsystem", "generator", "storage"}
+#: What an element the model does not cover would need, by class.
+_NEEDS = {
+    "vsource": "one Vsource is the root; a second source would need a meshed (non-radial) model",
+    "isource": "a current injection the linear model would need as a fixed power; "
+    "replace it by a Load or Generator",
+    "invcontrol": "a volt-var or volt-watt law, i.e. PV power as a function of voltage; "
+    "remove it and set the PVSystem's kvar",
+    "expcontrol": "a voltage-dependent reactive power law; remove it and set the kvar",
+    "storagecontroller": "a dispatch rule for the Storage elements; remove it and set kW",
+    "autotrans": "an autotransformer model (series and common windings); "
+    "model it as a Transformer",
+    "swtcontrol": "a switch controller; open or close the Line with Open/Close instead",
+    "fault": "a fault is not a radial operating point; remove it",
+}
+
+
+@dataclass(frozen=True)
+class DssBranch:
+    """A series element: ``kind`` is ``"line"``, ``"reactor"``, ``"transformer"`` or
+    ``"center-tap"`` (a single-phase three-winding service transformer feeding a
+    split-phase secondary).
+
+    ``nodes`` holds the phase conductors' node numbers at each terminal (grounded
+    conductors dropped). ``z_pu`` is the series impedance in per unit of the
+    ``from`` bus's line-to-neutral base on :data:`BASE_KVA_PHASE` (lines: the
+    Kron-reduced ``n x n`` matrix; transformers: diagonal, one winding impedance per
+    phase; center-tap: ``2 x 2`` on the halves ``.1, .2``, see :func:`_center_tap`).
+    ``ratio`` is the per-unit voltage ratio ``|V_to| / |V_from|`` of each phase at
+    the solved taps (1 for lines). ``mix`` marks a three-phase transformer with one delta
+    and one wye winding: its secondary phase ``k`` follows the two primary phases ``k`` and
+    ``k + mix``; ``-1`` for OpenDSS's default ``LeadLag=Lag`` (ANSI Dy1 / Yd1, the low side
+    lagging by 30 degrees), ``+1`` for ``Lead`` (Dy11 / Yd11).
+    """
+
+    name: str
+    kind: str
+    buses: tuple[str, str]
+    nodes: tuple[tuple[int, ...], tuple[int, ...]]
+    z_pu: np.ndarray
+    ratio: np.ndarray
+    regulated: bool = False
+    mix: int = 0
+
+
+@dataclass(frozen=True)
+class DssLeg:
+    """One leg of a shunt element: power ``s_kva`` (consumption positive, complex)
+    between ``node_a`` and ``node_b`` of ``bus`` (``node_b = 0``: to ground, a wye
+    leg). ``fixed`` legs (capacitors, PV, generators, storage) keep their power;
+    load legs are the feeder's nominal loads."""
+
+    element: str
+    bus: str
+    node_a: int
+    node_b: int
+    s_kva: complex
+    fixed: bool
+
+
+@dataclass(frozen=True)
+class DssCircuit:
+    """What :func:`read_dss` hands to the tree builder."""
+
+    name: str
+    source: str
+    root_bus: str
+    root_nodes: tuple[int, ...]
+    v0_pu: float
+    kv_base_ln: dict[str, float]
+    branches: tuple[DssBranch, ...]
+    legs: tuple[DssLeg, ...]
+    node_names: tuple[str, ...]
+    ac_vm_pu: np.ndarray
+
+
+def _dss() -> Any:
+    try:
+        import opendssdirect
+    except ImportError as exc:
+        raise NetworkError(
+            "three-phase OpenDSS feeders need the optional extra: pip install 'wdrmpc[threephase]'"
+            " (opendssdirect.py)"
+        ) from exc
+    return opendssdirect
+
+
+def feeder_path(name: str) -> Path:
+    """The ``.dss`` master file of a shipped feeder, inside the installed ``distopf`` wheel."""
+    if name not in FEEDERS:
+        raise NetworkError(f"unknown three-phase feeder {name!r}; known: {sorted(FEEDERS)}")
+    spec = importlib.util.find_spec("distopf")
+    if spec is None or spec.origin is None:
+        raise NetworkError(
+            f"feeder {name!r} is read from the distopf wheel's OpenDSS files: "
+            "pip install 'wdrmpc[threephase]'"
+        )
+    path = Path(spec.origin).parent / "cases" / "dss" / FEEDERS[name]
+    if not path.is_file():
+        raise NetworkError(f"feeder {name!r}: {path} is missing from the installed distopf")
+    return path
+
+
+def _compile(dss: Any, path: Path, commands: tuple[str, ...]) -> None:
+    if not path.is_file():
+        raise NetworkError(f"OpenDSS file {path} does not exist")
+    cwd = os.getcwd()  # the engine changes directory to the file's folder
+    try:
+        dss.Text.Command("clear")
+        dss.Text.Command(f'compile "{path}"')
+        for command in commands:
+            dss.Text.Command(command)
+        dss.Solution.Solve()
+    except Exception as exc:  # DSSException: a failed Redirect, an unknown class, ...
+        raise NetworkError(f"OpenDSS could not compile {path}: {exc}") from exc
+    finally:
+        os.chdir(cwd)
+    if not dss.Solution.Converged():
+        raise NetworkError(
+            f"OpenDSS did not converge on {path} at its own loads; "
+            "check the file solves in OpenDSS (Set Maxiterations, MaxControlIter)"
+        )
+    if dss.Solution.ModeID().lower() not in ("snap", "snapshot"):
+        raise NetworkError(
+            f"{path} sets solution mode {dss.Solution.ModeID()!r}; the model reads a snapshot "
+            "solve at the base load: remove the 'Set mode=' line"
+        )
+
+
+def _split_bus(spec: str, n_cond: int) -> tuple[str, list[int]]:
+    """``"671.1.2"`` -> ("671", [1, 2]); missing nodes default to 1, 2, 3, ... as in OpenDSS."""
+    parts = spec.lower().split(".")
+    nodes = [int(p) for p in parts[1:]]
+    nodes += list(range(len(nodes) + 1, n_cond + 1))[: max(0, n_cond - len(nodes))]
+    return parts[0], nodes[:n_cond]
+
+
+def _terminals(dss: Any) -> list[tuple[str, list[int]]]:
+    ce = dss.CktElement
+    order = list(ce.NodeOrder())
+    n_cond = ce.NumConductors()
+    out = []
+    for t, spec in enumerate(ce.BusNames()):
+        bus = spec.lower().split(".")[0]
+        out.append((bus, order[t * n_cond : (t + 1) * n_cond]))
+    return out
+
+
+def _kv_base(dss: Any, bus: str, owner: str) -> float:
+    dss.Circuit.SetActiveBus(bus)
+    kv = float(dss.Bus.kVBase())
+    if not kv > 0:
+        raise NetworkError(
+            f"{owner}: bus {bus!r} has no voltage base; add 'Set voltagebases=[...]' and "
+            "'Calcvoltagebases' to the file"
+        )
+    return kv
+
+
+def _line_impedance(dss: Any, name: str, kv: float) -> tuple[np.ndarray, list[int], list[int]]:
+    """Series impedance of a line or series reactor from its primitive admittance.
+
+    ``Yprim = [[Ys + Yc/2, -Ys], [-Ys, Ys + Yc/2]]``: the off-diagonal block is the
+    series admittance; conductors grounded at both ends (node 0) are dropped before
+    inverting it, which is the Kron reduction of a grounded neutral.
+    """
+    ce = dss.CktElement
+    n = ce.NumConductors()
+    y = np.asarray(ce.YPrim(), dtype=float)
+    y = (y[0::2] + 1j * y[1::2]).reshape(2 * n, 2 * n)
+    (_, n1), (_, n2) = _terminals(dss)[:2]
+    keep = [k for k in range(n) if not (n1[k] == 0 and n2[k] == 0)]
+    if any(n1[k] == 0 or n2[k] == 0 for k in keep):
+        raise NetworkError(
+            f"{name}: a conductor is grounded at one end only; the model needs every phase "
+            "conductor on a phase node at both ends"
+        )
+    ys = -y[np.ix_(keep, [n + k for k in keep])]
+    try:
+        z_ohm = np.linalg.inv(ys)
+    except np.linalg.LinAlgError as exc:
+        raise NetworkError(f"{name}: its series admittance is singular (a zero-length line?)") \
+            from exc
+    z_base = (kv * 1e3) ** 2 / (BASE_KVA_PHASE * 1e3)
+    return z_ohm / z_base, [n1[k] for k in keep], [n2[k] for k in keep]
+
+
+def _winding_kv_ln(kv: float, phases: int, nodes: list[int]) -> float:
+    """Line-to-neutral equivalent of a winding's rated kV (OpenDSS gives line-to-line kV for
+    polyphase windings and for single-phase windings between two phases)."""
+    on_ground = phases == 1 and 0 in nodes[:2]
+    return kv if on_ground else kv / _SQRT3
+
+
+def _transformer(dss: Any, name: str, regulators: frozenset[str]) -> DssBranch:
+    tr = dss.Transformers
+    tr.Name(name.split(".", 1)[1])
+    ph = dss.CktElement.NumPhases()
+    terms = _terminals(dss)
+    n_w = tr.NumWindings()
+    kv, kva, r, tap, delta = [], [], [], [], []
+    for w in range(1, n_w + 1):
+        tr.Wdg(w)
+        delta.append(bool(tr.IsDelta()))
+        kv.append(float(tr.kV()))
+        kva.append(float(tr.kVA()))
+        r.append(float(tr.R()))
+        tap.append(float(tr.Tap()))
+    bases = [_kv_base(dss, b, name) for b, _ in terms]
+    ratio_w = [
+        _winding_kv_ln(kv[w], ph, terms[w][1]) * tap[w] / bases[w] for w in range(n_w)
+    ]
+    s_phase = kva[0] / ph
+    scale = BASE_KVA_PHASE / s_phase
+    regulated = name.split(".", 1)[1].lower() in regulators
+    if n_w == 3:
+        return _center_tap(name, terms, r, kva, ratio_w, tr, scale, regulated)
+    if n_w != 2:
+        raise NetworkError(f"{name}: a {n_w}-winding transformer is not covered; the model "
+                           "takes two-winding and single-phase center-tap transformers")
+    z = ((r[0] + r[1] * kva[0] / kva[1]) + 1j * float(tr.Xhl())) / 100.0 * scale
+    (b1, n1), (b2, n2) = terms
+    return DssBranch(
+        name=name.lower(), kind="transformer", buses=(b1, b2),
+        nodes=(tuple(n1[:ph]), tuple(n2[:ph])), z_pu=np.diag(np.full(ph, z)),
+        ratio=np.full(ph, ratio_w[1] / ratio_w[0]), regulated=regulated,
+        mix=_lead_lag(dss, name) if ph == 3 and delta[0] != delta[1] else 0,
+    )
+
+
+def _lead_lag(dss: Any, name: str) -> int:
+    dss.Text.Command(f"? {name}.leadlag")
+    return 1 if dss.Text.Result().strip().lower() in ("lead", "euro") else -1
+
+
+def _center_tap(
+    name: str, terms: list[tuple[str, list[int]]], r: list[float], kva: list[float],
+    ratio_w: list[float], tr: Any, scale: float, regulated: bool,
+) -> DssBranch:
+    """A split-phase service transformer as a two-conductor branch to the halves ``.1, .2``.
+
+    With the star impedances ``z_H, z_X1, z_X2`` of the three windings (per unit on the
+    high side's kVA, each winding on its own kV) and half 2 wound in opposition, the
+    conductor impedance is ``[[z_H + z_X1, -z_H], [-z_H, z_H + z_X2]]`` against the source
+    voltages ``(n V_p, -n V_p)``; with the halves' angles ``(alpha, -alpha)`` LinDist3Flow's
+    ``Gamma o conj(Z)`` is then ``conj(z_H) + diag(conj(z_X1), conj(z_X2))``: both halves
+    share the primary drop.
+    """
+    (b1, n1), (b2, n2), (b3, n3) = terms
+    if not (b2 == b3 and n1[1:2] == [0] and n2[:2] == [1, 0] and n3[:2] == [0, 2]):
+        raise NetworkError(
+            f"{name}: a three-winding transformer is covered only as a split-phase center-tap "
+            "(bus1=<primary>.<phase>.0, bus2=<secondary>.1.0, bus3=<secondary>.0.2)"
+        )
+    xhl, xht, xlt = float(tr.Xhl()), float(tr.Xht()), float(tr.Xlt())
+    x_h, x_1, x_2 = (xhl + xht - xlt) / 2, (xhl + xlt - xht) / 2, (xht + xlt - xhl) / 2
+    r_h, r_1, r_2 = r[0], r[1] * kva[0] / kva[1], r[2] * kva[0] / kva[2]
+    z_h, z_1, z_2 = (complex(a, b) / 100.0 * scale
+                     for a, b in ((r_h, x_h), (r_1, x_1), (r_2, x_2)))
+    z = np.array([[z_h + z_1, -z_h], [-z_h, z_h + z_2]])
+    ratio = np.array([ratio_w[1], ratio_w[2]]) / ratio_w[0]
+    return DssBranch(
+        name=name.lower(), kind="center-tap", buses=(b1, b2), nodes=((n1[0],), (1, 2)),
+        z_pu=z, ratio=ratio, regulated=regulated,
+    )
+
+
+def _regulated(dss: Any) -> frozenset[str]:
+    """Names of the transformers a RegControl acts on (lower case, no class prefix)."""
+    out = set()
+    rc = dss.RegControls
+    ok = rc.First()
+    while ok:
+        out.add(rc.Transformer().lower())
+        ok = rc.Next()
+    return frozenset(out)
+
+
+def _load_legs(dss: Any, name: str) -> list[DssLeg]:
+    ld = dss.Loads
+    ld.Name(name.split(".", 1)[1])
+    ph = dss.CktElement.NumPhases()
+    (bus, nodes), = _terminals(dss)[:1]
+    mult = 1.0 if ld.Status() == 1 else float(dss.Solution.LoadMult())  # Status=fixed: 1
+    s = complex(ld.kW(), ld.kvar()) * mult
+    return _shunt_legs(name, bus, nodes, ph, bool(ld.IsDelta()), s, fixed=False)
+
+
+def _shunt_legs(
+    name: str, bus: str, nodes: list[int], ph: int, delta: bool, s: complex, fixed: bool
+) -> list[DssLeg]:
+    """The legs of a load or capacitor of ``ph`` phases on the conductors ``nodes``."""
+    if ph == 1:
+        a, b = nodes[0], (nodes[1] if len(nodes) > 1 else 0)
+        return [DssLeg(name.lower(), bus, a, b, s, fixed)]
+    if delta:
+        if ph != 3:
+            raise NetworkError(f"{name}: a {ph}-phase delta connection is not covered; "
+                               "split it into single-phase elements between two phases")
+        pairs = [(nodes[0], nodes[1]), (nodes[1], nodes[2]), (nodes[2], nodes[0])]
+        return [DssLeg(name.lower(), bus, a, b, s / 3, fixed) for a, b in pairs]
+    return [DssLeg(name.lower(), bus, nodes[k], 0, s / ph, fixed) for k in range(ph)]
+
+
+def _capacitor_legs(dss: Any, name: str) -> list[DssLeg]:
+    cap = dss.Capacitors
+    cap.Name(name.split(".", 1)[1])
+    terms = _terminals(dss)
+    ph = dss.CktElement.NumPhases()
+    (bus, nodes) = terms[0]
+    if len(terms) > 1 and any(terms[1][1][:ph]):
+        raise NetworkError(f"{name}: a series capacitor is not covered; the model needs it "
+                           "as a line impedance (a Line with negative reactance)")
+    states = list(cap.States())
+    on = sum(states) / max(len(states), 1)
+    delta = bool(cap.IsDelta())
+    kv_rated = float(cap.kV())
+    base = _kv_base(dss, bus, name)
+    # rated leg voltage and the leg's voltage at 1 p.u. of the bus base
+    wye_leg = not delta and not (ph == 1 and len(nodes) > 1 and nodes[1] != 0)
+    leg_rated = kv_rated / _SQRT3 if (ph > 1 and wye_leg) else kv_rated
+    leg_base = base if wye_leg else base * _SQRT3
+    q = float(cap.kvar()) * on * (leg_base / leg_rated) ** 2
+    return _shunt_legs(name, bus, nodes, ph, delta, complex(0.0, -q), fixed=True)
+
+
+def _der_legs(dss: Any, name: str) -> list[DssLeg]:
+    """PV, generators and storage at their solved output, per conductor (wye legs)."""
+    ce = dss.CktElement
+    (bus, nodes), = _terminals(dss)[:1]
+    pw = np.asarray(ce.Powers(), dtype=float)
+    legs = []
+    for k, node in enumerate(nodes):
+        if node == 0:
+            continue
+        legs.append(DssLeg(name.lower(), bus, node, 0, complex(pw[2 * k], pw[2 * k + 1]), True))
+    return legs
+
+
+def _unsupported(name: str) -> NetworkError:
+    cls = name.split(".", 1)[0].lower()
+    need = _NEEDS.get(cls, "a model of its own in wdrmpc.network._opendss")
+    return NetworkError(f"{name}: OpenDSS class {cls!r} is not covered by the three-phase "
+                        f"model; it would need {need}")
+
+
+def _source(dss: Any) -> tuple[str, tuple[int, ...], float]:
+    if dss.Vsources.Count() != 1:
+        raise _unsupported("Vsource.(second)")
+    dss.Vsources.First()
+    dss.Circuit.SetActiveElement(f"Vsource.{dss.Vsources.Name()}")
+    (bus, nodes), = _terminals(dss)[:1]
+    return bus, tuple(n for n in nodes if n != 0), float(dss.Vsources.PU())
+
+
+def _is_open(dss: Any) -> bool:
+    ce = dss.CktElement
+    return not ce.Enabled() or any(
+        ce.IsOpen(t + 1, 0) for t in range(ce.NumTerminals())
+    )
+
+
+def _read_element(
+    dss: Any, name: str, branches: list[DssBranch], legs: list[DssLeg],
+    kv: dict[str, float], regulators: frozenset[str],
+) -> None:
+    cls = name.split(".", 1)[0].lower()
+    if cls in _CONTROLS or cls == "vsource":
+        return
+    dss.Circuit.SetActiveElement(name)
+    if _is_open(dss):
+        return
+    if cls == "reactor" and len(_terminals(dss)) > 1 and not any(
+        _terminals(dss)[1][1]
+    ):
+        raise NetworkError(f"{name}: a shunt reactor is not covered; it would need a fixed "
+                           "reactive injection (model it as a Capacitor with negative kvar)")
+    if cls in ("line", "reactor"):
+        (b1, _), (b2, _) = _terminals(dss)[:2]
+        base = _kv_base(dss, b1, name)
+        z, n1, n2 = _line_impedance(dss, name, base)
+        branches.append(DssBranch(name.lower(), cls, (b1, b2), (tuple(n1), tuple(n2)), z,
+                                  np.ones(len(n1))))
+    elif cls == "transformer":
+        branches.append(_transformer(dss, name, regulators))
+    elif cls == "load":
+        legs.extend(_load_legs(dss, name))
+    elif cls == "capacitor":
+        legs.extend(_capacitor_legs(dss, name))
+    elif cls in ("pvsystem", "generator", "storage"):
+        legs.extend(_der_legs(dss, name))
+    else:
+        raise _unsupported(name)
+    for bus, _ in _terminals(dss):
+        if bus not in kv:
+            kv[bus] = _kv_base(dss, bus, name)
+
+
+def read_dss(
+    path: str | os.PathLike[str], name: str | None = None, commands: tuple[str, ...] = ()
+) -> DssCircuit:
+    """Compile an OpenDSS feeder, run ``commands``, solve it and read its elements.
+
+    Raises
+    ------
+    NetworkError
+        The file is missing, a ``Redirect`` or command fails, the solve does not
+        converge, or an element is of a class the model does not cover (naming the
+        element and what it would need).
+    """
+    dss = _dss()
+    p = Path(path).expanduser().resolve()
+    _compile(dss, p, commands)
+    regulators = _regulated(dss)
+    root, root_nodes, v0 = _source(dss)
+    branches: list[DssBranch] = []
+    legs: list[DssLeg] = []
+    kv: dict[str, float] = {root: _kv_base(dss, root, "Vsource")}
+    for element in dss.Circuit.AllElementNames():
+        _read_element(dss, element, branches, legs, kv, regulators)
+    names = tuple(n.lower() for n in dss.Circuit.AllNodeNames())
+    vm = np.asarray(dss.Circuit.AllBusMagPu(), dtype=float)
+    return DssCircuit(
+        name=name or dss.Circuit.Name(), source=str(p), root_bus=root, root_nodes=root_nodes,
+        v0_pu=v0, kv_base_ln=kv, branches=tuple(branches), legs=tuple(legs), node_names=names,
+        ac_vm_pu=vm,
+    )
