@@ -61,17 +61,15 @@ _SERIES = {"line", "transformer", "reactor"}
 _SHUNTS = {"load", "capacitor", "pvsystem", "generator", "storage"}
 #: What an element the model does not cover would need, by class.
 _NEEDS = {
-    "vsource": "one Vsource is the root; a second source would need a meshed (non-radial) model",
-    "isource": "a current injection the linear model would need as a fixed power; "
-    "replace it by a Load or Generator",
-    "invcontrol": "a volt-var or volt-watt law, i.e. PV power as a function of voltage; "
-    "remove it and set the PVSystem's kvar",
-    "expcontrol": "a voltage-dependent reactive power law; remove it and set the kvar",
-    "storagecontroller": "a dispatch rule for the Storage elements; remove it and set kW",
-    "autotrans": "an autotransformer model (series and common windings); "
-    "model it as a Transformer",
-    "swtcontrol": "a switch controller; open or close the Line with Open/Close instead",
-    "fault": "a fault is not a radial operating point; remove it",
+    "vsource": "a second source, which a radial model from one source has no place for",
+    "isource": "its current as a fixed power injection; replace it by a Load or Generator",
+    "invcontrol": "PV power as a function of voltage (volt-var, volt-watt); remove it and "
+    "set the PVSystem's kvar",
+    "expcontrol": "reactive power as a function of voltage; remove it and set the kvar",
+    "storagecontroller": "a dispatch rule for its Storage elements; remove it and set kW",
+    "autotrans": "series and common windings; model it as a Transformer",
+    "swtcontrol": "a switch state; open or close the Line with Open/Close instead",
+    "fault": "a faulted operating point, which is not a feeder at its loads; remove it",
 }
 
 
@@ -217,7 +215,9 @@ def _kv_base(dss: Any, bus: str, owner: str) -> float:
     return kv
 
 
-def _line_impedance(dss: Any, name: str, kv: float) -> tuple[np.ndarray, list[int], list[int]]:
+def _line_impedance(
+    dss: Any, name: str, kv: float, n1: list[int], n2: list[int]
+) -> tuple[np.ndarray, list[int], list[int]]:
     """Series impedance of a line or series reactor from its primitive admittance.
 
     ``Yprim = [[Ys + Yc/2, -Ys], [-Ys, Ys + Yc/2]]``: the off-diagonal block is the
@@ -228,7 +228,6 @@ def _line_impedance(dss: Any, name: str, kv: float) -> tuple[np.ndarray, list[in
     n = ce.NumConductors()
     y = np.asarray(ce.YPrim(), dtype=float)
     y = (y[0::2] + 1j * y[1::2]).reshape(2 * n, 2 * n)
-    (_, n1), (_, n2) = _terminals(dss)[:2]
     keep = [k for k in range(n) if not (n1[k] == 0 and n2[k] == 0)]
     if any(n1[k] == 0 or n2[k] == 0 for k in keep):
         raise NetworkError(
@@ -400,13 +399,17 @@ def _der_legs(dss: Any, name: str) -> list[DssLeg]:
 def _unsupported(name: str) -> NetworkError:
     cls = name.split(".", 1)[0].lower()
     need = _NEEDS.get(cls, "a model of its own in wdrmpc.network._opendss")
-    return NetworkError(f"{name}: OpenDSS class {cls!r} is not covered by the three-phase "
-                        f"model; it would need {need}")
+    return NetworkError(f"{name.lower()}: OpenDSS class {cls!r} is not covered by the "
+                        f"three-phase model; it would need {need}")
 
 
 def _source(dss: Any) -> tuple[str, tuple[int, ...], float]:
-    if dss.Vsources.Count() != 1:
-        raise _unsupported("Vsource.(second)")
+    names = dss.Vsources.AllNames()
+    if len(names) != 1:
+        raise NetworkError(
+            f"the feeder has {len(names)} Vsources ({names}); the radial model takes exactly one "
+            "source: keep the substation's and model the others as Generators"
+        )
     dss.Vsources.First()
     dss.Circuit.SetActiveElement(f"Vsource.{dss.Vsources.Name()}")
     (bus, nodes), = _terminals(dss)[:1]
@@ -430,17 +433,18 @@ def _read_element(
     dss.Circuit.SetActiveElement(name)
     if _is_open(dss):
         return
-    if cls == "reactor" and len(_terminals(dss)) > 1 and not any(
-        _terminals(dss)[1][1]
-    ):
-        raise NetworkError(f"{name}: a shunt reactor is not covered; it would need a fixed "
-                           "reactive injection (model it as a Capacitor with negative kvar)")
+    terms = _terminals(dss)
+    for bus, _ in terms:
+        if bus not in kv:
+            kv[bus] = _kv_base(dss, bus, name.lower())
+    if cls == "reactor" and (len(terms) < 2 or not any(terms[1][1])):
+        raise NetworkError(f"{name.lower()}: a shunt reactor is not covered; it would need a "
+                           "fixed reactive injection (model it as a Capacitor with negative kvar)")
     if cls in ("line", "reactor"):
-        (b1, _), (b2, _) = _terminals(dss)[:2]
-        base = _kv_base(dss, b1, name)
-        z, n1, n2 = _line_impedance(dss, name, base)
-        branches.append(DssBranch(name.lower(), cls, (b1, b2), (tuple(n1), tuple(n2)), z,
-                                  np.ones(len(n1))))
+        (b1, n1), (b2, n2) = terms[:2]
+        z, c1, c2 = _line_impedance(dss, name.lower(), kv[b1], n1, n2)
+        branches.append(DssBranch(name.lower(), cls, (b1, b2), (tuple(c1), tuple(c2)), z,
+                                  np.ones(len(c1))))
     elif cls == "transformer":
         branches.append(_transformer(dss, name, regulators))
     elif cls == "load":
@@ -451,9 +455,6 @@ def _read_element(
         legs.extend(_der_legs(dss, name))
     else:
         raise _unsupported(name)
-    for bus, _ in _terminals(dss):
-        if bus not in kv:
-            kv[bus] = _kv_base(dss, bus, name)
 
 
 def read_dss(
