@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 dss = pytest.importorskip("opendssdirect")
 if __import__("importlib.util").util.find_spec("distopf") is None:
@@ -165,6 +167,18 @@ def test_sparse_solve_equals_the_plain_recursion(feeders) -> None:
     op = LinDist3Flow(net)
     p, q = op.base_injections
     np.testing.assert_allclose(op.squared(p, q), _dense_reference(net, p, q), atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), scale=st.floats(0.0, 3.0))
+def test_sparse_solve_equals_the_recursion_for_any_injections(feeders, seed, scale) -> None:
+    net = feeders["ieee13"]
+    rng = np.random.default_rng(seed)
+    p = scale * rng.normal(0.0, 0.3, net.n_nodes)
+    q = scale * rng.normal(0.0, 0.3, net.n_nodes)
+    np.testing.assert_allclose(LinDist3Flow(net).squared(p, q), _dense_reference(net, p, q),
+                               atol=1e-11)
 
 
 def test_sensitivities_are_the_exact_derivatives(feeders) -> None:

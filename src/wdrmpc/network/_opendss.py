@@ -57,8 +57,6 @@ _SQRT3 = math.sqrt(3.0)
 
 #: Classes whose effect the snapshot solve already contains, or that have none on it.
 _CONTROLS = {"regcontrol", "capcontrol", "energymeter", "monitor"}
-_SERIES = {"line", "transformer", "reactor"}
-_SHUNTS = {"load", "capacitor", "pvsystem", "generator", "storage"}
 #: What an element the model does not cover would need, by class.
 _NEEDS = {
     "vsource": "a second source, which a radial model from one source has no place for",
@@ -185,14 +183,6 @@ def _compile(dss: Any, path: Path, commands: tuple[str, ...]) -> None:
         )
 
 
-def _split_bus(spec: str, n_cond: int) -> tuple[str, list[int]]:
-    """``"671.1.2"`` -> ("671", [1, 2]); missing nodes default to 1, 2, 3, ... as in OpenDSS."""
-    parts = spec.lower().split(".")
-    nodes = [int(p) for p in parts[1:]]
-    nodes += list(range(len(nodes) + 1, n_cond + 1))[: max(0, n_cond - len(nodes))]
-    return parts[0], nodes[:n_cond]
-
-
 def _terminals(dss: Any) -> list[tuple[str, list[int]]]:
     ce = dss.CktElement
     order = list(ce.NodeOrder())
@@ -279,6 +269,9 @@ def _transformer(dss: Any, name: str, regulators: frozenset[str]) -> DssBranch:
                            "takes two-winding and single-phase center-tap transformers")
     z = ((r[0] + r[1] * kva[0] / kva[1]) + 1j * float(tr.Xhl())) / 100.0 * scale
     (b1, n1), (b2, n2) = terms
+    if ph == 1 and (0 not in n1[:2] or 0 not in n2[:2]):
+        raise NetworkError(f"{name.lower()}: a single-phase transformer between two phases is "
+                           "not covered; the model needs each winding from a phase to ground")
     return DssBranch(
         name=name.lower(), kind="transformer", buses=(b1, b2),
         nodes=(tuple(n1[:ph]), tuple(n2[:ph])), z_pu=np.diag(np.full(ph, z)),
@@ -340,7 +333,8 @@ def _load_legs(dss: Any, name: str) -> list[DssLeg]:
     ld.Name(name.split(".", 1)[1])
     ph = dss.CktElement.NumPhases()
     (bus, nodes), = _terminals(dss)[:1]
-    mult = 1.0 if ld.Status() == 1 else float(dss.Solution.LoadMult())  # Status=fixed: 1
+    # Status: 0 variable, 1 fixed, 2 exempt; only variable loads follow the load multiplier
+    mult = float(dss.Solution.LoadMult()) if ld.Status() == 0 else 1.0
     s = complex(ld.kW(), ld.kvar()) * mult
     return _shunt_legs(name, bus, nodes, ph, bool(ld.IsDelta()), s, fixed=False)
 

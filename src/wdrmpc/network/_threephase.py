@@ -100,6 +100,11 @@ class PhaseNetwork:
     base_kva_phase: float = BASE_KVA_PHASE
     notes: tuple[str, ...] = field(default=())
 
+    def __post_init__(self) -> None:
+        for value in vars(self).values():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+
     @property
     def n_nodes(self) -> int:
         return int(self.node_bus.size)
