@@ -335,6 +335,33 @@ def test_delta_wye_secondary_follows_the_ansi_lagging_phase_pair(tmp_path) -> No
     assert errors[-1] < errors[0]
 
 
+FOUR_WIRE = """\
+    clear
+    new circuit.four basekv=4.16 pu=1.0 phases=3 bus1=src MVAsc3=2000000 MVAsc1=2000000
+    new linecode.lc4 nphases=4 units=km kron=no
+    ~ rmatrix=[0.3 | 0.1 0.3 | 0.1 0.1 0.3 | 0.1 0.1 0.1 0.5]
+    ~ xmatrix=[0.8 | 0.3 0.8 | 0.3 0.3 0.8 | 0.3 0.3 0.3 0.9]
+    ~ cmatrix=[0 | 0 0 | 0 0 0 | 0 0 0 0]
+    new line.l4 bus1=src.1.2.3.0 bus2=b.1.2.3.4 phases=4 linecode=lc4 length=1.5 units=km
+    new reactor.gnd bus1=b.4 bus2=b.0 phases=1 r=0.01 x=0
+    new load.a bus1=b.1.4 phases=1 kv=2.4 kw=400 kvar=150 model=1 vminpu=0.8
+    new load.b bus1=b.2.4 phases=1 kv=2.4 kw=150 kvar=50 model=1 vminpu=0.8
+    set voltagebases=[4.16]
+    calcvoltagebases
+"""
+
+
+def test_four_wire_line_is_kron_reduced_onto_its_phases(tmp_path) -> None:
+    """An explicit neutral (node 4, grounded through a reactor) is taken at ground: the
+    line is its 3 x 3 Kron reduction and loads to the neutral are wye legs."""
+    net = load_network(f"dss:{_dss_file(tmp_path, 'four', FOUR_WIRE)}")
+    df = base_voltages(net)
+    assert "b.4" not in df.index
+    assert (df["lindistflow"] - df["ac"]).abs().max() < 5e-3
+    k = [net.node_names().index(f"b.{i}") for i in (1, 2, 3)]
+    assert net.p_load[k].tolist() == pytest.approx([0.4, 0.15, 0.0])
+
+
 # --------------------------------------------------------------- bad input
 def test_missing_file_and_failed_redirect_are_named(tmp_path) -> None:
     with pytest.raises(NetworkError, match="does not exist"):

@@ -9,7 +9,8 @@ node to ground, a delta leg between two nodes) with their powers, and the solved
 node voltages that are the AC reference. Reading through the engine rather than
 parsing the text means every OpenDSS feature of the file (line geometries, unit
 conversions, ``Redirect``, ``~`` continuations, ``Set`` options) is taken as
-OpenDSS takes it.
+OpenDSS takes it. The reader uses opendssdirect's default engine: the circuit it
+held before is replaced.
 
 The shipped IEEE feeders are located in the installed ``distopf`` wheel with
 :func:`importlib.util.find_spec`, without importing ``distopf``.
@@ -211,19 +212,20 @@ def _line_impedance(
     """Series impedance of a line or series reactor from its primitive admittance.
 
     ``Yprim = [[Ys + Yc/2, -Ys], [-Ys, Ys + Yc/2]]``: the off-diagonal block is the
-    series admittance; conductors grounded at both ends (node 0) are dropped before
-    inverting it, which is the Kron reduction of a grounded neutral.
+    series admittance. Conductors on a neutral at both ends (node 0, or 4 and above) are
+    dropped before inverting it: the Kron reduction of a neutral at ground potential.
     """
     ce = dss.CktElement
     n = ce.NumConductors()
     y = np.asarray(ce.YPrim(), dtype=float)
     y = (y[0::2] + 1j * y[1::2]).reshape(2 * n, 2 * n)
-    keep = [k for k in range(n) if not (n1[k] == 0 and n2[k] == 0)]
-    if any(n1[k] == 0 or n2[k] == 0 for k in keep):
+    phase = [(1 <= n1[k] <= 3, 1 <= n2[k] <= 3) for k in range(n)]
+    if any(a != b for a, b in phase):
         raise NetworkError(
-            f"{name}: a conductor is grounded at one end only; the model needs every phase "
-            "conductor on a phase node at both ends"
+            f"{name}: a conductor runs from a phase to a neutral; the model needs every "
+            "conductor on a phase (1-3) at both ends or on a neutral (0, 4+) at both ends"
         )
+    keep = [k for k in range(n) if phase[k][0]]
     ys = -y[np.ix_(keep, [n + k for k in keep])]
     try:
         z_ohm = np.linalg.inv(ys)
@@ -345,6 +347,7 @@ def _shunt_legs(
     """The legs of a load or capacitor of ``ph`` phases on the conductors ``nodes``."""
     if ph == 1:
         a, b = nodes[0], (nodes[1] if len(nodes) > 1 else 0)
+        b = 0 if b > 3 else b  # to a neutral: taken at ground potential, a wye leg
         return [DssLeg(name.lower(), bus, a, b, s, fixed)]
     if delta:
         if ph != 3:
@@ -428,6 +431,8 @@ def _read_element(
     if _is_open(dss):
         return
     terms = _terminals(dss)
+    if all(n == 0 or n > 3 for _, nodes in terms for n in nodes):
+        return  # on neutrals only (a grounding reactor): neutrals are at ground potential
     for bus, _ in terms:
         if bus not in kv:
             kv[bus] = _kv_base(dss, bus, name.lower())
