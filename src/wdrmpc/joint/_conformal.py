@@ -196,7 +196,9 @@ def per_row_allocation(planner: Any, level: float, epsilon: float = 0.0,
                                label="box" if level == 0 else "per-row")
 
 
-def _spread(pv_errors_train: np.ndarray) -> float:
+def error_spread(pv_errors_train: np.ndarray) -> float:
+    """Mean l1 distance of the training errors to their mean, over the slots where they
+    vary (MW): the scale of the radius."""
     x = np.asarray(pv_errors_train, dtype=float)
     dist = np.abs(x - x.mean(axis=0, keepdims=True)).sum(axis=2).mean(axis=0)
     varying = dist > 1e-9
@@ -215,7 +217,7 @@ def knob_candidates(pv_errors_train: np.ndarray, beta: float,
     level = round(1.0 - beta, 12)
     box = Candidate(0.0, 0.0 if epsilon is None else float(epsilon))
     if epsilon is None:
-        top = _RADIUS_TOP * level * max(_spread(pv_errors_train), 1e-6)
+        top = _RADIUS_TOP * level * max(error_spread(pv_errors_train), 1e-6)
         radii = [top * _RATIO**k for k in range(_RADIUS_STEPS + 1)] + [0.0]
         return "radius", (box, *(Candidate(level, r) for r in radii))
     levels = [level * _RATIO**k for k in range(_RADIUS_STEPS, -1, -1)]

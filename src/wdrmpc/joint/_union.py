@@ -36,7 +36,7 @@ import numpy as np
 
 from wdrmpc.errors import TubeError
 from wdrmpc.evaluation import fast_violations, joint_families
-from wdrmpc.joint._conformal import fold_data
+from wdrmpc.joint._conformal import error_spread, fold_data
 
 __all__ = ["RadiusCalibration", "calibrate_radius", "in_sample_joint", "radius_floor"]
 
@@ -74,13 +74,10 @@ class RadiusCalibration:
 def radius_floor(pv_errors_train: np.ndarray, beta: float = 0.95) -> float:
     """``spread * sqrt(log(1 / (1 - beta)) / N)``: see the module docstring (MW, l1)."""
     x = np.asarray(pv_errors_train, dtype=float)
-    n = x.shape[0]
-    dist = np.abs(x - x.mean(axis=0, keepdims=True)).sum(axis=2).mean(axis=0)  # (H,)
-    varying = dist > 1e-9
-    spread = float(dist[varying].mean()) if np.any(varying) else 0.0
+    spread = error_spread(x)
     if spread <= 0:
         return 1e-6
-    return spread * float(np.sqrt(np.log(1.0 / (1.0 - beta)) / n))
+    return spread * float(np.sqrt(np.log(1.0 / (1.0 - beta)) / x.shape[0]))
 
 
 def _clean_share(loop: Any, xi_days: np.ndarray, w: np.ndarray) -> tuple[int, int]:
