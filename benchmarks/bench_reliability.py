@@ -129,6 +129,8 @@ def plot(done: dict, cases: list[str], hists: list[str], path: Path) -> None:
                 c, h, name, _ = key.split("|")
                 if c == case and h == hist:
                     groups.setdefault(name, []).append(x)
+            full = max((len(v) for v in groups.values()), default=0)
+            groups = {n: v for n, v in groups.items() if len(v) == full}  # complete cells
             joint = sorted((float(n.split("beta ")[1]), v) for n, v in groups.items()
                            if n.startswith("joint marginal"))
             if joint:
@@ -152,8 +154,7 @@ def plot(done: dict, cases: list[str], hists: list[str], path: Path) -> None:
             ax.set_xlim(left - 0.01, 1.01)
             ax.set_xlabel("out-of-sample joint reliability (mean over draws)")
             ax.set_ylabel("applied cost over the run ($, mean)")
-            n = max((len(v) for v in groups.values()), default=0)
-            ax.set_title(f"{case}, {hist} ({n} draws)")
+            ax.set_title(f"{case}, {hist} ({full} draws)")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
