@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import os
+import re
 import tomllib
 from enum import Enum
 from importlib import resources
@@ -71,6 +72,11 @@ def _build(cls: type, table: Any, where: str) -> Any:
     try:
         return cls(**table)
     except TypeError as exc:  # missing required field, e.g. bus
+        missing = re.findall(r"'(\w+)'", str(exc)) if "missing" in str(exc) else []
+        if missing:
+            keys = ", ".join(repr(m) for m in missing)
+            what = " (the case bus it is connected to)" if missing == ["bus"] else ""
+            raise ConfigError(f"{where}: missing required key {keys}{what}") from None
         raise ConfigError(f"{where}: {exc}") from None
 
 
@@ -146,7 +152,13 @@ def load_config(config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus")
                 f"config {text_name!r} is neither a built-in name "
                 f"({', '.join(BUILTIN_CONFIGS)}) nor an existing TOML file{hint}"
             )
-        text = path.read_text(encoding="utf-8")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ConfigError(
+                f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason}); a scenario "
+                "is a TOML file saved as UTF-8"
+            ) from None
         where = str(path)
     try:
         data = tomllib.loads(text)
