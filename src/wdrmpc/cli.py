@@ -18,7 +18,7 @@ from typing import Annotated, Any, NoReturn, TypeVar
 
 import typer
 
-from wdrmpc.config._io import BUILTIN_CONFIGS
+from wdrmpc.config import BUILTIN_CONFIGS
 
 #: Exit codes of every command (docs/user-guide.md, "Exit codes").
 EXIT_UNCLEAN = 1
