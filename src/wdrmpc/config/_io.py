@@ -40,6 +40,8 @@ OVERRIDE_FIELDS: dict[str, tuple[str | None, str]] = {
     "epsilon": ("risk", "epsilon"),
     "target": ("risk", "target"),
     "allocation": ("risk", "allocation"),
+    "guarantee": ("risk", "guarantee"),
+    "confidence": ("risk", "confidence"),
     "static_samples": ("risk", "static_samples"),
     "dynamic_samples": ("risk", "dynamic_samples"),
     "tests": ("risk", "tests"),
