@@ -26,7 +26,7 @@ TUTORIAL = Path(__file__).resolve().parents[1] / "docs" / "tutorial.md"
 STEP = re.compile(r"<!-- tutorial: (?P<what>[^>]*?) -->\s*\n```[^\n]*\n(?P<body>.*?)^```",
                   re.M | re.S)
 # rows whose numbers change from run to run: compared with every number free
-VOLATILE = ("offline (s)", "online per period", " periods ━")
+VOLATILE = ("offline (s)", "online per period", " periods ━", "(candidates) ━")
 
 
 def _steps(text: str) -> list[tuple[str, str]]:
