@@ -359,7 +359,6 @@ def calibrate_knob(
     data = planner.data
     n_days = int(np.asarray(data.pv_errors_train).shape[0])
     n_seq = int(np.asarray(data.disturbances_train).shape[0])
-    knob, cands = knob_candidates(data.pv_errors_train, beta, epsilon)
     gen = np.random.default_rng(seed)
     perm_d, perm_s = gen.permutation(n_days), gen.permutation(n_seq)
     alpha = 1.0 - beta
@@ -388,6 +387,10 @@ def calibrate_knob(
                  f"calibrate, half plan): only the support certifies, so the plan is the box. "
                  f"{2 * need} training days or guarantee = 'marginal' would allow more")
     splits = _splits(data, parts, seq_parts, max_w_per_fold)
+    # the candidates are fixed before any calibration day is scored: for the confident
+    # split from the fit days alone (Learn then Test needs an order set in advance)
+    scale_from = data if guarantee == "marginal" else splits[0].data
+    knob, cands = knob_candidates(scale_from.pv_errors_train, beta, epsilon)
     losses = [float("nan")] * len(cands)
     pvals = [float("nan")] * len(cands)
     chosen, soft = 0, 0
