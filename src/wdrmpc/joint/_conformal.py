@@ -22,11 +22,11 @@ maximum from the box end.
   days are calibration days and the deployed plan is planned on all ``N``: the fold plans
   differ from it by a fifth of the days, which the exact split guarantee does not cover
   (a CV+ reading; the benchmark measures what it delivers). Reachable only when
-  ``(n + 1)(1 - beta) > 1``: 20 days at beta 0.95.
+  ``(n + 1)(1 - beta) >= 1``: 19 days at beta 0.95 (then with no failing day at all).
 * ``guarantee = "confident"`` (Learn then Test, Angelopoulos et al. 2021, with the
   Hoeffding-Bentkus p-value of Bates et al. 2021): on a split (the plan is planned on the
-  fit days and deployed as such, the other days calibrate), candidates are tested in
-  order from the box, ``H0: E L(theta) > 1 - beta``, and the run uses the last rejected
+  fit days and deployed as such, the other days calibrate; the candidates are scaled
+  from the fit days), candidates are tested in order from the box, ``H0: E L(theta) > 1 - beta``, and the run uses the last rejected
   one. The run then holds with probability ``>= beta`` for at least ``confidence`` of
   training draws. With ``n`` calibration days nothing is rejected unless
   ``beta^n <= 1 - confidence`` (45 days at beta 0.95, confidence 0.9): with fewer days
