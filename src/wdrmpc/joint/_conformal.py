@@ -28,7 +28,8 @@ maximum from the box end.
   fit days and deployed as such, the other days calibrate; the candidates are scaled
   from the fit days), candidates are tested in order from the box,
   ``H0: E L(theta) > 1 - beta``, and the run uses the last rejected one. The run then
-  holds with probability ``>= beta`` for at least ``confidence`` of training draws. With ``n`` calibration days nothing is rejected unless
+  holds with probability ``>= beta`` for at least ``confidence`` of training draws.
+  With ``n`` calibration days nothing is rejected unless
   ``beta^n <= 1 - confidence`` (45 days at beta 0.95, confidence 0.9): with fewer days
   only the support certifies, and the run uses the box and says so.
 
