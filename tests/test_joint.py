@@ -328,7 +328,7 @@ def test_a_target_the_data_cannot_support_warns_with_the_numbers(monkeypatch) ->
     from wdrmpc.joint import _target, _union
 
     real = _union.calibrate_radius
-    monkeypatch.setattr(_union, "_clean_share", lambda loop, xi, w: (0, xi.shape[0]))
+    monkeypatch.setattr(_union, "clean_pairs", lambda loop, xi, w: (0, xi.shape[0]))
     monkeypatch.setattr(_target, "calibrate_radius",
                         lambda planner, **kw: real(planner, **{**kw, "max_doublings": 0}))
     with pytest.warns(UserWarning, match="cannot support beta = 0.95"):

@@ -340,7 +340,7 @@ def run(
     t_eval = time.perf_counter()
     rel = evaluate(loop, data, tests=cfg.risk.tests, rounds=cfg.risk.rounds, rng=rng)
     eval_s = time.perf_counter() - t_eval
-    from wdrmpc.joint import in_sample_joint
+    from wdrmpc.evaluation import in_sample_joint
 
     rel_dict = rel.as_dict()
     rel_dict["in_sample_joint"] = in_sample_joint(loop, data)

@@ -30,7 +30,10 @@ __all__ = [
     "Realisations",
     "Reliability",
     "evaluate",
+    "clean_pairs",
     "fast_violations",
+    "in_sample_joint",
+    "joint_failures",
     "joint_families",
     "realise",
     "violations",
@@ -548,3 +551,30 @@ def evaluate(
     return Reliability(rates=rates, ci95=ci, per_round=arrays, max_violation=worst,
                        n_tests=tests, n_rounds=rounds,
                        per_slot={k: v / n_total for k, v in per_slot.items()})
+
+
+def joint_failures(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray, *,
+                   day_of: np.ndarray | None = None) -> np.ndarray:
+    """``(n,)`` whether each realisation violates any limit counted in ``joint``
+    (:func:`fast_violations`, same arguments)."""
+    viol = fast_violations(loop, w, xi, day_of=day_of)
+    bad = np.zeros(np.asarray(w).shape[0], dtype=bool)
+    for k in joint_families(loop.spec):
+        bad |= viol[k] > _TOL
+    return bad
+
+
+def clean_pairs(loop: ClosedLoop, xi_days: np.ndarray, w: np.ndarray) -> tuple[int, int]:
+    """(pairs with no joint violation, pairs) over every (day, sequence) pair."""
+    n_d, n_w = xi_days.shape[0], w.shape[0]
+    # pair i has day i // n_w: the days are passed once, not repeated per sequence
+    bad = joint_failures(loop, np.tile(w, (n_d, 1, 1)), xi_days,
+                         day_of=np.repeat(np.arange(n_d), n_w))
+    return int((~bad).sum()), int(bad.size)
+
+
+def in_sample_joint(loop: ClosedLoop, data: ScenarioData, max_sequences: int = 500) -> float:
+    """Joint reliability of the plan on its own training data (every day x sequence)."""
+    w = np.asarray(data.disturbances_train)[:max_sequences]
+    ok, n = clean_pairs(loop, np.asarray(data.pv_errors_train), w)
+    return ok / n

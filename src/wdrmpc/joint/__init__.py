@@ -31,7 +31,7 @@ from wdrmpc.joint._conformal import (
 )
 from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
 from wdrmpc.joint._target import JointRun, plan_joint
-from wdrmpc.joint._union import RadiusCalibration, calibrate_radius, in_sample_joint, radius_floor
+from wdrmpc.joint._union import RadiusCalibration, calibrate_radius, radius_floor
 
 __all__ = [
     "GUARANTEES",
@@ -47,7 +47,6 @@ __all__ = [
     "crc_allowed_loss",
     "fold_data",
     "hb_p_value",
-    "in_sample_joint",
     "knob_candidates",
     "min_confident_days",
     "min_marginal_days",

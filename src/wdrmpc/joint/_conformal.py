@@ -50,7 +50,7 @@ from scipy import stats
 
 from wdrmpc.dro import RiskAllocation
 from wdrmpc.errors import TubeError
-from wdrmpc.evaluation import fast_violations, joint_families
+from wdrmpc.evaluation import joint_failures
 from wdrmpc.mpc import PeriodStatus
 
 __all__ = [
@@ -60,6 +60,7 @@ __all__ = [
     "calibrate_knob",
     "crc_allowed_loss",
     "fold_data",
+    "fold_splits",
     "hb_p_value",
     "knob_candidates",
     "min_confident_days",
@@ -241,14 +242,10 @@ def fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
 def _day_losses(loop: Any, xi_days: np.ndarray, w: np.ndarray,
                 blocks: list[np.ndarray]) -> np.ndarray:
     """Per day ``d``, the share of its block of sequences on which the run fails."""
-    day_of = np.concatenate([np.full(b.size, d) for d, b in enumerate(blocks)])
-    ww = w[np.concatenate(blocks)]
-    viol = fast_violations(loop, ww, xi_days, day_of=day_of)
-    bad = np.zeros(ww.shape[0], dtype=bool)
-    for k in joint_families(loop.spec):
-        bad |= viol[k] > 1e-7
     if any(p.status is PeriodStatus.SOFT for p in loop.periods):
-        bad[:] = True  # a plan that already breaks a limit nominally
+        return np.ones(len(blocks))  # a plan that already breaks a limit nominally
+    day_of = np.concatenate([np.full(b.size, d) for d, b in enumerate(blocks)])
+    bad = joint_failures(loop, w[np.concatenate(blocks)], xi_days, day_of=day_of)
     return np.array([bad[day_of == d].mean() for d in range(len(blocks))])
 
 
@@ -262,8 +259,11 @@ class _Split:
     blocks: list[np.ndarray]
 
 
-def _splits(data: Any, parts: list[np.ndarray], seq_parts: list[np.ndarray],
-            max_w: int) -> list[_Split]:
+def fold_splits(data: Any, parts: list[np.ndarray], seq_parts: list[np.ndarray],
+                max_w: int) -> list[_Split]:
+    """Per fold (held-out days ``parts[f]``, held-out sequences ``seq_parts[f]``): the data
+    planned on the other days and sequences, the held-out days' errors against its
+    forecast, at most ``max_w`` held-out sequences, split into one block per day."""
     n_days = int(np.asarray(data.pv_errors_train).shape[0])
     n_seq = int(np.asarray(data.disturbances_train).shape[0])
     out = []
@@ -387,7 +387,7 @@ def calibrate_knob(
                  f"(beta^n <= 1 - confidence); {n_days} training days give {n_cal} (half "
                  f"calibrate, half plan): only the support certifies, so the plan is the box. "
                  f"{2 * need} training days or guarantee = 'marginal' would allow more")
-    splits = _splits(data, parts, seq_parts, max_w_per_fold)
+    splits = fold_splits(data, parts, seq_parts, max_w_per_fold)
     # the candidates are fixed before any calibration day is scored: for the confident
     # split from the fit days alone (Learn then Test needs an order set in advance)
     scale_from = data if guarantee == "marginal" else splits[0].data

@@ -39,6 +39,16 @@ class JointRun:
     data: Any
 
 
+def _risk(cfg: ScenarioConfig, *, epsilon_used: float, level_used: float | None,
+          box: bool) -> dict[str, Any]:
+    """The keys every joint run's ``risk`` section starts with."""
+    risk = cfg.risk
+    return {"target": "joint", "guarantee": risk.guarantee,
+            "confidence": risk.confidence if risk.guarantee == "confident" else None,
+            "beta": risk.beta, "epsilon": risk.epsilon, "epsilon_used": epsilon_used,
+            "level_used": level_used, "box": box}
+
+
 def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: Any,
                progress: Callable[[PeriodResult], None] | None,
                checkpoint: Path | None, t0: float,
@@ -54,10 +64,7 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: A
     loop = closed_loop(cfg, network, cal.plan_data, progress=progress, checkpoint=checkpoint,
                        prepared=prep)
     out: dict[str, Any] = {
-        "target": "joint", "guarantee": risk.guarantee,
-        "confidence": risk.confidence if risk.guarantee == "confident" else None,
-        "beta": risk.beta, "epsilon": risk.epsilon, "epsilon_used": cand.epsilon,
-        "level_used": cand.level, "box": cand.is_box,
+        **_risk(cfg, epsilon_used=cand.epsilon, level_used=cand.level, box=cand.is_box),
         "allocation": {**alloc.as_dict(), "method": "conformal",
                        "kept_iterate": alloc.label},
         "estimate_joint": None if cand.is_box else cal.estimate,
@@ -91,9 +98,7 @@ def _union(cfg: ScenarioConfig, planner: JointPlanner,
         for p in loop.periods:
             progress(p)
     risk: dict[str, Any] = {
-        "target": "joint", "guarantee": cfg.risk.guarantee, "confidence": None,
-        "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon, "epsilon_used": eps,
-        "level_used": None, "box": cfg.risk.allocation == "robust",
+        **_risk(cfg, epsilon_used=eps, level_used=None, box=False),
         "allocation": {**plan.allocation.as_dict(), "method": cfg.risk.allocation,
                        "kept_iterate": plan.allocation.label},
         "estimate_joint": cal.estimate if cal is not None else None,
@@ -146,10 +151,7 @@ def plan_joint(
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=ckpt,
                            prepared=planner.prepare(alloc, eps))
         return JointRun(loop, {
-            "target": "joint", "guarantee": cfg.risk.guarantee,
-            "confidence": cfg.risk.confidence if cfg.risk.guarantee == "confident" else None,
-            "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon, "epsilon_used": eps,
-            "level_used": 0.0, "box": True,
+            **_risk(cfg, epsilon_used=eps, level_used=0.0, box=True),
             "allocation": {**alloc.as_dict(), "method": "robust", "kept_iterate": "robust"},
             "estimate_joint": None, "calibration": None,
             "planning_s": time.perf_counter() - t0,

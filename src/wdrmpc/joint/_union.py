@@ -35,10 +35,11 @@ from typing import Any
 import numpy as np
 
 from wdrmpc.errors import TubeError
-from wdrmpc.evaluation import fast_violations, joint_families
-from wdrmpc.joint._conformal import error_spread, fold_data
+from wdrmpc.evaluation import clean_pairs
+from wdrmpc.joint._conformal import error_spread, fold_splits
+from wdrmpc.mpc import PeriodStatus
 
-__all__ = ["RadiusCalibration", "calibrate_radius", "in_sample_joint", "radius_floor"]
+__all__ = ["RadiusCalibration", "calibrate_radius", "radius_floor"]
 
 
 @dataclass(frozen=True)
@@ -80,25 +81,6 @@ def radius_floor(pv_errors_train: np.ndarray, beta: float = 0.95) -> float:
     return spread * float(np.sqrt(np.log(1.0 / (1.0 - beta)) / x.shape[0]))
 
 
-def _clean_share(loop: Any, xi_days: np.ndarray, w: np.ndarray) -> tuple[int, int]:
-    """(clean pairs, pairs) over every (day, sequence) pair."""
-    n_d, n_w = xi_days.shape[0], w.shape[0]
-    ww = np.tile(w, (n_d, 1, 1))
-    # pair i has day i // n_w: the days are passed once, not repeated per sequence
-    viol = fast_violations(loop, ww, xi_days, day_of=np.repeat(np.arange(n_d), n_w))
-    bad = np.zeros(ww.shape[0], dtype=bool)
-    for k in joint_families(loop.spec):
-        bad |= viol[k] > 1e-7
-    return int((~bad).sum()), int(bad.size)
-
-
-def in_sample_joint(loop: Any, data: Any, max_sequences: int = 500) -> float:
-    """Joint reliability of the plan on its own training data (every day x sequence)."""
-    w = np.asarray(data.disturbances_train)[:max_sequences]
-    ok, n = _clean_share(loop, np.asarray(data.pv_errors_train), w)
-    return ok / n
-
-
 def calibrate_radius(
     planner: Any,
     *,
@@ -124,6 +106,7 @@ def calibrate_radius(
     day_parts = np.array_split(gen.permutation(n_days), k)
     seq_parts = np.array_split(gen.permutation(n_seq), k)
     floor = radius_floor(data.pv_errors_train, beta)
+    splits = fold_splits(data, day_parts, seq_parts, max_w_per_fold)
     pilot_plan = planner.allocate(floor)
     pilot = pilot_plan.allocation
     cands: list[float] = []
@@ -135,20 +118,15 @@ def calibrate_radius(
     for j in range(max_doublings + 1):
         eps = floor * 2.0**j
         ok_all = n_all = soft = 0
-        for f in range(k):
-            held_d, held_w = day_parts[f], seq_parts[f][:max_w_per_fold]
-            tr_d = np.setdiff1d(np.arange(n_days), held_d)
-            tr_w = np.setdiff1d(np.arange(n_seq), seq_parts[f])
-            fd = fold_data(data, tr_d, held_d, tr_w)
-            w_held = np.asarray(data.disturbances_train)[held_w]
+        for sp in splits:
             try:
-                loop = planner.run(pilot, eps, fd)
+                loop = planner.run(pilot, eps, sp.data)
             except TubeError:  # the fold's tube does not fit: no plan, every pair fails
-                ok, n = 0, int(held_d.size * w_held.shape[0])
+                ok, n = 0, int(sp.held_xi.shape[0] * sp.held_w.shape[0])
                 soft += 1
             else:
-                ok, n = _clean_share(loop, np.asarray(fd.pv_errors_test), w_held)
-                soft += sum(p.status.value == "soft" for p in loop.periods)
+                ok, n = clean_pairs(loop, sp.held_xi, sp.held_w)
+                soft += sum(p.status is PeriodStatus.SOFT for p in loop.periods)
             ok_all += ok
             n_all += n
         pairs = n_all
