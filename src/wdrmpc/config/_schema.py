@@ -185,12 +185,23 @@ class PVConfig:
 
     bus: int
     rating_mw: float = 0.3
+    #: whether the unit's active power can be limited (grid-code curtailment): in the plan
+    #: and, under the joint target, as a share of the real-time response to a PV error
+    curtailable: bool = True
+    #: what a curtailed MWh costs (the compensation the operator pays the unit's owner)
+    curtailment_cost_per_mwh: float = 50.0
 
     def __post_init__(self) -> None:
         _int(self.bus, "pv.bus", 0)
         _finite(self.rating_mw, f"pv at bus {self.bus}: rating_mw")
         _check(self.rating_mw > 0,
                f"pv at bus {self.bus}: rating_mw = {self.rating_mw} must be > 0")
+        _check(isinstance(self.curtailable, bool),
+               f"pv at bus {self.bus}: curtailable = {self.curtailable!r} must be true or false")
+        _finite(self.curtailment_cost_per_mwh, f"pv at bus {self.bus}: curtailment_cost_per_mwh")
+        _check(self.curtailment_cost_per_mwh >= 0,
+               f"pv at bus {self.bus}: curtailment_cost_per_mwh = "
+               f"{self.curtailment_cost_per_mwh} must be >= 0")
 
 
 @dataclass(frozen=True, kw_only=True)
