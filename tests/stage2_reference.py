@@ -8,9 +8,12 @@ the spec assembly, the ring of step blocks, the DR rows or the per-period update
 
 * LinDistFlow (section 1): flow into each non-root node ``pl_j``, balance at every node,
   ``v_j = v_parent - (r_j pl_j + x_j ql_j) / (V0 S_base)``, ``v_root = V0``;
-* the decision rule ``alpha`` on the simplex (section 2), its participants the DGs and,
-  when configured, the substation (last);
-* each generator and voltage limit as a DR-CVaR constraint (section 3)
+* the decision rule ``alpha`` on the simplex (section 2), its participants the DGs, the
+  curtailment of every curtailable PV unit and, when configured, the substation (last);
+  a PV unit's curtailment ``c`` lies in ``[0, forecast]`` and its realised curtailment
+  ``c + alpha s`` too (docs/formulation.md, item 15), priced at its curtailment cost;
+* each generator, curtailment, substation-import (when in the rule) and voltage limit as
+  a DR-CVaR constraint (section 3)
   ``x + sup_P CVaR_beta(loss(xi)) <= limit`` with the worst case over the type-1
   Wasserstein ball (l1 ground metric, so the l_inf dual norm) in one of the two forms of
   section 4, one row per sample (the paper's formulation):
@@ -154,9 +157,12 @@ def reference_stage2(
     gen_nodes = np.asarray(node([g.bus for g in gens]), dtype=int)
     pv_nodes = np.asarray(node([p.bus for p in config.pv]), dtype=int)
     st_nodes = np.asarray(node([s.bus for s in stations]), dtype=int)
-    rule_nodes = np.concatenate([gen_nodes, [0]]) if grid.substation_in_decision_rule \
-        else gen_nodes
-    g_n, s_n, a_n = gen_nodes.size, st_nodes.size, rule_nodes.size
+    cut = [i for i, p in enumerate(config.pv) if p.curtailable]
+    cut_nodes = pv_nodes[cut]
+    cut_cost = np.array([config.pv[i].curtailment_cost_per_mwh for i in cut])
+    rule_nodes = np.concatenate([gen_nodes, cut_nodes] + (
+        [[0]] if grid.substation_in_decision_rule else [])).astype(int)
+    g_n, s_n, a_n, c_n = gen_nodes.size, st_nodes.size, rule_nodes.size, len(cut)
     at = lambda nodes: np.eye(n)[:, nodes]  # noqa: E731  (n, units) placement
     # incidence of the flows: + at the node a line feeds, - at its parent
     inc = np.zeros((n, lines))
@@ -194,12 +200,14 @@ def reference_stage2(
         p0, q0 = cp.Variable(1), cp.Variable(1)
         pl, ql, v = cp.Variable(lines), cp.Variable(lines), cp.Variable(lines)
         pb, soc = cp.Variable(s_n), cp.Variable(s_n)
+        curt = cp.Variable(c_n)  # curtailed MW below the forecast
         mult = data.demand_multiplier[t]
         p_net = p_load * mult - at(pv_nodes) @ data.pv_forecast_mw[t]
         if s_n:
             p_net = p_net + at(st_nodes) @ data.ev_demand_pred_mw[t]
         root = np.eye(n)[:, [0]]
-        cons += [inc @ pl + root @ p0 + at(gen_nodes) @ pg - at(st_nodes) @ pb == p_net,
+        cons += [inc @ pl + root @ p0 + at(gen_nodes) @ pg - at(st_nodes) @ pb
+                 - at(cut_nodes) @ curt == p_net,
                  inc @ ql + root @ q0 + at(gen_nodes) @ qg == q_load * mult,
                  v == grid.v0_pu - path[:, 1:].T @ (cp.multiply(r_line, pl)
                                                     + cp.multiply(x_line, ql))]
@@ -207,6 +215,9 @@ def reference_stage2(
                  qg >= [g.q_min_mvar for g in gens], qg <= [g.q_max_mvar for g in gens],
                  p0 >= grid.substation_p_min_mw, p0 <= grid.substation_p_max_mw,
                  alpha >= 0, cp.sum(alpha) == 1]
+        forecast = np.asarray(data.pv_forecast_mw[t])[cut]
+        if c_n:
+            cons += [curt >= 0, curt <= forecast]
         if feedback is not None and s_n:
             # the realised import p0 + sum_k K_k e_k(t) within its limits for every error
             # in the tube [lo(t), hi(t)] (``feedback``: the stage-1 result)
@@ -214,6 +225,12 @@ def reference_stage2(
             k_hi = np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]
             cons += [p0 + np.maximum(k_lo, k_hi).sum() <= grid.substation_p_max_mw,
                      p0 + np.minimum(k_lo, k_hi).sum() >= grid.substation_p_min_mw]
+        k_lo = k_hi = 0.0
+        if feedback is not None and s_n:
+            k_lo = float(np.minimum(np.asarray(feedback.gain) * np.asarray(feedback.lo)[t],
+                                    np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]).sum())
+            k_hi = float(np.maximum(np.asarray(feedback.gain) * np.asarray(feedback.lo)[t],
+                                    np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]).sum())
         if form is None:
             up_v = lo_v = up_g = lo_g = 0.0
         else:
@@ -224,22 +241,33 @@ def reference_stage2(
             ones_r = np.ones((xi.shape[1], 1))
             mk = cp.reshape(m_rule @ alpha, (1, lines), order="C")
             coef_v = m_res.T - ones_r @ mk  # (R, L): c_j(alpha) = M[j, res] - m_j 1
-            coef_g = -ones_r @ cp.reshape(alpha[:g_n], (1, g_n), order="C")  # -alpha_g 1^T xi
+            coef_g = -ones_r @ cp.reshape(alpha, (1, a_n), order="C")  # -alpha_a 1^T xi
             bound = lambda c: _sup_cvar(cp, c, xi, lo, hi, risk.beta, risk.epsilon, form)  # noqa: E731,B023
             (up_v, c1), (lo_v, c2) = bound(coef_v), bound(-coef_v)
             (up_g, c3), (lo_g, c4) = bound(coef_g), bound(-coef_g)
             cons += c1 + c2 + c3 + c4
+        # realised output of each participant: pg - alpha s (a DG), -(curt + alpha s) (a
+        # PV unit's curtailment, output minus the curtailed power), p0 - alpha s + K e
+        # (the substation, in the rule)
+        units = cp.hstack([pg, -curt] + ([p0] if grid.substation_in_decision_rule else []))
+        u_max = np.concatenate([p_max, np.zeros(c_n)] + (
+            [[grid.substation_p_max_mw - k_hi]] if grid.substation_in_decision_rule else []))
+        u_min = np.concatenate([p_min, -forecast] + (
+            [[grid.substation_p_min_mw - k_lo]] if grid.substation_in_decision_rule else []))
         cons += [v + up_v <= v_hi[t], v - lo_v >= v_lo[t],
-                 pg + up_g <= p_max, pg - lo_g >= p_min]
+                 units + up_g <= u_max, units - lo_g >= u_min]
         cons += [soc == soc_prev + dt * pb, soc >= sets.z_lo[t + 1], soc <= sets.z_hi[t + 1],
                  pb >= sets.v_lo[t], pb <= sets.v_hi[t]]
         soc_prev = soc
         cost = cost + dt * (np.array([g.cost_per_mwh for g in gens]) @ pg
                             + grid.substation_cost_per_mwh * cp.sum(p0)
-                            + data.price_per_mwh[t] * cp.sum(pb) + deg_cost @ cp.abs(pb))
+                            + data.price_per_mwh[t] * cp.sum(pb) + deg_cost @ cp.abs(pb)
+                            + (cut_cost @ curt if c_n else 0.0))
         if k == 0:
-            first = {"pg": pg, "qg": qg, "alpha": alpha, "p0": p0, "q0": q0, "pb": pb,
-                     "soc": soc}
+            # the model's generators: the DGs, then the curtailment units (output -curt)
+            first = {"pg": cp.hstack([pg, -curt]) if c_n else pg,
+                     "qg": cp.hstack([qg, np.zeros(c_n)]) if c_n else qg,
+                     "alpha": alpha, "p0": p0, "q0": q0, "pb": pb, "soc": soc}
     for name, value in (fix_first or {}).items():
         cons.append(first[name] == np.asarray(value, dtype=float))
     prob = cp.Problem(cp.Minimize(cost), cons)

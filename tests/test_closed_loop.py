@@ -138,10 +138,14 @@ def test_summary_schema_and_outputs(tmp_path) -> None:
 
 
 def test_infeasible_period_is_named_and_soft_fallback_applied(net38) -> None:
-    """A DG floor above what the network can absorb: the period reports the blocking family."""
+    """A DG floor above what the network can absorb: the period reports the blocking family.
+
+    The PV units are not curtailable here: their curtailment would take the decision
+    rule's share off the DGs (what curtailment is for)."""
     cfg = with_overrides(load_config("paper-38bus"), **SMALL)
     gens = tuple(dataclasses.replace(g, p_min_mw=0.74) for g in cfg.generators)
-    cfg = dataclasses.replace(cfg, generators=gens)
+    pv = tuple(dataclasses.replace(p, curtailable=False) for p in cfg.pv)
+    cfg = dataclasses.replace(cfg, generators=gens, pv=pv)
     data = from_config(cfg, np.random.default_rng(0))
     loop = closed_loop(cfg, net38, data)
     soft = [p for p in loop.periods if p.status.value == "soft"]

@@ -360,7 +360,9 @@ def test_a_knob_the_data_cannot_support_ends_at_the_box_with_the_numbers(monkeyp
 @pytest.mark.parametrize("allocation", ["iterative", "conformal"])
 def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
     """When the calibration's plans fall back to the soft problem, a more conservative
-    knob cannot help: the scan stops there and the warning names the grid, not the data."""
+    knob cannot help: the union bound stops there; the conformal scan passes over every
+    soft candidate (a looser one might fit the grid) and, when all are soft, the warning
+    names the grid, not the data."""
     import dataclasses
 
     import wdrmpc
@@ -376,6 +378,7 @@ def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
     if allocation == "iterative":
         assert cal["candidates"] == [cal["floor"]]  # no doubling
         assert cal["soft_periods"] > 0
-    else:  # one candidate below the box tried, then the box
+    else:  # every candidate below the box tried and soft: the box, with the reason
         assert cal["chosen"] == 0
-        assert sum(x is not None for x in cal["losses"]) == 1
+        assert all(x is not None for x in cal["losses"][1:])
+        assert "at every candidate" in cal["box_reason"]

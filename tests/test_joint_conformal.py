@@ -92,7 +92,7 @@ def test_scan_stops_at_the_first_failure_and_never_evaluates_the_box() -> None:
         seen.append(j)
         return np.full(10, 0.0 if j < 3 else 1.0), 0
 
-    chosen, losses, _, _ = scan(losses_at, 8, guarantee="marginal", allowed=0.01,
+    chosen, losses, _, _, _ = scan(losses_at, 8, guarantee="marginal", allowed=0.01,
                                 alpha=0.05, delta=0.1)
     assert chosen == 2
     assert seen == [1, 2, 3]
@@ -107,7 +107,7 @@ def test_marginal_losses_are_monotonised_from_the_box() -> None:
         day[0] = 1.0 if j == 1 else 0.0  # fails at the conservative end only
         return day, 0
 
-    _, losses, _, _ = scan(losses_at, 4, guarantee="marginal", allowed=0.1, alpha=0.05,
+    _, losses, _, _, _ = scan(losses_at, 4, guarantee="marginal", allowed=0.1, alpha=0.05,
                            delta=0.1)
     assert losses[1] == losses[2] == losses[3] == pytest.approx(0.05)
 
@@ -234,3 +234,21 @@ def test_a_joint_run_checkpoints_and_resumes(tmp_path) -> None:
     assert again.loop.resumed_from == 3
     assert again.summary["cost"]["total"] == pytest.approx(first.summary["cost"]["total"],
                                                            rel=1e-12)
+
+
+def test_scan_passes_over_candidates_the_grid_cannot_carry() -> None:
+    """Plans too conservative for the grid's limits (soft periods) are skipped, and the
+    running maximum starts at the first feasible candidate: their failures do not make
+    the looser, feasible candidates fail."""
+    def losses_at(j: int) -> tuple[np.ndarray, int]:
+        if j <= 2:  # soft: the slack violates the limits on every day
+            return np.ones(20), 3
+        return np.zeros(20) if j < 6 else np.ones(20), 0
+
+    chosen, losses, _, soft, start = scan(losses_at, 8, guarantee="marginal", allowed=0.01,
+                                   alpha=0.05, delta=0.1)
+    assert chosen == 5
+    assert soft == 6
+    assert start == 3
+    assert losses[1] == losses[2] == 1.0
+    assert losses[3] == 0.0

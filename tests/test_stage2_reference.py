@@ -175,3 +175,41 @@ def test_substation_in_the_decision_rule_matches() -> None:
         assert ref.first["alpha"].size == spec.gen_nodes.size + 1
         assert _rel(res.objective, ref.objective) <= REL_TOL
         soc = res.applied["soc_next"]
+
+
+def test_curtailment_and_substation_margins_match_on_high_pv() -> None:
+    """paper-38bus-highpv at midday: the PV units' curtailment and the substation's import
+    take part in the decision rule, each with its DR-CVaR limit rows, against the
+    reference's own rows; without them the optimum is costlier (or the problem infeasible),
+    so the comparison sees a wrong row of either."""
+    cfg = with_overrides(load_config("paper-38bus-highpv"), formulation="lipschitz",
+                         **{**SMALL, "epsilon": 0.01})
+    cfg = dataclasses.replace(cfg, time=dataclasses.replace(cfg.time, start_hour=11))
+    net = load_network(cfg.case)
+    data = from_config(cfg, np.random.default_rng(cfg.seed))
+    s1 = run_stage1(cfg, data)
+    spec = feedback_margins(build_spec(cfg, net, data, s1.sets), s1)
+    assert spec.curtail_pv.size == len(cfg.pv)
+    assert spec.n_margin == spec.gen_nodes.size + 1
+    model = Stage2Model(spec, build_dr(cfg, spec, data))
+    soc = np.array([s.soc_init_mwh for s in cfg.stations])
+    for t0 in range(cfg.time.periods):
+        res = model.solve(t0, soc)
+        assert res.status is PeriodStatus.OPTIMAL
+        ref = reference_stage2(cfg, net, data, s1.sets, t0, soc, feedback=s1)
+        assert _rel(res.objective, ref.objective) <= REL_TOL, (t0, res.objective, ref.objective)
+        pinned = reference_stage2(cfg, net, data, s1.sets, t0, soc, feedback=s1,
+                                  fix_first={k: res.applied[k] for k in FIRST_DECISIONS})
+        assert _rel(pinned.objective, ref.objective) <= REL_TOL
+        soc = res.applied["soc_next"]
+    rigid = dataclasses.replace(cfg, pv=tuple(dataclasses.replace(p, curtailable=False)
+                                             for p in cfg.pv),
+                                grid=dataclasses.replace(cfg.grid,
+                                                         substation_in_decision_rule=False))
+    soc0 = np.array([s.soc_init_mwh for s in cfg.stations])
+    flexible = reference_stage2(cfg, net, data, s1.sets, 0, soc0, feedback=s1).objective
+    try:
+        rigid_cost = reference_stage2(rigid, net, data, s1.sets, 0, soc0, feedback=s1).objective
+    except RuntimeError:  # infeasible without them
+        rigid_cost = float("inf")
+    assert rigid_cost > flexible * (1 + 1e-4), (rigid_cost, flexible)

@@ -134,6 +134,8 @@ def _atomic(target: Path, write: Callable[[Path], Any]) -> None:
 #: it (loads, battery charging)
 _VARIABLES: dict[str, tuple[str, str]] = {
     "pg_mw": ("MW", "DG active power output, applied"),
+    "pv_curtailment_mw": ("MW", "PV power curtailed below the forecast, applied (0 for a "
+                          "unit that is not curtailable)"),
     "qg_mvar": ("MVAr", "DG reactive power output, applied"),
     "alpha": ("1", "share of the total PV forecast error each participant absorbs "
               "(decision rule)"),
@@ -174,10 +176,15 @@ def _trajectories(result: RunResult) -> Any:
     bus = np.asarray(result.network.bus_ids)
     station = [s.bus for s in cfg.stations]
     gen = [g.bus for g in cfg.generators]
-    rule = gen + (["substation"] if cfg.grid.substation_in_decision_rule else [])
+    dg = spec.n_dg
+    curtailed = np.zeros((tl, len(cfg.pv)))
+    curtailed[:, spec.curtail_pv] = -loop.pg[:, dg:]
+    rule = gen + [f"pv {cfg.pv[i].bus}" for i in spec.curtail_pv] + (
+        ["substation"] if cfg.grid.substation_in_decision_rule else [])
     data: dict[str, Any] = {
-        "pg_mw": (("time", "generator"), loop.pg),
-        "qg_mvar": (("time", "generator"), loop.qg),
+        "pg_mw": (("time", "generator"), loop.pg[:, :dg]),
+        "qg_mvar": (("time", "generator"), loop.qg[:, :dg]),
+        "pv_curtailment_mw": (("time", "pv"), curtailed),
         "alpha": (("time", "participant"), loop.alpha),
         "p_substation_mw": (("time",), loop.p0),
         "q_substation_mvar": (("time",), loop.q0),
@@ -218,8 +225,8 @@ def _trajectories(result: RunResult) -> Any:
             "station": ("station", station, {"long_name": "bus of the charging station"}),
             "generator": ("generator", gen, {"long_name": "bus of the DG"}),
             "participant": ("participant", [str(r) for r in rule],
-                            {"long_name": "bus of the DG (or substation) in the decision "
-                             "rule"}),
+                            {"long_name": "bus of the DG (or 'pv <bus>': a PV unit's "
+                             "curtailment, or the substation) in the decision rule"}),
             "pv": ("pv", [p.bus for p in cfg.pv], {"long_name": "bus of the PV unit"}),
         },
         attrs={"Conventions": "CF-1.8",

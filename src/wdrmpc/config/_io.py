@@ -31,7 +31,8 @@ __all__ = [
 ]
 
 BUILTIN_CONFIGS = (
-    "paper-38bus", "paper-94bus", "simbench-mv-rural", "simbench-mvlv-rural", "simbench-mvlv-urban",
+    "paper-38bus", "paper-94bus", "paper-38bus-highpv", "simbench-mv-rural",
+    "simbench-mvlv-rural", "simbench-mvlv-urban",
 )
 
 #: Overrides accepted by ``wdrmpc run`` and sweeps: name -> (section, field).

@@ -482,10 +482,6 @@ class ScenarioConfig:
                    f"risk.target = 'joint' is implemented for wdr-mpc; method {self.method.value} "
                    "runs with the per-row target: set risk.target = 'individual' "
                    "(--target individual) and a radius (--epsilon 0.001)")
-            _check(not self.grid.substation_in_decision_rule,
-                   "risk.target = 'joint' does not yet cover the substation's share of the PV "
-                   "error (grid.substation_in_decision_rule = true): set it to false (the DGs "
-                   "absorb the error) or use risk.target = 'individual' (--target individual)")
             _check(self.solver.formulation is Formulation.PROJECTED,
                    f"risk.target = 'joint' needs the projected formulation (rows at levels of "
                    f"their own); formulation {self.solver.formulation.value} runs with "

@@ -67,6 +67,9 @@ class Realisations:
     v: np.ndarray  # (n, Tl, n_nodes)
     p_inj: np.ndarray  # (n, Tl, n_nodes) realised net active injections (MW)
     p0: np.ndarray  # (n, Tl) realised substation import (MW)
+    #: (n, Tl, G) realised lower limit of each generator: a PV curtailment unit cannot
+    #: curtail more than the PV unit produces, ``-(forecast + xi)``
+    pg_min: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,7 +144,11 @@ def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     v += v_nom[None]
     p_inj = _injections(loop, xi, fb, alpha, s)
     p0 = loop.p0[None] - (1.0 - alpha[None, :, : pg.shape[1]].sum(axis=2)) * s + fb.sum(axis=2)
-    return Realisations(soc=soc, pb=pb, pg=pg_real, v=v, p_inj=p_inj, p0=p0)
+    lo = np.broadcast_to(spec.gen_limits()[0][:tl], pg_real.shape).copy()
+    cut = spec.curtail_pv
+    if cut.size:
+        lo[:, :, spec.n_dg:] = -(spec.pv_forecast_mw[None, :tl, cut] + xi[:, :, cut])
+    return Realisations(soc=soc, pb=pb, pg=pg_real, v=v, p_inj=p_inj, p0=p0, pg_min=lo)
 
 
 def _injections(
@@ -181,7 +188,9 @@ def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
     return {
         "soc": over(real.soc, lo_soc, hi_soc),
         "charging_power": over(real.pb, -p_dch, p_ch),
-        "generator": over(real.pg, spec.gen_p_min_mw, spec.gen_p_max_mw),
+        "generator": over(real.pg,
+                          spec.gen_p_min_mw if real.pg_min is None else real.pg_min,
+                          spec.gen_limits()[1][: real.pg.shape[1]]),
         "substation": over(real.p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
         "voltage": over(real.v[:, :, 1:], spec.v_min_pu, spec.v_max_pu),
     }
@@ -411,7 +420,10 @@ def _violations(
     p_dch = col([x.p_discharge_max_mw for x in st])
     a_cl = col(stage1.a_cl)
     gain = col(stage1.gain)
-    g_lo, g_hi = col(spec.gen_p_min_mw), col(spec.gen_p_max_mw)
+    g_lims = spec.gen_limits()
+    g_lo_all, g_hi_all = g_lims[0][:tl], g_lims[1][:tl]  # (Tl, G)
+    cut, n_dg = spec.curtail_pv, spec.n_dg
+    pv_f = spec.pv_forecast_mw[:tl]
     n_p, n_st = fold.refs.size, w.shape[2]
     # dV of a group = [W_res, -W_rule alpha(t), -W_st] @ [u; s; K e], per slot
     weights = [np.hstack([groups.w_res, -(groups.w_rule @ alpha[t])[:, None], -groups.w_st])
@@ -441,7 +453,12 @@ def _violations(
             soc = soc_nom[t + 1][:, None] + e
             slot["soc"] = np.maximum(lo_soc - soc, soc - hi_soc).max(axis=0, initial=0.0)
             pg_t = pg[t][:, None] - alpha[t, :n_gen][:, None] * s
-            slot["generator"] = np.maximum(g_lo - pg_t, pg_t - g_hi).max(axis=0, initial=0.0)
+            g_lo = np.broadcast_to(g_lo_all[t][:, None], pg_t.shape)
+            if cut.size:  # a curtailment unit curtails at most what its PV unit produces
+                g_lo = g_lo.copy()
+                g_lo[n_dg:] = -(pv_f[t, cut][:, None] + xi[idx, t][:, cut].T)
+            slot["generator"] = np.maximum(g_lo - pg_t, pg_t - g_hi_all[t][:, None]).max(
+                axis=0, initial=0.0)
             p0_t = p0_nom[t] - share0[t] * s + fb.sum(axis=0)
             slot["substation"] = np.maximum(spec.substation_p_min_mw - p0_t,
                                             p0_t - spec.substation_p_max_mw)

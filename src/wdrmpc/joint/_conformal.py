@@ -113,6 +113,8 @@ class KnobCalibration:
     sequences_per_day: int
     folds: int
     box_reason: str | None = None
+    #: why the chosen plan does not meet the test (the grid blocks every plan that would)
+    warning: str | None = None
     #: the scenario data the deployed plan is planned and evaluated on: the scenario's own
     #: for marginal and for the box; for confident, the fit days' (forecast = their mean,
     #: the test days' errors taken against it)
@@ -140,7 +142,8 @@ class KnobCalibration:
             "p_values": [num(x) for x in self.p_values],
             "chosen": self.chosen, "level_used": self.candidate.level,
             "epsilon_used": self.candidate.epsilon, "box": self.candidate.is_box,
-            "box_reason": self.box_reason, "allowed_loss": self.allowed_loss,
+            "box_reason": self.box_reason, "warning": self.warning,
+            "allowed_loss": self.allowed_loss,
             "calibration_days": self.calibration_days, "fit_days": self.fit_days,
             "sequences_per_day": self.sequences_per_day, "folds": self.folds,
         }
@@ -307,22 +310,34 @@ def scan(
     allowed: float,
     alpha: float,
     delta: float,
-) -> tuple[int, list[float], list[float], int]:
+) -> tuple[int, list[float], list[float], int, int | None]:
     """Walk the candidates from the box (index 0, never evaluated) towards the least
-    conservative and return ``(chosen, losses, p_values, soft)``.
+    conservative and return ``(chosen, losses, p_values, soft, start)``.
 
     ``losses_at(j)`` gives the per-day losses at candidate ``j`` and the soft periods of
-    its plans. Marginal: the losses are made non-increasing in conservativeness by a
-    running maximum, and the walk goes on while their mean is at most ``allowed``.
-    Confident: fixed-sequence testing, on while the Hoeffding-Bentkus p-value of
-    ``H0: E L > alpha`` is at most ``delta``. The last accepted candidate is chosen.
+    its plans. The candidates whose plans fall back to the soft problem before the first
+    one that does not (the grid's limits cannot carry so conservative a plan) are passed
+    over: more conservatism does not buy reliability there, so the walk starts at the
+    first feasible candidate. Marginal: the losses are made non-increasing in
+    conservativeness by a running maximum from there, and the walk goes on while their
+    mean is at most ``allowed``. Confident: fixed-sequence testing, on while the
+    Hoeffding-Bentkus p-value of ``H0: E L > alpha`` is at most ``delta``. The last
+    accepted candidate is chosen; ``soft`` is the soft periods of the candidates passed
+    over (0: none) and ``start`` the first feasible candidate (None: none was reached).
     """
     losses = [float("nan")] * n_candidates
     pvals = [float("nan")] * n_candidates
     chosen, soft = 0, 0
+    start: int | None = None
     running: np.ndarray | None = None
     for j in range(1, n_candidates):
-        day, soft = losses_at(j)
+        day, soft_j = losses_at(j)
+        if running is None and soft_j:  # infeasible for the grid: pass over it
+            soft += soft_j
+            losses[j] = float(day.mean())
+            continue
+        if running is None:
+            start = j
         running = day if running is None else np.maximum(running, day)
         if guarantee == "marginal":
             losses[j] = float(running.mean())
@@ -334,7 +349,7 @@ def scan(
         if not ok:
             break
         chosen = j
-    return chosen, losses, pvals, soft
+    return chosen, losses, pvals, soft, start
 
 
 def calibrate_knob(
@@ -394,7 +409,7 @@ def calibrate_knob(
     knob, cands = knob_candidates(scale_from.pv_errors_train, beta, epsilon)
     losses = [float("nan")] * len(cands)
     pvals = [float("nan")] * len(cands)
-    chosen, soft = 0, 0
+    chosen, soft, passed = 0, 0, None
     if short is None:
         def losses_at(j: int) -> tuple[np.ndarray, int]:
             out = _losses_at(planner, cands[j], splits, beta)
@@ -402,21 +417,29 @@ def calibrate_knob(
                 progress(j, len(cands) - 1)
             return out
 
-        chosen, losses, pvals, soft = scan(
+        chosen, losses, pvals, soft, passed = scan(
             losses_at, len(cands),
             guarantee=guarantee, allowed=allowed, alpha=alpha, delta=1.0 - confidence)
-    reason = short
-    if chosen == 0 and reason is None and soft:
-        reason = (f"the fold plans fall back to the soft problem ({soft} soft periods at "
-                  f"{knob} {cands[1].epsilon if knob == 'radius' else cands[1].level:.4g}): "
-                  "the grid's limits block the target, not the data; see wdrmpc check")
+    reason, warning = short, None
+    if chosen == 0 and reason is None and soft and passed is None:
+        reason = (f"the fold plans fall back to the soft problem at every candidate ({soft} "
+                  "soft periods): the grid's limits block the target, not the data; see "
+                  "wdrmpc check")
     elif chosen == 0 and reason is None:
+        first = 1 if passed is None else passed
         what = ("mean held-out loss" if guarantee == "marginal" else "Hoeffding-Bentkus p-value")
-        got = losses[1] if guarantee == "marginal" else pvals[1]
+        got = losses[first] if guarantee == "marginal" else pvals[first]
         lim = allowed if guarantee == "marginal" else 1.0 - confidence
-        reason = (f"even the most conservative plan below the box fails the test on the "
-                  f"training days ({what} {got:.4f} > {lim:.4f} at {knob} "
-                  f"{cands[1].epsilon if knob == 'radius' else cands[1].level:.4g})")
+        value = cands[first].epsilon if knob == "radius" else cands[first].level
+        reason = (f"even the most conservative {'feasible ' if soft else ''}plan below the box "
+                  f"fails the test on the training days ({what} {got:.4f} > {lim:.4f} at "
+                  f"{knob} {value:.4g})")
+        if soft and passed is not None:  # the box and the plans near it are soft: the most
+            chosen = passed  # conservative feasible plan is the safer one to deploy
+            warning = (f"the joint target is not met on the training days: the plans at the "
+                       f"{passed - 1} most conservative {knob} candidates fall back to the soft "
+                       f"problem ({soft} soft periods) and {reason}; the run uses that plan. "
+                       "The grid's limits, not the data, stand in the way: see wdrmpc check")
     seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))
     plan_data = data
     if guarantee == "confident" and chosen > 0:  # deployed as certified: planned on the fit
@@ -428,4 +451,4 @@ def calibrate_knob(
         guarantee=guarantee, knob=knob, beta=beta, confidence=conf, candidates=cands,
         losses=tuple(losses), p_values=tuple(pvals), chosen=chosen, allowed_loss=allowed,
         calibration_days=n_cal, fit_days=n_fit, sequences_per_day=seq_per_day, folds=k,
-        box_reason=reason if chosen == 0 else None, plan_data=plan_data)
+        box_reason=reason if chosen == 0 else None, warning=warning, plan_data=plan_data)

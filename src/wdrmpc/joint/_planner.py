@@ -142,7 +142,8 @@ class JointPlanner:
         self.grid = level_grid(self.m_rule, self.m_res)
         self.n_slots = spec.n_slots
         self.n_lines = self.rows.size  # the voltage rows (all non-root nodes unscreened)
-        self.n_gen = spec.gen_nodes.size
+        self.n_gen = spec.n_margin  # rule participants with limit rows (DGs, curtailment,
+        # and the substation when it takes part)
         self.n_st = spec.station_nodes.size
         self.model: Stage2Model | None = None
         self.floor: RiskAllocation | None = None
@@ -299,12 +300,14 @@ class JointPlanner:
         need = {n: np.zeros_like(v) for n, v in out.items()}
         budget = 1.0 - self.config.risk.beta
 
-        # generator rows, columns (t, g)
+        # generator rows (and the substation's, in the rule), columns (t, g)
         x = np.repeat(tot, g, axis=1)
         a = alpha_g.ravel()
+        m_lo, m_hi = (lim[:tl] for lim in spec.margin_limits())
+        units = np.column_stack([loop.pg, loop.p0]) if spec.substation_in_rule else loop.pg
         for name, sign, hi, margin in (
-            ("g_up", -1.0, np.repeat(-lo_s.sum(axis=1), g), spec.gen_p_max_mw[None] - loop.pg),
-            ("g_lo", 1.0, np.repeat(hi_s.sum(axis=1), g), loop.pg - spec.gen_p_min_mw[None]),
+            ("g_up", -1.0, np.repeat(-lo_s.sum(axis=1), g), m_hi - units),
+            ("g_lo", 1.0, np.repeat(hi_s.sum(axis=1), g), units - m_lo),
         ):
             ex = Exact1D(sign * x, epsilon, hi)
             u, nd = _row_budgets(lambda d, ex=ex: a * ex.value(d), margin.ravel(),

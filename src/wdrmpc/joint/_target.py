@@ -72,8 +72,9 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: A
         "planned_on_days": int(np.asarray(cal.plan_data.pv_errors_train).shape[0]),
         "planning_s": time.perf_counter() - t0,
     }
-    if cal.box_reason is not None:
-        msg = f"the joint target uses the support box schedule: {cal.box_reason}"
+    if cal.box_reason is not None or cal.warning is not None:
+        msg = (f"the joint target uses the support box schedule: {cal.box_reason}"
+               if cal.box_reason is not None else str(cal.warning))
         out["warning"] = msg
         warnings.warn(msg, stacklevel=4)
     return JointRun(loop, out, cal.plan_data)

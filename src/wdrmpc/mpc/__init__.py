@@ -10,9 +10,15 @@ from wdrmpc.mpc._dr import (
 )
 from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
-from wdrmpc.mpc._model import HIGHS_OPTIONS, PeriodResult, PeriodStatus, Stage2Model, Violation
+from wdrmpc.mpc._model import (
+    HIGHS_OPTIONS,
+    PeriodResult,
+    PeriodStatus,
+    Stage2Model,
+    Violation,
+)
 from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
-from wdrmpc.mpc._spec import Stage2Spec
+from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 
 __all__ = [
     "LEVEL_GRID_POINTS",
@@ -34,5 +40,6 @@ __all__ = [
     "VoltageRows",
     "build_projected_dr",
     "constant_voltages",
+    "cost_parts",
     "voltage_rows",
 ]

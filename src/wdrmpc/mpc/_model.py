@@ -46,7 +46,7 @@ from wdrmpc.errors import InfeasibleError
 from wdrmpc.mpc._dr import DRTerms, StepCols, StepEntries
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
 from wdrmpc.mpc._rows import ReducedTree, balance_loads, constant_voltages, reduced_tree
-from wdrmpc.mpc._spec import Stage2Spec
+from wdrmpc.mpc._spec import Stage2Spec, cost_parts, margin_unit
 
 __all__ = ["PeriodResult", "PeriodStatus", "Stage2Model", "Violation"]
 
@@ -114,7 +114,7 @@ class _Layout:
     """Column and row offsets inside one step block."""
 
     def __init__(self, spec: Stage2Spec, dr: DRTerms, tree: ReducedTree) -> None:
-        g = spec.gen_nodes.size
+        g, nm = spec.gen_nodes.size, spec.n_margin
         a, s = spec.rule_nodes.size, spec.station_nodes.size
         lines = spec.row_nodes.size
         edges = tree.nodes.size - 1
@@ -124,16 +124,17 @@ class _Layout:
         col_sizes = [
             ("pg", g), ("qg", g), ("alpha", a), ("p0", 1), ("q0", 1),
             ("fp", edges), ("fq", edges), ("v", edges), ("fa", m_edges), ("m", m_edges),
-            ("uV", lines), ("dV", lines), ("uG", g), ("dG", g),
+            ("uV", lines), ("dV", lines), ("uG", nm), ("dG", nm),
             ("pb", s), ("pb_abs", s), ("soc", s), ("soc_prev", s),
-            ("s_vu", lines), ("s_vl", lines), ("s_gu", g), ("s_gl", g), ("s_zl", s), ("s_zh", s),
+            ("s_vu", lines), ("s_vl", lines), ("s_gu", nm), ("s_gl", nm), ("s_zl", s),
+            ("s_zh", s),
             ("aux", dr.aux_per_step),
         ]
         row_sizes = [
             ("bal_p", 1), ("bal_q", 1), ("flow_p", edges), ("flow_q", edges), ("volt", edges),
             ("flow_a", m_edges), ("m_rec", m_edges),
             ("v_up", lines), ("v_lo", lines),
-            ("g_up", g), ("g_lo", g), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s),
+            ("g_up", nm), ("g_lo", nm), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s),
             ("z_lo", s), ("z_hi", s),
             ("abs_pos", s), ("abs_neg", s), ("dr", dr.rows_per_step),
         ]
@@ -198,6 +199,7 @@ class Stage2Model:
         self._dr_pos = [self.lp.positions(e.rows, e.cols) for e in self._dr_patterns]
         self._set_static_bounds()
         self._p_rhs, self._q_rhs, self._volt_rhs = self._balance_rhs()
+        self._limits = (*spec.gen_limits(), *spec.margin_limits())
         self.highs = quiet_highs()
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("time_limit", float(time_limit_s))
@@ -288,13 +290,16 @@ class Stage2Model:
             trip.add(r("v_lo"), c("v")[self._row_pos], 1.0)
             trip.add(r("v_lo"), c("dV"), -1.0)
             trip.add(r("v_lo"), c("s_vl"), 1.0)
-            # generator margins: pg + uG - s_gu <= pmax ; pg - dG + s_gl >= pmin
-            trip.add(r("g_up"), c("pg"), 1.0)
-            trip.add(r("g_up"), c("uG"), 1.0)
-            trip.add(r("g_up"), c("s_gu"), -1.0)
-            trip.add(r("g_lo"), c("pg"), 1.0)
-            trip.add(r("g_lo"), c("dG"), -1.0)
-            trip.add(r("g_lo"), c("s_gl"), 1.0)
+            # generator margins: pg + uG - s_gu <= pmax ; pg - dG + s_gl >= pmin (and the
+            # substation's import p0 in the last row when it takes part in the rule)
+            n_g = spec.gen_nodes.size
+            for kind, margin, slack, sign in (("g_up", "uG", "s_gu", 1.0),
+                                              ("g_lo", "dG", "s_gl", -1.0)):
+                trip.add(r(kind)[:n_g], c("pg"), 1.0)
+                if spec.substation_in_rule:
+                    trip.add(r(kind)[n_g:], c("p0"), 1.0)
+                trip.add(r(kind), c(margin), sign)
+                trip.add(r(kind), c(slack), -sign)
             trip.add(np.full(spec.rule_nodes.size, r("alpha_sum")[0]), c("alpha"), 1.0)
             # SoC: soc_k - soc_prev_k - dt pb_k = 0 and the link soc_prev_k - soc_{k-1} = 0,
             # blocks forming a ring (k-1 mod Tc). The first block's link row is free and
@@ -325,8 +330,6 @@ class Stage2Model:
         for k in range(self.tc):
             c = lambda name, k=k: lay.c(k, name)  # noqa: E731
             r = lambda name, k=k: lay.r(k, name)  # noqa: E731
-            lp.col_lower[c("pg")] = spec.gen_p_min_mw
-            lp.col_upper[c("pg")] = spec.gen_p_max_mw
             lp.col_lower[c("qg")] = spec.gen_q_min_mvar
             lp.col_upper[c("qg")] = spec.gen_q_max_mvar
             lp.col_lower[c("alpha")] = 0.0
@@ -362,8 +365,6 @@ class Stage2Model:
                 for side, name in ((0, "uV"), (1, "dV")):  # no cut rows: no margin
                     cols = c(name)[~keep[side].any(axis=1)]
                     lp.col_lower[cols] = lp.col_upper[cols] = 0.0
-            lp.row_upper[r("g_up")] = spec.gen_p_max_mw
-            lp.row_lower[r("g_lo")] = spec.gen_p_min_mw
             lp.row_lower[r("abs_pos")] = 0.0
             lp.row_lower[r("abs_neg")] = 0.0
 
@@ -394,6 +395,7 @@ class Stage2Model:
                              "new Stage2Model for other rows")
         self.spec = spec
         self._p_rhs, self._q_rhs, self._volt_rhs = self._balance_rhs()
+        self._limits = (*spec.gen_limits(), *spec.margin_limits())
         self._block_slot[:] = -1
         self._couple_done = False
 
@@ -423,6 +425,11 @@ class Stage2Model:
         lp.col_lower[pb] = spec.v_lo[t]
         lp.col_upper[pb] = spec.v_hi[t]
         lp.cost[pb] = spec.price_per_mwh[t] * spec.dt_h
+        pg_lo, pg_hi, m_lo, m_hi = self._limits
+        lp.col_lower[lay.c(b, "pg")] = pg_lo[t]
+        lp.col_upper[lay.c(b, "pg")] = pg_hi[t]
+        lp.row_upper[lay.r(b, "g_up")] = m_hi[t]
+        lp.row_lower[lay.r(b, "g_lo")] = m_lo[t]
         if spec.p0_lo_mw is not None and spec.p0_hi_mw is not None:
             p0 = lay.c(b, "p0")
             lp.col_lower[p0] = spec.p0_lo_mw[t]
@@ -620,14 +627,8 @@ class Stage2Model:
             out: np.ndarray = blk[:, lay.col[name]]
             return out
 
-        dt = spec.dt_h
         price = spec.price_per_mwh[t0:t0 + self.tc]
-        parts = {
-            "generation": float(np.sum(take("pg") @ spec.gen_cost_per_mwh) * dt),
-            "substation": float(np.sum(take("p0")) * spec.substation_cost_per_mwh * dt),
-            "charging": float(np.sum(price[:, None] * take("pb")) * dt),
-            "degradation": float(np.sum(take("pb_abs") @ spec.degradation_cost_per_mwh) * dt),
-        }
+        parts = cost_parts(spec, take("pg"), take("p0"), take("pb"), take("pb_abs"), price)
         slack = {name: take(name) for name in lay.slack_names}
         parts["penalty"] = float(sum(np.sum(v) for v in slack.values()) * spec.soft_penalty)
         details = self._describe_violations(t0, slack) if status is PeriodStatus.SOFT else ()
@@ -649,15 +650,16 @@ class Stage2Model:
     def _describe_violations(self, t0: int, slack: dict[str, np.ndarray]) -> tuple[Violation, ...]:
         spec = self.spec
         lines = spec.row_nodes  # slack column i of a voltage family is row node i
+        units = np.concatenate([spec.gen_nodes, [0] if spec.substation_in_rule else []])
         names = {
             "s_vu": ("voltage upper", "voltage upper limit (with DR-CVaR margin)", "bus", lines,
                      "p.u."),
             "s_vl": ("voltage lower", "voltage lower limit (with DR-CVaR margin)", "bus", lines,
                      "p.u."),
             "s_gu": ("generator upper", "generator upper limit (with DR-CVaR margin)",
-                     "generator at bus", spec.gen_nodes, "MW"),
+                     "generator at bus", units, "MW"),
             "s_gl": ("generator lower", "generator lower limit (with DR-CVaR margin)",
-                     "generator at bus", spec.gen_nodes, "MW"),
+                     "generator at bus", units, "MW"),
             "s_zl": ("SoC lower", "tightened SoC set, lower side", "station at bus",
                      spec.station_nodes, "MWh"),
             "s_zh": ("SoC upper", "tightened SoC set, upper side", "station at bus",
@@ -667,8 +669,10 @@ class Stage2Model:
         for key, values in slack.items():
             family, label, kind, nodes, unit = names[key]
             for k, i in zip(*np.nonzero(values > _SLACK_TOL), strict=True):
+                what, element = (margin_unit(spec, int(i), label) if key in ("s_gu", "s_gl")
+                                 else (label, kind))
                 out.append(Violation(
-                    family=family, label=label, element=kind, bus=int(spec.bus_of(int(nodes[i]))),
+                    family=family, label=what, element=element, bus=int(spec.bus_of(int(nodes[i]))),
                     step=int(k), slot=t0 + int(k), amount=float(values[k, i]), unit=unit,
                 ))
         return tuple(out)

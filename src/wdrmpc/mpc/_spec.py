@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Stage2Spec"]
+__all__ = ["Stage2Spec", "cost_parts", "margin_unit"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -78,6 +78,50 @@ class Stage2Spec:
     #: (H, 2, K) whether the upper / lower limit of each row node can bind in each slot (a
     #: side that cannot gets a free row and free margin cuts there); None: everywhere
     voltage_sides: np.ndarray | None = None
+    #: PV curtailment units: the last ``curtail_pv.size`` generators are the curtailment
+    #: of these PV units (indices into ``pv_nodes``), a unit at the PV node whose output
+    #: ``pg = -curtailed MW`` lies in ``[-forecast(t), 0]`` (:attr:`gen_p_min_slot_mw`) and
+    #: whose cost per MW of ``pg`` is minus the curtailment cost. They take part in the
+    #: decision rule like the DGs (docs/formulation.md, item 15).
+    curtail_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    #: (H, G) per-slot generator limits replacing ``gen_p_{min,max}_mw`` (the curtailment
+    #: units' lower limit is minus the PV forecast); None: the static limits every slot
+    gen_p_min_slot_mw: np.ndarray | None = None
+    gen_p_max_slot_mw: np.ndarray | None = None
+
+    @property
+    def n_dg(self) -> int:
+        """The dispatchable generators (the generators that are not PV curtailment)."""
+        return int(self.gen_nodes.size - self.curtail_pv.size)
+
+    @property
+    def n_margin(self) -> int:
+        """Rule participants with limit rows (DR-CVaR margins): every generator, and the
+        substation when it takes part in the decision rule."""
+        return int(self.gen_nodes.size + (1 if self.substation_in_rule else 0))
+
+    def gen_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(H, G)`` lower and upper active-power limits of every generator per slot."""
+        h, g = self.n_slots, self.gen_nodes.size
+        lo = (np.broadcast_to(self.gen_p_min_mw, (h, g)) if self.gen_p_min_slot_mw is None
+              else np.asarray(self.gen_p_min_slot_mw))
+        hi = (np.broadcast_to(self.gen_p_max_mw, (h, g)) if self.gen_p_max_slot_mw is None
+              else np.asarray(self.gen_p_max_slot_mw))
+        return lo, hi
+
+    def margin_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(H, n_margin)`` limits of the margin rows: the generators', then the
+        substation's import (less the battery feedback's tube where set) if it is in the
+        rule."""
+        lo, hi = self.gen_limits()
+        if not self.substation_in_rule:
+            return lo, hi
+        h = self.n_slots
+        p_lo = (np.full(h, self.substation_p_min_mw) if self.p0_lo_mw is None
+                else np.asarray(self.p0_lo_mw, dtype=float))
+        p_hi = (np.full(h, self.substation_p_max_mw) if self.p0_hi_mw is None
+                else np.asarray(self.p0_hi_mw, dtype=float))
+        return np.column_stack([lo, p_lo]), np.column_stack([hi, p_hi])
 
     @property
     def row_nodes(self) -> np.ndarray:
@@ -144,6 +188,35 @@ class Stage2Spec:
         m = self.sensitivity_x_pu_per_mvar if reactive else self.sensitivity_pu_per_mw
         out: np.ndarray = m[:, pos]
         return out
+
+
+def cost_parts(spec: Stage2Spec, pg: np.ndarray, p0: np.ndarray, pb: np.ndarray,
+               pb_abs: np.ndarray, price: np.ndarray) -> dict[str, float]:
+    """Cost ($) of a schedule by part; ``curtailment`` only where the spec has PV
+    curtailment units (their ``pg`` is minus the curtailed power, their cost negative)."""
+    dt = spec.dt_h
+    cost = spec.gen_cost_per_mwh
+    g = spec.n_dg
+    parts = {
+        "generation": float(np.sum(pg[:, :g] @ cost[:g]) * dt),
+        "substation": float(np.sum(p0) * spec.substation_cost_per_mwh * dt),
+        "charging": float(np.sum(price[:, None] * pb) * dt),
+        "degradation": float(np.sum(pb_abs @ spec.degradation_cost_per_mwh) * dt),
+    }
+    if spec.curtail_pv.size:
+        parts["curtailment"] = float(np.sum(pg[:, g:] @ cost[g:]) * dt)
+    return parts
+
+
+def margin_unit(spec: Stage2Spec, i: int, label: str) -> tuple[str, str]:
+    """(label, element) of margin row ``i``: a DG, a PV unit's curtailment or the
+    substation."""
+    if i >= spec.gen_nodes.size:
+        return label.replace("generator", "substation import"), "substation at bus"
+    if i >= spec.n_dg:
+        return (label.replace("generator upper limit", "curtailment at least 0").replace(
+            "generator lower limit", "curtailment at most the PV forecast"), "PV unit at bus")
+    return label, "generator at bus"
 
 
 def _per_node(mult: np.ndarray, load: np.ndarray) -> np.ndarray:

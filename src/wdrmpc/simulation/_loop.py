@@ -20,6 +20,7 @@ from wdrmpc.mpc import (
     Stage2Model,
     Stage2Spec,
     build_projected_dr,
+    cost_parts,
     voltage_rows,
 )
 from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
@@ -38,6 +39,7 @@ __all__ = [
     "build_dr",
     "build_spec",
     "closed_loop",
+    "curtailable_pv",
     "degradation_cost_per_mwh",
     "feedback_margins",
     "run_stage1",
@@ -108,15 +110,9 @@ class ClosedLoop:
     def applied_cost(self) -> dict[str, float]:
         """Cost of the applied first steps over the run, by part ($)."""
         spec = self.spec
-        dt = spec.dt_h
         n = self.pg.shape[0]
-        price = spec.price_per_mwh[:n]
-        parts = {
-            "generation": float(np.sum(self.pg @ spec.gen_cost_per_mwh) * dt),
-            "substation": float(np.sum(self.p0) * spec.substation_cost_per_mwh * dt),
-            "charging": float(np.sum(price[:, None] * self.pb) * dt),
-            "degradation": float(np.sum(np.abs(self.pb) @ spec.degradation_cost_per_mwh) * dt),
-        }
+        parts = cost_parts(spec, self.pg, self.p0, self.pb, np.abs(self.pb),
+                           spec.price_per_mwh[:n])
         parts["total"] = float(sum(parts.values()))
         return parts
 
@@ -141,6 +137,19 @@ def build_spec(
     gens = config.generators
     grid = config.grid
     node = net.node_indices
+    cut = curtailable_pv(config)
+    forecast = np.asarray(data.pv_forecast_mw, dtype=float)
+    n_slots = forecast.shape[0]
+    dg = len(gens)
+    per_slot: dict[str, Any] = {}
+    if cut.size:  # the curtailment units' limits follow the forecast: [-forecast(t), 0]
+        per_slot["gen_p_min_slot_mw"] = np.hstack([
+            np.broadcast_to([g.p_min_mw for g in gens], (n_slots, dg)), -forecast[:, cut]])
+        per_slot["gen_p_max_slot_mw"] = np.hstack([
+            np.broadcast_to([g.p_max_mw for g in gens], (n_slots, dg)),
+            np.zeros((n_slots, cut.size))])
+    cut_units = [config.pv[i] for i in cut]
+    zeros = [0.0] * cut.size
     return Stage2Spec(
         parent=np.asarray(net.parent),
         r_pu=np.asarray(net.r),
@@ -151,12 +160,16 @@ def build_spec(
         v_max_pu=grid.v_max_pu,
         p_load_mw=np.asarray(net.p_load) * grid.load_scale,
         q_load_mvar=np.asarray(net.q_load) * grid.load_scale,
-        gen_nodes=np.asarray(node([g.bus for g in gens]), dtype=np.int64),
-        gen_p_min_mw=np.array([g.p_min_mw for g in gens]),
-        gen_p_max_mw=np.array([g.p_max_mw for g in gens]),
-        gen_q_min_mvar=np.array([g.q_min_mvar for g in gens]),
-        gen_q_max_mvar=np.array([g.q_max_mvar for g in gens]),
-        gen_cost_per_mwh=np.array([g.cost_per_mwh for g in gens]),
+        gen_nodes=np.asarray(node([g.bus for g in gens] + [p.bus for p in cut_units]),
+                             dtype=np.int64),
+        gen_p_min_mw=np.array([g.p_min_mw for g in gens] + [-p.rating_mw for p in cut_units]),
+        gen_p_max_mw=np.array([g.p_max_mw for g in gens] + zeros),
+        gen_q_min_mvar=np.array([g.q_min_mvar for g in gens] + zeros),
+        gen_q_max_mvar=np.array([g.q_max_mvar for g in gens] + zeros),
+        gen_cost_per_mwh=np.array([g.cost_per_mwh for g in gens]
+                                  + [-p.curtailment_cost_per_mwh for p in cut_units]),
+        curtail_pv=cut,
+        **per_slot,
         substation_in_rule=grid.substation_in_decision_rule,
         substation_cost_per_mwh=grid.substation_cost_per_mwh,
         substation_p_min_mw=grid.substation_p_min_mw,
@@ -180,6 +193,12 @@ def build_spec(
         bus_ids=np.asarray(net.bus_ids),
         **_shunts(net, grid.v0_pu),
     )
+
+
+def curtailable_pv(config: ScenarioConfig) -> np.ndarray:
+    """Indices of the PV units whose curtailment the plan and the decision rule use (the
+    ``curtailable`` ones)."""
+    return np.array([i for i, p in enumerate(config.pv) if p.curtailable], dtype=np.int64)
 
 
 def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, np.ndarray]:
@@ -311,7 +330,7 @@ def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DR
     support = data.pv_error_support
     risk = config.risk
     form = config.solver.formulation
-    n_gen = spec.gen_nodes.size
+    n_gen = spec.n_margin  # every rule participant with limits: DGs, curtailment, substation
     if form is Formulation.PROJECTED:
         return build_projected_dr(
             m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=risk.beta,
