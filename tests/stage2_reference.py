@@ -157,7 +157,7 @@ def reference_stage2(
     gen_nodes = np.asarray(node([g.bus for g in gens]), dtype=int)
     pv_nodes = np.asarray(node([p.bus for p in config.pv]), dtype=int)
     st_nodes = np.asarray(node([s.bus for s in stations]), dtype=int)
-    cut = [i for i, p in enumerate(config.pv) if p.curtailable]
+    cut = [i for i, p in enumerate(config.pv) if p.curtailable and grid.pv_curtailment]
     cut_nodes = pv_nodes[cut]
     cut_cost = np.array([config.pv[i].curtailment_cost_per_mwh for i in cut])
     rule_nodes = np.concatenate([gen_nodes, cut_nodes] + (

@@ -43,6 +43,14 @@ def _plain(loop, data, w, xi):
             soc = loop.soc[t + 1] + e
             s = xi[i, t].sum()
             pg = loop.pg[t] - loop.alpha[t, :n_gen] * s
+            # a DG within its limits; a PV unit's curtailment (output -curtailed) between 0
+            # and what the unit produces
+            dg, cut = spec.n_dg, spec.curtail_pv
+            g_lo = np.concatenate([[g.p_min_mw for g in loop.config.generators],
+                                   -np.maximum(spec.pv_forecast_mw[t, cut] + xi[i, t, cut], 0)])
+            g_hi = np.concatenate([[g.p_max_mw for g in loop.config.generators], np.zeros(
+                cut.size)])
+            assert g_lo.size == pg.size == dg + cut.size
             p = -spec.p_load_mw * spec.demand_multiplier[t]
             np.add.at(p, spec.gen_nodes, pg)
             np.add.at(p, spec.pv_nodes, spec.pv_forecast_mw[t] + xi[i, t])
@@ -57,7 +65,7 @@ def _plain(loop, data, w, xi):
                  [st.capacity_mwh for st in loop.config.stations]),
                 ("charging_power", pb, [-st.p_discharge_max_mw for st in loop.config.stations],
                  [st.p_charge_max_mw for st in loop.config.stations]),
-                ("generator", pg, spec.gen_p_min_mw, spec.gen_p_max_mw),
+                ("generator", pg, g_lo, g_hi),
                 ("substation", p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
                 ("voltage", v, spec.v_min_pu, spec.v_max_pu),
             ):

@@ -245,10 +245,11 @@ def test_config_targets_and_auto_radius() -> None:
     cfg = load_config("paper-38bus")
     assert cfg.risk.target == "joint"
     assert cfg.risk.auto_epsilon
-    with pytest.raises(ConfigError, match="--target individual"):
-        with_overrides(cfg, formulation="exact")
-    with pytest.raises(ConfigError, match="--target individual"):
-        with_overrides(cfg, method="saa-mpc")
+    # every method and form runs under the joint target; the union bound only with WDR-MPC
+    assert with_overrides(cfg, formulation="exact").risk.target == "joint"
+    assert with_overrides(cfg, method="saa-mpc").risk.target == "joint"
+    with pytest.raises(ConfigError, match="risk.allocation = 'conformal'"):
+        with_overrides(cfg, method="saa-mpc", allocation="iterative")
     with pytest.raises(ConfigError, match="joint target"):
         with_overrides(cfg, target="individual")  # auto radius without the joint target
     ok = with_overrides(cfg, target="individual", epsilon=0.001, method="saa-mpc")
@@ -382,3 +383,38 @@ def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
         assert cal["chosen"] == 0
         assert all(x is not None for x in cal["losses"][1:])
         assert "at every candidate" in cal["box_reason"]
+
+
+@pytest.mark.parametrize(("method", "formulation"), [
+    ("saa-mpc", "projected"), ("normal-mpc", "projected"), ("static", "projected"),
+    ("deterministic", "projected"), ("wdr-mpc", "lipschitz")])
+def test_every_method_and_form_runs_under_the_joint_target(method: str,
+                                                           formulation: str) -> None:
+    """The same calibration for every method: SAA-MPC's knob is the per-row level (radius
+    0 throughout), Normal MPC and the Static method keep their own tube, a per-sample form
+    gets its rows at each candidate; the deterministic reference has nothing to calibrate."""
+    import warnings
+
+    import wdrmpc
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = wdrmpc.run("paper-38bus", method=method, formulation=formulation, periods=2,
+                       horizon=3, tests=50, rounds=1, ac_scenarios=0)
+    risk = r.summary["risk"]
+    assert risk["target"] == "joint"
+    if method == "deterministic":
+        assert "calibration" not in risk
+        return
+    cal = risk["calibration"]
+    assert cal["knob"] == ("level" if method == "saa-mpc" else "radius")
+    if method == "saa-mpc":
+        assert {c["epsilon"] for c in cal["candidates"]} == {0.0}
+    if method in ("normal-mpc", "static"):  # their own stage 1, whatever the candidate
+        from wdrmpc.simulation import run_stage1
+
+        cfg = r.loop.config
+        own = run_stage1(dataclasses.replace(cfg, risk=dataclasses.replace(
+            cfg.risk, epsilon=0.0, target="individual")), r.data)
+        np.testing.assert_allclose(r.loop.stage1.hi, own.hi)
+        np.testing.assert_allclose(r.loop.stage1.lo, own.lo)

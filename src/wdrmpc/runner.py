@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from wdrmpc._io import prepare_output_dir, write_json_atomic
-from wdrmpc.config import ScenarioConfig, config_to_dict, load_config, with_overrides
+from wdrmpc.config import Method, ScenarioConfig, config_to_dict, load_config, with_overrides
 
 __all__ = ["RunResult", "run"]
 
@@ -333,7 +333,11 @@ def run(
     rng = np.random.default_rng(cfg.seed)
     data = from_config(cfg, rng)
     checkpoint = Path(out) / "periods.json" if out is not None else None
-    if cfg.risk.target == "joint":
+    deterministic = cfg.method is Method.DETERMINISTIC
+    if cfg.risk.target == "joint" and deterministic and cfg.risk.auto_epsilon:
+        # the perfect-forecast reference has no margins to calibrate: nothing reads a radius
+        cfg = dataclasses.replace(cfg, risk=dataclasses.replace(cfg.risk, epsilon=0.0))
+    if cfg.risk.target == "joint" and not deterministic:
         from wdrmpc.joint import plan_joint
 
         joint = plan_joint(cfg, network, data, progress=progress, checkpoint=checkpoint,
@@ -341,7 +345,7 @@ def run(
         loop, risk, data = joint.loop, joint.risk, joint.data
     else:
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint)
-        risk = {"target": "individual", "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
+        risk = {"target": cfg.risk.target, "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
                 "epsilon_used": cfg.risk.radius,
                 "allocation": {"method": "none: every row at 1 - beta"}}
     t_eval = time.perf_counter()

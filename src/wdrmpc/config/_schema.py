@@ -138,8 +138,14 @@ class GridConfig:
     substation_p_min_mw: float = -1.0e3
     substation_p_max_mw: float = 1.0e3
     substation_in_decision_rule: bool = False
+    #: whether the PV units' curtailment is used at all (each unit's ``curtailable`` then
+    #: says whether it can be curtailed); false: no PV unit is curtailed
+    pv_curtailment: bool = True
 
     def __post_init__(self) -> None:
+        for name in ("substation_in_decision_rule", "pv_curtailment"):
+            _check(isinstance(getattr(self, name), bool),
+                   f"grid.{name} = {getattr(self, name)!r} must be true or false")
         for name in ("v_min_pu", "v_max_pu", "v0_pu", "voltage_margin_pu", "load_scale",
                      "substation_cost_per_mwh",
                      "substation_p_min_mw", "substation_p_max_mw"):
@@ -289,7 +295,7 @@ class RiskConfig:
     dynamic_samples: int = 500
     tests: int = 5000
     rounds: int = 50
-    target: str = "individual"
+    target: str = "joint"
     allocation: str = "conformal"
     folds: int = 5
     guarantee: str = "marginal"
@@ -477,15 +483,13 @@ class ScenarioConfig:
             buses = [item.bus for item in getattr(self, name)]
             dup = sorted({b for b in buses if buses.count(b) > 1})
             _check(not dup, f"{name}: more than one entry at bus {dup}; merge them into one")
-        if self.risk.target == "joint":
-            _check(self.method is Method.WDR_MPC,
-                   f"risk.target = 'joint' is implemented for wdr-mpc; method {self.method.value} "
-                   "runs with the per-row target: set risk.target = 'individual' "
-                   "(--target individual) and a radius (--epsilon 0.001)")
-            _check(self.solver.formulation is Formulation.PROJECTED,
-                   f"risk.target = 'joint' needs the projected formulation (rows at levels of "
-                   f"their own); formulation {self.solver.formulation.value} runs with "
-                   "risk.target = 'individual' (--target individual) and a radius")
+        if self.risk.target == "joint" and self.risk.allocation in ("iterative", "bonferroni"):
+            _check(self.method is Method.WDR_MPC
+                   and self.solver.formulation is Formulation.PROJECTED,
+                   f"risk.allocation = {self.risk.allocation!r} (the union bound) is "
+                   f"implemented for wdr-mpc with the projected formulation; method "
+                   f"{self.method.value} with formulation {self.solver.formulation.value} runs "
+                   "under the joint target with risk.allocation = 'conformal' (the default)")
 
     def validate_against(self, bus_ids: Any, root_bus: int) -> None:
         """Check every device bus exists in the network and no PV unit sits on the root."""

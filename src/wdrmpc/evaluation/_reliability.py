@@ -68,7 +68,7 @@ class Realisations:
     p_inj: np.ndarray  # (n, Tl, n_nodes) realised net active injections (MW)
     p0: np.ndarray  # (n, Tl) realised substation import (MW)
     #: (n, Tl, G) realised lower limit of each generator: a PV curtailment unit cannot
-    #: curtail more than the PV unit produces, ``-(forecast + xi)``
+    #: curtail more than the PV unit produces, ``-max(forecast + xi, 0)``
     pg_min: np.ndarray | None = None
 
 
@@ -147,7 +147,8 @@ def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     lo = np.broadcast_to(spec.gen_limits()[0][:tl], pg_real.shape).copy()
     cut = spec.curtail_pv
     if cut.size:
-        lo[:, :, spec.n_dg:] = -(spec.pv_forecast_mw[None, :tl, cut] + xi[:, :, cut])
+        lo[:, :, spec.n_dg:] = -np.maximum(spec.pv_forecast_mw[None, :tl, cut] + xi[:, :, cut],
+                                           0.0)
     return Realisations(soc=soc, pb=pb, pg=pg_real, v=v, p_inj=p_inj, p0=p0, pg_min=lo)
 
 
@@ -456,7 +457,7 @@ def _violations(
             g_lo = np.broadcast_to(g_lo_all[t][:, None], pg_t.shape)
             if cut.size:  # a curtailment unit curtails at most what its PV unit produces
                 g_lo = g_lo.copy()
-                g_lo[n_dg:] = -(pv_f[t, cut][:, None] + xi[idx, t][:, cut].T)
+                g_lo[n_dg:] = -np.maximum(pv_f[t, cut][:, None] + xi[idx, t][:, cut].T, 0.0)
             slot["generator"] = np.maximum(g_lo - pg_t, pg_t - g_hi_all[t][:, None]).max(
                 axis=0, initial=0.0)
             p0_t = p0_nom[t] - share0[t] * s + fb.sum(axis=0)

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from wdrmpc.config import ScenarioConfig
+from wdrmpc.config import Formulation, Method, ScenarioConfig
 from wdrmpc.dro import (
     Exact1D,
     LipschitzRows,
@@ -35,7 +35,14 @@ from wdrmpc.dro import (
     smallest_budget,
 )
 from wdrmpc.errors import TubeError
-from wdrmpc.mpc import PeriodStatus, Stage2Model, build_level_dr, level_grid
+from wdrmpc.mpc import (
+    DRTerms,
+    PeriodStatus,
+    PerSampleDR,
+    Stage2Model,
+    build_level_dr,
+    level_grid,
+)
 from wdrmpc.simulation import (
     ClosedLoop,
     Prepared,
@@ -108,7 +115,12 @@ class JointPlanner:
 
     Parameters
     ----------
-    config : the scenario (method ``wdr-mpc``, projected formulation).
+    config : the scenario. The tube follows the method: WDR-MPC's at the allocation's
+        levels and radius, SAA-MPC's at those levels with radius 0 (empirical), and
+        Normal MPC (no tube) and the Static method keep their own stage 1. The static
+        rows follow the formulation: the projected one at the allocation's levels, a
+        per-sample form (``lipschitz``, ``exact``) at the allocation's one level (the
+        box by the projected rows).
     network, data : the network and the scenario data whose *training* sets are used
         (PV errors, disturbances); the held-out test sets are never read.
     """
@@ -118,10 +130,15 @@ class JointPlanner:
         self.network = network
         self.data = data
         t0 = time.perf_counter()
-        # the gain (LMI design); the tube's own radius does not matter here
+        # the gain (LMI design); the tube's own radius does not matter here, except for the
+        # methods that keep their own stage 1 (at the configured radius, 0 for "auto")
+        self.own_tube = config.method in (Method.NORMAL_MPC, Method.STATIC)
+        radius = 0.0 if not self.own_tube or config.risk.auto_epsilon else config.risk.radius
         gain_cfg = dataclasses.replace(config, risk=dataclasses.replace(
-            config.risk, epsilon=0.0, target="individual"))
+            config.risk, epsilon=radius, target="individual"))
         self.base_stage1 = run_stage1(gain_cfg, data)
+        self._own_cfg = gain_cfg
+        self._own: dict[int, tuple[Any, Stage1Result]] = {}
         self.stage1_s = time.perf_counter() - t0
         spec = build_spec(config, network, data, self.base_stage1.sets)
         # the voltage rows, screened with the widest bounds any allocation can give: the
@@ -182,7 +199,7 @@ class JointPlanner:
         ``fill`` of its battery's SoC range and (through ``|K|``) its power range."""
         st = self.config.stations
         out = np.zeros((self.n_slots + 1, self.n_st))
-        if not self.n_st:
+        if not self.n_st or self.own_tube:
             return out
         w = np.asarray(self.data.disturbances_train)
         w_lo, w_hi = self.data.disturbance_model.support()
@@ -196,8 +213,7 @@ class JointPlanner:
             room = fill * np.minimum(width_soc, np.where(k > 0, width_pow / k, np.inf))
         n, t, s_n = e.shape
         x = e.reshape(n, t * s_n)
-        eps = (self.config.risk.epsilon_dynamic if self.config.risk.epsilon_dynamic is not None
-               else epsilon)
+        eps = self.tube_radius(epsilon)
         up = Exact1D(x, eps, e_hi[1:].ravel())
         dn = Exact1D(-x, eps, -e_lo[1:].ravel())
 
@@ -224,6 +240,23 @@ class JointPlanner:
         out[1:] = floor.reshape(t, s_n)
         return out
 
+    def _own_stage1(self, d: Any) -> Stage1Result:
+        """The method's own stage 1 on ``d``'s training sequences (a fold's plan sees only
+        its fold's), computed once per data set."""
+        if d is self.data:
+            return self.base_stage1
+        key = id(d)
+        if key not in self._own:
+            self._own[key] = (d, run_stage1(self._own_cfg, d))  # d kept: its id stays its
+        return self._own[key][1]
+
+    def tube_radius(self, epsilon: float) -> float:
+        """The tube's radius at static radius ``epsilon``: ``risk.epsilon_dynamic`` if
+        set, 0 for SAA-MPC (the empirical tube), else ``epsilon``."""
+        if self.config.risk.epsilon_dynamic is not None:
+            return float(self.config.risk.epsilon_dynamic)
+        return 0.0 if self.config.method is Method.SAA_MPC else float(epsilon)
+
     def robust(self) -> RiskAllocation:
         return RiskAllocation.zero(slots=self.n_slots, periods=self.config.time.periods,
                                    lines=self.n_lines, gens=self.n_gen, stations=self.n_st)
@@ -236,15 +269,14 @@ class JointPlanner:
         cfg = self.config
         st = cfg.stations
         t0 = time.perf_counter()
-        eps_tube = cfg.risk.epsilon_dynamic if cfg.risk.epsilon_dynamic is not None else epsilon
         e_up, e_lo = np.array(alloc.e_up), np.array(alloc.e_lo)
         if self.floor is not None:  # the tail beyond the run is outside the budget: any
             tail = slice(cfg.time.periods + 1, None)  # level is allowed; keep its tube fitting
             e_up[tail] = np.maximum(e_up[tail], self.floor.e_up[tail])
             e_lo[tail] = np.maximum(e_lo[tail], self.floor.e_lo[tail])
-        stage1 = tube_at_levels(
+        stage1 = self._own_stage1(d) if self.own_tube else tube_at_levels(
             self.base_stage1, d.disturbances_train, d.disturbance_model.support(),
-            e_up, e_lo, eps_tube,
+            e_up, e_lo, self.tube_radius(epsilon),
             soc_min=[s.soc_min_mwh for s in st], soc_max=[s.capacity_mwh for s in st],
             p_ch_max=[s.p_charge_max_mw for s in st],
             p_dch_max=[s.p_discharge_max_mw for s in st],
@@ -254,19 +286,36 @@ class JointPlanner:
                              voltage=True), voltage_rows=self.voltage_rows,
             voltage_sides=self.voltage_sides)
         t1 = time.perf_counter()
-        dr = build_level_dr(
-            m_rule=self.m_rule, m_res=self.m_res, samples=np.asarray(d.pv_errors_train),
-            support=d.pv_error_support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
-            grid=self.grid, m_ref=m_ref, sides=self.voltage_sides,
-        )
+        dr = self._dr(alloc, epsilon, d, m_ref)
         t2 = time.perf_counter()
-        if self.model is None:
+        if (self.model is None or isinstance(dr, PerSampleDR)
+                or isinstance(self.model.dr, PerSampleDR)):  # a per-sample form's rows
+            # change with the level and radius: every candidate builds its model
             self.model = Stage2Model(spec, dr, time_limit_s=cfg.solver.time_limit_s)
             self.build_s = self.model.build_s
         else:
             self.model.reconfigure(spec, dr)
         return Prepared(stage1=stage1, spec=spec, model=self.model, stage1_s=t1 - t0,
                         precompute_s=t2 - t1, offline_s=time.perf_counter() - t0)
+
+    def _dr(self, alloc: RiskAllocation, epsilon: float, d: Any, m_ref: np.ndarray | None
+            ) -> DRTerms:
+        """The static rows at ``alloc`` and ``epsilon`` in the configured formulation."""
+        samples = np.asarray(d.pv_errors_train)
+        form = self.config.solver.formulation
+        if form is not Formulation.PROJECTED:
+            levels = np.unique(np.concatenate([np.ravel(alloc.applied(n)) for n in
+                                               ("v_up", "v_lo", "g_up", "g_lo")]))
+            if levels.size == 1 and levels[0] > 0:  # one level: the per-sample rows
+                return PerSampleDR(
+                    m_rule=self.m_rule, m_res=self.m_res, samples=samples,
+                    support=d.pv_error_support, beta=1.0 - float(levels[0]),
+                    epsilon=epsilon, method=form.value, n_gen=self.n_gen)
+        return build_level_dr(
+            m_rule=self.m_rule, m_res=self.m_res, samples=samples,
+            support=d.pv_error_support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
+            grid=self.grid, m_ref=m_ref, sides=self.voltage_sides,
+        )
 
     def run(self, alloc: RiskAllocation, epsilon: float, data: Any | None = None,
             m_ref: np.ndarray | None = None) -> ClosedLoop:

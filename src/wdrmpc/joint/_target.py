@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from wdrmpc.config import ScenarioConfig
+from wdrmpc.config import Method, ScenarioConfig
 from wdrmpc.joint._conformal import calibrate_knob, per_row_allocation
 from wdrmpc.joint._planner import JointPlanner
 from wdrmpc.joint._union import calibrate_radius
@@ -54,9 +54,11 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: A
                checkpoint: Path | None, t0: float,
                calibration_progress: Callable[[int, int], None] | None) -> JointRun:
     risk = cfg.risk
+    fixed: float | None = None if risk.auto_epsilon else risk.radius
+    if fixed is None and cfg.method is Method.SAA_MPC:
+        fixed = 0.0  # SAA is empirical (radius 0) throughout: its knob is the per-row level
     cal = calibrate_knob(planner, beta=risk.beta, guarantee=risk.guarantee,
-                         confidence=risk.confidence,
-                         epsilon=None if risk.auto_epsilon else risk.radius,
+                         confidence=risk.confidence, epsilon=fixed,
                          folds=risk.folds, seed=cfg.seed, progress=calibration_progress)
     cand = cal.candidate
     alloc = per_row_allocation(planner, cand.level, cand.epsilon, risk.beta)
@@ -73,7 +75,9 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: A
         "planning_s": time.perf_counter() - t0,
     }
     if cal.box_reason is not None or cal.warning is not None:
-        msg = (f"the joint target uses the support box schedule: {cal.box_reason}"
+        box = ("the support box schedule" if not planner.own_tube else
+               f"the support box for the PV rows ({cfg.method.value} keeps its own SoC tube)")
+        msg = (f"the joint target uses {box}: {cal.box_reason}"
                if cal.box_reason is not None else str(cal.warning))
         out["warning"] = msg
         warnings.warn(msg, stacklevel=4)

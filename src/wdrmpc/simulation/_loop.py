@@ -196,8 +196,10 @@ def build_spec(
 
 
 def curtailable_pv(config: ScenarioConfig) -> np.ndarray:
-    """Indices of the PV units whose curtailment the plan and the decision rule use (the
-    ``curtailable`` ones)."""
+    """Indices of the PV units whose curtailment the plan and the decision rule use: the
+    ``curtailable`` ones, none with ``grid.pv_curtailment = false``."""
+    if not config.grid.pv_curtailment:
+        return np.zeros(0, dtype=np.int64)
     return np.array([i for i, p in enumerate(config.pv) if p.curtailable], dtype=np.int64)
 
 
