@@ -41,6 +41,11 @@ def variants(betas: list[float], confident: bool) -> dict[str, dict]:
     out["wdr-mpc per row (paper)"] = dict(method="wdr-mpc", **PAPER)
     out["saa-mpc per row"] = dict(method="saa-mpc", **PAPER)
     out["normal-mpc per row"] = dict(method="normal-mpc", **PAPER)
+    # the baselines under the joint target, through the same calibration
+    out["saa-mpc joint beta 0.95"] = dict(method="saa-mpc", target="joint", epsilon="auto",
+                                          beta=0.95)
+    out["normal-mpc joint beta 0.95"] = dict(method="normal-mpc", target="joint",
+                                             epsilon="auto", beta=0.95)
     return out
 
 

@@ -71,6 +71,10 @@ def test_enums_accept_strings() -> None:
         ({"generators": [{"bus": 2, "p_min_mw": 1.0, "p_max_mw": 0.5}]}, "generator at bus 2"),
         ({"pv": [{"bus": 3}, {"bus": 3}]}, "pv: more than one entry at bus [3]"),
         ({"solver": {"formulation": "dual"}}, "solver.formulation"),
+        ({"pv": [{"bus": 3, "curtailable": "yes"}]}, "pv at bus 3: curtailable = 'yes'"),
+        ({"pv": [{"bus": 3, "curtailment_cost_per_mwh": -1}]},
+         "pv at bus 3: curtailment_cost_per_mwh = -1"),
+        ({"grid": {"pv_curtailment": 1}}, "grid.pv_curtailment = 1 must be true or false"),
     ],
 )
 def test_bad_values_name_the_field(data: dict, needle: str) -> None:

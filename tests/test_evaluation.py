@@ -323,3 +323,35 @@ def test_evaluate_equals_plain_realisations(result) -> None:
             assert rel.rates[k] == pytest.approx(float(np.mean(v)), abs=1e-15), k
         for k, v in worst.items():
             assert rel.max_violation[k] == pytest.approx(v, abs=1e-12), k
+
+
+def test_a_curtailment_beyond_production_is_a_generator_violation() -> None:
+    """The plan bounds a PV unit's curtailment by the forecast; the evaluation by what the
+    unit produces: with the PV gone (xi = -forecast) a planned curtailment cannot happen,
+    and both evaluation paths count it, by the amount the plan curtails."""
+    import warnings
+
+    import wdrmpc
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = wdrmpc.run("paper-38bus-highpv", allocation="robust", tests=20, rounds=1,
+                       ac_scenarios=0)
+    loop, spec = r.loop, r.loop.spec
+    tl = loop.pg.shape[0]
+    curtailed = -loop.pg[:, spec.n_dg:]  # (Tl, units)
+    assert curtailed.max() > 1e-3, "the high-PV plan should curtail"
+    w = np.zeros((2, tl, len(r.loop.config.stations)))
+    xi = np.zeros((2, tl, spec.pv_nodes.size))
+    xi[1] = -spec.pv_forecast_mw[:tl]  # realisation 1: no PV at all
+    real = realise(loop, w, xi)
+    plain = violations(loop, real)
+    fast = fast_violations(loop, w, xi)
+    assert plain["generator"][0] == pytest.approx(0.0, abs=1e-7)
+    # with no PV, s = -sum(forecast) and every participant's realised share follows; the
+    # curtailment units' realised curtailment c + alpha s can only be 0
+    alpha_c = loop.alpha[:, spec.n_dg:spec.gen_nodes.size]
+    s = xi[1].sum(axis=1)[:, None]
+    want = np.maximum(curtailed + alpha_c * s, 0.0).max()
+    assert plain["generator"][1] >= want - 1e-9
+    assert fast["generator"][1] == pytest.approx(plain["generator"][1], abs=1e-9)
