@@ -23,6 +23,8 @@ is interpolated exactly (its kinks are grid points) and the Lipschitz one from a
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 
 from wdrmpc.dro import RiskAllocation, cvar_levels_1d, lipschitz_levels, robust_rows
@@ -56,23 +58,74 @@ def level_grid(m_rule: np.ndarray, m_res: np.ndarray, points: int = LEVEL_GRID_P
     return out
 
 
-def _voltage_values(
-    samples: np.ndarray, m_res: np.ndarray, m: np.ndarray, delta: np.ndarray, eps: float,
-    lo: np.ndarray, hi: np.ndarray, sign: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Lipschitz and robust values of ``sign (M[k,res] - m 1)^T xi`` for one slot.
+#: The radius-free parts of recent voltage rows (:func:`_voltage_parts`): a calibration
+#: tries one radius after another on the same samples and levels, and their sorting is
+#: most of a build. Keyed by the arrays' identities, each entry holding the arrays (so an
+#: identity cannot be reused while its entry lives).
+_PARTS: OrderedDict[tuple[object, ...], tuple[tuple[np.ndarray, ...],
+                                               tuple[np.ndarray, np.ndarray, np.ndarray]]] = (
+    OrderedDict())
+_PARTS_MAX = 4096
 
-    ``samples`` (N, R) at the slot; ``m`` (L, P) points; ``delta`` (L,) levels.
-    Returns two (L, P) arrays.
+
+def _voltage_parts(
+    samples: np.ndarray, t: int, m_res: np.ndarray, m: np.ndarray, delta: np.ndarray,
+    lo: np.ndarray, hi: np.ndarray, sign: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(CVaR_emp, ||c||_inf, robust)`` of ``sign (M[k,res] - m 1)^T xi`` at slot ``t``,
+    each (L, P): everything of :func:`_voltage_values` but the radius.
+
+    ``samples`` (N, H, R); ``m`` (L, P) points; ``delta`` (L,) levels.
     """
+    key = (id(samples), t, id(m_res), id(m), float(sign), delta.tobytes(), lo.tobytes(),
+           hi.tobytes())
+    hit = _PARTS.get(key)
+    if hit is not None and hit[0][0] is samples and hit[0][1] is m_res and hit[0][2] is m:
+        _PARTS.move_to_end(key)
+        return hit[1]
     n_l, n_p = m.shape
     c = sign * (m_res[:, None, :] - m[:, :, None])  # (L, P, R)
     c2 = c.reshape(n_l * n_p, c.shape[-1])
-    vals = c2 @ samples.T  # (L P, N)
+    vals = c2 @ samples[:, t, :].T  # (L P, N)
     d = np.repeat(delta, n_p)
-    lip = lipschitz_levels(vals, d, eps * np.abs(c2).max(axis=1, initial=0.0)).reshape(n_l, n_p)
+    emp = lipschitz_levels(vals, d, 0.0).reshape(n_l, n_p)
+    norm = np.abs(c2).max(axis=1, initial=0.0).reshape(n_l, n_p)
     rob = robust_rows(c2, lo, hi).reshape(n_l, n_p)
-    return lip, rob
+    _PARTS[key] = ((samples, m_res, m), (emp, norm, rob))
+    if len(_PARTS) > _PARTS_MAX:
+        _PARTS.popitem(last=False)
+    return emp, norm, rob
+
+
+def _voltage_values(
+    samples: np.ndarray, t: int, m_res: np.ndarray, m: np.ndarray, delta: np.ndarray,
+    eps: float, lo: np.ndarray, hi: np.ndarray, sign: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lipschitz and robust values of ``sign (M[k,res] - m 1)^T xi`` at slot ``t``:
+    ``CVaR_emp,{1-delta} + eps ||c||_inf / delta`` (``+inf`` at ``delta = 0`` unless
+    ``eps ||c||_inf = 0``) and the support box's worst case, two (L, P) arrays."""
+    emp, norm, rob = _voltage_parts(samples, t, m_res, m, delta, lo, hi, sign)
+    en = eps * norm
+    d = np.broadcast_to(np.asarray(delta, dtype=float)[:, None], en.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        extra = np.where(en > 0, en / d, 0.0)
+    return emp + extra, rob
+
+
+#: The grids' midpoints (the rows' default reference), one array per grid so that the
+#: cache of :func:`_voltage_parts` sees the same points again
+_MIDS: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+
+
+def _midpoints(grid: np.ndarray) -> np.ndarray:
+    hit = _MIDS.get(id(grid))
+    if hit is not None and hit[0] is grid:
+        return hit[1]
+    mid = (0.5 * (grid[:, 0] + grid[:, -1]))[:, None]
+    _MIDS[id(grid)] = (grid, mid)
+    if len(_MIDS) > 64:
+        _MIDS.popitem(last=False)
+    return mid
 
 
 def build_level_dr(
@@ -106,20 +159,21 @@ def build_level_dr(
                         np.repeat(s_hi, n_gen)).reshape(h, n_gen)
     km = cvar_levels_1d(-x_plus, allocation.g_up[:h].ravel(), epsilon,
                         np.repeat(-s_lo, n_gen)).reshape(h, n_gen)
-    ref = 0.5 * (grid[:, 0] + grid[:, -1]) if m_ref is None else None
+    ref = _midpoints(grid) if m_ref is None else None
     n_p = grid.shape[1]
     dm = np.diff(grid, axis=1)  # (L, P-1)
     flat = dm <= 1e-15
     slopes = np.zeros((2, h, n_l, n_p - 1))
     inter = np.zeros((2, h, n_l, n_p - 1))
     for t in range(h):
-        x_t = samples[:, t, :]
-        m_t = ref if m_ref is None else np.clip(m_ref[t], grid[:, 0], grid[:, -1])
+        m_t = ref if m_ref is None else np.clip(m_ref[t], grid[:, 0], grid[:, -1])[:, None]
         for side, (sign, delta) in enumerate(((1.0, allocation.v_up[t]),
                                               (-1.0, allocation.v_lo[t]))):
-            lip, rob = _voltage_values(x_t, m_res, grid, delta, epsilon, lo_s[t], hi_s[t], sign)
-            lip_r, rob_r = _voltage_values(x_t, m_res, np.asarray(m_t)[:, None], delta,
-                                           epsilon, lo_s[t], hi_s[t], sign)
+            delta = np.ascontiguousarray(delta, dtype=float)
+            lip, rob = _voltage_values(samples, t, m_res, grid, delta, epsilon, lo_s[t],
+                                       hi_s[t], sign)
+            lip_r, rob_r = _voltage_values(samples, t, m_res, m_t, delta, epsilon,
+                                           lo_s[t], hi_s[t], sign)
             # one choice per row; the Lipschitz bound only where it is finite on the whole
             # grid (at delta = 0 it is infinite wherever ||c||_inf > 0)
             use_lip = (lip_r <= rob_r) & np.all(np.isfinite(lip), axis=1, keepdims=True)
