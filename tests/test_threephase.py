@@ -119,8 +119,12 @@ def test_load_network_dispatches_names_and_dss_paths(feeders) -> None:
     assert isinstance(net, PhaseNetwork)
     again = load_network(f"dss:{odss.feeder_path('ieee13')}")
     np.testing.assert_allclose(lindist3flow(again), lindist3flow(net), atol=1e-12)
-    with pytest.raises(NetworkError, match="cannot run a scenario yet"):
-        net.bus_ids  # noqa: B018
+    # bus numbers per node: numeric OpenDSS names, -1 - position for the others
+    names = [net.buses[b] for b in net.node_bus]
+    assert [int(n) for n in names if n.isdigit()] == [b for b in net.bus_ids if b >= 0]
+    assert net.bus_ids[0] == -1
+    assert net.buses[0] == "sourcebus"
+    assert set(net.bus_ids[np.array(names) == "rg60"]) == {-1 - net.buses.index("rg60")}
 
 
 # --------------------------------------------------------------- LinDist3Flow itself

@@ -10,6 +10,7 @@ from wdrmpc.config._io import (
     with_overrides,
 )
 from wdrmpc.config._schema import (
+    PHASES,
     DataConfig,
     DegradationConfig,
     Formulation,
@@ -34,6 +35,7 @@ __all__ = [
     "GeneratorConfig",
     "GridConfig",
     "Method",
+    "PHASES",
     "PVConfig",
     "RiskConfig",
     "ScenarioConfig",

@@ -32,6 +32,7 @@ __all__ = [
 
 BUILTIN_CONFIGS = (
     "paper-38bus", "paper-94bus", "simbench-mv-rural", "simbench-mvlv-rural", "simbench-mvlv-urban",
+    "ieee13",
 )
 
 #: Overrides accepted by ``wdrmpc run`` and sweeps: name -> (section, field).

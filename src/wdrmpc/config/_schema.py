@@ -21,6 +21,7 @@ __all__ = [
     "GeneratorConfig",
     "GridConfig",
     "Method",
+    "PHASES",
     "PVConfig",
     "RiskConfig",
     "ScenarioConfig",
@@ -77,6 +78,9 @@ ALLOCATIONS = ("conformal", "iterative", "bonferroni", "robust")
 GUARANTEES = ("marginal", "confident")
 #: ``data.pv_units``: the ``[[pv]]`` tables, or every PV site of the SimBench grid.
 PV_UNITS = ("listed", "simbench")
+#: The phases a device may sit on (three-phase feeders; "abc": balanced on all three, the
+#: only value a single-phase network accepts)
+PHASES = ("a", "b", "c", "abc")
 
 
 def _check(cond: bool, msg: str) -> None:
@@ -87,6 +91,11 @@ def _check(cond: bool, msg: str) -> None:
 def _finite(value: float, name: str) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
         raise ConfigError(f"{name} = {shown(value)} must be a finite number")
+
+
+def _phase(value: Any, where: str) -> None:
+    _check(isinstance(value, str) and value in PHASES,
+           f"{where}: phase = {value!r} must be one of {', '.join(PHASES)}")
 
 
 def _int(value: Any, name: str, minimum: int) -> None:
@@ -167,9 +176,13 @@ class GeneratorConfig:
     q_min_mvar: float = -0.5
     q_max_mvar: float = 0.5
     cost_per_mwh: float = 30.0
+    #: three-phase feeders: the phase it is connected to, or "abc" (balanced, a third on
+    #: each phase); single-phase networks take "abc" only
+    phase: str = "abc"
 
     def __post_init__(self) -> None:
         _int(self.bus, "generators.bus", 0)
+        _phase(self.phase, f"generator at bus {self.bus}")
         for name in ("p_min_mw", "p_max_mw", "q_min_mvar", "q_max_mvar", "cost_per_mwh"):
             _finite(getattr(self, name), f"generator at bus {self.bus}: {name}")
         _check(self.p_min_mw <= self.p_max_mw,
@@ -190,9 +203,12 @@ class PVConfig:
     curtailable: bool = True
     #: what a curtailed MWh costs (the compensation the operator pays the unit's owner)
     curtailment_cost_per_mwh: float = 50.0
+    #: three-phase feeders: the phase it feeds, or "abc" (balanced); single-phase: "abc"
+    phase: str = "abc"
 
     def __post_init__(self) -> None:
         _int(self.bus, "pv.bus", 0)
+        _phase(self.phase, f"pv at bus {self.bus}")
         _finite(self.rating_mw, f"pv at bus {self.bus}: rating_mw")
         _check(self.rating_mw > 0,
                f"pv at bus {self.bus}: rating_mw = {self.rating_mw} must be > 0")
@@ -218,10 +234,13 @@ class StationConfig:
     battery_cost_per_kwh: float = 150.0
     eta_end: float = 0.8
     gain: float | None = None
+    #: three-phase feeders: the phase it draws from, or "abc" (balanced); single-phase: "abc"
+    phase: str = "abc"
 
     def __post_init__(self) -> None:
         _int(self.bus, "stations.bus", 0)
         where = f"station at bus {self.bus}"
+        _phase(self.phase, where)
         for name in ("capacity_mwh", "soc_min_mwh", "soc_init_mwh", "p_charge_max_mw",
                      "p_discharge_max_mw", "demand_peak_mw", "battery_cost_per_kwh", "eta_end"):
             _finite(getattr(self, name), f"{where}: {name}")

@@ -205,7 +205,10 @@ def voltage_cuts(
         cm = sign[fs, None] * (mr[node[fs]] - ms[:, None])
         return _batch_core(x, cm, b, e, sl, sh, meth)
 
-    degenerate = lo_m == hi_m
+    # a point, or an interval of a few ulps (equal sensitivities up to rounding, as
+    # LinDist3Flow's triangular solves give them): its midpoint would repeat an end
+    degenerate = hi_m - lo_m <= 8.0 * np.finfo(float).eps * np.maximum(np.abs(lo_m),
+                                                                        np.abs(hi_m))
     pts: list[FloatArray] = []
     for f in range(nf):
         k = node[f]

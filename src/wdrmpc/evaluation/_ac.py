@@ -218,6 +218,12 @@ def ac_validate(
     if not max_chunk_mb > 0:
         raise ValueError(f"max_chunk_mb = {max_chunk_mb!r} must be > 0")
     loop, data, network = _parts(result_or_loop, data, network)
+    if loop.spec.phases is not None:
+        from wdrmpc.errors import NetworkError
+
+        raise NetworkError(
+            f"the AC check of three-phase feeders (OpenDSS, batched over test scenarios) is "
+            f"not implemented yet; {network.name!r} ran without it (issue #24, item 6)")
     if not isinstance(rng, np.random.Generator):
         rng = np.random.default_rng(0 if rng is None else rng)
     from wdrmpc.network import ac_power_flow

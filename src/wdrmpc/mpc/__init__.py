@@ -11,6 +11,7 @@ from wdrmpc.mpc._dr import (
 from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, PeriodResult, PeriodStatus, Stage2Model, Violation
+from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
 from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
 from wdrmpc.mpc._spec import Stage2Spec
 
@@ -21,6 +22,7 @@ __all__ = [
     "DRTerms",
     "HIGHS_OPTIONS",
     "PerSampleDR",
+    "PhaseSpec",
     "PeriodResult",
     "PeriodStatus",
     "ProjectedDR",
@@ -34,5 +36,6 @@ __all__ = [
     "VoltageRows",
     "build_projected_dr",
     "constant_voltages",
+    "phase_voltages",
     "voltage_rows",
 ]

@@ -45,6 +45,7 @@ from wdrmpc._highs import quiet_highs
 from wdrmpc.errors import InfeasibleError
 from wdrmpc.mpc._dr import DRTerms, StepCols, StepEntries
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
+from wdrmpc.mpc._phase import add_sensitivity_entries, star_tree
 from wdrmpc.mpc._rows import ReducedTree, balance_loads, constant_voltages, reduced_tree
 from wdrmpc.mpc._spec import Stage2Spec
 
@@ -185,8 +186,10 @@ class Stage2Model:
         self.dr: DRTerms = dr if dr is not None else _NoDR()
         self.margins = dr is not None
         self.tc = spec.horizon
-        self.tree = reduced_tree(spec.parent, spec.r_pu, spec.x_pu, np.concatenate(
-            [spec.gen_nodes, spec.station_nodes, spec.row_nodes]))
+        keys = np.concatenate([spec.gen_nodes, spec.station_nodes, spec.row_nodes])
+        # three-phase: a star of zero impedance plus sensitivity rows (mpc._phase)
+        self.tree = (reduced_tree(spec.parent, spec.r_pu, spec.x_pu, keys)
+                     if spec.phases is None else star_tree(keys))
         self.lay = _Layout(spec, self.dr, self.tree)
         self._sens = _Sensitivities(spec)
         self._row_pos = self.tree.position(spec.row_nodes) - 1  # v column of each row node
@@ -281,6 +284,10 @@ class Stage2Model:
                 trip.add(rm, m, 1.0)
                 trip.add(rm[inner], m[tpar[inner] - 1], -1.0)
                 trip.add(rm, fa, -tree.r[1:] * inv_v0)
+            if spec.phases is not None:
+                add_sensitivity_entries(
+                    trip, spec, tree, volt_rows=rv, m_rows=r("m_rec") if lay.uses_m else None,
+                    pg=c("pg"), qg=c("qg"), pb=c("pb"), alpha=c("alpha"))
             # voltage margins: v + uV - s_vu <= vmax ; v - dV + s_vl >= vmin
             trip.add(r("v_up"), c("v")[self._row_pos], 1.0)
             trip.add(r("v_up"), c("uV"), 1.0)

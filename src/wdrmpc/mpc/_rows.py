@@ -84,6 +84,10 @@ def constant_voltages(spec: Stage2Spec) -> np.ndarray:
     """``(H, n)`` LinDistFlow voltages of the fixed injections alone (loads, shunts, the
     predicted charging demand and the PV forecast), every decision at zero."""
     p_rhs, q_rhs = balance_loads(spec)
+    if spec.phases is not None:  # a three-phase feeder: LinDist3Flow
+        from wdrmpc.mpc._phase import phase_voltages
+
+        return phase_voltages(spec, -p_rhs, -q_rhs)
     return tree_voltages(path_matrix_from_parent(spec.parent), spec.r_pu, spec.x_pu,
                          spec.base_mva, -p_rhs, -q_rhs, spec.v0_pu)
 
@@ -111,11 +115,32 @@ def decision_voltage_range(spec: Stage2Spec, v_const: np.ndarray | None = None
     mr_g = spec.sensitivity_to(spec.gen_nodes)
     mx_g = spec.sensitivity_to(spec.gen_nodes, reactive=True)
     mr_s = spec.sensitivity_to(spec.station_nodes)
+    if spec.phases is not None:  # LinDist3Flow couples phases with either sign
+        return _signed_range(vc, spec, mr_g, mx_g, mr_s)
     hi = vc + (mr_g @ spec.gen_p_max_mw + mx_g @ spec.gen_q_max_mvar)[None, :]
     lo = vc + (mr_g @ spec.gen_p_min_mw + mx_g @ spec.gen_q_min_mvar)[None, :]
     if spec.station_nodes.size:  # a station draws p_b: more charging, lower voltage
         hi = hi - np.asarray(spec.v_lo) @ mr_s.T
         lo = lo - np.asarray(spec.v_hi) @ mr_s.T
+    return lo, hi
+
+
+def _signed_range(vc: np.ndarray, spec: Stage2Spec, mr_g: np.ndarray, mx_g: np.ndarray,
+                  mr_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`decision_voltage_range` for sensitivities of either sign (three phases: an
+    injection on one phase can lower another's voltage)."""
+    lo = vc.copy()
+    hi = vc.copy()
+    for m, d_lo, d_hi in ((mr_g, spec.gen_p_min_mw, spec.gen_p_max_mw),
+                          (mx_g, spec.gen_q_min_mvar, spec.gen_q_max_mvar)):
+        pos, neg = np.maximum(m, 0.0), np.minimum(m, 0.0)
+        hi += (pos @ d_hi + neg @ d_lo)[None, :]
+        lo += (pos @ d_lo + neg @ d_hi)[None, :]
+    if spec.station_nodes.size:  # v -= M_s pb, pb in [v_lo(t), v_hi(t)]
+        pos, neg = np.maximum(mr_s, 0.0), np.minimum(mr_s, 0.0)
+        b_lo, b_hi = np.asarray(spec.v_lo), np.asarray(spec.v_hi)
+        hi -= b_lo @ pos.T + b_hi @ neg.T
+        lo -= b_hi @ pos.T + b_lo @ neg.T
     return lo, hi
 
 

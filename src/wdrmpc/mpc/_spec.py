@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from wdrmpc.mpc._phase import PhaseSpec
 
 __all__ = ["Stage2Spec"]
 
@@ -78,6 +82,10 @@ class Stage2Spec:
     #: (H, 2, K) whether the upper / lower limit of each row node can bind in each slot (a
     #: side that cannot gets a free row and free margin cuts there); None: everywhere
     voltage_sides: np.ndarray | None = None
+    #: A three-phase feeder (:class:`~wdrmpc.mpc.PhaseSpec`): the nodes are its phase
+    #: nodes and balanced injection nodes, the sensitivities LinDist3Flow's, and the LP
+    #: writes its voltages as sensitivity rows; None: a single-phase tree (LinDistFlow)
+    phases: PhaseSpec | None = None
 
     @property
     def row_nodes(self) -> np.ndarray:

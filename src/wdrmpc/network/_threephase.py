@@ -125,12 +125,13 @@ class PhaseNetwork:
 
     @property
     def bus_ids(self) -> np.ndarray:
-        """Not available: the scenario pipeline (stage 1 and 2) is single-phase so far."""
-        raise NetworkError(
-            f"three-phase feeder {self.name!r} cannot run a scenario yet: stage 1 and stage 2 "
-            "are single-phase; use wdrmpc.network.base_voltages and lindist3flow on it "
-            "(docs/network.md, 'Three-phase feeders')"
-        )
+        """The bus number of each node: its bus's OpenDSS name where that is a whole number
+        (the buses a scenario can put devices on), ``-1 - position`` otherwise (the source
+        bus, regulator buses such as IEEE 13's ``rg60``)."""
+        numbers = np.array([int(b) if b.isdigit() else -1 - i
+                            for i, b in enumerate(self.buses)], dtype=np.int64)
+        out: np.ndarray = numbers[self.node_bus]
+        return out
 
     def __repr__(self) -> str:
         return (f"PhaseNetwork({self.name!r}: {self.n_buses} buses, {self.n_nodes} phase nodes, "

@@ -23,6 +23,7 @@ from wdrmpc.mpc import (
     voltage_rows,
 )
 from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
+from wdrmpc.simulation._phase import check_single_phase, is_phase_network, phase_view
 from wdrmpc.tube import Stage1Result, TightenedSets
 
 if TYPE_CHECKING:
@@ -133,6 +134,13 @@ def build_spec(
     from wdrmpc.errors import ConfigError
 
     config = expand_pv_units(config)
+    if is_phase_network(network):  # a three-phase feeder: LinDist3Flow (simulation._phase)
+        import dataclasses
+
+        view: Any = phase_view(network, config)  # reads as a Network here
+        return dataclasses.replace(build_spec(config, view, data, sets), phases=view.phases,
+                                   v0_pu=float(network.v0[0]))  # the feeder's source
+    check_single_phase(config, network)
     n_pv = np.shape(data.pv_forecast_mw)[1]
     if len(config.pv) != n_pv:
         raise ConfigError(f"the config has {len(config.pv)} PV units but the scenario data "
@@ -182,7 +190,7 @@ def build_spec(
     )
 
 
-def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, np.ndarray]:
+def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, Any]:
     """The sensitivity columns of every unit's node (and the root), never ``n x n``."""
     buses = [g.bus for g in config.generators] + [p.bus for p in config.pv] + [
         s.bus for s in config.stations]
@@ -192,7 +200,7 @@ def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, n
             "sensitivity_x_pu_per_mvar": m_x}
 
 
-def _shunts(net: Network, v0: float) -> dict[str, np.ndarray]:
+def _shunts(net: Network, v0: float) -> dict[str, Any]:
     """Constant shunt consumption at v0 for the LP (none for MATPOWER cases)."""
     inj = getattr(net, "shunt_injections", None)
     if inj is None:

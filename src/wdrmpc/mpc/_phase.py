@@ -1,0 +1,139 @@
+"""Stage 2 on an unbalanced three-phase feeder: LinDist3Flow as sensitivity rows.
+
+The single-phase LP writes its voltages by the LinDistFlow recursion on a (reduced)
+tree, one scalar impedance per line. LinDist3Flow couples the phases of a line by a
+``3 x 3`` block, so no scalar tree reproduces it. A three-phase spec therefore carries
+a :class:`PhaseSpec` and the LP states each kept voltage directly as a row of the
+sensitivities,
+
+    v_k = v_const_k(t) + sum_g (Mr[k, g] pg_g + Mx[k, g] qg_g) - sum_s Mr[k, s] pb_s,
+    m_k = sum_a Mr[k, a] alpha_a,
+
+through the same :meth:`~wdrmpc.mpc.Stage2Spec.sensitivity_to` columns the DR rows, the
+screening of voltage rows and the evaluation read (docs/network.md, "Three-phase feeders
+in stage 2"). The model keeps its layout: its tree is a *star* (every key node hangs from
+the root with zero impedance, so the recursion contributes nothing) and
+:func:`add_sensitivity_entries` adds the coupling.
+
+Nodes of a three-phase spec: the feeder's phase nodes (node 0 phase a of the source
+bus; its other phases are non-root nodes held at the source voltage), then one
+*balanced injection node* per bus that hosts a device on all three phases. Such a node
+injects a third of its power into each phase (:attr:`PhaseSpec.spread`); its
+"voltage" is the mean of the bus's phase voltages, which lies within the limits whenever
+the phases do, so its rows never bind and the screening leaves them out.
+
+Voltage: ``w = |V|^2`` is linear in the injections (LinDist3Flow); the magnitude is its
+tangent at each node's magnitude ``v_ref`` at the feeder's base load,
+``v = v_ref + (w - v_ref^2) / (2 v_ref)`` (FORMULATION section 10 linearises at 1 p.u.;
+the tangent at the operating point is exact there and second order elsewhere), so the
+whole model stays affine in the injections as the single-phase one is.
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import scipy.sparse as sp
+
+from wdrmpc.mpc._lp import Triplets
+from wdrmpc.mpc._rows import ReducedTree
+
+if TYPE_CHECKING:
+    from wdrmpc.mpc._spec import Stage2Spec
+    from wdrmpc.network import LinDist3Flow, PhaseNetwork
+
+__all__ = ["PhaseSpec", "add_sensitivity_entries", "phase_voltages", "star_tree"]
+
+_OPERATORS: weakref.WeakKeyDictionary[PhaseNetwork, LinDist3Flow] = weakref.WeakKeyDictionary()
+
+
+@dataclass(frozen=True, eq=False)
+class PhaseSpec:
+    """What a stage-2 spec on a three-phase feeder adds (module docstring).
+
+    ``network`` the :class:`~wdrmpc.network.PhaseNetwork`; ``spread`` ``(P, n)`` the
+    per-phase injection (MW) of a unit injection at each spec node (identity on the ``P``
+    phase nodes, a third on each phase for a balanced injection node); ``v_ref`` ``(P,)``
+    the magnitudes the voltage is linearised at; ``mw_per_pu`` the network's per-phase
+    power base in MW; ``names`` each spec node's name (``"bus.phase"`` as OpenDSS names
+    them, ``"bus.abc"`` for a balanced injection node).
+    """
+
+    network: PhaseNetwork
+    spread: sp.csr_matrix
+    v_ref: np.ndarray
+    mw_per_pu: float
+    names: tuple[str, ...] = ()
+
+    @property
+    def n_phase_nodes(self) -> int:
+        return int(self.spread.shape[0])
+
+    @property
+    def mean(self) -> sp.csr_matrix:
+        """``(n, P)``: each spec node's voltage from the phase voltages (the identity on
+        phase nodes, the mean of the phases on a balanced injection node)."""
+        m = self.spread.T.tocsr()
+        scale = np.asarray(m.sum(axis=1)).ravel()
+        return sp.csr_matrix(sp.diags(1.0 / np.where(scale > 0, scale, 1.0)) @ m)
+
+    def operator(self) -> LinDist3Flow:
+        """The factorised LinDist3Flow of :attr:`network` (cached per network)."""
+        op = _OPERATORS.get(self.network)
+        if op is None:
+            from wdrmpc.network import LinDist3Flow
+
+            op = _OPERATORS[self.network] = LinDist3Flow(self.network)
+        return op
+
+    def magnitudes(self, w: np.ndarray) -> np.ndarray:
+        """The linearised magnitude of squared voltages ``w`` (``(..., P)``)."""
+        out: np.ndarray = self.v_ref + (w - self.v_ref**2) / (2.0 * self.v_ref)
+        return out
+
+
+def phase_voltages(spec: Stage2Spec, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarray
+                   ) -> np.ndarray:
+    """``(H, n)`` voltages of every spec node for net injections ``(H, n)`` (MW, MVAr)."""
+    ph = spec.phases
+    if ph is None:
+        raise ValueError("phase_voltages needs a three-phase spec (Stage2Spec.phases)")
+    p = np.asarray(p_inj_mw, dtype=float)
+    q = np.asarray(q_inj_mvar, dtype=float)
+    scale = 1.0 / ph.mw_per_pu
+    w = ph.operator().squared((ph.spread @ p.T).T * scale, (ph.spread @ q.T).T * scale)
+    out: np.ndarray = (ph.mean @ ph.magnitudes(w).T).T
+    return out
+
+
+def star_tree(keys: np.ndarray) -> ReducedTree:
+    """The model's tree on a three-phase feeder: every key node hangs from the root with
+    zero impedance (the voltages come from :func:`add_sensitivity_entries` instead)."""
+    nodes = np.r_[0, np.unique(np.asarray(keys, dtype=np.int64))]
+    nodes = nodes[np.r_[True, nodes[1:] != 0]]
+    n = nodes.size
+    return ReducedTree(nodes=nodes, parent=np.r_[-1, np.zeros(n - 1, dtype=np.int64)],
+                       r=np.zeros(n), x=np.zeros(n))
+
+
+def add_sensitivity_entries(
+    trip: Triplets, spec: Stage2Spec, tree: ReducedTree, *, volt_rows: np.ndarray,
+    m_rows: np.ndarray | None, pg: np.ndarray, qg: np.ndarray, pb: np.ndarray,
+    alpha: np.ndarray,
+) -> None:
+    """The coupling of one step's voltage (and ``m``) rows of the star tree's nodes to the
+    decisions, ``-M`` on ``pg, qg, alpha`` and ``+M`` on ``pb`` (module docstring)."""
+    nodes = tree.nodes[1:]
+
+    def add(rows: np.ndarray, cols: np.ndarray, m: np.ndarray, sign: float) -> None:
+        r, c = np.nonzero(m)
+        trip.add(rows[r], cols[c], sign * m[r, c])
+
+    add(volt_rows, pg, spec.sensitivity_to(spec.gen_nodes)[nodes], -1.0)
+    add(volt_rows, qg, spec.sensitivity_to(spec.gen_nodes, reactive=True)[nodes], -1.0)
+    add(volt_rows, pb, spec.sensitivity_to(spec.station_nodes)[nodes], 1.0)
+    if m_rows is not None:
+        add(m_rows, alpha, spec.sensitivity_to(spec.rule_nodes)[nodes], -1.0)

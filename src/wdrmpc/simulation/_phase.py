@@ -1,0 +1,175 @@
+"""The stage-2 spec of a scenario on a three-phase feeder (docs/network.md).
+
+:func:`phase_view` places the scenario's devices on the feeder's phase nodes (a device
+on ``phase = "a" | "b" | "c"``) or on a balanced injection node of its bus (``"abc"``)
+and returns a :class:`PhaseView`: the attributes of a :class:`~wdrmpc.network.Network`
+that :func:`~wdrmpc.simulation.build_spec` reads, over the spec's nodes, with
+LinDist3Flow's sensitivities. ``build_spec`` then builds the spec as for a single-phase
+network and attaches the :class:`~wdrmpc.mpc.PhaseSpec` that tells the LP to write its
+voltages as sensitivity rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, TypeGuard
+
+import numpy as np
+import scipy.sparse as sp
+
+from wdrmpc.config import ScenarioConfig
+from wdrmpc.errors import ConfigError
+from wdrmpc.mpc import PhaseSpec
+from wdrmpc.network import PhaseNetwork
+
+__all__ = ["PhaseView", "check_single_phase", "is_phase_network", "phase_view"]
+
+_LETTER = {1: "a", 2: "b", 3: "c"}
+_SECTIONS = (("generators", "generator"), ("pv", "pv"), ("stations", "station"))
+
+
+def is_phase_network(network: Any) -> TypeGuard[PhaseNetwork]:
+    """Whether ``network`` is a three-phase feeder (:class:`~wdrmpc.network.PhaseNetwork`)."""
+    return isinstance(network, PhaseNetwork)
+
+
+def check_single_phase(config: ScenarioConfig, network: Any) -> None:
+    """A single-phase network has no phases to choose: every device keeps ``"abc"`` (a
+    :class:`PhaseView` is a three-phase feeder's, and passes)."""
+    if isinstance(network, PhaseView):
+        return
+    for section, what in _SECTIONS:
+        for item in getattr(config, section):
+            if item.phase != "abc":
+                raise ConfigError(
+                    f"{what} at bus {item.bus}: phase = {item.phase!r}, but case "
+                    f"{config.case!r} is a single-phase network; leave phase out (it is "
+                    "'abc') or use a three-phase feeder (ieee13, ieee34, ieee123, dss:<path>)")
+
+
+@dataclass(frozen=True, eq=False)
+class PhaseView:
+    """A three-phase feeder seen over the spec's nodes, as ``build_spec`` reads a network."""
+
+    name: str
+    parent: np.ndarray
+    r: np.ndarray
+    x: np.ndarray
+    p_load: np.ndarray
+    q_load: np.ndarray
+    bus_ids: np.ndarray
+    base_mva: float
+    phases: PhaseSpec
+    #: (bus number, phase) -> spec node of every device
+    device_node: dict[tuple[int, str], int]
+    p_fixed_mw: np.ndarray
+    q_fixed_mvar: np.ndarray
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.parent.size)
+
+    def node_indices(self, buses: Any) -> np.ndarray:
+        """The spec node of the device(s) at each bus (a bus's devices share one phase)."""
+        by_bus = {b: k for (b, _), k in self.device_node.items()}
+        return np.array([by_bus[int(b)] for b in buses], dtype=np.int64)
+
+    def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """The feeder's fixed injections (capacitors at 1 p.u., fixed generation), MW."""
+        return self.p_fixed_mw, self.q_fixed_mvar
+
+    def voltage_sensitivity_to(self, nodes: Any, v0: float = 1.0
+                               ) -> tuple[np.ndarray, np.ndarray]:
+        """``(n, C)`` p.u. per MW and per MVAr of injections at spec ``nodes``."""
+        ph = self.phases
+        cols = ph.spread[:, np.asarray(nodes, dtype=np.int64)].tocsc()  # (P, C)
+        need = np.unique(cols.nonzero()[0])
+        kp, kq = ph.operator().sensitivities(need)  # (P, len(need)), per p.u.
+        sel = cols[need] / ph.mw_per_pu
+        scale = 1.0 / (2.0 * ph.v_ref)[:, None]
+        mean = ph.mean
+        return (np.asarray(mean @ (np.asarray(kp @ sel) * scale)),
+                np.asarray(mean @ (np.asarray(kq @ sel) * scale)))
+
+
+def _bus_numbers(net: PhaseNetwork) -> dict[int, int]:
+    """Bus number (its name, where that is a whole number) -> bus position."""
+    return {int(b): i for i, b in enumerate(net.buses) if b.isdigit()}
+
+
+def _device_phases(config: ScenarioConfig, net: PhaseNetwork
+                   ) -> list[tuple[int, int, str]]:
+    """(bus number, bus position, phase) of every device, each checked against the bus."""
+    numbers = _bus_numbers(net)
+    out: list[tuple[int, int, str]] = []
+    seen: dict[int, tuple[str, str]] = {}
+    for section, what in _SECTIONS:
+        for item in getattr(config, section):
+            where = f"{what} at bus {item.bus}"
+            if item.bus not in numbers:
+                raise ConfigError(f"{where}: feeder {net.name!r} has no bus {item.bus} (devices "
+                                  "go on buses whose OpenDSS name is a number)")
+            pos = numbers[item.bus]
+            at = np.flatnonzero(net.node_bus == pos)
+            if np.any(net.node_half[at] != 0):
+                raise ConfigError(f"{where}: bus {item.bus} is a split-phase secondary; place "
+                                  "the device on a primary bus")
+            present = "".join(_LETTER[int(p)] for p in net.node_phase[at])
+            if not set(item.phase) <= set(present):
+                raise ConfigError(
+                    f"{where}: phase = {item.phase!r}, but bus {item.bus} has phase(s) "
+                    f"{', '.join(present)} only; set phase to one of them")
+            other = seen.setdefault(item.bus, (item.phase, where))
+            if other[0] != item.phase:
+                raise ConfigError(
+                    f"{where}: phase = {item.phase!r}, but the {other[1]} is on phase "
+                    f"{other[0]!r}; devices of one bus share its phase(s) so far")
+            out.append((item.bus, pos, item.phase))
+    return out
+
+
+def _reference(net: PhaseNetwork, load_scale: float) -> np.ndarray:
+    """``|V|`` per phase node at the feeder's fixed injections and its loads x ``load_scale``
+    (LinDist3Flow), the point the magnitudes are linearised at."""
+    from wdrmpc.network import lindist3flow
+
+    return lindist3flow(net, net.p_fixed - load_scale * net.p_load,
+                        net.q_fixed - load_scale * net.q_load)
+
+
+def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
+    """The feeder over the spec's nodes for the scenario's devices (module docstring)."""
+    net = network
+    n_p = net.n_nodes
+    devices = _device_phases(config, net)
+    balanced = sorted({(pos, bus) for bus, pos, ph in devices if ph == "abc"})
+    node: dict[tuple[int, str], int] = {}
+    rows, cols = list(range(n_p)), list(range(n_p))
+    vals = [1.0] * n_p
+    for j, (pos, bus) in enumerate(balanced):
+        node[(bus, "abc")] = n_p + j
+        for k in np.flatnonzero(net.node_bus == pos):
+            rows.append(int(k))
+            cols.append(n_p + j)
+            vals.append(1.0 / 3.0)
+    for bus, pos, ph in devices:
+        if ph != "abc":
+            at = np.flatnonzero((net.node_bus == pos) & (net.node_phase == " abc".index(ph)))
+            node[(bus, ph)] = int(at[0])
+    n = n_p + len(balanced)
+    spread = sp.csr_matrix((vals, (rows, cols)), shape=(n_p, n))
+    mw = net.base_kva_phase / 1000.0
+    v_ref = _reference(net, config.grid.load_scale)
+    numbers = {i: int(b) if b.isdigit() else -1 - i for i, b in enumerate(net.buses)}
+    bus_ids = np.array([numbers[int(b)] for b in net.node_bus]
+                       + [bus for _, bus in balanced], dtype=np.int64)
+    pad = np.zeros(len(balanced))
+    return PhaseView(
+        name=net.name, parent=np.r_[-1, np.zeros(n - 1, dtype=np.int64)], r=np.zeros(n),
+        x=np.zeros(n), p_load=np.r_[net.p_load * mw, pad], q_load=np.r_[net.q_load * mw, pad],
+        bus_ids=bus_ids, base_mva=1.0,
+        phases=PhaseSpec(network=net, spread=spread, v_ref=v_ref, mw_per_pu=mw,
+                         names=(*net.node_names(), *(f"{b}.abc" for _, b in balanced))),
+        device_node=node, p_fixed_mw=np.r_[net.p_fixed * mw, pad],
+        q_fixed_mvar=np.r_[net.q_fixed * mw, pad],
+    )

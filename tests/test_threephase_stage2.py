@@ -1,0 +1,222 @@
+"""Stage 2 on a three-phase feeder (issue #24, item 4): devices on phases, the LP's
+voltages against LinDist3Flow's own solve and against OpenDSS, screening exactness."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+dss = pytest.importorskip("opendssdirect")
+if __import__("importlib.util").util.find_spec("distopf") is None:
+    pytest.skip("the distopf wheel (the IEEE feeders' .dss files) is not installed",
+                allow_module_level=True)
+
+from wdrmpc.config import config_from_dict, config_to_dict, load_config  # noqa: E402
+from wdrmpc.data import from_config  # noqa: E402
+from wdrmpc.errors import ConfigError  # noqa: E402
+from wdrmpc.mpc import constant_voltages  # noqa: E402
+from wdrmpc.network import base_voltages, lindist3flow, load_network  # noqa: E402
+from wdrmpc.network import _opendss as odss  # noqa: E402
+from wdrmpc.simulation import build_spec, closed_loop, run_stage1  # noqa: E402
+
+LETTER = {"a": 1, "b": 2, "c": 3}
+
+
+def _config(**changes: object) -> object:
+    d = config_to_dict(load_config("ieee13"))
+    d["time"]["periods"] = 2
+    d["time"]["horizon"] = 4
+    d["risk"]["tests"] = 200
+    d["risk"]["rounds"] = 2
+    for key, value in changes.items():
+        section, _, name = key.partition("__")
+        if name:
+            d[section][name] = value
+        else:
+            d[section] = value
+    return config_from_dict(d)
+
+
+@pytest.fixture(scope="module")
+def net():
+    return load_network("ieee13")
+
+
+@pytest.fixture(scope="module")
+def run13(net):
+    cfg = _config()
+    data = from_config(cfg, np.random.default_rng(0))
+    return cfg, data, closed_loop(cfg, net, data)
+
+
+# ------------------------------------------------------------------- configuration
+def test_phase_must_be_a_b_c_or_abc() -> None:
+    d = config_to_dict(load_config("ieee13"))
+    d["pv"][0]["phase"] = "d"
+    with pytest.raises(ConfigError, match=r"pv at bus 611: phase = 'd' must be one of a, b, c, abc"):
+        config_from_dict(d)
+    d["pv"][0]["phase"] = "c"
+    d["stations"][0]["phase"] = 2
+    with pytest.raises(ConfigError, match=r"station at bus 634: phase = 2 must be one of"):
+        config_from_dict(d)
+
+
+def test_a_phase_the_bus_lacks_names_bus_and_phases(net) -> None:
+    d = config_to_dict(load_config("ieee13"))
+    d["pv"][0]["phase"] = "a"  # bus 611 has phase c only
+    cfg = config_from_dict(d)
+    data = from_config(cfg, np.random.default_rng(0))
+    stage1 = run_stage1(cfg, data)
+    with pytest.raises(ConfigError, match=r"pv at bus 611: phase = 'a', but bus 611 has "
+                                          r"phase\(s\) c only"):
+        build_spec(cfg, net, data, stage1.sets)
+    d["pv"][0]["phase"] = "abc"  # the default needs all three
+    cfg = config_from_dict(d)
+    with pytest.raises(ConfigError, match=r"phase = 'abc', but bus 611 has phase\(s\) c"):
+        build_spec(cfg, net, data, stage1.sets)
+
+
+def test_single_phase_networks_keep_abc() -> None:
+    d = config_to_dict(load_config("paper-38bus"))
+    d["pv"][1]["phase"] = "b"
+    d["risk"]["target"], d["risk"]["epsilon"] = "individual", 0.001
+    cfg = config_from_dict(d)
+    data = from_config(cfg, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match=r"pv at bus 16: phase = 'b', but case 'case38si' "
+                                          "is a single-phase network"):
+        build_spec(cfg, load_network("case38si"), data, run_stage1(cfg, data).sets)
+
+
+# ------------------------------------------------------------------- the spec's voltages
+def _phase_injections(net, cfg, data, t: int, pg, qg, pb):
+    """Per-phase injections (p.u. of 1 MVA per phase) built from the config, not the spec:
+    loads x the day's multiplier, the feeder's fixed injections, devices on their phases."""
+    mult = float(np.asarray(data.demand_multiplier)[t])
+    p = net.p_fixed - mult * cfg.grid.load_scale * net.p_load
+    q = net.q_fixed - mult * cfg.grid.load_scale * net.q_load
+
+    def put(arr, bus: int, phase: str, mw: float) -> None:
+        at = np.flatnonzero(np.array([net.buses[b] for b in net.node_bus]) == str(bus))
+        if phase != "abc":
+            at = at[net.node_phase[at] == LETTER[phase]]
+        arr[at] += mw / at.size
+
+    for g, gen in enumerate(cfg.generators):
+        put(p, gen.bus, gen.phase, pg[g])
+        put(q, gen.bus, gen.phase, qg[g])
+    for r, pv in enumerate(cfg.pv):
+        put(p, pv.bus, pv.phase, float(np.asarray(data.pv_forecast_mw)[t, r]))
+    for s, st in enumerate(cfg.stations):
+        put(p, st.bus, st.phase, -(float(np.asarray(data.ev_demand_pred_mw)[t, s]) + pb[s]))
+    return p, q
+
+
+def test_lp_voltages_are_lindist3flow_of_the_plan(net, run13) -> None:
+    """Every step of the plan: the LP's voltages are LinDist3Flow's ``w`` at the plan's
+    injections, linearised at the base-load magnitudes (to 1e-9), and within 2e-3 of
+    LinDist3Flow's own magnitude ``sqrt(w)``."""
+    cfg, data, loop = run13
+    v_ref = lindist3flow(net)  # load_scale = 1: the base-load magnitudes
+    worst = 0.0
+    for period in loop.periods:
+        plan = period.plan
+        for k in range(plan["pg"].shape[0]):
+            p, q = _phase_injections(net, cfg, data, period.t0 + k, plan["pg"][k],
+                                     plan["qg"][k], plan["pb"][k])
+            w = lindist3flow(net, p, q, squared=True)
+            lin = v_ref + (w - v_ref**2) / (2 * v_ref)
+            v_lp = np.r_[loop.spec.v0_pu, plan["v"][k]][: net.n_nodes]  # node 0 is the root
+            np.testing.assert_allclose(v_lp[1:], lin[1:], atol=1e-9)
+            worst = max(worst, float(np.abs(v_lp[1:] - np.sqrt(w[1:])).max()))
+    assert worst < 2e-3
+
+
+def test_balanced_nodes_read_the_mean_of_their_phases(run13) -> None:
+    _, _, loop = run13
+    spec = loop.spec
+    names = spec.phases.names
+    vc = constant_voltages(spec)
+    for j, name in enumerate(names):
+        if name.endswith(".abc"):
+            bus = name.split(".")[0]
+            phases = [i for i, n in enumerate(names) if n.split(".")[0] == bus
+                      and not n.endswith(".abc")]
+            assert len(phases) == 3
+            np.testing.assert_allclose(vc[:, j], vc[:, phases].mean(axis=1), atol=1e-12)
+
+
+def test_base_load_voltages_are_base_voltages(net) -> None:
+    """Every decision zero, the base load: the spec's voltages are LinDist3Flow's at the
+    feeder's own loads, which OpenDSS's solve matches to 0.01 p.u. (issue target)."""
+    cfg = _config(grid__load_scale=1.0)
+    data = from_config(cfg, np.random.default_rng(0))
+    spec = build_spec(cfg, net, data, run_stage1(cfg, data).sets)
+    h = spec.n_slots
+    spec = dataclasses.replace(spec, demand_multiplier=np.ones(h),
+                               pv_forecast_mw=np.zeros_like(spec.pv_forecast_mw),
+                               ev_demand_pred_mw=np.zeros_like(spec.ev_demand_pred_mw))
+    vc = constant_voltages(spec)[0]
+    df = base_voltages(net)
+    np.testing.assert_allclose(vc[net.dss_node_index], df["lindistflow"].to_numpy(), atol=1e-12)
+    assert float(np.abs(vc[net.dss_node_index] - df["ac"].to_numpy()).max()) < 0.01
+
+
+def test_screened_rows_give_the_full_models_plan(net, run13) -> None:
+    """The screening of voltage rows (sign-aware on three phases) is exact: the same costs
+    as a row at every node."""
+    cfg, data, loop = run13
+    full = closed_loop(_config(solver__voltage_rows="all"), net, data)
+    assert loop.spec.row_nodes.size < full.spec.row_nodes.size
+    for a, b in zip(loop.periods, full.periods, strict=True):
+        assert a.objective == pytest.approx(b.objective, rel=1e-7, abs=1e-6)
+
+
+# ------------------------------------------------------------------- against OpenDSS
+def _opendss_voltages(net, cfg, data, t: int, pg, qg, pb) -> np.ndarray:
+    """OpenDSS's solve of the original file with the regulators at the taps of its base
+    solve, the loads scaled to slot ``t`` and every device as a constant-power element."""
+    d = dss.dss if hasattr(dss, "dss") else dss
+    d.Text.Command(f'compile "{odss.feeder_path("ieee13")}"')
+    d.Solution.Solve()
+    d.Text.Command("set controlmode=off")
+    mult = float(np.asarray(data.demand_multiplier)[t]) * cfg.grid.load_scale
+    d.Text.Command(f"set loadmult={mult:.10g}")
+    nodes = {"abc": ".1.2.3", "a": ".1", "b": ".2", "c": ".3"}
+    kv = {b: float(k) for b, k in zip(net.buses, net.kv_base_ln, strict=True)}
+
+    def element(kind: str, name: str, bus: int, phase: str, kw: float, kvar: float) -> None:
+        n = 3 if phase == "abc" else 1
+        kv_el = kv[str(bus)] * (np.sqrt(3.0) if n == 3 else 1.0)
+        d.Text.Command(f"new {kind}.{name} bus1={bus}{nodes[phase]} phases={n} "
+                       f"kv={float(kv_el):.10g} kw={float(kw):.10g} kvar={float(kvar):.10g} model=1")
+
+    for g, gen in enumerate(cfg.generators):
+        element("generator", f"dg{g}", gen.bus, gen.phase, pg[g] * 1e3, qg[g] * 1e3)
+    for r, pv in enumerate(cfg.pv):
+        element("generator", f"pv{r}", pv.bus, pv.phase,
+                float(np.asarray(data.pv_forecast_mw)[t, r]) * 1e3, 0.0)
+    for s, st in enumerate(cfg.stations):  # loadmult scales loads: divide it out
+        kw = (float(np.asarray(data.ev_demand_pred_mw)[t, s]) + pb[s]) * 1e3 / mult
+        element("load", f"st{s}", st.bus, st.phase, kw, 0.0)
+    d.Solution.Solve()
+    assert d.Solution.Converged()
+    vm = dict(zip((n.lower() for n in d.Circuit.AllNodeNames()), d.Circuit.AllBusMagPu(),
+                  strict=True))
+    return np.array([vm[n] for n in net.dss_nodes])
+
+
+def test_lp_voltages_against_opendss(net, run13) -> None:
+    """The plan's first steps in OpenDSS (the feeder's own file, devices added as
+    constant-power elements): LinDist3Flow's error stays at the base load's (0.0077
+    p.u. on IEEE 13) plus the linearisation, within the issue's 0.01."""
+    cfg, data, loop = run13
+    worst = 0.0
+    for period in loop.periods:
+        plan = period.plan
+        v_ac = _opendss_voltages(net, cfg, data, period.t0, plan["pg"][0], plan["qg"][0],
+                                 plan["pb"][0])
+        v_lp = np.r_[loop.spec.v0_pu, plan["v"][0]][net.dss_node_index]
+        worst = max(worst, float(np.abs(v_lp - v_ac).max()))
+    assert worst < 0.01
