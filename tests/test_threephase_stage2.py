@@ -17,8 +17,8 @@ from wdrmpc.config import config_from_dict, config_to_dict, load_config  # noqa:
 from wdrmpc.data import from_config  # noqa: E402
 from wdrmpc.errors import ConfigError  # noqa: E402
 from wdrmpc.mpc import constant_voltages  # noqa: E402
-from wdrmpc.network import base_voltages, lindist3flow, load_network  # noqa: E402
 from wdrmpc.network import _opendss as odss  # noqa: E402
+from wdrmpc.network import base_voltages, lindist3flow, load_network  # noqa: E402
 from wdrmpc.simulation import build_spec, closed_loop, run_stage1  # noqa: E402
 
 LETTER = {"a": 1, "b": 2, "c": 3}
@@ -30,6 +30,7 @@ def _config(**changes: object) -> object:
     d["time"]["horizon"] = 4
     d["risk"]["tests"] = 200
     d["risk"]["rounds"] = 2
+    d["risk"]["target"], d["risk"]["epsilon"] = "individual", 0.001
     for key, value in changes.items():
         section, _, name = key.partition("__")
         if name:
@@ -55,7 +56,8 @@ def run13(net):
 def test_phase_must_be_a_b_c_or_abc() -> None:
     d = config_to_dict(load_config("ieee13"))
     d["pv"][0]["phase"] = "d"
-    with pytest.raises(ConfigError, match=r"pv at bus 611: phase = 'd' must be one of a, b, c, abc"):
+    with pytest.raises(ConfigError,
+                       match=r"pv at bus 611: phase = 'd' must be one of a, b, c, abc"):
         config_from_dict(d)
     d["pv"][0]["phase"] = "c"
     d["stations"][0]["phase"] = 2
@@ -65,6 +67,7 @@ def test_phase_must_be_a_b_c_or_abc() -> None:
 
 def test_a_phase_the_bus_lacks_names_bus_and_phases(net) -> None:
     d = config_to_dict(load_config("ieee13"))
+    d["risk"]["target"], d["risk"]["epsilon"] = "individual", 0.001
     d["pv"][0]["phase"] = "a"  # bus 611 has phase c only
     cfg = config_from_dict(d)
     data = from_config(cfg, np.random.default_rng(0))
@@ -190,7 +193,8 @@ def _opendss_voltages(net, cfg, data, t: int, pg, qg, pb) -> np.ndarray:
         n = 3 if phase == "abc" else 1
         kv_el = kv[str(bus)] * (np.sqrt(3.0) if n == 3 else 1.0)
         d.Text.Command(f"new {kind}.{name} bus1={bus}{nodes[phase]} phases={n} "
-                       f"kv={float(kv_el):.10g} kw={float(kw):.10g} kvar={float(kvar):.10g} model=1")
+                       f"kv={float(kv_el):.10g} kw={float(kw):.10g} "
+                       f"kvar={float(kvar):.10g} model=1")
 
     for g, gen in enumerate(cfg.generators):
         element("generator", f"dg{g}", gen.bus, gen.phase, pg[g] * 1e3, qg[g] * 1e3)
@@ -220,3 +224,29 @@ def test_lp_voltages_against_opendss(net, run13) -> None:
         v_lp = np.r_[loop.spec.v0_pu, plan["v"][0]][net.dss_node_index]
         worst = max(worst, float(np.abs(v_lp - v_ac).max()))
     assert worst < 0.01
+
+
+# ------------------------------------------------------------------- the built-in scenario
+def test_ieee13_is_feasible_by_check_and_runs_under_the_joint_target(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    import wdrmpc
+    from wdrmpc.cli import app
+
+    res = CliRunner().invoke(app, ["check", "ieee13"])
+    assert res.exit_code == 0, res.output
+    assert "feasible in every period" in res.output
+    out = wdrmpc.run("ieee13", periods=3, tests=500, rounds=2, ac_scenarios=10,
+                     out=tmp_path / "r")
+    s = out.summary
+    assert s["risk"]["target"] == "joint"
+    assert s["periods"]["soft"] == []
+    assert 0.0 <= s["reliability"]["joint"] <= 1.0
+    assert "not implemented yet" in s["ac"]["error"]  # item 6: said, not faked
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "r" / "trajectories.nc", engine="h5netcdf") as ds:
+        names = [str(n) for n in ds["node"].values]
+    assert names[0] == "sourcebus.1"
+    assert "611.3" in names
+    assert "675.abc" in names  # the balanced DG's injection node

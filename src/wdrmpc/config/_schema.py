@@ -513,12 +513,13 @@ class ScenarioConfig:
     def validate_against(self, bus_ids: Any, root_bus: int) -> None:
         """Check every device bus exists in the network and no PV unit sits on the root."""
         valid = {int(b) for b in bus_ids}
+        shown = {b for b in valid if b >= 0} or valid  # three-phase: unnamed buses are < 0
         for section in ("generators", "pv", "stations"):
             for item in getattr(self, section):
                 if item.bus not in valid:
                     raise ConfigError(
                         f"{section}: bus {item.bus} does not exist in case {self.case!r} "
-                        f"(buses are {min(valid)}..{max(valid)})"
+                        f"(buses are {min(shown)}..{max(shown)})"
                     )
                 if item.bus == root_bus:
                     raise ConfigError(
