@@ -145,7 +145,7 @@ def test_balanced_nodes_read_the_mean_of_their_phases(run13) -> None:
         if name.endswith(".abc"):
             bus = name.split(".")[0]
             phases = [i for i, n in enumerate(names) if n.split(".")[0] == bus
-                      and not n.endswith(".abc")]
+                      and not n.endswith(".abc") and "unbalance" not in n]
             assert len(phases) == 3
             np.testing.assert_allclose(vc[:, j], vc[:, phases].mean(axis=1), atol=1e-12)
 
@@ -243,6 +243,7 @@ def test_ieee13_is_feasible_by_check_and_runs_under_the_joint_target(tmp_path) -
     assert s["periods"]["soft"] == []
     assert 0.0 <= s["reliability"]["joint"] <= 1.0
     assert "not implemented yet" in s["ac"]["error"]  # item 6: said, not faked
+    assert 0.0 <= s["reliability"]["voltage_unbalance"] <= 1.0
     import xarray as xr
 
     with xr.open_dataset(tmp_path / "r" / "trajectories.nc", engine="h5netcdf") as ds:
@@ -250,3 +251,91 @@ def test_ieee13_is_feasible_by_check_and_runs_under_the_joint_target(tmp_path) -
     assert names[0] == "sourcebus.1"
     assert "611.3" in names
     assert "675.abc" in names  # the balanced DG's injection node
+
+
+def test_feedback_voltage_shift_is_the_box_extremes() -> None:
+    """Signed sensitivities: the shifts are the min / max of ``M_st K e`` over the corners
+    of the feedback box, per slot and node (brute force over the 2^S corners)."""
+    import itertools
+
+    from wdrmpc.simulation._phase import feedback_voltage_shift
+
+    rng = np.random.default_rng(3)
+    m_st = rng.normal(size=(7, 3))  # both signs
+    lo = -rng.uniform(0, 0.1, size=(5, 3))
+    hi = rng.uniform(0, 0.1, size=(5, 3))
+    up, dn = feedback_voltage_shift(m_st, lo, hi)
+    corners = np.array([[np.where(c, hi[t], lo[t]) for c in itertools.product([0, 1], repeat=3)]
+                        for t in range(5)])  # (H, 8, S)
+    vals = corners @ m_st.T  # (H, 8, L)
+    np.testing.assert_allclose(up, vals.min(axis=1), atol=1e-12)
+    np.testing.assert_allclose(dn, vals.max(axis=1), atol=1e-12)
+    # non-negative sensitivities: the single-phase formula
+    m_pos = np.abs(m_st)
+    up, dn = feedback_voltage_shift(m_pos, lo, hi)
+    np.testing.assert_allclose(up, lo @ m_pos.T, atol=1e-15)
+    np.testing.assert_allclose(dn, hi @ m_pos.T, atol=1e-15)
+
+
+# ------------------------------------------------------------------- voltage unbalance
+def _plan_unbalance(net, loop) -> float:
+    """Largest ``|V_phi - mean V|`` over the plans' steps and the three-phase buses (the
+    source's excepted), from the phase nodes' voltages, not the unbalance nodes."""
+    worst = 0.0
+    for period in loop.periods:
+        v = np.c_[np.full(period.plan["v"].shape[0], loop.spec.v0_pu), period.plan["v"]]
+        for b in range(1, net.n_buses):
+            at = np.flatnonzero(net.node_bus == b)
+            if at.size == 3 and net.parent[at[0]] >= 0:
+                dev = v[:, at] - v[:, at].mean(axis=1, keepdims=True)
+                worst = max(worst, float(np.abs(dev).max()))
+    return worst
+
+
+def test_unbalance_rows_bound_the_plans_unbalance(net) -> None:
+    """Loose, the plans unbalance IEEE 13 by more than 3.3 %; at a limit of 3.4 % every
+    step keeps ``u_max (1 - margin / half)`` (the AC-loss margin narrows it in
+    proportion) at a higher cost, and the unbalance nodes read exactly the deviation."""
+    loose = closed_loop(_config(grid__voltage_unbalance_max_pu=1.0), net,
+                        from_config(_config(), np.random.default_rng(0)))
+    assert _plan_unbalance(net, loose) > 0.0328
+    cfg = _config(grid__voltage_unbalance_max_pu=0.034)
+    tight = closed_loop(cfg, net, from_config(cfg, np.random.default_rng(0)))
+    assert all(p.status.value == "optimal" for p in tight.periods)
+    half = 0.5 * (cfg.grid.v_max_pu - cfg.grid.v_min_pu)
+    limit = 0.034 * (1 - cfg.grid.voltage_margin_pu / half)
+    assert _plan_unbalance(net, tight) <= limit + 1e-9
+    for a, b in zip(loose.periods, tight.periods, strict=True):
+        assert b.objective > a.objective
+    ph = tight.spec.phases
+    names = ph.names
+    period = tight.periods[0]
+    v = np.r_[tight.spec.v0_pu, period.plan["v"][0]]
+    for j in ph.unbalance[:6]:
+        bus, _, which = names[j].rpartition(".unbalance_")
+        at = [i for i, n in enumerate(names) if n.rpartition(".")[0] == bus
+              and n.rpartition(".")[2] in "123" and "unbalance" not in n]
+        phase = at["abc".index(which)]
+        dev = v[phase] - v[at].mean()
+        assert (v[j] - ph.offset[j]) / ph.unbalance_scale == pytest.approx(dev, abs=1e-12)
+
+
+def test_unbalance_family_fast_path_equals_the_plain_one(net) -> None:
+    """``voltage_unbalance`` (and ``voltage`` without it) by the evaluation's fast path
+    equal the plain realisations', with violations present."""
+    from wdrmpc.evaluation import families, fast_violations, realise, violations
+
+    cfg = _config(grid__voltage_unbalance_max_pu=0.034)
+    data = from_config(cfg, np.random.default_rng(0))
+    loop = closed_loop(cfg, net, data)
+    assert families(loop.spec)[-1] == "voltage_unbalance"
+    rng = np.random.default_rng(5)
+    w = data.disturbance_model.sample(rng, 300)
+    xi = 4.0 * data.sample_pv_errors_test(rng, 300)  # large errors: some rows violated
+    plain = violations(loop, realise(loop, w, xi))
+    fast = fast_violations(loop, w, xi)
+    assert set(plain) <= set(fast)
+    for k, amount in plain.items():
+        np.testing.assert_allclose(fast[k], amount, atol=1e-9, err_msg=k)
+    assert (plain["voltage_unbalance"] > 1e-7).any()
+    assert not np.allclose(plain["voltage_unbalance"], plain["voltage"])

@@ -396,8 +396,10 @@ def _summary_table(s: dict[str, Any]) -> Any:
         if est is not None:
             table.add_row("joint, held-out training days", f"{est:.4f}")
     rel = s["reliability"]
-    for key in ("joint", "soc", "charging_power", "generator", "voltage"):
-        table.add_row(f"reliability {key}", f"{rel[key]:.4f}")
+    for key in ("joint", "soc", "charging_power", "generator", "voltage",
+                "voltage_unbalance"):
+        if key in rel:  # voltage_unbalance: three-phase feeders only
+            table.add_row(f"reliability {key}", f"{rel[key]:.4f}")
     table.add_row("reliability joint, 95 % interval", f"+/- {rel['ci95']['joint']:.4f}")
     table.add_row("tests x rounds", f"{s['n_tests']} x {rel['n_rounds']}")
     ac = s.get("ac")

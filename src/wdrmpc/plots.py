@@ -210,7 +210,9 @@ def _phase_path_resistance_ohm(spec: Any) -> Any:
     for k in range(net.n_nodes):  # breadth-first: parents come first
         if net.parent[k] >= 0:
             out[k] = out[net.parent[k]] + r[k]
-    return ph.mean @ out
+    dist = np.asarray(ph.readout @ out, dtype=float)
+    dist[ph.unbalance] = np.nan  # not a voltage: left out of the profile
+    return dist
 
 
 def plot_voltage(result: Any) -> Any:
@@ -219,6 +221,9 @@ def plot_voltage(result: Any) -> Any:
     ds = result.trajectories
     spec = result.loop.spec
     v = ds["v_pu"].values  # (Tl, nodes)
+    if spec.phases is not None and spec.phases.unbalance.size:  # not voltages: left out
+        v = v.copy()
+        v[:, spec.phases.unbalance] = np.nan
     ac = "v_ac_min_pu" in ds
     fig, axes = figure_grid(2, height=3.2)
     ax = axes[0, 0]
@@ -240,8 +245,9 @@ def plot_voltage(result: Any) -> Any:
     ax.legend(**_LEGEND)
     ax = axes[1, 0]
     t = ds["time_edge"].values
-    ax.step(t, _held(v[:, 1:].min(axis=1)), "b-", where="post", label="plan, lowest bus")
-    ax.step(t, _held(v[:, 1:].max(axis=1)), "b--", where="post", label="plan, highest bus")
+    ax.step(t, _held(np.nanmin(v[:, 1:], axis=1)), "b-", where="post", label="plan, lowest bus")
+    ax.step(t, _held(np.nanmax(v[:, 1:], axis=1)), "b--", where="post",
+            label="plan, highest bus")
     if ac:
         ax.step(t, _held(np.nanmin(ds["v_ac_min_pu"].values[:, 1:], axis=1)), "m-",
                 where="post", label="AC check, lowest")
@@ -275,7 +281,8 @@ def plot_violations(result: Any) -> Any:
     ax = axes[0, 0]
     t = ds["time"].values
     dt = float(t[1] - t[0]) if t.size > 1 else float(result.loop.config.time.dt_h)
-    fams = [k for k in ("soc", "charging_power", "generator", "voltage", "substation")
+    fams = [k for k in ("soc", "charging_power", "generator", "voltage", "voltage_unbalance",
+                        "substation")
             if k in per_slot]
     width = 0.8 * dt / max(len(fams), 1)
     for i, k in enumerate(fams):

@@ -147,8 +147,15 @@ class GridConfig:
     substation_p_min_mw: float = -1.0e3
     substation_p_max_mw: float = 1.0e3
     substation_in_decision_rule: bool = False
+    #: three-phase feeders: the largest phase-voltage unbalance of a three-phase bus,
+    #: ``max_phi |V_phi - mean V|`` (p.u., about the share of the mean), a DR-CVaR family
+    #: like the voltage limits (``reliability.voltage_unbalance``); unused on one phase
+    voltage_unbalance_max_pu: float = 0.02
 
     def __post_init__(self) -> None:
+        _finite(self.voltage_unbalance_max_pu, "grid.voltage_unbalance_max_pu")
+        _check(self.voltage_unbalance_max_pu > 0,
+               f"grid.voltage_unbalance_max_pu = {self.voltage_unbalance_max_pu} must be > 0")
         for name in ("v_min_pu", "v_max_pu", "v0_pu", "voltage_margin_pu", "load_scale",
                      "substation_cost_per_mwh",
                      "substation_p_min_mw", "substation_p_max_mw"):

@@ -20,6 +20,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wdrmpc.evaluation._unbalance import (
+    group_kinds,
+    unbalance_nodes,
+    unbalance_scale,
+    voltage_families,
+)
+
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
     from wdrmpc.simulation import ClosedLoop
@@ -27,6 +34,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DIAGNOSTICS",
     "FAMILIES",
+    "families",
     "Realisations",
     "Reliability",
     "evaluate",
@@ -48,13 +56,19 @@ DIAGNOSTICS = ("substation",)
 _TOL = 1e-7
 
 
+def families(spec: object) -> tuple[str, ...]:
+    """:data:`FAMILIES`, and ``voltage_unbalance`` on a three-phase feeder with unbalance
+    rows (:class:`~wdrmpc.mpc.PhaseSpec`)."""
+    return (*FAMILIES, "voltage_unbalance") if unbalance_nodes(spec).size else FAMILIES
+
+
 def joint_families(spec: object) -> tuple[str, ...]:
     """The families whose violations count in ``joint``: every configured limit."""
     lo = float(spec.substation_p_min_mw)  # type: ignore[attr-defined]
     hi = float(spec.substation_p_max_mw)  # type: ignore[attr-defined]
     if np.isfinite(lo) or np.isfinite(hi):
-        return (*FAMILIES, "substation")
-    return FAMILIES
+        return (*families(spec), "substation")
+    return families(spec)
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,7 +197,7 @@ def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
         "charging_power": over(real.pb, -p_dch, p_ch),
         "generator": over(real.pg, spec.gen_p_min_mw, spec.gen_p_max_mw),
         "substation": over(real.p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
-        "voltage": over(real.v[:, :, 1:], spec.v_min_pu, spec.v_max_pu),
+        **voltage_families(spec, real.v, over),
     }
 
 
@@ -289,6 +303,7 @@ class _VoltageGroups:
     v_hi: np.ndarray  # (Tl, G) highest nominal voltage of the group per slot
     v_lo: np.ndarray  # (Tl, G)
     label: np.ndarray  # (L,) group of each non-root node
+    unbalance: np.ndarray | None = None  # (G,) whether a group is of unbalance nodes
 
     @property
     def n_groups(self) -> int:
@@ -302,6 +317,9 @@ def _voltage_groups(loop: ClosedLoop, fold: _Fold) -> _VoltageGroups:
     m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
     m_st = spec.sensitivity_to(spec.station_nodes)[1:]
     rows = np.hstack([m_res, m_rule, m_st])
+    kind = np.isin(np.arange(1, spec.n_nodes), unbalance_nodes(spec))
+    if kind.any():  # three phases: an unbalance node never groups with a voltage node
+        rows = np.hstack([rows, kind[:, None]])
     if rows.shape[0] == 0:
         label = np.zeros(0, dtype=np.int64)
         first = np.zeros(0, dtype=np.int64)
@@ -315,7 +333,7 @@ def _voltage_groups(loop: ClosedLoop, fold: _Fold) -> _VoltageGroups:
     np.maximum.at(v_hi.T, label, v.T)
     np.minimum.at(v_lo.T, label, v.T)
     return _VoltageGroups(w_res=m_res[first], w_rule=m_rule[first], w_st=m_st[first],
-                          v_hi=v_hi, v_lo=v_lo, label=label)
+                          v_hi=v_hi, v_lo=v_lo, label=label, unbalance=kind[first])
 
 
 #: A group whose bound over the chunk keeps it this far (p.u.) inside both limits cannot
@@ -419,7 +437,8 @@ def _violations(
     up = groups.v_hi - spec.v_max_pu  # (Tl, G): violation above = up + dV
     dn = spec.v_min_pu - groups.v_lo  # below = dn - dV
     share0 = 1.0 - alpha[:, :n_gen].sum(axis=1)  # substation's share of 1^T xi per slot
-    out = {k: np.zeros(n) for k in (*FAMILIES, *DIAGNOSTICS)}
+    out = {k: np.zeros(n) for k in (*families(spec), *DIAGNOSTICS)}
+    kinds = group_kinds(groups.unbalance)  # ("voltage", groups), ("voltage_unbalance", ..)
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         c = b - a
@@ -445,8 +464,11 @@ def _violations(
             p0_t = p0_nom[t] - share0[t] * s + fb.sum(axis=0)
             slot["substation"] = np.maximum(spec.substation_p_min_mw - p0_t,
                                             p0_t - spec.substation_p_max_mw)
-            slot["voltage"] = np.zeros(c)
-            _voltage_slot(weights[t], up[t], dn[t], feats[t], slot["voltage"])
+            for fam, g in kinds:
+                slot[fam] = np.zeros(c)
+                _voltage_slot(weights[t][g], up[t][g], dn[t][g], feats[t], slot[fam])
+            if len(kinds) > 1:  # the unbalance nodes read it scaled (mpc.PhaseSpec)
+                slot["voltage_unbalance"] /= unbalance_scale(spec)
             for k, amount in slot.items():
                 np.maximum(o[k], amount, out=o[k])
             if per_slot is not None:
@@ -514,8 +536,9 @@ def evaluate(
     days = np.asarray(data.pv_errors_test, dtype=float)[:, :tl]
     fold = _fold(days)
     groups = _voltage_groups(loop, fold)
-    per_round: dict[str, list[float]] = {k: [] for k in ("joint", *FAMILIES, *DIAGNOSTICS)}
-    worst = dict.fromkeys((*FAMILIES, *DIAGNOSTICS), 0.0)
+    fams = families(loop.spec)
+    per_round: dict[str, list[float]] = {k: [] for k in ("joint", *fams, *DIAGNOSTICS)}
+    worst = dict.fromkeys((*fams, *DIAGNOSTICS), 0.0)
     per_slot = {k: np.zeros(tl, dtype=np.int64) for k in per_round}
     for _ in range(rounds):
         ok = {k: 0 for k in per_round}
@@ -541,10 +564,12 @@ def evaluate(
     n_days = int(np.asarray(data.pv_errors_test).shape[0])
     n_total = tests * rounds
     n_eff = {k: n_total for k in per_round}
-    for k in ("generator", "voltage", "substation"):
-        n_eff[k] = min(n_total, n_days)
+    for k in ("generator", "voltage", "substation", "voltage_unbalance"):
+        if k in n_eff:
+            n_eff[k] = min(n_total, n_days)
     ci = {k: float(1.96 * np.sqrt(max(r * (1 - r), 0.0) / n_eff[k])) for k, r in rates.items()}
-    ci["joint"] = max(ci["joint"], ci["generator"], ci["voltage"])
+    ci["joint"] = max(ci["joint"], ci["generator"], ci["voltage"],
+                      ci.get("voltage_unbalance", 0.0))
     if rounds > 1:
         for k, v in arrays.items():
             ci[k] = max(ci[k], float(1.96 * v.std(ddof=1) / np.sqrt(rounds)))

@@ -17,10 +17,22 @@ the root with zero impedance, so the recursion contributes nothing) and
 
 Nodes of a three-phase spec: the feeder's phase nodes (node 0 phase a of the source
 bus; its other phases are non-root nodes held at the source voltage), then one
-*balanced injection node* per bus that hosts a device on all three phases. Such a node
-injects a third of its power into each phase (:attr:`PhaseSpec.spread`); its
-"voltage" is the mean of the bus's phase voltages, which lies within the limits whenever
-the phases do, so its rows never bind and the screening leaves them out.
+*balanced injection node* per bus that hosts a device on all three phases, then three
+*unbalance nodes* per three-phase bus. Every spec node reads a linear function of the
+phase voltages (:attr:`PhaseSpec.readout` plus :attr:`PhaseSpec.offset`):
+
+* a balanced injection node injects a third of its power into each phase
+  (:attr:`PhaseSpec.spread`) and reads the mean of the bus's phase voltages, which lies
+  within the limits whenever the phases do, so its rows never bind and the screening
+  leaves them out;
+* the unbalance node of phase ``phi`` of bus ``b`` injects nothing and reads
+  ``mid + (V_phi - mean_b V) * half / u_max`` with ``mid, half`` the centre and half
+  width of ``[v_min, v_max]``: it lies within the voltage limits exactly when
+  ``|V_phi - mean V| <= u_max`` (FORMULATION section 10's six unbalance rows per bus),
+  so the voltage rows, their DR-CVaR margins (CVaR is positively homogeneous: the scale
+  is exact), the screening and the joint target cover the unbalance family unchanged;
+  the evaluation reports it as ``voltage_unbalance`` (:attr:`PhaseSpec.unbalance`). The
+  plan's AC-loss margin narrows it in proportion, to ``u_max (1 - margin / half)``.
 
 Voltage: ``w = |V|^2`` is linear in the injections (LinDist3Flow); the magnitude is its
 tangent at each node's magnitude ``v_ref`` at the feeder's base load,
@@ -32,7 +44,7 @@ whole model stays affine in the injections as the single-phase one is.
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -56,29 +68,28 @@ class PhaseSpec:
 
     ``network`` the :class:`~wdrmpc.network.PhaseNetwork`; ``spread`` ``(P, n)`` the
     per-phase injection (MW) of a unit injection at each spec node (identity on the ``P``
-    phase nodes, a third on each phase for a balanced injection node); ``v_ref`` ``(P,)``
-    the magnitudes the voltage is linearised at; ``mw_per_pu`` the network's per-phase
-    power base in MW; ``names`` each spec node's name (``"bus.phase"`` as OpenDSS names
-    them, ``"bus.abc"`` for a balanced injection node).
+    phase nodes, a third on each phase for a balanced injection node, nothing at an
+    unbalance node); ``readout`` ``(n, P)`` and ``offset`` ``(n,)`` each spec node's
+    value from the phase voltages; ``v_ref`` ``(P,)`` the magnitudes the voltage is
+    linearised at; ``mw_per_pu`` the network's per-phase power base in MW; ``names``
+    each spec node's name (``"bus.phase"`` as OpenDSS names them, ``"bus.abc"`` for a
+    balanced injection node, ``"bus.unbalance_a"`` for an unbalance node);
+    ``unbalance`` the unbalance nodes and ``unbalance_scale`` their ``half / u_max``.
     """
 
     network: PhaseNetwork
     spread: sp.csr_matrix
+    readout: sp.csr_matrix
+    offset: np.ndarray
     v_ref: np.ndarray
     mw_per_pu: float
     names: tuple[str, ...] = ()
+    unbalance: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    unbalance_scale: float = 1.0
 
     @property
     def n_phase_nodes(self) -> int:
         return int(self.spread.shape[0])
-
-    @property
-    def mean(self) -> sp.csr_matrix:
-        """``(n, P)``: each spec node's voltage from the phase voltages (the identity on
-        phase nodes, the mean of the phases on a balanced injection node)."""
-        m = self.spread.T.tocsr()
-        scale = np.asarray(m.sum(axis=1)).ravel()
-        return sp.csr_matrix(sp.diags(1.0 / np.where(scale > 0, scale, 1.0)) @ m)
 
     def operator(self) -> LinDist3Flow:
         """The factorised LinDist3Flow of :attr:`network` (cached per network)."""
@@ -105,7 +116,7 @@ def phase_voltages(spec: Stage2Spec, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarra
     q = np.asarray(q_inj_mvar, dtype=float)
     scale = 1.0 / ph.mw_per_pu
     w = ph.operator().squared((ph.spread @ p.T).T * scale, (ph.spread @ q.T).T * scale)
-    out: np.ndarray = (ph.mean @ ph.magnitudes(w).T).T
+    out: np.ndarray = (ph.readout @ ph.magnitudes(w).T).T + ph.offset
     return out
 
 

@@ -23,7 +23,12 @@ from wdrmpc.mpc import (
     voltage_rows,
 )
 from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
-from wdrmpc.simulation._phase import check_single_phase, is_phase_network, phase_view
+from wdrmpc.simulation._phase import (
+    check_single_phase,
+    feedback_voltage_shift,
+    is_phase_network,
+    phase_view,
+)
 from wdrmpc.tube import Stage1Result, TightenedSets
 
 if TYPE_CHECKING:
@@ -235,9 +240,11 @@ def feedback_margins(spec: Stage2Spec, stage1: Stage1Result, *, voltage: bool = 
         "p0_hi_mw": spec.substation_p_max_mw - k_max.sum(axis=1),
     }
     if voltage and spec.station_nodes.size:
-        m_st = spec.sensitivity_to(spec.station_nodes)[1:]  # (L, S), >= 0
-        changes["v_row_hi_pu"] = spec.v_plan_max_pu + k_min @ m_st.T
-        changes["v_row_lo_pu"] = spec.v_plan_min_pu + k_max @ m_st.T
+        m_st = spec.sensitivity_to(spec.station_nodes)[1:]  # (L, S), >= 0 on a tree
+        up, dn = ((k_min @ m_st.T, k_max @ m_st.T) if spec.phases is None
+                  else feedback_voltage_shift(m_st, k_min, k_max))  # three phases: signed
+        changes["v_row_hi_pu"] = spec.v_plan_max_pu + up
+        changes["v_row_lo_pu"] = spec.v_plan_min_pu + dn
     return dataclasses.replace(spec, **changes)
 
 

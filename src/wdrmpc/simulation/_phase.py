@@ -22,7 +22,8 @@ from wdrmpc.errors import ConfigError
 from wdrmpc.mpc import PhaseSpec
 from wdrmpc.network import PhaseNetwork
 
-__all__ = ["PhaseView", "check_single_phase", "is_phase_network", "phase_view"]
+__all__ = ["PhaseView", "check_single_phase", "feedback_voltage_shift", "is_phase_network",
+           "phase_view"]
 
 _LETTER = {1: "a", 2: "b", 3: "c"}
 _SECTIONS = (("generators", "generator"), ("pv", "pv"), ("stations", "station"))
@@ -45,6 +46,15 @@ def check_single_phase(config: ScenarioConfig, network: Any) -> None:
                     f"{what} at bus {item.bus}: phase = {item.phase!r}, but case "
                     f"{config.case!r} is a single-phase network; leave phase out (it is "
                     "'abc') or use a three-phase feeder (ieee13, ieee34, ieee123, dss:<path>)")
+
+
+def feedback_voltage_shift(m_st: np.ndarray, k_min: np.ndarray, k_max: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """``(H, L)`` shifts of the upper and lower voltage rows that keep the battery feedback
+    ``-M_st K e`` (``K e`` within ``[k_min, k_max]`` per slot and station) inside the limits,
+    for sensitivities of either sign: ``min`` and ``max`` over the box of ``M_st K e``."""
+    pos, neg = np.maximum(m_st, 0.0), np.minimum(m_st, 0.0)
+    return k_min @ pos.T + k_max @ neg.T, k_max @ pos.T + k_min @ neg.T
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,9 +97,9 @@ class PhaseView:
         kp, kq = ph.operator().sensitivities(need)  # (P, len(need)), per p.u.
         sel = cols[need] / ph.mw_per_pu
         scale = 1.0 / (2.0 * ph.v_ref)[:, None]
-        mean = ph.mean
-        return (np.asarray(mean @ (np.asarray(kp @ sel) * scale)),
-                np.asarray(mean @ (np.asarray(kq @ sel) * scale)))
+        out = ph.readout
+        return (np.asarray(out @ (np.asarray(kp @ sel) * scale)),
+                np.asarray(out @ (np.asarray(kq @ sel) * scale)))
 
 
 def _bus_numbers(net: PhaseNetwork) -> dict[int, int]:
@@ -137,12 +147,53 @@ def _reference(net: PhaseNetwork, load_scale: float) -> np.ndarray:
                         net.q_fixed - load_scale * net.q_load)
 
 
+def _three_phase_buses(net: PhaseNetwork) -> list[int]:
+    """Positions of the buses with phases a, b and c (not split-phase), the source's
+    excepted (its voltages are fixed): the buses with unbalance rows."""
+    out = []
+    for pos in range(1, net.n_buses):
+        at = np.flatnonzero(net.node_bus == pos)
+        if at.size == 3 and not np.any(net.node_half[at]) and net.parent[at[0]] >= 0:
+            out.append(pos)
+    return out
+
+
+def _readout(net: PhaseNetwork, balanced: list[tuple[int, int]], unbalanced: list[int],
+             config: ScenarioConfig) -> tuple[sp.csr_matrix, np.ndarray]:
+    """``(n, P)`` and ``(n,)``: phase nodes read themselves, balanced injection nodes the
+    mean of their bus, unbalance nodes ``mid + (V_phi - mean V) half / u_max``."""
+    n_p = net.n_nodes
+    grid = config.grid
+    mid, half = 0.5 * (grid.v_max_pu + grid.v_min_pu), 0.5 * (grid.v_max_pu - grid.v_min_pu)
+    scale = half / grid.voltage_unbalance_max_pu
+    rows, cols = list(range(n_p)), list(range(n_p))
+    vals = [1.0] * n_p
+    for j, (pos, _) in enumerate(balanced):
+        for k in np.flatnonzero(net.node_bus == pos):
+            rows.append(n_p + j)
+            cols.append(int(k))
+            vals.append(1.0 / 3.0)
+    first = n_p + len(balanced)
+    for j, pos in enumerate(unbalanced):
+        at = np.flatnonzero(net.node_bus == pos)
+        for i, k in enumerate(at):
+            for m in at:
+                rows.append(first + 3 * j + i)
+                cols.append(int(m))
+                vals.append(scale * ((1.0 if m == k else 0.0) - 1.0 / 3.0))
+    n = first + 3 * len(unbalanced)
+    offset = np.zeros(n)
+    offset[first:] = mid
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n_p)), offset
+
+
 def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
     """The feeder over the spec's nodes for the scenario's devices (module docstring)."""
     net = network
     n_p = net.n_nodes
     devices = _device_phases(config, net)
     balanced = sorted({(pos, bus) for bus, pos, ph in devices if ph == "abc"})
+    unbalanced = _three_phase_buses(net)
     node: dict[tuple[int, str], int] = {}
     rows, cols = list(range(n_p)), list(range(n_p))
     vals = [1.0] * n_p
@@ -156,20 +207,29 @@ def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
         if ph != "abc":
             at = np.flatnonzero((net.node_bus == pos) & (net.node_phase == " abc".index(ph)))
             node[(bus, ph)] = int(at[0])
-    n = n_p + len(balanced)
+    n = n_p + len(balanced) + 3 * len(unbalanced)
     spread = sp.csr_matrix((vals, (rows, cols)), shape=(n_p, n))
+    readout, offset = _readout(net, balanced, unbalanced, config)
+    grid = config.grid
     mw = net.base_kva_phase / 1000.0
-    v_ref = _reference(net, config.grid.load_scale)
+    v_ref = _reference(net, grid.load_scale)
     numbers = {i: int(b) if b.isdigit() else -1 - i for i, b in enumerate(net.buses)}
     bus_ids = np.array([numbers[int(b)] for b in net.node_bus]
-                       + [bus for _, bus in balanced], dtype=np.int64)
-    pad = np.zeros(len(balanced))
+                       + [bus for _, bus in balanced]
+                       + [numbers[p] for p in unbalanced for _ in range(3)], dtype=np.int64)
+    pad = np.zeros(n - n_p)
+    names = (*net.node_names(), *(f"{b}.abc" for _, b in balanced),
+             *(f"{net.buses[p]}.unbalance_{x}" for p in unbalanced for x in "abc"))
     return PhaseView(
         name=net.name, parent=np.r_[-1, np.zeros(n - 1, dtype=np.int64)], r=np.zeros(n),
         x=np.zeros(n), p_load=np.r_[net.p_load * mw, pad], q_load=np.r_[net.q_load * mw, pad],
         bus_ids=bus_ids, base_mva=1.0,
-        phases=PhaseSpec(network=net, spread=spread, v_ref=v_ref, mw_per_pu=mw,
-                         names=(*net.node_names(), *(f"{b}.abc" for _, b in balanced))),
+        phases=PhaseSpec(
+            network=net, spread=spread, readout=readout, offset=offset, v_ref=v_ref,
+            mw_per_pu=mw, names=names,
+            unbalance=np.arange(n - 3 * len(unbalanced), n, dtype=np.int64),
+            unbalance_scale=0.5 * (grid.v_max_pu - grid.v_min_pu)
+            / grid.voltage_unbalance_max_pu),
         device_node=node, p_fixed_mw=np.r_[net.p_fixed * mw, pad],
         q_fixed_mvar=np.r_[net.q_fixed * mw, pad],
     )
