@@ -339,3 +339,16 @@ def test_unbalance_family_fast_path_equals_the_plain_one(net) -> None:
         np.testing.assert_allclose(fast[k], amount, atol=1e-9, err_msg=k)
     assert (plain["voltage_unbalance"] > 1e-7).any()
     assert not np.allclose(plain["voltage_unbalance"], plain["voltage"])
+
+
+def test_soft_fallback_names_the_unbalance_family_and_the_phase(net) -> None:
+    cfg = _config(grid__voltage_unbalance_max_pu=0.031)  # below what the loads allow
+    loop = closed_loop(cfg, net, from_config(cfg, np.random.default_rng(0)))
+    details = [v for p in loop.periods for v in p.violation_details]
+    assert details
+    fams = {v.family for v in details}
+    assert fams <= {"voltage unbalance upper", "voltage unbalance lower"}, fams
+    assert all(v.element in ("phase a of bus", "phase b of bus", "phase c of bus")
+               and v.bus == 675 for v in details)
+    # in p.u. of deviation beyond the plan's band: a fraction of the limit itself
+    assert max(v.amount for v in details) < 0.01

@@ -45,7 +45,7 @@ from wdrmpc._highs import quiet_highs
 from wdrmpc.errors import InfeasibleError
 from wdrmpc.mpc._dr import DRTerms, StepCols, StepEntries
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
-from wdrmpc.mpc._phase import add_sensitivity_entries, star_tree
+from wdrmpc.mpc._phase import add_sensitivity_entries, phase_violation, star_tree
 from wdrmpc.mpc._rows import ReducedTree, balance_loads, constant_voltages, reduced_tree
 from wdrmpc.mpc._spec import Stage2Spec
 
@@ -674,10 +674,12 @@ class Stage2Model:
         for key, values in slack.items():
             family, label, kind, nodes, unit = names[key]
             for k, i in zip(*np.nonzero(values > _SLACK_TOL), strict=True):
-                out.append(Violation(
+                v = Violation(
                     family=family, label=label, element=kind, bus=int(spec.bus_of(int(nodes[i]))),
                     step=int(k), slot=t0 + int(k), amount=float(values[k, i]), unit=unit,
-                ))
+                )
+                out.append(v if spec.phases is None or kind != "bus"
+                           else phase_violation(spec, int(nodes[i]), v))
         return tuple(out)
 
 

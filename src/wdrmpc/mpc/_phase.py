@@ -43,9 +43,10 @@ whole model stays affine in the injections as the single-phase one is.
 
 from __future__ import annotations
 
+import dataclasses
 import weakref
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -57,7 +58,8 @@ if TYPE_CHECKING:
     from wdrmpc.mpc._spec import Stage2Spec
     from wdrmpc.network import LinDist3Flow, PhaseNetwork
 
-__all__ = ["PhaseSpec", "add_sensitivity_entries", "phase_voltages", "star_tree"]
+__all__ = ["PhaseSpec", "add_sensitivity_entries", "phase_violation", "phase_voltages",
+           "star_tree"]
 
 _OPERATORS: weakref.WeakKeyDictionary[PhaseNetwork, LinDist3Flow] = weakref.WeakKeyDictionary()
 
@@ -148,3 +150,21 @@ def add_sensitivity_entries(
     add(volt_rows, pb, spec.sensitivity_to(spec.station_nodes)[nodes], 1.0)
     if m_rows is not None:
         add(m_rows, alpha, spec.sensitivity_to(spec.rule_nodes)[nodes], -1.0)
+
+
+def phase_violation(spec: Stage2Spec, node: int, v: Any) -> Any:
+    """A soft-fallback voltage violation of a three-phase spec, named for its node: the
+    phase (``"phase c of bus"``), the balanced node (``"phase mean of bus"``), or the
+    unbalance family (``"voltage unbalance upper"``, in p.u. of deviation)."""
+    ph = spec.phases
+    assert ph is not None
+    name = ph.names[node] if node < len(ph.names) else ""
+    suffix = name.rpartition(".")[2]
+    if node in set(ph.unbalance.tolist()):
+        side = v.family.rpartition(" ")[2]
+        return dataclasses.replace(
+            v, family=f"voltage unbalance {side}", element=f"phase {suffix[-1]} of bus",
+            label=f"phase-voltage unbalance limit, {side} side (with DR-CVaR margin)",
+            amount=v.amount / ph.unbalance_scale)
+    phase = {"1": "a", "2": "b", "3": "c"}.get(suffix, "mean")
+    return dataclasses.replace(v, element=f"phase {phase} of bus")
