@@ -352,3 +352,39 @@ def test_soft_fallback_names_the_unbalance_family_and_the_phase(net) -> None:
                and v.bus == 675 for v in details)
     # in p.u. of deviation beyond the plan's band: a fraction of the limit itself
     assert max(v.amount for v in details) < 0.01
+
+
+# ------------------------------------------------------------------- independent LP
+@pytest.mark.parametrize(("form", "u_max", "periods"), [
+    ("lipschitz", 0.034, 2), ("lipschitz", 0.031, 1), ("exact", 0.031, 1)])
+def test_model_matches_the_independent_three_phase_formulation(net, form: str, u_max: float,
+                                                               periods: int) -> None:
+    """The whole LP (LinDist3Flow rows, per-phase DR-CVaR voltage and unbalance rows, the
+    decision rule, the devices on their phases) against a cvxpy formulation built from
+    the feeder's own blocks with dense inverses (``stage2_reference3.py``), per-sample
+    forms: the same LP, so the same optimum (two periods: the ring's update too); at
+    3.1 % the unbalance rows bind (3.4 %: they do not in period 0)."""
+    from stage2_reference3 import reference_stage2_3ph
+    from wdrmpc.mpc import PeriodStatus, Stage2Model
+    from wdrmpc.simulation import build_dr, feedback_margins
+
+    cfg = _config(grid__voltage_unbalance_max_pu=u_max, solver__formulation=form,
+                  time__horizon=3, time__periods=periods, risk__static_samples=8)
+    data = from_config(cfg, np.random.default_rng(0))
+    s1 = run_stage1(cfg, data)
+    spec = feedback_margins(build_spec(cfg, net, data, s1.sets), s1)
+    model = Stage2Model(spec, build_dr(cfg, spec, data))
+    soc = np.array([s.soc_init_mwh for s in cfg.stations])
+    for t0 in range(cfg.time.periods):
+        res = model.solve(t0, soc)
+        assert res.status is PeriodStatus.OPTIMAL
+        ref = reference_stage2_3ph(cfg, net, data, s1.sets, t0, soc, form=form, feedback=s1)
+        assert res.objective == pytest.approx(ref.objective, rel=1e-6), t0
+        soc = ref.first["soc"]
+    loose = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid,
+                                                              voltage_unbalance_max_pu=1.0))
+    soc0 = np.array([s.soc_init_mwh for s in cfg.stations])
+    free = reference_stage2_3ph(loose, net, data, s1.sets, 0, soc0, form=form, feedback=s1)
+    bound = reference_stage2_3ph(cfg, net, data, s1.sets, 0, soc0, form=form, feedback=s1)
+    if u_max < 0.034:
+        assert free.objective < bound.objective * (1 - 1e-2)

@@ -1,0 +1,169 @@
+"""An independent stage-2 reference on a three-phase feeder, written plainly in cvxpy.
+
+One period's LP of FORMULATION sections 2-6 and 10, built from the scenario, the
+:class:`~wdrmpc.network.PhaseNetwork`'s own blocks (``m_p``, ``m_q``, the tap matrix
+``t``, ``parent``) and the data, not from the package's spec, view, sensitivities or DR
+units:
+
+* LinDist3Flow with dense inverses: consumption ``c = -injection`` per phase node, flows
+  ``F = (I - A^T)^{-1} c``, ``w = (I - T)^{-1} (M_P F_P + M_Q F_Q + w_root)``; the
+  magnitude the tangent of ``sqrt(w)`` at the base load's magnitudes ``v_ref``;
+* devices placed from the config: ``phase = "a" | "b" | "c"`` on that phase node of the
+  bus, ``"abc"`` a third on each phase;
+* voltage limits on every non-source phase node, and the unbalance rows
+  ``+-(v_phi - mean v) <= u_max (1 - margin / half)`` of every three-phase bus but the
+  source, each a DR-CVaR row (per sample, Lipschitz or exact) with the PV errors moving
+  the voltages through LinDist3Flow and the decision rule ``alpha``;
+* generator DR-CVaR rows, the substation import with the battery feedback's tube, the
+  tube-tightened SoC sets and the cost, as :mod:`stage2_reference` has them.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from stage2_reference import ReferenceResult, _sup_cvar
+
+__all__ = ["reference_stage2_3ph"]
+
+_LETTER = {"a": 1, "b": 2, "c": 3}
+
+
+def _operator(net: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Dense ``dw/dp``, ``dw/dq`` of per-unit injections and ``w`` at zero injection."""
+    n = net.n_nodes
+    a = np.zeros((n, n))
+    for k in range(n):
+        if net.parent[k] >= 0:
+            a[k, net.parent[k]] = 1.0
+    flows = np.linalg.inv(np.eye(n) - a.T)
+    volts = np.linalg.inv(np.eye(n) - net.t.toarray())
+    root = np.zeros(n)
+    root[net.parent < 0] = net.v0**2
+    return (-volts @ net.m_p.toarray() @ flows, -volts @ net.m_q.toarray() @ flows,
+            volts @ root)
+
+
+def _placement(net: Any, items: Any) -> np.ndarray:
+    """``(P, units)``: per-phase share of each device's power."""
+    names = np.array([net.buses[b] for b in net.node_bus])
+    out = np.zeros((net.n_nodes, len(items)))
+    for u, item in enumerate(items):
+        at = np.flatnonzero(names == str(item.bus))
+        if item.phase != "abc":
+            at = at[net.node_phase[at] == _LETTER[item.phase]]
+        out[at, u] = 1.0 / at.size
+    return out
+
+
+def _rows(net: Any, u_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """The voltage rows (every non-source phase node) and the unbalance rows
+    ``e_phi - mean`` of the three-phase buses, as ``(rows, P)`` maps of the magnitudes."""
+    n = net.n_nodes
+    volt = np.eye(n)[net.parent >= 0]
+    unb = []
+    for b in range(net.n_buses):
+        at = np.flatnonzero(net.node_bus == b)
+        if at.size == 3 and net.parent[at[0]] >= 0 and not np.any(net.node_half[at]):
+            for k in at:
+                row = np.zeros(n)
+                row[at] = -1.0 / 3.0
+                row[k] += 1.0
+                unb.append(row)
+    return volt, np.array(unb).reshape(-1, n)
+
+
+def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
+                         soc0: np.ndarray, *, form: str | None, feedback: Any = None
+                         ) -> ReferenceResult:
+    """Solve period ``t0`` of a three-phase scenario from nominal SoC ``soc0``."""
+    import cvxpy as cp
+
+    grid, risk = config.grid, config.risk
+    tc, dt = config.time.horizon, config.time.dt_h
+    gens, pvs, stations = config.generators, config.pv, config.stations
+    kp, kq, w0 = _operator(net)
+    mw = net.base_kva_phase / 1000.0
+    base_p = net.p_fixed - grid.load_scale * net.p_load
+    base_q = net.q_fixed - grid.load_scale * net.q_load
+    v_ref = np.sqrt(w0 + kp @ base_p + kq @ base_q)
+    dv_p = kp / (2.0 * v_ref[:, None]) / mw  # d|V| per MW of a phase injection
+    pl_g, pl_r, pl_s = _placement(net, gens), _placement(net, pvs), _placement(net, stations)
+    volt, unb = _rows(net, grid.voltage_unbalance_max_pu)
+    rows = np.vstack([volt, unb])
+    n_v = volt.shape[0]
+    half = 0.5 * (grid.v_max_pu - grid.v_min_pu)
+    band = grid.voltage_unbalance_max_pu * (1.0 - grid.voltage_margin_pu / half)
+    hi = np.r_[np.full(n_v, grid.v_max_pu - grid.voltage_margin_pu), np.full(len(unb), band)]
+    lo = np.r_[np.full(n_v, grid.v_min_pu + grid.voltage_margin_pu), np.full(len(unb), -band)]
+    m_res = rows @ dv_p @ pl_r  # (rows, R)
+    m_rule = rows @ dv_p @ pl_g  # (rows, G): the DGs absorb the error
+    p_min = np.array([g.p_min_mw for g in gens])
+    p_max = np.array([g.p_max_mw for g in gens])
+    deg = config.degradation
+    deg_cost = np.array([s.battery_cost_per_kwh * s.capacity_mwh * 1e3 * deg.b1
+                         * np.exp(deg.b2 * deg.i_c) / (1.0 - s.eta_end) for s in stations])
+    xi_all = np.asarray(data.pv_errors_train)
+    sup_lo, sup_hi = (np.asarray(x) for x in data.pv_error_support)
+    cons: list[Any] = []
+    cost: Any = 0.0
+    soc_prev: Any = np.asarray(soc0, dtype=float)
+    first: dict[str, Any] = {}
+    for k in range(tc):
+        t = t0 + k
+        pg, qg, alpha = cp.Variable(len(gens)), cp.Variable(len(gens)), cp.Variable(len(gens))
+        p0, q0 = cp.Variable(1), cp.Variable(1)
+        pb, soc = cp.Variable(len(stations)), cp.Variable(len(stations))
+        mult = float(data.demand_multiplier[t])
+        fixed_p = (net.p_fixed - mult * grid.load_scale * net.p_load) * mw
+        fixed_p = fixed_p + pl_r @ data.pv_forecast_mw[t] - pl_s @ data.ev_demand_pred_mw[t]
+        fixed_q = (net.q_fixed - mult * grid.load_scale * net.q_load) * mw
+        inj_p = fixed_p + pl_g @ pg - pl_s @ pb
+        inj_q = fixed_q + pl_g @ qg
+        # the tangent at v_ref of sqrt(w), w = w0 + kp p + kq q (p.u. of the phase base)
+        w = w0 + kp @ (inj_p / mw) + kq @ (inj_q / mw)
+        v = v_ref + (w - v_ref**2) / (2.0 * v_ref)
+        cons += [p0 + cp.sum(inj_p) == 0, q0 + cp.sum(inj_q) == 0]  # lossless balance
+        cons += [pg >= p_min, pg <= p_max,
+                 qg >= [g.q_min_mvar for g in gens], qg <= [g.q_max_mvar for g in gens],
+                 p0 >= grid.substation_p_min_mw, p0 <= grid.substation_p_max_mw,
+                 alpha >= 0, cp.sum(alpha) == 1]
+        if feedback is not None and stations:
+            k_lo = np.asarray(feedback.gain) * np.asarray(feedback.lo)[t]
+            k_hi = np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]
+            cons += [p0 + np.maximum(k_lo, k_hi).sum() <= grid.substation_p_max_mw,
+                     p0 + np.minimum(k_lo, k_hi).sum() >= grid.substation_p_min_mw]
+        if form is None:
+            up_v = lo_v = up_g = lo_g = 0.0
+        else:
+            xi = xi_all[:, t, :]
+            ones_r = np.ones((xi.shape[1], 1))
+            mk = cp.reshape(m_rule @ alpha, (1, rows.shape[0]), order="C")
+            coef_v = m_res.T - ones_r @ mk
+            coef_g = -ones_r @ cp.reshape(alpha, (1, len(gens)), order="C")
+            bound = lambda c: _sup_cvar(cp, c, xi, sup_lo[t], sup_hi[t], risk.beta,  # noqa: E731,B023
+                                        risk.epsilon, form)
+            (up_v, c1), (lo_v, c2) = bound(coef_v), bound(-coef_v)
+            (up_g, c3), (lo_g, c4) = bound(coef_g), bound(-coef_g)
+            cons += c1 + c2 + c3 + c4
+        cons += [rows @ v + up_v <= hi, rows @ v - lo_v >= lo,
+                 pg + up_g <= p_max, pg - lo_g >= p_min]
+        cons += [soc == soc_prev + dt * pb, soc >= sets.z_lo[t + 1], soc <= sets.z_hi[t + 1],
+                 pb >= sets.v_lo[t], pb <= sets.v_hi[t]]
+        soc_prev = soc
+        cost = cost + dt * (np.array([g.cost_per_mwh for g in gens]) @ pg
+                            + grid.substation_cost_per_mwh * cp.sum(p0)
+                            + data.price_per_mwh[t] * cp.sum(pb) + deg_cost @ cp.abs(pb))
+        if k == 0:
+            first = {"pg": pg, "qg": qg, "alpha": alpha, "p0": p0, "pb": pb, "soc": soc}
+    prob = cp.Problem(cp.Minimize(cost), cons)
+    prob.solve(solver=cp.HIGHS)
+    if prob.status != "optimal":
+        raise RuntimeError(f"cvxpy three-phase reference, period t0 = {t0}: {prob.status}")
+    return ReferenceResult(
+        objective=float(prob.value),
+        first={name: np.atleast_1d(np.asarray(var.value, dtype=float))
+               for name, var in first.items()},
+    )
