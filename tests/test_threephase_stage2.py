@@ -81,6 +81,17 @@ def test_a_phase_the_bus_lacks_names_bus_and_phases(net) -> None:
         build_spec(cfg, net, data, stage1.sets)
 
 
+def test_devices_of_one_bus_share_its_phases(net) -> None:
+    d = config_to_dict(load_config("ieee13"))
+    d["risk"]["target"], d["risk"]["epsilon"] = "individual", 0.001
+    d["pv"][0].update(bus=634, phase="a")  # the station at 634 is on phase b
+    cfg = config_from_dict(d)
+    data = from_config(cfg, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match=r"station at bus 634: phase = 'b', but the pv at "
+                                          r"bus 634 is on phase 'a'"):
+        build_spec(cfg, net, data, run_stage1(cfg, data).sets)
+
+
 def test_single_phase_networks_keep_abc() -> None:
     d = config_to_dict(load_config("paper-38bus"))
     d["pv"][1]["phase"] = "b"

@@ -221,13 +221,14 @@ def plot_voltage(result: Any) -> Any:
     ds = result.trajectories
     spec = result.loop.spec
     v = ds["v_pu"].values  # (Tl, nodes)
-    if spec.phases is not None and spec.phases.unbalance.size:  # not voltages: left out
+    phases = getattr(spec, "phases", None)
+    if phases is not None and phases.unbalance.size:  # not voltages: left out
         v = v.copy()
-        v[:, spec.phases.unbalance] = np.nan
+        v[:, phases.unbalance] = np.nan
     ac = "v_ac_min_pu" in ds
     fig, axes = figure_grid(2, height=3.2)
     ax = axes[0, 0]
-    dist = (_path_resistance_ohm(result.network) if spec.phases is None
+    dist = (_path_resistance_ohm(result.network) if phases is None
             else _phase_path_resistance_ohm(spec))
     order = np.argsort(dist, kind="stable")
     d = dist[order]

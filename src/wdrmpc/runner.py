@@ -172,7 +172,8 @@ def _trajectories(result: RunResult) -> Any:
     stage1 = loop.stage1
     dt, start = cfg.time.dt_h, cfg.time.start_hour
     # three-phase feeders: "bus.phase" per node (and "bus.abc" for balanced devices)
-    bus = np.asarray(result.network.bus_ids if spec.phases is None else spec.phases.names)
+    phases = getattr(spec, "phases", None)
+    bus = np.asarray(result.network.bus_ids if phases is None else phases.names)
     station = [s.bus for s in cfg.stations]
     gen = [g.bus for g in cfg.generators]
     rule = gen + (["substation"] if cfg.grid.substation_in_decision_rule else [])

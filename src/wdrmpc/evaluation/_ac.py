@@ -218,7 +218,7 @@ def ac_validate(
     if not max_chunk_mb > 0:
         raise ValueError(f"max_chunk_mb = {max_chunk_mb!r} must be > 0")
     loop, data, network = _parts(result_or_loop, data, network)
-    if loop.spec.phases is not None:
+    if getattr(loop.spec, "phases", None) is not None:
         from wdrmpc.errors import NetworkError
 
         raise NetworkError(

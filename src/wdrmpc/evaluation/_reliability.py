@@ -317,7 +317,7 @@ def _voltage_groups(loop: ClosedLoop, fold: _Fold) -> _VoltageGroups:
     m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
     m_st = spec.sensitivity_to(spec.station_nodes)[1:]
     rows = np.hstack([m_res, m_rule, m_st])
-    kind = np.isin(np.arange(1, spec.n_nodes), unbalance_nodes(spec))
+    kind = np.isin(np.arange(1, rows.shape[0] + 1), unbalance_nodes(spec))
     if kind.any():  # three phases: an unbalance node never groups with a voltage node
         rows = np.hstack([rows, kind[:, None]])
     if rows.shape[0] == 0:
