@@ -14,8 +14,10 @@ units:
   ``+-(v_phi - mean v) <= u_max (1 - margin / half)`` of every three-phase bus but the
   source, each a DR-CVaR row (per sample, Lipschitz or exact) with the PV errors moving
   the voltages through LinDist3Flow and the decision rule ``alpha``;
-* generator DR-CVaR rows, the substation import with the battery feedback's tube, the
-  tube-tightened SoC sets and the cost, as :mod:`stage2_reference` has them.
+* generator DR-CVaR rows, the curtailment of every curtailable PV unit (on its phase,
+  in the decision rule after the DGs, its realised curtailment within ``[0, forecast]``),
+  the substation import with the battery feedback's tube, the tube-tightened SoC sets
+  and the cost, as :mod:`stage2_reference` has them.
 """
 
 from __future__ import annotations
@@ -98,8 +100,11 @@ def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
     band = grid.voltage_unbalance_max_pu * (1.0 - grid.voltage_margin_pu / half)
     hi = np.r_[np.full(n_v, grid.v_max_pu - grid.voltage_margin_pu), np.full(len(unb), band)]
     lo = np.r_[np.full(n_v, grid.v_min_pu + grid.voltage_margin_pu), np.full(len(unb), -band)]
+    cut = [i for i, p in enumerate(pvs) if p.curtailable]
+    cut_cost = np.array([pvs[i].curtailment_cost_per_mwh for i in cut])
+    pl_c = pl_r[:, cut]
     m_res = rows @ dv_p @ pl_r  # (rows, R)
-    m_rule = rows @ dv_p @ pl_g  # (rows, G): the DGs absorb the error
+    m_rule = rows @ dv_p @ np.hstack([pl_g, pl_c])  # (rows, A): DGs, then curtailment
     p_min = np.array([g.p_min_mw for g in gens])
     p_max = np.array([g.p_max_mw for g in gens])
     deg = config.degradation
@@ -113,14 +118,15 @@ def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
     first: dict[str, Any] = {}
     for k in range(tc):
         t = t0 + k
-        pg, qg, alpha = cp.Variable(len(gens)), cp.Variable(len(gens)), cp.Variable(len(gens))
+        pg, qg = cp.Variable(len(gens)), cp.Variable(len(gens))
+        alpha, curt = cp.Variable(len(gens) + len(cut)), cp.Variable(len(cut))
         p0, q0 = cp.Variable(1), cp.Variable(1)
         pb, soc = cp.Variable(len(stations)), cp.Variable(len(stations))
         mult = float(data.demand_multiplier[t])
         fixed_p = (net.p_fixed - mult * grid.load_scale * net.p_load) * mw
         fixed_p = fixed_p + pl_r @ data.pv_forecast_mw[t] - pl_s @ data.ev_demand_pred_mw[t]
         fixed_q = (net.q_fixed - mult * grid.load_scale * net.q_load) * mw
-        inj_p = fixed_p + pl_g @ pg - pl_s @ pb
+        inj_p = fixed_p + pl_g @ pg - pl_s @ pb - pl_c @ curt
         inj_q = fixed_q + pl_g @ qg
         # the tangent at v_ref of sqrt(w), w = w0 + kp p + kq q (p.u. of the phase base)
         w = w0 + kp @ (inj_p / mw) + kq @ (inj_q / mw)
@@ -130,6 +136,9 @@ def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
                  qg >= [g.q_min_mvar for g in gens], qg <= [g.q_max_mvar for g in gens],
                  p0 >= grid.substation_p_min_mw, p0 <= grid.substation_p_max_mw,
                  alpha >= 0, cp.sum(alpha) == 1]
+        forecast = np.asarray(data.pv_forecast_mw[t])[cut]
+        if cut:
+            cons += [curt >= 0, curt <= forecast]
         if feedback is not None and stations:
             k_lo = np.asarray(feedback.gain) * np.asarray(feedback.lo)[t]
             k_hi = np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]
@@ -142,20 +151,26 @@ def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
             ones_r = np.ones((xi.shape[1], 1))
             mk = cp.reshape(m_rule @ alpha, (1, rows.shape[0]), order="C")
             coef_v = m_res.T - ones_r @ mk
-            coef_g = -ones_r @ cp.reshape(alpha, (1, len(gens)), order="C")
+            coef_g = -ones_r @ cp.reshape(alpha, (1, len(gens) + len(cut)), order="C")
             bound = lambda c: _sup_cvar(cp, c, xi, sup_lo[t], sup_hi[t], risk.beta,  # noqa: E731,B023
                                         risk.epsilon, form)
             (up_v, c1), (lo_v, c2) = bound(coef_v), bound(-coef_v)
             (up_g, c3), (lo_g, c4) = bound(coef_g), bound(-coef_g)
             cons += c1 + c2 + c3 + c4
+        # realised output of each participant: pg - alpha s (a DG), -(curt + alpha s) (a
+        # PV unit's curtailment: output minus the curtailed power)
+        units = cp.hstack([pg, -curt]) if cut else pg
+        u_max = np.r_[p_max, np.zeros(len(cut))]
+        u_min = np.r_[p_min, -forecast]
         cons += [rows @ v + up_v <= hi, rows @ v - lo_v >= lo,
-                 pg + up_g <= p_max, pg - lo_g >= p_min]
+                 units + up_g <= u_max, units - lo_g >= u_min]
         cons += [soc == soc_prev + dt * pb, soc >= sets.z_lo[t + 1], soc <= sets.z_hi[t + 1],
                  pb >= sets.v_lo[t], pb <= sets.v_hi[t]]
         soc_prev = soc
         cost = cost + dt * (np.array([g.cost_per_mwh for g in gens]) @ pg
                             + grid.substation_cost_per_mwh * cp.sum(p0)
-                            + data.price_per_mwh[t] * cp.sum(pb) + deg_cost @ cp.abs(pb))
+                            + data.price_per_mwh[t] * cp.sum(pb) + deg_cost @ cp.abs(pb)
+                            + (cut_cost @ curt if cut else 0.0))
         if k == 0:
             first = {"pg": pg, "qg": qg, "alpha": alpha, "p0": p0, "pb": pb, "soc": soc}
     prob = cp.Problem(cp.Minimize(cost), cons)
