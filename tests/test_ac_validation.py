@@ -21,6 +21,8 @@ def _toy_loop(soc_nominal: list[float], a_cl: float) -> SimpleNamespace:
         demand_multiplier=np.ones(tl), p_load_mw=np.zeros(2),
         pv_forecast_mw=np.zeros((tl, 1)), ev_demand_pred_mw=np.zeros((tl, 1)),
         gen_p_min_mw=np.array([-10.0]), gen_p_max_mw=np.array([10.0]),
+        gen_limits=lambda: (np.full((tl, 1), -10.0), np.full((tl, 1), 10.0)),
+        curtail_pv=np.zeros(0, dtype=np.int64), n_dg=1, substation_in_rule=False,
         substation_p_min_mw=-10.0, substation_p_max_mw=10.0,
         v_min_pu=0.9, v_max_pu=1.1,
     )

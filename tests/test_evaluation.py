@@ -43,6 +43,10 @@ def _plain(loop, data, w, xi):
             soc = loop.soc[t + 1] + e
             s = xi[i, t].sum()
             pg = loop.pg[t] - loop.alpha[t, :n_gen] * s
+            # a curtailment unit curtails at most what its PV unit produces (main d3cffeb)
+            g_lo = np.array(spec.gen_limits()[0][t], dtype=float)
+            g_lo[spec.n_dg:] = -(spec.pv_forecast_mw[t, spec.curtail_pv]
+                                 + xi[i, t, spec.curtail_pv])
             p = -spec.p_load_mw * spec.demand_multiplier[t]
             np.add.at(p, spec.gen_nodes, pg)
             np.add.at(p, spec.pv_nodes, spec.pv_forecast_mw[t] + xi[i, t])
@@ -57,7 +61,7 @@ def _plain(loop, data, w, xi):
                  [st.capacity_mwh for st in loop.config.stations]),
                 ("charging_power", pb, [-st.p_discharge_max_mw for st in loop.config.stations],
                  [st.p_charge_max_mw for st in loop.config.stations]),
-                ("generator", pg, spec.gen_p_min_mw, spec.gen_p_max_mw),
+                ("generator", pg, g_lo, spec.gen_limits()[1][t]),
                 ("substation", p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
                 ("voltage", v, spec.v_min_pu, spec.v_max_pu),
             ):

@@ -20,12 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wdrmpc.evaluation._unbalance import (
-    group_kinds,
-    unbalance_nodes,
-    unbalance_scale,
-    voltage_families,
-)
+from wdrmpc.evaluation import _unbalance as _ub
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
@@ -59,7 +54,7 @@ _TOL = 1e-7
 def families(spec: object) -> tuple[str, ...]:
     """:data:`FAMILIES`, and ``voltage_unbalance`` on a three-phase feeder with unbalance
     rows (:class:`~wdrmpc.mpc.PhaseSpec`)."""
-    return (*FAMILIES, "voltage_unbalance") if unbalance_nodes(spec).size else FAMILIES
+    return (*FAMILIES, "voltage_unbalance") if _ub.unbalance_nodes(spec).size else FAMILIES
 
 
 def joint_families(spec: object) -> tuple[str, ...]:
@@ -206,7 +201,7 @@ def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
                           spec.gen_p_min_mw if real.pg_min is None else real.pg_min,
                           spec.gen_limits()[1][: real.pg.shape[1]]),
         "substation": over(real.p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
-        **voltage_families(spec, real.v, over),
+        **_ub.voltage_families(spec, real.v, over),
     }
 
 
@@ -326,7 +321,7 @@ def _voltage_groups(loop: ClosedLoop, fold: _Fold) -> _VoltageGroups:
     m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
     m_st = spec.sensitivity_to(spec.station_nodes)[1:]
     rows = np.hstack([m_res, m_rule, m_st])
-    kind = np.isin(np.arange(1, rows.shape[0] + 1), unbalance_nodes(spec))
+    kind = np.isin(np.arange(1, rows.shape[0] + 1), _ub.unbalance_nodes(spec))
     if kind.any():  # three phases: an unbalance node never groups with a voltage node
         rows = np.hstack([rows, kind[:, None]])
     if rows.shape[0] == 0:
@@ -450,7 +445,7 @@ def _violations(
     dn = spec.v_min_pu - groups.v_lo  # below = dn - dV
     share0 = 1.0 - alpha[:, :n_gen].sum(axis=1)  # substation's share of 1^T xi per slot
     out = {k: np.zeros(n) for k in (*families(spec), *DIAGNOSTICS)}
-    kinds = group_kinds(groups.unbalance)  # ("voltage", groups), ("voltage_unbalance", ..)
+    kinds = _ub.group_kinds(groups.unbalance)  # per family: "voltage" (and "..._unbalance")
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         c = b - a
@@ -485,7 +480,7 @@ def _violations(
                 slot[fam] = np.zeros(c)
                 _voltage_slot(weights[t][g], up[t][g], dn[t][g], feats[t], slot[fam])
             if len(kinds) > 1:  # the unbalance nodes read it scaled (mpc.PhaseSpec)
-                slot["voltage_unbalance"] /= unbalance_scale(spec)
+                slot["voltage_unbalance"] /= _ub.unbalance_scale(spec)
             for k, amount in slot.items():
                 np.maximum(o[k], amount, out=o[k])
             if per_slot is not None:
