@@ -43,10 +43,14 @@ def _plain(loop, data, w, xi):
             soc = loop.soc[t + 1] + e
             s = xi[i, t].sum()
             pg = loop.pg[t] - loop.alpha[t, :n_gen] * s
-            # a curtailment unit curtails at most what its PV unit produces (main d3cffeb)
-            g_lo = np.array(spec.gen_limits()[0][t], dtype=float)
-            g_lo[spec.n_dg:] = -(spec.pv_forecast_mw[t, spec.curtail_pv]
-                                 + xi[i, t, spec.curtail_pv])
+            # a DG within its limits; a PV unit's curtailment (output -curtailed) between 0
+            # and what the unit produces
+            dg, cut = spec.n_dg, spec.curtail_pv
+            g_lo = np.concatenate([[g.p_min_mw for g in loop.config.generators],
+                                   -np.maximum(spec.pv_forecast_mw[t, cut] + xi[i, t, cut], 0)])
+            g_hi = np.concatenate([[g.p_max_mw for g in loop.config.generators], np.zeros(
+                cut.size)])
+            assert g_lo.size == pg.size == dg + cut.size
             p = -spec.p_load_mw * spec.demand_multiplier[t]
             np.add.at(p, spec.gen_nodes, pg)
             np.add.at(p, spec.pv_nodes, spec.pv_forecast_mw[t] + xi[i, t])
@@ -61,7 +65,7 @@ def _plain(loop, data, w, xi):
                  [st.capacity_mwh for st in loop.config.stations]),
                 ("charging_power", pb, [-st.p_discharge_max_mw for st in loop.config.stations],
                  [st.p_charge_max_mw for st in loop.config.stations]),
-                ("generator", pg, g_lo, spec.gen_limits()[1][t]),
+                ("generator", pg, g_lo, g_hi),
                 ("substation", p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
                 ("voltage", v, spec.v_min_pu, spec.v_max_pu),
             ):
