@@ -197,16 +197,39 @@ def _path_resistance_ohm(network: Any) -> Any:
     return out
 
 
+def _phase_path_resistance_ohm(spec: Any) -> Any:
+    """Per spec node of a three-phase feeder: the self resistance of its phase's path to
+    the source (ohm at each bus's line-to-neutral base); the mean of the phases for a
+    balanced injection node."""
+    ph = spec.phases
+    net = ph.network
+    r_pu = -0.5 * np.asarray(net.m_p.diagonal())  # M_P's diagonal is -2 r_pp
+    kv = np.asarray(net.kv_base_ln)[np.asarray(net.node_bus)]
+    r = r_pu * kv**2 * 1e3 / net.base_kva_phase
+    out = np.zeros(net.n_nodes)
+    for k in range(net.n_nodes):  # breadth-first: parents come first
+        if net.parent[k] >= 0:
+            out[k] = out[net.parent[k]] + r[k]
+    dist = np.asarray(ph.readout @ out, dtype=float)
+    dist[ph.unbalance] = np.nan  # not a voltage: left out of the profile
+    return dist
+
+
 def plot_voltage(result: Any) -> Any:
     """Voltage magnitudes along the feeder and over the day, with the limits, the plan's
     (LinDistFlow) and, where the AC check ran, the AC power flow's range."""
     ds = result.trajectories
     spec = result.loop.spec
     v = ds["v_pu"].values  # (Tl, nodes)
+    phases = getattr(spec, "phases", None)
+    if phases is not None and phases.unbalance.size:  # not voltages: left out
+        v = v.copy()
+        v[:, phases.unbalance] = np.nan
     ac = "v_ac_min_pu" in ds
     fig, axes = figure_grid(2, height=3.2)
     ax = axes[0, 0]
-    dist = _path_resistance_ohm(result.network)
+    dist = (_path_resistance_ohm(result.network) if phases is None
+            else _phase_path_resistance_ohm(spec))
     order = np.argsort(dist, kind="stable")
     d = dist[order]
     ax.plot(d, v.min(axis=0)[order], "b.", ms=4, label="plan, lowest over the day")
@@ -223,8 +246,9 @@ def plot_voltage(result: Any) -> Any:
     ax.legend(**_LEGEND)
     ax = axes[1, 0]
     t = ds["time_edge"].values
-    ax.step(t, _held(v[:, 1:].min(axis=1)), "b-", where="post", label="plan, lowest bus")
-    ax.step(t, _held(v[:, 1:].max(axis=1)), "b--", where="post", label="plan, highest bus")
+    ax.step(t, _held(np.nanmin(v[:, 1:], axis=1)), "b-", where="post", label="plan, lowest bus")
+    ax.step(t, _held(np.nanmax(v[:, 1:], axis=1)), "b--", where="post",
+            label="plan, highest bus")
     if ac:
         ax.step(t, _held(np.nanmin(ds["v_ac_min_pu"].values[:, 1:], axis=1)), "m-",
                 where="post", label="AC check, lowest")
@@ -258,7 +282,8 @@ def plot_violations(result: Any) -> Any:
     ax = axes[0, 0]
     t = ds["time"].values
     dt = float(t[1] - t[0]) if t.size > 1 else float(result.loop.config.time.dt_h)
-    fams = [k for k in ("soc", "charging_power", "generator", "voltage", "substation")
+    fams = [k for k in ("soc", "charging_power", "generator", "voltage", "voltage_unbalance",
+                        "substation")
             if k in per_slot]
     width = 0.8 * dt / max(len(fams), 1)
     for i, k in enumerate(fams):

@@ -173,7 +173,9 @@ def _trajectories(result: RunResult) -> Any:
     tl = loop.pg.shape[0]
     stage1 = loop.stage1
     dt, start = cfg.time.dt_h, cfg.time.start_hour
-    bus = np.asarray(result.network.bus_ids)
+    # three-phase feeders: "bus.phase" per node (and "bus.abc" for balanced devices)
+    phases = getattr(spec, "phases", None)
+    bus = np.asarray(result.network.bus_ids if phases is None else phases.names)
     station = [s.bus for s in cfg.stations]
     gen = [g.bus for g in cfg.generators]
     dg = spec.n_dg

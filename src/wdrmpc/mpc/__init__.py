@@ -17,6 +17,7 @@ from wdrmpc.mpc._model import (
     Stage2Model,
     Violation,
 )
+from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
 from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
 from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 
@@ -27,6 +28,7 @@ __all__ = [
     "DRTerms",
     "HIGHS_OPTIONS",
     "PerSampleDR",
+    "PhaseSpec",
     "PeriodResult",
     "PeriodStatus",
     "ProjectedDR",
@@ -41,5 +43,6 @@ __all__ = [
     "build_projected_dr",
     "constant_voltages",
     "cost_parts",
+    "phase_voltages",
     "voltage_rows",
 ]

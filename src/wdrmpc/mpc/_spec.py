@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from wdrmpc.mpc._phase import PhaseSpec
 
 __all__ = ["Stage2Spec", "cost_parts", "margin_unit"]
 
@@ -88,6 +92,10 @@ class Stage2Spec:
     #: units' lower limit is minus the PV forecast); None: the static limits every slot
     gen_p_min_slot_mw: np.ndarray | None = None
     gen_p_max_slot_mw: np.ndarray | None = None
+    #: A three-phase feeder (:class:`~wdrmpc.mpc.PhaseSpec`): the nodes are its phase
+    #: nodes and balanced injection nodes, the sensitivities LinDist3Flow's, and the LP
+    #: writes its voltages as sensitivity rows; None: a single-phase tree (LinDistFlow)
+    phases: PhaseSpec | None = None
 
     @property
     def n_dg(self) -> int:

@@ -24,6 +24,12 @@ from wdrmpc.mpc import (
     voltage_rows,
 )
 from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
+from wdrmpc.simulation._phase import (
+    check_single_phase,
+    feedback_voltage_shift,
+    is_phase_network,
+    phase_view,
+)
 from wdrmpc.tube import Stage1Result, TightenedSets
 
 if TYPE_CHECKING:
@@ -129,6 +135,13 @@ def build_spec(
     from wdrmpc.errors import ConfigError
 
     config = expand_pv_units(config)
+    if is_phase_network(network):  # a three-phase feeder: LinDist3Flow (simulation._phase)
+        import dataclasses
+
+        view: Any = phase_view(network, config)  # reads as a Network here
+        return dataclasses.replace(build_spec(config, view, data, sets), phases=view.phases,
+                                   v0_pu=float(network.v0[0]))  # the feeder's source
+    check_single_phase(config, network)
     n_pv = np.shape(data.pv_forecast_mw)[1]
     if len(config.pv) != n_pv:
         raise ConfigError(f"the config has {len(config.pv)} PV units but the scenario data "
@@ -203,7 +216,7 @@ def curtailable_pv(config: ScenarioConfig) -> np.ndarray:
     return np.array([i for i, p in enumerate(config.pv) if p.curtailable], dtype=np.int64)
 
 
-def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, np.ndarray]:
+def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, Any]:
     """The sensitivity columns of every unit's node (and the root), never ``n x n``."""
     buses = [g.bus for g in config.generators] + [p.bus for p in config.pv] + [
         s.bus for s in config.stations]
@@ -213,7 +226,7 @@ def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, n
             "sensitivity_x_pu_per_mvar": m_x}
 
 
-def _shunts(net: Network, v0: float) -> dict[str, np.ndarray]:
+def _shunts(net: Network, v0: float) -> dict[str, Any]:
     """Constant shunt consumption at v0 for the LP (none for MATPOWER cases)."""
     inj = getattr(net, "shunt_injections", None)
     if inj is None:
@@ -248,9 +261,11 @@ def feedback_margins(spec: Stage2Spec, stage1: Stage1Result, *, voltage: bool = 
         "p0_hi_mw": spec.substation_p_max_mw - k_max.sum(axis=1),
     }
     if voltage and spec.station_nodes.size:
-        m_st = spec.sensitivity_to(spec.station_nodes)[1:]  # (L, S), >= 0
-        changes["v_row_hi_pu"] = spec.v_plan_max_pu + k_min @ m_st.T
-        changes["v_row_lo_pu"] = spec.v_plan_min_pu + k_max @ m_st.T
+        m_st = spec.sensitivity_to(spec.station_nodes)[1:]  # (L, S), >= 0 on a tree
+        up, dn = ((k_min @ m_st.T, k_max @ m_st.T) if spec.phases is None
+                  else feedback_voltage_shift(m_st, k_min, k_max))  # three phases: signed
+        changes["v_row_hi_pu"] = spec.v_plan_max_pu + up
+        changes["v_row_lo_pu"] = spec.v_plan_min_pu + dn
     return dataclasses.replace(spec, **changes)
 
 
