@@ -159,14 +159,14 @@ def build_level_dr(
                         np.repeat(s_hi, n_gen)).reshape(h, n_gen)
     km = cvar_levels_1d(-x_plus, allocation.g_up[:h].ravel(), epsilon,
                         np.repeat(-s_lo, n_gen)).reshape(h, n_gen)
-    ref = _midpoints(grid) if m_ref is None else None
     n_p = grid.shape[1]
     dm = np.diff(grid, axis=1)  # (L, P-1)
     flat = dm <= 1e-15
     slopes = np.zeros((2, h, n_l, n_p - 1))
     inter = np.zeros((2, h, n_l, n_p - 1))
     for t in range(h):
-        m_t = ref if m_ref is None else np.clip(m_ref[t], grid[:, 0], grid[:, -1])[:, None]
+        m_t = (_midpoints(grid) if m_ref is None
+               else np.clip(m_ref[t], grid[:, 0], grid[:, -1])[:, None])
         for side, (sign, delta) in enumerate(((1.0, allocation.v_up[t]),
                                               (-1.0, allocation.v_lo[t]))):
             delta = np.ascontiguousarray(delta, dtype=float)
