@@ -147,7 +147,9 @@ def plot(done: dict, cases: list[str], hists: list[str], path: Path) -> None:
                                 xytext=(-14, 4), textcoords="offset points")
             marks = {"joint confident beta 0.95 (0.9)": ("s", "C1"),
                      "robust box": ("^", "k"), "wdr-mpc per row (paper)": ("D", "C2"),
-                     "saa-mpc per row": ("v", "C3"), "normal-mpc per row": ("x", "C4")}
+                     "saa-mpc per row": ("v", "C3"), "normal-mpc per row": ("x", "C4"),
+                     "saa-mpc joint beta 0.95": ("1", "C3"),
+                     "normal-mpc joint beta 0.95": ("+", "C4")}
             left = 0.5  # points further left are drawn at the edge with their value
             for name, (m, col) in marks.items():
                 if name in groups:
