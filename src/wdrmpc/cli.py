@@ -14,7 +14,7 @@ import functools
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, NoReturn, TypeVar
+from typing import Annotated, Any, NoReturn, ParamSpec, TypeVar
 
 import typer
 
@@ -69,7 +69,8 @@ def _fail(exc: Exception | str) -> NoReturn:
     raise typer.Exit(code=EXIT_INPUT)
 
 
-_F = TypeVar("_F", bound=Callable[..., Any])
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
 
 
 def _show_warning(message: Warning | str, category: type[Warning], filename: str,
@@ -78,12 +79,12 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
     typer.echo(f"warning: {message}", err=True)
 
 
-def guarded(command: _F) -> _F:
+def guarded(command: Callable[_P, _R]) -> Callable[_P, _R]:
     """Map what escapes a command to its exit code: a wdrmpc error (bad input) to 2, any
     other exception (a bug) to 3 with ``internal error: ...`` and the traceback."""
 
     @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
+    def wrapper(*args: _P.args, **kwargs: _P.kwargs) -> _R:
         import click
 
         from wdrmpc.errors import WdrmpcError
@@ -109,7 +110,7 @@ def guarded(command: _F) -> _F:
                        "command and the traceback above.", err=True)
             raise typer.Exit(code=EXIT_INTERNAL) from None
 
-    return wrapper  # type: ignore[return-value]
+    return wrapper
 
 
 def _check_out(out: Path) -> None:

@@ -96,8 +96,9 @@ def shown(value: object) -> str:
     """``repr`` for messages, with numpy scalars as plain numbers (``nan``, ``5.0``, not
     ``np.float64(nan)``) and numpy arrays as lists."""
     item = getattr(value, "item", None)
+    tolist = getattr(value, "tolist", None)
     if callable(item) and getattr(value, "ndim", None) == 0:
         value = item()
-    elif callable(getattr(value, "tolist", None)):
-        value = value.tolist()  # type: ignore[attr-defined]
+    elif callable(tolist):
+        value = tolist()
     return repr(value)

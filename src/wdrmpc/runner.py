@@ -388,7 +388,7 @@ def run(
     if n_ac > 0:
         ac, envelope = _ac_check(result, n_ac, cfg.seed)
         result = dataclasses.replace(result, ac_voltages=envelope)
-        timing: dict[str, Any] = summary["timing"]  # type: ignore[assignment]
+        timing: dict[str, Any] = summary["timing"]
         timing["ac_s"] = ac.pop("total_s")
         timing["total_s"] = time.perf_counter() - t_start
         summary["ac"] = ac

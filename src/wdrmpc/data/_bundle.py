@@ -12,6 +12,7 @@ from wdrmpc.data._time import clock_axis
 
 if TYPE_CHECKING:
     import pandas as pd
+    from matplotlib.figure import Figure
 
 __all__ = ["BUNDLE_FILES", "plot_profiles", "profiles_frame", "write_data_bundle"]
 
@@ -58,7 +59,7 @@ def profiles_frame(data: ScenarioData) -> pd.DataFrame:
     return df
 
 
-def plot_profiles(data: ScenarioData) -> object:
+def plot_profiles(data: ScenarioData) -> Figure:
     """Four panels: demand; PV forecast with its error band; price; EV demand with band.
 
     The PV band spans the training errors' 5-95 % range around the forecast (total of all
@@ -141,5 +142,5 @@ def write_data_bundle(data: ScenarioData, out_dir: str | Path) -> list[Path]:
     pd.DataFrame({"sample": i.ravel(), "slot": t.ravel(), "station": k.ravel(),
                   "w_mwh": w.ravel()}).to_csv(paths[3], index=False)
     fig = plot_profiles(data)
-    fig.savefig(paths[4], dpi=110)  # type: ignore[attr-defined]
+    fig.savefig(paths[4], dpi=110)
     return paths

@@ -22,7 +22,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Protocol, TypedDict, runtime_checkable
 
 import numpy as np
 
@@ -41,7 +41,14 @@ __all__ = [
 
 #: Built-in EV daily shape: floor + (1 - floor) * normalised sum of three bumps
 #: (amplitude, centre hour, width hours): morning arrivals, midday, evening.
-EV_SHAPE_PARAMS: dict[str, object] = {
+class EVShape(TypedDict):
+    """The built-in EV daily shape's parameters."""
+
+    floor: float
+    bumps: tuple[tuple[float, float, float], ...]
+
+
+EV_SHAPE_PARAMS: EVShape = {
     "floor": 0.15,
     "bumps": ((0.8, 8.5, 1.5), (1.0, 13.0, 3.0), (0.9, 18.0, 1.5)),
 }
@@ -58,8 +65,8 @@ def builtin_ev_day() -> np.ndarray:
     h = np.arange(24) + 0.5
     s = np.zeros(24)
     bumps = EV_SHAPE_PARAMS["bumps"]
-    floor = float(EV_SHAPE_PARAMS["floor"])  # type: ignore[arg-type]
-    for amp, centre, width in bumps:  # type: ignore[attr-defined]
+    floor = float(EV_SHAPE_PARAMS["floor"])
+    for amp, centre, width in bumps:
         d = np.abs(h - centre) % 24.0
         d = np.minimum(d, 24.0 - d)
         s += amp * np.exp(-(d**2) / (2.0 * width**2))

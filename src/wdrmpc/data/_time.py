@@ -7,9 +7,14 @@ past the first day wraps to the next day with the same profile.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from wdrmpc.errors import DataError, shown
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 __all__ = [
     "check_builtin_resolution", "clock_axis", "hour_of_day", "slot_of_day", "slots_per_day",
@@ -108,7 +113,7 @@ def check_builtin_resolution(dt_h: float, what: str) -> None:
         )
 
 
-def clock_axis(ax: object, start_hour: float, unit_h: float = 1.0) -> None:
+def clock_axis(ax: Axes, start_hour: float, unit_h: float = 1.0) -> None:
     """Label a matplotlib x axis whose value ``x`` is ``x * unit_h`` hours after
     ``start_hour`` with the clock time of day (``08:00``, ``14:30``, ...)."""
     from matplotlib.ticker import FuncFormatter, MaxNLocator
@@ -117,7 +122,7 @@ def clock_axis(ax: object, start_hour: float, unit_h: float = 1.0) -> None:
         minutes = round((start_hour + x * unit_h) * 60) % (24 * 60)
         return f"{minutes // 60:02d}:{minutes % 60:02d}"
 
-    axis = ax.xaxis  # type: ignore[attr-defined]
+    axis = ax.xaxis
     axis.set_major_locator(MaxNLocator(nbins=12, steps=[1, 2, 3, 4, 6], integer=True))
     axis.set_major_formatter(FuncFormatter(label))
-    ax.set_xlabel("time of day")  # type: ignore[attr-defined]
+    ax.set_xlabel("time of day")

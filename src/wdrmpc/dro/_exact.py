@@ -190,7 +190,7 @@ class _CvarLPs:
         rb = np.repeat(ac[None, :], n, axis=0)
         rhs_b = np.stack([rb, -rb], axis=-1).ravel()
         upper = np.concatenate([rhs_a, rhs_b])
-        self.h.changeRowsBounds(self.nrow, self.rows, self.lower, upper)  # type: ignore[attr-defined]
+        self.h.changeRowsBounds(self.nrow, self.rows, self.lower, upper)
         self.h.run()
         if self.h.getModelStatus() != self._hs.HighsModelStatus.kOptimal:
             raise RuntimeError(f"Esfahani-Kuhn LP failed: {self.h.getModelStatus()}")

@@ -22,6 +22,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
+    from wdrmpc.mpc import Stage2Spec
     from wdrmpc.simulation import ClosedLoop
 
 __all__ = [
@@ -48,10 +49,10 @@ DIAGNOSTICS = ("substation",)
 _TOL = 1e-7
 
 
-def joint_families(spec: object) -> tuple[str, ...]:
+def joint_families(spec: Stage2Spec) -> tuple[str, ...]:
     """The families whose violations count in ``joint``: every configured limit."""
-    lo = float(spec.substation_p_min_mw)  # type: ignore[attr-defined]
-    hi = float(spec.substation_p_max_mw)  # type: ignore[attr-defined]
+    lo = float(spec.substation_p_min_mw)
+    hi = float(spec.substation_p_max_mw)
     if np.isfinite(lo) or np.isfinite(hi):
         return (*FAMILIES, "substation")
     return FAMILIES
@@ -508,7 +509,7 @@ def evaluate(
     interval is at least as wide as theirs. With several rounds
     the interval across rounds is reported when it is wider.
     """
-    in_joint = joint_families(loop.spec)  # type: ignore[attr-defined]
+    in_joint = joint_families(loop.spec)
     # the PV errors of a test are one of the held-out days: fold and group once, on them
     tl = loop.pg.shape[0]
     days = np.asarray(data.pv_errors_test, dtype=float)[:, :tl]

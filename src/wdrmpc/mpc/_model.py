@@ -518,7 +518,7 @@ class Stage2Model:
                                lp.col_upper[idx])
         idx = np.flatnonzero((lp.row_lower != rl) | (lp.row_upper != ru))
         if idx.size:
-            h.changeRowsBounds(  # type: ignore[attr-defined]
+            h.changeRowsBounds(
                 idx.size, idx.astype(np.int32), lp.row_lower[idx],
                                lp.row_upper[idx])
         idx = changed

@@ -84,7 +84,7 @@ def lindistflow(
     """
     v0 = _check_v0(v0)
     p, q = _check_pair(network, p_inj_mw, q_inj_mvar)
-    if np.any(network.g_shunt) or np.any(network.b_shunt):  # type: ignore[arg-type]
+    if np.any(network.g_shunt) or np.any(network.b_shunt):
         p_sh, q_sh = network.shunt_injections(v0)
         p, q = p + p_sh, q + q_sh
     return tree_voltages(network.path_matrix_sparse(), network.r, network.x,

@@ -158,21 +158,15 @@ class Network:
         >>> net.n_nodes
         3
         """
-        return cls(
-            name=name,
-            bus_ids=bus_ids,  # type: ignore[arg-type]
-            parent=parent,  # type: ignore[arg-type]
-            r=r,  # type: ignore[arg-type]
-            x=x,  # type: ignore[arg-type]
-            p_load=p_load,  # type: ignore[arg-type]
-            q_load=q_load,  # type: ignore[arg-type]
-            base_kv=base_kv,
-            base_mva=base_mva,
-            rated_kv=rated_kv,  # type: ignore[arg-type]
-            voltage_limited=voltage_limited,  # type: ignore[arg-type]
-            g_shunt=g_shunt,  # type: ignore[arg-type]
-            b_shunt=b_shunt,  # type: ignore[arg-type]
-        )
+        # the fields are arrays; __post_init__ validates them (every problem together)
+        def opt(a: ArrayLike | None) -> np.ndarray | None:
+            return None if a is None else np.asarray(a)
+
+        return cls(name=name, bus_ids=np.asarray(bus_ids), parent=np.asarray(parent),
+                   r=np.asarray(r), x=np.asarray(x), p_load=np.asarray(p_load),
+                   q_load=np.asarray(q_load), base_kv=base_kv, base_mva=base_mva,
+                   rated_kv=opt(rated_kv), voltage_limited=opt(voltage_limited),
+                   g_shunt=opt(g_shunt), b_shunt=opt(b_shunt))
 
     def __post_init__(self) -> None:
         ok = validate_network(

@@ -14,7 +14,7 @@ them no other problem could be named.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from typing import NamedTuple, TypeVar
+from typing import NamedTuple, SupportsFloat, SupportsIndex, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -228,7 +228,8 @@ def _finite_per_bus(name: str, values: ArrayLike, bus: IntArray, out: _Problems
 def _positive_scalar(name: str, value: object, out: _Problems) -> float | None:
     """A positive finite number."""
     try:
-        v = float(value)  # type: ignore[arg-type]
+        v = (float(value) if isinstance(value, (SupportsFloat, SupportsIndex, str, bytes))
+             else float("nan"))
     except (TypeError, ValueError):
         v = float("nan")
     if not (np.isfinite(v) and v > 0):

@@ -58,7 +58,10 @@ def plot_tube(
         fig = Figure(figsize=(7.0, 3.5))
         ax = fig.add_subplot(1, 1, 1)
     else:
-        fig = ax.get_figure()  # type: ignore[assignment]
+        owner = ax.get_figure()
+        if owner is None:
+            raise ValueError("ax must belong to a figure")
+        fig = owner if isinstance(owner, Figure) else owner.figure  # a subfigure's root
     t1 = stage1.lo.shape[0]
     k = np.arange(t1) * stage1.dt_h
     ax.axhline(soc_min, color="k", lw=1.2, label="SoC limits")
