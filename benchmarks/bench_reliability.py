@@ -58,12 +58,12 @@ def one(case: str, history: str, seed: int, tests: int, opts: dict) -> dict:
     t0 = time.perf_counter()
     r = wdrmpc.run(cfg, seed=seed, tests=tests, rounds=1, ac_scenarios=0, **hist, **opts)
     s = r.summary
-    risk = s["risk"]
-    return {"joint": s["reliability"]["joint"], "cost": s["cost"]["total"],
-            "soft": len(s["periods"]["soft"]), "eps": risk.get("epsilon_used"),
-            "level": risk.get("level_used"), "box": bool(risk.get("box")),
-            "estimate": risk.get("estimate_joint"), "planning_s": risk.get("planning_s"),
-            "online_s": s["timing"]["online_s_per_period"], "wall_s": time.perf_counter() - t0}
+    risk = s.risk
+    return {"joint": s.reliability.joint, "cost": s.cost.total,
+            "soft": len(s.periods.soft), "eps": risk.epsilon_used,
+            "level": risk.level_used, "box": bool(risk.box),
+            "estimate": risk.estimate_joint, "planning_s": risk.planning_s,
+            "online_s": s.timing.online_s_per_period, "wall_s": time.perf_counter() - t0}
 
 
 def _key(case: str, history: str, name: str, seed: int) -> str:

@@ -341,9 +341,9 @@ def _child_joint(point: dict[str, Any], workdir: Path) -> dict[str, Any]:
     joint = dataclasses.replace(joint, data=cfg.data)  # the same PV history as the LP point
     t = time.perf_counter()
     res = wdrmpc.run(joint, tests=100, ac_scenarios=0)  # the evaluation kept small
-    risk = res.summary["risk"]
-    return {"joint_s": time.perf_counter() - t, "joint_planning_s": risk.get("planning_s"),
-            "joint_epsilon": risk.get("epsilon_used"),
+    risk = res.summary.risk
+    return {"joint_s": time.perf_counter() - t, "joint_planning_s": risk.planning_s,
+            "joint_epsilon": risk.epsilon_used,
             "joint_per_period_median_s": float(np.median(res.loop.online_s[1:])),
             "joint_peak_rss_mb": _rss_mb()}
 

@@ -15,6 +15,7 @@ from wdrmpc.data import from_config
 from wdrmpc.network import lindistflow, load_network
 from wdrmpc.runner import run
 from wdrmpc.simulation import closed_loop
+from wdrmpc.summary import RunSummary
 
 # the per-row target at the paper's radius: what these tests check (the joint target has
 # its own tests in test_joint.py)
@@ -110,7 +111,7 @@ def test_tightening_makes_wdr_no_cheaper_than_normal_mpc(net38) -> None:
 def test_same_seed_same_summary(tmp_path) -> None:
     a = run("paper-38bus", **SMALL)
     b = run("paper-38bus", **SMALL)
-    strip = lambda s: {k: v for k, v in s.items() if k != "timing"}  # noqa: E731
+    strip = lambda s: {k: v for k, v in s.as_dict().items() if k != "timing"}  # noqa: E731
     assert strip(a.summary) == strip(b.summary)
     c = run("paper-38bus", **{**SMALL, "seed": 7})
     assert strip(c.summary) != strip(a.summary)
@@ -162,8 +163,8 @@ def test_static_method_has_no_feedback_and_one_step_tightening(net38) -> None:
     assert np.all(loop.stage1.lo[1:] >= w_lo - 1e-12)
 
 
-def _without_timing(summary: dict) -> dict:
-    return {k: v for k, v in summary.items() if k != "timing"}
+def _without_timing(summary: RunSummary) -> dict:
+    return {k: v for k, v in summary.as_dict().items() if k != "timing"}
 
 
 @pytest.mark.parametrize(("formulation", "mode"), [("projected", "re-solved"),
@@ -244,9 +245,9 @@ def test_grid_without_charging_stations_runs(tmp_path) -> None:
     res = run(no_ev, out=tmp_path, periods=2, horizon=3, tests=50, rounds=1,
               static_samples=6, **PAPER)
     assert res.loop.pb.shape == (2, 0)
-    assert not res.summary["periods"]["soft"]
-    assert res.summary["reliability"]["soc"] == 1.0
-    assert res.summary["cost"]["charging"] == 0.0
+    assert not res.summary.periods.soft
+    assert res.summary.reliability.soc == 1.0
+    assert res.summary.cost.charging == 0.0
     assert (tmp_path / "power.png").is_file()
     assert not (tmp_path / "soc.png").exists()  # no station, no SoC figure
 
@@ -255,13 +256,13 @@ def test_grid_without_pv_runs_with_zero_margins() -> None:
     cfg = load_config("paper-38bus")
     no_pv = dataclasses.replace(cfg, pv=())
     res = run(no_pv, periods=2, horizon=3, tests=50, rounds=1, static_samples=6, **PAPER)
-    assert not res.summary["periods"]["soft"]
+    assert not res.summary.periods.soft
     # no static uncertainty: the DR-CVaR margins vanish, so the generators and voltages
     # hold in every realisation
     for p in res.loop.periods:
         for key in ("uV", "dV", "uG", "dG"):
             assert np.all(p.plan[key] == 0.0)
-    assert res.summary["reliability"]["generator"] == 1.0
+    assert res.summary.reliability.generator == 1.0
 
 
 def test_ac_violations_the_plan_does_not_see_are_named(tmp_path) -> None:
@@ -274,6 +275,6 @@ def test_ac_violations_the_plan_does_not_see_are_named(tmp_path) -> None:
         "[[pv]]\nbus = 6\n[[stations]]\nbus = 10\n", encoding="utf-8")
     with pytest.warns(UserWarning, match="raise it to about 0.006"):
         res = run(str(toml), tests=200, rounds=1, ac_scenarios=200, **PAPER)
-    ac = res.summary["ac"]
-    assert ac["reliability_ac"] < ac["reliability_lin"]
-    assert "voltage_margin_pu" in ac["warning"]
+    ac = res.summary.ac
+    assert ac.reliability_ac < ac.reliability_lin
+    assert "voltage_margin_pu" in ac.warning

@@ -141,7 +141,7 @@ def test_simbench_mv_rural_default_run_feasible_and_ac_valid() -> None:
     res = wdrmpc.run("simbench-mv-rural", tests=1000, rounds=5)
     assert res.loop.pg.shape[0] == 12
     assert soft_periods(res.loop) == []
-    assert res.summary["reliability"]["voltage"] == 1.0
+    assert res.summary.reliability.voltage == 1.0
     ac = ac_validate(res, n_scenarios=2000, rng=1)
     assert ac.reliability_ac == 1.0
     assert ac.max_abs_dv_pu < 1e-3  # docs/network.md: 3.3e-4

@@ -28,14 +28,14 @@ def _run(**kw):
 def test_per_row_reading_at_the_documented_radii(epsilon: float) -> None:
     joint_doc, cost_doc = PER_ROW[epsilon]
     s = _run(target="individual", epsilon=epsilon).summary
-    rel = s["reliability"]
-    assert abs(rel["joint"] - joint_doc) <= max(rel["ci95"]["joint"], 1e-3)
-    assert s["cost"]["total"] == pytest.approx(cost_doc, abs=0.05)
-    assert not s["periods"]["soft"]
+    rel = s.reliability
+    assert abs(rel.joint - joint_doc) <= max(rel.ci95["joint"], 1e-3)
+    assert s.cost.total == pytest.approx(cost_doc, abs=0.05)
+    assert not s.periods.soft
     if epsilon == 0.001:
         # "all of the shortfall at the DG limits": the other families hold in every test
-        assert rel["soc"] == rel["charging_power"] == rel["voltage"] == 1.0
-        assert rel["generator"] == rel["joint"]
+        assert rel.soc == rel.charging_power == rel.voltage == 1.0
+        assert rel.generator == rel.joint
 
 
 def test_default_run_of_the_joint_target() -> None:
@@ -45,19 +45,19 @@ def test_default_run_of_the_joint_target() -> None:
     costs between the per-row run (1027.9) and the box (1065.0) and holds 0.874 out of
     sample, all of the shortfall at the DG limits."""
     s = _run().summary
-    rel, risk = s["reliability"], s["risk"]
-    assert risk["target"] == "joint"
-    assert risk["guarantee"] == "marginal"
-    assert risk["allocation"]["method"] == "conformal"
-    assert risk["box"] is False
-    cal = risk["calibration"]
+    rel, risk = s.reliability, s.risk
+    assert risk.target == "joint"
+    assert risk.guarantee == "marginal"
+    assert risk.allocation["method"] == "conformal"
+    assert risk.box is False
+    cal = risk.calibration
     assert cal["losses"][cal["chosen"]] <= cal["allowed_loss"]
-    assert risk["estimate_joint"] == 1.0
-    assert abs(rel["joint"] - 0.874) <= rel["ci95"]["joint"]
-    assert rel["soc"] == rel["charging_power"] == rel["voltage"] == 1.0
-    assert s["cost"]["total"] == pytest.approx(1050.7, abs=0.05)
-    assert risk["epsilon_used"] == pytest.approx(0.00632, abs=5e-6)
-    assert not s["periods"]["soft"]
+    assert risk.estimate_joint == 1.0
+    assert abs(rel.joint - 0.874) <= rel.ci95["joint"]
+    assert rel.soc == rel.charging_power == rel.voltage == 1.0
+    assert s.cost.total == pytest.approx(1050.7, abs=0.05)
+    assert risk.epsilon_used == pytest.approx(0.00632, abs=5e-6)
+    assert not s.periods.soft
 
 
 def test_ac_voltages_of_the_documented_run() -> None:

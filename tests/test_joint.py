@@ -264,8 +264,8 @@ def test_individual_target_keeps_the_paper_run() -> None:
     import wdrmpc
 
     r = wdrmpc.run("paper-38bus", target="individual", epsilon=0.001, tests=200, rounds=1)
-    assert r.summary["risk"]["target"] == "individual"
-    assert r.summary["cost"]["total"] == pytest.approx(1027.8905711577281, rel=1e-9)
+    assert r.summary.risk.target == "individual"
+    assert r.summary.cost.total == pytest.approx(1027.8905711577281, rel=1e-9)
 
 
 def test_a_tube_that_cannot_fit_the_joint_budget_is_named() -> None:
@@ -334,10 +334,10 @@ def test_a_target_the_data_cannot_support_warns_with_the_numbers(monkeypatch) ->
     with pytest.warns(UserWarning, match="cannot support beta = 0.95"):
         r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0,
                        allocation="iterative")
-    risk = r.summary["risk"]
-    assert risk["calibration"]["reached"] is False
-    assert risk["estimate_joint"] == 0.0
-    assert "held-out pairs" in risk["warning"]
+    risk = r.summary.risk
+    assert risk.calibration["reached"] is False
+    assert risk.estimate_joint == 0.0
+    assert "held-out pairs" in risk.warning
 
 
 def test_a_knob_the_data_cannot_support_ends_at_the_box_with_the_numbers(monkeypatch) -> None:
@@ -350,11 +350,11 @@ def test_a_knob_the_data_cannot_support_ends_at_the_box_with_the_numbers(monkeyp
                         lambda loop, xi, w, blocks: np.ones(len(blocks)))
     with pytest.warns(UserWarning, match="support box schedule: even the most conservative"):
         r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)
-    risk = r.summary["risk"]
-    assert risk["box"] is True
-    assert risk["level_used"] == 0.0
-    assert risk["calibration"]["losses"][1] == 1.0
-    assert "0.0183" in risk["warning"]  # the loss 30 days allow at beta 0.95
+    risk = r.summary.risk
+    assert risk.box is True
+    assert risk.level_used == 0.0
+    assert risk.calibration["losses"][1] == 1.0
+    assert "0.0183" in risk.warning  # the loss 30 days allow at beta 0.95
 
 
 @pytest.mark.parametrize("allocation", ["iterative", "conformal"])
@@ -371,8 +371,8 @@ def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
     with pytest.warns(UserWarning, match="fall back to the soft problem"):
         r = wdrmpc.run(heavy, periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0,
                        allocation=allocation)
-    cal = r.summary["risk"]["calibration"]
-    assert r.summary["risk"]["allocation"]["method"] == allocation
+    cal = r.summary.risk.calibration
+    assert r.summary.risk.allocation["method"] == allocation
     if allocation == "iterative":
         assert cal["candidates"] == [cal["floor"]]  # no doubling
         assert cal["soft_periods"] > 0

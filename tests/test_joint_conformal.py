@@ -232,5 +232,4 @@ def test_a_joint_run_checkpoints_and_resumes(tmp_path) -> None:
     assert all(n == seen[0][1] for _, n in seen)
     again = wdrmpc.run("paper-38bus", out=tmp_path, **kw)
     assert again.loop.resumed_from == 3
-    assert again.summary["cost"]["total"] == pytest.approx(first.summary["cost"]["total"],
-                                                           rel=1e-12)
+    assert again.summary.cost.total == pytest.approx(first.summary.cost.total, rel=1e-12)

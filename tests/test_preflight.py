@@ -80,5 +80,5 @@ def test_user_guide_minimal_example_runs_feasibly_as_written(tmp_path, formulati
     path.write_text(_guide_example())
     assert check(path, fixes=False).feasible
     result = run(path, formulation=formulation, tests=200, rounds=2)
-    assert result.summary["periods"]["soft"] == []
-    assert result.summary["periods"]["count"] == 12
+    assert result.summary.periods.soft == ()
+    assert result.summary.periods.count == 12

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -244,7 +245,7 @@ def test_trajectories_follow_cf_conventions(short_run) -> None:
     lo, hi = ds["v_ac_min_pu"].values, ds["v_ac_max_pu"].values
     assert lo.shape == hi.shape == ds["v_pu"].shape
     assert np.all(lo <= hi)
-    assert 0.9 < float(lo[:, 1:].min()) == pytest.approx(res.summary["ac"]["v_ac_min_pu"])
+    assert 0.9 < float(lo[:, 1:].min()) == pytest.approx(res.summary.ac.v_ac_min_pu)
 
 
 def test_figures_name_the_run_and_keep_the_legend_off_the_data(short_run) -> None:
@@ -271,16 +272,44 @@ def test_violations_per_hour_add_up_to_the_reliability() -> None:
     # the per-row reading at seed 0 misses its DG rows often enough to count per hour
     res = wdrmpc.run("paper-38bus", target="individual", epsilon=0.001, periods=6,
                      tests=400, rounds=1, ac_scenarios=0)
-    rel = res.summary["reliability"]
-    per_slot = rel["violated_per_slot"]
+    rel = res.summary.reliability
+    per_slot = rel.violated_per_slot
     assert set(per_slot) == {"joint", "soc", "charging_power", "generator", "voltage",
                              "substation"}
     for k, shares in per_slot.items():
         assert len(shares) == 6
-        missed = 1.0 - rel[k]  # a realisation violating in some slot
+        missed = 1.0 - rel.rate(k)  # a realisation violating in some slot
         assert max(shares) <= missed + 1e-12, k
         assert missed <= sum(shares) + 1e-12, k
-    assert rel["joint"] < 1.0  # so the bound above is not vacuous
+    assert rel.joint < 1.0  # so the bound above is not vacuous
+
+
+def _summary(joint: float, cost: float) -> Any:
+    """A run summary with the given joint reliability and total cost, the rest filler."""
+    from wdrmpc.config import Formulation, Method, TubeMode
+    from wdrmpc.summary import (
+        CostSection,
+        PeriodsSection,
+        ReliabilitySection,
+        RiskSection,
+        RunSummary,
+        TimingSection,
+    )
+
+    rates = dict.fromkeys(("soc", "charging_power", "generator", "voltage", "substation"), 1.0)
+    return RunSummary(
+        case="case38si", method=Method.WDR_MPC, formulation=Formulation.PROJECTED, seed=0,
+        n_tests=1, tube_mode=TubeMode.ABSOLUTE,
+        reliability=ReliabilitySection(joint=joint, **rates, ci95={}, max_violation={},
+                                       n_tests=1, n_rounds=1),
+        risk=RiskSection(target="individual", beta=0.95, epsilon=0.001, epsilon_used=0.001,
+                         allocation={}),
+        cost=CostSection(generation=cost, substation=0.0, charging=0.0, degradation=0.0,
+                         total=cost),
+        timing=TimingSection(**dict.fromkeys(
+            ("offline_s", "stage1_s", "precompute_s", "build_s", "online_s_per_period",
+             "online_s_max", "solve_s_per_period", "evaluation_s", "total_s"), 0.0)),
+        periods=PeriodsSection(count=0, soft=(), soft_summary={}, objective=()))
 
 
 def test_frontier_point_labels_do_not_overlap() -> None:
@@ -291,8 +320,7 @@ def test_frontier_point_labels_do_not_overlap() -> None:
 
     def rec(variant, knob, x, joint, cost):
         return {"swept": {"variant": variant, knob: x, "seed": 0},
-                "result": {"summary": {"reliability": {"joint": joint},
-                                       "cost": {"total": cost}}}}
+                "result": {"summary": _summary(joint, cost).as_dict()}}
 
     # two curves whose points crowd near reliability 1 (as the real frontier's do)
     records = {

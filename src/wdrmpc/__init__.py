@@ -31,6 +31,7 @@ _LAZY = {
     "load_config": "wdrmpc.config",
     "run": "wdrmpc.runner",
     "RunResult": "wdrmpc.runner",
+    "RunSummary": "wdrmpc.summary",
 }
 
 __all__ = [
@@ -49,7 +50,7 @@ __all__ = [
 #: subpackages and modules reachable as attributes (``wdrmpc.preflight.check(...)``)
 # without an import of their own; imported on first use
 _SUBMODULES = ("config", "data", "dro", "evaluation", "experiments", "mpc", "network",
-               "plots", "preflight", "simulation", "sweep", "tube")
+               "plots", "preflight", "simulation", "summary", "sweep", "tube")
 
 
 def __getattr__(name: str) -> Any:

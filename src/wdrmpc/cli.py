@@ -14,11 +14,14 @@ import functools
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, NoReturn, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn, ParamSpec, TypeVar
 
 import typer
 
 from wdrmpc.config import BUILTIN_CONFIGS
+
+if TYPE_CHECKING:
+    from wdrmpc.summary import RunSummary
 
 #: Exit codes of every command (docs/user-guide.md, "Exit codes").
 EXIT_UNCLEAN = 1
@@ -130,6 +133,8 @@ def _check_run_out(out: Path, cfg: Any, force: bool) -> None:
 
     summary = out / "summary.json"
     if not force and summary.is_file():
+        # the raw file, not wdrmpc.summary.read_summary: a summary of any version (or
+        # none) names its scenario's config, and a guard must not fail on an old layout
         try:
             old = json.loads(summary.read_text(encoding="utf-8")).get("config", {})
         except (OSError, ValueError, AttributeError):
@@ -315,13 +320,13 @@ def run_cmd(
         how = ("restored from the checkpoint" if result.loop.resume_mode == "restored" else
                "re-solved (milliseconds each) so the solver state matches an uninterrupted run")
         where = out / "periods.json"
-        head = (f"every period was already finished in {where}" if resume >= s["periods"]["count"]
+        head = (f"every period was already finished in {where}" if resume >= s.periods.count
                 else f"resumed from period {resume} of {where}")
         console.print(f"{head}: periods 0-{resume - 1} {how}", soft_wrap=True)
     console.print(_summary_table(s))
-    if "error" in s.get("ac", {}):
-        console.print(f"AC check: {s['ac']['error']}", style="yellow", soft_wrap=True)
-    lines = soft_report_lines(s["periods"]["soft_summary"], s["periods"]["count"],
+    if s.ac is not None and s.ac.failed:
+        console.print(f"AC check: {s.ac.error}", style="yellow", soft_wrap=True)
+    lines = soft_report_lines(s.periods.soft_summary, s.periods.count,
                               str(out / "violations.csv"))
     for line in lines:
         console.print(line, style="yellow", soft_wrap=True)
@@ -367,53 +372,47 @@ def _preflight(cfg: Any, name: str, console: Any) -> None:
                   soft_wrap=True)
 
 
-def _summary_table(s: dict[str, Any]) -> Any:
+def _summary_table(s: RunSummary) -> Any:
     from rich.table import Table
 
-    cfg = s.get("config", {})
-    risk_cfg = cfg.get("risk", {})
-    risk = s.get("risk", {})
-    case = Path(s["case"]).name if Path(s["case"]).suffix else s["case"]  # a file: its name
-    table = Table(title=f"{case}  {s['method']}  ({s['formulation']})")
+    risk = s.risk
+    case = Path(s.case).name if Path(s.case).suffix else s.case  # a file: its name
+    table = Table(title=f"{case}  {s.method.value}  ({s.formulation.value})")
     table.add_column("quantity")
     table.add_column("value", justify="right")
-    beta = risk.get("beta", risk_cfg.get("beta"))
-    eps = risk.get("epsilon_used", risk_cfg.get("epsilon"))
-    target = risk.get("target", risk_cfg.get("target"))
-    table.add_row("formulation", str(s["formulation"]))
+    beta, eps = risk.beta, risk.epsilon_used
+    table.add_row("formulation", s.formulation.value)
     table.add_row("beta", f"{beta:g}" if isinstance(beta, float) else str(beta))
     table.add_row("epsilon (MW, l1)", f"{eps:g}" if isinstance(eps, float) else str(eps))
-    if target is not None:
-        table.add_row("reliability target", str(target))
-    if target == "joint" and risk.get("guarantee") is not None:
-        conf = risk.get("confidence")
-        table.add_row("joint guarantee", str(risk["guarantee"]) + (
+    table.add_row("reliability target", risk.target)
+    if risk.joint and risk.guarantee is not None:
+        conf = risk.confidence
+        table.add_row("joint guarantee", risk.guarantee + (
             f" ({conf:.0%} of training draws)" if conf else ""))
-        if risk.get("box"):
+        if risk.box:
             table.add_row("plan", "support box schedule")
-        elif risk.get("level_used") is not None:
-            table.add_row("per-row level 1 - beta_i", f"{risk['level_used']:g}")
-        est = risk.get("estimate_joint")
-        if est is not None:
-            table.add_row("joint, held-out training days", f"{est:.4f}")
-    rel = s["reliability"]
+        elif risk.level_used is not None:
+            table.add_row("per-row level 1 - beta_i", f"{risk.level_used:g}")
+        if risk.estimate_joint is not None:
+            table.add_row("joint, held-out training days", f"{risk.estimate_joint:.4f}")
+    rel = s.reliability
     for key in ("joint", "soc", "charging_power", "generator", "voltage"):
-        table.add_row(f"reliability {key}", f"{rel[key]:.4f}")
-    table.add_row("reliability joint, 95 % interval", f"+/- {rel['ci95']['joint']:.4f}")
-    table.add_row("tests x rounds", f"{s['n_tests']} x {rel['n_rounds']}")
-    ac = s.get("ac")
-    if ac is not None and "error" in ac:
+        table.add_row(f"reliability {key}", f"{rel.rate(key):.4f}")
+    table.add_row("reliability joint, 95 % interval", f"+/- {rel.ci95['joint']:.4f}")
+    table.add_row("tests x rounds", f"{s.n_tests} x {rel.n_rounds}")
+    ac = s.ac
+    if ac is not None and ac.failed:
         table.add_row("AC check", "failed (summary.json: ac.error)")
     elif ac is not None:
-        table.add_row(f"AC: voltage reliability ({ac['n_scenarios']} realisations)",
-                      f"{ac['reliability_ac']:.4f}")
-        table.add_row("AC: max |V_ac - V_lin| (p.u.)", f"{ac['max_abs_dv_pu']:.4f}")
-        table.add_row("AC: lowest voltage (p.u.)", f"{ac['v_ac_min_pu']:.4f}")
-    table.add_row("cost total ($)", f"{s['cost']['total']:.2f}")
-    table.add_row("offline (s)", f"{s['timing']['offline_s']:.3f}")
+        table.add_row(f"AC: voltage reliability ({ac.n_scenarios} realisations)",
+                      f"{ac.reliability_ac:.4f}")
+        table.add_row("AC: max |V_ac - V_lin| (p.u.)", f"{ac.max_abs_dv_pu:.4f}")
+        table.add_row("AC: lowest voltage (p.u.)", f"{ac.v_ac_min_pu:.4f}")
+    table.add_row("cost total ($)", f"{s.cost.total:.2f}")
+    table.add_row("offline (s)", f"{s.timing.offline_s:.3f}")
     table.add_row("online per period, median (ms)",
-                  f"{1e3 * s['timing']['online_s_per_period']:.1f}")
-    table.add_row("soft-fallback periods", str(len(s["periods"]["soft"])))
+                  f"{1e3 * s.timing.online_s_per_period:.1f}")
+    table.add_row("soft-fallback periods", str(len(s.periods.soft)))
     return table
 
 

@@ -16,6 +16,7 @@ __all__ = [
     "NetworkError",
     "NetworkValidationError",
     "OutputError",
+    "SummaryError",
     "TubeError",
     "ValidationProblem",
     "WdrmpcError",
@@ -86,6 +87,10 @@ class TubeError(WdrmpcError, ValueError):
 
 class OutputError(WdrmpcError, ValueError):
     """An output folder cannot be created or written (a file, read-only, no permission)."""
+
+
+class SummaryError(WdrmpcError, ValueError):
+    """A run summary (``summary.json``) does not have the layout of a known schema version."""
 
 
 class InfeasibleError(WdrmpcError, RuntimeError):

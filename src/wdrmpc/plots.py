@@ -34,15 +34,15 @@ def figure_grid(n_rows: int, n_cols: int = 1, height: float = 2.8, width: float 
 def run_title(result: Any, what: str) -> str:
     """``what`` with the scenario, method, target, beta and the radius used."""
     cfg = result.loop.config
-    risk = result.summary.get("risk", {})
-    eps = risk.get("epsilon_used")
+    risk = result.summary.risk
+    eps = risk.epsilon_used
     radius = f"radius {eps:.3g} MW" if isinstance(eps, (int, float)) else "radius -"
     from pathlib import Path
 
     case = Path(cfg.case).name if Path(cfg.case).suffix else cfg.case
     name = cfg.name if cfg.name == case else f"{cfg.name} ({case})"
-    return (f"{name}: {what}\n{cfg.method.value}, {risk.get('target', cfg.risk.target)} "
-            f"target, beta = {risk.get('beta', cfg.risk.beta):g}, {radius}")
+    return (f"{name}: {what}\n{cfg.method.value}, {risk.target} target, "
+            f"beta = {risk.beta:g}, {radius}")
 
 
 def soc_panel(ax: Any, ds: Any, i: int, soc_min: float, soc_max: float) -> None:

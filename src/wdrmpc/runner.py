@@ -12,68 +12,90 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from wdrmpc._io import prepare_output_dir, write_json_atomic
 from wdrmpc.config import ScenarioConfig, config_to_dict, load_config, with_overrides
+from wdrmpc.summary import (
+    ACSection,
+    CostSection,
+    PeriodsSection,
+    ReliabilitySection,
+    RiskSection,
+    RunSummary,
+    SoftPeriod,
+    Stage2Section,
+    TimingSection,
+)
 
-__all__ = ["RunResult", "run"]
+if TYPE_CHECKING:
+    import xarray as xr
+    from matplotlib.figure import Figure
+
+    from wdrmpc.data import ScenarioData
+    from wdrmpc.evaluation import Reliability
+    from wdrmpc.network import Network
+    from wdrmpc.simulation import ClosedLoop
+
+__all__ = ["RunResult", "RunSummary", "run"]
 
 
 @dataclass(frozen=True, eq=False)
 class RunResult:
-    """Summary (plain data), trajectories (xarray Dataset) and plots of one run."""
+    """Summary (:class:`~wdrmpc.summary.RunSummary`), trajectories (xarray Dataset) and
+    plots of one run."""
 
-    summary: dict[str, Any]
-    loop: Any
-    data: Any
-    reliability: Any
-    network: Any
+    summary: RunSummary
+    loop: ClosedLoop
+    data: ScenarioData
+    reliability: Reliability
+    network: Network
     #: the AC check's lowest and highest voltage per (period, node), or None
-    ac_voltages: tuple[Any, Any] | None = None
-    _cache: dict[str, Any] = dataclasses.field(default_factory=dict, init=False, repr=False)
+    ac_voltages: tuple[np.ndarray, np.ndarray] | None = None
+    _cache: dict[str, xr.Dataset] = dataclasses.field(default_factory=dict, init=False,
+                                                      repr=False)
 
     @property
-    def trajectories(self) -> Any:
+    def trajectories(self) -> xr.Dataset:
         """Applied actions and nominal states as an xarray Dataset (time, node, station...)."""
         if "trajectories" not in self._cache:  # built once: every figure reads it
             self._cache["trajectories"] = _trajectories(self)
         return self._cache["trajectories"].copy(deep=False)
 
-    def plot_soc(self) -> Any:
+    def plot_soc(self) -> Figure:
         """SoC of each station with its tube bounds and the tightened set (a Figure)."""
         from wdrmpc.plots import plot_soc
 
         return plot_soc(self)
 
-    def plot_charging_power(self) -> Any:
+    def plot_charging_power(self) -> Figure:
         """Nominal battery power with the tightened and physical limits (a Figure)."""
         from wdrmpc.plots import plot_charging_power
 
         return plot_charging_power(self)
 
-    def plot_power(self) -> Any:
+    def plot_power(self) -> Figure:
         """Demand, generation and PV over the run (a Figure)."""
         from wdrmpc.plots import plot_power
 
         return plot_power(self)
 
-    def plot_voltage(self) -> Any:
+    def plot_voltage(self) -> Figure:
         """Voltages along the feeder and over the day, the plan's and the AC check's, with
         the limits (a Figure)."""
         from wdrmpc.plots import plot_voltage
 
         return plot_voltage(self)
 
-    def plot_violations(self) -> Any:
+    def plot_violations(self) -> Figure:
         """Share of out-of-sample realisations violating each family per hour (a Figure)."""
         from wdrmpc.plots import plot_violations
 
         return plot_violations(self)
 
-    def plot_generators(self) -> Any:
+    def plot_generators(self) -> Figure:
         """Each DG's output and the substation import against their limits (a Figure)."""
         from wdrmpc.plots import plot_generators
 
@@ -104,18 +126,18 @@ class RunResult:
         for name, plot in figures:
             _atomic(out_dir / name, functools.partial(_savefig, plot()))
             written.append(out_dir / name)
-        if self.summary["periods"]["soft"]:
+        if self.summary.periods.soft:
             from wdrmpc.simulation import write_violations_csv
 
             written.append(write_violations_csv(self.loop, out_dir / "violations.csv"))
         else:  # not a stale list from an earlier run into the same folder
             (out_dir / "violations.csv").unlink(missing_ok=True)
-        write_json_atomic(path, self.summary)
+        write_json_atomic(path, self.summary.as_dict())
         written.append(path)
         return written
 
 
-def _savefig(fig: Any, path: Path) -> None:
+def _savefig(fig: Figure, path: Path) -> None:
     fig.savefig(path, dpi=110, format="png")
 
 
@@ -235,9 +257,9 @@ def _trajectories(result: RunResult) -> Any:
 
 
 def _ac_check(result: RunResult, n: int, seed: int
-              ) -> tuple[dict[str, Any], tuple[Any, Any] | None]:
+              ) -> tuple[ACSection, float, tuple[np.ndarray, np.ndarray] | None]:
     """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched):
-    the summary's ``ac`` and the per-(period, node) voltage envelope."""
+    the summary's ``ac``, its wall time (s) and the per-(period, node) voltage envelope."""
     from wdrmpc.errors import WdrmpcError
     from wdrmpc.evaluation import ac_validate
 
@@ -245,29 +267,32 @@ def _ac_check(result: RunResult, n: int, seed: int
     try:
         val = ac_validate(result, n_scenarios=n, rng=np.random.default_rng(seed + 1))
     except WdrmpcError as exc:  # e.g. every flow diverged: the run's result still stands
-        return {"n_scenarios": n, "error": str(exc), "total_s": time.perf_counter() - t0}, None
-    ac = val.as_dict()
-    for key in ("ac_s", "power_flows_per_s", "scenarios_per_s"):  # timing: in "timing"
-        ac.pop(key, None)
-    return ac, (val.v_node_min_pu, val.v_node_max_pu)
+        return ACSection(n_scenarios=n, error=str(exc)), time.perf_counter() - t0, None
+    ac = {k: v for k, v in val.as_dict().items()  # the times go to the summary's timing
+          if k not in ("ac_s", "total_s", "power_flows_per_s", "scenarios_per_s")}
+    envelope = None
+    if val.v_node_min_pu is not None and val.v_node_max_pu is not None:
+        envelope = (val.v_node_min_pu, val.v_node_max_pu)
+    return ACSection.from_dict(ac, "summary.ac"), val.total_s, envelope
 
 
-def _warn_ac_gap(ac: dict[str, Any], cfg: ScenarioConfig) -> None:
-    """Warn when the AC power flow finds voltage violations LinDistFlow does not see."""
+def _warn_ac_gap(ac: ACSection, cfg: ScenarioConfig) -> ACSection:
+    """Warn when the AC power flow finds voltage violations LinDistFlow does not see; the
+    section with the warning."""
     import warnings
 
-    if "error" in ac or ac.get("lin_ok_ac_violated", 0) == 0:
-        return
+    if ac.failed or not ac.lin_ok_ac_violated:
+        return ac
     margin = cfg.grid.voltage_margin_pu
-    need = float(ac["max_abs_dv_pu"])
+    need = float(ac.max_abs_dv_pu or 0.0)
     msg = (f"the AC power flow finds voltage violations the LinDistFlow plan does not see: "
-           f"AC voltage reliability {ac['reliability_ac']:.4f} against "
-           f"{ac['reliability_lin']:.4f} under LinDistFlow ({ac['lin_ok_ac_violated']} of "
-           f"{ac['n_scenarios']} realisations; lowest AC voltage {ac['v_ac_min_pu']:.4f} p.u.); "
+           f"AC voltage reliability {ac.reliability_ac:.4f} against "
+           f"{ac.reliability_lin:.4f} under LinDistFlow ({ac.lin_ok_ac_violated} of "
+           f"{ac.n_scenarios} realisations; lowest AC voltage {ac.v_ac_min_pu:.4f} p.u.); "
            f"max |V_ac - V_lin| = {need:.4f} p.u. against grid.voltage_margin_pu = "
            f"{margin:g}: raise it to about {np.ceil(need * 1000) / 1000:g} (docs/network.md)")
-    ac["warning"] = msg
     warnings.warn(msg, stacklevel=3)
+    return dataclasses.replace(ac, warning=msg)
 
 
 def run(
@@ -296,7 +321,7 @@ def run(
         finished period is checkpointed to ``out/periods.json``: rerunning the same
         configuration into the same folder resumes a killed run where it stopped.
     ac_scenarios : test realisations of the AC check of the voltages (power-grid-model,
-        with losses; ``summary["ac"]``); default ``min(1000, tests)``; 0 skips it.
+        with losses; ``summary.ac``); default ``min(1000, tests)``; 0 skips it.
     **overrides : ``beta``, ``epsilon``, ``static_samples``, ``dynamic_samples``,
         ``tests``, ``rounds``, ``horizon``, ``periods``, ``seed``, ``ev_model``.
 
@@ -307,6 +332,7 @@ def run(
     from wdrmpc.data import expand_pv_units, from_config
     from wdrmpc.errors import ConfigError
     from wdrmpc.evaluation import evaluate
+    from wdrmpc.mpc import PeriodStatus
     from wdrmpc.network import load_network
     from wdrmpc.preflight import check_memory
     from wdrmpc.simulation import closed_loop, soft_report
@@ -342,57 +368,46 @@ def run(
     eval_s = time.perf_counter() - t_eval
     from wdrmpc.evaluation import in_sample_joint
 
-    rel_dict = rel.as_dict()
-    rel_dict["in_sample_joint"] = in_sample_joint(loop, data)
     online = loop.online_s
-    soft = [
-        {"t0": p.t0, "violations": list(p.violations)}
-        for p in loop.periods if p.status.value == "soft"
-    ]
-    summary = {
-        "case": cfg.case,
-        "method": cfg.method.value,
-        "formulation": cfg.solver.formulation.value,
-        "seed": cfg.seed,
-        "n_tests": cfg.risk.tests,
-        "reliability": rel_dict,
-        "risk": risk,
-        "cost": loop.applied_cost(),
-        "timing": {
-            "offline_s": loop.offline_s,
-            "stage1_s": loop.stage1_s,
-            "precompute_s": loop.precompute_s,
-            "build_s": loop.build_s,
-            "online_s_per_period": float(np.median(online)),
-            "online_s_max": float(online.max()),
-            "solve_s_per_period": float(np.median([p.solve_s for p in loop.periods])),
-            "evaluation_s": eval_s,
-            "total_s": time.perf_counter() - t_start,
-        },
-        "periods": {
-            "count": len(loop.periods),
-            "soft": soft,
-            "soft_summary": soft_report(loop),
-            "objective": [p.objective for p in loop.periods],
-        },
-        "tube_mode": cfg.solver.tube_mode.value,
+    summary = RunSummary(
+        case=cfg.case, method=cfg.method, formulation=cfg.solver.formulation, seed=cfg.seed,
+        n_tests=cfg.risk.tests,
+        reliability=ReliabilitySection.from_dict(
+            {**rel.as_dict(), "in_sample_joint": in_sample_joint(loop, data)},
+            "summary.reliability"),
+        risk=RiskSection.from_dict(risk, "summary.risk"),
+        cost=CostSection.from_dict(loop.applied_cost(), "summary.cost"),
+        timing=TimingSection(
+            offline_s=loop.offline_s, stage1_s=loop.stage1_s,
+            precompute_s=loop.precompute_s, build_s=loop.build_s,
+            online_s_per_period=float(np.median(online)),
+            online_s_max=float(online.max()),
+            solve_s_per_period=float(np.median([p.solve_s for p in loop.periods])),
+            evaluation_s=eval_s, total_s=time.perf_counter() - t_start),
+        periods=PeriodsSection(
+            count=len(loop.periods),
+            soft=tuple(SoftPeriod(t0=p.t0, violations=tuple(str(v) for v in p.violations))
+                       for p in loop.periods if p.status is PeriodStatus.SOFT),
+            soft_summary=soft_report(loop),
+            objective=tuple(p.objective for p in loop.periods)),
+        tube_mode=cfg.solver.tube_mode,
         # the voltage limits the LP keeps rows for (solver.voltage_rows; the others cannot
         # bind: docs/performance.md, "Thousands of nodes")
-        "stage2": {"nodes": int(network.n_nodes),
-                   "voltage_rows": int(loop.spec.row_nodes.size),
-                   "voltage_rows_mode": cfg.solver.voltage_rows},
-        "config": config_to_dict(cfg),
-    }
+        stage2=Stage2Section(nodes=int(network.n_nodes),
+                             voltage_rows=int(loop.spec.row_nodes.size),
+                             voltage_rows_mode=cfg.solver.voltage_rows),
+        config=config_to_dict(cfg),
+    )
     result = RunResult(summary=summary, loop=loop, data=data, reliability=rel, network=network)
     n_ac = min(1000, cfg.risk.tests) if ac_scenarios is None else int(ac_scenarios)
     if n_ac > 0:
-        ac, envelope = _ac_check(result, n_ac, cfg.seed)
-        result = dataclasses.replace(result, ac_voltages=envelope)
-        timing: dict[str, Any] = summary["timing"]
-        timing["ac_s"] = ac.pop("total_s")
-        timing["total_s"] = time.perf_counter() - t_start
-        summary["ac"] = ac
-        _warn_ac_gap(ac, cfg)
+        ac, ac_s, envelope = _ac_check(result, n_ac, cfg.seed)
+        ac = _warn_ac_gap(ac, cfg)
+        timing = dataclasses.replace(summary.timing, ac_s=ac_s,
+                                     total_s=time.perf_counter() - t_start)
+        result = dataclasses.replace(
+            result, ac_voltages=envelope,
+            summary=dataclasses.replace(summary, timing=timing, ac=ac))
     if out is not None:
         result.save(out)
     return result

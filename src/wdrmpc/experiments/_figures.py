@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from wdrmpc.experiments._tables import summary_of
 from wdrmpc.plots import figure_grid, power_panel, soc_panel, time_axis
 
 __all__ = ["fig2", "fig3", "fig4", "fig5", "fig_frontier", "fig_soc", "fig_charging_power"]
@@ -39,9 +40,10 @@ def fig3(records: Records) -> Any:
         recs = sorted(records.get(f"fig3-{case}", ()),
                       key=lambda r: r["swept"]["dynamic_samples"])
         n = [r["swept"]["dynamic_samples"] for r in recs]
-        rel = [r["result"]["summary"]["reliability"]["joint"] for r in recs]
-        ci = [r["result"]["summary"]["reliability"]["ci95"]["joint"] for r in recs]
-        soc = [r["result"]["summary"]["reliability"]["soc"] for r in recs]
+        rels = [summary_of(r).reliability for r in recs]
+        rel = [x.joint for x in rels]
+        ci = [x.ci95["joint"] for x in rels]
+        soc = [x.soc for x in rels]
         ax.errorbar(n, rel, yerr=ci, fmt="o-", capsize=3, label="joint")
         ax.plot(n, soc, "s--", label="SoC only")
         ax.set_xscale("log")
@@ -62,11 +64,11 @@ def fig4(records: Records) -> Any:
         x = np.arange(len(methods))
         width = 0.8 / len(families)
         for i, fam in enumerate(families):
-            vals = [r["result"]["summary"]["reliability"][fam] for r in recs]
+            vals = [summary_of(r).reliability.rate(fam) for r in recs]
             ax.bar(x + (i - 1.5) * width, vals, width, label=fam)
         ax.set_xticks(x, methods)
         ax.set_ylim(0, 1.05)
-        n = recs[0]["result"]["summary"]["n_tests"] if recs else 0
+        n = summary_of(recs[0]).n_tests if recs else 0
         ax.set_title(f"{case}-bus, {n} tests per method")
         ax.set_ylabel("reliability")
         ax.legend(fontsize=7, loc="lower right")
@@ -138,9 +140,8 @@ def fig_frontier(records: Records, table: pd.DataFrame) -> Any:
             knob = next(k for k in recs[0]["swept"] if k not in ("variant", "seed"))
             pts: dict[Any, list[tuple[float, float]]] = {}
             for r in recs:
-                s = r["result"]["summary"]
-                pts.setdefault(r["swept"][knob], []).append(
-                    (s["reliability"]["joint"], s["cost"]["total"]))
+                s = summary_of(r)
+                pts.setdefault(r["swept"][knob], []).append((s.reliability.joint, s.cost.total))
             xs = sorted(pts)
             rel = [float(np.mean([p[0] for p in pts[x]])) for x in xs]
             cost = [float(np.mean([p[1] for p in pts[x]])) for x in xs]

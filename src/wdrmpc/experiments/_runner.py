@@ -21,7 +21,10 @@ from typing import Any
 import numpy as np
 
 from wdrmpc._io import json_default
+from wdrmpc.errors import SummaryError
 from wdrmpc.experiments._spec import Experiment, Point, resolve_config
+from wdrmpc.summary import ACSection, RunSummary
+from wdrmpc.sweep import read_summary
 
 __all__ = ["MEASURES", "ExperimentResult", "run_experiment"]
 
@@ -30,8 +33,10 @@ _log = logging.getLogger(__name__)
 Measure = Callable[[Any, Mapping[str, Any]], dict[str, Any]]
 
 
-def _summary_without_config(summary: Mapping[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in summary.items() if k != "config"}
+def _summary_without_config(summary: RunSummary) -> dict[str, Any]:
+    """The record's ``summary``: the run's, without the configuration (the record has the
+    point's parameters)."""
+    return summary.without_config().as_dict()
 
 
 def measure_run(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
@@ -107,6 +112,25 @@ MEASURES: dict[str, Measure] = {
     "ac": measure_ac,
     "tubes": measure_tubes,
 }
+
+
+def check_record(point_dir: Path) -> None:
+    """Check a cached point's record: its run summary and AC check (if it has them) read
+    with this version's :class:`~wdrmpc.summary.RunSummary` (a summary without
+    ``schema_version`` is version 1). An unreadable file is recomputed; one of another
+    layout raises :class:`~wdrmpc.errors.SummaryError` naming the file and the fix."""
+    record = read_summary(point_dir)
+    result = record.get("result") if record is not None else None
+    if not isinstance(result, Mapping):
+        return
+    where = f"{point_dir / 'summary.json'} (result"
+    try:
+        if "summary" in result:
+            RunSummary.from_dict(result["summary"], f"{where}.summary)")
+        if "ac" in result:
+            ACSection.from_dict(result["ac"], f"{where}.ac)")
+    except SummaryError as exc:
+        raise SummaryError(f"{exc}; delete {point_dir} to compute the point again") from None
 
 
 class ExperimentResult:
@@ -204,6 +228,8 @@ def run_experiment(
             f"known: {sorted(MEASURES)}"
         )
     points = experiment.points(quick)
+    for p in points:  # a cached record must read with this version, before any work
+        check_record(Path(out) / "points" / p.id)
     tasks = [(p.id, resolve_config(experiment.config, p.params), dict(p.params))
              for p in points]
     body = functools.partial(_measure_point, experiment.name, experiment.config,

@@ -9,9 +9,10 @@ import numpy as np
 import pandas as pd
 
 from wdrmpc.experiments._paper import PAPER
+from wdrmpc.summary import ACSection, RunSummary
 
-__all__ = ["ac_table", "joint_table", "markdown_table", "table1", "table2", "table3",
-           "table4"]
+__all__ = ["ac_table", "joint_table", "markdown_table", "summary_of", "table1", "table2",
+           "table3", "table4"]
 
 Records = Mapping[str, Sequence[Mapping[str, Any]]]
 
@@ -23,9 +24,10 @@ def _paper_at(values: Sequence[Any], keys: Sequence[Any], key: Any) -> Any:
     return None
 
 
-def _summary(rec: Mapping[str, Any]) -> Mapping[str, Any]:
-    out: Mapping[str, Any] = rec["result"]["summary"]
-    return out
+def summary_of(rec: Mapping[str, Any]) -> RunSummary:
+    """The run summary of a point's record (``result.summary``)."""
+    return RunSummary.from_dict(rec["result"]["summary"],
+                                f"point {rec.get('id')}: result.summary")
 
 
 def table1(records: Records) -> pd.DataFrame:
@@ -56,10 +58,10 @@ def table2(records: Records) -> pd.DataFrame:
     rows = []
     for case in ("38", "94"):
         for rec in records.get(f"table2-{case}", ()):
-            s = _summary(rec)
+            s = summary_of(rec)
             n = int(rec["swept"]["static_samples"])
             form = rec["swept"]["formulation"]
-            t = s["timing"]
+            t = s.timing
             paper = None
             if case == "38" and form in ("exact", "lipschitz"):
                 paper = _paper_at(p[form], p["N"], n)
@@ -70,13 +72,13 @@ def table2(records: Records) -> pd.DataFrame:
                 "N": n,
                 "formulation": form,
                 "horizon": rec["params"].get("horizon"),
-                "periods": s["periods"]["count"],
-                "build_s": t["build_s"],
-                "online_s_per_period": t["online_s_per_period"],
-                "solve_s_per_period": t["solve_s_per_period"],
+                "periods": s.periods.count,
+                "build_s": t.build_s,
+                "online_s_per_period": t.online_s_per_period,
+                "solve_s_per_period": t.solve_s_per_period,
                 "paper_s": paper,
-                "cost_total": s["cost"]["total"],
-                "reliability": s["reliability"]["joint"],
+                "cost_total": s.cost.total,
+                "reliability": s.reliability.joint,
             })
     return pd.DataFrame(rows)
 
@@ -87,19 +89,19 @@ def table3(records: Records) -> pd.DataFrame:
     rows = []
     for case in ("38", "94"):
         for rec in records.get(f"table3-{case}", ()):
-            s = _summary(rec)
+            s = summary_of(rec)
             beta = rec["swept"]["beta"]
             paper_case = case == "94"
             rows.append({
                 "case": f"{case}-bus",
                 "beta": beta,
-                "reliability": s["reliability"]["joint"],
-                "ci95": s["reliability"]["ci95"]["joint"],
+                "reliability": s.reliability.joint,
+                "ci95": s.reliability.ci95["joint"],
                 "paper_reliability": _paper_at(p["reliability"], p["beta"], beta)
                 if paper_case else None,
-                "cost_total": s["cost"]["total"],
+                "cost_total": s.cost.total,
                 "paper_cost": _paper_at(p["cost"], p["beta"], beta) if paper_case else None,
-                "n_tests": s["n_tests"],
+                "n_tests": s.n_tests,
             })
     return pd.DataFrame(rows)
 
@@ -110,7 +112,7 @@ def table4(records: Records) -> pd.DataFrame:
     rows = []
     for case in ("38", "94"):
         for rec in records.get(f"table4-{case}", ()):
-            s = _summary(rec)
+            s = summary_of(rec)
             buses = tuple(rec["swept"]["stations"])
             paper_case = case == "94"
 
@@ -121,11 +123,11 @@ def table4(records: Records) -> pd.DataFrame:
                 "case": f"{case}-bus",
                 "stations": " ".join(map(str, buses)),
                 "n_stations": len(buses),
-                "offline_s": s["timing"]["offline_s"],
+                "offline_s": s.timing.offline_s,
                 "paper_offline_s": pp("offline_s"),
-                "online_s_per_period": s["timing"]["online_s_per_period"],
+                "online_s_per_period": s.timing.online_s_per_period,
                 "paper_online_s": pp("online_s"),
-                "reliability": s["reliability"]["joint"],
+                "reliability": s.reliability.joint,
                 "paper_reliability": pp("reliability"),
             })
     return pd.DataFrame(rows)
@@ -135,15 +137,15 @@ def joint_table(records: Records, beta: float = 0.95) -> pd.DataFrame:
     """Joint reliability over training draws: mean, worst, seeds reaching beta, cost."""
     rows = []
     for case in ("38", "94"):
-        by_variant: dict[str, list[Mapping[str, Any]]] = {}
+        by_variant: dict[str, list[RunSummary]] = {}
         for rec in records.get(f"joint-{case}", ()):
-            by_variant.setdefault(rec["swept"]["variant"], []).append(_summary(rec))
+            by_variant.setdefault(rec["swept"]["variant"], []).append(summary_of(rec))
         base = by_variant.get("wdr-individual")
-        base_cost = float(np.mean([s["cost"]["total"] for s in base])) if base else np.nan
+        base_cost = float(np.mean([s.cost.total for s in base])) if base else np.nan
         for variant, sums in by_variant.items():
-            joint = np.array([s["reliability"]["joint"] for s in sums])
-            cost = float(np.mean([s["cost"]["total"] for s in sums]))
-            eps = [s.get("risk", {}).get("epsilon_used") for s in sums]
+            joint = np.array([s.reliability.joint for s in sums])
+            cost = float(np.mean([s.cost.total for s in sums]))
+            eps = [s.risk.epsilon_used for s in sums]
             rows.append({
                 "case": f"{case}-bus",
                 "variant": variant,
@@ -153,7 +155,7 @@ def joint_table(records: Records, beta: float = 0.95) -> pd.DataFrame:
                 "seeds_at_beta": int((joint >= beta).sum()),
                 "mean_cost": cost,
                 "premium_pct": 100.0 * (cost / base_cost - 1.0),
-                "soft_periods": int(sum(len(s["periods"]["soft"]) for s in sums)),
+                "soft_periods": int(sum(len(s.periods.soft) for s in sums)),
                 "mean_epsilon": float(np.mean([e for e in eps if e is not None]))
                 if any(e is not None for e in eps) else None,
             })
@@ -165,19 +167,19 @@ def ac_table(records: Records) -> pd.DataFrame:
     rows = []
     for case in ("38", "94"):
         for rec in records.get(f"ac-{case}", ()):
-            ac = rec["result"]["ac"]
+            ac = ACSection.from_dict(rec["result"]["ac"], f"point {rec.get('id')}: result.ac")
             rows.append({
                 "case": f"{case}-bus",
-                "scenarios": ac["n_scenarios"],
-                "periods": ac["n_periods"],
-                "voltage_rel_lindistflow": ac["reliability_lin"],
-                "voltage_rel_ac": ac["reliability_ac"],
-                "lin_ok_ac_violated": ac["lin_ok_ac_violated"],
-                "max_abs_dv_pu": ac["max_abs_dv_pu"],
-                "v_ac_min_pu": ac["v_ac_min_pu"],
-                "v_lin_min_pu": ac["v_lin_min_pu"],
-                "max_ac_violation_pu": ac["max_violation_ac_pu"],
-                "power_flows_per_s": ac["power_flows_per_s"],
+                "scenarios": ac.n_scenarios,
+                "periods": ac.n_periods,
+                "voltage_rel_lindistflow": ac.reliability_lin,
+                "voltage_rel_ac": ac.reliability_ac,
+                "lin_ok_ac_violated": ac.lin_ok_ac_violated,
+                "max_abs_dv_pu": ac.max_abs_dv_pu,
+                "v_ac_min_pu": ac.v_ac_min_pu,
+                "v_lin_min_pu": ac.v_lin_min_pu,
+                "max_ac_violation_pu": ac.max_violation_ac_pu,
+                "power_flows_per_s": ac.power_flows_per_s,
             })
     return pd.DataFrame(rows)
 

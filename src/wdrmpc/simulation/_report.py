@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -71,7 +72,7 @@ def write_violations_csv(loop: Any, path: str | os.PathLike[str]) -> Path:
     return target
 
 
-def soft_report_lines(report: dict[str, Any], n_periods: int, where: str | None) -> list[str]:
+def soft_report_lines(report: Mapping[str, Any], n_periods: int, where: str | None) -> list[str]:
     """The console summary of :func:`soft_report`: one line per family (at most ~10 lines)."""
     if not report["count"]:
         return []

@@ -40,10 +40,11 @@ ERROR = "error.json"
 
 
 def run_summary(config: Any, overrides: dict[str, Any]) -> dict[str, Any]:
-    """Default task body: ``wdrmpc.run(config, **overrides).summary`` (runs on a worker)."""
+    """Default task body: ``wdrmpc.run(config, **overrides).summary.as_dict()``, the
+    content of the run's ``summary.json`` (runs on a worker)."""
     from wdrmpc.runner import run
 
-    return run(config, **overrides).summary
+    return run(config, **overrides).summary.as_dict()
 
 
 def _execute(runner: Runner, config: Any, overrides: dict[str, Any]) -> dict[str, Any]:

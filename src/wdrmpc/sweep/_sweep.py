@@ -9,7 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from wdrmpc._io import prepare_output_dir
-from wdrmpc.sweep._engine import PointsReport, Runner, run_points
+from wdrmpc.errors import SummaryError
+from wdrmpc.summary import RunSummary
+from wdrmpc.sweep._engine import SUMMARY, PointsReport, Runner, read_summary, run_points
 from wdrmpc.sweep._results import write_outputs
 from wdrmpc.sweep._spec import SweepPoint, SweepSpec, load_spec
 
@@ -58,6 +60,21 @@ class SweepResult:
         return len(self.report.summaries) == len(self.points)
 
 
+def _run_summary(point_dir: Path) -> RunSummary | None:
+    """A finished point's run summary (None: not finished, or unreadable and recomputed).
+
+    Raises :class:`~wdrmpc.errors.SummaryError` naming the file and the fix if it is not
+    a run summary this version reads.
+    """
+    data = read_summary(point_dir)
+    if data is None:
+        return None
+    try:
+        return RunSummary.from_dict(data, str(point_dir / SUMMARY))
+    except SummaryError as exc:
+        raise SummaryError(f"{exc}; delete {point_dir} to compute the point again") from None
+
+
 def run_sweep(
     spec: SweepSpec | str | os.PathLike[str],
     out: str | os.PathLike[str],
@@ -89,6 +106,9 @@ def run_sweep(
     ConfigError
         The spec is invalid (names the field) or a point's scenario is rejected; raised
         before any point runs.
+    SummaryError
+        A finished point's ``summary.json`` is not a run summary this version reads (a
+        file without ``schema_version`` is one: version 1); raised before any point runs.
     """
     sweep = load_spec(spec)
     sweep.validate_points()
@@ -96,10 +116,17 @@ def run_sweep(
     points = tuple(sweep.points())
     tasks = [(p.point_id, base, p.overrides) for p in points]
     out_dir = prepare_output_dir(out)
+    if runner is None:  # every finished point must read as a run summary, before any work
+        for p in points:
+            _run_summary(out_dir / "points" / p.point_id)
     report = run_points(tasks, out_dir, scheduler=scheduler, n_workers=n_workers,
                         retries=retries, client=client, runner=runner, progress=progress,
                         on_dashboard=on_dashboard, description="sweep points")
-    frame, csv, figures = write_outputs(out_dir, points, sweep.parameters, report.summaries,
+    summaries = report.summaries
+    if runner is None:  # one layout in results.csv, whichever version wrote a point
+        summaries = {pid: RunSummary.from_dict(s, str(out_dir / "points" / pid / SUMMARY))
+                     .as_dict() for pid, s in summaries.items()}
+    frame, csv, figures = write_outputs(out_dir, points, sweep.parameters, summaries,
                                         report.errors)
     return SweepResult(spec=sweep, points=points, report=report, frame=frame, csv=csv,
                        figures=tuple(figures))
