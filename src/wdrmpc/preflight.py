@@ -241,9 +241,10 @@ class _Problem:
 
     def feasible(self, cfg: ScenarioConfig) -> bool:
         from wdrmpc.errors import InfeasibleError
+        from wdrmpc.mpc import PeriodStatus
 
         try:
-            return all(p.status.value == "optimal" for p in self.solve(cfg))
+            return all(p.status is PeriodStatus.OPTIMAL for p in self.solve(cfg))
         except InfeasibleError:
             return False
 
