@@ -66,6 +66,7 @@ def test_a_summary_written_before_the_version_field_reads_as_version_1(small) ->
 @pytest.mark.parametrize(("change", "match"), [
     (lambda d: d.update(schema_version=2), r"schema version 2, newer than this wdrmpc "
                                            r"reads \(1\): upgrade wdrmpc"),
+    (lambda d: d.update(schema_version="1"), r"schema_version = '1' is not a version number"),
     (lambda d: d["reliability"].update(foo=1.0), r"summary.json.reliability: unknown key\(s\) "
                                                  r"\['foo'\]"),
     (lambda d: d["cost"].pop("total"), r"summary.json.cost: the key 'total' is missing"),

@@ -379,8 +379,9 @@ class RunSummary(_Section):
     def from_dict(cls, data: Mapping[str, Any], where: str = "summary") -> Self:
         """Read a summary of schema version 1 (with or without its ``schema_version``)."""
         version = data.get("schema_version", 1)
-        if isinstance(version, bool) or not isinstance(version, int):
-            raise SummaryError(f"{where}: schema_version = {version!r} is not a version number")
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise SummaryError(f"{where}: schema_version = {version!r} is not a version number "
+                               "(1, 2, ...)")
         if version > SCHEMA_VERSION:
             raise SummaryError(
                 f"{where} has summary schema version {version}, newer than this wdrmpc "
