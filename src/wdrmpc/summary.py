@@ -258,7 +258,7 @@ class CostSection(_Section):
     substation: float
     charging: float
     degradation: float
-    #: curtailed PV, when the closed loop reports it
+    #: curtailed PV, when the scenario has curtailable PV units
     curtailment: IfSet[float] = None
     total: float
 
