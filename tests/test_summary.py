@@ -99,6 +99,9 @@ def test_per_row_and_joint_risk_sections_keep_their_keys() -> None:
     assert list(out) == list(box)
     assert "warning" not in out  # absent when unset
     assert "bonferroni_cost" not in out
+    # a joint target the joint planner did not plan (nothing to calibrate): no joint keys
+    unplanned = {**per_row, "target": "joint"}
+    assert RiskSection.from_dict(unplanned).as_dict() == unplanned
 
 
 def test_a_key_another_stage_adds_without_a_field_is_refused() -> None:

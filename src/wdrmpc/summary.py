@@ -54,11 +54,11 @@ SCHEMA_VERSION = 1
 
 _T = TypeVar("_T")
 _IF_SET = "written only when set"
-_JOINT = "written by every joint-target run"
+_JOINT = "written by every run the joint target plans"
 
 #: A key the file holds only when it has a value (the field is None: the key is absent).
 IfSet: TypeAlias = Annotated[_T | None, _IF_SET]
-#: A risk key every joint-target run writes (null allowed) and a per-row run omits.
+#: A risk key every run the joint target plans writes (null allowed) and others omit.
 JointOnly: TypeAlias = Annotated[_T | None, _JOINT]
 
 
@@ -244,9 +244,15 @@ class RiskSection(_Section):
         """Whether the run had the joint target."""
         return self.target == "joint"
 
+    @property
+    def planned_jointly(self) -> bool:
+        """Whether the joint target planned the run (it names the guarantee); only then
+        does the file hold the joint keys, null or not."""
+        return self.guarantee is not None
+
     def _written(self, name: str, value: Any) -> bool:
         if _marker(_hints(type(self))[name]) == _JOINT:
-            return self.joint
+            return self.planned_jointly
         return super()._written(name, value)
 
 
