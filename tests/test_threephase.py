@@ -119,8 +119,12 @@ def test_load_network_dispatches_names_and_dss_paths(feeders) -> None:
     assert isinstance(net, PhaseNetwork)
     again = load_network(f"dss:{odss.feeder_path('ieee13')}")
     np.testing.assert_allclose(lindist3flow(again), lindist3flow(net), atol=1e-12)
-    with pytest.raises(NetworkError, match="cannot run a scenario yet"):
-        net.bus_ids  # noqa: B018
+    # bus numbers per node: numeric OpenDSS names, -1 - position for the others
+    names = [net.buses[b] for b in net.node_bus]
+    assert [int(n) for n in names if n.isdigit()] == [b for b in net.bus_ids if b >= 0]
+    assert net.bus_ids[0] == -1
+    assert net.buses[0] == "sourcebus"
+    assert set(net.bus_ids[np.array(names) == "rg60"]) == {-1 - net.buses.index("rg60")}
 
 
 # --------------------------------------------------------------- LinDist3Flow itself
@@ -422,7 +426,9 @@ def test_cli_exit_2_for_a_bad_dss_case(tmp_path) -> None:
 
     base = (Path(wdrmpc.config.__file__).parent / "builtin" / "paper-38bus.toml").read_text()
     for case, msg in ((f"dss:{tmp_path / 'missing.dss'}", "does not exist"),
-                      ("ieee13", "cannot run a scenario yet")):
+                      # the 38-bus devices: a bus the feeder lacks, named
+                      ("ieee13", "generators: bus 2 does not exist in case 'ieee13' "
+                                 "(buses are 611..692)")):
         text = "\n".join(f'case = "{case}"' if line.startswith("case =") else line
                          for line in base.splitlines())
         cfg = tmp_path / "s.toml"

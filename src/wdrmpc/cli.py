@@ -396,8 +396,11 @@ def _summary_table(s: RunSummary) -> Any:
         if risk.estimate_joint is not None:
             table.add_row("joint, held-out training days", f"{risk.estimate_joint:.4f}")
     rel = s.reliability
-    for key in ("joint", "soc", "charging_power", "generator", "voltage"):
-        table.add_row(f"reliability {key}", f"{rel.rate(key):.4f}")
+    for key, value in (("joint", rel.joint), ("soc", rel.soc),
+                       ("charging_power", rel.charging_power), ("generator", rel.generator),
+                       ("voltage", rel.voltage), ("voltage_unbalance", rel.voltage_unbalance)):
+        if value is not None:  # voltage_unbalance: three-phase feeders only
+            table.add_row(f"reliability {key}", f"{value:.4f}")
     table.add_row("reliability joint, 95 % interval", f"+/- {rel.ci95['joint']:.4f}")
     table.add_row("tests x rounds", f"{s.n_tests} x {rel.n_rounds}")
     ac = s.ac

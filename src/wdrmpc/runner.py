@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 
     from wdrmpc.data import ScenarioData
     from wdrmpc.evaluation import Reliability
-    from wdrmpc.network import Network
+    from wdrmpc.network import Network, PhaseNetwork
     from wdrmpc.simulation import ClosedLoop
 
 __all__ = ["RunResult", "RunSummary", "run"]
@@ -51,7 +51,7 @@ class RunResult:
     loop: ClosedLoop
     data: ScenarioData
     reliability: Reliability
-    network: Network
+    network: Network | PhaseNetwork
     #: the AC check's lowest and highest voltage per (period, node), or None
     ac_voltages: tuple[np.ndarray, np.ndarray] | None = None
     _cache: dict[str, xr.Dataset] = dataclasses.field(default_factory=dict, init=False,
@@ -195,7 +195,9 @@ def _trajectories(result: RunResult) -> Any:
     tl = loop.pg.shape[0]
     stage1 = loop.stage1
     dt, start = cfg.time.dt_h, cfg.time.start_hour
-    bus = np.asarray(result.network.bus_ids)
+    # three-phase feeders: "bus.phase" per node (and "bus.abc" for balanced devices)
+    phases = getattr(spec, "phases", None)
+    bus = np.asarray(result.network.bus_ids if phases is None else phases.names)
     station = [s.bus for s in cfg.stations]
     gen = [g.bus for g in cfg.generators]
     dg = spec.n_dg

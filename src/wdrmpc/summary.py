@@ -188,6 +188,8 @@ class ReliabilitySection(_Section):
     charging_power: float
     generator: float
     voltage: float
+    #: three-phase feeders with unbalance limits: the voltage-unbalance limits
+    voltage_unbalance: IfSet[float] = None
     #: the realised substation import within its limits (part of ``joint`` when finite)
     substation: float
     #: half-width of the 95 % interval of each rate
@@ -203,11 +205,12 @@ class ReliabilitySection(_Section):
 
     def rate(self, family: str) -> float:
         """The reliability of ``joint`` or of one family, by name."""
-        if family not in ("joint", "soc", "charging_power", "generator", "voltage",
-                          "substation"):
-            raise KeyError(f"no reliability rate {family!r}")
-        value: float = getattr(self, family)
-        return value
+        value = getattr(self, family, None) if family in (
+            "joint", "soc", "charging_power", "generator", "voltage", "voltage_unbalance",
+            "substation") else None
+        if not isinstance(value, float | int):
+            raise KeyError(f"no reliability rate {family!r} in this summary")
+        return float(value)
 
 
 @dataclass(frozen=True, kw_only=True)
