@@ -250,11 +250,11 @@ def test_ieee13_is_feasible_by_check_and_runs_under_the_joint_target(tmp_path) -
     out = wdrmpc.run("ieee13", periods=3, tests=500, rounds=2, ac_scenarios=10,
                      out=tmp_path / "r")
     s = out.summary
-    assert s["risk"]["target"] == "joint"
-    assert s["periods"]["soft"] == []
-    assert 0.0 <= s["reliability"]["joint"] <= 1.0
-    assert "not implemented yet" in s["ac"]["error"]  # item 6: said, not faked
-    assert 0.0 <= s["reliability"]["voltage_unbalance"] <= 1.0
+    assert s.risk.target == "joint"
+    assert s.periods.soft == ()
+    assert 0.0 <= s.reliability.joint <= 1.0
+    assert "not implemented yet" in s.ac.error  # item 6: said, not faked
+    assert 0.0 <= s.reliability.voltage_unbalance <= 1.0
     import xarray as xr
 
     with xr.open_dataset(tmp_path / "r" / "trajectories.nc", engine="h5netcdf") as ds:
