@@ -265,8 +265,8 @@ def test_individual_target_keeps_the_paper_run() -> None:
     import wdrmpc
 
     r = wdrmpc.run("paper-38bus", target="individual", epsilon=0.001, tests=200, rounds=1)
-    assert r.summary["risk"]["target"] == "individual"
-    assert r.summary["cost"]["total"] == pytest.approx(1027.8905711577281, rel=1e-9)
+    assert r.summary.risk.target == "individual"
+    assert r.summary.cost.total == pytest.approx(1027.8905711577281, rel=1e-9)
 
 
 def test_a_tube_that_cannot_fit_the_joint_budget_is_named() -> None:
@@ -335,10 +335,10 @@ def test_a_target_the_data_cannot_support_warns_with_the_numbers(monkeypatch) ->
     with pytest.warns(UserWarning, match="cannot support beta = 0.95"):
         r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0,
                        allocation="iterative")
-    risk = r.summary["risk"]
-    assert risk["calibration"]["reached"] is False
-    assert risk["estimate_joint"] == 0.0
-    assert "held-out pairs" in risk["warning"]
+    risk = r.summary.risk
+    assert risk.calibration["reached"] is False
+    assert risk.estimate_joint == 0.0
+    assert "held-out pairs" in risk.warning
 
 
 def test_a_knob_the_data_cannot_support_ends_at_the_box_with_the_numbers(monkeypatch) -> None:
@@ -351,11 +351,11 @@ def test_a_knob_the_data_cannot_support_ends_at_the_box_with_the_numbers(monkeyp
                         lambda loop, xi, w, blocks: np.ones(len(blocks)))
     with pytest.warns(UserWarning, match="support box schedule: even the most conservative"):
         r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)
-    risk = r.summary["risk"]
-    assert risk["box"] is True
-    assert risk["level_used"] == 0.0
-    assert risk["calibration"]["losses"][1] == 1.0
-    assert "0.0183" in risk["warning"]  # the loss 30 days allow at beta 0.95
+    risk = r.summary.risk
+    assert risk.box is True
+    assert risk.level_used == 0.0
+    assert risk.calibration["losses"][1] == 1.0
+    assert "0.0183" in risk.warning  # the loss 30 days allow at beta 0.95
 
 
 @pytest.mark.parametrize("allocation", ["iterative", "conformal"])
@@ -374,8 +374,8 @@ def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
     with pytest.warns(UserWarning, match="fall back to the soft problem"):
         r = wdrmpc.run(heavy, periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0,
                        allocation=allocation)
-    cal = r.summary["risk"]["calibration"]
-    assert r.summary["risk"]["allocation"]["method"] == allocation
+    cal = r.summary.risk.calibration
+    assert r.summary.risk.allocation["method"] == allocation
     if allocation == "iterative":
         assert cal["candidates"] == [cal["floor"]]  # no doubling
         assert cal["soft_periods"] > 0
@@ -401,12 +401,12 @@ def test_every_method_and_form_runs_under_the_joint_target(method: str,
         warnings.simplefilter("ignore")
         r = wdrmpc.run("paper-38bus", method=method, formulation=formulation, periods=2,
                        horizon=3, tests=50, rounds=1, ac_scenarios=0)
-    risk = r.summary["risk"]
-    assert risk["target"] == "joint"
+    risk = r.summary.risk
+    assert risk.target == "joint"
     if method == "deterministic":
-        assert "calibration" not in risk
+        assert "calibration" not in risk.as_dict()
         return
-    cal = risk["calibration"]
+    cal = risk.calibration
     assert cal["knob"] == ("level" if method == "saa-mpc" else "radius")
     if method == "saa-mpc":
         assert {c["epsilon"] for c in cal["candidates"]} == {0.0}

@@ -16,6 +16,7 @@ __all__ = [
     "NetworkError",
     "NetworkValidationError",
     "OutputError",
+    "SummaryError",
     "TubeError",
     "ValidationProblem",
     "WdrmpcError",
@@ -88,6 +89,10 @@ class OutputError(WdrmpcError, ValueError):
     """An output folder cannot be created or written (a file, read-only, no permission)."""
 
 
+class SummaryError(WdrmpcError, ValueError):
+    """A run summary (``summary.json``) does not have the layout of a known schema version."""
+
+
 class InfeasibleError(WdrmpcError, RuntimeError):
     """A stage-2 problem has no feasible point even after the documented fallback."""
 
@@ -96,8 +101,9 @@ def shown(value: object) -> str:
     """``repr`` for messages, with numpy scalars as plain numbers (``nan``, ``5.0``, not
     ``np.float64(nan)``) and numpy arrays as lists."""
     item = getattr(value, "item", None)
+    tolist = getattr(value, "tolist", None)
     if callable(item) and getattr(value, "ndim", None) == 0:
         value = item()
-    elif callable(getattr(value, "tolist", None)):
-        value = value.tolist()  # type: ignore[attr-defined]
+    elif callable(tolist):
+        value = tolist()
     return repr(value)
