@@ -15,12 +15,15 @@ row bounds inside a fixed pattern, so the LP is assembled once.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import scipy.sparse as sp
 
 from wdrmpc.mpc._lp import INF
+
+if TYPE_CHECKING:
+    from wdrmpc.dro import DRBlock
 
 __all__ = ["DRTerms", "PerSampleDR", "ProjectedDR", "StepCols", "StepEntries", "build_projected_dr"]
 
@@ -222,10 +225,10 @@ class PerSampleDR:
         self.n_lines, self.n_rule = self.m_rule.shape
         self.d = self.m_res.shape[1]
         self._g, self._h0 = self._affine_maps()
-        self._cache: dict[int, object] = {}
+        self._cache: dict[int, DRBlock] = {}
         probe = self._block(0)
-        self._rows = int(probe.A_y.shape[0]) + self.n_con  # type: ignore[attr-defined]
-        self._aux = int(probe.n_aux)  # type: ignore[attr-defined]
+        self._rows = int(probe.A_y.shape[0]) + self.n_con
+        self._aux = int(probe.n_aux)
 
     @property
     def n_con(self) -> int:
@@ -245,7 +248,7 @@ class PerSampleDR:
         h0 = np.concatenate([self.m_res, -self.m_res, np.zeros((2 * n_g, d))], axis=0)
         return sp.csr_array(g), h0
 
-    def _block(self, t: int) -> object:
+    def _block(self, t: int) -> DRBlock:
         block = self._cache.get(t)
         if block is None:
             from wdrmpc.dro import dr_cvar_block
@@ -272,10 +275,10 @@ class PerSampleDR:
 
     def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
         blk = self._block(t)
-        a_y = sp.coo_array(blk.A_y)  # type: ignore[attr-defined]
-        a_z = sp.coo_array(blk.A_z)  # type: ignore[attr-defined]
-        v_y = sp.coo_array(blk.value_y)  # type: ignore[attr-defined]
-        v_z = sp.coo_array(blk.value_z)  # type: ignore[attr-defined]
+        a_y = sp.coo_array(blk.A_y)
+        a_z = sp.coo_array(blk.A_z)
+        v_y = sp.coo_array(blk.value_y)
+        v_z = sp.coo_array(blk.value_z)
         n_blk = int(a_y.shape[0])
         margins = np.concatenate([cols.u_v, cols.d_v, cols.u_g, cols.d_g])
         val_rows = row0 + n_blk + np.arange(self.n_con)
@@ -288,11 +291,11 @@ class PerSampleDR:
             cols.alpha[v_y.col], aux0 + v_z.col, margins,
         ])
         vals = np.concatenate([a_y.data, a_z.data, v_y.data, v_z.data, -np.ones(self.n_con)])
-        upper = np.concatenate([blk.b, -np.asarray(blk.value_const)])  # type: ignore[attr-defined]
+        upper = np.concatenate([blk.b, -np.asarray(blk.value_const)])
         return StepEntries(
             rows, cols_all, vals, np.full(upper.size, -INF), upper,
-            np.asarray(blk.aux_lb, dtype=float),  # type: ignore[attr-defined]
-            np.asarray(blk.aux_ub, dtype=float),  # type: ignore[attr-defined]
+            np.asarray(blk.aux_lb, dtype=float),
+            np.asarray(blk.aux_ub, dtype=float),
         )
 
     def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries:
