@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    "FIRST_ACTION", "FIRST_DECISIONS", "ReferenceResult", "reference_form", "reference_stage2",
+    "FIRST_ACTION", "FIRST_DECISIONS", "ReferenceResult", "curtailable", "degradation_cost",
+    "reference_form", "reference_stage2", "unit_rows",
 ]
 
 #: The applied first action of a period (what :class:`wdrmpc.mpc.PeriodResult` applies).
@@ -64,6 +65,75 @@ def reference_form(config: Any) -> str | None:
         return None
     form = config.solver.formulation.value
     return str(config.solver.dr_reformulation) if form == "projected" else str(form)
+
+
+def curtailable(config: Any) -> list[int]:
+    """Indices of the PV units whose curtailment takes part (none with
+    ``grid.pv_curtailment = false``)."""
+    return [i for i, p in enumerate(config.pv) if p.curtailable and config.grid.pv_curtailment]
+
+
+def degradation_cost(config: Any) -> np.ndarray:
+    """$/MWh of battery throughput per station, ``C^B B1 exp(B2 I_c) / (1 - eta_end)``."""
+    deg = config.degradation
+    return np.array([s.battery_cost_per_kwh * s.capacity_mwh * 1e3 * deg.b1
+                     * np.exp(deg.b2 * deg.i_c) / (1.0 - s.eta_end) for s in config.stations])
+
+
+def unit_rows(cp: Any, config: Any, data: Any, sets: Any, t: int, *, pg: Any, qg: Any,
+              alpha: Any, p0: Any, pb: Any, soc: Any, soc_prev: Any, curt: Any,
+              feedback: Any, bound: Any) -> tuple[list[Any], Any]:
+    """The rows and cost of slot ``t`` that do not depend on the network model: the DG,
+    import and rule limits, the curtailment in ``[0, forecast]``, the import kept clear of
+    the battery feedback's tube, each participant's DR-CVaR limit rows (``bound(coef)``:
+    ``(sup CVaR, rows)`` of ``coef^T xi``, None for no margins), the SoC dynamics and sets,
+    and the slot's cost. ``alpha``: the DGs, then the curtailment units, then the
+    substation when it takes part."""
+    grid, gens = config.grid, config.generators
+    cut = curtailable(config)
+    in_rule = grid.substation_in_decision_rule
+    p_min = np.array([g.p_min_mw for g in gens])
+    p_max = np.array([g.p_max_mw for g in gens])
+    cons = [pg >= p_min, pg <= p_max,
+            qg >= [g.q_min_mvar for g in gens], qg <= [g.q_max_mvar for g in gens],
+            p0 >= grid.substation_p_min_mw, p0 <= grid.substation_p_max_mw,
+            alpha >= 0, cp.sum(alpha) == 1]
+    forecast = np.asarray(data.pv_forecast_mw[t])[cut]
+    if cut:
+        cons += [curt >= 0, curt <= forecast]
+    k_lo = k_hi = 0.0
+    if feedback is not None and config.stations:
+        # the realised import p0 + sum_k K_k e_k(t) within its limits for every error in
+        # the tube [lo(t), hi(t)] (``feedback``: the stage-1 result)
+        ka = np.asarray(feedback.gain) * np.asarray(feedback.lo)[t]
+        kb = np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]
+        k_lo, k_hi = float(np.minimum(ka, kb).sum()), float(np.maximum(ka, kb).sum())
+        cons += [p0 + k_hi <= grid.substation_p_max_mw, p0 + k_lo >= grid.substation_p_min_mw]
+    up_g: Any = 0.0
+    lo_g: Any = 0.0
+    if bound is not None:
+        ones_r = np.ones((np.shape(data.pv_errors_train)[2], 1))
+        coef_g = -ones_r @ cp.reshape(alpha, (1, alpha.size), order="C")  # -alpha_a 1^T xi
+        (up_g, c1), (lo_g, c2) = bound(coef_g), bound(-coef_g)
+        cons += c1 + c2
+    # realised output of each participant: pg - alpha s (a DG), -(curt + alpha s) (a PV
+    # unit's curtailment, output minus the curtailed power), p0 - alpha s + K e (the
+    # substation, in the rule)
+    units = cp.hstack([pg, -curt] + ([p0] if in_rule else []))
+    u_max = np.concatenate([p_max, np.zeros(len(cut))] + (
+        [[grid.substation_p_max_mw - k_hi]] if in_rule else []))
+    u_min = np.concatenate([p_min, -forecast] + (
+        [[grid.substation_p_min_mw - k_lo]] if in_rule else []))
+    cons += [units + up_g <= u_max, units - lo_g >= u_min]
+    cons += [soc == soc_prev + config.time.dt_h * pb, soc >= sets.z_lo[t + 1],
+             soc <= sets.z_hi[t + 1], pb >= sets.v_lo[t], pb <= sets.v_hi[t]]
+    cut_cost = np.array([config.pv[i].curtailment_cost_per_mwh for i in cut])
+    cost = config.time.dt_h * (np.array([g.cost_per_mwh for g in gens]) @ pg
+                               + grid.substation_cost_per_mwh * cp.sum(p0)
+                               + data.price_per_mwh[t] * cp.sum(pb)
+                               + degradation_cost(config) @ cp.abs(pb)
+                               + (cut_cost @ curt if cut else 0.0))
+    return cons, cost
 
 
 def _path_matrix(parent: np.ndarray) -> np.ndarray:
@@ -148,7 +218,7 @@ def reference_stage2(
     if form == "default":
         form = reference_form(config)
     grid, risk = config.grid, config.risk
-    tc, dt = config.time.horizon, config.time.dt_h
+    tc = config.time.horizon
     parent = np.asarray(network.parent)
     n = parent.size
     lines = n - 1
@@ -157,9 +227,8 @@ def reference_stage2(
     gen_nodes = np.asarray(node([g.bus for g in gens]), dtype=int)
     pv_nodes = np.asarray(node([p.bus for p in config.pv]), dtype=int)
     st_nodes = np.asarray(node([s.bus for s in stations]), dtype=int)
-    cut = [i for i, p in enumerate(config.pv) if p.curtailable and grid.pv_curtailment]
+    cut = curtailable(config)
     cut_nodes = pv_nodes[cut]
-    cut_cost = np.array([config.pv[i].curtailment_cost_per_mwh for i in cut])
     rule_nodes = np.concatenate([gen_nodes, cut_nodes] + (
         [[0]] if grid.substation_in_decision_rule else [])).astype(int)
     g_n, s_n, a_n, c_n = gen_nodes.size, st_nodes.size, rule_nodes.size, len(cut)
@@ -182,11 +251,6 @@ def reference_stage2(
         np.asarray(v_tighten, dtype=float), (data.demand_multiplier.size, lines))
     v_lo = grid.v_min_pu + grid.voltage_margin_pu + np.broadcast_to(
         np.asarray(v_tighten, dtype=float), (data.demand_multiplier.size, lines))
-    p_min = np.array([g.p_min_mw for g in gens])
-    p_max = np.array([g.p_max_mw for g in gens])
-    deg = config.degradation
-    deg_cost = np.array([s.battery_cost_per_kwh * s.capacity_mwh * 1e3 * deg.b1
-                         * np.exp(deg.b2 * deg.i_c) / (1.0 - s.eta_end) for s in stations])
     xi_all = np.asarray(data.pv_errors_train)
     sup_lo, sup_hi = (np.asarray(a) for a in data.pv_error_support)
 
@@ -211,29 +275,10 @@ def reference_stage2(
                  inc @ ql + root @ q0 + at(gen_nodes) @ qg == q_load * mult,
                  v == grid.v0_pu - path[:, 1:].T @ (cp.multiply(r_line, pl)
                                                     + cp.multiply(x_line, ql))]
-        cons += [pg >= p_min, pg <= p_max,
-                 qg >= [g.q_min_mvar for g in gens], qg <= [g.q_max_mvar for g in gens],
-                 p0 >= grid.substation_p_min_mw, p0 <= grid.substation_p_max_mw,
-                 alpha >= 0, cp.sum(alpha) == 1]
-        forecast = np.asarray(data.pv_forecast_mw[t])[cut]
-        if c_n:
-            cons += [curt >= 0, curt <= forecast]
-        if feedback is not None and s_n:
-            # the realised import p0 + sum_k K_k e_k(t) within its limits for every error
-            # in the tube [lo(t), hi(t)] (``feedback``: the stage-1 result)
-            k_lo = np.asarray(feedback.gain) * np.asarray(feedback.lo)[t]
-            k_hi = np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]
-            cons += [p0 + np.maximum(k_lo, k_hi).sum() <= grid.substation_p_max_mw,
-                     p0 + np.minimum(k_lo, k_hi).sum() >= grid.substation_p_min_mw]
-        k_lo = k_hi = 0.0
-        if feedback is not None and s_n:
-            k_lo = float(np.minimum(np.asarray(feedback.gain) * np.asarray(feedback.lo)[t],
-                                    np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]).sum())
-            k_hi = float(np.maximum(np.asarray(feedback.gain) * np.asarray(feedback.lo)[t],
-                                    np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]).sum())
-        if form is None:
-            up_v = lo_v = up_g = lo_g = 0.0
-        else:
+        bound = None
+        up_v: Any = 0.0
+        lo_v: Any = 0.0
+        if form is not None:
             xi = xi_all[:, t, :]
             lo, hi = sup_lo[t], sup_hi[t]
             if np.any(xi < lo - 1e-9) or np.any(xi > hi + 1e-9):
@@ -241,28 +286,16 @@ def reference_stage2(
             ones_r = np.ones((xi.shape[1], 1))
             mk = cp.reshape(m_rule @ alpha, (1, lines), order="C")
             coef_v = m_res.T - ones_r @ mk  # (R, L): c_j(alpha) = M[j, res] - m_j 1
-            coef_g = -ones_r @ cp.reshape(alpha, (1, a_n), order="C")  # -alpha_a 1^T xi
             bound = lambda c: _sup_cvar(cp, c, xi, lo, hi, risk.beta, risk.epsilon, form)  # noqa: E731,B023
             (up_v, c1), (lo_v, c2) = bound(coef_v), bound(-coef_v)
-            (up_g, c3), (lo_g, c4) = bound(coef_g), bound(-coef_g)
-            cons += c1 + c2 + c3 + c4
-        # realised output of each participant: pg - alpha s (a DG), -(curt + alpha s) (a
-        # PV unit's curtailment, output minus the curtailed power), p0 - alpha s + K e
-        # (the substation, in the rule)
-        units = cp.hstack([pg, -curt] + ([p0] if grid.substation_in_decision_rule else []))
-        u_max = np.concatenate([p_max, np.zeros(c_n)] + (
-            [[grid.substation_p_max_mw - k_hi]] if grid.substation_in_decision_rule else []))
-        u_min = np.concatenate([p_min, -forecast] + (
-            [[grid.substation_p_min_mw - k_lo]] if grid.substation_in_decision_rule else []))
-        cons += [v + up_v <= v_hi[t], v - lo_v >= v_lo[t],
-                 units + up_g <= u_max, units - lo_g >= u_min]
-        cons += [soc == soc_prev + dt * pb, soc >= sets.z_lo[t + 1], soc <= sets.z_hi[t + 1],
-                 pb >= sets.v_lo[t], pb <= sets.v_hi[t]]
+            cons += c1 + c2
+        cons += [v + up_v <= v_hi[t], v - lo_v >= v_lo[t]]
+        rows, step_cost = unit_rows(cp, config, data, sets, t, pg=pg, qg=qg, alpha=alpha,
+                                    p0=p0, pb=pb, soc=soc, soc_prev=soc_prev, curt=curt,
+                                    feedback=feedback, bound=bound)
+        cons += rows
+        cost = cost + step_cost
         soc_prev = soc
-        cost = cost + dt * (np.array([g.cost_per_mwh for g in gens]) @ pg
-                            + grid.substation_cost_per_mwh * cp.sum(p0)
-                            + data.price_per_mwh[t] * cp.sum(pb) + deg_cost @ cp.abs(pb)
-                            + (cut_cost @ curt if c_n else 0.0))
         if k == 0:
             # the model's generators: the DGs, then the curtailment units (output -curt)
             first = {"pg": cp.hstack([pg, -curt]) if c_n else pg,

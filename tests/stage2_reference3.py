@@ -16,8 +16,8 @@ units:
   the voltages through LinDist3Flow and the decision rule ``alpha``;
 * generator DR-CVaR rows, the curtailment of every curtailable PV unit (on its phase,
   in the decision rule after the DGs, its realised curtailment within ``[0, forecast]``),
-  the substation import with the battery feedback's tube, the tube-tightened SoC sets
-  and the cost, as :mod:`stage2_reference` has them.
+  the substation import with the battery feedback's tube (and its share, when in the
+  rule), the tube-tightened SoC sets and the cost: :func:`stage2_reference.unit_rows`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from stage2_reference import ReferenceResult, _sup_cvar
+from stage2_reference import ReferenceResult, _sup_cvar, curtailable, unit_rows
 
 __all__ = ["reference_stage2_3ph"]
 
@@ -84,7 +84,7 @@ def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
     import cvxpy as cp
 
     grid, risk = config.grid, config.risk
-    tc, dt = config.time.horizon, config.time.dt_h
+    tc = config.time.horizon
     gens, pvs, stations = config.generators, config.pv, config.stations
     kp, kq, w0 = _operator(net)
     mw = net.base_kva_phase / 1000.0
@@ -100,16 +100,12 @@ def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
     band = grid.voltage_unbalance_max_pu * (1.0 - grid.voltage_margin_pu / half)
     hi = np.r_[np.full(n_v, grid.v_max_pu - grid.voltage_margin_pu), np.full(len(unb), band)]
     lo = np.r_[np.full(n_v, grid.v_min_pu + grid.voltage_margin_pu), np.full(len(unb), -band)]
-    cut = [i for i, p in enumerate(pvs) if p.curtailable]
-    cut_cost = np.array([pvs[i].curtailment_cost_per_mwh for i in cut])
+    cut = curtailable(config)
     pl_c = pl_r[:, cut]
+    # (rows, A): DGs, then curtailment, then the substation (at the source: no voltage)
+    n_sub = 1 if grid.substation_in_decision_rule else 0
+    m_rule = np.hstack([rows @ dv_p @ np.hstack([pl_g, pl_c]), np.zeros((rows.shape[0], n_sub))])
     m_res = rows @ dv_p @ pl_r  # (rows, R)
-    m_rule = rows @ dv_p @ np.hstack([pl_g, pl_c])  # (rows, A): DGs, then curtailment
-    p_min = np.array([g.p_min_mw for g in gens])
-    p_max = np.array([g.p_max_mw for g in gens])
-    deg = config.degradation
-    deg_cost = np.array([s.battery_cost_per_kwh * s.capacity_mwh * 1e3 * deg.b1
-                         * np.exp(deg.b2 * deg.i_c) / (1.0 - s.eta_end) for s in stations])
     xi_all = np.asarray(data.pv_errors_train)
     sup_lo, sup_hi = (np.asarray(x) for x in data.pv_error_support)
     cons: list[Any] = []
@@ -119,7 +115,7 @@ def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
     for k in range(tc):
         t = t0 + k
         pg, qg = cp.Variable(len(gens)), cp.Variable(len(gens))
-        alpha, curt = cp.Variable(len(gens) + len(cut)), cp.Variable(len(cut))
+        alpha, curt = cp.Variable(m_rule.shape[1]), cp.Variable(len(cut))
         p0, q0 = cp.Variable(1), cp.Variable(1)
         pb, soc = cp.Variable(len(stations)), cp.Variable(len(stations))
         mult = float(data.demand_multiplier[t])
@@ -132,45 +128,25 @@ def reference_stage2_3ph(config: Any, net: Any, data: Any, sets: Any, t0: int,
         w = w0 + kp @ (inj_p / mw) + kq @ (inj_q / mw)
         v = v_ref + (w - v_ref**2) / (2.0 * v_ref)
         cons += [p0 + cp.sum(inj_p) == 0, q0 + cp.sum(inj_q) == 0]  # lossless balance
-        cons += [pg >= p_min, pg <= p_max,
-                 qg >= [g.q_min_mvar for g in gens], qg <= [g.q_max_mvar for g in gens],
-                 p0 >= grid.substation_p_min_mw, p0 <= grid.substation_p_max_mw,
-                 alpha >= 0, cp.sum(alpha) == 1]
-        forecast = np.asarray(data.pv_forecast_mw[t])[cut]
-        if cut:
-            cons += [curt >= 0, curt <= forecast]
-        if feedback is not None and stations:
-            k_lo = np.asarray(feedback.gain) * np.asarray(feedback.lo)[t]
-            k_hi = np.asarray(feedback.gain) * np.asarray(feedback.hi)[t]
-            cons += [p0 + np.maximum(k_lo, k_hi).sum() <= grid.substation_p_max_mw,
-                     p0 + np.minimum(k_lo, k_hi).sum() >= grid.substation_p_min_mw]
-        if form is None:
-            up_v = lo_v = up_g = lo_g = 0.0
-        else:
+        bound = None
+        up_v: Any = 0.0
+        lo_v: Any = 0.0
+        if form is not None:
             xi = xi_all[:, t, :]
             ones_r = np.ones((xi.shape[1], 1))
             mk = cp.reshape(m_rule @ alpha, (1, rows.shape[0]), order="C")
             coef_v = m_res.T - ones_r @ mk
-            coef_g = -ones_r @ cp.reshape(alpha, (1, len(gens) + len(cut)), order="C")
             bound = lambda c: _sup_cvar(cp, c, xi, sup_lo[t], sup_hi[t], risk.beta,  # noqa: E731,B023
                                         risk.epsilon, form)
             (up_v, c1), (lo_v, c2) = bound(coef_v), bound(-coef_v)
-            (up_g, c3), (lo_g, c4) = bound(coef_g), bound(-coef_g)
-            cons += c1 + c2 + c3 + c4
-        # realised output of each participant: pg - alpha s (a DG), -(curt + alpha s) (a
-        # PV unit's curtailment: output minus the curtailed power)
-        units = cp.hstack([pg, -curt]) if cut else pg
-        u_max = np.r_[p_max, np.zeros(len(cut))]
-        u_min = np.r_[p_min, -forecast]
-        cons += [rows @ v + up_v <= hi, rows @ v - lo_v >= lo,
-                 units + up_g <= u_max, units - lo_g >= u_min]
-        cons += [soc == soc_prev + dt * pb, soc >= sets.z_lo[t + 1], soc <= sets.z_hi[t + 1],
-                 pb >= sets.v_lo[t], pb <= sets.v_hi[t]]
+            cons += c1 + c2
+        cons += [rows @ v + up_v <= hi, rows @ v - lo_v >= lo]
+        step, step_cost = unit_rows(cp, config, data, sets, t, pg=pg, qg=qg, alpha=alpha,
+                                    p0=p0, pb=pb, soc=soc, soc_prev=soc_prev, curt=curt,
+                                    feedback=feedback, bound=bound)
+        cons += step
+        cost = cost + step_cost
         soc_prev = soc
-        cost = cost + dt * (np.array([g.cost_per_mwh for g in gens]) @ pg
-                            + grid.substation_cost_per_mwh * cp.sum(p0)
-                            + data.price_per_mwh[t] * cp.sum(pb) + deg_cost @ cp.abs(pb)
-                            + (cut_cost @ curt if cut else 0.0))
         if k == 0:
             first = {"pg": pg, "qg": qg, "alpha": alpha, "p0": p0, "pb": pb, "soc": soc}
     prob = cp.Problem(cp.Minimize(cost), cons)
