@@ -79,7 +79,7 @@ class Realisations:
     p0: np.ndarray  # (n, Tl) realised substation import (MW)
     #: (n, Tl, G) realised lower limit of each generator: a PV curtailment unit cannot
     #: curtail more than the PV unit produces, ``-max(forecast + xi, 0)``
-    pg_min: np.ndarray | None = None
+    pg_min: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,9 +199,7 @@ def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
     return {
         "soc": over(real.soc, lo_soc, hi_soc),
         "charging_power": over(real.pb, -p_dch, p_ch),
-        "generator": over(real.pg,
-                          spec.gen_p_min_mw if real.pg_min is None else real.pg_min,
-                          spec.gen_limits()[1][: real.pg.shape[1]]),
+        "generator": over(real.pg, real.pg_min, spec.gen_limits()[1][: real.pg.shape[1]]),
         "substation": over(real.p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
         **_ub.voltage_families(spec, real.v, over),
     }
