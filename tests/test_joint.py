@@ -379,9 +379,12 @@ def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
     if allocation == "iterative":
         assert cal["candidates"] == [cal["floor"]]  # no doubling
         assert cal["soft_periods"] > 0
-    else:  # every candidate below the box tried and soft: the box, with the reason
+    else:  # the most and the least conservative candidate below the box are soft, so
+        # (feasibility being monotone in the knob) every one between is: the box, with
+        # the reason, and none of those between was planned
         assert cal["chosen"] == 0
-        assert all(x is not None for x in cal["losses"][1:])
+        assert cal["losses"][1] == cal["losses"][-1] == 1.0
+        assert all(x is None for x in cal["losses"][2:-1])
         assert "at every candidate" in cal["box_reason"]
 
 

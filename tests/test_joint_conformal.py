@@ -15,6 +15,7 @@ import pytest
 
 from wdrmpc.joint import (
     crc_allowed_loss,
+    first_feasible,
     hb_p_value,
     knob_candidates,
     min_confident_days,
@@ -251,3 +252,18 @@ def test_scan_passes_over_candidates_the_grid_cannot_carry() -> None:
     assert start == 3
     assert losses[1] == losses[2] == 1.0
     assert losses[3] == 0.0
+
+
+@pytest.mark.parametrize("start", [None, 1, 2, 5, 7])
+def test_first_feasible_bisects_to_the_first_candidate_the_grid_carries(
+        start: int | None) -> None:
+    """The first feasible candidate found by bisection is the one a walk from the box
+    finds, for monotone feasibility, asking 2 + log2(n) candidates at most instead of all."""
+    asked: list[int] = []
+
+    def soft_at(j: int) -> bool:
+        asked.append(j)
+        return start is None or j < start
+
+    assert first_feasible(soft_at, 8) == start
+    assert len(set(asked)) <= 2 + math.ceil(math.log2(8 - 2)) and asked[0] == 1

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 __all__ = [
     "ConfigError",
     "DataError",
+    "HardInfeasibleError",
     "InfeasibleError",
     "NetworkError",
     "NetworkValidationError",
@@ -95,6 +96,11 @@ class SummaryError(WdrmpcError, ValueError):
 
 class InfeasibleError(WdrmpcError, RuntimeError):
     """A stage-2 problem has no feasible point even after the documented fallback."""
+
+
+class HardInfeasibleError(InfeasibleError):
+    """A stage-2 problem has no feasible point and the caller asked for no soft fallback
+    (the joint target's calibration: a plan that needs slack fails every day anyway)."""
 
 
 def shown(value: object) -> str:

@@ -49,7 +49,7 @@ import numpy as np
 from scipy import stats
 
 from wdrmpc.dro import RiskAllocation
-from wdrmpc.errors import TubeError
+from wdrmpc.errors import HardInfeasibleError, TubeError
 from wdrmpc.evaluation import joint_failures
 from wdrmpc.mpc import PeriodStatus
 
@@ -60,6 +60,7 @@ __all__ = [
     "calibrate_knob",
     "crc_allowed_loss",
     "fold_data",
+    "first_feasible",
     "fold_splits",
     "hb_p_value",
     "knob_candidates",
@@ -284,22 +285,48 @@ def fold_splits(data: Any, parts: list[np.ndarray], seq_parts: list[np.ndarray],
 def _losses_at(planner: Any, cand: Candidate, splits: list[_Split], beta: float
                ) -> tuple[np.ndarray, int]:
     """Per calibration day (folds concatenated), the loss of the plan at ``cand``, and
-    the soft-fallback periods of the fold plans."""
+    whether a fold plan needed the soft problem (0 or 1).
+
+    A plan that needs slack in some period breaks a limit nominally, so its candidate
+    fails every day: the fold plans stop at the first such period, without solving the
+    soft problem, and the remaining folds are not planned."""
+    n_days = sum(len(sp.blocks) for sp in splits)
     out = []
-    soft = 0
     try:
         alloc = per_row_allocation(planner, cand.level, cand.epsilon, beta)
     except TubeError:  # the tube does not fit its battery at this radius: no plan
-        return np.ones(sum(len(sp.blocks) for sp in splits)), 0
+        return np.ones(n_days), 0
     for sp in splits:
         try:
-            loop = planner.run(alloc, cand.epsilon, sp.data)
+            loop = planner.run(alloc, cand.epsilon, sp.data, fallback=False)
+        except HardInfeasibleError:  # too conservative for the grid's limits
+            return np.ones(n_days), 1
         except TubeError:  # the fold's tube does not fit its battery: every pair fails
             out.append(np.ones(len(sp.blocks)))
             continue
-        soft += sum(p.status is PeriodStatus.SOFT for p in loop.periods)
         out.append(_day_losses(loop, sp.held_xi, sp.held_w, sp.blocks))
-    return np.concatenate(out), soft
+    return np.concatenate(out), 0
+
+
+def first_feasible(soft_at: Callable[[int], bool], n_candidates: int) -> int | None:
+    """The first candidate after the box whose plans need no soft problem, by bisection
+    (None: none). Feasibility is monotone in the knob: a less conservative candidate has
+    smaller margins in every row, so it is feasible wherever a more conservative one is.
+    ``soft_at(1)`` is asked first: on most grids the search ends there."""
+    if n_candidates < 2:
+        return None
+    if not soft_at(1):
+        return 1
+    lo, hi = 1, n_candidates - 1  # lo soft; hi feasible once checked
+    if soft_at(hi):
+        return None
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if soft_at(mid):
+            lo = mid
+        else:
+            hi = mid
+    return hi
 
 
 def scan(
@@ -314,30 +341,38 @@ def scan(
     """Walk the candidates from the box (index 0, never evaluated) towards the least
     conservative and return ``(chosen, losses, p_values, soft, start)``.
 
-    ``losses_at(j)`` gives the per-day losses at candidate ``j`` and the soft periods of
-    its plans. The candidates whose plans fall back to the soft problem before the first
-    one that does not (the grid's limits cannot carry so conservative a plan) are passed
-    over: more conservatism does not buy reliability there, so the walk starts at the
-    first feasible candidate. Marginal: the losses are made non-increasing in
-    conservativeness by a running maximum from there, and the walk goes on while their
-    mean is at most ``allowed``. Confident: fixed-sequence testing, on while the
-    Hoeffding-Bentkus p-value of ``H0: E L > alpha`` is at most ``delta``. The last
-    accepted candidate is chosen; ``soft`` is the soft periods of the candidates passed
-    over (0: none) and ``start`` the first feasible candidate (None: none was reached).
+    ``losses_at(j)`` gives the per-day losses at candidate ``j`` and the soft fold plans
+    of its plans (0: none). The candidates whose plans fall back to the soft problem
+    before the first one that does not (the grid's limits cannot carry so conservative
+    a plan) are passed over: more conservatism does not buy reliability there, so the
+    walk starts at the first feasible candidate, found by bisection
+    (:func:`first_feasible`; the candidates it passes over without asking keep a NaN
+    loss). Marginal: the losses are made non-increasing in conservativeness by a running
+    maximum from there, and the walk goes on while their mean is at most ``allowed``.
+    Confident: fixed-sequence testing, on while the Hoeffding-Bentkus p-value of
+    ``H0: E L > alpha`` is at most ``delta``. The last accepted candidate is chosen;
+    ``soft`` counts the soft answers of the candidates asked before the start (0: none)
+    and ``start`` is the first feasible candidate (None: none was found).
     """
     losses = [float("nan")] * n_candidates
     pvals = [float("nan")] * n_candidates
-    chosen, soft = 0, 0
-    start: int | None = None
-    running: np.ndarray | None = None
-    for j in range(1, n_candidates):
-        day, soft_j = losses_at(j)
-        if running is None and soft_j:  # infeasible for the grid: pass over it
+    asked: dict[int, tuple[np.ndarray, int]] = {}
+
+    def ask(j: int) -> tuple[np.ndarray, int]:
+        if j not in asked:
+            asked[j] = losses_at(j)
+        return asked[j]
+
+    start = first_feasible(lambda j: bool(ask(j)[1]), n_candidates)
+    soft = 0
+    for j, (day, soft_j) in asked.items():
+        if soft_j and (start is None or j < start):
             soft += soft_j
             losses[j] = float(day.mean())
-            continue
-        if running is None:
-            start = j
+    chosen = 0
+    running: np.ndarray | None = None
+    for j in range(n_candidates if start is None else start, n_candidates):
+        day, soft_j = ask(j)
         running = day if running is None else np.maximum(running, day)
         if guarantee == "marginal":
             losses[j] = float(running.mean())
@@ -422,9 +457,10 @@ def calibrate_knob(
             guarantee=guarantee, allowed=allowed, alpha=alpha, delta=1.0 - confidence)
     reason, warning = short, None
     if chosen == 0 and reason is None and soft and passed is None:
-        reason = (f"the fold plans fall back to the soft problem at every candidate ({soft} "
-                  "soft periods): the grid's limits block the target, not the data; see "
-                  "wdrmpc check")
+        last = cands[-1].epsilon if knob == "radius" else cands[-1].level
+        reason = (f"the fold plans fall back to the soft problem at every candidate, down to "
+                  f"the least conservative ({knob} {last:.4g}): the grid's limits block the "
+                  "target, not the data; see wdrmpc check")
     elif chosen == 0 and reason is None:
         first = 1 if passed is None else passed
         what = ("mean held-out loss" if guarantee == "marginal" else "Hoeffding-Bentkus p-value")
@@ -438,7 +474,7 @@ def calibrate_knob(
             chosen = passed  # conservative feasible plan is the safer one to deploy
             warning = (f"the joint target is not met on the training days: the plans at the "
                        f"{passed - 1} most conservative {knob} candidates fall back to the soft "
-                       f"problem ({soft} soft periods) and {reason}; the run uses that plan. "
+                       f"problem and {reason}; the run uses that plan. "
                        "The grid's limits, not the data, stand in the way: see wdrmpc check")
     seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))
     plan_data = data

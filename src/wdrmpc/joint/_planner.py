@@ -318,10 +318,13 @@ class JointPlanner:
         )
 
     def run(self, alloc: RiskAllocation, epsilon: float, data: Any | None = None,
-            m_ref: np.ndarray | None = None) -> ClosedLoop:
-        """The closed loop at ``alloc`` and ``epsilon`` (warm re-solve of the one LP)."""
+            m_ref: np.ndarray | None = None, *, fallback: bool = True) -> ClosedLoop:
+        """The closed loop at ``alloc`` and ``epsilon`` (warm re-solve of the one LP).
+
+        ``fallback = False`` raises :class:`~wdrmpc.errors.HardInfeasibleError` at the
+        first period that would need the soft problem (the calibration's fold plans)."""
         prep = self.prepare(alloc, epsilon, data, m_ref)
-        results, soc = run_periods(prep.model, self.config)
+        results, soc = run_periods(prep.model, self.config, fallback=fallback)
         return assemble(self.config, prep.spec, prep.stage1, results, soc,
                         offline_s=prep.offline_s, stage1_s=prep.stage1_s,
                         precompute_s=prep.precompute_s, build_s=self.build_s)

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from wdrmpc._highs import quiet_highs
-from wdrmpc.errors import InfeasibleError
+from wdrmpc.errors import HardInfeasibleError, InfeasibleError
 from wdrmpc.mpc._dr import DRTerms, StepCols, StepEntries
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
 from wdrmpc.mpc._phase import add_sensitivity_entries, phase_violation, star_tree
@@ -580,14 +580,16 @@ class Stage2Model:
         return b
 
     # ------------------------------------------------------------------ solving
-    def solve(self, t0: int, soc0: np.ndarray, *, warm: bool = True) -> PeriodResult:
+    def solve(self, t0: int, soc0: np.ndarray, *, warm: bool = True, fallback: bool = True
+              ) -> PeriodResult:
         """Solve the period starting at absolute slot ``t0`` from nominal SoC ``soc0`` (MWh).
 
         If the hard problem is infeasible, the same LP is re-solved with every
         uncertain-constraint family made elastic (penalised slacks); the result is
         then ``PeriodStatus.SOFT`` and ``violations`` names each family, step and
         element that needed slack. Raises :class:`~wdrmpc.errors.InfeasibleError`
-        only if even that fails.
+        only if even that fails, and :class:`~wdrmpc.errors.HardInfeasibleError` instead of
+        solving the elastic LP with ``fallback = False``.
         """
         t_up = time.perf_counter()
         soc0 = np.asarray(soc0, dtype=float)
@@ -599,6 +601,9 @@ class Stage2Model:
         h.run()
         status = h.getModelStatus()
         result_status = PeriodStatus.OPTIMAL
+        if status != self._highspy.HighsModelStatus.kOptimal and not fallback:
+            raise HardInfeasibleError(
+                f"period t0 = {t0}: HiGHS returned {h.modelStatusToString(status)}")
         if status != self._highspy.HighsModelStatus.kOptimal:
             # fallback: the elastic LP, which differs from the hard one only in the slack
             # columns' upper bounds; warm (those bounds pushed in place, basis kept) unless

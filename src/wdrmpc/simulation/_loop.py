@@ -449,8 +449,12 @@ def run_periods(
     restored: list[PeriodResult] | None = None,
     progress: Callable[[PeriodResult], None] | None = None,
     on_period: Callable[[list[PeriodResult]], None] | None = None,
+    fallback: bool = True,
 ) -> tuple[list[PeriodResult], np.ndarray]:
-    """Solve the periods after ``restored`` on ``model``; the nominal SoC per slot edge."""
+    """Solve the periods after ``restored`` on ``model``; the nominal SoC per slot edge.
+
+    ``fallback = False``: a period whose hard problem is infeasible raises
+    :class:`~wdrmpc.errors.HardInfeasibleError` instead of solving the soft problem."""
     tl = config.time.periods
     soc = np.zeros((tl + 1, len(config.stations)))
     soc[0] = [s.soc_init_mwh for s in config.stations]
@@ -460,7 +464,7 @@ def run_periods(
         if progress is not None:
             progress(r)
     for t0 in range(len(results), tl):
-        res = model.solve(t0, soc[t0])
+        res = model.solve(t0, soc[t0], fallback=fallback)
         results.append(res)
         soc[t0 + 1] = res.applied["soc_next"]
         if on_period is not None:
