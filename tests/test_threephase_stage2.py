@@ -253,7 +253,9 @@ def test_ieee13_is_feasible_by_check_and_runs_under_the_joint_target(tmp_path) -
     assert s.risk.target == "joint"
     assert s.periods.soft == ()
     assert 0.0 <= s.reliability.joint <= 1.0
-    assert "not implemented yet" in s.ac.error  # item 6: said, not faked
+    assert s.ac.error is None  # OpenDSS (tests/test_threephase_ac.py)
+    assert s.ac.n_scenarios == 10
+    assert 0.0 < s.ac.max_abs_dv_pu < 0.01
     assert 0.0 <= s.reliability.voltage_unbalance <= 1.0
     import xarray as xr
 

@@ -18,6 +18,9 @@ applied period ``t``:
 * AC voltages: power-grid-model batches over the ``n * Tl`` (realisation, period) pairs,
   chunked so that one batch's working memory stays below ``max_chunk_mb`` (the whole
   5,477-node SimBench MV/LV system: about 1,000 flows a batch at the default 512 MiB).
+
+On a three-phase feeder the AC reference is OpenDSS on the feeder's own file, one compiled
+circuit re-solved per (realisation, period): :mod:`wdrmpc.evaluation._ac_phase`.
 """
 
 from __future__ import annotations
@@ -218,14 +221,13 @@ def ac_validate(
     if not max_chunk_mb > 0:
         raise ValueError(f"max_chunk_mb = {max_chunk_mb!r} must be > 0")
     loop, data, network = _parts(result_or_loop, data, network)
-    if getattr(loop.spec, "phases", None) is not None:
-        from wdrmpc.errors import NetworkError
-
-        raise NetworkError(
-            f"the AC check of three-phase feeders (OpenDSS, batched over test scenarios) is "
-            f"not implemented yet; {network.name!r} ran without it (issue #24, item 6)")
     if not isinstance(rng, np.random.Generator):
         rng = np.random.default_rng(0 if rng is None else rng)
+    if getattr(loop.spec, "phases", None) is not None:  # a three-phase feeder: OpenDSS
+        from wdrmpc.evaluation._ac_phase import phase_ac_validate
+
+        return ACValidation(**phase_ac_validate(loop, data, n_scenarios=int(n_scenarios),
+                                                rng=rng, chunk_flows=chunk_flows))
     from wdrmpc.network import ac_power_flow
 
     spec = loop.spec

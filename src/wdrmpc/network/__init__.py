@@ -19,11 +19,14 @@ Three-phase feeders (optional extra ``wdrmpc[threephase]``, FORMULATION section 
 - :func:`lindist3flow`, :class:`LinDist3Flow`: LinDist3Flow voltages and their sparse
   sensitivities.
 - :func:`base_voltages`: LinDist3Flow against OpenDSS at the feeder's own loads.
+- :class:`DssFlow`: the feeder's OpenDSS circuit compiled once and re-solved for other
+  loads and added injections (the AC check of three-phase runs).
 """
 
 from __future__ import annotations
 
 from wdrmpc.network._ac import ac_power_flow
+from wdrmpc.network._dssflow import DssFlow
 from wdrmpc.network._lindist3flow import LinDist3Flow, base_voltages, lindist3flow
 from wdrmpc.network._lindistflow import lindistflow, tree_voltages
 from wdrmpc.network._loader import available_cases, load_network
@@ -37,6 +40,7 @@ from wdrmpc.network._pandapower import bus_map, from_pandapower, simbench_net
 from wdrmpc.network._threephase import PhaseNetwork, available_feeders, load_feeder
 
 __all__ = [
+    "DssFlow",
     "LinDist3Flow",
     "Network",
     "PhaseNetwork",

@@ -129,6 +129,8 @@ class DssCircuit:
     legs: tuple[DssLeg, ...]
     node_names: tuple[str, ...]
     ac_vm_pu: np.ndarray
+    #: the OpenDSS commands run after compiling the file, before its solve
+    commands: tuple[str, ...] = ()
 
 
 def _dss() -> Any:
@@ -483,5 +485,5 @@ def read_dss(
     return DssCircuit(
         name=name or dss.Circuit.Name(), source=str(p), root_bus=root, root_nodes=root_nodes,
         v0_pu=v0, kv_base_ln=kv, branches=tuple(branches), legs=tuple(legs), node_names=names,
-        ac_vm_pu=vm,
+        ac_vm_pu=vm, commands=tuple(commands),
     )

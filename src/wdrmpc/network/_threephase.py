@@ -99,6 +99,9 @@ class PhaseNetwork:
     regulators: tuple[tuple[str, float], ...]
     base_kva_phase: float = BASE_KVA_PHASE
     notes: tuple[str, ...] = field(default=())
+    #: OpenDSS commands run after compiling :attr:`source`, before its solve (the shipped
+    #: IEEE 123 opens its two ties)
+    commands: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
         for value in vars(self).values():
@@ -422,7 +425,7 @@ def build_phase_network(circuit: DssCircuit) -> PhaseNetwork:
         v0=np.full(len(circuit.root_nodes), circuit.v0_pu),
         p_load=load.real, q_load=load.imag, p_fixed=fixed.real, q_fixed=fixed.imag,
         dss_nodes=tuple(names), dss_node_index=np.array(idx, dtype=np.int64),
-        ac_vm_pu=np.array(vm), regulators=regs, notes=notes,
+        ac_vm_pu=np.array(vm), regulators=regs, notes=notes, commands=circuit.commands,
     )
 
 

@@ -1,0 +1,153 @@
+"""The AC check of a closed-loop run on a three-phase feeder, by OpenDSS.
+
+The single-phase check (:mod:`wdrmpc.evaluation._ac`) batches power-grid-model flows of a
+balanced equivalent. On a three-phase feeder the reference is OpenDSS on the feeder's own
+file (:class:`wdrmpc.network.DssFlow`): compiled once, its regulators held at the taps of
+its base solve (the model's), every device of the scenario one constant-power element per
+phase it is on. For each test realisation ``(w, xi)`` and applied period ``t``:
+
+* the file's loads are at ``demand_multiplier(t) * load_scale`` times their nominal kW and
+  kvar, as the spec has them (OpenDSS applies each load's own voltage model);
+* each device phase node gets the realised device injection of the realisation: the
+  spec's net injection ``realise(...).p_inj`` plus the spec's load there, spread over the
+  phases (a balanced ``"abc"`` device a third on each); reactive: the loop's DG
+  set-points, as in the single-phase check;
+* the LinDist3Flow voltages are ``realise(...).v`` at the phase nodes, the ones the
+  reliability estimator judges.
+
+Reliability counts a realisation feasible when every non-source phase node is within
+``[v_min, v_max]`` in every period; the per-node envelope covers every spec node through
+the spec's readout (balanced nodes the mean of their phases, unbalance nodes their scaled
+deviation), so it has the shape of the run's voltages.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from wdrmpc.errors import WdrmpcError
+from wdrmpc.evaluation._reliability import _test_days, realise
+
+__all__ = ["phase_ac_validate"]
+
+_TOL = 1e-7
+
+
+def _device_columns(spec: Any) -> tuple[np.ndarray, np.ndarray, Any]:
+    """The spec nodes with devices, the phase nodes their power reaches, and the
+    ``(phase nodes, device nodes)`` spread between them."""
+    dev = np.unique(np.concatenate([spec.gen_nodes, spec.pv_nodes, spec.station_nodes])
+                    .astype(np.int64))
+    dev = dev[dev > 0]
+    cols = spec.phases.spread[:, dev].tocsr()
+    need = np.unique(cols.nonzero()[0])
+    return dev, need, cols[need]
+
+
+def _load_scales(loop: Any, tl: int) -> np.ndarray:
+    """``(Tl,)`` factor of the feeder's nominal loads in each period."""
+    spec = loop.spec
+    dm = np.asarray(spec.demand_multiplier, dtype=float)
+    if dm.ndim != 1:
+        raise WdrmpcError(
+            f"the AC check of {spec.phases.network.name!r} scales every load of the feeder by "
+            "one factor per period; a per-node demand multiplier is not covered")
+    return dm[:tl] * float(loop.config.grid.load_scale)
+
+
+def phase_ac_validate(
+    loop: Any, data: Any, *, n_scenarios: int, rng: np.random.Generator,
+    chunk_flows: int = 120_000, tolerance: float = 1e-6,
+) -> dict[str, Any]:
+    """The fields of :class:`~wdrmpc.evaluation.ACValidation` for a three-phase run
+    (module docstring)."""
+    from wdrmpc.network import DssFlow
+
+    t_start = time.perf_counter()
+    spec = loop.spec
+    ph = spec.phases
+    net = ph.network
+    tl = int(np.asarray(loop.pg).shape[0])
+    n_p = ph.n_phase_nodes
+    dev, need, spread = _device_columns(spec)
+    scales = _load_scales(loop, tl)
+    t_ac = time.perf_counter()
+    flow = DssFlow(net, nodes=need, tolerance=tolerance)
+    ac_s = time.perf_counter() - t_ac
+    from wdrmpc.evaluation._ac import reactive_injections
+
+    q_dev = (reactive_injections(loop) + spec.load_q_mvar[:tl])[:, dev]  # (Tl, D) MVAr
+    q_kvar = np.asarray(spread @ q_dev.T).T * 1e3  # (Tl, k)
+    load_p = spec.load_p_mw[:tl, dev]
+    judged = np.zeros(n_p, dtype=bool)
+    judged[np.asarray(net.dss_node_index)] = True
+    judged &= np.asarray(net.parent) >= 0
+    readout = ph.readout.tocsr()
+    v_min, v_max = float(spec.v_min_pu), float(spec.v_max_pu)
+    days = getattr(data, "pv_errors_test", None)
+    per_draw = max(1, chunk_flows // tl)
+    n_total = int(n_scenarios)
+    ok_lin = np.empty(n_total, dtype=bool)
+    ok_ac = np.empty(n_total, dtype=bool)
+    st = {"dv_max": 0.0, "dv_sum": 0.0, "ac_min": np.inf, "ac_max": -np.inf,
+          "lin_min": np.inf, "lin_max": -np.inf, "viol": 0.0}
+    node_lo = np.full((tl, spec.n_nodes), np.nan)
+    node_hi = np.full((tl, spec.n_nodes), np.nan)
+    diverged = 0
+    done = 0
+    while done < n_total:
+        n = min(per_draw, n_total - done)
+        w = data.disturbance_model.sample(rng, n)
+        xi = data.sample_pv_errors_test(rng, n) if days is None \
+            else days[_test_days(data, rng, n)]
+        real = realise(loop, w, xi)
+        p_dev = real.p_inj[:, :, dev] + load_p[None]  # (n, Tl, D) MW
+        p_kw = np.einsum("kd,ntd->ntk", spread.toarray(), p_dev) * 1e3
+        v_ac = np.empty((n, tl, n_p))
+        t_ac = time.perf_counter()
+        for t in range(tl):
+            flow.set_load_scale(scales[t])
+            for i in range(n):
+                v_ac[i, t] = flow.solve(p_kw[i, t], q_kvar[t])
+        ac_s += time.perf_counter() - t_ac
+        v_lin = real.v[:, :, :n_p][:, :, judged]
+        bad: np.ndarray = np.any(np.isnan(v_ac[:, :, judged]), axis=2)  # (n, Tl)
+        diverged += int(bad.sum())
+        env = (np.asarray(readout @ v_ac.reshape(n * tl, n_p).T).T + ph.offset).reshape(n, tl, -1)
+        np.fmin(node_lo, np.fmin.reduce(env, axis=0), out=node_lo)
+        np.fmax(node_hi, np.fmax.reduce(env, axis=0), out=node_hi)
+        va = v_ac[:, :, judged]
+        over_ac = np.maximum(np.maximum(v_min - va, va - v_max), 0.0)
+        over_lin = np.maximum(np.maximum(v_min - v_lin, v_lin - v_max), 0.0)
+        ac_over = np.any(np.nan_to_num(over_ac) > _TOL, axis=(1, 2))
+        ok_ac[done:done + n] = ~np.any(bad, axis=1) & ~ac_over
+        ok_lin[done:done + n] = ~np.any(over_lin > _TOL, axis=(1, 2))
+        if not bad.all():
+            st["ac_min"] = min(st["ac_min"], float(np.nanmin(va)))
+            st["ac_max"] = max(st["ac_max"], float(np.nanmax(va)))
+        st["lin_min"] = min(st["lin_min"], float(v_lin.min()))
+        st["lin_max"] = max(st["lin_max"], float(v_lin.max()))
+        st["viol"] = max(st["viol"], float(np.nanmax(over_ac, initial=0.0)))
+        dv = np.abs(va - v_lin)
+        st["dv_max"] = max(st["dv_max"], float(np.nanmax(dv, initial=0.0)))
+        st["dv_sum"] += float(np.nansum(dv))
+        done += n
+    if not np.isfinite(st["ac_min"]):
+        raise WdrmpcError("every OpenDSS power flow diverged; the realised loading is "
+                          "infeasible")
+    return {
+        "n_scenarios": n_total, "n_periods": tl,
+        "reliability_lin": float(ok_lin.mean()), "reliability_ac": float(ok_ac.mean()),
+        "lin_ok_ac_violated": int((ok_lin & ~ok_ac).sum()),
+        "lin_violated_ac_ok": int((~ok_lin & ok_ac).sum()),
+        "max_abs_dv_pu": st["dv_max"],
+        "mean_abs_dv_pu": st["dv_sum"] / (n_total * tl * int(judged.sum())),
+        "v_ac_min_pu": st["ac_min"], "v_ac_max_pu": st["ac_max"],
+        "v_lin_min_pu": st["lin_min"], "v_lin_max_pu": st["lin_max"],
+        "max_violation_ac_pu": st["viol"], "diverged": diverged, "ac_s": ac_s,
+        "total_s": time.perf_counter() - t_start,
+        "v_node_min_pu": node_lo, "v_node_max_pu": node_hi,
+    }

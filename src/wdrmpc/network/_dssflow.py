@@ -1,0 +1,168 @@
+"""AC power flows of a three-phase feeder by OpenDSS, one compiled circuit re-solved.
+
+:class:`DssFlow` compiles the feeder's own file once in an OpenDSS context of its own
+(the circuit :func:`~wdrmpc.network.load_feeder` reads is left alone), solves it at its own
+loads with its regulator and capacitor controls acting, exactly as the reader does, and
+then turns the controls off (``Set ControlMode=OFF``): the regulators stay at the taps of
+that solve and the capacitors in its states, which are the taps and states the
+LinDist3Flow model is built with. Each later :meth:`DssFlow.solve` sets the feeder's loads
+to their nominal power times a scale and the powers of added constant-power elements, one
+single-phase ``Load`` per model node that carries extra injections, and re-solves in
+snapshot mode from the previous solution.
+
+The added elements are ``Load`` elements with ``model=1`` (constant P and Q), ``status=
+fixed`` (no load multiplier) and ``vminpu=0.5, vmaxpu=1.5`` (constant power over every
+voltage a feeder runs at; OpenDSS's default 0.95-1.05 would turn them into impedances
+outside that band), their power the negative of the injection: a generator is a negative
+load. A balanced injection on a bus's three phases is three such loads with a third each,
+which is what a wye three-phase constant-power element is.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wdrmpc.errors import NetworkError
+from wdrmpc.network._opendss import _compile, _dss
+from wdrmpc.network._threephase import PhaseNetwork
+
+__all__ = ["DssFlow"]
+
+_PREFIX = "wdrmpc_inj"
+
+
+def _context() -> Any:
+    dss = _dss()
+    engine = getattr(dss, "dss", dss)
+    new = getattr(engine, "NewContext", None)
+    return new() if new is not None else engine
+
+
+class DssFlow:
+    """The feeder's OpenDSS circuit, compiled once, for repeated AC power flows.
+
+    Parameters
+    ----------
+    network : PhaseNetwork
+        The feeder (its ``source`` file and ``commands`` are compiled again).
+    nodes : sequence of int, optional
+        Model phase nodes that get an added constant-power element (the devices of a
+        scenario); :meth:`solve` takes their powers in this order.
+    tolerance : float, optional
+        OpenDSS's convergence tolerance on the voltages (p.u.); its default is 1e-4.
+
+    Raises
+    ------
+    NetworkError
+        The file no longer compiles or converges, a node is not a phase node of the
+        feeder, or OpenDSS's nodes are not those of the network (the file changed).
+
+    Examples
+    --------
+    >>> from wdrmpc.network import DssFlow, load_feeder  # doctest: +SKIP
+    >>> net = load_feeder("ieee13")  # doctest: +SKIP
+    >>> flow = DssFlow(net, nodes=[10])  # doctest: +SKIP
+    >>> v = flow.solve(p_kw=[50.0], q_kvar=[0.0], load_scale=0.8)  # doctest: +SKIP
+    """
+
+    def __init__(self, network: PhaseNetwork, nodes: Any = (), *, tolerance: float = 1e-6
+                 ) -> None:
+        self.network = network
+        self.nodes = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        bad = self.nodes[(self.nodes < 0) | (self.nodes >= network.n_nodes)]
+        if bad.size:
+            raise NetworkError(f"DssFlow of {network.name!r}: nodes {bad.tolist()} are not "
+                               f"phase nodes (0 .. {network.n_nodes - 1})")
+        if np.unique(self.nodes).size != self.nodes.size:
+            raise NetworkError(f"DssFlow of {network.name!r}: nodes repeat; give each once")
+        self._dss = dss = _context()
+        _compile(dss, Path(network.source), tuple(network.commands))
+        dss.Text.Command("set controlmode=off")
+        dss.Text.Command(f"set tolerance={float(tolerance):.6g}")
+        names = [n.lower() for n in dss.Circuit.AllNodeNames()]
+        pos = {n: i for i, n in enumerate(names)}
+        missing = [n for n in network.dss_nodes if n not in pos]
+        if missing:
+            raise NetworkError(f"OpenDSS's solve of {network.source} has no nodes {missing[:5]}"
+                               "; the file changed since the network was read: read it again")
+        self._read = np.array([pos[n] for n in network.dss_nodes], dtype=np.int64)
+        self._loads = self._file_loads()
+        self._scale: float | None = 1.0
+        self._names = [f"{_PREFIX}{k}" for k in range(self.nodes.size)]
+        for name, k in zip(self._names, self.nodes, strict=True):
+            self._add(name, int(k))
+
+    def _file_loads(self) -> list[tuple[str, float, float]]:
+        """Name, kW and kvar of every load of the file (its nominal powers)."""
+        ld = self._dss.Loads
+        out = []
+        ok = ld.First()
+        while ok:
+            out.append((ld.Name(), float(ld.kW()), float(ld.kvar())))
+            ok = ld.Next()
+        return out
+
+    def _add(self, name: str, k: int) -> None:
+        net = self.network
+        if net.node_half[k]:
+            raise NetworkError(f"DssFlow of {net.name!r}: node {k} is on a split-phase "
+                               "secondary; added injections go on primary phase nodes")
+        b = int(net.node_bus[k])
+        kv = float(net.kv_base_ln[b])
+        self._dss.Text.Command(
+            f"new load.{name} bus1={net.buses[b]}.{int(net.node_phase[k])} phases=1 "
+            f"kv={kv:.12g} kw=0 kvar=0 model=1 status=fixed vminpu=0.5 vmaxpu=1.5")
+
+    def set_load_scale(self, scale: float) -> None:
+        """Every load of the file at ``scale`` times its nominal kW and kvar."""
+        scale = float(scale)
+        if scale == self._scale:
+            return
+        ld = self._dss.Loads
+        for name, kw, kvar in self._loads:
+            ld.Name(name)
+            ld.kW(kw * scale)
+            ld.kvar(kvar * scale)
+        self._scale = scale
+
+    def solve(self, p_kw: Any = None, q_kvar: Any = None, load_scale: float | None = None
+              ) -> np.ndarray:
+        """``|V|`` (p.u. of each bus's line-to-neutral base) of every model node, NaN
+        everywhere when OpenDSS does not converge.
+
+        ``p_kw``, ``q_kvar`` are the injections (generation positive) at :attr:`nodes`;
+        ``load_scale`` (kept from the last call when None) scales the file's loads.
+        """
+        dss = self._dss
+        if load_scale is not None:
+            self.set_load_scale(load_scale)
+        k = self.nodes.size
+        p = np.zeros(k) if p_kw is None else np.asarray(p_kw, dtype=float).reshape(-1)
+        q = np.zeros(k) if q_kvar is None else np.asarray(q_kvar, dtype=float).reshape(-1)
+        if p.size != k or q.size != k:
+            raise ValueError(f"p_kw and q_kvar need {k} entries (one per added node), got "
+                             f"{p.size} and {q.size}")
+        ld = dss.Loads
+        for name, pk, qk in zip(self._names, p, q, strict=True):
+            ld.Name(name)
+            ld.kW(-float(pk))
+            ld.kvar(-float(qk))
+        dss.Solution.Solve()
+        v = np.full(self.network.n_nodes, np.nan)
+        if dss.Solution.Converged():
+            vm = np.asarray(dss.Circuit.AllBusMagPu(), dtype=float)
+            v[self.network.dss_node_index] = vm[self._read]
+        return v
+
+    def batch(self, p_kw: Any, q_kvar: Any, load_scale: Any = None) -> np.ndarray:
+        """:meth:`solve` of each row of ``p_kw``, ``q_kvar`` ``(S, k)`` (``load_scale``
+        ``(S,)`` or one value): ``(S, nodes)``."""
+        p = np.asarray(p_kw, dtype=float)
+        q = np.broadcast_to(np.asarray(q_kvar, dtype=float), p.shape)
+        s = np.broadcast_to(np.asarray(1.0 if load_scale is None else load_scale,
+                                       dtype=float), p.shape[:1])
+        return np.stack([self.solve(p[i], q[i], s[i]) for i in range(p.shape[0])]) \
+            if p.shape[0] else np.zeros((0, self.network.n_nodes))
