@@ -377,6 +377,7 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
         return _from_simbench(config, rng)
     pv = _get(config, "pv", ()) or ()
     stations = _get(config, "stations", ()) or ()
+    feeder = _get(config, "data.demand", "builtin") == "feeder"
     data = build_scenario_data(
         n_slots=int(periods) + int(horizon),
         dt_h=float(_get(config, "time.dt_h", 1.0)),
@@ -393,12 +394,37 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
         pv_months=tuple(_get(config, "data.pv_months", (6, 7, 8))),
         ev_model=str(_get(config, "data.ev_model", "uniform")),
         ev_radius=float(_get(config, "data.ev_radius", 0.2)),
-        demand_source=_get(config, "data.demand", "builtin"),
+        demand_source="builtin" if feeder else _get(config, "data.demand", "builtin"),
         price_source=_get(config, "data.price", "builtin"),
         pv_source=_get(config, "data.pv_csv"),
         ev_source=_get(config, "data.ev_csv"),
     )
+    if feeder:
+        data = dataclasses.replace(data, demand_multiplier=_feeder_demand(config, data))
     return dataclasses.replace(data, station_buses=tuple(int(s.bus) for s in stations))
+
+
+def _feeder_demand(config: Any, data: ScenarioData) -> np.ndarray:
+    """``data.demand = "feeder"``: the three-phase feeder's own daily load shape (the
+    OpenDSS ``LoadShape`` its loads follow, :func:`wdrmpc.network.daily_load_shape`) by hour
+    of day, normalised by its peak as every demand profile is."""
+    from wdrmpc.errors import NetworkError
+    from wdrmpc.network import available_feeders, daily_load_shape
+
+    case = str(_get(config, "case", ""))
+    if case not in available_feeders() and not case.startswith("dss:"):
+        raise DataError(f"data.demand = 'feeder' reads the daily load shape of a three-phase "
+                        f"OpenDSS feeder; case {case!r} is not one (use 'builtin' or a file)")
+    dt_h = float(data.dt_h)
+    check_builtin_resolution(dt_h, "feeder demand")
+    try:
+        shape = daily_load_shape(case)
+    except NetworkError as exc:
+        raise DataError(f"data.demand = 'feeder': {exc}") from None
+    n_slots = int(np.asarray(data.demand_multiplier).shape[0])
+    hours = hour_of_day(n_slots, dt_h, float(_get(config, "time.start_hour", 0)))
+    return demand_multiplier(n_slots=n_slots, dt_h=dt_h, start_hour=0.0,
+                             profile=shape[np.asarray(hours, dtype=np.int64)])
 
 
 def _from_simbench(config: Any, rng: np.random.Generator) -> ScenarioData:

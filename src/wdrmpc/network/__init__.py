@@ -20,13 +20,14 @@ Three-phase feeders (optional extra ``wdrmpc[threephase]``, FORMULATION section 
   sensitivities.
 - :func:`base_voltages`: LinDist3Flow against OpenDSS at the feeder's own loads.
 - :class:`DssFlow`: the feeder's OpenDSS circuit compiled once and re-solved for other
-  loads and added injections (the AC check of three-phase runs).
+  loads and added injections (the AC check of three-phase runs);
+  :func:`daily_load_shape`: the feeder's own 24-hour load shape (``data.demand = "feeder"``).
 """
 
 from __future__ import annotations
 
 from wdrmpc.network._ac import ac_power_flow
-from wdrmpc.network._dssflow import DssFlow
+from wdrmpc.network._dssflow import DssFlow, daily_load_shape
 from wdrmpc.network._lindist3flow import LinDist3Flow, base_voltages, lindist3flow
 from wdrmpc.network._lindistflow import lindistflow, tree_voltages
 from wdrmpc.network._loader import available_cases, load_network
@@ -50,6 +51,7 @@ __all__ = [
     "load_feeder",
     "breadth_first",
     "cumulative_impedance",
+    "daily_load_shape",
     "path_matrix_from_parent",
     "ac_power_flow",
     "available_cases",

@@ -29,7 +29,7 @@ from wdrmpc.errors import NetworkError
 from wdrmpc.network._opendss import _compile, _dss
 from wdrmpc.network._threephase import PhaseNetwork
 
-__all__ = ["DssFlow"]
+__all__ = ["DssFlow", "daily_load_shape"]
 
 _PREFIX = "wdrmpc_inj"
 
@@ -166,3 +166,46 @@ class DssFlow:
                                        dtype=float), p.shape[:1])
         return np.stack([self.solve(p[i], q[i], s[i]) for i in range(p.shape[0])]) \
             if p.shape[0] else np.zeros((0, self.network.n_nodes))
+
+
+def daily_load_shape(network: PhaseNetwork | str) -> np.ndarray:
+    """The feeder's own daily load shape: ``(24,)`` hourly multipliers, hour 0..23.
+
+    The OpenDSS ``LoadShape`` the loads' ``daily`` property names when they share one;
+    loads that name none follow OpenDSS's built-in 24-hour shape ``default`` (which the
+    IEEE 123 feeder's own ``SetDailyLoadShape.DSS`` assigns to every load). ``network`` is
+    a :class:`PhaseNetwork` or a name :func:`~wdrmpc.network.load_feeder` takes.
+
+    Raises
+    ------
+    NetworkError
+        The loads follow different shapes, or the shape is not 24 hourly points.
+    """
+    from wdrmpc.network._opendss import FEEDER_COMMANDS, feeder_path
+    from wdrmpc.network._threephase import DSS_PREFIX
+
+    if isinstance(network, PhaseNetwork):
+        path, commands = Path(network.source), tuple(network.commands)
+    elif network.startswith(DSS_PREFIX):
+        path, commands = Path(network[len(DSS_PREFIX):]).expanduser().resolve(), ()
+    else:
+        path, commands = feeder_path(network), FEEDER_COMMANDS.get(network, ())
+    dss = _context()
+    _compile(dss, path, commands)
+    ld = dss.Loads
+    names = set()
+    ok = ld.First()
+    while ok:
+        names.add((ld.Daily() or "default").lower())
+        ok = ld.Next()
+    if len(names) != 1:
+        raise NetworkError(f"the loads of {path} follow {len(names)} daily shapes "
+                           f"{sorted(names)[:5]}; one feeder-wide shape is needed")
+    (name,) = names
+    shape = dss.LoadShape
+    shape.Name(name)
+    mult = np.asarray(shape.PMult(), dtype=float)
+    if mult.size != 24 or float(shape.HrInterval()) != 1.0:
+        raise NetworkError(f"load shape {name!r} of {path} has {mult.size} points at "
+                           f"{shape.HrInterval()} h; a daily shape of 24 hourly points is needed")
+    return mult

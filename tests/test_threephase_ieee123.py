@@ -1,0 +1,53 @@
+"""The built-in scenario ieee123: single-phase PV units and stations on all three phases of
+the IEEE 123-node feeder, its own daily load shape, feasible by the pre-flight check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("opendssdirect")
+if __import__("importlib.util").util.find_spec("distopf") is None:
+    pytest.skip("the distopf wheel (the IEEE feeders' .dss files) is not installed",
+                allow_module_level=True)
+
+from wdrmpc.config import config_from_dict, config_to_dict, load_config  # noqa: E402
+from wdrmpc.data import from_config  # noqa: E402
+from wdrmpc.errors import DataError  # noqa: E402
+from wdrmpc.network import daily_load_shape  # noqa: E402
+
+
+def test_ieee123_has_single_phase_devices_on_every_phase() -> None:
+    cfg = load_config("ieee123")
+    assert cfg.case == "ieee123"
+    assert {s.phase for s in cfg.stations} == {"a", "b", "c"}
+    assert len({s.bus for s in cfg.stations}) == len(cfg.stations) >= 3
+    assert {p.phase for p in cfg.pv} == {"a", "b", "c"}
+    assert cfg.risk.target == "joint"
+
+
+def test_feeder_demand_is_the_feeders_own_load_shape() -> None:
+    """``data.demand = "feeder"``: OpenDSS's 'default' daily shape of IEEE 123's loads by
+    hour of day from start_hour 8, normalised by its peak (1.0 at 16:00)."""
+    cfg = load_config("ieee123")
+    shape = daily_load_shape("ieee123")
+    assert shape.shape == (24,)
+    assert shape[16] == 1.0 and shape[3] == pytest.approx(0.5833)
+    data = from_config(cfg, np.random.default_rng(0))
+    hours = (8 + np.arange(cfg.time.periods + cfg.time.horizon)) % 24
+    np.testing.assert_allclose(data.demand_multiplier, shape[hours] / shape.max(), rtol=1e-12)
+
+
+def test_feeder_demand_on_a_single_phase_case_is_named() -> None:
+    d = config_to_dict(load_config("paper-38bus"))
+    d["data"]["demand"] = "feeder"
+    with pytest.raises(DataError, match=r"data.demand = 'feeder' .* case 'case38si' is not"):
+        from_config(config_from_dict(d), np.random.default_rng(0))
+
+
+def test_ieee123_is_feasible_by_the_preflight_check() -> None:
+    from wdrmpc.preflight import check
+
+    report = check("ieee123", fixes=False)
+    assert report.feasible, report.lines()
+    assert report.infeasible_periods == ()
