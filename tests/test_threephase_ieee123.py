@@ -32,7 +32,8 @@ def test_feeder_demand_is_the_feeders_own_load_shape() -> None:
     cfg = load_config("ieee123")
     shape = daily_load_shape("ieee123")
     assert shape.shape == (24,)
-    assert shape[16] == 1.0 and shape[3] == pytest.approx(0.5833)
+    assert shape[16] == 1.0
+    assert shape[3] == pytest.approx(0.5833)
     data = from_config(cfg, np.random.default_rng(0))
     hours = (8 + np.arange(cfg.time.periods + cfg.time.horizon)) % 24
     np.testing.assert_allclose(data.demand_multiplier, shape[hours] / shape.max(), rtol=1e-12)
