@@ -23,7 +23,7 @@ def test_ieee123_has_single_phase_devices_on_every_phase() -> None:
     assert {s.phase for s in cfg.stations} == {"a", "b", "c"}
     assert len({s.bus for s in cfg.stations}) == len(cfg.stations) >= 3
     assert {p.phase for p in cfg.pv} == {"a", "b", "c"}
-    assert cfg.risk.target == "joint"
+    assert cfg.grid.voltage_margin_pu >= 0.004  # what the AC check measured at 0.002
 
 
 def test_feeder_demand_is_the_feeders_own_load_shape() -> None:
