@@ -266,4 +266,5 @@ def test_first_feasible_bisects_to_the_first_candidate_the_grid_carries(
         return start is None or j < start
 
     assert first_feasible(soft_at, 8) == start
-    assert len(set(asked)) <= 2 + math.ceil(math.log2(8 - 2)) and asked[0] == 1
+    assert len(set(asked)) <= 2 + math.ceil(math.log2(8 - 2))
+    assert asked[0] == 1

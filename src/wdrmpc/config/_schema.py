@@ -440,6 +440,11 @@ class SolverConfig:
     #: "screened": voltage rows only where a limit can bind (exact, docs/performance.md,
     #: "Thousands of nodes"); "all": a row pair at every non-root node (the full model).
     voltage_rows: str = "screened"
+    #: the joint target's candidate LPs: "shared" (one LP for every candidate, rows at
+    #: every node the error's support can reach, a grid of levels; warm updates) or
+    #: "per-candidate" (each candidate's plan has the per-row projected rows at its
+    #: level and radius, screened at them; an LP per candidate and fold: for large grids)
+    joint_rows: str = "shared"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "formulation",
@@ -456,6 +461,8 @@ class SolverConfig:
         _finite(self.soft_penalty_per_unit, "solver.soft_penalty_per_unit")
         _check(self.voltage_rows in ("screened", "all"),
                f"solver.voltage_rows must be 'screened' or 'all', got {self.voltage_rows!r}")
+        _check(self.joint_rows in ("shared", "per-candidate"),
+               f"solver.joint_rows must be 'shared' or 'per-candidate', got {self.joint_rows!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -47,6 +47,7 @@ from wdrmpc.simulation import (
     ClosedLoop,
     Prepared,
     assemble,
+    build_dr,
     build_spec,
     feedback_margins,
     run_periods,
@@ -281,10 +282,22 @@ class JointPlanner:
             p_ch_max=[s.p_charge_max_mw for s in st],
             p_dch_max=[s.p_discharge_max_mw for s in st],
         )
-        spec = dataclasses.replace(
-            feedback_margins(build_spec(cfg, self.network, d, stage1.sets), stage1,
-                             voltage=True), voltage_rows=self.voltage_rows,
-            voltage_sides=self.voltage_sides)
+        full = feedback_margins(build_spec(cfg, self.network, d, stage1.sets), stage1,
+                                voltage=True)
+        level = self._candidate_level(alloc)
+        if level is not None:  # the per-row rows at this candidate, screened at it
+            own = dataclasses.replace(cfg, risk=dataclasses.replace(
+                cfg.risk, target="individual", beta=1.0 - level, epsilon=float(epsilon)))
+            spec = select_voltage_rows(own, full, d)
+            t1 = time.perf_counter()
+            dr = build_dr(own, spec, d)
+            t2 = time.perf_counter()
+            model = Stage2Model(spec, dr, time_limit_s=cfg.solver.time_limit_s)
+            self.model, self.build_s = None, model.build_s  # the shared LP is not this one
+            return Prepared(stage1=stage1, spec=spec, model=model, stage1_s=t1 - t0,
+                            precompute_s=t2 - t1, offline_s=time.perf_counter() - t0)
+        spec = dataclasses.replace(full, voltage_rows=self.voltage_rows,
+                                   voltage_sides=self.voltage_sides)
         t1 = time.perf_counter()
         dr = self._dr(alloc, epsilon, d, m_ref)
         t2 = time.perf_counter()
@@ -297,6 +310,16 @@ class JointPlanner:
             self.model.reconfigure(spec, dr)
         return Prepared(stage1=stage1, spec=spec, model=self.model, stage1_s=t1 - t0,
                         precompute_s=t2 - t1, offline_s=time.perf_counter() - t0)
+
+    def _candidate_level(self, alloc: RiskAllocation) -> float | None:
+        """The one level of ``alloc``'s static rows where ``solver.joint_rows =
+        "per-candidate"`` gives it the per-row projected rows (None: the shared LP)."""
+        if (self.config.solver.joint_rows != "per-candidate"
+                or self.config.solver.formulation is not Formulation.PROJECTED):
+            return None
+        levels = np.unique(np.concatenate([np.ravel(alloc.applied(n)) for n in
+                                           ("v_up", "v_lo", "g_up", "g_lo")]))
+        return float(levels[0]) if levels.size == 1 and levels[0] > 0 else None
 
     def _dr(self, alloc: RiskAllocation, epsilon: float, d: Any, m_ref: np.ndarray | None
             ) -> DRTerms:
