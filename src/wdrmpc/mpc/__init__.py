@@ -10,14 +10,9 @@ from wdrmpc.mpc._dr import (
 )
 from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
-from wdrmpc.mpc._model import (
-    HIGHS_OPTIONS,
-    PeriodResult,
-    PeriodStatus,
-    Stage2Model,
-    Violation,
-)
+from wdrmpc.mpc._model import HIGHS_OPTIONS, Stage2Model
 from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
+from wdrmpc.mpc._result import PeriodResult, PeriodStatus, Violation
 from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
 from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 

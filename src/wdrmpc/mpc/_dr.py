@@ -25,7 +25,10 @@ from wdrmpc.mpc._lp import INF
 if TYPE_CHECKING:
     from wdrmpc.dro import DRBlock
 
-__all__ = ["DRTerms", "PerSampleDR", "ProjectedDR", "StepCols", "StepEntries", "build_projected_dr"]
+__all__ = [
+    "DRTerms", "NoDR", "PerSampleDR", "ProjectedDR", "StepCols", "StepEntries",
+    "build_projected_dr",
+]
 
 
 @dataclass(frozen=True)
@@ -380,3 +383,19 @@ def build_projected_dr(
         n_gen=n_gen,
         active=active,
     )
+
+
+class NoDR:
+    """No DR rows (deterministic reference): margins are fixed to zero."""
+
+    name = "none"
+    rows_per_step = 0
+    aux_per_step = 0
+
+    def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
+        raise NotImplementedError
+
+    def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries:
+        empty = np.zeros(0, dtype=np.int64)
+        return StepEntries(empty, empty, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0),
+                           np.zeros(0))

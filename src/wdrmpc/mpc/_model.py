@@ -35,23 +35,21 @@ re-solves with a few dual simplex iterations.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from enum import Enum
 from typing import Any
 
 import numpy as np
 
 from wdrmpc._highs import quiet_highs
 from wdrmpc.errors import HardInfeasibleError, InfeasibleError
-from wdrmpc.mpc._dr import DRTerms, StepCols, StepEntries
+from wdrmpc.mpc._dr import DRTerms, NoDR, StepCols, StepEntries
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
-from wdrmpc.mpc._phase import add_sensitivity_entries, phase_violation, star_tree
+from wdrmpc.mpc._phase import add_sensitivity_entries, star_tree
+from wdrmpc.mpc._result import PeriodResult, PeriodStatus, PlanVoltages, describe_violations
 from wdrmpc.mpc._rows import ReducedTree, balance_loads, constant_voltages, reduced_tree
-from wdrmpc.mpc._spec import Stage2Spec, cost_parts, margin_unit
+from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 
-__all__ = ["PeriodResult", "PeriodStatus", "Stage2Model", "Violation"]
+__all__ = ["HIGHS_OPTIONS", "Stage2Model"]
 
-_SLACK_TOL = 1e-7
 #: Above this many changed matrix entries a period reloads the model (with its basis)
 #: instead of calling ``changeCoeff`` per entry (3 us each on the projected LP, over
 #: 300 us on a per-sample LP with a million entries: its cost grows with the model).
@@ -62,53 +60,6 @@ _MAX_COEFF_CHANGES = 2000
 #: (docs/performance.md: 1.8-1.9x faster per period on the 38-bus case with Tc = 16,
 #: 2.6-3.5x on the 94-bus case with Tc = 8, measured in one run; same objectives).
 HIGHS_OPTIONS: dict[str, bool | int | float | str] = {"simplex_dual_edge_weight_strategy": 1}
-
-
-class PeriodStatus(str, Enum):  # noqa: UP042 (str(x) kept as before)
-    """Outcome of one period's solve."""
-
-    OPTIMAL = "optimal"
-    SOFT = "soft"  # hard problem infeasible; soft-constrained fallback applied
-
-
-@dataclass(frozen=True)
-class Violation:
-    """One element of a soft-fallback period that needed slack."""
-
-    family: str  # voltage upper/lower, generator upper/lower, SoC lower/upper
-    label: str  # the family in words, e.g. "voltage upper limit (with DR-CVaR margin)"
-    element: str  # "bus", "generator at bus", "station at bus"
-    bus: int
-    step: int  # horizon step of the period
-    slot: int  # absolute slot t0 + step
-    amount: float
-    unit: str  # p.u., MW or MWh
-
-    def __str__(self) -> str:
-        return (f"{self.label} violated by {self.amount:.3g} {self.unit} at step {self.step} "
-                f"(slot {self.slot}) of {self.element} {self.bus}")
-
-
-@dataclass(frozen=True)
-class PeriodResult:
-    """What one period returns: status, costs, times, the applied action and the plan."""
-
-    t0: int
-    status: PeriodStatus
-    objective: float
-    cost_parts: dict[str, float]
-    update_s: float
-    solve_s: float
-    iterations: int
-    applied: dict[str, np.ndarray]
-    plan: dict[str, np.ndarray]
-    violations: tuple[str, ...] = field(default=())
-    violation_details: tuple[Violation, ...] = field(default=())
-
-    @property
-    def online_s(self) -> float:
-        """Build update plus solve time of this period."""
-        return self.update_s + self.solve_s
 
 
 class _Layout:
@@ -184,7 +135,7 @@ class Stage2Model:
 
         t_build = time.perf_counter()
         self.spec = spec
-        self.dr: DRTerms = dr if dr is not None else _NoDR()
+        self.dr: DRTerms = dr if dr is not None else NoDR()
         self.margins = dr is not None
         self.tc = spec.horizon
         keys = np.concatenate([spec.gen_nodes, spec.station_nodes, spec.row_nodes])
@@ -192,7 +143,7 @@ class Stage2Model:
         self.tree = (reduced_tree(spec.parent, spec.r_pu, spec.x_pu, keys)
                      if spec.phases is None else star_tree(keys))
         self.lay = _Layout(spec, self.dr, self.tree)
-        self._sens = _Sensitivities(spec)
+        self._sens = PlanVoltages(spec)
         self._row_pos = self.tree.position(spec.row_nodes) - 1  # v column of each row node
         self._sides = (np.ones((spec.n_slots, 2, spec.row_nodes.size), dtype=bool)
                        if spec.voltage_sides is None else np.asarray(spec.voltage_sides, bool))
@@ -643,7 +594,7 @@ class Stage2Model:
         parts = cost_parts(spec, take("pg"), take("p0"), take("pb"), take("pb_abs"), price)
         slack = {name: take(name) for name in lay.slack_names}
         parts["penalty"] = float(sum(np.sum(v) for v in slack.values()) * spec.soft_penalty)
-        details = self._describe_violations(t0, slack) if status is PeriodStatus.SOFT else ()
+        details = describe_violations(self.spec, t0, slack) if status is PeriodStatus.SOFT else ()
         plan = {
             name: take(name)
             for name in ("pg", "qg", "alpha", "p0", "q0", "uV", "dV", "uG", "dG", "pb",
@@ -658,67 +609,3 @@ class Stage2Model:
             update_s=update_s, solve_s=solve_s, iterations=iters, applied=applied, plan=plan,
             violations=tuple(str(v) for v in details), violation_details=details,
         )
-
-    def _describe_violations(self, t0: int, slack: dict[str, np.ndarray]) -> tuple[Violation, ...]:
-        spec = self.spec
-        lines = spec.row_nodes  # slack column i of a voltage family is row node i
-        units = np.concatenate([spec.gen_nodes, [0] if spec.substation_in_rule else []])
-        names = {
-            "s_vu": ("voltage upper", "voltage upper limit (with DR-CVaR margin)", "bus", lines,
-                     "p.u."),
-            "s_vl": ("voltage lower", "voltage lower limit (with DR-CVaR margin)", "bus", lines,
-                     "p.u."),
-            "s_gu": ("generator upper", "generator upper limit (with DR-CVaR margin)",
-                     "generator at bus", units, "MW"),
-            "s_gl": ("generator lower", "generator lower limit (with DR-CVaR margin)",
-                     "generator at bus", units, "MW"),
-            "s_zl": ("SoC lower", "tightened SoC set, lower side", "station at bus",
-                     spec.station_nodes, "MWh"),
-            "s_zh": ("SoC upper", "tightened SoC set, upper side", "station at bus",
-                     spec.station_nodes, "MWh"),
-        }
-        out = []
-        for key, values in slack.items():
-            family, label, kind, nodes, unit = names[key]
-            for k, i in zip(*np.nonzero(values > _SLACK_TOL), strict=True):
-                what, element = (margin_unit(spec, int(i), label) if key in ("s_gu", "s_gl")
-                                 else (label, kind))
-                v = Violation(
-                    family=family, label=what, element=element, bus=int(spec.bus_of(int(nodes[i]))),
-                    step=int(k), slot=t0 + int(k), amount=float(values[k, i]), unit=unit,
-                )
-                out.append(v if spec.phases is None or kind != "bus"
-                           else phase_violation(spec, int(nodes[i]), v))
-        return tuple(out)
-
-
-class _Sensitivities:
-    """The spec's sensitivity columns the LP and the plan's voltages use."""
-
-    def __init__(self, spec: Stage2Spec) -> None:
-        self.all_r_gen = spec.sensitivity_to(spec.gen_nodes)[1:]  # (L, G), every non-root
-        self.all_x_gen = spec.sensitivity_to(spec.gen_nodes, reactive=True)[1:]
-        self.all_r_st = spec.sensitivity_to(spec.station_nodes)[1:]
-
-    def voltages(self, v_const: np.ndarray, pg: np.ndarray, qg: np.ndarray, pb: np.ndarray
-                 ) -> np.ndarray:
-        """(Tc, L) LinDistFlow voltages of every non-root node at the plan's injections."""
-        out: np.ndarray = (v_const[:, 1:] + pg @ self.all_r_gen.T + qg @ self.all_x_gen.T
-                           - pb @ self.all_r_st.T)
-        return out
-
-
-class _NoDR:
-    """No DR rows (deterministic reference): margins are fixed to zero."""
-
-    name = "none"
-    rows_per_step = 0
-    aux_per_step = 0
-
-    def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
-        raise NotImplementedError
-
-    def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries:
-        empty = np.zeros(0, dtype=np.int64)
-        return StepEntries(empty, empty, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0),
-                           np.zeros(0))
