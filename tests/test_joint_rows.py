@@ -62,6 +62,6 @@ def test_the_box_keeps_the_shared_lp() -> None:
 
 def test_a_bad_joint_rows_value_is_named() -> None:
     cfg = load_config("paper-38bus")
-    with pytest.raises(ConfigError, match="solver.joint_rows must be 'shared' or "
-                                          "'per-candidate', got 'fast'"):
+    with pytest.raises(ConfigError, match="solver.joint_rows = 'fast' is not one of 'shared', "
+                                          "'per-candidate'"):
         dataclasses.replace(cfg.solver, joint_rows="fast")

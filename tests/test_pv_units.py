@@ -36,7 +36,7 @@ def _cfg(**changes: object) -> dict:
         ({"case": "case38si"}, "data.pv_units = 'simbench' needs a SimBench grid"),
         ({"data": {"profile_source": "builtin"}}, "set data.profile_source = 'simbench'"),
         ({"pv": [{"bus": 28}]}, "remove the 1 [[pv]] table(s) or set data.pv_units = 'listed'"),
-        ({"data": {"pv_units": "all"}}, "data.pv_units = 'all' must be one of 'listed', "
+        ({"data": {"pv_units": "all"}}, "data.pv_units = 'all' is not one of 'listed', "
                                         "'simbench'"),
     ],
 )

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any, NoReturn, ParamSpec, TypeVar
 
 import typer
 
-from wdrmpc.config import BUILTIN_CONFIGS
+from wdrmpc.config import BUILTIN_CONFIGS, Allocation, Target
 
 if TYPE_CHECKING:
     from wdrmpc.summary import RunSummary
@@ -294,7 +294,7 @@ def run_cmd(
                       MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                       transient=False) as bar:
             cal_task = None
-            if cfg.risk.target == "joint" and cfg.risk.allocation == "conformal":
+            if cfg.risk.target is Target.JOINT and cfg.risk.allocation is Allocation.CONFORMAL:
                 cal_task = bar.add_task("calibrating the joint target (candidates)", total=None)
             task = bar.add_task(f"{cfg.name} {cfg.method.value} periods", total=cfg.time.periods)
 

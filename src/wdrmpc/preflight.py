@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from wdrmpc.config import Method, ScenarioConfig, load_config
+from wdrmpc.config import Method, ScenarioConfig, Target, load_config
 
 __all__ = ["CheckReport", "available_memory", "check", "check_memory", "memory_estimate"]
 
@@ -131,7 +131,7 @@ def memory_estimate(cfg: ScenarioConfig, n_nodes: int, *, evaluation: bool = Tru
     days = sum(calendar.monthrange(2023, m)[1] for m in cfg.data.pv_months)
     n_train = cfg.risk.static_samples
     per_slot = 8.0 * (2 * max(days, n_train + 1) * r + 2 * cfg.risk.dynamic_samples * n_st)
-    if cfg.risk.target == "joint":
+    if cfg.risk.target is Target.JOINT:
         per_slot += 8.0 * 4 * max(n_nodes - 1, 1) * (n_train + r)
     if evaluation:
         pairs = n_train * min(cfg.risk.dynamic_samples, 500)

@@ -17,7 +17,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from wdrmpc._io import prepare_output_dir, write_json_atomic
-from wdrmpc.config import Method, ScenarioConfig, config_to_dict, load_config, with_overrides
+from wdrmpc.config import (
+    Method,
+    ScenarioConfig,
+    Target,
+    config_to_dict,
+    load_config,
+    with_overrides,
+)
 from wdrmpc.summary import (
     ACSection,
     CostSection,
@@ -362,10 +369,10 @@ def run(
     data = from_config(cfg, rng)
     checkpoint = Path(out) / "periods.json" if out is not None else None
     deterministic = cfg.method is Method.DETERMINISTIC
-    if cfg.risk.target == "joint" and deterministic and cfg.risk.auto_epsilon:
+    if cfg.risk.target is Target.JOINT and deterministic and cfg.risk.auto_epsilon:
         # the perfect-forecast reference has no margins to calibrate: nothing reads a radius
         cfg = dataclasses.replace(cfg, risk=dataclasses.replace(cfg.risk, epsilon=0.0))
-    if cfg.risk.target == "joint" and not deterministic:
+    if cfg.risk.target is Target.JOINT and not deterministic:
         from wdrmpc.joint import plan_joint
 
         joint = plan_joint(cfg, network, data, progress=progress, checkpoint=checkpoint,

@@ -15,20 +15,29 @@ from typing import Any
 from wdrmpc.errors import ConfigError, shown
 
 __all__ = [
+    "Allocation",
     "DataConfig",
     "DegradationConfig",
+    "EVModel",
     "Formulation",
     "GeneratorConfig",
     "GridConfig",
+    "Guarantee",
+    "JointRows",
     "Method",
     "PHASES",
     "PVConfig",
+    "PVUnits",
+    "ProfileSource",
+    "Reformulation",
     "RiskConfig",
     "ScenarioConfig",
     "SolverConfig",
     "StationConfig",
+    "Target",
     "TimeConfig",
     "TubeMode",
+    "VoltageRows",
 ]
 
 
@@ -72,12 +81,77 @@ class TubeMode(_StrEnum):
     ABSOLUTE = "absolute"
 
 
+class Target(_StrEnum):
+    """What ``risk.beta`` promises (docs/reliability.md)."""
+
+    JOINT = "joint"  # the whole closed-loop run has no violation
+    INDIVIDUAL = "individual"  # each uncertain row on its own (the paper's reading)
+
+
+class Allocation(_StrEnum):
+    """How the joint target is met (docs/reliability.md)."""
+
+    CONFORMAL = "conformal"  # one knob calibrated on the closed loop's outcome
+    ITERATIVE = "iterative"  # union bound, budget moved to the active rows
+    BONFERRONI = "bonferroni"  # union bound, budget split uniformly
+    ROBUST = "robust"  # no budget: the support box schedule
+
+
+class Guarantee(_StrEnum):
+    """Which promise the joint target's calibration makes."""
+
+    MARGINAL = "marginal"  # on average over the draw of the training days
+    CONFIDENT = "confident"  # for at least ``risk.confidence`` of the draws
+
+
+class Reformulation(_StrEnum):
+    """How a DR-CVaR value is evaluated: exactly or by its Lipschitz bound."""
+
+    EXACT = "exact"
+    LIPSCHITZ = "lipschitz"
+
+
+class VoltageRows(_StrEnum):
+    """Which voltage limits get LP rows."""
+
+    SCREENED = "screened"  # only where a limit can bind (same optimum)
+    ALL = "all"  # a row pair at every non-root node
+
+
+class JointRows(_StrEnum):
+    """The LPs of the joint target's candidates."""
+
+    SHARED = "shared"  # one LP for every candidate, warm updates
+    PER_CANDIDATE = "per-candidate"  # the per-row rows at each candidate, an LP each
+
+
+class EVModel(_StrEnum):
+    """The charging-demand error model (docs/data.md)."""
+
+    UNIFORM = "uniform"
+    POISSON = "poisson"
+    ACN = "acn"
+
+
+class ProfileSource(_StrEnum):
+    """Where demand and PV profiles come from."""
+
+    BUILTIN = "builtin"
+    SIMBENCH = "simbench"
+
+
+class PVUnits(_StrEnum):
+    """The PV units: the ``[[pv]]`` tables, or every PV site of the SimBench grid."""
+
+    LISTED = "listed"
+    SIMBENCH = "simbench"
+
+
 #: ``risk.target`` values and ``risk.allocation`` methods (docs/reliability.md).
-TARGETS = ("joint", "individual")
-ALLOCATIONS = ("conformal", "iterative", "bonferroni", "robust")
-GUARANTEES = ("marginal", "confident")
-#: ``data.pv_units``: the ``[[pv]]`` tables, or every PV site of the SimBench grid.
-PV_UNITS = ("listed", "simbench")
+TARGETS = tuple(t.value for t in Target)
+ALLOCATIONS = tuple(a.value for a in Allocation)
+GUARANTEES = tuple(g.value for g in Guarantee)
+PV_UNITS = tuple(u.value for u in PVUnits)
 #: The phases a device may sit on (three-phase feeders; "abc": balanced on all three, the
 #: only value a single-phase network accepts)
 PHASES = ("a", "b", "c", "abc")
@@ -321,33 +395,31 @@ class RiskConfig:
     dynamic_samples: int = 500
     tests: int = 5000
     rounds: int = 50
-    target: str = "joint"
-    allocation: str = "conformal"
+    target: Target = Target.JOINT
+    allocation: Allocation = Allocation.CONFORMAL
     folds: int = 5
-    guarantee: str = "marginal"
+    guarantee: Guarantee = Guarantee.MARGINAL
     confidence: float = 0.9
 
     def __post_init__(self) -> None:
         _finite(self.beta, "risk.beta")
         _check(0 < self.beta < 1, f"risk.beta = {self.beta} must be in (0, 1)")
-        _check(self.target in TARGETS,
-               f"risk.target = {self.target!r} must be one of {', '.join(TARGETS)}")
-        _check(self.allocation in ALLOCATIONS,
-               f"risk.allocation = {self.allocation!r} must be one of {', '.join(ALLOCATIONS)}")
-        _check(self.guarantee in GUARANTEES,
-               f"risk.guarantee = {self.guarantee!r} must be one of {', '.join(GUARANTEES)}")
+        for name, kind in (("target", Target), ("allocation", Allocation),
+                           ("guarantee", Guarantee)):
+            object.__setattr__(self, name, kind.parse(getattr(self, name), f"risk.{name}"))
         _finite(self.confidence, "risk.confidence")
         _check(0 < self.confidence < 1,
                f"risk.confidence = {self.confidence} must be in (0, 1): the share of training "
                "draws on which a confident run holds beta (e.g. 0.9)")
-        _check(self.guarantee == "marginal" or self.allocation in ("conformal", "robust"),
+        _check(self.guarantee is Guarantee.MARGINAL or self.allocation in (
+                   Allocation.CONFORMAL, Allocation.ROBUST),
                f"risk.guarantee = 'confident' is certified by the conformal calibration (or the "
                f"robust box); risk.allocation = {self.allocation!r} makes no confident promise: "
                "set risk.allocation = 'conformal'")
         if isinstance(self.epsilon, str):
             _check(self.epsilon == "auto",
                    f"risk.epsilon = {self.epsilon!r} must be a number >= 0 (MW) or 'auto'")
-            _check(self.target == "joint",
+            _check(self.target is Target.JOINT,
                    "risk.epsilon = 'auto' calibrates the radius for the joint target; set "
                    "risk.target = 'joint' (--target joint) or give a radius in MW "
                    "(--epsilon 0.001)")
@@ -392,23 +464,22 @@ class DataConfig:
     pv_months: tuple[int, ...] = (6, 7, 8)
     pv_csv: str | None = None
     ev_csv: str | None = None
-    ev_model: str = "uniform"
+    ev_model: EVModel = EVModel.UNIFORM
     ev_radius: float = 0.2
     # "simbench": per-node demand and per-unit PV from the SimBench grid of
     # case = "simbench:<code>" on profile_date (docs/data.md)
-    profile_source: str = "builtin"
+    profile_source: ProfileSource = ProfileSource.BUILTIN
     profile_date: str | None = None
     # "listed": the [[pv]] tables; "simbench": one PV unit per node with SimBench PV
     # generators, rated at their p_mw x scaling (expanded in the data stage)
-    pv_units: str = "listed"
+    pv_units: PVUnits = PVUnits.LISTED
 
     def __post_init__(self) -> None:
-        _check(self.profile_source in ("builtin", "simbench"),
-               f"data.profile_source = {self.profile_source!r} must be 'builtin' or 'simbench'")
-        _check(self.pv_units in PV_UNITS,
-               f"data.pv_units = {shown(self.pv_units)} must be one of "
-               f"{', '.join(repr(u) for u in PV_UNITS)}")
-        _check(self.pv_units != "simbench" or self.profile_source == "simbench",
+        for name, kind in (("profile_source", ProfileSource), ("pv_units", PVUnits),
+                           ("ev_model", EVModel)):
+            object.__setattr__(self, name, kind.parse(getattr(self, name), f"data.{name}"))
+        _check(self.pv_units is not PVUnits.SIMBENCH
+               or self.profile_source is ProfileSource.SIMBENCH,
                "data.pv_units = 'simbench' takes the PV units and their profiles from the "
                "SimBench grid: set data.profile_source = 'simbench' (and data.profile_date), "
                "or list the PV units as [[pv]] tables")
@@ -420,8 +491,6 @@ class DataConfig:
         for m in self.pv_months:
             _check(isinstance(m, int) and 1 <= m <= 12,
                    f"data.pv_months: {m!r} is not a month 1-12")
-        _check(self.ev_model in ("uniform", "poisson", "acn"),
-               f"data.ev_model = {self.ev_model!r} must be 'uniform', 'poisson' or 'acn'")
         _finite(self.ev_radius, "data.ev_radius")
         _check(0 <= self.ev_radius < 1, f"data.ev_radius = {self.ev_radius} must be in [0, 1)")
 
@@ -433,18 +502,18 @@ class SolverConfig:
     formulation: Formulation = Formulation.PROJECTED
     projection_tol: float = 1e-4
     time_limit_s: float = 600.0
-    tube_reformulation: str = "exact"
-    dr_reformulation: str = "lipschitz"
+    tube_reformulation: Reformulation = Reformulation.EXACT
+    dr_reformulation: Reformulation = Reformulation.LIPSCHITZ
     tube_mode: TubeMode = TubeMode.ABSOLUTE
     soft_penalty_per_unit: float = 1.0e5
     #: "screened": voltage rows only where a limit can bind (exact, docs/performance.md,
     #: "Thousands of nodes"); "all": a row pair at every non-root node (the full model).
-    voltage_rows: str = "screened"
+    voltage_rows: VoltageRows = VoltageRows.SCREENED
     #: the joint target's candidate LPs: "shared" (one LP for every candidate, rows at
     #: every node the error's support can reach, a grid of levels; warm updates) or
     #: "per-candidate" (each candidate's plan has the per-row projected rows at its
     #: level and radius, screened at them; an LP per candidate and fold: for large grids)
-    joint_rows: str = "shared"
+    joint_rows: JointRows = JointRows.SHARED
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "formulation",
@@ -454,15 +523,11 @@ class SolverConfig:
         _check(self.projection_tol > 0, "solver.projection_tol must be > 0")
         _finite(self.time_limit_s, "solver.time_limit_s")
         _check(self.time_limit_s > 0, "solver.time_limit_s must be > 0")
-        _check(self.tube_reformulation in ("exact", "lipschitz"),
-               "solver.tube_reformulation must be 'exact' or 'lipschitz'")
-        _check(self.dr_reformulation in ("exact", "lipschitz"),
-               "solver.dr_reformulation must be 'exact' or 'lipschitz'")
+        for name, kind in (("tube_reformulation", Reformulation),
+                           ("dr_reformulation", Reformulation), ("voltage_rows", VoltageRows),
+                           ("joint_rows", JointRows)):
+            object.__setattr__(self, name, kind.parse(getattr(self, name), f"solver.{name}"))
         _finite(self.soft_penalty_per_unit, "solver.soft_penalty_per_unit")
-        _check(self.voltage_rows in ("screened", "all"),
-               f"solver.voltage_rows must be 'screened' or 'all', got {self.voltage_rows!r}")
-        _check(self.joint_rows in ("shared", "per-candidate"),
-               f"solver.joint_rows must be 'shared' or 'per-candidate', got {self.joint_rows!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -505,7 +570,7 @@ class ScenarioConfig:
         _check(len(self.generators) > 0 or self.grid.substation_in_decision_rule,
                "generators: at least one generator is needed to absorb PV forecast errors "
                "(or set grid.substation_in_decision_rule = true)")
-        if self.data.pv_units == "simbench":
+        if self.data.pv_units is PVUnits.SIMBENCH:
             _check(self.case.startswith("simbench:"),
                    f"data.pv_units = 'simbench' needs a SimBench grid, case = 'simbench:<code>'; "
                    f"got case = {self.case!r}: list its PV units as [[pv]] tables instead")
@@ -516,7 +581,8 @@ class ScenarioConfig:
             buses = [item.bus for item in getattr(self, name)]
             dup = sorted({b for b in buses if buses.count(b) > 1})
             _check(not dup, f"{name}: more than one entry at bus {dup}; merge them into one")
-        if self.risk.target == "joint" and self.risk.allocation in ("iterative", "bonferroni"):
+        if self.risk.target is Target.JOINT and self.risk.allocation in (
+                Allocation.ITERATIVE, Allocation.BONFERRONI):
             _check(self.method is Method.WDR_MPC
                    and self.solver.formulation is Formulation.PROJECTED,
                    f"risk.allocation = {self.risk.allocation!r} (the union bound) is "

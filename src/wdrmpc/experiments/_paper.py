@@ -124,7 +124,7 @@ def paper_experiments() -> list[Experiment]:
             fixed={"tests": 5000, "rounds": 1},
             quick={"tests": 500, "periods": 4},
             quick_sweep={"seed": (0, 1), "variant": tuple(VARIANTS)},
-            description="Joint reliability and cost over 10 training draws (issue 13)",
+            description="Joint reliability and cost over 10 training draws",
         ))
         for variant, knob, values, quick_values in FRONTIER:
             exps.append(Experiment(

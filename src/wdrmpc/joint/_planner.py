@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from wdrmpc.config import Formulation, Method, ScenarioConfig
+from wdrmpc.config import Formulation, JointRows, Method, ScenarioConfig, Target
 from wdrmpc.dro import (
     Exact1D,
     LipschitzRows,
@@ -136,7 +136,7 @@ class JointPlanner:
         self.own_tube = config.method in (Method.NORMAL_MPC, Method.STATIC)
         radius = 0.0 if not self.own_tube or config.risk.auto_epsilon else config.risk.radius
         gain_cfg = dataclasses.replace(config, risk=dataclasses.replace(
-            config.risk, epsilon=radius, target="individual"))
+            config.risk, epsilon=radius, target=Target.INDIVIDUAL))
         self.base_stage1 = run_stage1(gain_cfg, data)
         self._own_cfg = gain_cfg
         self._own: dict[int, tuple[Any, Stage1Result]] = {}
@@ -287,7 +287,7 @@ class JointPlanner:
         level = self._candidate_level(alloc)
         if level is not None:  # the per-row rows at this candidate, screened at it
             own = dataclasses.replace(cfg, risk=dataclasses.replace(
-                cfg.risk, target="individual", beta=1.0 - level, epsilon=float(epsilon)))
+                cfg.risk, target=Target.INDIVIDUAL, beta=1.0 - level, epsilon=float(epsilon)))
             spec = select_voltage_rows(own, full, d)
             t1 = time.perf_counter()
             dr = build_dr(own, spec, d)
@@ -314,7 +314,7 @@ class JointPlanner:
     def _candidate_level(self, alloc: RiskAllocation) -> float | None:
         """The one level of ``alloc``'s static rows where ``solver.joint_rows =
         "per-candidate"`` gives it the per-row projected rows (None: the shared LP)."""
-        if (self.config.solver.joint_rows != "per-candidate"
+        if (self.config.solver.joint_rows is not JointRows.PER_CANDIDATE
                 or self.config.solver.formulation is not Formulation.PROJECTED):
             return None
         levels = np.unique(np.concatenate([np.ravel(alloc.applied(n)) for n in

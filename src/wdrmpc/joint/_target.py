@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from wdrmpc.config import Method, ScenarioConfig
+from wdrmpc.config import Allocation, Guarantee, Method, ScenarioConfig
 from wdrmpc.joint._conformal import calibrate_knob, per_row_allocation
 from wdrmpc.joint._planner import JointPlanner
 from wdrmpc.joint._union import calibrate_radius
@@ -44,7 +44,7 @@ def _risk(cfg: ScenarioConfig, *, epsilon_used: float, level_used: float | None,
     """The keys every joint run's ``risk`` section starts with."""
     risk = cfg.risk
     return {"target": "joint", "guarantee": risk.guarantee,
-            "confidence": risk.confidence if risk.guarantee == "confident" else None,
+            "confidence": risk.confidence if risk.guarantee is Guarantee.CONFIDENT else None,
             "beta": risk.beta, "epsilon": risk.epsilon, "epsilon_used": epsilon_used,
             "level_used": level_used, "box": box}
 
@@ -93,7 +93,7 @@ def _union(cfg: ScenarioConfig, planner: JointPlanner,
         eps = cal.epsilon
     else:
         eps = cfg.risk.radius
-    if (cal is not None and eps == cal.floor and cfg.risk.allocation == "iterative"
+    if (cal is not None and eps == cal.floor and cfg.risk.allocation is Allocation.ITERATIVE
             and cal.pilot is not None):
         plan = cal.pilot  # the calibration's own allocation at this radius, same data
     else:
@@ -150,7 +150,7 @@ def plan_joint(
     t0 = time.perf_counter()
     planner = JointPlanner(cfg, network, data)
     ckpt = Path(checkpoint) if checkpoint is not None else None
-    if cfg.risk.allocation == "robust":
+    if cfg.risk.allocation is Allocation.ROBUST:
         eps = 0.0 if cfg.risk.auto_epsilon else cfg.risk.radius
         alloc = per_row_allocation(planner, 0.0, eps, cfg.risk.beta)
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=ckpt,
@@ -161,7 +161,7 @@ def plan_joint(
             "estimate_joint": None, "calibration": None,
             "planning_s": time.perf_counter() - t0,
         }, data)
-    if cfg.risk.allocation == "conformal":
+    if cfg.risk.allocation is Allocation.CONFORMAL:
         return _conformal(cfg, planner, network, data, progress, ckpt, t0,
                           calibration_progress)
     return _union(cfg, planner, progress, t0)

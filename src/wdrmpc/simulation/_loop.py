@@ -11,7 +11,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from wdrmpc.config import Formulation, Method, ScenarioConfig
+from wdrmpc.config import (
+    Formulation,
+    Method,
+    Reformulation,
+    ScenarioConfig,
+    Target,
+    VoltageRows,
+)
 from wdrmpc.mpc import (
     DRTerms,
     PeriodResult,
@@ -315,14 +322,14 @@ def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: Scenario
     ``dominance = False`` keeps every node that can bind."""
     import dataclasses
 
-    if config.solver.voltage_rows == "all":
+    if config.solver.voltage_rows is VoltageRows.ALL:
         return spec
     form = config.solver.formulation
     lipschitz = form is Formulation.LIPSCHITZ or (
-        form is Formulation.PROJECTED and config.solver.dr_reformulation == "lipschitz")
+        form is Formulation.PROJECTED and config.solver.dr_reformulation is Reformulation.LIPSCHITZ)
     if config.method is Method.DETERMINISTIC or not margins:
         cap = "none"
-    elif config.risk.target != "individual":
+    elif config.risk.target is not Target.INDIVIDUAL:
         cap = "robust"  # rows at levels of their own: keep every row the support can reach
     else:
         cap = "lipschitz" if lipschitz else "exact"
