@@ -27,12 +27,28 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from wdrmpc.errors import WdrmpcError
 from wdrmpc.evaluation._reliability import _test_days, realise
+
+if TYPE_CHECKING:
+    from wdrmpc.data import ScenarioData
+    from wdrmpc.network import Network, PhaseNetwork
+    from wdrmpc.simulation import ClosedLoop
+
+
+class RunParts(Protocol):
+    """What the AC check reads of a run (:class:`wdrmpc.RunResult` has it)."""
+
+    @property
+    def loop(self) -> ClosedLoop: ...
+    @property
+    def data(self) -> ScenarioData: ...
+    @property
+    def network(self) -> Network | PhaseNetwork: ...
 
 __all__ = ["ACValidation", "ac_validate", "reactive_injections"]
 
@@ -136,13 +152,17 @@ def reactive_injections(loop: Any) -> np.ndarray:
     return q
 
 
-def _parts(result_or_loop: Any, data: Any, network: Any) -> tuple[Any, Any, Any]:
-    if hasattr(result_or_loop, "loop"):
+def _parts(result_or_loop: RunParts | ClosedLoop, data: ScenarioData | None,
+           network: Network | PhaseNetwork | None
+           ) -> tuple[ClosedLoop, ScenarioData, Network | PhaseNetwork]:
+    from wdrmpc.simulation import ClosedLoop
+
+    if isinstance(result_or_loop, ClosedLoop):
+        loop = result_or_loop
+    else:
         loop = result_or_loop.loop
         data = result_or_loop.data if data is None else data
         network = result_or_loop.network if network is None else network
-    else:
-        loop = result_or_loop
     if data is None or network is None:
         raise TypeError(
             "ac_validate needs the scenario data and the network: pass a RunResult, "
@@ -152,9 +172,9 @@ def _parts(result_or_loop: Any, data: Any, network: Any) -> tuple[Any, Any, Any]
 
 
 def ac_validate(
-    result_or_loop: Any,
-    data: Any = None,
-    network: Any = None,
+    result_or_loop: RunParts | ClosedLoop,
+    data: ScenarioData | None = None,
+    network: Network | PhaseNetwork | None = None,
     *,
     n_scenarios: int = 10000,
     rng: np.random.Generator | int | None = None,
@@ -228,8 +248,11 @@ def ac_validate(
 
         return ACValidation(**phase_ac_validate(loop, data, n_scenarios=int(n_scenarios),
                                                 rng=rng, chunk_flows=chunk_flows))
-    from wdrmpc.network import ac_power_flow
+    from wdrmpc.network import Network, ac_power_flow
 
+    if not isinstance(network, Network):
+        raise TypeError(f"a single-phase closed loop is checked on its Network, got "
+                        f"{type(network).__name__}")
     spec = loop.spec
     tl = int(np.asarray(loop.pg).shape[0])
     n_nodes = int(network.n_nodes)
