@@ -8,7 +8,7 @@ and no stations. Per step: wall time, the process's peak RSS after it and, with
 the step down: run once without it for the times). Steps: the grid (``load_network``:
 SimBench load and conversion), its relative profiles (``simbench_year``), the PV sites
 (``expand_pv_units``), the scenario data (``from_config``: demand, PV samples, EV), the
-same PV samples through the full-year ``(T, R)`` profile array (``_unit_profiles``, for
+same PV samples through the full-year ``(T, R)`` profile array (``unit_profiles``, for
 comparison), and stage 1 (tubes and
 gains). Numbers in docs/network.md ("simbench-mvlv-rural") come from it.
 """
@@ -23,8 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from wdrmpc.config import load_config
-from wdrmpc.data import expand_pv_units, from_config
-from wdrmpc.data._simbench import _unit_profiles, simbench_year
+from wdrmpc.data import expand_pv_units, from_config, simbench_year, unit_profiles
 from wdrmpc.network import load_network
 from wdrmpc.simulation import run_stage1
 
@@ -68,7 +67,7 @@ def _one(name: str, trace: bool) -> None:
     full = dataclasses.replace(full, risk=dataclasses.replace(
         full.risk, target="individual", epsilon=0.001))  # stage 1 needs a radius
     data = _step("from_config", lambda: from_config(full, np.random.default_rng(0)), trace)
-    _step("(T, R) profiles", lambda: _unit_profiles(simbench_year(cfg.case),
+    _step("(T, R) profiles", lambda: unit_profiles(simbench_year(cfg.case),
                                                    [u.bus for u in full.pv]), trace)
     if full.stations:
         _step("stage 1", lambda: run_stage1(full, data), trace)

@@ -18,8 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from wdrmpc.network import ac_power_flow, bus_map, lindistflow, load_network
-from wdrmpc.network._pandapower import SIMBENCH_MV_CODES, run_pandapower_loads_only, simbench_net
+from wdrmpc.network import (
+    SIMBENCH_MV_CODES,
+    ac_power_flow,
+    bus_map,
+    lindistflow,
+    load_network,
+    run_pandapower_loads_only,
+    simbench_net,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

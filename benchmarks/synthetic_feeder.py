@@ -187,8 +187,8 @@ def simbench_mv_config(code: str, *, template: str = "simbench-mv-rural",
       template.
     """
     from wdrmpc.config import GeneratorConfig, PVConfig, load_config
-    from wdrmpc.data._simbench import dispatchable_units, simbench_year
-    from wdrmpc.network._pandapower import simbench_net
+    from wdrmpc.data import dispatchable_units, simbench_year
+    from wdrmpc.network import simbench_net
 
     base = load_config(template)
     case = f"simbench:{code}"

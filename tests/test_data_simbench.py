@@ -72,7 +72,7 @@ def test_pv_split_forecast_and_distinct_units(year: sbd.SimbenchYear, config: ob
     assert len(pv.train_days) + len(pv.test_days) == 123 - 1  # May-Aug minus the run day
     # forecast: mean of the June training days (the run day's month) per slot and unit
     june = (pv.train_days >= 152) & (pv.train_days < 182)
-    raw = sbd._unit_profiles(year, buses)
+    raw = sbd.unit_profiles(year, buses)
     rows = sbd._slot_rows(0, 24, 1.0, 8)
     days = pv.train_days[june]
     samples = raw[days[:, None, None] * 96 + rows[None]].mean(axis=2)

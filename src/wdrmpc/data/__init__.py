@@ -21,10 +21,13 @@ from wdrmpc.data._io import SERIES_KINDS, read_series
 from wdrmpc.data._price import builtin_price_day, price_per_mwh
 from wdrmpc.data._pv import PvHistory, pv_days_per_unit, split_pv_days
 from wdrmpc.data._scenario import EV_MODELS, ScenarioData, build_scenario_data, from_config
-from wdrmpc.data._simbench import expand_pv_units
+from wdrmpc.data._simbench import dispatchable_units, expand_pv_units, simbench_year, unit_profiles
 from wdrmpc.data._time import clock_axis, hour_of_day, slot_of_day
 
 __all__ = [
+    "dispatchable_units",
+    "simbench_year",
+    "unit_profiles",
     "BUNDLE_FILES",
     "EV_MODELS",
     "SERIES_KINDS",

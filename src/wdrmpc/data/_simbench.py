@@ -52,6 +52,7 @@ __all__ = [
     "simbench_demand_multiplier",
     "simbench_pv_samples",
     "simbench_year",
+    "unit_profiles",
 ]
 
 SIMBENCH_YEAR = 2016
@@ -261,7 +262,7 @@ def _mix_rows(year: SimbenchYear, mixes: tuple[tuple[tuple[str, float], ...], ..
     return out
 
 
-def _unit_profiles(year: SimbenchYear, pv_buses: list[int]) -> np.ndarray:
+def unit_profiles(year: SimbenchYear, pv_buses: list[int]) -> np.ndarray:
     """``(T, R)`` per-unit PV profile of each configured PV bus over the whole year.
 
     The reference form (``T x R`` floats: 160 MB for the 569 units of

@@ -37,10 +37,18 @@ from wdrmpc.network._model import (
     cumulative_impedance,
     path_matrix_from_parent,
 )
-from wdrmpc.network._pandapower import bus_map, from_pandapower, simbench_net
+from wdrmpc.network._pandapower import (
+    SIMBENCH_MV_CODES,
+    bus_map,
+    from_pandapower,
+    run_pandapower_loads_only,
+    simbench_net,
+)
 from wdrmpc.network._threephase import PhaseNetwork, available_feeders, load_feeder
 
 __all__ = [
+    "SIMBENCH_MV_CODES",
+    "run_pandapower_loads_only",
     "DssFlow",
     "LinDist3Flow",
     "Network",
