@@ -198,7 +198,7 @@ def _same(a: dict, b: dict, atol: float = 1e-12) -> None:
 
 
 def test_reductions_equal_the_plain_form_on_a_random_feeder(result) -> None:
-    from wdrmpc.evaluation._reliability import _fold, _voltage_groups
+    from wdrmpc.evaluation._fast import fold_days, voltage_groups
 
     loop, net, days, data = _random_feeder_loop(result)
     rng = np.random.default_rng(4)
@@ -217,11 +217,11 @@ def test_reductions_equal_the_plain_form_on_a_random_feeder(result) -> None:
     few = _plain(loop, {"net": net}, w[:12], xi[:12])
     _same(fast_violations(loop, w[:12], xi[:12]), few, atol=1e-9)
     # the test does exercise the reductions: folded units and grouped nodes
-    fold = _fold(days[:, :loop.pg.shape[0]])
+    fold = fold_days(days[:, :loop.pg.shape[0]])
     assert fold.refs.size == 5  # 3 shared profiles + 2 units of their own
     assert fold.weight[11] == 0.0
     assert fold.weight[8] < 0
-    groups = _voltage_groups(loop, fold)
+    groups = voltage_groups(loop, fold)
     assert groups.n_groups < (net.n_nodes - 1) * 0.8
 
 
@@ -231,7 +231,7 @@ def test_the_equality_check_fails_on_a_wrong_reduction(result, monkeypatch) -> N
     changes the numbers it compares."""
     import dataclasses
 
-    import wdrmpc.evaluation._reliability as rel
+    import wdrmpc.evaluation._fast as rel
 
     loop, _, days, data = _random_feeder_loop(result)
     rng = np.random.default_rng(4)
@@ -241,7 +241,7 @@ def test_the_equality_check_fails_on_a_wrong_reduction(result, monkeypatch) -> N
     _same(fast_violations(loop, w, xi), plain)
     r = xi.shape[2]
     with monkeypatch.context() as m:  # every unit folded into the first one's feature
-        m.setattr(rel, "_fold", lambda x: rel._Fold(
+        m.setattr(rel, "fold_days", lambda x: rel._Fold(
             refs=np.zeros(1, dtype=np.int64), cls=np.zeros(r, dtype=np.int64),
             weight=np.ones(r)))
         with pytest.raises(AssertionError):
@@ -250,14 +250,14 @@ def test_the_equality_check_fails_on_a_wrong_reduction(result, monkeypatch) -> N
         m.setattr(rel, "_SKIP_PU", -1.0)
         with pytest.raises(AssertionError):
             _same(fast_violations(loop, w, xi), plain)
-    real_groups = rel._voltage_groups
+    real_groups = rel.voltage_groups
     with monkeypatch.context() as m:  # each group judged by its mean nominal voltage
         def mean_voltage(lp, fold):
             g = real_groups(lp, fold)
             mid = 0.5 * (g.v_hi + g.v_lo)
             return dataclasses.replace(g, v_hi=mid, v_lo=mid)
 
-        m.setattr(rel, "_voltage_groups", mean_voltage)
+        m.setattr(rel, "voltage_groups", mean_voltage)
         with pytest.raises(AssertionError):
             _same(fast_violations(loop, w, xi), plain)
 
