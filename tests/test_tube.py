@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from wdrmpc.errors import TubeError
 from wdrmpc.tube import (
@@ -68,20 +70,99 @@ def test_design_gain_solves_each_design_once(monkeypatch: pytest.MonkeyPatch) ->
     calls: list[tuple[float, float | None]] = []
     real = _gain._design_lmi
 
-    def counting(a: np.ndarray, b: np.ndarray, w: np.ndarray, **kw: object) -> np.ndarray:
+    def counting(a: np.ndarray, b: np.ndarray, w: np.ndarray,
+                 **kw: object) -> tuple[np.ndarray, float]:
         calls.append((float(b[0, 0]), kw["u_max"]))  # type: ignore[arg-type]
         return real(a, b, w, **kw)  # type: ignore[arg-type]
 
     _gain._design_scalar_cached.cache_clear()
     monkeypatch.setattr(_gain, "_design_lmi", counting)
-    k1 = design_gain(1.0)
-    assert design_gain(1.0) == k1
-    assert design_gain(1.0, w_max=0.01) == k1
+    k1 = design_gain(1.0, solver="CLARABEL")
+    assert design_gain(1.0, solver="CLARABEL") == k1
+    assert design_gain(1.0, w_max=0.01, solver="CLARABEL") == k1
     assert calls == [(1.0, None)]
-    assert design_gain(1.0, w_max=1.0, u_max=2.0) == design_gain(1.0, w_max=2.0, u_max=4.0)
-    design_gain(0.5)
+    assert design_gain(1.0, w_max=1.0, u_max=2.0, solver="CLARABEL") == design_gain(
+        1.0, w_max=2.0, u_max=4.0, solver="CLARABEL")
+    design_gain(0.5, solver="CLARABEL")
+    assert calls == [(1.0, None), (1.0, 2.0), (0.5, None)]
+    design_gain(0.5)  # the closed form never builds the LMI
     assert calls == [(1.0, None), (1.0, 2.0), (0.5, None)]
     _gain._design_scalar_cached.cache_clear()  # later tests design with the real solver
+
+
+def test_design_gain_default_needs_no_cvxpy() -> None:
+    """The default design is the closed form: a fresh interpreter never imports cvxpy."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from wdrmpc.tube import design_gain; "
+            "k = design_gain(0.5, w_max=0.2, u_max=1.0, e_max=0.5); "
+            "print(k, 'cvxpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["-2.0", "False"]
+
+
+@pytest.mark.parametrize(("dt", "u_ratio", "e_max", "n_lambda"), [
+    (1.0, None, None, 49),
+    (1.0, 1.002, None, 49),   # the input bound excludes deadbeat on the whole grid
+    (0.25, 1.0007, None, 49),
+    (1.0, 1.0005, None, 5),
+    (2.0, None, 1.2, 49),     # the error bound leaves only small lambda
+    (1.0, 1.05, 1.05, 49),
+    (0.5, 1.15, None, 1),     # lambda = 0.5 only
+    (3.0, 2.0, 1.5, 2),
+])
+def test_closed_form_gain_equals_cvxpy_lmi(dt: float, u_ratio: float | None,
+                                           e_max: float | None, n_lambda: int) -> None:
+    """The exact scalar optimum is the LMI's: same smallest trace, same gain (the gain to
+    the solver's tolerance: trace(P) is flat in a_cl at the deadbeat gain), and the
+    closed-form (P, Y = K P, lambda) satisfies every LMI of the design."""
+    from wdrmpc.tube import _gain
+
+    u_max = None if u_ratio is None else u_ratio / dt  # w_max = 1: u_max >= 1/dt needed
+    k, p, lam = _gain._design_scalar_exact(dt, u_max=u_max, e_max=e_max, n_lambda=n_lambda)
+    k_lmi, trace = _gain._design_lmi(np.array([[1.0]]), np.array([[dt]]),
+                                     np.array([[-1.0], [1.0]]), u_max=u_max, e_max=e_max,
+                                     n_lambda=n_lambda, solver="CLARABEL")
+    assert p == pytest.approx(trace, rel=1e-6)
+    assert k == pytest.approx(float(k_lmi[0, 0]), abs=1e-4 / dt)
+    acl = p + dt * k * p
+    for w in (-1.0, 1.0):
+        blk = np.array([[lam * p, 0.0, acl], [0.0, 1.0 - lam, w], [acl, w, p]])
+        assert np.linalg.eigvalsh(blk).min() >= -1e-9 * p
+    if u_max is not None:
+        assert (k * p) ** 2 <= u_max**2 * p * (1 + 1e-9)
+    if e_max is not None:
+        assert p <= e_max**2 * (1 + 1e-9)
+    if u_ratio is not None and u_ratio < 1.004 and n_lambda > 1:
+        assert abs(1.0 + dt * k) > 1e-3  # not the deadbeat gain: the input bound moved it
+
+
+@settings(max_examples=15, deadline=None)
+@given(dt=st.floats(0.1, 4.0), u_ratio=st.one_of(st.none(), st.floats(1.001, 3.0)),
+       e_max=st.one_of(st.none(), st.floats(1.02, 3.0)),
+       n_lambda=st.sampled_from([1, 3, 9]))
+def test_closed_form_gain_equals_cvxpy_lmi_property(dt: float, u_ratio: float | None,
+                                                    e_max: float | None,
+                                                    n_lambda: int) -> None:
+    """Both designs agree on feasibility, the smallest trace(P) and the gain."""
+    from wdrmpc.tube import _gain
+
+    u_max = None if u_ratio is None else u_ratio / dt
+    try:
+        _, p, _ = _gain._design_scalar_exact(dt, u_max=u_max, e_max=e_max, n_lambda=n_lambda)
+    except TubeError:
+        with pytest.raises(TubeError, match="infeasible"):
+            _gain._design_lmi(np.array([[1.0]]), np.array([[dt]]), np.array([[-1.0], [1.0]]),
+                              u_max=u_max, e_max=e_max, n_lambda=n_lambda, solver="CLARABEL")
+        return
+    k_lmi, trace = _gain._design_lmi(np.array([[1.0]]), np.array([[dt]]),
+                                     np.array([[-1.0], [1.0]]), u_max=u_max, e_max=e_max,
+                                     n_lambda=n_lambda, solver="CLARABEL")
+    assert p == pytest.approx(trace, rel=1e-6)
+    assert design_gain(dt, u_max=u_max, e_max=e_max, n_lambda=n_lambda) == pytest.approx(
+        float(k_lmi[0, 0]), abs=1e-4 / dt)
 
 
 def test_design_gain_infeasible_input_bound() -> None:

@@ -9,6 +9,7 @@ Balakrishnan & Morari 1996 and Boyd et al. 1994, Ch. 5-6). See :func:`design_gai
 
 from __future__ import annotations
 
+import math
 import warnings
 from functools import lru_cache
 from typing import Any
@@ -116,7 +117,7 @@ def design_gain(
     u_max: float | None = None,
     e_max: float | None = None,
     n_lambda: int = _DEFAULT_N_LAMBDA,
-    solver: str = "CLARABEL",
+    solver: str = "closed-form",
 ) -> float:
     r"""Design ``K`` by the minimal invariant-ellipsoid LMI.
 
@@ -145,12 +146,17 @@ def design_gain(
     The disturbance is scaled to ``w_max = 1`` before solving (and ``u_max``,
     ``e_max`` with it), so the problem is well conditioned for MWh-sized data.
 
-    For the scalar integrator this LMI has the closed-form optimum
-    ``K = -1/dt`` (deadbeat, ``a_cl = 0``, invariant interval ``[-w_max, w_max]``):
-    any ``a_cl != 0`` needs ``P >= w_max^2 / (1 - |a_cl|)^2``. The input bound
-    does not change ``K``: ``|K| * sqrt(P) = w_max / dt`` for every
-    ``a_cl in [0, 1)``; it only makes the design infeasible when
-    ``u_max < w_max / dt``. The solver returns ``K`` to its tolerance.
+    For the scalar integrator each ``lambda``'s problem is one-dimensional and is
+    solved exactly (``solver="closed-form"``, the default; no SDP solver): with
+    ``w_max = 1`` and ``a = a_cl``, the LMIs hold iff ``a^2 < lambda`` and
+    ``P >= lambda / ((lambda - a^2) (1 - lambda))``, the input bound iff
+    ``K^2 P <= u_max^2`` and the error bound iff ``P <= e_max^2``. The smallest
+    ``P`` is at ``a = 0``: the deadbeat ``K = -1/dt`` with ``P = 1 / (1 - lambda)``,
+    unless ``u_max`` excludes it at that ``lambda`` (``u_max^2 dt^2 < 1 / (1 - lambda)``);
+    then ``a`` is the smallest root of ``(1 - a)^2 = c (lambda - a^2)``,
+    ``c = u_max^2 dt^2 (1 - lambda) / lambda``, feasible iff ``u_max >= w_max / dt``.
+    ``solver="CLARABEL"`` or ``"SCS"`` solves the same LMIs with cvxpy and returns
+    ``K`` to the solver's tolerance (the tests check both agree).
 
     Parameters
     ----------
@@ -164,8 +170,9 @@ def design_gain(
         Optional bound on the error set, ``E ⊆ [-e_max, e_max]`` (MWh).
     n_lambda : int, default 49
         Number of grid points for the S-procedure multiplier ``lambda``.
-    solver : str, default "CLARABEL"
-        cvxpy SDP solver ("CLARABEL" or "SCS").
+    solver : str, default "closed-form"
+        ``"closed-form"`` (the exact scalar optimum per ``lambda``), or a cvxpy SDP
+        solver for the LMIs (``"CLARABEL"`` or ``"SCS"``).
 
     Returns
     -------
@@ -183,13 +190,13 @@ def design_gain(
     Notes
     -----
     The result is deterministic (fixed grid, fixed solver) and cached on its
-    arguments; cvxpy is imported only when the first design is solved.
+    arguments; cvxpy is imported only when a design is solved with an SDP solver.
 
     Examples
     --------
     >>> k = design_gain(1.0)
-    >>> abs(1.0 + k) < 1e-4
-    True
+    >>> k
+    -1.0
     """
     dt = _check_dt(dt_h)
     if not (np.isfinite(w_max) and w_max > 0):
@@ -200,8 +207,8 @@ def design_gain(
     if int(n_lambda) != n_lambda or n_lambda < 1:
         raise ValueError(f"n_lambda must be a positive integer, got {n_lambda!r}")
     solver_u = str(solver).upper()
-    if solver_u not in ("CLARABEL", "SCS"):
-        raise ValueError(f"solver must be 'CLARABEL' or 'SCS', got {solver!r}")
+    if solver_u not in ("CLOSED-FORM", "CLARABEL", "SCS"):
+        raise ValueError(f"solver must be 'closed-form', 'CLARABEL' or 'SCS', got {solver!r}")
     u_scaled = None if u_max is None else float(u_max) / float(w_max)
     e_scaled = None if e_max is None else float(e_max) / float(w_max)
     k = _design_scalar_cached(float(dt), u_scaled, e_scaled, int(n_lambda), solver_u)
@@ -213,11 +220,55 @@ def design_gain(
 def _design_scalar_cached(
     dt: float, u_max: float | None, e_max: float | None, n_lambda: int, solver: str
 ) -> float:
+    if solver == "CLOSED-FORM":
+        return _design_scalar_exact(dt, u_max=u_max, e_max=e_max, n_lambda=n_lambda)[0]
     a = np.array([[1.0]])
     b = np.array([[dt]])
     w_vertices = np.array([[-1.0], [1.0]])
-    k = _design_lmi(a, b, w_vertices, u_max=u_max, e_max=e_max, n_lambda=n_lambda, solver=solver)
+    k, _ = _design_lmi(a, b, w_vertices, u_max=u_max, e_max=e_max, n_lambda=n_lambda,
+                       solver=solver)
     return float(k[0, 0])
+
+
+def _lambda_grid(n_lambda: int) -> NDArray[np.float64]:
+    return np.linspace(0.01, 0.99, n_lambda) if n_lambda > 1 else np.array([0.5])
+
+
+def _infeasible() -> TubeError:
+    return TubeError(
+        "the invariant-ellipsoid LMI for the feedback gain is infeasible for every "
+        "lambda on the grid; relax u_max / e_max (a scalar integrator needs "
+        "u_max >= w_max / dt) or pass a gain explicitly"
+    )
+
+
+def _design_scalar_exact(
+    dt: float, *, u_max: float | None, e_max: float | None, n_lambda: int
+) -> tuple[float, float, float]:
+    """The LMI design for ``A = 1``, ``B = dt``, ``w_max = 1``, solved exactly per lambda
+    (see :func:`design_gain`) with the same selection over the grid as :func:`_design_lmi`:
+    ``(K, P, lambda)`` of the smallest ``P``."""
+    best_val = np.inf
+    best: tuple[float, float, float] | None = None
+    for lv in _lambda_grid(n_lambda):
+        lam = float(lv)
+        a_cl = 0.0
+        if u_max is not None:
+            c = (u_max * dt) ** 2 * (1.0 - lam) / lam
+            if c * lam < 1.0:  # the deadbeat gain exceeds the input bound at this lambda
+                disc = 1.0 - (1.0 + c) * (1.0 - c * lam)
+                if disc < 0.0:  # u_max < 1 / dt: no a_cl meets it
+                    continue
+                a_cl = (1.0 - c * lam) / (1.0 + math.sqrt(disc))  # the smaller root
+        p = lam / ((lam - a_cl * a_cl) * (1.0 - lam))
+        if e_max is not None and p > e_max * e_max:
+            continue
+        if p < best_val - 1e-12:
+            best_val = p
+            best = ((a_cl - 1.0) / dt, p, lam)
+    if best is None:
+        raise _infeasible()
+    return best
 
 
 def _design_lmi(
@@ -229,8 +280,9 @@ def _design_lmi(
     e_max: float | None,
     n_lambda: int,
     solver: str,
-) -> NDArray[np.float64]:
-    """Solve the invariant-ellipsoid LMI for general ``(A, B)``; return ``K`` (m, n)."""
+) -> tuple[NDArray[np.float64], float]:
+    """Solve the invariant-ellipsoid LMI for general ``(A, B)``: ``K`` (m, n) and the
+    smallest ``trace(P)`` over the grid."""
     import cvxpy as cp  # lazy: slow import
 
     n, m = b.shape
@@ -264,8 +316,7 @@ def _design_lmi(
     prob = cp.Problem(cp.Minimize(cp.trace(p_var)), cons)
     best_val = np.inf
     best_k: NDArray[np.float64] | None = None
-    grid = np.linspace(0.01, 0.99, n_lambda) if n_lambda > 1 else np.array([0.5])
-    for lv in grid:
+    for lv in _lambda_grid(n_lambda):
         lam.value = float(lv)
         one_minus.value = float(1.0 - lv)
         try:
@@ -281,12 +332,8 @@ def _design_lmi(
             best_val = val
             best_k = np.asarray(y_var.value @ np.linalg.inv(p_var.value), dtype=float)
     if best_k is None:
-        raise TubeError(
-            "the invariant-ellipsoid LMI for the feedback gain is infeasible for every "
-            "lambda on the grid; relax u_max / e_max (a scalar integrator needs "
-            "u_max >= w_max / dt) or pass a gain explicitly"
-        )
-    return best_k
+        raise _infeasible()
+    return best_k, best_val
 
 
 def _check_dt(dt_h: float) -> float:
