@@ -340,3 +340,12 @@ def test_frontier_point_labels_do_not_overlap() -> None:
     overlaps = [(i, j) for i in range(len(boxes)) for j in range(i)
                 if boxes[i].overlaps(boxes[j])]
     assert overlaps == []
+
+
+def test_trajectories_file_is_what_to_netcdf_writes(short_run, tmp_path) -> None:
+    """The run writes trajectories.nc through the h5netcdf store directly (no dask
+    scheduler query): the same file, to the byte, as ``Dataset.to_netcdf``."""
+    res, out = short_run
+    ref = tmp_path / "ref.nc"
+    res.trajectories.to_netcdf(ref, engine="h5netcdf")
+    assert (out / "trajectories.nc").read_bytes() == ref.read_bytes()

@@ -115,7 +115,7 @@ class RunResult:
         path.unlink(missing_ok=True)
         written = []
         nc = out_dir / "trajectories.nc"
-        _atomic(nc, lambda tmp: self.trajectories.to_netcdf(tmp, engine="h5netcdf"))
+        _atomic(nc, functools.partial(_write_netcdf, self.trajectories))
         written.append(nc)
         figures = [("power.png", self.plot_power), ("voltage.png", self.plot_voltage),
                    ("generators.png", self.plot_generators),
@@ -135,6 +135,21 @@ class RunResult:
         write_json_atomic(path, self.summary.as_dict())
         written.append(path)
         return written
+
+
+def _write_netcdf(ds: xr.Dataset, path: Path) -> None:
+    """``ds`` as a netCDF-4 file through h5netcdf: what ``ds.to_netcdf(path,
+    engine="h5netcdf")`` writes for in-memory data, without its query of the dask
+    scheduler (importing dask and distributed, about 0.8 s, for arrays that are never
+    chunked), so with an explicit HDF5 lock."""
+    from xarray.backends import H5NetCDFStore
+    from xarray.backends.locks import HDF5_LOCK
+
+    store = H5NetCDFStore.open(path, mode="w", lock=HDF5_LOCK)
+    try:
+        ds.dump_to_store(store)
+    finally:
+        store.close()
 
 
 def _savefig(fig: Figure, path: Path) -> None:
