@@ -216,3 +216,91 @@ def test_from_config_getattr() -> None:
     # the multiplier is the profile's shape (peak 1): grid.load_scale scales the case loads
     # once, in the stage-2 spec (it was applied in both places, squaring it)
     assert d.demand_multiplier.max() == pytest.approx(1.0)
+
+
+# ------------------------------------------------------------------ PV cache
+@pytest.fixture
+def pv_module(monkeypatch: pytest.MonkeyPatch):
+    """wdrmpc.data._pv with its in-process cache emptied before and after the test."""
+    from wdrmpc.data import _pv
+
+    _pv._yearly_pu.cache_clear()
+    yield _pv
+    _pv._yearly_pu.cache_clear()
+
+
+def test_pv_cache_returns_the_computed_arrays(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                             pv_module) -> None:
+    """The cached yearly PV array is the pvlib computation to the bit, read back without
+    computing again; another weather file gets its own entry."""
+    pv = pv_module
+    monkeypatch.setenv("WDRMPC_CACHE_DIR", str(tmp_path))
+    path = str(pv.tmy_path("723170TYA.CSV"))
+    computed = pv._compute_yearly_pu(path)
+    first = pv._yearly_pu(path)  # computes and writes the cache entry
+    entries = list(tmp_path.glob("pv-*.npz"))
+    assert entries == [pv._cache_file(path)]
+    calls: list[str] = []
+    monkeypatch.setattr(pv, "_compute_yearly_pu", calls.append)
+    pv._yearly_pu.cache_clear()
+    again = pv._yearly_pu(path)  # from the file: no computation
+    assert calls == []
+    for a, b, c in zip(computed, first, again, strict=True):
+        assert a.dtype == b.dtype == c.dtype
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+        assert not c.flags.writeable
+    assert pv._cache_file(str(pv.tmy_path("703165TY.csv"))) != entries[0]
+
+
+def test_pv_cache_key_follows_the_file_and_a_bad_entry_is_recomputed(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, pv_module) -> None:
+    pv = pv_module
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("WDRMPC_CACHE_DIR", str(cache))
+    src = pv.tmy_path("723170TYA.CSV")
+    copy = tmp_path / "copy.csv"
+    copy.write_bytes(src.read_bytes())
+    assert pv._cache_file(str(copy)) == pv._cache_file(str(src))  # content, not name
+    text = src.read_text().splitlines(keepends=True)
+    text[10] = text[10].replace(",", ", ", 1)  # one more byte: another entry
+    copy.write_text("".join(text))
+    assert pv._cache_file(str(copy)) != pv._cache_file(str(src))
+    entry = pv._cache_file(str(src))
+    assert entry is not None
+    cache.mkdir()
+    entry.write_bytes(b"not an npz file")
+    pu, months = pv._yearly_pu(str(src))
+    np.testing.assert_array_equal(pu, pv._compute_yearly_pu(str(src))[0])
+    with np.load(entry) as z:  # written again, whole
+        np.testing.assert_array_equal(z["pu"], pu)
+        np.testing.assert_array_equal(z["months"], months)
+
+
+def test_pv_cache_off_writes_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                     pv_module) -> None:
+    pv = pv_module
+    monkeypatch.setenv("WDRMPC_CACHE_DIR", "off")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert pv.cache_dir() is None
+    pu, _ = pv._yearly_pu(str(pv.tmy_path("723170TYA.CSV")))
+    assert pu.shape == (365, 24)
+    assert list(tmp_path.rglob("*")) == []
+    monkeypatch.delenv("WDRMPC_CACHE_DIR")
+    assert pv.cache_dir() == tmp_path / "wdrmpc"
+
+
+def test_pv_from_the_cache_does_not_import_pvlib(tmp_path: Path) -> None:
+    """A fresh interpreter that finds the entry never imports pvlib (nor scipy.optimize)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys; from wdrmpc.data import pv_days_per_unit; "
+            "d = pv_days_per_unit('723170TYA.CSV'); "
+            "print(d.shape, 'pvlib' in sys.modules, 'scipy.optimize' in sys.modules)")
+    env = {**os.environ, "WDRMPC_CACHE_DIR": str(tmp_path)}
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           check=True, env=env).stdout.strip() for _ in range(2)]
+    assert runs == ["(92, 24) True True", "(92, 24) False False"]

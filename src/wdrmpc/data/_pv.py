@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import datetime as _dt
 import functools
+import hashlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +31,8 @@ import numpy as np
 
 from wdrmpc.errors import DataError
 
-__all__ = ["PV_MODEL", "PvHistory", "pv_days_per_unit", "split_pv_days", "tmy_path"]
+__all__ = ["PV_MODEL", "PvHistory", "cache_dir", "pv_days_per_unit", "split_pv_days",
+           "tmy_path"]
 
 #: Parameters of the per-unit PV chain (documented in docs/data.md).
 PV_MODEL: dict[str, float] = {
@@ -72,9 +75,79 @@ def tmy_path(name: str) -> Path:
     return cand
 
 
+def cache_dir() -> Path | None:
+    """Folder of the computed yearly PV arrays: ``$WDRMPC_CACHE_DIR`` (``off``: no cache),
+    else ``$XDG_CACHE_HOME/wdrmpc``, else ``~/.cache/wdrmpc``."""
+    env = os.environ.get("WDRMPC_CACHE_DIR")
+    if env is not None:
+        return None if env.strip().lower() in ("", "off") else Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "wdrmpc"
+
+
+def _cache_file(path: str) -> Path | None:
+    """Where the yearly array of TMY file ``path`` is kept: named by a hash of everything
+    it depends on (the file's bytes, this module's source, which holds the model and its
+    parameters, and the pvlib, pandas and numpy versions); None without a cache folder or
+    an installed pvlib's version."""
+    folder = cache_dir()
+    if folder is None:
+        return None
+    versions = [_installed("pvlib"), _installed("pandas"), f"numpy-{np.__version__}"]
+    if None in versions:
+        return None
+    h = hashlib.sha256()
+    for part in (Path(path).read_bytes(), Path(__file__).read_bytes(),
+                 ";".join(str(v) for v in versions).encode()):
+        h.update(hashlib.sha256(part).digest())
+    return folder / f"pv-{h.hexdigest()[:40]}.npz"
+
+
+def _installed(package: str) -> str | None:
+    """``<package>-<version>.dist-info`` of the installed package, found without importing
+    it (pvlib's import is slow); None if it is not installed as one distribution."""
+    import importlib.util
+
+    spec = importlib.util.find_spec(package)
+    if spec is None or spec.origin is None:
+        return None
+    dist = sorted(p.name for p in Path(spec.origin).parent.parent.glob(f"{package}-*.dist-info"))
+    return dist[0] if len(dist) == 1 else None
+
+
 @functools.lru_cache(maxsize=8)
 def _yearly_pu(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """Per-unit output (365, 24) and the month (365,) of each day, for one TMY file."""
+    """Per-unit output (365, 24) and the month (365,) of each day, for one TMY file: read
+    from the cache folder if computed before with the same inputs, else computed (pvlib)
+    and kept there (a folder that cannot be written only means no cache)."""
+    cached = _cache_file(path)
+    if cached is not None and cached.is_file():
+        try:
+            with np.load(cached, allow_pickle=False) as z:
+                pu, months = z["pu"], z["months"]
+            if pu.shape == (365, 24) and months.shape == (365,):
+                pu.setflags(write=False)
+                months.setflags(write=False)
+                return pu, months
+        except (OSError, ValueError, KeyError):  # unreadable: computed and written again
+            pass
+    pu, months = _compute_yearly_pu(path)
+    if cached is not None:
+        tmp = cached.with_name(f".{cached.name}.{os.getpid()}.tmp")
+        try:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            with open(tmp, "wb") as f:
+                np.savez(f, pu=pu, months=months)
+            os.replace(tmp, cached)
+        except OSError:
+            pass
+        finally:
+            tmp.unlink(missing_ok=True)
+    return pu, months
+
+
+def _compute_yearly_pu(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_yearly_pu` computed with pvlib."""
     import pandas as pd
     from pvlib import iotools, irradiance, pvsystem, solarposition, temperature
 

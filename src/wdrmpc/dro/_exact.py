@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
-from scipy.optimize import linprog
 
 from wdrmpc._highs import quiet_highs
 from wdrmpc.dro._cvar import empirical_cvar_rows, exact_cvar_columns_1d
@@ -137,6 +136,8 @@ def ek_lp_value(
     hi: FloatArray,
 ) -> float:
     """Solve the Esfahani-Kuhn Cor. 5.1 LP (see :func:`_ek_lp_data`) with HiGHS."""
+    from scipy.optimize import linprog  # here: scipy.optimize's import is slow, rarely needed
+
     mat, rhs, obj, bounds = _ek_lp_data(a, b, bw, x, epsilon, lo, hi)
     res = linprog(obj, A_ub=mat, b_ub=rhs, bounds=bounds, method="highs")
     if res.status != 0:

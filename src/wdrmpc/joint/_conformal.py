@@ -46,7 +46,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from wdrmpc.dro import RiskAllocation
 from wdrmpc.errors import TubeError
@@ -165,6 +164,8 @@ def hb_p_value(mean_loss: float, n: int, alpha: float) -> float:
     else:
         h1 = r * math.log(r / alpha) + (1 - r) * math.log((1 - r) / (1 - alpha))
         hoeffding = math.exp(-n * h1)
+    from scipy import stats  # here: only the confident guarantee needs it (slow import)
+
     bentkus = math.e * float(stats.binom.cdf(math.ceil(n * float(mean_loss) - 1e-9), n, alpha))
     return min(hoeffding, bentkus, 1.0)
 
