@@ -349,26 +349,3 @@ def test_trajectories_file_is_what_to_netcdf_writes(short_run, tmp_path) -> None
     ref = tmp_path / "ref.nc"
     res.trajectories.to_netcdf(ref, engine="h5netcdf")
     assert (out / "trajectories.nc").read_bytes() == ref.read_bytes()
-
-
-def test_prefetched_modules_import_nothing_the_planning_imports() -> None:
-    """The run imports the output libraries in a second thread while the solver works;
-    that is safe because they import no scipy, pandas, numpy or wdrmpc module, the ones the
-    planning thread may import lazily meanwhile (a fresh interpreter checks it)."""
-    import subprocess
-    import sys
-
-    code = """
-import sys, importlib
-import wdrmpc.joint, wdrmpc.simulation, wdrmpc.evaluation, wdrmpc.data, wdrmpc.network
-import wdrmpc.runner as r
-before = set(sys.modules)
-for name in r._OUTPUT_MODULES + r._AC_MODULES:
-    importlib.import_module(name)
-new = set(sys.modules) - before
-print(sorted(m for m in new if m.split('.')[0] in ('scipy', 'pandas', 'numpy', 'wdrmpc')))
-print(all(n in sys.modules for n in r._OUTPUT_MODULES + r._AC_MODULES), len(new) > 100)
-"""
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split("\n")
-    assert out[:2] == ["[]", "True True"]

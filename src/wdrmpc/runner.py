@@ -8,8 +8,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
-import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -282,35 +280,6 @@ def _trajectories(result: RunResult) -> Any:
     return ds
 
 
-#: what writing the outputs imports (figures, trajectories.nc) and what the AC check
-#: imports: none of them imports scipy, pandas or wdrmpc modules the planning may import
-#: lazily (tested), so the import in a second thread never races one in the first
-_OUTPUT_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "xarray",
-                   "h5netcdf")
-_AC_MODULES = ("power_grid_model",)
-
-
-def _prefetch(modules: tuple[str, ...]) -> threading.Thread | None:
-    """Import ``modules`` in a daemon thread (started; None if there is nothing to import).
-    An import that fails there is left to the real import later, which reports it."""
-    todo = [m for m in modules if m not in sys.modules]
-    if not todo:
-        return None
-
-    def load() -> None:
-        import importlib
-
-        for name in todo:
-            try:
-                importlib.import_module(name)
-            except Exception:  # noqa: BLE001 - the run's own import says what failed
-                pass
-
-    thread = threading.Thread(target=load, name="wdrmpc-prefetch", daemon=True)
-    thread.start()
-    return thread
-
-
 def _ac_check(result: RunResult, n: int, seed: int
               ) -> tuple[ACSection, float, tuple[np.ndarray, np.ndarray] | None]:
     """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched):
@@ -411,10 +380,6 @@ def run(
     if cfg.risk.target == "joint" and deterministic and cfg.risk.auto_epsilon:
         # the perfect-forecast reference has no margins to calibrate: nothing reads a radius
         cfg = dataclasses.replace(cfg, risk=dataclasses.replace(cfg.risk, epsilon=0.0))
-    n_ac = min(1000, cfg.risk.tests) if ac_scenarios is None else int(ac_scenarios)
-    # the libraries of the outputs load while the solver works (it releases the GIL)
-    prefetch = _prefetch((*(_OUTPUT_MODULES if out is not None else ()),
-                          *(_AC_MODULES if n_ac > 0 else ())))
     if cfg.risk.target == "joint" and not deterministic:
         from wdrmpc.joint import plan_joint
 
@@ -426,8 +391,6 @@ def run(
         risk = {"target": cfg.risk.target, "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
                 "epsilon_used": cfg.risk.radius,
                 "allocation": {"method": "none: every row at 1 - beta"}}
-    if prefetch is not None:
-        prefetch.join()  # before the run imports any of them itself
     t_eval = time.perf_counter()
     rel = evaluate(loop, data, tests=cfg.risk.tests, rounds=cfg.risk.rounds, rng=rng)
     eval_s = time.perf_counter() - t_eval
@@ -464,6 +427,7 @@ def run(
         config=config_to_dict(cfg),
     )
     result = RunResult(summary=summary, loop=loop, data=data, reliability=rel, network=network)
+    n_ac = min(1000, cfg.risk.tests) if ac_scenarios is None else int(ac_scenarios)
     if n_ac > 0:
         ac, ac_s, envelope = _ac_check(result, n_ac, cfg.seed)
         ac = _warn_ac_gap(ac, cfg)
