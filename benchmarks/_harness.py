@@ -276,6 +276,15 @@ class Revision:
         spec.loader.exec_module(module)
         return module
 
+    def fast_path(self) -> ModuleType:
+        """The revision's module with ``fast_violations``: ``evaluation/_fast.py``, or
+        ``evaluation/_reliability.py`` in revisions from before the fast path had a file
+        of its own."""
+        try:
+            return self.module("evaluation/_fast.py")
+        except FileNotFoundError:
+            return self.module("evaluation/_reliability.py")
+
     def env(self) -> dict[str, str]:
         """An environment in which a child Python imports the revision's whole package."""
         path = os.pathsep.join(p for p in (str(self.src), os.environ.get("PYTHONPATH")) if p)
@@ -451,6 +460,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "stage 2 against the network size, one process per point", False),
     Benchmark("mvlv", "bench_mvlv.py", (), (), "data and stage 1 of a whole MV/LV system",
               False),
+    Benchmark("joint_online", "bench_joint_online.py", (), ("--repeat", "1"),
+              "online time of the joint target's plan against the per-row one, MV/LV", False),
     Benchmark("simbench", "bench_simbench.py", (), ("1-MV-rural--0-sw",),
               "SimBench MV grids against pandapower", False),
     Benchmark("threephase", "bench_threephase.py", (), ("--feeders", "ieee13", "--repeat", "1"),

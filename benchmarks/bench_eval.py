@@ -134,7 +134,7 @@ def main() -> None:
         rows = [case_row(n, args.tests, args.repeat, None) for n in names]
     else:
         with Revision(args.rev) as rev:
-            old = rev.module("evaluation/_reliability.py")
+            old = rev.fast_path()
             rows = [case_row(n, args.tests, args.repeat, old) for n in names]
     lines = case_table(rows, args.rev)
     write_results("evaluation-cases", {"rev": args.rev, "cases": rows}, lines, args.out)

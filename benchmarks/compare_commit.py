@@ -75,7 +75,7 @@ def main() -> None:
     parser.add_argument("rev", help="the git revision to compare with")
     args = parser.parse_args()
     with Revision(args.rev) as rev:
-        _evaluation(rev.module("evaluation/_reliability.py"))
+        _evaluation(rev.fast_path())
         _stage2(rev.module("mpc/_model.py"))
 
 
