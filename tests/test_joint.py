@@ -115,7 +115,7 @@ def test_allocated_rows_hold_jointly_on_an_analytic_case() -> None:
 
 
 def _alloc(d: float = 0.01) -> RiskAllocation:
-    return RiskAllocation.uniform(0.05, slots=4, periods=3, lines=2, gens=2, stations=1)
+    return RiskAllocation.uniform(0.05, slots=4, periods=3, voltage_rows=2, gens=2, stations=1)
 
 
 def test_uniform_bonferroni_spends_the_budget_on_applied_rows_only() -> None:
@@ -128,7 +128,7 @@ def test_uniform_bonferroni_spends_the_budget_on_applied_rows_only() -> None:
 
 def test_bonferroni_skips_rows_that_cannot_be_violated() -> None:
     night = np.array([True, False, True, True])  # slot 1: the PV support is a point
-    a = RiskAllocation.uniform(0.05, slots=4, periods=3, lines=2, gens=2, stations=1,
+    a = RiskAllocation.uniform(0.05, slots=4, periods=3, voltage_rows=2, gens=2, stations=1,
                                uncertain_slot=night)
     assert a.total() == pytest.approx(0.05)
     assert np.all(a.v_up[1] == 0)
@@ -305,7 +305,7 @@ def test_level_cuts_stay_finite_at_zero_budget() -> None:
     m_res = np.array([[0.02], [0.02]])  # node 0's kink inside its interval
     samples = rng.uniform(-0.1, 0.05, size=(20, 2, 1))
     support = (np.full((2, 1), -0.2), np.full((2, 1), 0.1))
-    alloc = RiskAllocation.zero(slots=2, periods=2, lines=2, gens=2, stations=0)
+    alloc = RiskAllocation.zero(slots=2, periods=2, voltage_rows=2, gens=2, stations=0)
     grid = level_grid(m_rule, m_res)
     dr = build_level_dr(m_rule=m_rule, m_res=m_res, samples=samples, support=support,
                         epsilon=0.01, allocation=alloc, n_gen=2, grid=grid,

@@ -54,7 +54,8 @@ class RiskAllocation:
     # ------------------------------------------------------------------ construction
     @classmethod
     def uniform(
-        cls, budget: float, *, slots: int, periods: int, lines: int, gens: int, stations: int,
+        cls, budget: float, *, slots: int, periods: int, voltage_rows: int, gens: int,
+        stations: int,
         uncertain_slot: np.ndarray | None = None, uncertain_error: np.ndarray | None = None,
         error_floor: np.ndarray | None = None,
     ) -> RiskAllocation:
@@ -78,22 +79,23 @@ class RiskAllocation:
         reserved = 2.0 * float(floor[1 : periods + 1].sum())
         if reserved > budget * (1 + 1e-12):
             raise ValueError(f"the tube alone needs a budget of {reserved:.4g} > {budget:.4g}")
-        count = (int(us[:periods].sum()) * (2 * lines + 2 * gens)
+        count = (int(us[:periods].sum()) * (2 * voltage_rows + 2 * gens)
                  + 2 * int(ue[1 : periods + 1].sum()))
         d = (float(budget) - reserved) / max(count, 1)
         static = np.where(us[:, None], d, 0.0)
         e = np.where(ue, floor + d, 0.0)
         return cls(
-            v_up=np.repeat(static, lines, axis=1), v_lo=np.repeat(static, lines, axis=1),
+            v_up=np.repeat(static, voltage_rows, axis=1),
+            v_lo=np.repeat(static, voltage_rows, axis=1),
             g_up=np.repeat(static, gens, axis=1), g_lo=np.repeat(static, gens, axis=1),
             e_up=e, e_lo=e.copy(), periods=periods, label="bonferroni",
         )
 
     @classmethod
-    def zero(cls, *, slots: int, periods: int, lines: int, gens: int,
+    def zero(cls, *, slots: int, periods: int, voltage_rows: int, gens: int,
              stations: int) -> RiskAllocation:
         """No budget anywhere: every row robust over the support (the box schedule)."""
-        z = cls.uniform(0.0, slots=slots, periods=periods, lines=lines, gens=gens,
+        z = cls.uniform(0.0, slots=slots, periods=periods, voltage_rows=voltage_rows, gens=gens,
                         stations=stations)
         return replace(z, label="robust")
 

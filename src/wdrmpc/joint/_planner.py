@@ -159,7 +159,7 @@ class JointPlanner:
         self.m_res = spec.sensitivity_to(spec.pv_nodes)[self.rows]
         self.grid = level_grid(self.m_rule, self.m_res)
         self.n_slots = spec.n_slots
-        self.n_lines = self.rows.size  # the voltage rows (all non-root nodes unscreened)
+        self.n_rows = self.rows.size  # the voltage rows the shared LP keeps
         self.n_gen = spec.n_margin  # rule participants with limit rows (DGs, curtailment,
         # and the substation when it takes part)
         self.n_st = spec.station_nodes.size
@@ -175,12 +175,12 @@ class JointPlanner:
         e_lo, e_hi = error_support(w_lo, w_hi, self.base_stage1.a_cl)
         floor = self.tube_floor(budget, epsilon)
         zero = RiskAllocation.zero(slots=self.n_slots, periods=self.config.time.periods,
-                                   lines=self.n_lines, gens=self.n_gen, stations=self.n_st)
+                                   voltage_rows=self.n_rows, gens=self.n_gen, stations=self.n_st)
         self.floor = dataclasses.replace(zero, e_up=floor, e_lo=floor.copy())
         try:
             return RiskAllocation.uniform(
                 budget, slots=self.n_slots, periods=self.config.time.periods,
-                lines=self.n_lines, gens=self.n_gen, stations=self.n_st,
+                voltage_rows=self.n_rows, gens=self.n_gen, stations=self.n_st,
                 uncertain_slot=np.any(hi - lo > 1e-12, axis=1),
                 uncertain_error=(e_hi - e_lo) > 1e-12, error_floor=floor,
             )
@@ -260,7 +260,7 @@ class JointPlanner:
 
     def robust(self) -> RiskAllocation:
         return RiskAllocation.zero(slots=self.n_slots, periods=self.config.time.periods,
-                                   lines=self.n_lines, gens=self.n_gen, stations=self.n_st)
+                                   voltage_rows=self.n_rows, gens=self.n_gen, stations=self.n_st)
 
     # ------------------------------------------------------------------ one closed loop
     def prepare(self, alloc: RiskAllocation, epsilon: float, data: Any | None = None,
@@ -392,23 +392,23 @@ class JointPlanner:
         # voltage rows at the applied m = M[k, rule] alpha, every slot at once
         v = loop.v[:, self.rows]
         hi_row = spec.v_row_hi_pu[:, self.rows - 1] if spec.v_row_hi_pu is not None else np.full(
-            (spec.n_slots, self.n_lines), spec.v_plan_max_pu)
+            (spec.n_slots, self.n_rows), spec.v_plan_max_pu)
         lo_row = spec.v_row_lo_pu[:, self.rows - 1] if spec.v_row_lo_pu is not None else np.full(
-            (spec.n_slots, self.n_lines), spec.v_plan_min_pu)
+            (spec.n_slots, self.n_rows), spec.v_plan_min_pu)
         m_t = loop.alpha @ self.m_rule.T  # (Tl, L)
         c = self.m_res[None, :, :] - m_t[:, :, None]  # (Tl, L, R)
-        vals = np.einsum("tlr,ntr->tln", c, xs).reshape(tl * self.n_lines, xs.shape[0])
-        c2 = c.reshape(tl * self.n_lines, c.shape[-1])
-        lo_rep = np.repeat(lo_s, self.n_lines, axis=0)
-        hi_rep = np.repeat(hi_s, self.n_lines, axis=0)
+        vals = np.einsum("tlr,ntr->tln", c, xs).reshape(tl * self.n_rows, xs.shape[0])
+        c2 = c.reshape(tl * self.n_rows, c.shape[-1])
+        lo_rep = np.repeat(lo_s, self.n_rows, axis=0)
+        hi_rep = np.repeat(hi_s, self.n_rows, axis=0)
         for name, sign, margin in (("v_up", 1.0, hi_row[:tl] - v),
                                    ("v_lo", -1.0, v - lo_row[:tl])):
             rob = robust_rows(sign * c2, lo_rep, hi_rep)
             lip = LipschitzRows(sign * vals, epsilon * np.abs(c2).max(axis=1, initial=0.0))
             u, nd = _row_budgets(lambda d, lip=lip, rob=rob: np.minimum(lip.value(d), rob),
                                  margin.ravel(), alloc.applied(name).ravel(), budget)
-            out[name][:tl] = u.reshape(tl, self.n_lines)
-            need[name][:tl] = nd.reshape(tl, self.n_lines)
+            out[name][:tl] = u.reshape(tl, self.n_rows)
+            need[name][:tl] = nd.reshape(tl, self.n_rows)
 
         # tube rows e(tau), tau = 1..Tl: SoC at tau, battery power and import of slot tau
         if self.n_st:

@@ -116,10 +116,10 @@ class ProjectedDR:
         self.lo_intercept = np.asarray(lo_intercept, dtype=float)
         self.gap = np.asarray(gap, dtype=float)
         self.n_gen = n_gen
-        self.n_lines, self.n_rule = self.m_rule.shape
+        self.n_rows, self.n_rule = self.m_rule.shape
         self.n_cuts = self.up_slope.shape[2]
         # (H, 2, L, J) mask of distinct cuts; padded duplicates become free rows
-        self.active = (np.ones((self.up_slope.shape[0], 2, self.n_lines, self.n_cuts), bool)
+        self.active = (np.ones((self.up_slope.shape[0], 2, self.n_rows, self.n_cuts), bool)
                        if active is None else np.asarray(active, dtype=bool))
         # rows kept in the LP: a (side, node, cut) that is a distinct cut in some slot.
         # Padding that no slot uses is dropped, so a node whose interval is a point (one
@@ -148,7 +148,7 @@ class ProjectedDR:
         """
         if cols.m is None:
             raise ValueError("the projected DR unit needs the model's m columns (StepCols.m)")
-        n_l, n_j, n_g = self.n_lines, self.n_cuts, self.n_gen
+        n_l, n_j, n_g = self.n_rows, self.n_cuts, self.n_gen
         n_k = self.n_cut_rows
         m_cols = np.asarray(cols.m)
         cut_rows = row0 + np.arange(n_k)
@@ -225,7 +225,7 @@ class PerSampleDR:
         self.epsilon = epsilon
         self.method = method
         self.n_gen = n_gen
-        self.n_lines, self.n_rule = self.m_rule.shape
+        self.n_rows, self.n_rule = self.m_rule.shape
         self.d = self.m_res.shape[1]
         self._g, self._h0 = self._affine_maps()
         self._cache: dict[int, DRBlock] = {}
@@ -235,7 +235,7 @@ class PerSampleDR:
 
     @property
     def n_con(self) -> int:
-        return 2 * self.n_lines + 2 * self.n_gen
+        return 2 * self.n_rows + 2 * self.n_gen
 
     def _affine_maps(self) -> tuple[sp.csr_array, np.ndarray]:
         n_a, n_g, d = self.n_rule, self.n_gen, self.d
