@@ -202,7 +202,7 @@ class _Problem:
         # no margins and no tube: the risk settings do not enter (radius 0, per-row target)
         self.cfg = dataclasses.replace(
             cfg, method=Method.DETERMINISTIC,
-            risk=dataclasses.replace(cfg.risk, target="individual", epsilon=0.0))
+            risk=dataclasses.replace(cfg.risk, target=Target.INDIVIDUAL, epsilon=0.0))
         self.network = load_network(cfg.case)
         self.cfg.validate_against(self.network.bus_ids, int(self.network.bus_ids[0]))
         check_memory(self.cfg, int(self.network.n_nodes), evaluation=False)
@@ -224,20 +224,14 @@ class _Problem:
     def solve(self, cfg: ScenarioConfig) -> list[Any]:
         """Every period's result, each period from the configured initial SoC plan."""
         from wdrmpc.mpc import Stage2Model
-        from wdrmpc.simulation import build_spec, select_voltage_rows
+        from wdrmpc.simulation import build_spec, run_periods, select_voltage_rows
 
         data = self.data  # the demand profile's shape: load_scale enters in the spec
         spec = build_spec(cfg, self.network, data, self.stage1.sets)
         # no margins here; every node that can bind, so that the report names each
         spec = select_voltage_rows(cfg, spec, data, margins=False, dominance=False)
         model = Stage2Model(spec, None, time_limit_s=cfg.solver.time_limit_s)
-        soc = np.array([s.soc_init_mwh for s in cfg.stations], dtype=float)
-        out = []
-        for t0 in range(cfg.time.periods):
-            res = model.solve(t0, soc)
-            out.append(res)
-            soc = res.applied["soc_next"]
-        return out
+        return run_periods(model, cfg)[0]
 
     def feasible(self, cfg: ScenarioConfig) -> bool:
         from wdrmpc.errors import InfeasibleError

@@ -48,6 +48,7 @@ __all__ = [
     "ClosedLoop",
     "Prepared",
     "assemble",
+    "prepare",
     "run_periods",
     "build_dr",
     "build_spec",
@@ -392,21 +393,11 @@ def closed_loop(
     period, restored ones included. ``prepared`` supplies stage 1, the spec and a model
     already built (the joint target's planner); otherwise they are built here.
     """
-    t_off = time.perf_counter()
     if prepared is None:
-        stage1 = run_stage1(config, data)
-        stage1_s = time.perf_counter() - t_off
-        spec = feedback_margins(build_spec(config, network, data, stage1.sets), stage1)
-        t_pre = time.perf_counter()
-        spec = select_voltage_rows(config, spec, data)
-        dr = build_dr(config, spec, data)
-        precompute_s = time.perf_counter() - t_pre
-        model = Stage2Model(spec, dr, time_limit_s=config.solver.time_limit_s)
-        offline_s = time.perf_counter() - t_off
-    else:
-        stage1, spec, model = prepared.stage1, prepared.spec, prepared.model
-        stage1_s, precompute_s, offline_s = (prepared.stage1_s, prepared.precompute_s,
-                                             prepared.offline_s)
+        prepared = prepare(config, network, data)
+    stage1, spec, model = prepared.stage1, prepared.spec, prepared.model
+    stage1_s, precompute_s, offline_s = (prepared.stage1_s, prepared.precompute_s,
+                                         prepared.offline_s)
     ckpt = Path(checkpoint) if checkpoint is not None else None
     restored: list[PeriodResult] = load_periods(ckpt, config) if ckpt is not None else []
     resumed_from = len(restored)
@@ -447,6 +438,23 @@ class Prepared:
     stage1_s: float = 0.0
     precompute_s: float = 0.0
     offline_s: float = 0.0
+
+
+def prepare(config: ScenarioConfig, network: Network, data: ScenarioData) -> Prepared:
+    """Stage 1, the stage-2 spec (the import kept clear of the battery feedback, the
+    voltage rows screened) and its model, as the per-row target plans them; the joint
+    target's planner prepares its own (:meth:`wdrmpc.joint.JointPlanner.prepare`)."""
+    t_off = time.perf_counter()
+    stage1 = run_stage1(config, data)
+    stage1_s = time.perf_counter() - t_off
+    spec = feedback_margins(build_spec(config, network, data, stage1.sets), stage1)
+    t_pre = time.perf_counter()
+    spec = select_voltage_rows(config, spec, data)
+    dr = build_dr(config, spec, data)
+    precompute_s = time.perf_counter() - t_pre
+    model = Stage2Model(spec, dr, time_limit_s=config.solver.time_limit_s)
+    return Prepared(stage1=stage1, spec=spec, model=model, stage1_s=stage1_s,
+                    precompute_s=precompute_s, offline_s=time.perf_counter() - t_off)
 
 
 def run_periods(
