@@ -144,10 +144,12 @@ def short_38():
     return cfg, net, from_config(cfg, np.random.default_rng(cfg.seed))
 
 
-def test_calibration_never_reads_the_test_days(short_38) -> None:
+@pytest.mark.parametrize("joint_rows", ["shared", "per-candidate"])
+def test_calibration_never_reads_the_test_days(short_38, joint_rows: str) -> None:
     from wdrmpc.joint import JointPlanner, calibrate_knob
 
     cfg, net, data = short_38
+    cfg = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, joint_rows=joint_rows))
     other = dataclasses.replace(data, pv_errors_test=np.zeros_like(data.pv_errors_test) + 0.3)
     a = calibrate_knob(JointPlanner(cfg, net, data), beta=0.9)
     b = calibrate_knob(JointPlanner(cfg, net, other), beta=0.9)
