@@ -183,7 +183,7 @@ def parse_months(text: str | None) -> tuple[int, ...] | None:
     return tuple(sorted(set(months)))
 
 
-TARGETS = ("joint", "individual")
+TARGETS = tuple(t.value for t in Target)
 
 
 def parse_target(text: str | None) -> str | None:

@@ -147,11 +147,6 @@ class PVUnits(_StrEnum):
     SIMBENCH = "simbench"
 
 
-#: ``risk.target`` values and ``risk.allocation`` methods (docs/reliability.md).
-TARGETS = tuple(t.value for t in Target)
-ALLOCATIONS = tuple(a.value for a in Allocation)
-GUARANTEES = tuple(g.value for g in Guarantee)
-PV_UNITS = tuple(u.value for u in PVUnits)
 #: The phases a device may sit on (three-phase feeders; "abc": balanced on all three, the
 #: only value a single-phase network accepts)
 PHASES = ("a", "b", "c", "abc")
@@ -160,6 +155,14 @@ PHASES = ("a", "b", "c", "abc")
 def _check(cond: bool, msg: str) -> None:
     if not cond:
         raise ConfigError(msg)
+
+
+def _parse_choices(obj: object, section: str, kinds: dict[str, type[_StrEnum]]) -> None:
+    """Each named field of a frozen ``obj`` as its enum member (a named ConfigError if it
+    is none of them); ``section`` prefixes the field names in the error."""
+    for name, kind in kinds.items():
+        where = f"{section}.{name}" if section else name
+        object.__setattr__(obj, name, kind.parse(getattr(obj, name), where))
 
 
 def _finite(value: float, name: str) -> None:
@@ -404,9 +407,8 @@ class RiskConfig:
     def __post_init__(self) -> None:
         _finite(self.beta, "risk.beta")
         _check(0 < self.beta < 1, f"risk.beta = {self.beta} must be in (0, 1)")
-        for name, kind in (("target", Target), ("allocation", Allocation),
-                           ("guarantee", Guarantee)):
-            object.__setattr__(self, name, kind.parse(getattr(self, name), f"risk.{name}"))
+        _parse_choices(self, "risk", {"target": Target, "allocation": Allocation,
+                                      "guarantee": Guarantee})
         _finite(self.confidence, "risk.confidence")
         _check(0 < self.confidence < 1,
                f"risk.confidence = {self.confidence} must be in (0, 1): the share of training "
@@ -475,9 +477,8 @@ class DataConfig:
     pv_units: PVUnits = PVUnits.LISTED
 
     def __post_init__(self) -> None:
-        for name, kind in (("profile_source", ProfileSource), ("pv_units", PVUnits),
-                           ("ev_model", EVModel)):
-            object.__setattr__(self, name, kind.parse(getattr(self, name), f"data.{name}"))
+        _parse_choices(self, "data", {"profile_source": ProfileSource, "pv_units": PVUnits,
+                                      "ev_model": EVModel})
         _check(self.pv_units is not PVUnits.SIMBENCH
                or self.profile_source is ProfileSource.SIMBENCH,
                "data.pv_units = 'simbench' takes the PV units and their profiles from the "
@@ -516,17 +517,14 @@ class SolverConfig:
     joint_rows: JointRows = JointRows.SHARED
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "formulation",
-                           Formulation.parse(self.formulation, "solver.formulation"))
-        object.__setattr__(self, "tube_mode", TubeMode.parse(self.tube_mode, "solver.tube_mode"))
+        _parse_choices(self, "solver", {
+            "formulation": Formulation, "tube_mode": TubeMode,
+            "tube_reformulation": Reformulation, "dr_reformulation": Reformulation,
+            "voltage_rows": VoltageRows, "joint_rows": JointRows})
         _finite(self.projection_tol, "solver.projection_tol")
         _check(self.projection_tol > 0, "solver.projection_tol must be > 0")
         _finite(self.time_limit_s, "solver.time_limit_s")
         _check(self.time_limit_s > 0, "solver.time_limit_s must be > 0")
-        for name, kind in (("tube_reformulation", Reformulation),
-                           ("dr_reformulation", Reformulation), ("voltage_rows", VoltageRows),
-                           ("joint_rows", JointRows)):
-            object.__setattr__(self, name, kind.parse(getattr(self, name), f"solver.{name}"))
         _finite(self.soft_penalty_per_unit, "solver.soft_penalty_per_unit")
 
 
@@ -549,7 +547,7 @@ class ScenarioConfig:
     solver: SolverConfig = field(default_factory=SolverConfig)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "method", Method.parse(self.method, "method"))
+        _parse_choices(self, "", {"method": Method})
         _int(self.seed, "seed", 0)
         _check(self.seed < 2**63, f"seed = {self.seed} must be below 2**63 = {2**63} (it is "
                "stored as a 64-bit integer in trajectories.nc)")

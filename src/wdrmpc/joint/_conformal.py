@@ -47,10 +47,10 @@ from typing import Any
 
 import numpy as np
 
+from wdrmpc.config import Guarantee
 from wdrmpc.dro import RiskAllocation
 from wdrmpc.errors import HardInfeasibleError, TubeError
 from wdrmpc.evaluation import joint_failures
-from wdrmpc.mpc import PeriodStatus
 
 __all__ = [
     "GUARANTEES",
@@ -69,7 +69,7 @@ __all__ = [
     "scan",
 ]
 
-GUARANTEES = ("marginal", "confident")
+GUARANTEES = tuple(g.value for g in Guarantee)
 
 #: radii of the knob, relative to ``level * spread`` (``spread``: the mean l1 distance of
 #: the training errors to their mean): the largest plans at the box on both paper cases
@@ -247,8 +247,6 @@ def fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
 def _day_losses(loop: Any, xi_days: np.ndarray, w: np.ndarray,
                 blocks: list[np.ndarray]) -> np.ndarray:
     """Per day ``d``, the share of its block of sequences on which the run fails."""
-    if any(p.status is PeriodStatus.SOFT for p in loop.periods):
-        return np.ones(len(blocks))  # a plan that already breaks a limit nominally
     day_of = np.concatenate([np.full(b.size, d) for d, b in enumerate(blocks)])
     bad = joint_failures(loop, w[np.concatenate(blocks)], xi_days, day_of=day_of)
     return np.array([bad[day_of == d].mean() for d in range(len(blocks))])

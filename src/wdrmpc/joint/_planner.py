@@ -47,9 +47,9 @@ from wdrmpc.simulation import (
     ClosedLoop,
     Prepared,
     assemble,
-    build_dr,
     build_spec,
     feedback_margins,
+    prepare,
     run_periods,
     run_stage1,
     select_voltage_rows,
@@ -288,14 +288,11 @@ class JointPlanner:
         if level is not None:  # the per-row rows at this candidate, screened at it
             own = dataclasses.replace(cfg, risk=dataclasses.replace(
                 cfg.risk, target=Target.INDIVIDUAL, beta=1.0 - level, epsilon=float(epsilon)))
-            spec = select_voltage_rows(own, full, d)
             t1 = time.perf_counter()
-            dr = build_dr(own, spec, d)
-            t2 = time.perf_counter()
-            model = Stage2Model(spec, dr, time_limit_s=cfg.solver.time_limit_s)
-            self.model, self.build_s = None, model.build_s  # the shared LP is not this one
-            return Prepared(stage1=stage1, spec=spec, model=model, stage1_s=t1 - t0,
-                            precompute_s=t2 - t1, offline_s=time.perf_counter() - t0)
+            prep = prepare(own, self.network, d, stage1=stage1, spec=full)
+            self.model, self.build_s = None, prep.model.build_s  # the shared LP is not this
+            return dataclasses.replace(prep, stage1_s=t1 - t0,
+                                       offline_s=time.perf_counter() - t0)
         spec = dataclasses.replace(full, voltage_rows=self.voltage_rows,
                                    voltage_sides=self.voltage_sides)
         t1 = time.perf_counter()

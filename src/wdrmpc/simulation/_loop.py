@@ -440,14 +440,20 @@ class Prepared:
     offline_s: float = 0.0
 
 
-def prepare(config: ScenarioConfig, network: Network, data: ScenarioData) -> Prepared:
+def prepare(config: ScenarioConfig, network: Network, data: ScenarioData, *,
+            stage1: Stage1Result | None = None, spec: Stage2Spec | None = None) -> Prepared:
     """Stage 1, the stage-2 spec (the import kept clear of the battery feedback, the
-    voltage rows screened) and its model, as the per-row target plans them; the joint
-    target's planner prepares its own (:meth:`wdrmpc.joint.JointPlanner.prepare`)."""
+    voltage rows screened) and its model, as the per-row target plans them.
+
+    ``stage1`` and ``spec`` (unscreened) replace those built here: the joint target's
+    planner hands in its tube at a candidate's levels and its spec, and gets the per-row
+    rows at the candidate (``solver.joint_rows = "per-candidate"``)."""
     t_off = time.perf_counter()
-    stage1 = run_stage1(config, data)
+    if stage1 is None:
+        stage1 = run_stage1(config, data)
     stage1_s = time.perf_counter() - t_off
-    spec = feedback_margins(build_spec(config, network, data, stage1.sets), stage1)
+    if spec is None:
+        spec = feedback_margins(build_spec(config, network, data, stage1.sets), stage1)
     t_pre = time.perf_counter()
     spec = select_voltage_rows(config, spec, data)
     dr = build_dr(config, spec, data)
