@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from wdrmpc.errors import WdrmpcError
+from wdrmpc.evaluation._ac_tally import ACTally
 from wdrmpc.evaluation._reliability import _test_days, realise
 
 if TYPE_CHECKING:
@@ -263,15 +263,9 @@ def ac_validate(
     # on the memory bound), solved in sub-chunks of at most max_chunk_mb working memory
     per_draw = max(1, chunk_flows // tl)
     per_solve = max(1, int(max_chunk_mb * 2**20) // (_BYTES_PER_NODE_FLOW * n_nodes * tl))
-    ok_lin = np.empty(int(n_scenarios), dtype=bool)
-    ok_ac = np.empty(int(n_scenarios), dtype=bool)
-    stats = {"dv_max": 0.0, "dv_sum": 0.0, "ac_min": np.inf, "ac_max": -np.inf,
-             "lin_min": np.inf, "lin_max": -np.inf, "viol": 0.0}
-    diverged = 0
+    tally = ACTally(int(n_scenarios), tl, n_nodes - 1)
     ac_s = 0.0
     done = 0
-    node_lo = np.full((tl, n_nodes - 1), np.nan)  # fmin/fmax: NaN only where all diverged
-    node_hi = np.full((tl, n_nodes - 1), np.nan)
     while done < n_scenarios:
         n_draw = min(per_draw, int(n_scenarios) - done)
         w_all = data.disturbance_model.sample(rng, n_draw)
@@ -294,7 +288,6 @@ def ac_validate(
             v_ac = v_flat.reshape(n, tl, n_nodes)[:, :, 1:]
             v_lin = real.v[:, :, 1:]
             row_nan = np.asarray(np.isnan(v_ac).any(axis=2))  # (n, Tl)
-            diverged += int(row_nan.sum())
             bad_flow = row_nan.any(axis=1)
             # violations from each flow's extremes (no more (n, Tl, nodes) temporaries); a
             # diverged flow is NaN at every node
@@ -302,42 +295,20 @@ def ac_validate(
             over_ac = np.maximum(np.maximum(v_min - lo_ac, hi_ac - v_max), 0.0)
             hi_lin, lo_lin = v_lin.max(axis=2), v_lin.min(axis=2)
             over_lin = np.maximum(np.maximum(v_min - lo_lin, hi_lin - v_max), 0.0)
-            ok_ac[done + a:done + b] = ~bad_flow & ~(np.nan_to_num(over_ac) > _TOL).any(axis=1)
-            ok_lin[done + a:done + b] = ~(over_lin > _TOL).any(axis=1)
-            np.fmin(node_lo, np.fmin.reduce(v_ac, axis=0), out=node_lo)
-            np.fmax(node_hi, np.fmax.reduce(v_ac, axis=0), out=node_hi)
-            if not row_nan.all():
-                stats["ac_min"] = min(stats["ac_min"], float(np.nanmin(lo_ac)))
-                stats["ac_max"] = max(stats["ac_max"], float(np.nanmax(hi_ac)))
-            stats["lin_min"] = min(stats["lin_min"], float(lo_lin.min()))
-            stats["lin_max"] = max(stats["lin_max"], float(hi_lin.max()))
-            stats["viol"] = max(stats["viol"], float(np.nanmax(over_ac, initial=0.0)))
+            ok_ac = ~bad_flow & ~(np.nan_to_num(over_ac) > _TOL).any(axis=1)
+            ok_lin = ~(over_lin > _TOL).any(axis=1)
+            tally.envelope(v_ac)
             np.subtract(v_ac, v_lin, out=v_ac)  # in place: v_ac is not needed any more
             np.abs(v_ac, out=v_ac)
-            stats["dv_max"] = max(stats["dv_max"], float(np.nanmax(v_ac, initial=0.0)))
-            stats["dv_sum"] += float(np.nansum(v_ac))
+            tally.add(slice(done + a, done + b), ok_lin=ok_lin, ok_ac=ok_ac,
+                      ac=None if row_nan.all() else (lo_ac, hi_ac), lin=(lo_lin, hi_lin),
+                      over_ac=over_ac, dv=v_ac, diverged=int(row_nan.sum()))
             del real, v_flat, v_ac, v_lin, xi
         done += n_draw
-    if not np.isfinite(stats["ac_min"]):
-        raise WdrmpcError("every AC power flow diverged; the realised loading is infeasible")
-    n_total = int(n_scenarios)
     return ACValidation(
-        n_scenarios=n_total,
-        n_periods=tl,
-        reliability_lin=float(ok_lin.mean()),
-        reliability_ac=float(ok_ac.mean()),
-        lin_ok_ac_violated=int((ok_lin & ~ok_ac).sum()),
-        lin_violated_ac_ok=int((~ok_lin & ok_ac).sum()),
-        max_abs_dv_pu=stats["dv_max"],
-        mean_abs_dv_pu=stats["dv_sum"] / (n_total * tl * (n_nodes - 1)),
-        v_ac_min_pu=stats["ac_min"],
-        v_ac_max_pu=stats["ac_max"],
-        v_lin_min_pu=stats["lin_min"],
-        v_lin_max_pu=stats["lin_max"],
-        max_violation_ac_pu=stats["viol"],
-        diverged=diverged,
+        **tally.fields(n_nodes - 1, "AC"),
         ac_s=ac_s,
         total_s=time.perf_counter() - t_start,
-        v_node_min_pu=np.hstack([np.full((tl, 1), float(spec.v0_pu)), node_lo]),
-        v_node_max_pu=np.hstack([np.full((tl, 1), float(spec.v0_pu)), node_hi]),
+        v_node_min_pu=np.hstack([np.full((tl, 1), float(spec.v0_pu)), tally.node_lo]),
+        v_node_max_pu=np.hstack([np.full((tl, 1), float(spec.v0_pu)), tally.node_hi]),
     )

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from wdrmpc.errors import WdrmpcError
+from wdrmpc.evaluation._ac_tally import ACTally
 from wdrmpc.evaluation._reliability import _test_days, realise
 
 __all__ = ["phase_ac_validate"]
@@ -90,13 +91,7 @@ def phase_ac_validate(
     days = getattr(data, "pv_errors_test", None)
     per_draw = max(1, chunk_flows // tl)
     n_total = int(n_scenarios)
-    ok_lin = np.empty(n_total, dtype=bool)
-    ok_ac = np.empty(n_total, dtype=bool)
-    st = {"dv_max": 0.0, "dv_sum": 0.0, "ac_min": np.inf, "ac_max": -np.inf,
-          "lin_min": np.inf, "lin_max": -np.inf, "viol": 0.0}
-    node_lo = np.full((tl, spec.n_nodes), np.nan)
-    node_hi = np.full((tl, spec.n_nodes), np.nan)
-    diverged = 0
+    tally = ACTally(n_total, tl, spec.n_nodes)
     done = 0
     while done < n_total:
         n = min(per_draw, n_total - done)
@@ -115,39 +110,19 @@ def phase_ac_validate(
         ac_s += time.perf_counter() - t_ac
         v_lin = real.v[:, :, :n_p][:, :, judged]
         bad: np.ndarray = np.any(np.isnan(v_ac[:, :, judged]), axis=2)  # (n, Tl)
-        diverged += int(bad.sum())
-        env = (np.asarray(readout @ v_ac.reshape(n * tl, n_p).T).T + ph.offset).reshape(n, tl, -1)
-        np.fmin(node_lo, np.fmin.reduce(env, axis=0), out=node_lo)
-        np.fmax(node_hi, np.fmax.reduce(env, axis=0), out=node_hi)
+        tally.envelope((np.asarray(readout @ v_ac.reshape(n * tl, n_p).T).T
+                        + ph.offset).reshape(n, tl, -1))
         va = v_ac[:, :, judged]
         over_ac = np.maximum(np.maximum(v_min - va, va - v_max), 0.0)
         over_lin = np.maximum(np.maximum(v_min - v_lin, v_lin - v_max), 0.0)
         ac_over = np.any(np.nan_to_num(over_ac) > _TOL, axis=(1, 2))
-        ok_ac[done:done + n] = ~np.any(bad, axis=1) & ~ac_over
-        ok_lin[done:done + n] = ~np.any(over_lin > _TOL, axis=(1, 2))
-        if not bad.all():
-            st["ac_min"] = min(st["ac_min"], float(np.nanmin(va)))
-            st["ac_max"] = max(st["ac_max"], float(np.nanmax(va)))
-        st["lin_min"] = min(st["lin_min"], float(v_lin.min()))
-        st["lin_max"] = max(st["lin_max"], float(v_lin.max()))
-        st["viol"] = max(st["viol"], float(np.nanmax(over_ac, initial=0.0)))
-        dv = np.abs(va - v_lin)
-        st["dv_max"] = max(st["dv_max"], float(np.nanmax(dv, initial=0.0)))
-        st["dv_sum"] += float(np.nansum(dv))
+        tally.add(slice(done, done + n), ok_lin=~np.any(over_lin > _TOL, axis=(1, 2)),
+                  ok_ac=~np.any(bad, axis=1) & ~ac_over,
+                  ac=None if bad.all() else (va, va), lin=(v_lin, v_lin), over_ac=over_ac,
+                  dv=np.abs(va - v_lin), diverged=int(bad.sum()))
         done += n
-    if not np.isfinite(st["ac_min"]):
-        raise WdrmpcError("every OpenDSS power flow diverged; the realised loading is "
-                          "infeasible")
     return {
-        "n_scenarios": n_total, "n_periods": tl,
-        "reliability_lin": float(ok_lin.mean()), "reliability_ac": float(ok_ac.mean()),
-        "lin_ok_ac_violated": int((ok_lin & ~ok_ac).sum()),
-        "lin_violated_ac_ok": int((~ok_lin & ok_ac).sum()),
-        "max_abs_dv_pu": st["dv_max"],
-        "mean_abs_dv_pu": st["dv_sum"] / (n_total * tl * int(judged.sum())),
-        "v_ac_min_pu": st["ac_min"], "v_ac_max_pu": st["ac_max"],
-        "v_lin_min_pu": st["lin_min"], "v_lin_max_pu": st["lin_max"],
-        "max_violation_ac_pu": st["viol"], "diverged": diverged, "ac_s": ac_s,
+        **tally.fields(int(judged.sum()), "OpenDSS"), "ac_s": ac_s,
         "total_s": time.perf_counter() - t_start,
-        "v_node_min_pu": node_lo, "v_node_max_pu": node_hi,
+        "v_node_min_pu": tally.node_lo, "v_node_max_pu": tally.node_hi,
     }
