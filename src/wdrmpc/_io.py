@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 import os
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["json_default", "prepare_output_dir", "write_json_atomic"]
+__all__ = ["json_default", "prepare_output_dir", "write_atomic", "write_json_atomic"]
 
 
 def json_default(value: Any) -> Any:
@@ -50,10 +51,8 @@ def prepare_output_dir(path: str | os.PathLike[str], *, what: str = "--out") -> 
     return folder
 
 
-def write_json_atomic(
-    path: str | os.PathLike[str], payload: Any, *, indent: int | None = 2
-) -> None:
-    """Write ``payload`` as JSON to ``path`` via a unique temporary file and a rename.
+def write_atomic(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> None:
+    """``write(tmp)`` to a unique temporary file beside ``path``, then rename it to ``path``.
 
     A reader never sees a half-written file, and a killed writer leaves the old file.
     """
@@ -61,9 +60,15 @@ def write_json_atomic(
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     try:
-        tmp.write_text(json.dumps(payload, indent=indent, default=json_default),
-                       encoding="utf-8")
+        write(tmp)
         os.replace(tmp, target)
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        tmp.unlink(missing_ok=True)
+
+
+def write_json_atomic(
+    path: str | os.PathLike[str], payload: Any, *, indent: int | None = 2
+) -> None:
+    """Write ``payload`` as JSON to ``path`` through :func:`write_atomic`."""
+    text = json.dumps(payload, indent=indent, default=json_default)
+    write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from wdrmpc._io import prepare_output_dir, write_json_atomic
+from wdrmpc._io import prepare_output_dir, write_atomic, write_json_atomic
 from wdrmpc.config import (
     Method,
     ScenarioConfig,
@@ -122,7 +122,7 @@ class RunResult:
         path.unlink(missing_ok=True)
         written = []
         nc = out_dir / "trajectories.nc"
-        _atomic(nc, functools.partial(_write_netcdf, self.trajectories))
+        write_atomic(nc, functools.partial(_write_netcdf, self.trajectories))
         written.append(nc)
         figures = [("power.png", self.plot_power), ("voltage.png", self.plot_voltage),
                    ("generators.png", self.plot_generators),
@@ -131,7 +131,7 @@ class RunResult:
             figures += [("soc.png", self.plot_soc), ("charging_power.png",
                                                      self.plot_charging_power)]
         for name, plot in figures:
-            _atomic(out_dir / name, functools.partial(_savefig, plot()))
+            write_atomic(out_dir / name, functools.partial(_savefig, plot()))
             written.append(out_dir / name)
         if self.summary.periods.soft:
             from wdrmpc.simulation import write_violations_csv
@@ -161,16 +161,6 @@ def _write_netcdf(ds: xr.Dataset, path: Path) -> None:
 
 def _savefig(fig: Figure, path: Path) -> None:
     fig.savefig(path, dpi=110, format="png")
-
-
-def _atomic(target: Path, write: Callable[[Path], Any]) -> None:
-    """``write(tmp)`` to a temporary file beside ``target``, then rename it to ``target``."""
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 #: units and long_name of every variable of ``trajectories.nc`` (CF conventions); the

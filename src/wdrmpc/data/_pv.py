@@ -20,6 +20,7 @@ shifts: the units of a distribution feeder lie within a few km).
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import functools
 import hashlib
@@ -29,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wdrmpc._io import write_atomic
 from wdrmpc.errors import DataError
 
 __all__ = ["PV_MODEL", "PvHistory", "cache_dir", "pv_days_per_unit", "split_pv_days",
@@ -133,16 +135,12 @@ def _yearly_pu(path: str) -> tuple[np.ndarray, np.ndarray]:
             pass
     pu, months = _compute_yearly_pu(path)
     if cached is not None:
-        tmp = cached.with_name(f".{cached.name}.{os.getpid()}.tmp")
-        try:
-            cached.parent.mkdir(parents=True, exist_ok=True)
-            with open(tmp, "wb") as f:
+        def save(tmp: Path) -> None:
+            with open(tmp, "wb") as f:  # a file object: np.savez would append ".npz"
                 np.savez(f, pu=pu, months=months)
-            os.replace(tmp, cached)
-        except OSError:
-            pass
-        finally:
-            tmp.unlink(missing_ok=True)
+
+        with contextlib.suppress(OSError):
+            write_atomic(cached, save)
     return pu, months
 
 
