@@ -470,6 +470,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               ("--seeds", "1", "--tests", "300", "--histories", "N30", "--cases",
                "paper-38bus", "--out", "results/bench/reliability-quick.json"),
               "the price of reliability: joint reliability and cost across draws", False),
+    Benchmark("joint_candidates", "joint_candidates.py", ("ieee13",), ("ieee13", "--tests", "50"),
+              "the joint plan at chosen candidates, by family and rule participant", False),
     Benchmark("compare", "compare_commit.py", (), (),
               "stage 2 and evaluation of another revision (REV argument)", False),
 )
