@@ -11,10 +11,7 @@ the spec assembly, the ring of step blocks, the DR rows or the per-period update
 * the decision rule ``alpha`` on the simplex (section 2), its participants the DGs, the
   curtailment of every curtailable PV unit and, when configured, the substation (last);
   a PV unit's curtailment ``c`` lies in ``[0, forecast]`` and its realised curtailment
-  ``c + alpha s`` in ``[0, forecast + xi_r]``, at most what the unit produces (that
-  row's bound is the package's cuts, :func:`wdrmpc.mpc.own_error_cuts`, checked on their
-  own in ``tests/test_own_error.py``: docs/formulation.md, item 16), priced at its
-  curtailment cost;
+  ``c + alpha s`` too (docs/formulation.md, item 15), priced at its curtailment cost;
 * each generator, curtailment, substation-import (when in the rule) and voltage limit as
   a DR-CVaR constraint (section 3)
   ``x + sup_P CVaR_beta(loss(xi)) <= limit`` with the worst case over the type-1
@@ -119,27 +116,6 @@ def unit_rows(cp: Any, config: Any, data: Any, sets: Any, t: int, *, pg: Any, qg
         coef_g = -ones_r @ cp.reshape(alpha, (1, alpha.size), order="C")  # -alpha_a 1^T xi
         (up_g, c1), (lo_g, c2) = bound(coef_g), bound(-coef_g)
         cons += c1 + c2
-        if cut:
-            # a curtailment unit curtails at most what its PV unit produces: -(curt +
-            # alpha s) >= -(forecast + xi_r), a row on (alpha 1 - e_r)^T xi. Its bound is
-            # the package's cuts (tests/test_own_error.py checks them against the exact
-            # worst case), as data: w >= p_j alpha + q_j
-            from wdrmpc.mpc import own_error_cuts
-
-            err = np.full(alpha.size, -1)
-            err[len(gens) + np.arange(len(cut))] = cut
-            oc = own_error_cuts(np.asarray(data.pv_errors_train), data.pv_error_support, err,
-                                1.0 - config.risk.beta, config.risk.radius)
-            w = cp.Variable(len(cut))
-            a_own = alpha[len(gens) + np.arange(len(cut))]
-            for j in range(oc["own_slope"].shape[2]):
-                cons.append(w >= cp.multiply(oc["own_slope"][t, :, j], a_own)
-                            + oc["own_intercept"][t, :, j])
-            own_sel = np.zeros((alpha.size, len(cut)))
-            own_sel[len(gens) + np.arange(len(cut)), np.arange(len(cut))] = 1.0
-            keep = np.ones(alpha.size)
-            keep[len(gens):len(gens) + len(cut)] = 0.0
-            lo_g = cp.multiply(keep, lo_g) + own_sel @ w
     # realised output of each participant: pg - alpha s (a DG), -(curt + alpha s) (a PV
     # unit's curtailment, output minus the curtailed power), p0 - alpha s + K e (the
     # substation, in the rule)

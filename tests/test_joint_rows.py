@@ -26,7 +26,7 @@ def _planner(case: str, **solver: object) -> JointPlanner:
 
 
 @pytest.mark.parametrize("case", ["paper-38bus", "paper-38bus-highpv"])
-@pytest.mark.parametrize(("level", "epsilon"), [(0.05, 0.002), (0.05 / 4, 0.001)])
+@pytest.mark.parametrize(("level", "epsilon"), [(0.05, 0.002), (0.05 / 4, 0.005)])
 def test_the_screened_candidate_lp_has_the_optimum_of_every_row(
         case: str, level: float, epsilon: float) -> None:
     """The rows a candidate's LP drops cannot bind at its level and radius: the plans

@@ -183,7 +183,7 @@ def test_curtailment_and_substation_margins_match_on_high_pv() -> None:
     reference's own rows; without them the optimum is costlier (or the problem infeasible),
     so the comparison sees a wrong row of either."""
     cfg = with_overrides(load_config("paper-38bus-highpv"), formulation="lipschitz",
-                         **{**SMALL, "epsilon": 0.005})
+                         **{**SMALL, "epsilon": 0.01})
     cfg = dataclasses.replace(cfg, time=dataclasses.replace(cfg.time, start_hour=11))
     net = load_network(cfg.case)
     data = from_config(cfg, np.random.default_rng(cfg.seed))

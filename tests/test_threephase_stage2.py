@@ -359,18 +359,13 @@ def test_soft_fallback_names_the_unbalance_family_and_the_phase(net) -> None:
     loop = closed_loop(cfg, net, from_config(cfg, np.random.default_rng(0)))
     details = [v for p in loop.periods for v in p.violation_details]
     assert details
-    # the unbalance limit is what cannot hold; curtailing a single-phase unit to meet it
-    # can also cost a curtailment row (its PV may produce less than the rule asks)
-    unbalance = [v for v in details if v.family.startswith("voltage unbalance")]
-    assert unbalance, {v.family for v in details}
-    assert {v.family for v in details} - {v.family for v in unbalance} <= {
-        "generator upper", "generator lower"}
+    fams = {v.family for v in details}
+    assert fams <= {"voltage unbalance upper", "voltage unbalance lower"}, fams
     assert all(v.element in ("phase a of bus", "phase b of bus", "phase c of bus")
-               for v in unbalance)
-    assert 675 in {v.bus for v in unbalance}  # the most unbalanced bus
-    # in p.u. of deviation beyond the plan's band: below the limit itself (0.011 measured
-    # since the curtailment rows see the units' own PV error)
-    assert max(v.amount for v in unbalance) < 0.02
+               for v in details)
+    assert 675 in {v.bus for v in details}  # the most unbalanced bus
+    # in p.u. of deviation beyond the plan's band: a fraction of the limit itself
+    assert max(v.amount for v in details) < 0.01
 
 
 # ------------------------------------------------------------------- independent LP

@@ -42,7 +42,6 @@ from wdrmpc.mpc import (
     Stage2Model,
     build_level_dr,
     level_grid,
-    own_error_cuts,
 )
 from wdrmpc.simulation import (
     ClosedLoop,
@@ -163,7 +162,6 @@ class JointPlanner:
         self.n_rows = self.rows.size  # the voltage rows the shared LP keeps
         self.n_gen = spec.n_margin  # rule participants with limit rows (DGs, curtailment,
         # and the substation when it takes part)
-        self.own_error = spec.own_error  # the curtailment units' lower limits see xi_r
         self.n_st = spec.station_nodes.size
         self.model: Stage2Model | None = None
         self.floor: RiskAllocation | None = None
@@ -332,13 +330,11 @@ class JointPlanner:
                 return PerSampleDR(
                     m_rule=self.m_rule, m_res=self.m_res, samples=samples,
                     support=d.pv_error_support, beta=1.0 - float(levels[0]),
-                    epsilon=epsilon, method=form.value, n_gen=self.n_gen,
-                    **own_error_cuts(samples, d.pv_error_support, self.own_error,
-                                     float(levels[0]), epsilon))
+                    epsilon=epsilon, method=form.value, n_gen=self.n_gen)
         return build_level_dr(
             m_rule=self.m_rule, m_res=self.m_res, samples=samples,
             support=d.pv_error_support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
-            grid=self.grid, m_ref=m_ref, sides=self.voltage_sides, own_error=self.own_error,
+            grid=self.grid, m_ref=m_ref, sides=self.voltage_sides,
         )
 
     def run(self, alloc: RiskAllocation, epsilon: float, data: Any | None = None,
@@ -389,19 +385,6 @@ class JointPlanner:
             u, nd = _row_budgets(lambda d, ex=ex: a * ex.value(d), margin.ravel(),
                                  alloc.applied(name).ravel(), budget)
             out[name][:tl], need[name][:tl] = u.reshape(tl, g), nd.reshape(tl, g)
-        own = np.flatnonzero(self.own_error >= 0)
-        if own.size:  # a curtailment unit's lower row: (alpha_g 1 - e_r)^T xi
-            c = alpha_g[:, own, None] - np.eye(xs.shape[2])[self.own_error[own]][None]
-            c2 = c.reshape(tl * own.size, c.shape[-1])
-            vals = np.einsum("tcr,ntr->tcn", c, xs).reshape(c2.shape[0], xs.shape[0])
-            rob = robust_rows(c2, np.repeat(lo_s, own.size, axis=0),
-                              np.repeat(hi_s, own.size, axis=0))
-            lip = LipschitzRows(vals, epsilon * np.abs(c2).max(axis=1, initial=0.0))
-            u, nd = _row_budgets(lambda d: np.minimum(lip.value(d), rob),
-                                 (units - m_lo)[:, own].ravel(),
-                                 alloc.applied("g_lo")[:, own].ravel(), budget)
-            out["g_lo"][:tl, own] = u.reshape(tl, own.size)
-            need["g_lo"][:tl, own] = nd.reshape(tl, own.size)
 
         # voltage rows at the applied m = M[k, rule] alpha, every slot at once
         v = loop.v[:, self.rows]

@@ -8,7 +8,7 @@ from wdrmpc.mpc._dr import (
     StepEntries,
     build_projected_dr,
 )
-from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid, own_error_cuts
+from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, Stage2Model
 from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
@@ -38,7 +38,6 @@ __all__ = [
     "build_projected_dr",
     "constant_voltages",
     "cost_parts",
-    "own_error_cuts",
     "phase_voltages",
     "voltage_rows",
 ]

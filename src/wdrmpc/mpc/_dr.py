@@ -85,12 +85,6 @@ class ProjectedDR:
         functions ``phi_j^+(m)``, ``phi_j^-(m)`` per slot (padded to a common ``J``).
     gap : (H, L) the interpolation gap the grid refinement reached (conservatism).
     n_gen : number of DGs (the first ``n_gen`` rule participants).
-    own, own_slope, own_intercept : the participants (C,) whose lower limit also sees
-        their own PV error (a curtailment unit curtails at most what its PV unit produces:
-        a row on ``(alpha_g 1 - e_r)^T xi`` instead of ``alpha_g 1^T xi``) and the (H, C, J)
-        cuts of that row's convex worst case in ``alpha_g`` on ``[0, 1]``
-        (:func:`~wdrmpc.mpc.own_error_cuts`): ``d_g >= p_j alpha_g + q_j`` for these,
-        ``d_g >= kappa_plus alpha_g`` for the others.
     """
 
     name = "projected"
@@ -112,9 +106,6 @@ class ProjectedDR:
         gap: np.ndarray,
         n_gen: int,
         active: np.ndarray | None = None,
-        own: np.ndarray | None = None,
-        own_slope: np.ndarray | None = None,
-        own_intercept: np.ndarray | None = None,
     ) -> None:
         self.m_rule = np.asarray(m_rule, dtype=float)
         self.kappa_plus = np.asarray(kappa_plus, dtype=float)
@@ -135,24 +126,10 @@ class ProjectedDR:
         # cut in every slot) costs one row, not J.
         self.keep = self.active.any(axis=0)  # (2, L, J)
         self.n_cut_rows = int(self.keep.sum())
-        self.own = np.zeros(0, np.int64) if own is None else np.asarray(own, np.int64)
-        empty = np.zeros((self.kappa_plus.shape[0], 0, 1))
-        self.own_slope = empty if own_slope is None else np.asarray(own_slope, dtype=float)
-        self.own_intercept = (empty if own_intercept is None
-                              else np.asarray(own_intercept, dtype=float))
-        if self.own_slope.shape[1] != self.own.size:
-            raise ValueError(f"own_slope has cuts of {self.own_slope.shape[1]} participants, "
-                             f"own names {self.own.size}")
-        #: the participants whose lower margin is the kappa row
-        self.plain = np.setdiff1d(np.arange(n_gen), self.own)
-
-    @property
-    def n_own_rows(self) -> int:
-        return int(self.own.size * self.own_slope.shape[2])
 
     @property
     def rows_per_step(self) -> int:
-        return self.n_cut_rows + self.n_gen + self.plain.size + self.n_own_rows
+        return self.n_cut_rows + 2 * self.n_gen
 
     @property
     def aux_per_step(self) -> int:
@@ -180,14 +157,9 @@ class ProjectedDR:
         r_cut = np.concatenate([cut_rows, cut_rows])
         c_cut = np.concatenate([margin_cols[self.keep], m_cols[node_of]])
         g0 = row0 + n_k
-        # the kappa rows (every upper margin, the plain lower ones), then the own-error
-        # cuts of each participant in ``own``
-        who = np.concatenate([np.arange(n_g), self.plain,
-                              np.repeat(self.own, self.own_slope.shape[2])])
-        g_rows = g0 + np.arange(who.size)
-        margin = np.concatenate([np.asarray(cols.u_g)[:n_g], np.asarray(cols.d_g)[who[n_g:]]])
+        g_rows = g0 + np.arange(2 * n_g)
         r_g = np.concatenate([g_rows, g_rows])
-        c_g = np.concatenate([margin, np.asarray(cols.alpha)[who]])
+        c_g = np.concatenate([cols.u_g, cols.d_g, cols.alpha[:n_g], cols.alpha[:n_g]])
         return r_cut, c_cut, r_g, c_g
 
     def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
@@ -198,20 +170,17 @@ class ProjectedDR:
                           0.0)[self.keep]  # (K,)
         intercepts = np.stack([self.up_intercept[t], self.lo_intercept[t]])
         v_cut = np.concatenate([np.ones(slopes.size), -slopes])
-        n_g = self.n_gen
         v_g = np.concatenate(
-            [np.ones(n_g + self.plain.size + self.n_own_rows),
-             -np.broadcast_to(self.kappa_minus[t], (n_g,)),
-             -np.broadcast_to(self.kappa_plus[t], (n_g,))[self.plain],
-             -self.own_slope[t].ravel()]
+            [np.ones(2 * self.n_gen),
+             -np.broadcast_to(self.kappa_minus[t], (self.n_gen,)),
+             -np.broadcast_to(self.kappa_plus[t], (self.n_gen,))]
         )
         rows = np.concatenate([r_c, r_g])
         cols_all = np.concatenate([c_c, c_g])
         vals = np.concatenate([v_cut, v_g])
         cut_lower = np.where(self.active[t], intercepts, -INF)[self.keep]
-        lower = np.concatenate([cut_lower, np.zeros(n_g + self.plain.size),
-                                self.own_intercept[t].ravel()])
-        upper = np.full(lower.size, INF)
+        lower = np.concatenate([cut_lower, np.zeros(2 * self.n_gen)])
+        upper = np.full(cut_lower.size + 2 * self.n_gen, INF)
         return StepEntries(rows, cols_all, vals, lower, upper, np.zeros(0), np.zeros(0))
 
     def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries:
@@ -233,9 +202,6 @@ class PerSampleDR:
     beta, epsilon : CVaR level and Wasserstein radius.
     method : ``"exact"`` or ``"lipschitz"``.
     n_gen : number of DGs (first ``n_gen`` rule participants).
-    own, own_slope, own_intercept : as in :class:`ProjectedDR`: the participants whose
-        lower row also bounds their own PV error get its cuts (and their per-sample lower
-        row is left free), the same rows in every form.
     """
 
     def __init__(
@@ -249,9 +215,6 @@ class PerSampleDR:
         epsilon: float,
         method: str,
         n_gen: int,
-        own: np.ndarray | None = None,
-        own_slope: np.ndarray | None = None,
-        own_intercept: np.ndarray | None = None,
     ) -> None:
         self.name = method
         self.m_rule = np.asarray(m_rule, dtype=float)
@@ -262,18 +225,12 @@ class PerSampleDR:
         self.epsilon = epsilon
         self.method = method
         self.n_gen = n_gen
-        self.own = np.zeros(0, np.int64) if own is None else np.asarray(own, np.int64)
-        empty = np.zeros((self.samples.shape[1], 0, 1))
-        self.own_slope = empty if own_slope is None else np.asarray(own_slope, dtype=float)
-        self.own_intercept = (empty if own_intercept is None
-                              else np.asarray(own_intercept, dtype=float))
-        self.n_own = int(self.own.size * self.own_slope.shape[2])
         self.n_rows, self.n_rule = self.m_rule.shape
         self.d = self.m_res.shape[1]
         self._g, self._h0 = self._affine_maps()
         self._cache: dict[int, DRBlock] = {}
         probe = self._block(0)
-        self._rows = int(probe.A_y.shape[0]) + self.n_con + self.n_own
+        self._rows = int(probe.A_y.shape[0]) + self.n_con
         self._aux = int(probe.n_aux)
 
     @property
@@ -337,17 +294,7 @@ class PerSampleDR:
             cols.alpha[v_y.col], aux0 + v_z.col, margins,
         ])
         vals = np.concatenate([a_y.data, a_z.data, v_y.data, v_z.data, -np.ones(self.n_con)])
-        value_upper = -np.asarray(blk.value_const, dtype=float)
-        if self.n_own:  # own-error cut rows -d_g + p alpha_g <= -q; their sample row free
-            value_upper[2 * self.n_rows + self.n_gen + self.own] = INF
-            who = np.repeat(self.own, self.own_slope.shape[2])
-            own_rows = row0 + n_blk + self.n_con + np.arange(self.n_own)
-            rows = np.concatenate([rows, own_rows, own_rows])
-            cols_all = np.concatenate([cols_all, np.asarray(cols.d_g)[who],
-                                       np.asarray(cols.alpha)[who]])
-            vals = np.concatenate([vals, -np.ones(self.n_own), self.own_slope[t].ravel()])
-            value_upper = np.concatenate([value_upper, -self.own_intercept[t].ravel()])
-        upper = np.concatenate([blk.b, value_upper])
+        upper = np.concatenate([blk.b, -np.asarray(blk.value_const)])
         return StepEntries(
             rows, cols_all, vals, np.full(upper.size, -INF), upper,
             np.asarray(blk.aux_lb, dtype=float),
@@ -381,7 +328,6 @@ def build_projected_dr(
     tol: float = 1e-4,
     max_points: int = 65,
     sides: np.ndarray | None = None,
-    own: dict[str, np.ndarray] | None = None,
 ) -> ProjectedDR:
     """Precompute the projected form for every slot: ``kappa`` and the voltage cuts.
 
@@ -389,13 +335,11 @@ def build_projected_dr(
     reformulation used to evaluate ``kappa_t`` and ``phi_k`` at the grid points.
     ``sides`` (H, 2, L): whether each node's upper / lower limit can bind in each slot
     (:class:`~wdrmpc.mpc.VoltageRows`); a side that cannot gets free cut rows there, and
-    none where it cannot in any slot. ``own``: the keywords ``own, own_slope,
-    own_intercept`` of :class:`ProjectedDR` (:func:`~wdrmpc.mpc.own_error_cuts`).
+    none where it cannot in any slot.
     """
     from wdrmpc.dro import kappa, voltage_cuts
 
     n_slots = samples.shape[1]
-    own = own or {}
     m_lo = m_rule.min(axis=1)
     m_hi = m_rule.max(axis=1)
     kp = np.zeros(n_slots)
@@ -412,7 +356,7 @@ def build_projected_dr(
         none = np.zeros((n_slots, 0, 1))
         return ProjectedDR(m_rule=m_rule, kappa_plus=kp, kappa_minus=km, up_slope=none,
                            up_intercept=none, lo_slope=none, lo_intercept=none,
-                           gap=np.zeros((n_slots, 0)), n_gen=n_gen, **own)
+                           gap=np.zeros((n_slots, 0)), n_gen=n_gen)
     n_j = max(max(c.p_upper.shape[1], c.p_lower.shape[1]) for c in cuts)
     j_index = np.arange(n_j)
     active = np.stack([
@@ -438,7 +382,6 @@ def build_projected_dr(
         gap=np.stack([np.maximum(c.gap_upper, c.gap_lower) for c in cuts]),
         n_gen=n_gen,
         active=active,
-        **own,
     )
 
 

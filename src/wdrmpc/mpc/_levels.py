@@ -24,14 +24,13 @@ is interpolated exactly (its kinks are grid points) and the Lipschitz one from a
 from __future__ import annotations
 
 from collections import OrderedDict
-from functools import lru_cache
 
 import numpy as np
 
 from wdrmpc.dro import RiskAllocation, cvar_levels_1d, lipschitz_levels, robust_rows
 from wdrmpc.mpc._dr import ProjectedDR
 
-__all__ = ["LEVEL_GRID_POINTS", "build_level_dr", "level_grid", "own_error_cuts"]
+__all__ = ["LEVEL_GRID_POINTS", "build_level_dr", "level_grid"]
 
 #: Grid points of ``m`` per node (``points - 1`` cuts per node, side and slot).
 LEVEL_GRID_POINTS = 9
@@ -141,16 +140,13 @@ def build_level_dr(
     grid: np.ndarray,
     m_ref: np.ndarray | None = None,
     sides: np.ndarray | None = None,
-    own_error: np.ndarray | None = None,
 ) -> ProjectedDR:
     """Projected DR rows for every slot at the allocation's levels.
 
     ``samples`` (N, H, R) PV errors, ``support`` each (H, R), ``grid`` from
     :func:`level_grid`, ``m_ref`` (H, L) the reference ``m`` of each row (default: the
     midpoint of its interval), ``sides`` (H, 2, L) which limits can bind in each slot
-    (free cut rows where one cannot), ``own_error`` (n_gen,) the PV column whose own
-    error each participant's lower row also bounds, at the row's level (-1: none;
-    :func:`own_error_cuts`).
+    (free cut rows where one cannot).
     """
     lo_s, hi_s = support
     n, h, _ = samples.shape
@@ -192,77 +188,6 @@ def build_level_dr(
         m_rule=m_rule, kappa_plus=kp, kappa_minus=km,
         up_slope=slopes[0], up_intercept=inter[0], lo_slope=slopes[1], lo_intercept=inter[1],
         gap=np.zeros((h, n_l)), n_gen=n_gen,
-        **own_error_cuts(samples, support, own_error, allocation.g_lo[:h], epsilon),
         active=None if sides is None else np.broadcast_to(
             np.asarray(sides, dtype=bool)[:h, :, :, None], (h, 2, n_l, n_p - 1)).copy(),
     )
-
-
-@lru_cache(maxsize=16)
-def _own_grid(columns: tuple[int, ...], n_pv: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(e_r rows, alpha grid on [0, 1])`` of the participants with an own error, the same
-    arrays on every call (the cache of :func:`_voltage_parts` keys on their identities)."""
-    unit = np.eye(n_pv)[list(columns)]
-    grid = np.broadcast_to(np.linspace(0.0, 1.0, LEVEL_GRID_POINTS),
-                           (len(columns), LEVEL_GRID_POINTS)).copy()
-    unit.flags.writeable = grid.flags.writeable = False
-    return unit, grid
-
-
-def lower_envelope(m: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """The lower convex envelope of the points ``(m[k, i], v[k, i])`` at each ``m[k, i]``
-    (``m`` increasing along axis 1): the largest convex function below them. A convex
-    function below every ``v`` (a worst case below two upper bounds) lies below it too."""
-    p = m.shape[1]
-    i, j = np.triu_indices(p)  # chord from point i to point j >= i
-    mi, mj, vi, vj = m[:, i], m[:, j], v[:, i], v[:, j]
-    out = v.copy()
-    for k in range(p):
-        inside = (i <= k) & (j >= k) & (j > i)
-        if not np.any(inside):
-            continue
-        w = (m[:, k:k + 1] - mi[:, inside]) / (mj[:, inside] - mi[:, inside])
-        chord = vi[:, inside] + w * (vj[:, inside] - vi[:, inside])
-        out[:, k] = np.minimum(out[:, k], chord.min(axis=1))
-    return out
-
-
-def own_error_cuts(samples: np.ndarray, support: tuple[np.ndarray, np.ndarray] | None,
-                   own_error: np.ndarray | None, delta: float | np.ndarray, epsilon: float
-                   ) -> dict[str, np.ndarray]:
-    """The keywords ``own, own_slope, own_intercept`` of the DR units
-    (:class:`~wdrmpc.mpc.ProjectedDR`): the participants whose lower row also bounds
-    their own PV error, and (H, C, P-1) cuts of that row's worst case
-    ``phi(alpha) = sup CVaR_{1-delta}((alpha 1 - e_r)^T xi)`` on ``alpha`` in ``[0, 1]``.
-
-    A curtailment unit ``g`` of PV unit ``r`` curtails at most what the unit produces,
-    ``c_g + alpha_g 1^T xi <= forecast_r + xi_r``. The cuts are the chords of the lower
-    convex envelope of ``min(Lipschitz bound, robust value over the support box)`` on a
-    grid of ``alpha``: both bound ``phi``, which is convex, so the envelope does too. The
-    robust value holds where the Lipschitz bound, blind to the support, cannot (a unit
-    whose forecast is below ``eps / delta`` can never certify ``0 <= forecast_r + xi_r``
-    with it). ``delta``: one level, or (H, G) one per row.
-    """
-    h = samples.shape[1]
-    err = np.zeros(0, np.int64) if own_error is None else np.asarray(own_error, np.int64)
-    own = np.flatnonzero(err >= 0)
-    if own.size == 0:
-        return {"own": own, "own_slope": np.zeros((h, 0, 1)),
-                "own_intercept": np.zeros((h, 0, 1))}
-    unit, grid = _own_grid(tuple(int(c) for c in err[own]), samples.shape[2])
-    if support is None:
-        lo_s = np.full((h, samples.shape[2]), -np.inf)
-        hi_s = np.full((h, samples.shape[2]), np.inf)
-    else:
-        lo_s, hi_s = (np.asarray(a, dtype=float) for a in support)
-    levels = np.broadcast_to(np.asarray(delta, dtype=float), (h, err.size))[:, own]
-    dm = np.diff(grid, axis=1)
-    p = np.zeros((h, own.size, grid.shape[1] - 1))
-    q = np.zeros_like(p)
-    for t in range(h):
-        lip, rob = _voltage_values(samples, t, unit, grid, np.ascontiguousarray(levels[t]),
-                                   epsilon, lo_s[t], hi_s[t], -1.0)
-        phi = lower_envelope(grid, np.minimum(lip, rob))
-        p[t] = np.diff(phi, axis=1) / dm
-        q[t] = phi[:, :-1] - p[t] * grid[:, :-1]
-    return {"own": own, "own_slope": p, "own_intercept": q}

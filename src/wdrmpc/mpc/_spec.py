@@ -108,16 +108,6 @@ class Stage2Spec:
         substation when it takes part in the decision rule."""
         return int(self.gen_nodes.size + (1 if self.substation_in_rule else 0))
 
-    @property
-    def own_error(self) -> np.ndarray:
-        """``(n_margin,)`` the PV column whose own error enters each margin row
-        participant's lower limit, -1 for a DG and the substation: a curtailment unit
-        cannot curtail more than its PV unit produces, ``-c_r - alpha_r 1^T xi >=
-        -(forecast_r + xi_r)``, a row on ``(alpha_r 1 - e_r)^T xi``."""
-        out = np.full(self.n_margin, -1, dtype=np.int64)
-        out[self.n_dg:self.gen_nodes.size] = self.curtail_pv
-        return out
-
     def gen_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """``(H, G)`` lower and upper active-power limits of every generator per slot."""
         h, g = self.n_slots, self.gen_nodes.size
@@ -233,7 +223,7 @@ def margin_unit(spec: Stage2Spec, i: int, label: str) -> tuple[str, str]:
         return label.replace("generator", "substation import"), "substation at bus"
     if i >= spec.n_dg:
         return (label.replace("generator upper limit", "curtailment at least 0").replace(
-            "generator lower limit", "curtailment at most the PV output"), "PV unit at bus")
+            "generator lower limit", "curtailment at most the PV forecast"), "PV unit at bus")
     return label, "generator at bus"
 
 

@@ -28,7 +28,6 @@ from wdrmpc.mpc import (
     Stage2Spec,
     build_projected_dr,
     cost_parts,
-    own_error_cuts,
     voltage_rows,
 )
 from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
@@ -357,17 +356,15 @@ def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DR
     risk = config.risk
     form = config.solver.formulation
     n_gen = spec.n_margin  # every rule participant with limits: DGs, curtailment, substation
-    # a curtailment unit's lower row also bounds its own PV error, in every form
-    own = own_error_cuts(samples, support, spec.own_error, 1.0 - risk.beta, risk.radius)
     if form is Formulation.PROJECTED:
         return build_projected_dr(
             m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=risk.beta,
             epsilon=risk.radius, method=config.solver.dr_reformulation, n_gen=n_gen,
-            tol=config.solver.projection_tol, sides=spec.voltage_sides, own=own,
+            tol=config.solver.projection_tol, sides=spec.voltage_sides,
         )
     return PerSampleDR(
         m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=risk.beta,
-        epsilon=risk.radius, method=form.value, n_gen=n_gen, **own,
+        epsilon=risk.radius, method=form.value, n_gen=n_gen,
     )
 
 
