@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from wdrmpc.evaluation._ac_tally import ACTally
+from wdrmpc.evaluation._families import _TOL
 from wdrmpc.evaluation._reliability import _test_days, realise
 
 if TYPE_CHECKING:
@@ -52,7 +53,6 @@ class RunParts(Protocol):
 
 __all__ = ["ACValidation", "ac_validate", "reactive_injections"]
 
-_TOL = 1e-7
 #: Working memory per node and (realisation, period) power flow of one batch: about a
 #: dozen float64 arrays of that size live at once (realised injections and LinDistFlow
 #: voltages and their temporaries, power-grid-model's input copies and its output).

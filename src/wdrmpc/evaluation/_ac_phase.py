@@ -29,12 +29,12 @@ from typing import Any
 import numpy as np
 
 from wdrmpc.errors import WdrmpcError
+from wdrmpc.evaluation._ac import reactive_injections
 from wdrmpc.evaluation._ac_tally import ACTally
+from wdrmpc.evaluation._families import _TOL
 from wdrmpc.evaluation._reliability import _test_days, realise
 
 __all__ = ["phase_ac_validate"]
-
-_TOL = 1e-7
 
 
 def _device_columns(spec: Any) -> tuple[np.ndarray, np.ndarray, Any]:
@@ -78,14 +78,13 @@ def phase_ac_validate(
     t_ac = time.perf_counter()
     flow = DssFlow(net, nodes=need, tolerance=tolerance)
     ac_s = time.perf_counter() - t_ac
-    from wdrmpc.evaluation._ac import reactive_injections
-
     q_dev = (reactive_injections(loop) + spec.load_q_mvar[:tl])[:, dev]  # (Tl, D) MVAr
     q_kvar = np.asarray(spread @ q_dev.T).T * 1e3  # (Tl, k)
     load_p = spec.load_p_mw[:tl, dev]
     judged = np.zeros(n_p, dtype=bool)
     judged[np.asarray(net.dss_node_index)] = True
     judged &= np.asarray(net.parent) >= 0
+    spread_dense = spread.toarray()  # (k, D): the devices' power onto their phase nodes
     readout = ph.readout.tocsr()
     v_min, v_max = float(spec.v_min_pu), float(spec.v_max_pu)
     days = getattr(data, "pv_errors_test", None)
@@ -100,13 +99,11 @@ def phase_ac_validate(
             else days[_test_days(data, rng, n)]
         real = realise(loop, w, xi)
         p_dev = real.p_inj[:, :, dev] + load_p[None]  # (n, Tl, D) MW
-        p_kw = np.einsum("kd,ntd->ntk", spread.toarray(), p_dev) * 1e3
+        p_kw = np.einsum("kd,ntd->ntk", spread_dense, p_dev) * 1e3
         v_ac = np.empty((n, tl, n_p))
         t_ac = time.perf_counter()
         for t in range(tl):
-            flow.set_load_scale(scales[t])
-            for i in range(n):
-                v_ac[i, t] = flow.solve(p_kw[i, t], q_kvar[t])
+            v_ac[:, t] = flow.batch(p_kw[:, t], q_kvar[t], scales[t])
         ac_s += time.perf_counter() - t_ac
         v_lin = real.v[:, :, :n_p][:, :, judged]
         bad: np.ndarray = np.any(np.isnan(v_ac[:, :, judged]), axis=2)  # (n, Tl)
