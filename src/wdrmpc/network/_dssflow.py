@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 
 from wdrmpc.errors import NetworkError
-from wdrmpc.network._opendss import _compile, _dss
-from wdrmpc.network._threephase import PhaseNetwork
+from wdrmpc.network._opendss import FEEDER_COMMANDS, _compile, _dss, feeder_path
+from wdrmpc.network._threephase import DSS_PREFIX, PhaseNetwork
 
 __all__ = ["DssFlow", "daily_load_shape"]
 
@@ -181,9 +181,6 @@ def daily_load_shape(network: PhaseNetwork | str) -> np.ndarray:
     NetworkError
         The loads follow different shapes, or the shape is not 24 hourly points.
     """
-    from wdrmpc.network._opendss import FEEDER_COMMANDS, feeder_path
-    from wdrmpc.network._threephase import DSS_PREFIX
-
     if isinstance(network, PhaseNetwork):
         path, commands = Path(network.source), tuple(network.commands)
     elif network.startswith(DSS_PREFIX):
