@@ -552,10 +552,10 @@ class Stage2Model:
         h.run()
         status = h.getModelStatus()
         result_status = PeriodStatus.OPTIMAL
-        if status != self._highspy.HighsModelStatus.kOptimal and not fallback:
-            raise HardInfeasibleError(
-                f"period t0 = {t0}: HiGHS returned {h.modelStatusToString(status)}")
         if status != self._highspy.HighsModelStatus.kOptimal:
+            if not fallback:
+                raise HardInfeasibleError(
+                    f"period t0 = {t0}: HiGHS returned {h.modelStatusToString(status)}")
             # fallback: the elastic LP, which differs from the hard one only in the slack
             # columns' upper bounds; warm (those bounds pushed in place, basis kept) unless
             # the caller asked for a cold solve, or the warm re-solve does not finish
