@@ -90,6 +90,14 @@ def _n_soft(loop: ClosedLoop) -> int:
     return sum(p.status is PeriodStatus.SOFT for p in loop.periods)
 
 
+def _one_level(alloc: RiskAllocation) -> float | None:
+    """The level every static row of ``alloc`` has, when they share one above 0 (a
+    candidate of the conformal calibration); None otherwise."""
+    levels = np.unique(np.concatenate([np.ravel(alloc.applied(n)) for n in
+                                       ("v_up", "v_lo", "g_up", "g_lo")]))
+    return float(levels[0]) if levels.size == 1 and levels[0] > 0 else None
+
+
 def _row_budgets(bound: Any, margin: np.ndarray, current: np.ndarray, full: float
                  ) -> tuple[np.ndarray, np.ndarray]:
     """(used, need) of rows with worst-case CVaR ``bound(delta)`` (see ``JointPlanner.used``)."""
@@ -314,23 +322,19 @@ class JointPlanner:
         if (self.config.solver.joint_rows is not JointRows.PER_CANDIDATE
                 or self.config.solver.formulation is not Formulation.PROJECTED):
             return None
-        levels = np.unique(np.concatenate([np.ravel(alloc.applied(n)) for n in
-                                           ("v_up", "v_lo", "g_up", "g_lo")]))
-        return float(levels[0]) if levels.size == 1 and levels[0] > 0 else None
+        return _one_level(alloc)
 
     def _dr(self, alloc: RiskAllocation, epsilon: float, d: Any, m_ref: np.ndarray | None
             ) -> DRTerms:
         """The static rows at ``alloc`` and ``epsilon`` in the configured formulation."""
         samples = np.asarray(d.pv_errors_train)
         form = self.config.solver.formulation
-        if form is not Formulation.PROJECTED:
-            levels = np.unique(np.concatenate([np.ravel(alloc.applied(n)) for n in
-                                               ("v_up", "v_lo", "g_up", "g_lo")]))
-            if levels.size == 1 and levels[0] > 0:  # one level: the per-sample rows
-                return PerSampleDR(
-                    m_rule=self.m_rule, m_res=self.m_res, samples=samples,
-                    support=d.pv_error_support, beta=1.0 - float(levels[0]),
-                    epsilon=epsilon, method=form.value, n_gen=self.n_gen)
+        level = None if form is Formulation.PROJECTED else _one_level(alloc)
+        if level is not None:  # one level: the per-sample rows
+            return PerSampleDR(
+                m_rule=self.m_rule, m_res=self.m_res, samples=samples,
+                support=d.pv_error_support, beta=1.0 - level,
+                epsilon=epsilon, method=form.value, n_gen=self.n_gen)
         return build_level_dr(
             m_rule=self.m_rule, m_res=self.m_res, samples=samples,
             support=d.pv_error_support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
