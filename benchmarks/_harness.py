@@ -409,16 +409,22 @@ def pv_history(cfg: Any) -> str:
     return "months " + ",".join(str(m) for m in months)
 
 
-def planned_loop(name: str, **overrides: Any) -> dict[str, Any]:
-    """The case's closed loop: ``{"config", "network", "data", "loop", "plan_s"}``."""
+def inputs(cfg: Any) -> tuple[Any, Any, Any]:
+    """``(config, network, data)`` of a scenario config: its PV units expanded (SimBench
+    sites), its network, and its data drawn at its own seed, as ``wdrmpc run`` has them."""
     from wdrmpc.data import expand_pv_units, from_config
     from wdrmpc.network import load_network
+
+    cfg = expand_pv_units(cfg)
+    return cfg, load_network(cfg.case), from_config(cfg, np.random.default_rng(cfg.seed))
+
+
+def planned_loop(name: str, **overrides: Any) -> dict[str, Any]:
+    """The case's closed loop: ``{"config", "network", "data", "loop", "plan_s"}``."""
     from wdrmpc.simulation import closed_loop
 
     t = time.perf_counter()
-    cfg = expand_pv_units(scenario(name, **overrides))
-    network = load_network(cfg.case)
-    data = from_config(cfg, np.random.default_rng(cfg.seed))
+    cfg, network, data = inputs(scenario(name, **overrides))
     loop = closed_loop(cfg, network, data)
     return {"config": cfg, "network": network, "data": data, "loop": loop,
             "plan_s": time.perf_counter() - t}

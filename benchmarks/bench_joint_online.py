@@ -16,12 +16,10 @@ import argparse
 import dataclasses
 
 import numpy as np
-from _harness import markdown_table, write_results
+from _harness import inputs, markdown_table, write_results
 
 from wdrmpc.config import Target, load_config
-from wdrmpc.data import expand_pv_units, from_config
 from wdrmpc.joint import JointPlanner, per_row_allocation
-from wdrmpc.network import load_network
 from wdrmpc.simulation import closed_loop
 
 
@@ -32,9 +30,7 @@ def main() -> None:
     ap.add_argument("--epsilon", type=float, default=0.001, help="its radius (MW)")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    cfg = expand_pv_units(load_config(args.case))
-    net = load_network(cfg.case)
-    data = from_config(cfg, np.random.default_rng(cfg.seed))
+    cfg, net, data = inputs(load_config(args.case))
     row_cfg = dataclasses.replace(cfg, risk=dataclasses.replace(
         cfg.risk, target=Target.INDIVIDUAL, epsilon=args.epsilon))
     planner = JointPlanner(cfg, net, data)

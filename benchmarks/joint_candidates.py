@@ -17,13 +17,11 @@ import argparse
 import dataclasses
 
 import numpy as np
-from _harness import markdown_table, write_results
+from _harness import inputs, markdown_table, write_results
 
 from wdrmpc.config import load_config
-from wdrmpc.data import expand_pv_units, from_config
 from wdrmpc.evaluation import evaluate, realise
 from wdrmpc.joint import JointPlanner, per_row_allocation
-from wdrmpc.network import load_network
 
 
 def main() -> None:
@@ -33,9 +31,7 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", default=["shared", "per-candidate"])
     ap.add_argument("--tests", type=int, default=1000)
     args = ap.parse_args()
-    base = expand_pv_units(load_config(args.case))
-    net = load_network(base.case)
-    data = from_config(base, np.random.default_rng(base.seed))
+    base, net, data = inputs(load_config(args.case))
     rows, out = [], []
     for mode in args.modes:
         cfg = dataclasses.replace(base, solver=dataclasses.replace(base.solver, joint_rows=mode))
