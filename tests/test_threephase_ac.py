@@ -13,32 +13,14 @@ if __import__("importlib.util").util.find_spec("distopf") is None:
     pytest.skip("the distopf wheel (the IEEE feeders' .dss files) is not installed",
                 allow_module_level=True)
 
+from opendss_reference import D, node_voltages, solve_with_elements  # noqa: E402
+from opendss_reference import plain_solve as _plain  # noqa: E402
 from wdrmpc.config import config_from_dict, config_to_dict, load_config  # noqa: E402
 from wdrmpc.data import from_config  # noqa: E402
 from wdrmpc.errors import NetworkError  # noqa: E402
 from wdrmpc.evaluation import ac_validate, realise  # noqa: E402
 from wdrmpc.network import DssFlow, load_network  # noqa: E402
-from wdrmpc.network import _opendss as odss  # noqa: E402
 from wdrmpc.simulation import closed_loop  # noqa: E402
-
-D = dss.dss if hasattr(dss, "dss") else dss
-NODES = {"abc": ".1.2.3", "a": ".1", "b": ".2", "c": ".3"}
-
-
-def _plain(case: str, loadmult: float = 1.0) -> dict[str, float]:
-    """OpenDSS's own solve of the file (controls acting), then, at ``loadmult``, a solve
-    with the controls off: node name -> |V| p.u."""
-    D.Text.Command(f'compile "{odss.feeder_path(case)}"')
-    for c in odss.FEEDER_COMMANDS.get(case, ()):
-        D.Text.Command(c)
-    D.Solution.Solve()
-    if loadmult != 1.0:
-        D.Text.Command("set controlmode=off")
-        D.Text.Command(f"set loadmult={loadmult:.12g}")
-        D.Solution.Solve()
-    assert D.Solution.Converged()
-    return dict(zip((n.lower() for n in D.Circuit.AllNodeNames()), D.Circuit.AllBusMagPu(),
-                    strict=True))
 
 
 @pytest.fixture(scope="module", params=["ieee13", "ieee123"])
@@ -92,8 +74,7 @@ def test_added_injections_are_opendss_generators(feeder) -> None:
                 f"kv={net.kv_base_ln[b]:.12g} kw={p[j]:.12g} kvar={q[j]:.12g} model=1 "
                 "vminpu=0.5 vmaxpu=1.5")
         D.Solution.Solve()
-        ref = dict(zip((n.lower() for n in D.Circuit.AllNodeNames()), D.Circuit.AllBusMagPu(),
-                       strict=True))
+        ref = node_voltages()
         want = np.array([ref[n] for n in net.dss_nodes])
         assert float(np.abs(v[net.dss_node_index] - want).max()) < 1e-4
     assert float(np.abs(got[0] - got[1]).max()) > 1e-3  # the injections do move voltages
@@ -129,34 +110,16 @@ def _independent(net, cfg, loop, data, real, xi, i: int, t: int) -> np.ndarray:
     at the slot's multiplier, each DG (realised output, planned kvar), PV unit (forecast
     plus error) and station (predicted demand plus realised charging) one constant-power
     element on its own phase(s)."""
-    _plain("ieee13")
-    D.Text.Command("set controlmode=off")
-    D.Text.Command("set tolerance=1e-9")  # DssFlow's 1e-6 is within 1e-7 of converged
     mult = float(np.asarray(data.demand_multiplier)[t]) * cfg.grid.load_scale
-    D.Text.Command(f"set loadmult={mult:.12g}")
-    kv = {b: float(k) for b, k in zip(net.buses, net.kv_base_ln, strict=True)}
-
-    def element(kind: str, name: str, bus: int, phase: str, kw: float, kvar: float) -> None:
-        n = 3 if phase == "abc" else 1
-        kv_el = kv[str(bus)] * (np.sqrt(3.0) if n == 3 else 1.0)
-        D.Text.Command(f"new {kind}.{name} bus1={bus}{NODES[phase]} phases={n} kv={kv_el:.12g}"
-                       f" kw={kw:.12g} kvar={kvar:.12g} model=1 vminpu=0.5 vmaxpu=1.5"
-                       + (" status=fixed" if kind == "load" else ""))
-
-    for g, gen in enumerate(cfg.generators):
-        element("generator", f"dg{g}", gen.bus, gen.phase, real.pg[i, t, g] * 1e3,
-                float(loop.qg[t, g]) * 1e3)
+    elements = [("generator", f"dg{g}", gen.bus, gen.phase, real.pg[i, t, g] * 1e3,
+                 float(loop.qg[t, g]) * 1e3) for g, gen in enumerate(cfg.generators)]
     for r, pv in enumerate(cfg.pv):
         pv_mw = float(loop.spec.pv_forecast_mw[t, r]) + xi[i, t, r]
-        element("generator", f"pv{r}", pv.bus, pv.phase, pv_mw * 1e3, 0.0)
+        elements.append(("generator", f"pv{r}", pv.bus, pv.phase, pv_mw * 1e3, 0.0))
     for s, st in enumerate(cfg.stations):
         kw = (float(loop.spec.ev_demand_pred_mw[t, s]) + real.pb[i, t, s]) * 1e3
-        element("load", f"st{s}", st.bus, st.phase, kw, 0.0)
-    D.Solution.Solve()
-    assert D.Solution.Converged()
-    ref = dict(zip((n.lower() for n in D.Circuit.AllNodeNames()), D.Circuit.AllBusMagPu(),
-                   strict=True))
-    return np.array([ref[n] for n in net.dss_nodes])
+        elements.append(("load", f"st{s}", st.bus, st.phase, kw, 0.0))
+    return solve_with_elements("ieee13", net, mult, elements)
 
 
 def test_run_check_is_opendss_of_the_realisations(run13) -> None:

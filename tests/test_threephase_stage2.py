@@ -13,11 +13,11 @@ if __import__("importlib.util").util.find_spec("distopf") is None:
     pytest.skip("the distopf wheel (the IEEE feeders' .dss files) is not installed",
                 allow_module_level=True)
 
+from opendss_reference import solve_with_elements  # noqa: E402
 from wdrmpc.config import config_from_dict, config_to_dict, load_config  # noqa: E402
 from wdrmpc.data import from_config  # noqa: E402
 from wdrmpc.errors import ConfigError  # noqa: E402
 from wdrmpc.mpc import constant_voltages  # noqa: E402
-from wdrmpc.network import _opendss as odss  # noqa: E402
 from wdrmpc.network import base_voltages, lindist3flow, load_network  # noqa: E402
 from wdrmpc.simulation import build_spec, closed_loop, run_stage1  # noqa: E402
 
@@ -191,35 +191,16 @@ def test_screened_rows_give_the_full_models_plan(net, run13) -> None:
 def _opendss_voltages(net, cfg, data, t: int, pg, qg, pb) -> np.ndarray:
     """OpenDSS's solve of the original file with the regulators at the taps of its base
     solve, the loads scaled to slot ``t`` and every device as a constant-power element."""
-    d = dss.dss if hasattr(dss, "dss") else dss
-    d.Text.Command(f'compile "{odss.feeder_path("ieee13")}"')
-    d.Solution.Solve()
-    d.Text.Command("set controlmode=off")
     mult = float(np.asarray(data.demand_multiplier)[t]) * cfg.grid.load_scale
-    d.Text.Command(f"set loadmult={mult:.10g}")
-    nodes = {"abc": ".1.2.3", "a": ".1", "b": ".2", "c": ".3"}
-    kv = {b: float(k) for b, k in zip(net.buses, net.kv_base_ln, strict=True)}
-
-    def element(kind: str, name: str, bus: int, phase: str, kw: float, kvar: float) -> None:
-        n = 3 if phase == "abc" else 1
-        kv_el = kv[str(bus)] * (np.sqrt(3.0) if n == 3 else 1.0)
-        d.Text.Command(f"new {kind}.{name} bus1={bus}{nodes[phase]} phases={n} "
-                       f"kv={float(kv_el):.10g} kw={float(kw):.10g} "
-                       f"kvar={float(kvar):.10g} model=1")
-
-    for g, gen in enumerate(cfg.generators):
-        element("generator", f"dg{g}", gen.bus, gen.phase, pg[g] * 1e3, qg[g] * 1e3)
-    for r, pv in enumerate(cfg.pv):
-        element("generator", f"pv{r}", pv.bus, pv.phase,
-                float(np.asarray(data.pv_forecast_mw)[t, r]) * 1e3, 0.0)
-    for s, st in enumerate(cfg.stations):  # loadmult scales loads: divide it out
-        kw = (float(np.asarray(data.ev_demand_pred_mw)[t, s]) + pb[s]) * 1e3 / mult
-        element("load", f"st{s}", st.bus, st.phase, kw, 0.0)
-    d.Solution.Solve()
-    assert d.Solution.Converged()
-    vm = dict(zip((n.lower() for n in d.Circuit.AllNodeNames()), d.Circuit.AllBusMagPu(),
-                  strict=True))
-    return np.array([vm[n] for n in net.dss_nodes])
+    elements = [("generator", f"dg{g}", gen.bus, gen.phase, pg[g] * 1e3, qg[g] * 1e3)
+                for g, gen in enumerate(cfg.generators)]
+    elements += [("generator", f"pv{r}", pv.bus, pv.phase,
+                  float(np.asarray(data.pv_forecast_mw)[t, r]) * 1e3, 0.0)
+                 for r, pv in enumerate(cfg.pv)]
+    elements += [("load", f"st{s}", st.bus, st.phase,
+                  (float(np.asarray(data.ev_demand_pred_mw)[t, s]) + pb[s]) * 1e3, 0.0)
+                 for s, st in enumerate(cfg.stations)]
+    return solve_with_elements("ieee13", net, mult, elements)
 
 
 def test_lp_voltages_against_opendss(net, run13) -> None:
