@@ -24,8 +24,8 @@ import numpy as np
 
 from wdrmpc.config import load_config
 from wdrmpc.data import expand_pv_units, from_config, simbench_year, unit_profiles
+from wdrmpc.mpc import run_stage1
 from wdrmpc.network import load_network
-from wdrmpc.simulation import run_stage1
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

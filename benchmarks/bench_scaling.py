@@ -207,10 +207,10 @@ def lp_size(model: Any) -> dict[str, int | None]:
 def _prepare(cfg: Any, network: Any) -> tuple[dict[str, Any], dict[str, float], dict[str, float]]:
     """Data, stage 1, spec and DR unit of the point, with their times and peak RSS."""
     from wdrmpc.data import from_config
-    from wdrmpc.simulation import build_dr, build_spec, feedback_margins, run_stage1
+    from wdrmpc.mpc import build_dr, build_spec, feedback_margins, run_stage1
 
     try:  # the voltage rows that can bind (issue 15); absent before it
-        from wdrmpc.simulation import select_voltage_rows
+        from wdrmpc.mpc import select_voltage_rows
     except ImportError:
         select_voltage_rows = None
 

@@ -34,9 +34,16 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from wdrmpc.data import from_config
-from wdrmpc.mpc import PeriodStatus, Stage2Model, Stage2Spec
+from wdrmpc.mpc import (
+    PeriodStatus,
+    Stage2Model,
+    Stage2Spec,
+    build_dr,
+    build_spec,
+    feedback_margins,
+    run_stage1,
+)
 from wdrmpc.network import load_network
-from wdrmpc.simulation import build_dr, build_spec, feedback_margins, run_stage1
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))

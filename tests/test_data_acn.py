@@ -133,7 +133,7 @@ def test_acn_days_run_on_the_builtins_as_they_are(name) -> None:
     if name.startswith("simbench"):
         pytest.importorskip("simbench")
     import wdrmpc
-    from wdrmpc.simulation._loop import soft_periods
+    from wdrmpc.simulation import soft_periods
 
     res = wdrmpc.run(name, ev_model="acn", periods=2, tests=200, rounds=1, ac_scenarios=0)
     assert res.data.disturbance_model.name == "acn"

@@ -120,7 +120,7 @@ def test_from_config_simbench(config: object) -> None:
 def test_simbench_mv_rural_short_run_is_feasible_under_ac() -> None:
     import wdrmpc
     from wdrmpc.evaluation import ac_validate
-    from wdrmpc.simulation._loop import soft_periods
+    from wdrmpc.simulation import soft_periods
 
     res = wdrmpc.run("simbench-mv-rural", periods=4, tests=200, rounds=2)
     assert res.loop.pg.shape[0] == 4
@@ -136,7 +136,7 @@ def test_simbench_mv_rural_default_run_feasible_and_ac_valid() -> None:
     """The whole default run: no soft period, every AC voltage inside the limits."""
     import wdrmpc
     from wdrmpc.evaluation import ac_validate
-    from wdrmpc.simulation._loop import soft_periods
+    from wdrmpc.simulation import soft_periods
 
     res = wdrmpc.run("simbench-mv-rural", tests=1000, rounds=5)
     assert res.loop.pg.shape[0] == 12
@@ -153,7 +153,7 @@ def test_simbench_quarter_hour_run_end_to_end() -> None:
 
     import wdrmpc
     from wdrmpc.evaluation import ac_validate
-    from wdrmpc.simulation._loop import soft_periods
+    from wdrmpc.simulation import soft_periods
 
     cfg = load_config("simbench-mv-rural")
     cfg = replace(cfg, time=replace(cfg.time, dt_h=0.25, periods=4, horizon=8))

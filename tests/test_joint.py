@@ -195,7 +195,7 @@ def test_reconfigure_equals_a_fresh_model(short_38) -> None:
 
 def test_tube_at_uniform_levels_is_the_wdr_tube(short_38) -> None:
     from wdrmpc.joint import JointPlanner
-    from wdrmpc.simulation._loop import run_stage1
+    from wdrmpc.mpc import run_stage1
     from wdrmpc.tube._levels import tube_at_levels
 
     cfg, net, data = short_38
@@ -414,7 +414,7 @@ def test_every_method_and_form_runs_under_the_joint_target(method: str,
     if method == "saa-mpc":
         assert {c["epsilon"] for c in cal["candidates"]} == {0.0}
     if method in ("normal-mpc", "static"):  # their own stage 1, whatever the candidate
-        from wdrmpc.simulation import run_stage1
+        from wdrmpc.mpc import run_stage1
 
         cfg = r.loop.config
         own = run_stage1(dataclasses.replace(cfg, risk=dataclasses.replace(

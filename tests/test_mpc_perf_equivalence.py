@@ -14,9 +14,8 @@ import pytest
 
 from wdrmpc.config import load_config, with_overrides
 from wdrmpc.data import from_config
-from wdrmpc.mpc import Stage2Model
+from wdrmpc.mpc import Stage2Model, build_dr, build_spec, run_stage1
 from wdrmpc.network import load_network
-from wdrmpc.simulation import build_dr, build_spec, run_stage1
 
 SMALL = {"periods": 3, "horizon": 6, "tests": 200, "static_samples": 10}
 

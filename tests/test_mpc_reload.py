@@ -8,9 +8,8 @@ import pytest
 import wdrmpc.mpc._model as model_mod
 from wdrmpc.config import load_config, with_overrides
 from wdrmpc.data import from_config
-from wdrmpc.mpc import Stage2Model
+from wdrmpc.mpc import Stage2Model, build_dr, build_spec, run_stage1
 from wdrmpc.network import load_network
-from wdrmpc.simulation import build_dr, build_spec, run_stage1
 
 
 @pytest.mark.parametrize("formulation", ["lipschitz", "projected"])

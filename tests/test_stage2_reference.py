@@ -41,9 +41,16 @@ import pytest
 from stage2_reference import FIRST_ACTION, FIRST_DECISIONS, reference_form, reference_stage2
 from wdrmpc.config import Method, load_config, with_overrides
 from wdrmpc.data import from_config
-from wdrmpc.mpc import PeriodStatus, ProjectedDR, Stage2Model
+from wdrmpc.mpc import (
+    PeriodStatus,
+    ProjectedDR,
+    Stage2Model,
+    build_dr,
+    build_spec,
+    feedback_margins,
+    run_stage1,
+)
 from wdrmpc.network import load_network
-from wdrmpc.simulation import build_dr, build_spec, feedback_margins, run_stage1
 
 REL_TOL = 1e-6
 SMALL = {"horizon": 3, "periods": 2, "static_samples": 8, "dynamic_samples": 200,

@@ -17,9 +17,13 @@ from opendss_reference import solve_with_elements  # noqa: E402
 from wdrmpc.config import config_from_dict, config_to_dict, load_config  # noqa: E402
 from wdrmpc.data import from_config  # noqa: E402
 from wdrmpc.errors import ConfigError  # noqa: E402
-from wdrmpc.mpc import constant_voltages  # noqa: E402
+from wdrmpc.mpc import (  # noqa: E402
+    build_spec,
+    constant_voltages,  # noqa: E402
+    run_stage1,
+)
 from wdrmpc.network import base_voltages, lindist3flow, load_network  # noqa: E402
-from wdrmpc.simulation import build_spec, closed_loop, run_stage1  # noqa: E402
+from wdrmpc.simulation import closed_loop  # noqa: E402
 
 LETTER = {"a": 1, "b": 2, "c": 3}
 
@@ -252,7 +256,7 @@ def test_feedback_voltage_shift_is_the_box_extremes() -> None:
     of the feedback box, per slot and node (brute force over the 2^S corners)."""
     import itertools
 
-    from wdrmpc.simulation._phase import feedback_voltage_shift
+    from wdrmpc.mpc._phase_view import feedback_voltage_shift
 
     rng = np.random.default_rng(3)
     m_st = rng.normal(size=(7, 3))  # both signs
@@ -360,8 +364,7 @@ def test_model_matches_the_independent_three_phase_formulation(net, form: str, u
     forms: the same LP, so the same optimum (two periods: the ring's update too); at
     3.1 % the unbalance rows bind (3.4 %: they do not in period 0)."""
     from stage2_reference3 import reference_stage2_3ph
-    from wdrmpc.mpc import PeriodStatus, Stage2Model
-    from wdrmpc.simulation import build_dr, feedback_margins
+    from wdrmpc.mpc import PeriodStatus, Stage2Model, build_dr, feedback_margins
 
     cfg = _config(grid__voltage_unbalance_max_pu=u_max, solver__formulation=form,
                   time__horizon=3, time__periods=periods, risk__static_samples=8)

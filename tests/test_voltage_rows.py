@@ -9,10 +9,10 @@ import pytest
 
 from wdrmpc.config import load_config, with_overrides
 from wdrmpc.data import from_config
-from wdrmpc.mpc import constant_voltages, voltage_rows
+from wdrmpc.mpc import build_spec, constant_voltages, run_stage1, voltage_rows
 from wdrmpc.mpc._rows import decision_voltage_range
 from wdrmpc.network import Network, lindistflow, load_network
-from wdrmpc.simulation import build_spec, closed_loop, run_stage1
+from wdrmpc.simulation import closed_loop
 
 
 def _cfg(name: str, form: str, reformulation: str = "lipschitz", **over: object) -> object:

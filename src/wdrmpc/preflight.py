@@ -195,8 +195,8 @@ class _Problem:
 
     def __init__(self, cfg: ScenarioConfig) -> None:
         from wdrmpc.data import expand_pv_units, from_config
+        from wdrmpc.mpc import run_stage1
         from wdrmpc.network import load_network
-        from wdrmpc.simulation import run_stage1
 
         cfg = expand_pv_units(cfg)  # data.pv_units = "simbench": SimBench's PV sites
         # no margins and no tube: the risk settings do not enter (radius 0, per-row target)
@@ -223,14 +223,15 @@ class _Problem:
 
     def solve(self, cfg: ScenarioConfig) -> list[Any]:
         """Every period's result, each period from the configured initial SoC plan."""
-        from wdrmpc.mpc import Stage2Model
-        from wdrmpc.simulation import build_spec, run_periods, select_voltage_rows
+        from wdrmpc.mpc import build_spec, prepare
+        from wdrmpc.simulation import run_periods
 
         data = self.data  # the demand profile's shape: load_scale enters in the spec
+        # the deterministic method: no DR margins and no feedback margins; every voltage
+        # row that can bind, so that the report names each
         spec = build_spec(cfg, self.network, data, self.stage1.sets)
-        # no margins here; every node that can bind, so that the report names each
-        spec = select_voltage_rows(cfg, spec, data, margins=False, dominance=False)
-        model = Stage2Model(spec, None, time_limit_s=cfg.solver.time_limit_s)
+        model = prepare(cfg, self.network, data, stage1=self.stage1, spec=spec,
+                        dominance=False).model
         return run_periods(model, cfg)[0]
 
     def feasible(self, cfg: ScenarioConfig) -> bool:

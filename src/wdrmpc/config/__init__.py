@@ -1,5 +1,20 @@
 """Scenario configuration: typed, frozen, validated; TOML in and out."""
 
+from wdrmpc.config._choices import (
+    PHASES,
+    Allocation,
+    EVModel,
+    Formulation,
+    Guarantee,
+    JointRows,
+    Method,
+    ProfileSource,
+    PVUnits,
+    Reformulation,
+    Target,
+    TubeMode,
+    VoltageRows,
+)
 from wdrmpc.config._io import (
     BUILTIN_CONFIGS,
     OVERRIDE_FIELDS,
@@ -10,29 +25,16 @@ from wdrmpc.config._io import (
     with_overrides,
 )
 from wdrmpc.config._schema import (
-    PHASES,
-    Allocation,
     DataConfig,
     DegradationConfig,
-    EVModel,
-    Formulation,
     GeneratorConfig,
     GridConfig,
-    Guarantee,
-    JointRows,
-    Method,
-    ProfileSource,
     PVConfig,
-    PVUnits,
-    Reformulation,
     RiskConfig,
     ScenarioConfig,
     SolverConfig,
     StationConfig,
-    Target,
     TimeConfig,
-    TubeMode,
-    VoltageRows,
 )
 
 __all__ = [

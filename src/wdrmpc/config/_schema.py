@@ -9,147 +9,38 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from enum import StrEnum
 from typing import Any
 
+from wdrmpc.config._choices import (
+    PHASES,
+    Allocation,
+    EVModel,
+    Formulation,
+    Guarantee,
+    JointRows,
+    Method,
+    ProfileSource,
+    PVUnits,
+    Reformulation,
+    Target,
+    TubeMode,
+    VoltageRows,
+    _StrEnum,
+)
 from wdrmpc.errors import ConfigError, shown
 
 __all__ = [
-    "Allocation",
     "DataConfig",
     "DegradationConfig",
-    "EVModel",
-    "Formulation",
     "GeneratorConfig",
     "GridConfig",
-    "Guarantee",
-    "JointRows",
-    "Method",
-    "PHASES",
     "PVConfig",
-    "PVUnits",
-    "ProfileSource",
-    "Reformulation",
     "RiskConfig",
     "ScenarioConfig",
     "SolverConfig",
     "StationConfig",
-    "Target",
     "TimeConfig",
-    "TubeMode",
-    "VoltageRows",
 ]
-
-
-class _StrEnum(StrEnum):
-    """An enum that also accepts its string value (case-insensitive, ``_`` or ``-``)."""
-
-    @classmethod
-    def parse(cls, value: Any, field_name: str) -> Any:
-        if isinstance(value, cls):
-            return value
-        if isinstance(value, str):
-            key = value.strip().lower().replace("_", "-")
-            for member in cls:
-                if member.value == key:
-                    return member
-        choices = ", ".join(repr(m.value) for m in cls)
-        raise ConfigError(f"{field_name} = {shown(value)} is not one of {choices}")
-
-
-class Method(_StrEnum):
-    """Closed-loop method: the methods differ only in how the SoC tube is built."""
-
-    WDR_MPC = "wdr-mpc"
-    SAA_MPC = "saa-mpc"
-    NORMAL_MPC = "normal-mpc"
-    STATIC = "static"
-    DETERMINISTIC = "deterministic"
-
-
-class Formulation(_StrEnum):
-    """How the distributionally robust CVaR constraints enter the stage-2 LP."""
-
-    EXACT = "exact"
-    LIPSCHITZ = "lipschitz"
-    PROJECTED = "projected"
-
-
-class TubeMode(_StrEnum):
-    """How tubes are indexed in the receding-horizon loop (FORMULATION section 7)."""
-
-    ABSOLUTE = "absolute"
-
-
-class Target(_StrEnum):
-    """What ``risk.beta`` promises (docs/reliability.md)."""
-
-    JOINT = "joint"  # the whole closed-loop run has no violation
-    INDIVIDUAL = "individual"  # each uncertain row on its own (the paper's reading)
-
-
-class Allocation(_StrEnum):
-    """How the joint target is met (docs/reliability.md)."""
-
-    CONFORMAL = "conformal"  # one knob calibrated on the closed loop's outcome
-    ITERATIVE = "iterative"  # union bound, budget moved to the active rows
-    BONFERRONI = "bonferroni"  # union bound, budget split uniformly
-    ROBUST = "robust"  # no budget: the support box schedule
-
-
-class Guarantee(_StrEnum):
-    """Which promise the joint target's calibration makes."""
-
-    MARGINAL = "marginal"  # on average over the draw of the training days
-    CONFIDENT = "confident"  # for at least ``risk.confidence`` of the draws
-
-
-class Reformulation(_StrEnum):
-    """How a DR-CVaR value is evaluated: exactly or by its Lipschitz bound."""
-
-    EXACT = "exact"
-    LIPSCHITZ = "lipschitz"
-
-
-class VoltageRows(_StrEnum):
-    """Which voltage limits get LP rows."""
-
-    SCREENED = "screened"  # only where a limit can bind (same optimum)
-    ALL = "all"  # a row pair at every non-root node
-
-
-class JointRows(_StrEnum):
-    """The LPs of the joint target's candidates."""
-
-    SHARED = "shared"  # one LP for every candidate, warm updates
-    PER_CANDIDATE = "per-candidate"  # the per-row rows at each candidate, an LP each
-
-
-class EVModel(_StrEnum):
-    """The charging-demand error model (docs/data.md)."""
-
-    UNIFORM = "uniform"
-    POISSON = "poisson"
-    ACN = "acn"
-
-
-class ProfileSource(_StrEnum):
-    """Where demand and PV profiles come from."""
-
-    BUILTIN = "builtin"
-    SIMBENCH = "simbench"
-
-
-class PVUnits(_StrEnum):
-    """The PV units: the ``[[pv]]`` tables, or every PV site of the SimBench grid."""
-
-    LISTED = "listed"
-    SIMBENCH = "simbench"
-
-
-#: The phases a device may sit on (three-phase feeders; "abc": balanced on all three, the
-#: only value a single-phase network accepts)
-PHASES = ("a", "b", "c", "abc")
 
 
 def _check(cond: bool, msg: str) -> None:

@@ -16,7 +16,7 @@ __all__ = ["DIAGNOSTICS", "FAMILIES", "families", "joint_families"]
 FAMILIES = ("soc", "charging_power", "generator", "voltage")
 #: The substation import: the slack bus, which balances the battery feedback ``K e``; the
 #: plan keeps its limits with a margin over the feedback's tube
-#: (:func:`wdrmpc.simulation.feedback_margins`). Part of ``joint`` whenever one of its
+#: (:func:`wdrmpc.mpc.feedback_margins`). Part of ``joint`` whenever one of its
 #: limits is finite (:func:`joint_families`), reported on its own otherwise.
 DIAGNOSTICS = ("substation",)
 _TOL = 1e-7

@@ -80,7 +80,7 @@ def measure_tubes(cfg: Any, params: Mapping[str, Any]) -> dict[str, Any]:
     """
     from wdrmpc.data import from_config
     from wdrmpc.dro import kappa
-    from wdrmpc.simulation import run_stage1
+    from wdrmpc.mpc import run_stage1
 
     rng = np.random.default_rng(cfg.seed)
     data = from_config(cfg, rng)

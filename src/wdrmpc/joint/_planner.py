@@ -4,7 +4,7 @@ Under ``risk.target = "joint"`` every uncertain row of the run has its own budge
 (:class:`~wdrmpc.dro.RiskAllocation`): the static rows through
 :func:`~wdrmpc.mpc.build_level_dr`, the tube through
 :func:`~wdrmpc.tube.tube_at_levels`, the substation and the voltages kept clear of the
-battery feedback over that tube (:func:`~wdrmpc.simulation.feedback_margins`). One
+battery feedback over that tube (:func:`~wdrmpc.mpc.feedback_margins`). One
 persistent stage-2 LP serves every candidate: a new allocation or radius is pushed as a
 warm update (:meth:`~wdrmpc.mpc.Stage2Model.reconfigure`).
 
@@ -39,21 +39,17 @@ from wdrmpc.mpc import (
     DRTerms,
     PeriodStatus,
     PerSampleDR,
+    Prepared,
     Stage2Model,
     build_level_dr,
-    level_grid,
-)
-from wdrmpc.simulation import (
-    ClosedLoop,
-    Prepared,
-    assemble,
     build_spec,
     feedback_margins,
+    level_grid,
     prepare,
-    run_periods,
     run_stage1,
     select_voltage_rows,
 )
+from wdrmpc.simulation import ClosedLoop, assemble, run_periods
 from wdrmpc.tube import Stage1Result, error_support, propagate_errors, tube_at_levels
 
 __all__ = ["AllocationStep", "JointPlanner", "JointPlan"]

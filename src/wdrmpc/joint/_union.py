@@ -92,7 +92,7 @@ def calibrate_radius(
 ) -> RadiusCalibration:
     """The smallest radius ``floor * 2^k`` whose held-out joint estimate reaches ``beta``.
 
-    ``planner`` is a :class:`~wdrmpc.simulation.JointPlanner`; only its scenario's
+    ``planner`` is a :class:`~wdrmpc.joint.JointPlanner`; only its scenario's
     training sets are read. If no candidate reaches ``beta`` the last one is returned
     with ``reached = False``.
     """

@@ -12,11 +12,33 @@ from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, Stage2Model
 from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
+from wdrmpc.mpc._prepare import (
+    TUBE_METHOD,
+    Prepared,
+    build_dr,
+    build_spec,
+    curtailable_pv,
+    degradation_cost_per_mwh,
+    feedback_margins,
+    prepare,
+    run_stage1,
+    select_voltage_rows,
+)
 from wdrmpc.mpc._result import PeriodResult, PeriodStatus, Violation
 from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
 from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 
 __all__ = [
+    "TUBE_METHOD",
+    "Prepared",
+    "build_dr",
+    "build_spec",
+    "curtailable_pv",
+    "degradation_cost_per_mwh",
+    "feedback_margins",
+    "prepare",
+    "run_stage1",
+    "select_voltage_rows",
     "LEVEL_GRID_POINTS",
     "build_level_dr",
     "level_grid",

@@ -42,10 +42,11 @@ import numpy as np
 from wdrmpc._highs import quiet_highs
 from wdrmpc.errors import HardInfeasibleError, InfeasibleError
 from wdrmpc.mpc._dr import DRTerms, NoDR, StepCols, StepEntries
+from wdrmpc.mpc._layout import StepLayout
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
 from wdrmpc.mpc._phase import add_sensitivity_entries, star_tree
 from wdrmpc.mpc._result import PeriodResult, PeriodStatus, PlanVoltages, describe_violations
-from wdrmpc.mpc._rows import ReducedTree, balance_loads, constant_voltages, reduced_tree
+from wdrmpc.mpc._rows import balance_loads, constant_voltages, reduced_tree
 from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 
 __all__ = ["HIGHS_OPTIONS", "Stage2Model"]
@@ -60,57 +61,6 @@ _MAX_COEFF_CHANGES = 2000
 #: (docs/performance.md: 1.8-1.9x faster per period on the 38-bus case with Tc = 16,
 #: 2.6-3.5x on the 94-bus case with Tc = 8, measured in one run; same objectives).
 HIGHS_OPTIONS: dict[str, bool | int | float | str] = {"simplex_dual_edge_weight_strategy": 1}
-
-
-class _Layout:
-    """Column and row offsets inside one step block."""
-
-    def __init__(self, spec: Stage2Spec, dr: DRTerms, tree: ReducedTree) -> None:
-        g, nm = spec.gen_nodes.size, spec.n_margin
-        a, s = spec.rule_nodes.size, spec.station_nodes.size
-        lines = spec.row_nodes.size
-        edges = tree.nodes.size - 1
-        #: the DR unit's m_j come from the model's recursion (:attr:`ProjectedDR.uses_m`)
-        self.uses_m = bool(getattr(dr, "uses_m", False))
-        m_edges = edges if self.uses_m else 0
-        col_sizes = [
-            ("pg", g), ("qg", g), ("alpha", a), ("p0", 1), ("q0", 1),
-            ("fp", edges), ("fq", edges), ("v", edges), ("fa", m_edges), ("m", m_edges),
-            ("uV", lines), ("dV", lines), ("uG", nm), ("dG", nm),
-            ("pb", s), ("pb_abs", s), ("soc", s), ("soc_prev", s),
-            ("s_vu", lines), ("s_vl", lines), ("s_gu", nm), ("s_gl", nm), ("s_zl", s),
-            ("s_zh", s),
-            ("aux", dr.aux_per_step),
-        ]
-        row_sizes = [
-            ("bal_p", 1), ("bal_q", 1), ("flow_p", edges), ("flow_q", edges), ("volt", edges),
-            ("flow_a", m_edges), ("m_rec", m_edges),
-            ("v_up", lines), ("v_lo", lines),
-            ("g_up", nm), ("g_lo", nm), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s),
-            ("z_lo", s), ("z_hi", s),
-            ("abs_pos", s), ("abs_neg", s), ("dr", dr.rows_per_step),
-        ]
-        self.col: dict[str, slice] = {}
-        self.row: dict[str, slice] = {}
-        off = 0
-        for name, size in col_sizes:
-            self.col[name] = slice(off, off + size)
-            off += size
-        self.n_col = off
-        off = 0
-        for name, size in row_sizes:
-            self.row[name] = slice(off, off + size)
-            off += size
-        self.n_row = off
-        self.slack_names = ("s_vu", "s_vl", "s_gu", "s_gl", "s_zl", "s_zh")
-
-    def c(self, k: int, name: str) -> np.ndarray:
-        sl = self.col[name]
-        return np.arange(sl.start, sl.stop) + k * self.n_col
-
-    def r(self, k: int, name: str) -> np.ndarray:
-        sl = self.row[name]
-        return np.arange(sl.start, sl.stop) + k * self.n_row
 
 
 class Stage2Model:
@@ -142,7 +92,7 @@ class Stage2Model:
         # three-phase: a star of zero impedance plus sensitivity rows (mpc._phase)
         self.tree = (reduced_tree(spec.parent, spec.r_pu, spec.x_pu, keys)
                      if spec.phases is None else star_tree(keys))
-        self.lay = _Layout(spec, self.dr, self.tree)
+        self.lay = StepLayout(spec, self.dr, self.tree)
         self._sens = PlanVoltages(spec)
         self._row_pos = self.tree.position(spec.row_nodes) - 1  # v column of each row node
         self._sides = (np.ones((spec.n_slots, 2, spec.row_nodes.size), dtype=bool)

@@ -3,7 +3,7 @@
 :func:`phase_view` places the scenario's devices on the feeder's phase nodes (a device
 on ``phase = "a" | "b" | "c"``) or on a balanced injection node of its bus (``"abc"``)
 and returns a :class:`PhaseView`: the attributes of a :class:`~wdrmpc.network.Network`
-that :func:`~wdrmpc.simulation.build_spec` reads, over the spec's nodes, with
+that :func:`~wdrmpc.mpc.build_spec` reads, over the spec's nodes, with
 LinDist3Flow's sensitivities. ``build_spec`` then builds the spec as for a single-phase
 network and attaches the :class:`~wdrmpc.mpc.PhaseSpec` that tells the LP to write its
 voltages as sensitivity rows.
@@ -19,7 +19,7 @@ import scipy.sparse as sp
 
 from wdrmpc.config import ScenarioConfig
 from wdrmpc.errors import ConfigError
-from wdrmpc.mpc import PhaseSpec
+from wdrmpc.mpc._phase import PhaseSpec
 from wdrmpc.network import PhaseNetwork
 
 __all__ = ["PhaseView", "check_single_phase", "feedback_voltage_shift", "is_phase_network",
