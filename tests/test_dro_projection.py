@@ -69,6 +69,63 @@ def test_voltage_cuts_degenerate_and_max_points() -> None:
     assert vc.p_upper.shape[1] == int(vc.n_cuts_upper.max())
 
 
+def _bisection_reference(mr, lo, hi, x, beta, eps, sup, method, tol, max_points):
+    """The grids of :func:`voltage_cuts` written one function at a time: start at
+    ``{lo, mid, hi}`` and, round by round, bisect the intervals whose midpoint gap exceeds
+    ``tol``, largest first, while the grid has room."""
+    grids = []
+    for k in range(mr.shape[0]):
+        for sign in (1.0, -1.0):
+            def phi(ms, k=k, sign=sign):
+                cm = sign * (mr[k][None, :] - np.asarray(ms)[:, None])
+                return worst_case_cvar_batch(x, cm, beta, eps, support=sup, method=method)
+
+            if hi[k] - lo[k] <= 8 * np.finfo(float).eps * max(abs(lo[k]), abs(hi[k])):
+                grids.append(np.array([lo[k]]))
+                continue
+            pts = np.array([lo[k], 0.5 * (lo[k] + hi[k]), hi[k]])
+            vals = phi(pts)
+            while True:
+                mid = 0.5 * (pts[:-1] + pts[1:])
+                gap = 0.5 * (vals[:-1] + vals[1:]) - phi(mid)
+                room = max_points - pts.size
+                bad = np.flatnonzero(gap > tol)
+                if bad.size == 0 or room <= 0:
+                    break
+                bad = bad[np.argsort(-gap[bad], kind="stable")][:room]
+                order = np.argsort(np.concatenate([pts, mid[bad]]), kind="stable")
+                pts = np.concatenate([pts, mid[bad]])[order]
+                vals = np.concatenate([vals, phi(mid[bad])])[order]
+            grids.append(pts)
+    return grids
+
+
+@pytest.mark.parametrize(("seed", "method", "tol", "max_points"), [
+    (3, "lipschitz", 1e-4, 65), (4, "lipschitz", 1e-7, 6), (5, "exact", 1e-4, 9),
+    (6, "lipschitz", 1e-6, 2), (7, "lipschitz", 1e-6, 3)])
+def test_voltage_cuts_grids_are_the_per_function_bisection(seed, method, tol, max_points) -> None:
+    """All functions are refined in one array per round: the grids, and the cuts through
+    them, are those of refining each function on its own."""
+    s = _setup(seed, nk=7, d=3, n=15)
+    x, sup, mr, mg = s["x"], s["sup"], s["m_res"] - 0.3, s["m_g"]
+    lo, hi = mg.min(axis=1), mg.max(axis=1)
+    lo[2] = hi[2]  # one node with a single point
+    vc = voltage_cuts(mr, lo, hi, x, 0.9, 0.2, support=sup, method=method, tol=tol,
+                      max_points=max_points)
+    ref = _bisection_reference(mr, lo, hi, x, 0.9, 0.2, sup, method, tol, max_points)
+    got = [g for pair in zip(vc.grid_upper, vc.grid_lower, strict=True) for g in pair]
+    assert len(got) == len(ref)
+    for g, r in zip(got, ref, strict=True):
+        np.testing.assert_allclose(g, r, rtol=0, atol=1e-12)
+    for k in range(mr.shape[0]):  # each cut is the chord of two neighbouring grid points
+        for grid, p, q, sign in ((vc.grid_upper[k], vc.p_upper[k], vc.q_upper[k], 1.0),
+                                 (vc.grid_lower[k], vc.p_lower[k], vc.q_lower[k], -1.0)):
+            v = worst_case_cvar_batch(x, sign * (mr[k][None, :] - grid[:, None]), 0.9, 0.2,
+                                      support=sup, method=method)
+            np.testing.assert_allclose(np.max(p[:, None] * grid[None, :] + q[:, None], axis=0),
+                                       v, atol=1e-9)
+
+
 def _solve_stage2(s: dict, method: str, use_cuts: bool, eps: float, beta: float) -> tuple:
     x, sup, mr, mg = s["x"], s["sup"], s["m_res"], s["m_g"]
     nk, d = mr.shape

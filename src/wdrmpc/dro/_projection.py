@@ -163,9 +163,10 @@ def voltage_cuts(
     Notes
     -----
     The grid starts at ``{m_lo, (m_lo+m_hi)/2, m_hi}``; each round evaluates ``phi`` at
-    the midpoints of all new intervals of all nodes in one
-    :func:`~wdrmpc.dro.worst_case_cvar_batch` call and bisects the intervals whose
-    midpoint gap exceeds ``tol`` (largest first, within ``max_points``). With
+    the midpoints of every interval of the functions still being refined, all nodes and
+    sides in one :func:`~wdrmpc.dro.worst_case_cvar_batch` call, and bisects the intervals
+    whose midpoint gap exceeds ``tol`` (largest first, ties to the left, within
+    ``max_points``); the bookkeeping is one padded array per round, not a loop over nodes. With
     ``m_lo == m_hi`` the node gets one constant cut ``p = 0, q = phi(m_lo)``.
     """
     x = check_samples(samples)
@@ -209,65 +210,58 @@ def voltage_cuts(
     # LinDist3Flow's triangular solves give them): its midpoint would repeat an end
     degenerate = hi_m - lo_m <= 8.0 * np.finfo(float).eps * np.maximum(np.abs(lo_m),
                                                                         np.abs(hi_m))
-    pts: list[FloatArray] = []
-    for f in range(nf):
-        k = node[f]
-        if degenerate[k]:
-            pts.append(np.array([lo_m[k]]))
-        else:
-            pts.append(np.array([lo_m[k], 0.5 * (lo_m[k] + hi_m[k]), hi_m[k]]))
-    fs0 = np.concatenate([np.full(p.size, f) for f, p in enumerate(pts)])
-    ms0 = np.concatenate(pts)
-    v0 = evaluate(fs0, ms0)
-    vals: list[FloatArray] = []
-    pos = 0
-    for p in pts:
-        vals.append(v0[pos : pos + p.size])
-        pos += p.size
-    mids: list[FloatArray] = [np.zeros(0) for _ in range(nf)]
-    pending = [f for f in range(nf) if pts[f].size > 1]
-    while pending:
-        fs = np.concatenate([np.full(pts[f].size - 1, f) for f in pending])
-        ms = np.concatenate([0.5 * (pts[f][:-1] + pts[f][1:]) for f in pending])
-        new = evaluate(fs, ms)
-        pos = 0
-        for f in pending:
-            cnt = pts[f].size - 1
-            mids[f] = new[pos : pos + cnt]
-            pos += cnt
-        nxt = []
-        for f in pending:
-            gap = 0.5 * (vals[f][:-1] + vals[f][1:]) - mids[f]
-            room = mp - pts[f].size
-            bad = np.flatnonzero(gap > tl)
-            if bad.size == 0 or room <= 0:
-                continue
-            bad = bad[np.argsort(-gap[bad])][:room]
-            mid_m = 0.5 * (pts[f][:-1] + pts[f][1:])
-            allp = np.concatenate([pts[f], mid_m[bad]])
-            allv = np.concatenate([vals[f], mids[f][bad]])
-            order = np.argsort(allp, kind="stable")
-            pts[f], vals[f] = allp[order], allv[order]
-            nxt.append(f)
-        pending = nxt
+    # every function's grid in one padded array: row f holds its cnt[f] points, sorted,
+    # then +inf (values: nan); one round bisects every pending row at once
+    deg_f = degenerate[node]
+    cnt = np.where(deg_f, 1, 3)
+    width = max(mp, 3)  # the first grid has 3 points even where max_points is 2
+    pts = np.full((nf, width), np.inf)
+    pts[:, 0] = lo_m[node]
+    pts[~deg_f, 1] = 0.5 * (lo_m[node] + hi_m[node])[~deg_f]
+    pts[~deg_f, 2] = hi_m[node][~deg_f]
+    vals = np.full((nf, width), np.nan)
+    first = np.arange(width)[None, :] < cnt[:, None]
+    vals[first] = evaluate(np.nonzero(first)[0], pts[first])
+    mids = np.full((nf, width - 1), np.nan)
+    cols = np.arange(width - 1)[None, :]
+    pending = cnt > 1
+    while pending.any():
+        live = pending[:, None] & (cols < (cnt - 1)[:, None])  # the intervals of pending rows
+        mid_m = 0.5 * (pts[:, :-1] + pts[:, 1:])
+        mids[live] = evaluate(np.nonzero(live)[0], mid_m[live])
+        gap = np.where(live, 0.5 * (vals[:, :-1] + vals[:, 1:]) - mids, -np.inf)
+        room = mp - cnt
+        bad = (gap > tl) & (room > 0)[:, None]
+        # the `room` largest gaps of each row (ties: the left interval first)
+        order = np.argsort(np.where(bad, -gap, np.inf), axis=1, kind="stable")
+        rank = np.empty_like(order)
+        np.put_along_axis(rank, order, np.arange(width - 1)[None, :].repeat(nf, axis=0), axis=1)
+        add = bad & (rank < room[:, None])
+        pending = add.any(axis=1)
+        if not pending.any():
+            break
+        grown = np.concatenate([pts, np.where(add, mid_m, np.inf)], axis=1)
+        grown_v = np.concatenate([vals, np.where(add, mids, np.nan)], axis=1)
+        order = np.argsort(grown, axis=1, kind="stable")[:, :width]
+        pts = np.take_along_axis(grown, order, axis=1)
+        vals = np.take_along_axis(grown_v, order, axis=1)
+        cnt = cnt + add.sum(axis=1)
 
-    ncut = np.array([max(p.size - 1, 1) for p in pts])
+    ncut = np.maximum(cnt - 1, 1)
     jmax = int(ncut.max())
-    pmat = np.zeros((nf, jmax))
-    qmat = np.zeros((nf, jmax))
-    gaps = np.zeros(nf)
-    for f in range(nf):
-        if pts[f].size == 1:
-            pj, qj = np.zeros(1), vals[f].copy()
-        else:
-            dm = np.diff(pts[f])
-            pj = np.diff(vals[f]) / dm
-            qj = vals[f][:-1] - pj * pts[f][:-1]
-            gaps[f] = max(float(np.max(0.5 * (vals[f][:-1] + vals[f][1:]) - mids[f])), 0.0)
-        pmat[f, : pj.size] = pj
-        qmat[f, : qj.size] = qj
-        pmat[f, pj.size :] = pj[-1]
-        qmat[f, qj.size :] = qj[-1]
+    inner = cols < (cnt - 1)[:, None]  # the intervals of each row's final grid
+    with np.errstate(invalid="ignore"):
+        slope = np.diff(vals, axis=1) / np.diff(pts, axis=1)
+        icpt = vals[:, :-1] - slope * pts[:, :-1]
+    single = cnt == 1
+    slope[single, 0], icpt[single, 0] = 0.0, vals[single, 0]
+    last = ncut - 1
+    keep = cols < ncut[:, None]
+    pmat = np.where(keep, slope, np.take_along_axis(slope, last[:, None], axis=1))[:, :jmax]
+    qmat = np.where(keep, icpt, np.take_along_axis(icpt, last[:, None], axis=1))[:, :jmax]
+    gaps = np.maximum(np.max(np.where(inner, 0.5 * (vals[:, :-1] + vals[:, 1:]) - mids,
+                                      -np.inf), axis=1, initial=0.0), 0.0)
+    grids = [pts[f, : cnt[f]] for f in range(nf)]
     up, dn = slice(0, nf, 2), slice(1, nf, 2)
     return VoltageCuts(
         p_upper=pmat[up],
@@ -278,8 +272,8 @@ def voltage_cuts(
         n_cuts_lower=ncut[dn],
         gap_upper=gaps[up],
         gap_lower=gaps[dn],
-        grid_upper=tuple(pts[0::2]),
-        grid_lower=tuple(pts[1::2]),
+        grid_upper=tuple(grids[0::2]),
+        grid_lower=tuple(grids[1::2]),
         m_lo=lo_m,
         m_hi=hi_m,
     )
