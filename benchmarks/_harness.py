@@ -377,6 +377,9 @@ CASES: dict[str, Case] = {c.name: c for c in (
     Case("simbench-mv-rural", "simbench-mv-rural", note="SimBench 1-MV-rural--0-sw, 95 nodes"),
     Case("simbench-mvlv-rural", "simbench-mvlv-rural",
          note="SimBench 1-MVLV-rural-all-0-sw, 5,477 nodes (the simbench extra)"),
+    Case("ieee13", "ieee13", note="IEEE 13, three-phase, 41 phase nodes (the threephase extra)"),
+    Case("ieee123", "ieee123",
+         note="IEEE 123, three-phase, 274 phase nodes (the threephase extra)"),
 )}
 
 

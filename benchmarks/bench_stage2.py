@@ -2,13 +2,15 @@
 
 Run ``python benchmarks/bench_stage2.py [--quick]`` (part of ``make bench``): the table of
 median warm-period times (build update, solve, total) of the projected, Lipschitz and
-exact per-sample forms on the named cases ``paper-38bus`` and ``paper-94bus`` (per-row
-target at the paper's radius, :data:`_harness.PER_ROW`), the projected rows again with
-HiGHS's dual steepest-edge pricing, and the plain cvxpy formulation beside the Lipschitz
-row at one sample count. Writes ``results/bench/stage2.{json,md}``; exits 1 when the
-objectives differ by more than :data:`CVXPY_REL_TOL`. Paper Table II (MATLAB+CVX+MOSEK,
-4-core laptop), seconds: exact 733 / 5144 / 13842 / >50000 and accelerated 136 / 463 /
-897 / 2661 for N = 10 / 30 / 50 / 100.
+exact per-sample forms on the named cases ``paper-38bus`` and ``paper-94bus``, and of the
+projected form on the three-phase ``ieee13`` and ``ieee123`` (per-row target at the
+paper's radius, :data:`_harness.PER_ROW`); the projected rows again with HiGHS's dual
+steepest-edge pricing and with the other matrix scaling (single-phase: max-value scaling;
+three-phase: HiGHS's own choice, see :data:`wdrmpc.mpc.HIGHS_OPTIONS_PHASE`), and the
+plain cvxpy formulation beside the Lipschitz row at one sample count. Writes
+``results/bench/stage2.{json,md}``; exits 1 when the objectives differ by more than
+:data:`CVXPY_REL_TOL`. Paper Table II (MATLAB+CVX+MOSEK, 4-core laptop), seconds: exact
+733 / 5144 / 13842 / >50000 and accelerated 136 / 463 / 897 / 2661 for N = 10 / 30 / 50 / 100.
 
 The plain formulation is ``tests/stage2_reference.py`` (:func:`reference_stage2`): the
 stage-2 problem written the plain way from the scenario, the network and the data
@@ -143,7 +145,8 @@ def grid(quick: bool) -> tuple[list[tuple[str, int, str, int]], list[int]]:
     """The benchmark points ``(case, Tc, formulation, N)`` and the N of the cvxpy check."""
     if quick:
         points = [("paper-38bus", 16, "projected", n) for n in (10, 30, 100)]
-        points += [("paper-38bus", 16, "lipschitz", 10), ("paper-94bus", 8, "projected", 30)]
+        points += [("paper-38bus", 16, "lipschitz", 10), ("paper-94bus", 8, "projected", 30),
+                   ("ieee13", 12, "projected", 30)]
         return points, [10]
     # per-sample forms grow with N (the paper's formulation): they stop at N = 100
     # N = 1000 is out of reach: one TMY year holds 365 PV days (train + test)
@@ -151,6 +154,7 @@ def grid(quick: bool) -> tuple[list[tuple[str, int, str, int]], list[int]]:
     points += [("paper-38bus", 16, f, n) for f in ("lipschitz", "exact")
                for n in (10, 30, 50, 100)]
     points += [("paper-94bus", 8, f, n) for f in ("projected", "lipschitz") for n in (30, 100)]
+    points += [(c, 12, "projected", 30) for c in ("ieee13", "ieee123")]
     return points, [100]
 
 
@@ -169,6 +173,13 @@ def measure(case: str, tc: int, form: str, n: int, cvx_n: list[int],
         # Devex (wdrmpc.mpc._model.HIGHS_OPTIONS), same run
         d = time_model(cfg, spec, dr, highs_options={"simplex_dual_edge_weight_strategy": 2})
         row["steepest_edge_total_s"] = d["total_s"]
+        # the other matrix scaling: max-value (4) where HiGHS chooses (1), and back
+        other = 1 if spec.phases is not None else 4
+        o = time_model(cfg, spec, dr, highs_options={"simplex_scale_strategy": other})
+        row.update(other_scaling=other, other_scaling_total_s=o["total_s"],
+                   iterations=int(np.median(r["iterations"][1:] or r["iterations"])),
+                   other_scaling_iterations=int(np.median(o["iterations"][1:]
+                                                          or o["iterations"])))
     if form == "lipschitz" and n in cvx_n:
         soc0 = np.array([s.soc_init_mwh for s in cfg.stations])
         c = time_cvxpy(point, [soc0, *r["soc"][:-1]])
@@ -182,17 +193,26 @@ def measure(case: str, tc: int, form: str, n: int, cvx_n: list[int],
 def table(rows: list[dict[str, Any]]) -> list[str]:
     """The markdown table of the rows, with the PV-history note."""
     lines = ["| case | Tc | form | N | PV history | LP rows | update ms | solve ms | total ms | "
-             "steepest-edge total ms | cvxpy s | cvxpy rel. obj. diff |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "steepest-edge total ms | other scaling: total ms (iterations / default's) | "
+             "cvxpy s | cvxpy rel. obj. diff |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         dse = r.get("steepest_edge_total_s")
+        osc = r.get("other_scaling_total_s")
+        other = ("" if osc is None else f"{osc * 1e3:.1f} (strategy {r['other_scaling']}: "
+                 f"{r['other_scaling_iterations']} / {r['iterations']})")
         diff = r.get("cvxpy_rel_obj_diff")
         cvx = r.get("cvxpy_s")
         lines.append(f"| {r['case']} | {r['Tc']} | {r['form']} | {r['N']} | {r['pv_history']} | "
                      f"{r['rows']:,} | {r['update_s'] * 1e3:.1f} | {r['solve_s'] * 1e3:.1f} | "
                      f"{r['total_s'] * 1e3:.1f} | {'' if dse is None else f'{dse * 1e3:.1f}'} | "
-                     f"{'' if cvx is None else f'{cvx:.3g}'} | "
+                     f"{other} | {'' if cvx is None else f'{cvx:.3g}'} | "
                      f"{'' if diff is None else f'{diff:.2g}'} |")
+    lines.append("\nOther scaling: the same periods with HiGHS's matrix scaling switched, "
+                 "same run (single-phase rows: max-value scaling, strategy 4, instead of "
+                 "HiGHS's choice; three-phase rows: HiGHS's choice, strategy 1, instead of "
+                 "the max-value scaling wdrmpc.mpc.HIGHS_OPTIONS_PHASE sets); iterations "
+                 "are the median over the warm periods.")
     lines.append(f"\nPV history: the default months for N < {WHOLE_YEAR_FROM_N}; the whole TMY "
                  "year from there on (the default months hold too few training days), so the "
                  "rows before and after use different days.")

@@ -10,7 +10,7 @@ from wdrmpc.mpc._dr import (
 )
 from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
-from wdrmpc.mpc._model import HIGHS_OPTIONS, Stage2Model
+from wdrmpc.mpc._model import HIGHS_OPTIONS, HIGHS_OPTIONS_PHASE, Stage2Model
 from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
 from wdrmpc.mpc._prepare import (
     TUBE_METHOD,
@@ -44,6 +44,7 @@ __all__ = [
     "level_grid",
     "DRTerms",
     "HIGHS_OPTIONS",
+    "HIGHS_OPTIONS_PHASE",
     "PerSampleDR",
     "PhaseSpec",
     "PeriodResult",

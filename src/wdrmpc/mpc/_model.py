@@ -49,7 +49,7 @@ from wdrmpc.mpc._result import PeriodResult, PeriodStatus, PlanVoltages, describ
 from wdrmpc.mpc._rows import balance_loads, constant_voltages, reduced_tree
 from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 
-__all__ = ["HIGHS_OPTIONS", "Stage2Model"]
+__all__ = ["HIGHS_OPTIONS", "HIGHS_OPTIONS_PHASE", "Stage2Model"]
 
 #: Above this many changed matrix entries a period reloads the model (with its basis)
 #: instead of calling ``changeCoeff`` per entry (3 us each on the projected LP, over
@@ -61,6 +61,13 @@ _MAX_COEFF_CHANGES = 2000
 #: (docs/performance.md: 1.8-1.9x faster per period on the 38-bus case with Tc = 16,
 #: 2.6-3.5x on the 94-bus case with Tc = 8, measured in one run; same objectives).
 HIGHS_OPTIONS: dict[str, bool | int | float | str] = {"simplex_dual_edge_weight_strategy": 1}
+#: On top of :data:`HIGHS_OPTIONS` for a three-phase spec (LinDist3Flow sensitivity rows):
+#: HiGHS scales the matrix by each row's and column's largest entry instead of its own
+#: choice (equilibration). Its warm re-solves after a period's reload then take about a
+#: fifth of the iterations (ieee123: 93 against 434, median over 11 periods) and 1.7x less
+#: time (docs/performance.md, benchmarks/bench_stage2.py); single-phase specs keep the
+#: default, where the two are within noise.
+HIGHS_OPTIONS_PHASE: dict[str, bool | int | float | str] = {"simplex_scale_strategy": 4}
 
 
 class Stage2Model:
@@ -73,8 +80,9 @@ class Stage2Model:
         :class:`~wdrmpc.mpc.PerSampleDR`), or ``None`` for no margins (the
         deterministic perfect-forecast reference).
     time_limit_s : HiGHS time limit per solve.
-    highs_options : HiGHS options set on top of :data:`HIGHS_OPTIONS` (names as in the
-        HiGHS documentation, e.g. ``{"simplex_dual_edge_weight_strategy": 2}``).
+    highs_options : HiGHS options set on top of :data:`HIGHS_OPTIONS` (and, for a
+        three-phase spec, :data:`HIGHS_OPTIONS_PHASE`; names as in the HiGHS
+        documentation, e.g. ``{"simplex_dual_edge_weight_strategy": 2}``).
     """
 
     def __init__(
@@ -107,7 +115,8 @@ class Stage2Model:
         self.highs = quiet_highs()
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("time_limit", float(time_limit_s))
-        for key, value in {**HIGHS_OPTIONS, **(highs_options or {})}.items():
+        phase = HIGHS_OPTIONS_PHASE if spec.phases is not None else {}
+        for key, value in {**HIGHS_OPTIONS, **phase, **(highs_options or {})}.items():
             if self.highs.setOptionValue(key, value) != highspy.HighsStatus.kOk:
                 raise ValueError(f"HiGHS rejected option {key} = {value!r}; see the HiGHS "
                                  "documentation for option names and types")
