@@ -37,6 +37,9 @@ def variants(betas: list[float], confident: bool) -> dict[str, dict]:
     if confident:
         out["joint confident beta 0.95 (0.9)"] = dict(target="joint", epsilon="auto", beta=0.95,
                                                       guarantee="confident", confidence=0.9)
+    # the joint target with the knob the scenario's config sets (ieee123: the per-row level
+    # at its fixed radius), for configs where the radius is not the knob
+    out["joint at the config's radius beta 0.95"] = dict(target="joint", beta=0.95)
     out["robust box"] = dict(target="joint", allocation="robust", beta=0.95)
     out["wdr-mpc per row (paper)"] = dict(method="wdr-mpc", **PAPER)
     out["saa-mpc per row"] = dict(method="saa-mpc", **PAPER)

@@ -24,6 +24,7 @@ def test_ieee123_has_single_phase_devices_on_every_phase() -> None:
     assert len({s.bus for s in cfg.stations}) == len(cfg.stations) >= 3
     assert {p.phase for p in cfg.pv} == {"a", "b", "c"}
     assert cfg.grid.voltage_margin_pu >= 0.004  # what the AC check measured at 0.002
+    assert cfg.risk.target.value == "joint"  # the default target, as every built-in
 
 
 def test_feeder_demand_is_the_feeders_own_load_shape() -> None:
@@ -52,3 +53,20 @@ def test_ieee123_is_feasible_by_the_preflight_check() -> None:
     report = check("ieee123", fixes=False)
     assert report.feasible, report.lines()
     assert report.infeasible_periods == ()
+
+
+@pytest.mark.slow
+def test_ieee123_meets_the_joint_target_on_its_training_days() -> None:
+    """Under the joint target (about a minute): no soft period, a plan below the box, and the
+    calibration's held-out training days hold beta. The feeder's own loads unbalance buses
+    29, 30 and 250 by 1.96 %, so at the default 2 % unbalance limit the plans curtail whole
+    single-phase PV units; the built-in's 3 % (ANSI C84.1) leaves the DGs the recourse."""
+    import wdrmpc
+
+    cfg = load_config("ieee123")
+    assert cfg.grid.voltage_unbalance_max_pu == 0.03
+    s = wdrmpc.run(cfg, tests=500, rounds=1, ac_scenarios=0).summary
+    assert not s.periods.soft
+    assert not s.risk.box
+    assert s.risk.estimate_joint >= cfg.risk.beta
+    assert s.reliability.voltage_unbalance == 1.0
