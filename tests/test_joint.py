@@ -9,7 +9,7 @@ import pytest
 
 from wdrmpc.dro import kappa, worst_case_cvar
 from wdrmpc.dro._allocation import RiskAllocation, iterative_update
-from wdrmpc.dro._levels import (
+from wdrmpc.dro._level_cvar import (
     Exact1D,
     cvar_levels_1d,
     empirical_cvar_levels,
@@ -196,7 +196,7 @@ def test_reconfigure_equals_a_fresh_model(short_38) -> None:
 def test_tube_at_uniform_levels_is_the_wdr_tube(short_38) -> None:
     from wdrmpc.joint import JointPlanner
     from wdrmpc.mpc import run_stage1
-    from wdrmpc.tube._levels import tube_at_levels
+    from wdrmpc.tube._level_tubes import tube_at_levels
 
     cfg, net, data = short_38
     planner = JointPlanner(cfg, net, data)
@@ -298,7 +298,7 @@ def test_a_battery_too_small_for_its_per_row_tube_is_named() -> None:
 def test_level_cuts_stay_finite_at_zero_budget() -> None:
     """A row released to zero budget whose reference point has ``c = 0`` (Lipschitz finite
     there, infinite elsewhere on the grid) gets the robust function's finite cuts."""
-    from wdrmpc.mpc._levels import build_level_dr, level_grid
+    from wdrmpc.mpc._level_dr import build_level_dr, level_grid
 
     rng = np.random.default_rng(5)
     m_rule = np.array([[0.01, 0.03], [0.02, 0.02]])  # node 1: one point (degenerate)

@@ -388,7 +388,7 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
         n_dynamic=int(_get(config, "risk.dynamic_samples", 500)),
         rng=rng,
         # the profile's shape (peak 1): grid.load_scale scales the case loads once, in
-        # the stage-2 spec (it used to be applied here as well, squaring it)
+        # the stage-2 spec (applied here as well it would square)
         load_scale=1.0,
         pv_weather=str(_get(config, "data.pv_weather", "723170TYA.CSV")),
         pv_months=tuple(_get(config, "data.pv_months", (6, 7, 8))),

@@ -12,7 +12,7 @@ from wdrmpc.dro._allocation import FAMILY_FIELDS, RiskAllocation, iterative_upda
 from wdrmpc.dro._blocks import DRBlock, dr_cvar_block
 from wdrmpc.dro._cvar import empirical_cvar, worst_case_cvar_columns
 from wdrmpc.dro._exact import worst_case_cvar, worst_case_cvar_batch, worst_case_expectation
-from wdrmpc.dro._levels import (
+from wdrmpc.dro._level_cvar import (
     Exact1D,
     LipschitzRows,
     cvar_levels_1d,

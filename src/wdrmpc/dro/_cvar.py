@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from wdrmpc.dro._levels import Exact1D
+from wdrmpc.dro._level_cvar import Exact1D
 from wdrmpc.dro._validate import (
     FloatArray,
     Support,

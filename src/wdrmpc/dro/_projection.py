@@ -237,7 +237,7 @@ def voltage_cuts(
         rank = np.empty_like(order)
         np.put_along_axis(rank, order, np.arange(width - 1)[None, :].repeat(nf, axis=0), axis=1)
         add = bad & (rank < room[:, None])
-        pending = add.any(axis=1)
+        pending = np.asarray(add.any(axis=1))
         if not pending.any():
             break
         grown = np.concatenate([pts, np.where(add, mid_m, np.inf)], axis=1)

@@ -8,7 +8,7 @@ from wdrmpc.mpc._dr import (
     StepEntries,
     build_projected_dr,
 )
-from wdrmpc.mpc._levels import LEVEL_GRID_POINTS, build_level_dr, level_grid
+from wdrmpc.mpc._level_dr import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, HIGHS_OPTIONS_PHASE, Stage2Model
 from wdrmpc.mpc._phase import PhaseSpec, phase_voltages

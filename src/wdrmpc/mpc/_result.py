@@ -17,7 +17,7 @@ __all__ = ["PeriodResult", "PeriodStatus", "PlanVoltages", "Violation", "describ
 _SLACK_TOL = 1e-7
 
 
-class PeriodStatus(str, Enum):  # noqa: UP042 (str(x) kept as before)
+class PeriodStatus(str, Enum):  # noqa: UP042 (str(status) names the member, as logs show it)
     """Outcome of one period's solve."""
 
     OPTIMAL = "optimal"

@@ -286,7 +286,7 @@ def _parse(
         base_mva = float(cf.baseMVA)
     except (AttributeError, TypeError, ValueError) as exc:
         raise NetworkError(f"{source}: mpc.baseMVA is missing or not a number") from exc
-    # required columns are checked bus table first, as before the split
+    # the bus table's required columns first, then the branch table's
     for c in _REQUIRED_BUS:
         _column(bus_df, c, "bus", source)
     for c in _REQUIRED_BRANCH:

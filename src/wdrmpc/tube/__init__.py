@@ -17,7 +17,7 @@ from wdrmpc.tube._gain import (
     stabilising_gain_range,
     validate_gain,
 )
-from wdrmpc.tube._levels import tube_at_levels
+from wdrmpc.tube._level_tubes import tube_at_levels
 from wdrmpc.tube._plot import plot_tube
 from wdrmpc.tube._sets import TightenedSets, tighten
 from wdrmpc.tube._stage1 import Stage1Result, compute_stage1

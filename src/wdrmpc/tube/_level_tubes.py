@@ -3,7 +3,7 @@
 ``a_hi(k, j) = sup_Q CVaR_{1 - delta_up(k, j)}(e(k, j))`` and
 ``a_lo(k, j) = -sup_Q CVaR_{1 - delta_lo(k, j)}(-e(k, j))`` over the one-dimensional
 Wasserstein balls of the error samples, evaluated exactly with the error's support
-(:func:`wdrmpc.dro._levels.cvar_levels_1d`; ``delta = 0`` gives the support's end, the
+(:func:`wdrmpc.dro._level_cvar.cvar_levels_1d`; ``delta = 0`` gives the support's end, the
 robust tube). The gain is that of a stage-1 result already computed (the LMI design
 does not depend on the levels).
 """

@@ -6,7 +6,7 @@ Same LP rows as :class:`~wdrmpc.mpc.ProjectedDR` (``u_g >= kappa alpha_g``, volt
 
 * generator rows: ``kappa`` per slot *and DG* from the exact, support-aware
   one-dimensional worst case of the total error ``s_t`` (exact for ``c = +-1`` with the
-  l1 metric on a box, :func:`wdrmpc.dro._levels.cvar_levels_1d`);
+  l1 metric on a box, :func:`wdrmpc.dro._level_cvar.cvar_levels_1d`);
 * voltage rows: the convex function ``phi_k(m)`` of each (slot, node, side) is either the
   Lipschitz bound at the row's level or the robust value over the support box (both
   valid upper bounds of the exact worst case, both convex in ``m``); the row uses the
