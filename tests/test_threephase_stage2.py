@@ -107,6 +107,59 @@ def test_single_phase_networks_keep_abc() -> None:
         build_spec(cfg, load_network("case38si"), data, run_stage1(cfg, data).sets)
 
 
+def test_a_device_names_its_bus_by_the_opendss_name(net, tmp_path) -> None:
+    """``bus = "RG60"`` on ieee13 (the regulator's output bus, whose OpenDSS name is not a
+    number): the name is case-insensitive, the device sits on that bus's phase node, and
+    the run's outputs label it by the name."""
+    import wdrmpc
+
+    d = config_to_dict(_config())
+    d["pv"][0].update(bus="RG60", phase="a")
+    cfg = config_from_dict(d)
+    assert cfg.pv[0].bus == "rg60"
+    data = from_config(cfg, np.random.default_rng(0))
+    spec = build_spec(cfg, net, data, run_stage1(cfg, data).sets)
+    assert spec.phases is not None
+    assert spec.phases.names[int(spec.pv_nodes[0])] == "rg60.1"
+    r = wdrmpc.run(cfg, tests=50, rounds=1, ac_scenarios=0, out=tmp_path / "r")
+    assert not r.summary.periods.soft
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "r" / "trajectories.nc", engine="h5netcdf") as ds:
+        assert [str(b) for b in ds["pv"].values][0] == "rg60"
+        assert [str(b) for b in ds["station"].values] == [str(s.bus) for s in cfg.stations]
+
+
+def test_bus_names_are_checked_against_the_network(net) -> None:
+    d = config_to_dict(load_config("ieee13"))
+    d["pv"][0]["bus"] = "675"  # a whole-number name is that number
+    assert config_from_dict(d).pv[0].bus == 675
+    for bad in ("", "675.1", "rg 60"):
+        d["pv"][0]["bus"] = bad
+        with pytest.raises(ConfigError, match=r"pv.bus = .*: a bus name is one word"):
+            config_from_dict(d)
+    d["pv"][0]["bus"] = "rg61"
+    cfg = config_from_dict(d)
+    with pytest.raises(ConfigError, match=r"pv: bus 'rg61' does not exist in feeder 'ieee13' "
+                                          r"\(16 buses; names like 'rg60'\)"):
+        cfg.validate_against(net.bus_ids, int(net.bus_ids[0]), net.buses)
+    d["pv"][0]["bus"] = "SourceBus"
+    with pytest.raises(ConfigError, match=r"pv: bus sourcebus is the substation \(root\) bus"):
+        config_from_dict(d).validate_against(net.bus_ids, int(net.bus_ids[0]), net.buses)
+    d = config_to_dict(load_config("paper-38bus"))
+    d["pv"][0]["bus"] = "n6"
+    d["risk"]["target"], d["risk"]["epsilon"] = "individual", 0.001
+    cfg = config_from_dict(d)
+    single = load_network("case38si")
+    with pytest.raises(ConfigError, match=r"pv: bus 'n6' is a name, but case 'case38si' "
+                                          r"numbers its buses \(1..38\): set bus to a number"):
+        cfg.validate_against(single.bus_ids, int(single.bus_ids[0]))
+    data = from_config(cfg, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match=r"pv at bus 'n6': a bus name, but case 'case38si' "
+                                          "is a single-phase network"):
+        build_spec(cfg, single, data, run_stage1(cfg, data).sets)
+
+
 # ------------------------------------------------------------------- the spec's voltages
 def _phase_injections(net, cfg, data, t: int, pg, qg, pb):
     """Per-phase injections (p.u. of 1 MVA per phase) built from the config, not the spec:

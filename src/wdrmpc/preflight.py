@@ -196,7 +196,7 @@ class _Problem:
     def __init__(self, cfg: ScenarioConfig) -> None:
         from wdrmpc.data import expand_pv_units, from_config
         from wdrmpc.mpc import run_stage1
-        from wdrmpc.network import load_network
+        from wdrmpc.network import PhaseNetwork, load_network
 
         cfg = expand_pv_units(cfg)  # data.pv_units = "simbench": SimBench's PV sites
         # no margins and no tube: the risk settings do not enter (radius 0, per-row target)
@@ -204,7 +204,9 @@ class _Problem:
             cfg, method=Method.DETERMINISTIC,
             risk=dataclasses.replace(cfg.risk, target=Target.INDIVIDUAL, epsilon=0.0))
         self.network = load_network(cfg.case)
-        self.cfg.validate_against(self.network.bus_ids, int(self.network.bus_ids[0]))
+        self.cfg.validate_against(self.network.bus_ids, int(self.network.bus_ids[0]),
+                                  self.network.buses if isinstance(self.network, PhaseNetwork)
+                                  else None)
         check_memory(self.cfg, int(self.network.n_nodes), evaluation=False)
         self.data = from_config(self.cfg, np.random.default_rng(cfg.seed))
         self.stage1 = run_stage1(self.cfg, self.data)

@@ -196,6 +196,14 @@ _VARIABLES: dict[str, tuple[str, str]] = {
 }
 
 
+def _bus_labels(buses: list[int | str]) -> list[int] | list[str]:
+    """A coordinate of device buses: the numbers, or all as text where a three-phase
+    feeder's device names its bus (netCDF holds one type per coordinate)."""
+    if any(isinstance(b, str) for b in buses):
+        return [str(b) for b in buses]
+    return [int(b) for b in buses]
+
+
 def _trajectories(result: RunResult) -> Any:
     import xarray as xr
 
@@ -210,8 +218,8 @@ def _trajectories(result: RunResult) -> Any:
     # three-phase feeders: "bus.phase" per node (and "bus.abc" for balanced devices)
     phases = getattr(spec, "phases", None)
     bus = np.asarray(result.network.bus_ids if phases is None else phases.names)
-    station = [s.bus for s in cfg.stations]
-    gen = [g.bus for g in cfg.generators]
+    station = _bus_labels([s.bus for s in cfg.stations])
+    gen = _bus_labels([g.bus for g in cfg.generators])
     dg = spec.n_dg
     curtailed = np.zeros((tl, len(cfg.pv)))
     curtailed[:, spec.curtail_pv] = -loop.pg[:, dg:]
@@ -263,7 +271,8 @@ def _trajectories(result: RunResult) -> Any:
             "participant": ("participant", [str(r) for r in rule],
                             {"long_name": "bus of the DG (or 'pv <bus>': a PV unit's "
                              "curtailment, or the substation) in the decision rule"}),
-            "pv": ("pv", [p.bus for p in cfg.pv], {"long_name": "bus of the PV unit"}),
+            "pv": ("pv", _bus_labels([p.bus for p in cfg.pv]),
+                   {"long_name": "bus of the PV unit"}),
         },
         attrs={"Conventions": "CF-1.8",
                "title": f"wdrmpc closed-loop run of {cfg.name} ({cfg.case})",
@@ -354,7 +363,7 @@ def run(
     from wdrmpc.errors import ConfigError
     from wdrmpc.evaluation import evaluate
     from wdrmpc.mpc import PeriodStatus
-    from wdrmpc.network import load_network
+    from wdrmpc.network import PhaseNetwork, load_network
     from wdrmpc.preflight import check_memory
     from wdrmpc.simulation import closed_loop, soft_report
 
@@ -368,7 +377,8 @@ def run(
     if out is not None:
         prepare_output_dir(out, what="out")
     network = load_network(cfg.case)
-    cfg.validate_against(network.bus_ids, int(network.bus_ids[0]))
+    cfg.validate_against(network.bus_ids, int(network.bus_ids[0]),
+                         network.buses if isinstance(network, PhaseNetwork) else None)
     check_memory(cfg, int(network.n_nodes))  # before the arrays: a named error, not swap
     rng = np.random.default_rng(cfg.seed)
     data = from_config(cfg, rng)

@@ -66,6 +66,21 @@ def _phase(value: Any, where: str) -> None:
            f"{where}: phase = {value!r} must be one of {', '.join(PHASES)}")
 
 
+def _bus(item: Any, section: str) -> None:
+    """A device's bus: a case bus number (an integer >= 0), or on a three-phase feeder the
+    bus's OpenDSS name (a string, case-insensitive; one that is a whole number is that
+    number). Names are stored lower case, and whole-number names as the number."""
+    value = item.bus
+    if isinstance(value, str):
+        name = value.strip().lower()
+        _check(bool(name) and not any(c.isspace() or c == "." for c in name),
+               f"{section}.bus = {value!r}: a bus name is one word without '.' (the OpenDSS "
+               "bus name, without a phase suffix; the phase goes in 'phase')")
+        object.__setattr__(item, "bus", int(name) if name.isdigit() else name)
+        return
+    _int(value, f"{section}.bus", 0)
+
+
 def _int(value: Any, name: str, minimum: int) -> None:
     if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
         raise ConfigError(f"{name} = {shown(value)} must be an integer >= {minimum}")
@@ -151,7 +166,7 @@ class GridConfig:
 class GeneratorConfig:
     """A controllable distributed generator (DG) at a case bus."""
 
-    bus: int
+    bus: int | str
     p_min_mw: float = 0.0
     p_max_mw: float = 0.75
     q_min_mvar: float = -0.5
@@ -162,7 +177,7 @@ class GeneratorConfig:
     phase: str = "abc"
 
     def __post_init__(self) -> None:
-        _int(self.bus, "generators.bus", 0)
+        _bus(self, "generators")
         _phase(self.phase, f"generator at bus {self.bus}")
         for name in ("p_min_mw", "p_max_mw", "q_min_mvar", "q_max_mvar", "cost_per_mwh"):
             _finite(getattr(self, name), f"generator at bus {self.bus}: {name}")
@@ -177,7 +192,7 @@ class GeneratorConfig:
 class PVConfig:
     """A PV unit whose forecast error is static uncertainty."""
 
-    bus: int
+    bus: int | str
     rating_mw: float = 0.3
     #: whether the unit's active power can be limited (grid-code curtailment): in the plan
     #: and, under the joint target, as a share of the real-time response to a PV error
@@ -188,7 +203,7 @@ class PVConfig:
     phase: str = "abc"
 
     def __post_init__(self) -> None:
-        _int(self.bus, "pv.bus", 0)
+        _bus(self, "pv")
         _phase(self.phase, f"pv at bus {self.bus}")
         _finite(self.rating_mw, f"pv at bus {self.bus}: rating_mw")
         _check(self.rating_mw > 0,
@@ -205,7 +220,7 @@ class PVConfig:
 class StationConfig:
     """A charging station with a battery; its charging-demand error is dynamic uncertainty."""
 
-    bus: int
+    bus: int | str
     capacity_mwh: float = 0.3
     soc_min_mwh: float = 0.0
     soc_init_mwh: float = 0.15
@@ -219,7 +234,7 @@ class StationConfig:
     phase: str = "abc"
 
     def __post_init__(self) -> None:
-        _int(self.bus, "stations.bus", 0)
+        _bus(self, "stations")
         where = f"station at bus {self.bus}"
         _phase(self.phase, where)
         for name in ("capacity_mwh", "soc_min_mwh", "soc_init_mwh", "p_charge_max_mw",
@@ -479,18 +494,38 @@ class ScenarioConfig:
                    f"{self.method.value} with formulation {self.solver.formulation.value} runs "
                    "under the joint target with risk.allocation = 'conformal' (the default)")
 
-    def validate_against(self, bus_ids: Any, root_bus: int) -> None:
-        """Check every device bus exists in the network and no PV unit sits on the root."""
+    def validate_against(self, bus_ids: Any, root_bus: int,
+                         bus_names: Any = None) -> None:
+        """Check every device bus exists in the network and no device sits on the root.
+
+        ``bus_names`` (a three-phase feeder's OpenDSS bus names, the source bus first) let
+        a device name its bus; without them a bus is a case bus number."""
         valid = {int(b) for b in bus_ids}
         shown = {b for b in valid if b >= 0} or valid  # three-phase: unnamed buses are < 0
+        names = None if bus_names is None else [str(b).lower() for b in bus_names]
         for section in ("generators", "pv", "stations"):
             for item in getattr(self, section):
-                if item.bus not in valid:
-                    raise ConfigError(
-                        f"{section}: bus {item.bus} does not exist in case {self.case!r} "
-                        f"(buses are {min(shown)}..{max(shown)})"
-                    )
-                if item.bus == root_bus:
+                if isinstance(item.bus, str):
+                    if names is None:
+                        raise ConfigError(
+                            f"{section}: bus {item.bus!r} is a name, but case {self.case!r} "
+                            f"numbers its buses ({min(shown)}..{max(shown)}): set bus to a "
+                            "number")
+                    if item.bus not in names:
+                        near = [n for n in names if n.startswith(item.bus[:2])][:5]
+                        raise ConfigError(
+                            f"{section}: bus {item.bus!r} does not exist in feeder "
+                            f"{self.case!r} ({len(names)} buses"
+                            + (f"; names like {', '.join(map(repr, near))}" if near else "")
+                            + ")")
+                    root = item.bus == names[0]
+                else:
+                    if item.bus not in valid:
+                        raise ConfigError(
+                            f"{section}: bus {item.bus} does not exist in case {self.case!r} "
+                            f"(buses are {min(shown)}..{max(shown)})")
+                    root = item.bus == root_bus
+                if root:
                     raise ConfigError(
                         f"{section}: bus {item.bus} is the substation (root) bus; place the "
                         "device on a downstream bus"

@@ -59,7 +59,7 @@ class ScenarioData:
         Generator of ``w`` (``.sample(rng, n)``, ``.support()``, ``.name``).
     disturbances_train : numpy.ndarray
         ``(N_dyn, H, S)`` MWh per slot, the historical set.
-    station_buses : tuple of int
+    station_buses : tuple of int or str
         Case bus number of each station (labels; empty if built without a config).
     pv_profile_index : numpy.ndarray or None
         ``(R,)`` int: the per-unit profile of each PV unit among the distinct ones. Units
@@ -81,7 +81,7 @@ class ScenarioData:
     ev_demand_pred_mw: np.ndarray
     disturbance_model: DisturbanceModel
     disturbances_train: np.ndarray
-    station_buses: tuple[int, ...] = ()
+    station_buses: tuple[int | str, ...] = ()
     pv_profile_index: np.ndarray | None = None
 
     @property
@@ -401,7 +401,7 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
     )
     if feeder:
         data = dataclasses.replace(data, demand_multiplier=_feeder_demand(config, data))
-    return dataclasses.replace(data, station_buses=tuple(int(s.bus) for s in stations))
+    return dataclasses.replace(data, station_buses=tuple(s.bus for s in stations))
 
 
 def _feeder_demand(config: Any, data: ScenarioData) -> np.ndarray:
@@ -470,6 +470,6 @@ def _from_simbench(config: Any, rng: np.random.Generator) -> ScenarioData:
         ev_demand_pred_mw=pred,
         disturbance_model=model,
         disturbances_train=w_train,
-        station_buses=tuple(int(s.bus) for s in config.stations),
+        station_buses=tuple(s.bus for s in config.stations),
         pv_profile_index=pv.profile_index,
     )

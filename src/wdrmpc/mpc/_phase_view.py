@@ -35,12 +35,17 @@ def is_phase_network(network: Any) -> TypeGuard[PhaseNetwork]:
 
 
 def check_single_phase(config: ScenarioConfig, network: Any) -> None:
-    """A single-phase network has no phases to choose: every device keeps ``"abc"`` (a
-    :class:`PhaseView` is a three-phase feeder's, and passes)."""
+    """A single-phase network has no phases to choose and numbers its buses: every device
+    keeps ``"abc"`` and a bus number (a :class:`PhaseView` is a three-phase feeder's, and
+    passes)."""
     if isinstance(network, PhaseView):
         return
     for section, what in _SECTIONS:
         for item in getattr(config, section):
+            if isinstance(item.bus, str):
+                raise ConfigError(
+                    f"{what} at bus {item.bus!r}: a bus name, but case {config.case!r} is a "
+                    "single-phase network that numbers its buses; set bus to a number")
             if item.phase != "abc":
                 raise ConfigError(
                     f"{what} at bus {item.bus}: phase = {item.phase!r}, but case "
@@ -70,8 +75,9 @@ class PhaseView:
     bus_ids: np.ndarray
     base_mva: float
     phases: PhaseSpec
-    #: (bus number, phase) -> spec node of every device
-    device_node: dict[tuple[int, str], int]
+    #: (bus, phase) -> spec node of every device; a bus is its number where its OpenDSS
+    #: name is a whole number, else its name (lower case), as the config holds it
+    device_node: dict[tuple[int | str, str], int]
     p_fixed_mw: np.ndarray
     q_fixed_mvar: np.ndarray
 
@@ -82,7 +88,8 @@ class PhaseView:
     def node_indices(self, buses: Any) -> np.ndarray:
         """The spec node of the device(s) at each bus (a bus's devices share one phase)."""
         by_bus = {b: k for (b, _), k in self.device_node.items()}
-        return np.array([by_bus[int(b)] for b in buses], dtype=np.int64)
+        return np.array([by_bus[b if isinstance(b, str) else int(b)] for b in buses],
+                        dtype=np.int64)
 
     def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """The feeder's fixed injections (capacitors at 1 p.u., fixed generation), MW."""
@@ -102,24 +109,24 @@ class PhaseView:
                 np.asarray(out @ (np.asarray(kq @ sel) * scale)))
 
 
-def _bus_numbers(net: PhaseNetwork) -> dict[int, int]:
-    """Bus number (its name, where that is a whole number) -> bus position."""
-    return {int(b): i for i, b in enumerate(net.buses) if b.isdigit()}
+def _bus_positions(net: PhaseNetwork) -> dict[int | str, int]:
+    """A device's bus as the config holds it (the number, where the OpenDSS name is a whole
+    number; else the name, lower case) -> bus position."""
+    return {(int(b) if b.isdigit() else b.lower()): i for i, b in enumerate(net.buses)}
 
 
 def _device_phases(config: ScenarioConfig, net: PhaseNetwork
-                   ) -> list[tuple[int, int, str]]:
-    """(bus number, bus position, phase) of every device, each checked against the bus."""
-    numbers = _bus_numbers(net)
-    out: list[tuple[int, int, str]] = []
-    seen: dict[int, tuple[str, str]] = {}
+                   ) -> list[tuple[int | str, int, str]]:
+    """(bus, bus position, phase) of every device, each checked against the bus."""
+    positions = _bus_positions(net)
+    out: list[tuple[int | str, int, str]] = []
+    seen: dict[int | str, tuple[str, str]] = {}
     for section, what in _SECTIONS:
         for item in getattr(config, section):
             where = f"{what} at bus {item.bus}"
-            if item.bus not in numbers:
-                raise ConfigError(f"{where}: feeder {net.name!r} has no bus {item.bus} (devices "
-                                  "go on buses whose OpenDSS name is a number)")
-            pos = numbers[item.bus]
+            if item.bus not in positions:
+                raise ConfigError(f"{where}: feeder {net.name!r} has no bus {item.bus!r}")
+            pos = positions[item.bus]
             at = np.flatnonzero(net.node_bus == pos)
             if np.any(net.node_half[at] != 0):
                 raise ConfigError(f"{where}: bus {item.bus} is a split-phase secondary; place "
@@ -158,7 +165,7 @@ def _three_phase_buses(net: PhaseNetwork) -> list[int]:
     return out
 
 
-def _readout(net: PhaseNetwork, balanced: list[tuple[int, int]], unbalanced: list[int],
+def _readout(net: PhaseNetwork, balanced: list[tuple[int, int | str]], unbalanced: list[int],
              config: ScenarioConfig) -> tuple[sp.csr_matrix, np.ndarray]:
     """``(n, P)`` and ``(n,)``: phase nodes read themselves, balanced injection nodes the
     mean of their bus, unbalance nodes ``mid + (V_phi - mean V) half / u_max``."""
@@ -194,7 +201,7 @@ def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
     devices = _device_phases(config, net)
     balanced = sorted({(pos, bus) for bus, pos, ph in devices if ph == "abc"})
     unbalanced = _three_phase_buses(net)
-    node: dict[tuple[int, str], int] = {}
+    node: dict[tuple[int | str, str], int] = {}
     rows, cols = list(range(n_p)), list(range(n_p))
     vals = [1.0] * n_p
     for j, (pos, bus) in enumerate(balanced):
@@ -215,7 +222,7 @@ def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
     v_ref = _reference(net, grid.load_scale)
     numbers = {i: int(b) if b.isdigit() else -1 - i for i, b in enumerate(net.buses)}
     bus_ids = np.array([numbers[int(b)] for b in net.node_bus]
-                       + [bus for _, bus in balanced]
+                       + [numbers[pos] for pos, _ in balanced]
                        + [numbers[p] for p in unbalanced for _ in range(3)], dtype=np.int64)
     pad = np.zeros(n - n_p)
     names = (*net.node_names(), *(f"{b}.abc" for _, b in balanced),
