@@ -121,6 +121,8 @@ def test_a_device_names_its_bus_by_the_opendss_name(net, tmp_path) -> None:
     spec = build_spec(cfg, net, data, run_stage1(cfg, data).sets)
     assert spec.phases is not None
     assert spec.phases.names[int(spec.pv_nodes[0])] == "rg60.1"
+    assert spec.bus_label(int(spec.pv_nodes[0])) == "rg60"  # as violations name the bus
+    assert spec.bus_label(spec.phases.names.index("611.3")) == 611
     r = wdrmpc.run(cfg, tests=50, rounds=1, ac_scenarios=0, out=tmp_path / "r")
     assert not r.summary.periods.soft
     import xarray as xr

@@ -21,6 +21,10 @@ import typer
 from wdrmpc.config import BUILTIN_CONFIGS, Allocation, Target
 
 if TYPE_CHECKING:
+    from rich.console import Console
+
+    from wdrmpc.config import ScenarioConfig
+    from wdrmpc.mpc import PeriodResult
     from wdrmpc.summary import RunSummary
 
 #: Exit codes of every command (docs/user-guide.md, "Exit codes").
@@ -127,7 +131,7 @@ def _check_out(out: Path) -> None:
         _fail(exc)
 
 
-def _check_run_out(out: Path, cfg: Any, force: bool) -> None:
+def _check_run_out(out: Path, cfg: ScenarioConfig, force: bool) -> None:
     """Refuse ``--out`` onto a finished run of another scenario (unless ``--force``)."""
     import json
 
@@ -298,7 +302,7 @@ def run_cmd(
                 cal_task = bar.add_task("calibrating the joint target (candidates)", total=None)
             task = bar.add_task(f"{cfg.name} {cfg.method.value} periods", total=cfg.time.periods)
 
-            def tick(period: Any) -> None:
+            def tick(period: PeriodResult) -> None:
                 if cal_task is not None:  # the calibration is over once periods run
                     done = next(t.completed for t in bar.tasks if t.id == cal_task)
                     bar.update(cal_task, total=done)
@@ -335,7 +339,7 @@ def run_cmd(
         raise typer.Exit(code=1)
 
 
-def _check_memory(cfg: Any) -> None:
+def _check_memory(cfg: ScenarioConfig) -> None:
     """Refuse a run whose arrays would not fit in memory, before the pre-flight builds any."""
     from wdrmpc.data import expand_pv_units
     from wdrmpc.network import load_network
@@ -358,7 +362,7 @@ def _interrupted(out: Path | None) -> NoReturn:
     raise typer.Exit(code=EXIT_INTERRUPTED)
 
 
-def _preflight(cfg: Any, name: str, console: Any) -> None:
+def _preflight(cfg: ScenarioConfig, name: str, console: Console) -> None:
     """Before stage 1: warn (and go on) if even the deterministic problem is infeasible."""
     from wdrmpc.preflight import check
 

@@ -273,7 +273,7 @@ def _blocking(periods: list[Any], cfg: ScenarioConfig) -> dict[str, Any]:
                               "clock": clock_time(v.slot, cfg.time.start_hour, cfg.time.dt_h)}
     for f in fams.values():
         slots = sorted(f.pop("slots"))
-        f["buses"] = sorted(f["buses"])
+        f["buses"] = sorted(f["buses"], key=lambda b: (isinstance(b, str), b))  # names last
         runs: list[list[int]] = []
         for t in slots:  # contiguous runs of slots as clock ranges
             if runs and t == runs[-1][1]:

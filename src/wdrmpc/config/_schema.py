@@ -8,6 +8,7 @@ an error naming the key and the section, never silently ignored.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -494,8 +495,8 @@ class ScenarioConfig:
                    f"{self.method.value} with formulation {self.solver.formulation.value} runs "
                    "under the joint target with risk.allocation = 'conformal' (the default)")
 
-    def validate_against(self, bus_ids: Any, root_bus: int,
-                         bus_names: Any = None) -> None:
+    def validate_against(self, bus_ids: Iterable[int], root_bus: int,
+                         bus_names: Sequence[str] | None = None) -> None:
         """Check every device bus exists in the network and no device sits on the root.
 
         ``bus_names`` (a three-phase feeder's OpenDSS bus names, the source bus first) let

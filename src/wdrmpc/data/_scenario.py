@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from wdrmpc.data._price import price_per_mwh
 from wdrmpc.data._pv import pv_days_per_unit, split_pv_days
 from wdrmpc.data._time import check_builtin_resolution, hour_of_day, slot_of_day, slots_per_day
 from wdrmpc.errors import DataError
+
+if TYPE_CHECKING:
+    from wdrmpc.config import ScenarioConfig
 
 __all__ = ["EV_MODELS", "ScenarioData", "build_scenario_data", "from_config"]
 
@@ -350,7 +353,7 @@ def _get(obj: Any, dotted: str, default: Any = None) -> Any:
     return default if cur is None else cur
 
 
-def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
+def from_config(config: ScenarioConfig, rng: np.random.Generator) -> ScenarioData:
     """Build :class:`ScenarioData` from a ``wdrmpc.config.ScenarioConfig``.
 
     Reads ``time.{dt_h, horizon, periods, start_hour}``,
@@ -404,7 +407,7 @@ def from_config(config: Any, rng: np.random.Generator) -> ScenarioData:
     return dataclasses.replace(data, station_buses=tuple(s.bus for s in stations))
 
 
-def _feeder_demand(config: Any, data: ScenarioData) -> np.ndarray:
+def _feeder_demand(config: ScenarioConfig, data: ScenarioData) -> np.ndarray:
     """``data.demand = "feeder"``: the three-phase feeder's own daily load shape (the
     OpenDSS ``LoadShape`` its loads follow, :func:`wdrmpc.network.daily_load_shape`) by hour
     of day, normalised by its peak as every demand profile is."""
@@ -427,7 +430,7 @@ def _feeder_demand(config: Any, data: ScenarioData) -> np.ndarray:
                              profile=shape[np.asarray(hours, dtype=np.int64)])
 
 
-def _from_simbench(config: Any, rng: np.random.Generator) -> ScenarioData:
+def _from_simbench(config: ScenarioConfig, rng: np.random.Generator) -> ScenarioData:
     """Demand and PV from SimBench (``wdrmpc.data._simbench``); price and EV built-in/user.
 
     The random generator draws the PV split first, then the disturbance set (as

@@ -36,12 +36,15 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wdrmpc.data._time import hour_of_day
 from wdrmpc.errors import DataError
+
+if TYPE_CHECKING:
+    from wdrmpc.config import ScenarioConfig
 
 __all__ = [
     "SIMBENCH_YEAR",
@@ -289,7 +292,7 @@ def pv_sites(case: str) -> list[tuple[int, float]]:
     return sorted(out.items())
 
 
-def expand_pv_units(config: Any) -> Any:
+def expand_pv_units(config: ScenarioConfig) -> ScenarioConfig:
     """The config with ``data.pv_units = "simbench"`` resolved into its ``[[pv]]`` list.
 
     One PV unit per node with SimBench PV generators (:func:`pv_sites`), rated at their
@@ -298,9 +301,9 @@ def expand_pv_units(config: Any) -> Any:
     """
     import dataclasses
 
-    from wdrmpc.config import PVConfig
+    from wdrmpc.config import PVConfig, PVUnits
 
-    if getattr(config.data, "pv_units", "listed") != "simbench":
+    if config.data.pv_units is not PVUnits.SIMBENCH:
         return config
     sites = pv_sites(str(config.case))
     if not sites:
@@ -308,7 +311,7 @@ def expand_pv_units(config: Any) -> Any:
                         "PV generator; list the PV units as [[pv]] tables")
     pv = tuple(PVConfig(bus=int(b), rating_mw=float(p)) for b, p in sites)
     return dataclasses.replace(config, pv=pv,
-                               data=dataclasses.replace(config.data, pv_units="listed"))
+                               data=dataclasses.replace(config.data, pv_units=PVUnits.LISTED))
 
 
 @dataclass(frozen=True)
@@ -400,7 +403,7 @@ def simbench_pv_samples(
 
 
 def simbench_scenario_parts(
-    config: Any, rng: np.random.Generator
+    config: ScenarioConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, PVSamples]:
     """Demand multiplier ``(H, n)``, hour of day, PV rating, forecast and errors (MW).
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -137,7 +137,7 @@ class ACValidation:
         return out
 
 
-def reactive_injections(loop: Any) -> np.ndarray:
+def reactive_injections(loop: ClosedLoop) -> np.ndarray:
     """Net reactive injections ``(Tl, nodes)`` MVAr of the applied periods.
 
     ``-demand_multiplier(t) q_load + Q^G(t)`` at the DG nodes; the substation (node 0)

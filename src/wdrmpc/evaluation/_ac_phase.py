@@ -24,7 +24,7 @@ deviation), so it has the shape of the run's voltages.
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,33 +34,40 @@ from wdrmpc.evaluation._ac_tally import ACTally
 from wdrmpc.evaluation._families import _TOL
 from wdrmpc.evaluation._reliability import _test_days, realise
 
+if TYPE_CHECKING:
+    from wdrmpc.data import ScenarioData
+    from wdrmpc.mpc import Stage2Spec
+    from wdrmpc.simulation import ClosedLoop
+
 __all__ = ["phase_ac_validate"]
 
 
-def _device_columns(spec: Any) -> tuple[np.ndarray, np.ndarray, Any]:
+def _device_columns(spec: Stage2Spec) -> tuple[np.ndarray, np.ndarray, Any]:
     """The spec nodes with devices, the phase nodes their power reaches, and the
     ``(phase nodes, device nodes)`` spread between them."""
     dev = np.unique(np.concatenate([spec.gen_nodes, spec.pv_nodes, spec.station_nodes])
                     .astype(np.int64))
     dev = dev[dev > 0]
+    assert spec.phases is not None  # a three-phase run's spec
     cols = spec.phases.spread[:, dev].tocsr()
     need = np.unique(cols.nonzero()[0])
     return dev, need, cols[need]
 
 
-def _load_scales(loop: Any, tl: int) -> np.ndarray:
+def _load_scales(loop: ClosedLoop, tl: int) -> np.ndarray:
     """``(Tl,)`` factor of the feeder's nominal loads in each period."""
     spec = loop.spec
     dm = np.asarray(spec.demand_multiplier, dtype=float)
     if dm.ndim != 1:
+        name = spec.phases.network.name if spec.phases is not None else "the case"
         raise WdrmpcError(
-            f"the AC check of {spec.phases.network.name!r} scales every load of the feeder by "
+            f"the AC check of {name!r} scales every load of the feeder by "
             "one factor per period; a per-node demand multiplier is not covered")
     return dm[:tl] * float(loop.config.grid.load_scale)
 
 
 def phase_ac_validate(
-    loop: Any, data: Any, *, n_scenarios: int, rng: np.random.Generator,
+    loop: ClosedLoop, data: ScenarioData, *, n_scenarios: int, rng: np.random.Generator,
     chunk_flows: int = 120_000, tolerance: float = 1e-6,
 ) -> dict[str, Any]:
     """The fields of :class:`~wdrmpc.evaluation.ACValidation` for a three-phase run
@@ -70,6 +77,9 @@ def phase_ac_validate(
     t_start = time.perf_counter()
     spec = loop.spec
     ph = spec.phases
+    if ph is None:
+        raise WdrmpcError("the OpenDSS AC check is for three-phase runs; a single-phase run "
+                          "takes the power-grid-model check (evaluation.ac_validate)")
     net = ph.network
     tl = int(np.asarray(loop.pg).shape[0])
     n_p = ph.n_phase_nodes

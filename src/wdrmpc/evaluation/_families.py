@@ -22,7 +22,7 @@ DIAGNOSTICS = ("substation",)
 _TOL = 1e-7
 
 
-def families(spec: object) -> tuple[str, ...]:
+def families(spec: Stage2Spec) -> tuple[str, ...]:
     """:data:`FAMILIES`, and ``voltage_unbalance`` on a three-phase feeder with unbalance
     rows (:class:`~wdrmpc.mpc.PhaseSpec`)."""
     return (*FAMILIES, "voltage_unbalance") if _ub.unbalance_nodes(spec).size else FAMILIES

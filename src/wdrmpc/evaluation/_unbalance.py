@@ -10,14 +10,17 @@ voltage limits exactly when the phase's deviation from its bus's mean is within
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from wdrmpc.mpc import Stage2Spec
 
 __all__ = ["group_kinds", "unbalance_nodes", "unbalance_scale", "voltage_families"]
 
 
-def unbalance_nodes(spec: Any) -> np.ndarray:
+def unbalance_nodes(spec: Stage2Spec) -> np.ndarray:
     """The spec's unbalance nodes (none on a single-phase network)."""
     ph = getattr(spec, "phases", None)
     if ph is None:
@@ -25,12 +28,15 @@ def unbalance_nodes(spec: Any) -> np.ndarray:
     return np.asarray(ph.unbalance, dtype=np.int64)
 
 
-def unbalance_scale(spec: Any) -> float:
-    """``half / u_max``: an unbalance node's reading per p.u. of deviation."""
+def unbalance_scale(spec: Stage2Spec) -> float:
+    """``half / u_max``: an unbalance node's reading per p.u. of deviation (a three-phase
+    spec's)."""
+    if spec.phases is None:
+        raise ValueError("a single-phase spec has no unbalance nodes")
     return float(spec.phases.unbalance_scale)
 
 
-def voltage_families(spec: Any, v: np.ndarray, over: Callable[..., np.ndarray]
+def voltage_families(spec: Stage2Spec, v: np.ndarray, over: Callable[..., np.ndarray]
                      ) -> dict[str, np.ndarray]:
     """``voltage`` (and ``voltage_unbalance``) violations of realised values ``v``
     ``(n, Tl, nodes)``, by ``over(x, lo, hi)``."""

@@ -16,7 +16,7 @@ import os
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from wdrmpc.errors import SummaryError
 from wdrmpc.experiments._spec import Experiment, Point, resolve_config
 from wdrmpc.summary import ACSection, RunSummary
 from wdrmpc.sweep import read_summary
+
+if TYPE_CHECKING:
+    from wdrmpc.config import ScenarioConfig
 
 __all__ = ["MEASURES", "ExperimentResult", "run_experiment"]
 
@@ -158,7 +161,7 @@ class ExperimentResult:
         return [self.results[p.id] for p in self.points]
 
 
-def _measure_point(name: str, config_name: str, measure: str, cfg: Any,
+def _measure_point(name: str, config_name: str, measure: str, cfg: ScenarioConfig,
                    params: dict[str, Any]) -> dict[str, Any]:
     """Worker-side body of one experiment point: the measure plus its record."""
     t0 = time.perf_counter()

@@ -43,7 +43,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -51,6 +51,11 @@ from wdrmpc.config import Guarantee
 from wdrmpc.dro import RiskAllocation
 from wdrmpc.errors import HardInfeasibleError, TubeError
 from wdrmpc.evaluation import joint_failures
+
+if TYPE_CHECKING:
+    from wdrmpc.data import ScenarioData
+    from wdrmpc.joint._planner import JointPlanner
+    from wdrmpc.simulation import ClosedLoop
 
 __all__ = [
     "GUARANTEES",
@@ -184,7 +189,7 @@ def min_confident_days(beta: float, confidence: float) -> int:
 
 
 # --------------------------------------------------------------------------- the knob
-def per_row_allocation(planner: Any, level: float, epsilon: float = 0.0,
+def per_row_allocation(planner: JointPlanner, level: float, epsilon: float = 0.0,
                        beta: float | None = None) -> RiskAllocation:
     """Every uncertain row of every slot at ``level`` (no union bound; 0: the box).
 
@@ -231,7 +236,7 @@ def knob_candidates(pv_errors_train: np.ndarray, beta: float,
     return "level", (box, *(Candidate(d, float(epsilon)) for d in levels))
 
 
-def fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
+def fold_data(data: ScenarioData, train_days: np.ndarray, held_days: np.ndarray,
               train_w: np.ndarray) -> Any:
     """The scenario data of one fold: forecast, errors and support from its training days."""
     actual = np.asarray(data.pv_forecast_mw)[None] + np.asarray(data.pv_errors_train)
@@ -244,7 +249,7 @@ def fold_data(data: Any, train_days: np.ndarray, held_days: np.ndarray,
     )
 
 
-def _day_losses(loop: Any, xi_days: np.ndarray, w: np.ndarray,
+def _day_losses(loop: ClosedLoop, xi_days: np.ndarray, w: np.ndarray,
                 blocks: list[np.ndarray]) -> np.ndarray:
     """Per day ``d``, the share of its block of sequences on which the run fails."""
     day_of = np.concatenate([np.full(b.size, d) for d, b in enumerate(blocks)])
@@ -256,13 +261,13 @@ def _day_losses(loop: Any, xi_days: np.ndarray, w: np.ndarray,
 class _Split:
     """One fold: the days and sequences it plans on and those it is scored on."""
 
-    data: Any
+    data: ScenarioData
     held_xi: np.ndarray
     held_w: np.ndarray
     blocks: list[np.ndarray]
 
 
-def fold_splits(data: Any, parts: list[np.ndarray], seq_parts: list[np.ndarray],
+def fold_splits(data: ScenarioData, parts: list[np.ndarray], seq_parts: list[np.ndarray],
                 max_w: int) -> list[_Split]:
     """Per fold (held-out days ``parts[f]``, held-out sequences ``seq_parts[f]``): the data
     planned on the other days and sequences, the held-out days' errors against its
@@ -281,7 +286,7 @@ def fold_splits(data: Any, parts: list[np.ndarray], seq_parts: list[np.ndarray],
     return out
 
 
-def _losses_at(planner: Any, cand: Candidate, splits: list[_Split], beta: float
+def _losses_at(planner: JointPlanner, cand: Candidate, splits: list[_Split], beta: float
                ) -> tuple[np.ndarray, int]:
     """Per calibration day (folds concatenated), the loss of the plan at ``cand``, and
     whether a fold plan needed the soft problem (0 or 1).
@@ -387,7 +392,7 @@ def scan(
 
 
 def calibrate_knob(
-    planner: Any,
+    planner: JointPlanner,
     *,
     beta: float,
     guarantee: str = "marginal",

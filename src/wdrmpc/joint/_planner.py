@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -51,6 +51,10 @@ from wdrmpc.mpc import (
 )
 from wdrmpc.simulation import ClosedLoop, assemble, run_periods
 from wdrmpc.tube import Stage1Result, error_support, propagate_errors, tube_at_levels
+
+if TYPE_CHECKING:
+    from wdrmpc.data import ScenarioData
+    from wdrmpc.network import Network, PhaseNetwork
 
 __all__ = ["AllocationStep", "JointPlanner", "JointPlan"]
 
@@ -130,7 +134,8 @@ class JointPlanner:
         (PV errors, disturbances); the held-out test sets are never read.
     """
 
-    def __init__(self, config: ScenarioConfig, network: Any, data: Any) -> None:
+    def __init__(self, config: ScenarioConfig, network: Network | PhaseNetwork,
+                 data: ScenarioData) -> None:
         self.config = config
         self.network = network
         self.data = data
@@ -245,7 +250,7 @@ class JointPlanner:
         out[1:] = floor.reshape(t, s_n)
         return out
 
-    def _own_stage1(self, d: Any) -> Stage1Result:
+    def _own_stage1(self, d: ScenarioData) -> Stage1Result:
         """The method's own stage 1 on ``d``'s training sequences (a fold's plan sees only
         its fold's), computed once per data set."""
         if d is self.data:
@@ -267,7 +272,7 @@ class JointPlanner:
                                    voltage_rows=self.n_rows, gens=self.n_gen, stations=self.n_st)
 
     # ------------------------------------------------------------------ one closed loop
-    def prepare(self, alloc: RiskAllocation, epsilon: float, data: Any | None = None,
+    def prepare(self, alloc: RiskAllocation, epsilon: float, data: ScenarioData | None = None,
                 m_ref: np.ndarray | None = None) -> Prepared:
         """Stage 1, spec and (warm) model at ``alloc`` and radius ``epsilon``."""
         d = self.data if data is None else data
@@ -320,7 +325,7 @@ class JointPlanner:
             return None
         return _one_level(alloc)
 
-    def _dr(self, alloc: RiskAllocation, epsilon: float, d: Any, m_ref: np.ndarray | None
+    def _dr(self, alloc: RiskAllocation, epsilon: float, d: ScenarioData, m_ref: np.ndarray | None
             ) -> DRTerms:
         """The static rows at ``alloc`` and ``epsilon`` in the configured formulation."""
         samples = np.asarray(d.pv_errors_train)
@@ -337,7 +342,7 @@ class JointPlanner:
             grid=self.grid, m_ref=m_ref, sides=self.voltage_sides,
         )
 
-    def run(self, alloc: RiskAllocation, epsilon: float, data: Any | None = None,
+    def run(self, alloc: RiskAllocation, epsilon: float, data: ScenarioData | None = None,
             m_ref: np.ndarray | None = None, *, fallback: bool = True) -> ClosedLoop:
         """The closed loop at ``alloc`` and ``epsilon`` (warm re-solve of the one LP).
 
@@ -351,7 +356,7 @@ class JointPlanner:
 
     # ------------------------------------------------------------------ used budgets
     def used(self, loop: ClosedLoop, alloc: RiskAllocation, epsilon: float,
-             data: Any | None = None) -> tuple[RiskAllocation, RiskAllocation]:
+             data: ScenarioData | None = None) -> tuple[RiskAllocation, RiskAllocation]:
         """Per row, the budget it uses at the plan and the budget it would need.
 
         ``used``: the smallest budget whose worst-case CVaR fits the row's margin.
@@ -413,7 +418,8 @@ class JointPlanner:
         return (dataclasses.replace(alloc, **out, label="used"),
                 dataclasses.replace(alloc, **need, label="need"))
 
-    def _used_tube(self, loop: ClosedLoop, alloc: RiskAllocation, epsilon: float, d: Any,
+    def _used_tube(self, loop: ClosedLoop, alloc: RiskAllocation, epsilon: float,
+                   d: ScenarioData,
                    out: dict[str, np.ndarray], need: dict[str, np.ndarray],
                    budget: float) -> None:
         cfg = self.config
@@ -468,7 +474,7 @@ class JointPlanner:
         method: str = "iterative",
         max_iter: int = 15,
         rel_tol: float = 1e-4,
-        data: Any | None = None,
+        data: ScenarioData | None = None,
     ) -> JointPlan:
         """Allocate ``1 - beta`` over the run's rows at radius ``epsilon``.
 

@@ -14,7 +14,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +24,10 @@ from wdrmpc.joint._planner import JointPlanner
 from wdrmpc.joint._union import calibrate_radius
 from wdrmpc.mpc import PeriodResult
 from wdrmpc.simulation import ClosedLoop, closed_loop
+
+if TYPE_CHECKING:
+    from wdrmpc.data import ScenarioData
+    from wdrmpc.network import Network, PhaseNetwork
 
 __all__ = ["JointRun", "plan_joint"]
 
@@ -36,7 +40,7 @@ class JointRun:
 
     loop: ClosedLoop
     risk: dict[str, Any]
-    data: Any
+    data: ScenarioData
 
 
 def _risk(cfg: ScenarioConfig, *, epsilon_used: float, level_used: float | None,
@@ -49,7 +53,8 @@ def _risk(cfg: ScenarioConfig, *, epsilon_used: float, level_used: float | None,
             "level_used": level_used, "box": box}
 
 
-def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Any, data: Any,
+def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Network | PhaseNetwork,
+               data: ScenarioData,
                progress: Callable[[PeriodResult], None] | None,
                checkpoint: Path | None, t0: float,
                calibration_progress: Callable[[int, int], None] | None) -> JointRun:
@@ -131,8 +136,8 @@ def _union(cfg: ScenarioConfig, planner: JointPlanner,
 
 def plan_joint(
     cfg: ScenarioConfig,
-    network: Any,
-    data: Any,
+    network: Network | PhaseNetwork,
+    data: ScenarioData,
     *,
     progress: Callable[[PeriodResult], None] | None = None,
     checkpoint: str | Path | None = None,

@@ -30,7 +30,7 @@ the final plan is allocated afresh at the chosen radius.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -38,6 +38,9 @@ from wdrmpc.errors import TubeError
 from wdrmpc.evaluation import clean_pairs
 from wdrmpc.joint._conformal import error_spread, fold_splits
 from wdrmpc.mpc import PeriodStatus
+
+if TYPE_CHECKING:
+    from wdrmpc.joint._planner import JointPlanner
 
 __all__ = ["RadiusCalibration", "calibrate_radius", "radius_floor"]
 
@@ -82,7 +85,7 @@ def radius_floor(pv_errors_train: np.ndarray, beta: float = 0.95) -> float:
 
 
 def calibrate_radius(
-    planner: Any,
+    planner: JointPlanner,
     *,
     beta: float,
     folds: int = 5,

@@ -46,7 +46,7 @@ from __future__ import annotations
 import dataclasses
 import weakref
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -55,6 +55,7 @@ from wdrmpc.mpc._lp import Triplets
 from wdrmpc.mpc._rows import ReducedTree
 
 if TYPE_CHECKING:
+    from wdrmpc.mpc._result import Violation
     from wdrmpc.mpc._spec import Stage2Spec
     from wdrmpc.network import LinDist3Flow, PhaseNetwork
 
@@ -152,7 +153,7 @@ def add_sensitivity_entries(
         add(m_rows, alpha, spec.sensitivity_to(spec.rule_nodes)[nodes], -1.0)
 
 
-def phase_violation(spec: Stage2Spec, node: int, v: Any) -> Any:
+def phase_violation(spec: Stage2Spec, node: int, v: Violation) -> Violation:
     """A soft-fallback voltage violation of a three-phase spec, named for its node: the
     phase (``"phase c of bus"``), the balanced node (``"phase mean of bus"``), or the
     unbalance family (``"voltage unbalance upper"``, in p.u. of deviation)."""

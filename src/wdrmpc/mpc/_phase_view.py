@@ -11,8 +11,9 @@ voltages as sensitivity rows.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, TypeGuard
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 import numpy as np
 import scipy.sparse as sp
@@ -21,6 +22,11 @@ from wdrmpc.config import ScenarioConfig
 from wdrmpc.errors import ConfigError
 from wdrmpc.mpc._phase import PhaseSpec
 from wdrmpc.network import PhaseNetwork
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from wdrmpc.network import Network
 
 __all__ = ["PhaseView", "check_single_phase", "feedback_voltage_shift", "is_phase_network",
            "phase_view"]
@@ -34,7 +40,7 @@ def is_phase_network(network: Any) -> TypeGuard[PhaseNetwork]:
     return isinstance(network, PhaseNetwork)
 
 
-def check_single_phase(config: ScenarioConfig, network: Any) -> None:
+def check_single_phase(config: ScenarioConfig, network: Network | PhaseView) -> None:
     """A single-phase network has no phases to choose and numbers its buses: every device
     keeps ``"abc"`` and a bus number (a :class:`PhaseView` is a three-phase feeder's, and
     passes)."""
@@ -85,7 +91,7 @@ class PhaseView:
     def n_nodes(self) -> int:
         return int(self.parent.size)
 
-    def node_indices(self, buses: Any) -> np.ndarray:
+    def node_indices(self, buses: Sequence[int | str]) -> np.ndarray:
         """The spec node of the device(s) at each bus (a bus's devices share one phase)."""
         by_bus = {b: k for (b, _), k in self.device_node.items()}
         return np.array([by_bus[b if isinstance(b, str) else int(b)] for b in buses],
@@ -95,7 +101,7 @@ class PhaseView:
         """The feeder's fixed injections (capacitors at 1 p.u., fixed generation), MW."""
         return self.p_fixed_mw, self.q_fixed_mvar
 
-    def voltage_sensitivity_to(self, nodes: Any, v0: float = 1.0
+    def voltage_sensitivity_to(self, nodes: ArrayLike, v0: float = 1.0
                                ) -> tuple[np.ndarray, np.ndarray]:
         """``(n, C)`` p.u. per MW and per MVAr of injections at spec ``nodes``."""
         ph = self.phases

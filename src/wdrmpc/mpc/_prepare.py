@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -51,7 +51,7 @@ from wdrmpc.tube import Stage1Result, TightenedSets, compute_stage1
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
-    from wdrmpc.network import Network
+    from wdrmpc.network import Network, PhaseNetwork
 
 __all__ = [
     "TUBE_METHOD",
@@ -93,7 +93,8 @@ def degradation_cost_per_mwh(config: ScenarioConfig) -> np.ndarray:
 
 
 def build_spec(
-    config: ScenarioConfig, network: Network, data: ScenarioData, sets: TightenedSets
+    config: ScenarioConfig, network: Network | PhaseNetwork, data: ScenarioData,
+    sets: TightenedSets,
 ) -> Stage2Spec:
     """Assemble the stage-2 data from the scenario, the network, the data and the tube sets.
 
@@ -105,12 +106,14 @@ def build_spec(
         view: Any = phase_view(network, config)  # reads as a Network here
         return dataclasses.replace(build_spec(config, view, data, sets), phases=view.phases,
                                    v0_pu=float(network.v0[0]))  # the feeder's source
-    check_single_phase(config, network)
+    # a single-phase Network, or the PhaseView of a feeder (the recursion above), which
+    # offers the attributes of a Network that this reads
+    net = cast("Network", network)
+    check_single_phase(config, net)
     n_pv = np.shape(data.pv_forecast_mw)[1]
     if len(config.pv) != n_pv:
         raise ConfigError(f"the config has {len(config.pv)} PV units but the scenario data "
                           f"{n_pv}: build the data from this config (wdrmpc.data.from_config)")
-    net = network
     gens = config.generators
     grid = config.grid
     node = net.node_indices
@@ -330,7 +333,7 @@ class Prepared:
     offline_s: float = 0.0
 
 
-def prepare(config: ScenarioConfig, network: Network, data: ScenarioData, *,
+def prepare(config: ScenarioConfig, network: Network | PhaseNetwork, data: ScenarioData, *,
             stage1: Stage1Result | None = None, spec: Stage2Spec | None = None,
             dominance: bool = True) -> Prepared:
     """Stage 1, the stage-2 spec (the import kept clear of the battery feedback, the

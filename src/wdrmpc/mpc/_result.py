@@ -31,7 +31,7 @@ class Violation:
     family: str  # voltage upper/lower, generator upper/lower, SoC lower/upper
     label: str  # the family in words, e.g. "voltage upper limit (with DR-CVaR margin)"
     element: str  # "bus", "generator at bus", "station at bus"
-    bus: int
+    bus: int | str  # a three-phase feeder's bus whose OpenDSS name is not a number: the name
     step: int  # horizon step of the period
     slot: int  # absolute slot t0 + step
     amount: float
@@ -90,7 +90,7 @@ def describe_violations(spec: Stage2Spec, t0: int, slack: dict[str, np.ndarray]
             what, element = (margin_unit(spec, int(i), label) if key in ("s_gu", "s_gl")
                              else (label, kind))
             v = Violation(
-                family=family, label=what, element=element, bus=int(spec.bus_of(int(nodes[i]))),
+                family=family, label=what, element=element, bus=spec.bus_label(int(nodes[i])),
                 step=int(k), slot=t0 + int(k), amount=float(values[k, i]), unit=unit,
             )
             out.append(v if spec.phases is None or kind != "bus"

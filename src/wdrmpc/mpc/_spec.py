@@ -142,6 +142,14 @@ class Stage2Spec:
         """The case bus number of node index ``node`` (the index itself without bus ids)."""
         return int(self.bus_ids[node]) if self.bus_ids is not None else int(node)
 
+    def bus_label(self, node: int) -> int | str:
+        """The bus of node ``node`` as a user names it: its number, or on a three-phase
+        feeder its OpenDSS name where that is not a whole number (``"rg60"``)."""
+        if self.phases is not None and node < len(self.phases.names):
+            bus = self.phases.names[node].rpartition(".")[0]
+            return int(bus) if bus.isdigit() else bus
+        return self.bus_of(node)
+
     @property
     def v_plan_min_pu(self) -> float:
         """Lower voltage limit the LinDistFlow plan keeps (limit plus the AC-loss margin)."""

@@ -31,7 +31,7 @@ from wdrmpc.tube import Stage1Result
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
-    from wdrmpc.network import Network
+    from wdrmpc.network import Network, PhaseNetwork
 
 __all__ = [
     "ClosedLoop",
@@ -88,7 +88,7 @@ class ClosedLoop:
 
 def closed_loop(
     config: ScenarioConfig,
-    network: Network,
+    network: Network | PhaseNetwork,
     data: ScenarioData,
     *,
     progress: Callable[[PeriodResult], None] | None = None,

@@ -14,9 +14,12 @@ import csv
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from wdrmpc.mpc import PeriodStatus
+
+if TYPE_CHECKING:
+    from wdrmpc.simulation._loop import ClosedLoop
 
 __all__ = ["clock_time", "soft_report", "soft_report_lines", "write_violations_csv"]
 
@@ -62,7 +65,7 @@ def soft_report(loop: Any) -> dict[str, Any]:
     return {"periods": soft, "count": len(soft), "families": families}
 
 
-def write_violations_csv(loop: Any, path: str | os.PathLike[str]) -> Path:
+def write_violations_csv(loop: ClosedLoop, path: str | os.PathLike[str]) -> Path:
     """Every violation of every soft-fallback period, one row each (CSV)."""
     target = Path(path)
     with target.open("w", newline="", encoding="utf-8") as fh:
