@@ -85,15 +85,29 @@ def test_a_phase_the_bus_lacks_names_bus_and_phases(net) -> None:
         build_spec(cfg, net, data, stage1.sets)
 
 
-def test_devices_of_one_bus_share_its_phases(net) -> None:
-    d = config_to_dict(load_config("ieee13"))
-    d["risk"]["target"], d["risk"]["epsilon"] = "individual", 0.001
+def test_devices_of_one_bus_sit_on_their_own_phases(net) -> None:
+    """A PV unit on phase a of bus 634, whose station is on phase b: each lands on its own
+    phase node, and the LP's voltages are still LinDist3Flow of the plan's injections."""
+    d = config_to_dict(_config())
     d["pv"][0].update(bus=634, phase="a")  # the station at 634 is on phase b
     cfg = config_from_dict(d)
     data = from_config(cfg, np.random.default_rng(0))
-    with pytest.raises(ConfigError, match=r"station at bus 634: phase = 'b', but the pv at "
-                                          r"bus 634 is on phase 'a'"):
-        build_spec(cfg, net, data, run_stage1(cfg, data).sets)
+    spec = build_spec(cfg, net, data, run_stage1(cfg, data).sets)
+    assert spec.phases is not None
+    assert spec.phases.names[int(spec.pv_nodes[0])] == "634.1"
+    station = [s.bus for s in cfg.stations].index(634)
+    assert spec.phases.names[int(spec.station_nodes[station])] == "634.2"
+    loop = closed_loop(cfg, net, data)
+    v_ref = lindist3flow(net)
+    for period in loop.periods:
+        plan = period.plan
+        for k in range(plan["pg"].shape[0]):
+            p, q = _phase_injections(net, cfg, data, period.t0 + k, plan["pg"][k],
+                                     plan["qg"][k], plan["pb"][k])
+            w = lindist3flow(net, p, q, squared=True)
+            v_lp = np.r_[loop.spec.v0_pu, plan["v"][k]][: net.n_nodes]
+            np.testing.assert_allclose(v_lp[1:], (v_ref + (w - v_ref**2) / (2 * v_ref))[1:],
+                                       atol=1e-9)
 
 
 def test_single_phase_networks_keep_abc() -> None:

@@ -92,10 +92,15 @@ class PhaseView:
         return int(self.parent.size)
 
     def node_indices(self, buses: Sequence[int | str]) -> np.ndarray:
-        """The spec node of the device(s) at each bus (a bus's devices share one phase)."""
-        by_bus = {b: k for (b, _), k in self.device_node.items()}
-        return np.array([by_bus[b if isinstance(b, str) else int(b)] for b in buses],
+        """The spec nodes of every device at each bus (the interface of a Network; a bus's
+        devices may sit on different phases, so :meth:`device_nodes` places each)."""
+        keys = {b if isinstance(b, str) else int(b) for b in buses}
+        return np.array(sorted({k for (b, _), k in self.device_node.items() if b in keys}),
                         dtype=np.int64)
+
+    def device_nodes(self, items: Sequence[Any]) -> np.ndarray:
+        """The spec node of each device (a config item with ``bus`` and ``phase``)."""
+        return np.array([self.device_node[(i.bus, i.phase)] for i in items], dtype=np.int64)
 
     def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """The feeder's fixed injections (capacitors at 1 p.u., fixed generation), MW."""
@@ -126,7 +131,6 @@ def _device_phases(config: ScenarioConfig, net: PhaseNetwork
     """(bus, bus position, phase) of every device, each checked against the bus."""
     positions = _bus_positions(net)
     out: list[tuple[int | str, int, str]] = []
-    seen: dict[int | str, tuple[str, str]] = {}
     for section, what in _SECTIONS:
         for item in getattr(config, section):
             where = f"{what} at bus {item.bus}"
@@ -142,11 +146,6 @@ def _device_phases(config: ScenarioConfig, net: PhaseNetwork
                 raise ConfigError(
                     f"{where}: phase = {item.phase!r}, but bus {item.bus} has phase(s) "
                     f"{', '.join(present)} only; set phase to one of them")
-            other = seen.setdefault(item.bus, (item.phase, where))
-            if other[0] != item.phase:
-                raise ConfigError(
-                    f"{where}: phase = {item.phase!r}, but the {other[1]} is on phase "
-                    f"{other[0]!r}; devices of one bus share its phase(s) so far")
             out.append((item.bus, pos, item.phase))
     return out
 

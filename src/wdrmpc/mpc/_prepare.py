@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, cast
 
@@ -40,6 +41,7 @@ from wdrmpc.errors import ConfigError
 from wdrmpc.mpc._dr import DRTerms, PerSampleDR, build_projected_dr
 from wdrmpc.mpc._model import Stage2Model
 from wdrmpc.mpc._phase_view import (
+    PhaseView,
     check_single_phase,
     feedback_voltage_shift,
     is_phase_network,
@@ -116,7 +118,7 @@ def build_spec(
                           f"{n_pv}: build the data from this config (wdrmpc.data.from_config)")
     gens = config.generators
     grid = config.grid
-    node = net.node_indices
+    node = _device_nodes(net)
     cut = curtailable_pv(config)
     forecast = np.asarray(data.pv_forecast_mw, dtype=float)
     n_slots = forecast.shape[0]
@@ -140,7 +142,7 @@ def build_spec(
         v_max_pu=grid.v_max_pu,
         p_load_mw=np.asarray(net.p_load) * grid.load_scale,
         q_load_mvar=np.asarray(net.q_load) * grid.load_scale,
-        gen_nodes=np.asarray(node([g.bus for g in gens] + [p.bus for p in cut_units]),
+        gen_nodes=np.asarray(node([*gens, *cut_units]),
                              dtype=np.int64),
         gen_p_min_mw=np.array([g.p_min_mw for g in gens] + [-p.rating_mw for p in cut_units]),
         gen_p_max_mw=np.array([g.p_max_mw for g in gens] + zeros),
@@ -154,8 +156,8 @@ def build_spec(
         substation_cost_per_mwh=grid.substation_cost_per_mwh,
         substation_p_min_mw=grid.substation_p_min_mw,
         substation_p_max_mw=grid.substation_p_max_mw,
-        pv_nodes=np.asarray(node([p.bus for p in config.pv]), dtype=np.int64),
-        station_nodes=np.asarray(node([s.bus for s in config.stations]), dtype=np.int64),
+        pv_nodes=np.asarray(node(config.pv), dtype=np.int64),
+        station_nodes=np.asarray(node(config.stations), dtype=np.int64),
         degradation_cost_per_mwh=degradation_cost_per_mwh(config),
         dt_h=config.time.dt_h,
         horizon=config.time.horizon,
@@ -173,6 +175,14 @@ def build_spec(
         bus_ids=np.asarray(net.bus_ids),
         **_shunts(net, grid.v0_pu),
     )
+
+
+def _device_nodes(net: Network) -> Callable[[Sequence[Any]], np.ndarray]:
+    """The spec node of each device: on a feeder's PhaseView by its bus and phase (devices
+    of one bus may sit on different phases), on a single-phase network by its bus."""
+    if isinstance(net, PhaseView):
+        return net.device_nodes
+    return lambda items: net.node_indices([i.bus for i in items])
 
 
 def curtailable_pv(config: ScenarioConfig) -> np.ndarray:
