@@ -97,17 +97,7 @@ def test_devices_of_one_bus_sit_on_their_own_phases(net) -> None:
     assert spec.phases.names[int(spec.pv_nodes[0])] == "634.1"
     station = [s.bus for s in cfg.stations].index(634)
     assert spec.phases.names[int(spec.station_nodes[station])] == "634.2"
-    loop = closed_loop(cfg, net, data)
-    v_ref = lindist3flow(net)
-    for period in loop.periods:
-        plan = period.plan
-        for k in range(plan["pg"].shape[0]):
-            p, q = _phase_injections(net, cfg, data, period.t0 + k, plan["pg"][k],
-                                     plan["qg"][k], plan["pb"][k])
-            w = lindist3flow(net, p, q, squared=True)
-            v_lp = np.r_[loop.spec.v0_pu, plan["v"][k]][: net.n_nodes]
-            np.testing.assert_allclose(v_lp[1:], (v_ref + (w - v_ref**2) / (2 * v_ref))[1:],
-                                       atol=1e-9)
+    _assert_plans_are_lindist3flow(net, cfg, data, closed_loop(cfg, net, data))
 
 
 def test_single_phase_networks_keep_abc() -> None:
@@ -200,11 +190,10 @@ def _phase_injections(net, cfg, data, t: int, pg, qg, pb):
     return p, q
 
 
-def test_lp_voltages_are_lindist3flow_of_the_plan(net, run13) -> None:
-    """Every step of the plan: the LP's voltages are LinDist3Flow's ``w`` at the plan's
-    injections, linearised at the base-load magnitudes (to 1e-9), and within 2e-3 of
-    LinDist3Flow's own magnitude ``sqrt(w)``."""
-    cfg, data, loop = run13
+def _assert_plans_are_lindist3flow(net, cfg, data, loop) -> float:
+    """Every step of every plan: the LP's voltages are LinDist3Flow's ``w`` at the plan's
+    injections (rebuilt from the config), linearised at the base-load magnitudes, to 1e-9;
+    returns the largest distance to LinDist3Flow's own magnitude ``sqrt(w)``."""
     v_ref = lindist3flow(net)  # load_scale = 1: the base-load magnitudes
     worst = 0.0
     for period in loop.periods:
@@ -217,7 +206,15 @@ def test_lp_voltages_are_lindist3flow_of_the_plan(net, run13) -> None:
             v_lp = np.r_[loop.spec.v0_pu, plan["v"][k]][: net.n_nodes]  # node 0 is the root
             np.testing.assert_allclose(v_lp[1:], lin[1:], atol=1e-9)
             worst = max(worst, float(np.abs(v_lp[1:] - np.sqrt(w[1:])).max()))
-    assert worst < 2e-3
+    return worst
+
+
+def test_lp_voltages_are_lindist3flow_of_the_plan(net, run13) -> None:
+    """Every step of the plan: the LP's voltages are LinDist3Flow's ``w`` at the plan's
+    injections, linearised at the base-load magnitudes (to 1e-9), and within 2e-3 of
+    LinDist3Flow's own magnitude ``sqrt(w)``."""
+    cfg, data, loop = run13
+    assert _assert_plans_are_lindist3flow(net, cfg, data, loop) < 2e-3
 
 
 def test_balanced_nodes_read_the_mean_of_their_phases(run13) -> None:
