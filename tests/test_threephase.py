@@ -220,6 +220,20 @@ def test_scales_to_the_9500_node_feeder(feeders) -> None:
     assert np.all(np.isfinite(kp))
 
 
+def test_dss_flow_converges_on_the_9500_node_feeder(feeders) -> None:
+    """IEEE 9500's base solve stalls above the AC check's 1e-6 tolerance; DssFlow takes the
+    tightest 10x step that converges (1e-5) and reproduces OpenDSS's own solve there."""
+    from wdrmpc.network import DssFlow, base_voltages
+
+    net = feeders["ieee9500"]
+    flow = DssFlow(net)
+    assert flow.tolerance == 1e-5
+    v = flow.solve(load_scale=1.0)
+    ac = base_voltages(net)["ac"].to_numpy()
+    np.testing.assert_allclose(v[net.dss_node_index], ac, atol=1e-4)
+    assert DssFlow(feeders["ieee13"]).tolerance == 1e-6  # where it converges, as asked
+
+
 # --------------------------------------------------------------- small feeders of our own
 ONE_PHASE = """\
     clear

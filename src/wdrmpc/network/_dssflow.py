@@ -52,7 +52,10 @@ class DssFlow:
         Model phase nodes that get an added constant-power element (the devices of a
         scenario); :meth:`solve` takes their powers in this order.
     tolerance : float, optional
-        OpenDSS's convergence tolerance on the voltages (p.u.); its default is 1e-4.
+        OpenDSS's convergence tolerance on the voltages (p.u.; OpenDSS's own default is
+        1e-4). Where the feeder's base solve does not converge at it (IEEE 9500's stalls
+        above 1e-6), the tightest of 10x, 100x, ... up to 1e-4 that does is used:
+        :attr:`tolerance` says which.
 
     Raises
     ------
@@ -94,6 +97,19 @@ class DssFlow:
         self._names = [f"{_PREFIX}{k}" for k in range(self.nodes.size)]
         for name, k in zip(self._names, self.nodes, strict=True):
             self._add(name, int(k))
+        self.tolerance = self._converging_tolerance(float(tolerance))
+
+    def _converging_tolerance(self, tolerance: float) -> float:
+        """The tolerance asked for, or the tightest looser one (x10 steps, at most 1e-4,
+        OpenDSS's default) at which the base solve, no device power, converges."""
+        dss = self._dss
+        tol = tolerance
+        while True:
+            dss.Text.Command(f"set tolerance={tol:.6g}")
+            dss.Solution.Solve()
+            if dss.Solution.Converged() or tol >= 1e-4:
+                return tol
+            tol = min(float(f"{tol * 10.0:.6g}"), 1e-4)
 
     def _file_loads(self) -> list[tuple[str, float, float]]:
         """Name, kW and kvar of every load of the file (its nominal powers)."""
