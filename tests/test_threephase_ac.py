@@ -167,3 +167,33 @@ def test_run_check_counts_ac_violations(run13) -> None:
     assert val2.reliability_ac < 1.0
     assert val2.max_violation_ac_pu == pytest.approx(1e-4, abs=1e-9)
     assert val2.max_abs_dv_pu == val.max_abs_dv_pu
+
+
+def test_run_check_in_chunks_is_opendss_of_every_realisation(run13, monkeypatch) -> None:
+    """A feeder large enough to split the check into chunks (forced here: a chunk holds one
+    realisation, so each draws its own disturbance and PV day in turn) checks every
+    realisation: its largest |V_ac - V_lin| and AC extremes are OpenDSS's, built
+    independently per realisation and period from the same draws, to 1e-5."""
+    from wdrmpc.evaluation import _ac_phase
+
+    cfg, net, data, loop = run13
+    tl, nodes = loop.pg.shape[0], loop.spec.n_nodes
+    monkeypatch.setattr(_ac_phase, "_CHUNK_VALUES", tl * nodes)
+    n = 3
+    val = ac_validate(loop, data, net, n_scenarios=n, rng=5)
+    rng = np.random.default_rng(5)
+    judged = net.parent[net.dss_node_index] >= 0
+    dv, lo, hi = 0.0, np.inf, -np.inf
+    for _ in range(n):
+        w = data.disturbance_model.sample(rng, 1)
+        xi = data.sample_pv_errors_test(rng, 1)
+        real = realise(loop, w, xi)
+        for t in range(tl):
+            v_ac = _independent(net, cfg, loop, data, real, xi, 0, t)[judged]
+            v_lin = real.v[0, t, net.dss_node_index][judged]
+            dv = max(dv, float(np.abs(v_ac - v_lin).max()))
+            lo, hi = min(lo, float(v_ac.min())), max(hi, float(v_ac.max()))
+    assert (val.n_scenarios, val.n_periods, val.diverged) == (n, tl, 0)
+    assert val.max_abs_dv_pu == pytest.approx(dv, abs=1e-5)
+    assert val.v_ac_min_pu == pytest.approx(lo, abs=1e-5)
+    assert val.v_ac_max_pu == pytest.approx(hi, abs=1e-5)

@@ -41,6 +41,9 @@ if TYPE_CHECKING:
 
 __all__ = ["phase_ac_validate"]
 
+#: Voltages per working array of one chunk of the AC check (16.8 million: 134 MB each).
+_CHUNK_VALUES = 2**24
+
 
 def _device_columns(spec: Stage2Spec) -> tuple[np.ndarray, np.ndarray, Any]:
     """The spec nodes with devices, the phase nodes their power reaches, and the
@@ -98,7 +101,10 @@ def phase_ac_validate(
     readout = ph.readout.tocsr()
     v_min, v_max = float(spec.v_min_pu), float(spec.v_max_pu)
     days = getattr(data, "pv_errors_test", None)
-    per_draw = max(1, chunk_flows // tl)
+    # realisations per chunk: ``chunk_flows`` power flows, and at most _CHUNK_VALUES
+    # voltages per (realisation, period, spec node) array, of which a chunk holds about
+    # eight (IEEE 9500: about 116 realisations instead of 1000, 9.4 GiB peak before)
+    per_draw = max(1, min(chunk_flows // tl, _CHUNK_VALUES // (tl * spec.n_nodes)))
     n_total = int(n_scenarios)
     tally = ACTally(n_total, tl, spec.n_nodes)
     done = 0
