@@ -122,6 +122,22 @@ def _independent(net, cfg, loop, data, real, xi, i: int, t: int) -> np.ndarray:
     return solve_with_elements("ieee13", net, mult, elements)
 
 
+def _opendss_extremes(net, cfg, loop, data, draws) -> tuple[float, float, float]:
+    """Largest |V_ac - V_lin|, lowest and highest AC voltage over every realisation and
+    period of ``draws`` (``(realisation, PV errors, count)`` each), OpenDSS built
+    independently for each."""
+    judged = net.parent[net.dss_node_index] >= 0
+    dv, lo, hi = 0.0, np.inf, -np.inf
+    for real, xi, count in draws:
+        for i in range(count):
+            for t in range(loop.pg.shape[0]):
+                v_ac = _independent(net, cfg, loop, data, real, xi, i, t)[judged]
+                v_lin = real.v[i, t, net.dss_node_index][judged]
+                dv = max(dv, float(np.abs(v_ac - v_lin).max()))
+                lo, hi = min(lo, float(v_ac.min())), max(hi, float(v_ac.max()))
+    return dv, lo, hi
+
+
 def test_run_check_is_opendss_of_the_realisations(run13) -> None:
     """ac_validate's largest |V_ac - V_lin| and AC extremes equal those of OpenDSS built
     independently per realisation and period (same random stream), to 1e-5."""
@@ -131,16 +147,8 @@ def test_run_check_is_opendss_of_the_realisations(run13) -> None:
     rng = np.random.default_rng(7)
     w = data.disturbance_model.sample(rng, n)
     xi = data.sample_pv_errors_test(rng, n)
-    real = realise(loop, w, xi)
     tl = loop.pg.shape[0]
-    judged = net.parent[net.dss_node_index] >= 0
-    dv, lo, hi = 0.0, np.inf, -np.inf
-    for i in range(n):
-        for t in range(tl):
-            v_ac = _independent(net, cfg, loop, data, real, xi, i, t)[judged]
-            v_lin = real.v[i, t, net.dss_node_index][judged]
-            dv = max(dv, float(np.abs(v_ac - v_lin).max()))
-            lo, hi = min(lo, float(v_ac.min())), max(hi, float(v_ac.max()))
+    dv, lo, hi = _opendss_extremes(net, cfg, loop, data, [(realise(loop, w, xi), xi, n)])
     assert (val.n_scenarios, val.n_periods, val.diverged) == (n, tl, 0)
     assert val.max_abs_dv_pu == pytest.approx(dv, abs=1e-5)
     assert val.v_ac_min_pu == pytest.approx(lo, abs=1e-5)
@@ -182,17 +190,12 @@ def test_run_check_in_chunks_is_opendss_of_every_realisation(run13, monkeypatch)
     n = 3
     val = ac_validate(loop, data, net, n_scenarios=n, rng=5)
     rng = np.random.default_rng(5)
-    judged = net.parent[net.dss_node_index] >= 0
-    dv, lo, hi = 0.0, np.inf, -np.inf
+    draws = []
     for _ in range(n):
         w = data.disturbance_model.sample(rng, 1)
         xi = data.sample_pv_errors_test(rng, 1)
-        real = realise(loop, w, xi)
-        for t in range(tl):
-            v_ac = _independent(net, cfg, loop, data, real, xi, 0, t)[judged]
-            v_lin = real.v[0, t, net.dss_node_index][judged]
-            dv = max(dv, float(np.abs(v_ac - v_lin).max()))
-            lo, hi = min(lo, float(v_ac.min())), max(hi, float(v_ac.max()))
+        draws.append((realise(loop, w, xi), xi, 1))
+    dv, lo, hi = _opendss_extremes(net, cfg, loop, data, draws)
     assert (val.n_scenarios, val.n_periods, val.diverged) == (n, tl, 0)
     assert val.max_abs_dv_pu == pytest.approx(dv, abs=1e-5)
     assert val.v_ac_min_pu == pytest.approx(lo, abs=1e-5)
