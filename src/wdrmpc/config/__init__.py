@@ -35,6 +35,7 @@ from wdrmpc.config._schema import (
     SolverConfig,
     StationConfig,
     TimeConfig,
+    bus_key,
 )
 
 __all__ = [
@@ -63,6 +64,7 @@ __all__ = [
     "StationConfig",
     "TimeConfig",
     "TubeMode",
+    "bus_key",
     "config_from_dict",
     "config_to_dict",
     "dump_config",

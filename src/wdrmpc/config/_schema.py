@@ -32,6 +32,7 @@ from wdrmpc.errors import ConfigError, shown
 
 __all__ = [
     "DataConfig",
+    "bus_key",
     "DegradationConfig",
     "GeneratorConfig",
     "GridConfig",
@@ -67,17 +68,23 @@ def _phase(value: Any, where: str) -> None:
            f"{where}: phase = {value!r} must be one of {', '.join(PHASES)}")
 
 
+def bus_key(name: str) -> int | str:
+    """A bus as a device names it: an OpenDSS bus name that is a whole number is that
+    number, any other name its lower case."""
+    name = name.strip().lower()
+    return int(name) if name.isdigit() else name
+
+
 def _bus(item: Any, section: str) -> None:
     """A device's bus: a case bus number (an integer >= 0), or on a three-phase feeder the
-    bus's OpenDSS name (a string, case-insensitive; one that is a whole number is that
-    number). Names are stored lower case, and whole-number names as the number."""
+    bus's OpenDSS name (a string, case-insensitive), stored as :func:`bus_key`."""
     value = item.bus
     if isinstance(value, str):
-        name = value.strip().lower()
-        _check(bool(name) and not any(c.isspace() or c == "." for c in name),
+        _check(bool(value.strip()) and not any(c.isspace() or c == "."
+                                               for c in value.strip()),
                f"{section}.bus = {value!r}: a bus name is one word without '.' (the OpenDSS "
                "bus name, without a phase suffix; the phase goes in 'phase')")
-        object.__setattr__(item, "bus", int(name) if name.isdigit() else name)
+        object.__setattr__(item, "bus", bus_key(value))
         return
     _int(value, f"{section}.bus", 0)
 
@@ -503,7 +510,7 @@ class ScenarioConfig:
         a device name its bus; without them a bus is a case bus number."""
         valid = {int(b) for b in bus_ids}
         shown = {b for b in valid if b >= 0} or valid  # three-phase: unnamed buses are < 0
-        names = None if bus_names is None else [str(b).lower() for b in bus_names]
+        names = None if bus_names is None else [bus_key(str(b)) for b in bus_names]
         for section in ("generators", "pv", "stations"):
             for item in getattr(self, section):
                 if isinstance(item.bus, str):
@@ -513,7 +520,8 @@ class ScenarioConfig:
                             f"numbers its buses ({min(shown)}..{max(shown)}): set bus to a "
                             "number")
                     if item.bus not in names:
-                        near = [n for n in names if n.startswith(item.bus[:2])][:5]
+                        near = [n for n in names
+                                if isinstance(n, str) and n.startswith(item.bus[:2])][:5]
                         raise ConfigError(
                             f"{section}: bus {item.bus!r} does not exist in feeder "
                             f"{self.case!r} ({len(names)} buses"

@@ -62,9 +62,9 @@ def _load_scales(loop: ClosedLoop, tl: int) -> np.ndarray:
     spec = loop.spec
     dm = np.asarray(spec.demand_multiplier, dtype=float)
     if dm.ndim != 1:
-        name = spec.phases.network.name if spec.phases is not None else "the case"
+        assert spec.phases is not None  # a three-phase run's spec
         raise WdrmpcError(
-            f"the AC check of {name!r} scales every load of the feeder by "
+            f"the AC check of {spec.phases.network.name!r} scales every load of the feeder by "
             "one factor per period; a per-node demand multiplier is not covered")
     return dm[:tl] * float(loop.config.grid.load_scale)
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, TypeGuard
 import numpy as np
 import scipy.sparse as sp
 
-from wdrmpc.config import ScenarioConfig
+from wdrmpc.config import ScenarioConfig, bus_key
 from wdrmpc.errors import ConfigError
 from wdrmpc.mpc._phase import PhaseSpec
 from wdrmpc.network import PhaseNetwork
@@ -91,13 +91,6 @@ class PhaseView:
     def n_nodes(self) -> int:
         return int(self.parent.size)
 
-    def node_indices(self, buses: Sequence[int | str]) -> np.ndarray:
-        """The spec nodes of every device at each bus (the interface of a Network; a bus's
-        devices may sit on different phases, so :meth:`device_nodes` places each)."""
-        keys = {b if isinstance(b, str) else int(b) for b in buses}
-        return np.array(sorted({k for (b, _), k in self.device_node.items() if b in keys}),
-                        dtype=np.int64)
-
     def device_nodes(self, items: Sequence[Any]) -> np.ndarray:
         """The spec node of each device (a config item with ``bus`` and ``phase``)."""
         return np.array([self.device_node[(i.bus, i.phase)] for i in items], dtype=np.int64)
@@ -123,7 +116,7 @@ class PhaseView:
 def _bus_positions(net: PhaseNetwork) -> dict[int | str, int]:
     """A device's bus as the config holds it (the number, where the OpenDSS name is a whole
     number; else the name, lower case) -> bus position."""
-    return {(int(b) if b.isdigit() else b.lower()): i for i, b in enumerate(net.buses)}
+    return {bus_key(b): i for i, b in enumerate(net.buses)}
 
 
 def _device_phases(config: ScenarioConfig, net: PhaseNetwork

@@ -195,9 +195,8 @@ def curtailable_pv(config: ScenarioConfig) -> np.ndarray:
 
 def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, Any]:
     """The sensitivity columns of every unit's node (and the root), never ``n x n``."""
-    buses = [g.bus for g in config.generators] + [p.bus for p in config.pv] + [
-        s.bus for s in config.stations]
-    nodes = np.unique(np.concatenate([[0], net.node_indices(buses)])).astype(np.int64)
+    units = _device_nodes(net)([*config.generators, *config.pv, *config.stations])
+    nodes = np.unique(np.concatenate([[0], units])).astype(np.int64)
     m_r, m_x = net.voltage_sensitivity_to(nodes, v0)
     return {"sensitivity_nodes": nodes, "sensitivity_pu_per_mw": m_r,
             "sensitivity_x_pu_per_mvar": m_x}

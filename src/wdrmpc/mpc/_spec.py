@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wdrmpc.config import bus_key
+
 if TYPE_CHECKING:
     from wdrmpc.mpc._phase import PhaseSpec
 
@@ -146,8 +148,7 @@ class Stage2Spec:
         """The bus of node ``node`` as a user names it: its number, or on a three-phase
         feeder its OpenDSS name where that is not a whole number (``"rg60"``)."""
         if self.phases is not None and node < len(self.phases.names):
-            bus = self.phases.names[node].rpartition(".")[0]
-            return int(bus) if bus.isdigit() else bus
+            return bus_key(self.phases.names[node].rpartition(".")[0])
         return self.bus_of(node)
 
     @property
