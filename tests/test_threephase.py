@@ -234,6 +234,40 @@ def test_dss_flow_converges_on_the_9500_node_feeder(feeders) -> None:
     assert DssFlow(feeders["ieee13"]).tolerance == 1e-6  # where it converges, as asked
 
 
+VOLTAGE_GENERATOR = """\
+    clear
+    new circuit.gen basekv=12.47 pu=1.0 phases=3 bus1=src MVAsc3=2000000 MVAsc1=2000000
+    new linecode.lc nphases=3 r1=0.3 x1=0.6 r0=0.6 x0=1.8 units=km
+    new line.l1 bus1=src bus2=a phases=3 linecode=lc length=4 units=km
+    new line.l2 bus1=a bus2=b phases=3 linecode=lc length=4 units=km
+    new load.la bus1=a phases=3 kv=12.47 kw=900 kvar=300 model=1 vminpu=0.8
+    new load.lb bus1=b phases=3 kv=12.47 kw=600 kvar=200 model=1 vminpu=0.8
+    new generator.g bus1=b phases=3 kv=12.47 kw=500 model=3 minkvar=-800 maxkvar=800
+    set voltagebases=[12.47]
+    calcvoltagebases
+"""
+
+
+def test_voltage_regulating_generator_is_frozen_at_its_solved_output(tmp_path) -> None:
+    """A ``model=3`` generator re-balances its kvar inside every solve (IEEE 9500's
+    ``steamgen1`` cycles at its limit and never converges): the AC check holds it at its
+    base-solve kW and kvar, as LinDist3Flow does, and reproduces the base solve."""
+    from wdrmpc.network import DssFlow, base_voltages
+
+    net = load_network(f"dss:{_dss_file(tmp_path, 'gen', VOLTAGE_GENERATOR)}")
+    flow = DssFlow(net)
+    assert flow.frozen_generators == ("g",)
+    np.testing.assert_allclose(flow.solve(load_scale=1.0)[net.dss_node_index],
+                               base_voltages(net)["ac"].to_numpy(), atol=1e-5)
+    dss = flow._dss
+    dss.Circuit.SetActiveElement("generator.g")
+    q_base = dss.CktElement.TotalPowers()[1]
+    flow.solve(load_scale=0.5)  # a regulating generator would absorb less at half load
+    dss.Circuit.SetActiveElement("generator.g")
+    assert dss.Generators.Model() == 1
+    assert dss.CktElement.TotalPowers()[1] == pytest.approx(q_base, rel=1e-6)
+
+
 # --------------------------------------------------------------- small feeders of our own
 ONE_PHASE = """\
     clear

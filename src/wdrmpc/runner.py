@@ -307,20 +307,30 @@ def _ac_check(result: RunResult, n: int, seed: int
 
 
 def _warn_ac_gap(ac: ACSection, cfg: ScenarioConfig) -> ACSection:
-    """Warn when the AC power flow finds voltage violations LinDistFlow does not see; the
-    section with the warning."""
+    """Warn when the AC check fails realisations LinDistFlow holds, naming the cause: AC
+    voltages outside the limits (raise the margin) or AC flows that diverged (counted as
+    failures; a margin cannot mend those); the section with the warning."""
     import warnings
 
     if ac.failed or not ac.lin_ok_ac_violated:
         return ac
     margin = cfg.grid.voltage_margin_pu
     need = float(ac.max_abs_dv_pu or 0.0)
-    msg = (f"the AC power flow finds voltage violations the LinDistFlow plan does not see: "
-           f"AC voltage reliability {ac.reliability_ac:.4f} against "
-           f"{ac.reliability_lin:.4f} under LinDistFlow ({ac.lin_ok_ac_violated} of "
-           f"{ac.n_scenarios} realisations; lowest AC voltage {ac.v_ac_min_pu:.4f} p.u.); "
-           f"max |V_ac - V_lin| = {need:.4f} p.u. against grid.voltage_margin_pu = "
-           f"{margin:g}: raise it to about {np.ceil(need * 1000) / 1000:g} (docs/network.md)")
+    diverged = int(ac.diverged or 0)
+    head = (f"the AC check fails realisations the LinDistFlow plan holds: AC voltage "
+            f"reliability {ac.reliability_ac:.4f} against {ac.reliability_lin:.4f} under "
+            f"LinDistFlow ({ac.lin_ok_ac_violated} of {ac.n_scenarios} realisations)")
+    flows = f"{diverged} of {int(ac.n_scenarios or 0) * int(ac.n_periods or 0)} AC flows"
+    if not float(ac.max_violation_ac_pu or 0.0) > 0.0:
+        msg = (f"{head}; none of their converged AC voltages leaves the limits (lowest "
+               f"{ac.v_ac_min_pu:.4f}, highest {ac.v_ac_max_pu:.4f} p.u.), but {flows} "
+               "diverged and count as failures: the AC engine, not the margin, is what to "
+               "look at (docs/network.md)")
+    else:
+        also = f"; besides, {flows} diverged and count as failures" if diverged else ""
+        msg = (f"{head}; lowest AC voltage {ac.v_ac_min_pu:.4f} p.u., max |V_ac - V_lin| "
+               f"= {need:.4f} p.u. against grid.voltage_margin_pu = {margin:g}: raise it "
+               f"to about {np.ceil(need * 1000) / 1000:g} (docs/network.md){also}")
     warnings.warn(msg, stacklevel=3)
     return dataclasses.replace(ac, warning=msg)
 

@@ -32,6 +32,7 @@ from wdrmpc.network._threephase import DSS_PREFIX, PhaseNetwork
 __all__ = ["DssFlow", "daily_load_shape"]
 
 _PREFIX = "wdrmpc_inj"
+MAX_ITERATIONS = 200
 
 
 def _context() -> Any:
@@ -39,6 +40,35 @@ def _context() -> Any:
     engine = getattr(dss, "dss", dss)
     new = getattr(engine, "NewContext", None)
     return new() if new is not None else engine
+
+
+def _freeze_generators(dss: Any) -> tuple[str, ...]:
+    """Every ``Generator`` whose model is not constant P and Q (``model=1``) set to
+    ``model=1`` at the kW and kvar it produced in the base solve, as the LinDist3Flow model
+    holds it; the names changed.
+
+    ``Set ControlMode=OFF`` freezes the regulators and capacitors but not a voltage-
+    regulating generator (``model=3``), which re-balances its kvar inside each solve: IEEE
+    9500's ``steamgen1`` does so at its reactive limit and the solve then cycles between two
+    voltages 0.0046 p.u. apart at its bus, never converging (every flow of a scenario's
+    period at 94 % load diverged before)."""
+    gen, ce = dss.Generators, dss.CktElement
+    changed = []
+    ok = gen.First()
+    while ok:
+        if int(gen.Model()) != 1:
+            name = gen.Name()
+            dss.Circuit.SetActiveElement(f"generator.{name}")
+            powers = np.asarray(ce.TotalPowers(), dtype=float)  # consumption positive
+            changed.append(name)
+            dss.Text.Command(f"generator.{name}.model=1")
+            gen.Name(name)
+            gen.kW(float(-powers[0]))
+            gen.kvar(float(-powers[1]))
+        ok = gen.Next()
+    if changed:
+        dss.Solution.Solve()
+    return tuple(changed)
 
 
 class DssFlow:
@@ -85,6 +115,11 @@ class DssFlow:
         _compile(dss, Path(network.source), tuple(network.commands))
         dss.Text.Command("set controlmode=off")
         dss.Text.Command(f"set tolerance={float(tolerance):.6g}")
+        # OpenDSS's default of 15 iterations is too few for IEEE 9500 at 1e-5 from the
+        # previous realisation's solution: it converged in 5-70 at every load scale tried
+        # (0.58-1.0) but in 15 only at some, the rest counted as diverged flows
+        dss.Text.Command(f"set maxiterations={MAX_ITERATIONS}")
+        self.frozen_generators = _freeze_generators(dss)
         names = [n.lower() for n in dss.Circuit.AllNodeNames()]
         pos = {n: i for i, n in enumerate(names)}
         missing = [n for n in network.dss_nodes if n not in pos]
