@@ -7,13 +7,16 @@ process so that a burst of load hits both.
         --epsilon 0.001 --repeat 3
 
 Prints a table (median online time per period of each closed loop, best of the repeats)
-and writes ``results/bench/joint_online.json``.
+and the process's peak RSS (loading, data, both plans), and writes
+``results/bench/joint_online.json``. ``ieee9500 --level 0.0125`` is the row for the
+9,500-node feeder's targets (at most 1 s per period, 6 GiB).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import resource
 
 import numpy as np
 from _harness import inputs, markdown_table, write_results
@@ -47,13 +50,16 @@ def main() -> None:
     best = {k: min(v) for k, v in times.items()}
     rows = [[name, info[name][0], f"{info[name][1]:.3f}", f"{best[name] * 1e3:.1f}",
              f"{best[name] / best['per-row']:.2f}"] for name in times]
+    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     lines = [f"{args.case}: joint candidate level {args.level:g}, radius {args.epsilon:g} MW, "
              f"best of {args.repeat}", "",
              *markdown_table(["plan", "voltage rows", "sum of objectives ($)",
-                              "online per period (ms)", "ratio"], rows)]
+                              "online per period (ms)", "ratio"], rows),
+             "", f"peak RSS of this process: {peak_mib:.0f} MiB"]
     print("\n".join(lines))
     write_results("joint_online", {"case": args.case, "level": args.level,
-                                   "epsilon": args.epsilon, "times_s": times}, lines)
+                                   "epsilon": args.epsilon, "times_s": times,
+                                   "peak_rss_mib": peak_mib}, lines)
 
 
 if __name__ == "__main__":

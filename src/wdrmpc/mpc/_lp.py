@@ -86,6 +86,7 @@ class TemplateLP:
         self.row_upper = np.full(n_row, INF)
         self.offset = 0.0
         self._keys_sorted = keys
+        self._continuous: np.ndarray | None = None
 
     def positions(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Positions in ``values`` of the pattern entries ``(rows, cols)``.
@@ -110,21 +111,23 @@ class TemplateLP:
         out: np.ndarray = self.values[self._order]
         return out
 
-    def to_highs_lp(self) -> Any:
-        """A ``highspy.HighsLp`` holding the current numbers."""
+    def pass_to(self, highs: Any) -> None:
+        """Load the current numbers into ``highs`` (``Highs.passModel`` of the arrays).
+
+        The array form of ``passModel`` reads the numpy buffers as they are; filling a
+        ``highspy.HighsLp`` copies each array into its field element by element first, which
+        on IEEE 9500's joint plan (1.8 M entries) took 0.34 s of a 1.3 s period against 0.1 s
+        for this. The integrality array (every column continuous) is the overload's last,
+        required argument; HiGHS still solves an LP.
+        """
         import highspy
 
-        lp = highspy.HighsLp()
-        lp.num_col_ = self.n_col
-        lp.num_row_ = self.n_row
-        lp.col_cost_ = self.cost
-        lp.col_lower_ = self.col_lower
-        lp.col_upper_ = self.col_upper
-        lp.row_lower_ = self.row_lower
-        lp.row_upper_ = self.row_upper
-        lp.offset_ = self.offset
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = self.start
-        lp.a_matrix_.index_ = self.indices
-        lp.a_matrix_.value_ = self.csc_values()
-        return lp
+        if self._continuous is None or self._continuous.size != self.n_col:
+            self._continuous = np.zeros(self.n_col, dtype=np.int32)
+        status = highs.passModel(
+            int(self.n_col), int(self.n_row), int(self.indices.size),
+            int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize),
+            float(self.offset), self.cost, self.col_lower, self.col_upper, self.row_lower,
+            self.row_upper, self.start, self.indices, self.csc_values(), self._continuous)
+        if status == highspy.HighsStatus.kError:
+            raise RuntimeError("HiGHS refused the stage-2 LP (passModel returned kError)")

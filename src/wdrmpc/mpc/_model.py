@@ -416,7 +416,7 @@ class Stage2Model:
         lp, h = self.lp, self.highs
         current = (lp.cost, lp.col_lower, lp.col_upper, lp.row_lower, lp.row_upper, lp.values)
         if not warm or self._synced is None:
-            h.passModel(lp.to_highs_lp())
+            lp.pass_to(h)
             self._synced = tuple(a.copy() for a in current)
             return
         cost, cl, cu, rl, ru, vals = self._synced
@@ -428,7 +428,7 @@ class Stage2Model:
             # ring keeps every slot's block where it was, so the basis still fits)
             basis = h.getBasis() if self._resume_basis is None else self._highs_basis()
             self._resume_basis = None
-            h.passModel(lp.to_highs_lp())
+            lp.pass_to(h)
             h.setBasis(basis)
             for old, new in zip(self._synced, current, strict=True):
                 old[...] = new
