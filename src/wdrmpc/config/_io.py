@@ -33,7 +33,7 @@ __all__ = [
 BUILTIN_CONFIGS = (
     "paper-38bus", "paper-94bus", "paper-38bus-highpv", "simbench-mv-rural",
     "simbench-mvlv-rural", "simbench-mvlv-urban",
-    "ieee13", "ieee123",
+    "ieee13", "ieee123", "ieee9500",
 )
 
 #: Overrides accepted by ``wdrmpc run`` and sweeps: name -> (section, field).
