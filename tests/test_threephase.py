@@ -13,10 +13,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-dss = pytest.importorskip("opendssdirect")
-if __import__("importlib.util").util.find_spec("distopf") is None:
-    pytest.skip("the distopf wheel (the IEEE feeders' .dss files) is not installed",
-                allow_module_level=True)
+from feeder_files import require_feeders
+
+dss = require_feeders()
 
 from wdrmpc.errors import NetworkError  # noqa: E402
 from wdrmpc.network import (  # noqa: E402

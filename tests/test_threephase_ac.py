@@ -8,10 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-dss = pytest.importorskip("opendssdirect")
-if __import__("importlib.util").util.find_spec("distopf") is None:
-    pytest.skip("the distopf wheel (the IEEE feeders' .dss files) is not installed",
-                allow_module_level=True)
+from feeder_files import require_feeders
+
+dss = require_feeders()
 
 from opendss_reference import D, node_voltages, solve_with_elements  # noqa: E402
 from opendss_reference import plain_solve as _plain  # noqa: E402

@@ -6,10 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("opendssdirect")
-if __import__("importlib.util").util.find_spec("distopf") is None:
-    pytest.skip("the distopf wheel (the IEEE feeders' .dss files) is not installed",
-                allow_module_level=True)
+from feeder_files import require_feeders
+
+require_feeders()
 
 from wdrmpc.config import config_from_dict, config_to_dict, load_config  # noqa: E402
 from wdrmpc.data import from_config  # noqa: E402

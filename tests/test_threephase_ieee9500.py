@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-pytest.importorskip("opendssdirect")
-if __import__("importlib.util").util.find_spec("distopf") is None:
-    pytest.skip("the distopf wheel (the IEEE feeders' .dss files) is not installed",
-                allow_module_level=True)
+from feeder_files import require_feeders
+
+require_feeders()
 
 from wdrmpc.config import load_config  # noqa: E402
 
