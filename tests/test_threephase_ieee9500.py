@@ -35,15 +35,15 @@ def test_ieee9500_devices_sit_on_stiff_primary_buses() -> None:
 
     cfg = load_config("ieee9500")
     net = load_feeder("ieee9500")
-    index = {name: k for k, name in enumerate(net.node_names())}
+    names = net.node_names()
+    index = {name: k for k, name in enumerate(names)}
     nodes = [index[f"{d.bus}.{'abc'.index(ph) + 1}"]
              for d in (*cfg.generators, *cfg.pv, *cfg.stations) for ph in d.phase]
     assert not net.node_half[nodes].any()
     v = base_voltages(net)["lindistflow"]
-    assert all(0.97 < v[net.node_names()[k]] < 1.04 for k in nodes)
+    assert all(0.97 < v[names[k]] < 1.04 for k in nodes)
     single = [index[f"{d.bus}.{'abc'.index(d.phase) + 1}"] for d in (*cfg.pv, *cfg.stations)]
-    kp, _ = LinDist3Flow(net).sensitivities(single)
-    kp = kp.toarray() if hasattr(kp, "toarray") else np.asarray(kp)
+    kp, _ = LinDist3Flow(net).sensitivities(single)  # dense (nodes, len(single))
     assert np.abs(kp[single, np.arange(len(single))]).max() <= 0.1
 
 

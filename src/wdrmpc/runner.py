@@ -321,7 +321,7 @@ def _warn_ac_gap(ac: ACSection, cfg: ScenarioConfig) -> ACSection:
             f"reliability {ac.reliability_ac:.4f} against {ac.reliability_lin:.4f} under "
             f"LinDistFlow ({ac.lin_ok_ac_violated} of {ac.n_scenarios} realisations)")
     flows = f"{diverged} of {int(ac.n_scenarios or 0) * int(ac.n_periods or 0)} AC flows"
-    if not float(ac.max_violation_ac_pu or 0.0) > 0.0:
+    if not ac.max_violation_ac_pu:  # no converged AC voltage outside the limits
         msg = (f"{head}; none of their converged AC voltages leaves the limits (lowest "
                f"{ac.v_ac_min_pu:.4f}, highest {ac.v_ac_max_pu:.4f} p.u.), but {flows} "
                "diverged and count as failures: the AC engine, not the margin, is what to "

@@ -86,7 +86,7 @@ class TemplateLP:
         self.row_upper = np.full(n_row, INF)
         self.offset = 0.0
         self._keys_sorted = keys
-        self._continuous: np.ndarray | None = None
+        self._continuous = np.zeros(n_col, dtype=np.int32)  # passModel's integrality
 
     def positions(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Positions in ``values`` of the pattern entries ``(rows, cols)``.
@@ -122,10 +122,8 @@ class TemplateLP:
         """
         import highspy
 
-        if self._continuous is None or self._continuous.size != self.n_col:
-            self._continuous = np.zeros(self.n_col, dtype=np.int32)
         status = highs.passModel(
-            int(self.n_col), int(self.n_row), int(self.indices.size),
+            int(self.n_col), int(self.n_row), self.nnz,
             int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize),
             float(self.offset), self.cost, self.col_lower, self.col_upper, self.row_lower,
             self.row_upper, self.start, self.indices, self.csc_values(), self._continuous)

@@ -32,7 +32,7 @@ from wdrmpc.network._threephase import DSS_PREFIX, PhaseNetwork
 __all__ = ["DssFlow", "daily_load_shape"]
 
 _PREFIX = "wdrmpc_inj"
-MAX_ITERATIONS = 200
+_MAX_ITERATIONS = 200
 
 
 def _context() -> Any:
@@ -45,7 +45,7 @@ def _context() -> Any:
 def _freeze_generators(dss: Any) -> tuple[str, ...]:
     """Every ``Generator`` whose model is not constant P and Q (``model=1``) set to
     ``model=1`` at the kW and kvar it produced in the base solve, as the LinDist3Flow model
-    holds it; the names changed.
+    holds it; the names changed. The caller re-solves.
 
     ``Set ControlMode=OFF`` freezes the regulators and capacitors but not a voltage-
     regulating generator (``model=3``), which re-balances its kvar inside each solve: IEEE
@@ -53,22 +53,16 @@ def _freeze_generators(dss: Any) -> tuple[str, ...]:
     voltages 0.0046 p.u. apart at its bus, never converging (every flow of a scenario's
     period at 94 % load diverged before)."""
     gen, ce = dss.Generators, dss.CktElement
-    changed = []
+    solved = []
     ok = gen.First()
     while ok:
         if int(gen.Model()) != 1:
-            name = gen.Name()
-            dss.Circuit.SetActiveElement(f"generator.{name}")
-            powers = np.asarray(ce.TotalPowers(), dtype=float)  # consumption positive
-            changed.append(name)
-            dss.Text.Command(f"generator.{name}.model=1")
-            gen.Name(name)
-            gen.kW(float(-powers[0]))
-            gen.kvar(float(-powers[1]))
+            p, q = ce.TotalPowers()[:2]  # the active generator's, consumption positive
+            solved.append((gen.Name(), -float(p), -float(q)))
         ok = gen.Next()
-    if changed:
-        dss.Solution.Solve()
-    return tuple(changed)
+    for name, kw, kvar in solved:
+        dss.Text.Command(f"generator.{name}.model=1 kw={kw:.12g} kvar={kvar:.12g}")
+    return tuple(name for name, _, _ in solved)
 
 
 class DssFlow:
@@ -118,7 +112,7 @@ class DssFlow:
         # OpenDSS's default of 15 iterations is too few for IEEE 9500 at 1e-5 from the
         # previous realisation's solution: it converged in 5-70 at every load scale tried
         # (0.58-1.0) but in 15 only at some, the rest counted as diverged flows
-        dss.Text.Command(f"set maxiterations={MAX_ITERATIONS}")
+        dss.Text.Command(f"set maxiterations={_MAX_ITERATIONS}")
         self.frozen_generators = _freeze_generators(dss)
         names = [n.lower() for n in dss.Circuit.AllNodeNames()]
         pos = {n: i for i, n in enumerate(names)}
