@@ -8,8 +8,9 @@ process so that a burst of load hits both.
 
 Prints a table (median online time per period of each closed loop, best of the repeats)
 and the process's peak RSS (loading, data, both plans), and writes
-``results/bench/joint_online.json``. ``ieee9500 --level 0.0125`` is the row for the
-9,500-node feeder's targets (at most 1 s per period, 6 GiB).
+``results/bench/joint_online.json``. ``--max-s`` and ``--max-gib`` make it exit 1 when the
+joint plan's best median time per period or the peak RSS is above them: ``ieee9500 --level
+0.0125 --max-s 1 --max-gib 6`` is the row for the 9,500-node feeder's targets.
 """
 
 from __future__ import annotations
@@ -32,6 +33,10 @@ def main() -> None:
     ap.add_argument("--level", type=float, default=0.05, help="the joint candidate's level")
     ap.add_argument("--epsilon", type=float, default=0.001, help="its radius (MW)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--max-s", type=float, default=None,
+                    help="exit 1 if the joint plan's time per period is above this (s)")
+    ap.add_argument("--max-gib", type=float, default=None,
+                    help="exit 1 if the process's peak RSS is above this (GiB)")
     args = ap.parse_args()
     cfg, net, data = inputs(load_config(args.case))
     row_cfg = dataclasses.replace(cfg, risk=dataclasses.replace(
@@ -60,6 +65,13 @@ def main() -> None:
     write_results("joint_online", {"case": args.case, "level": args.level,
                                    "epsilon": args.epsilon, "times_s": times,
                                    "peak_rss_mib": peak_mib}, lines)
+    over = []
+    if args.max_s is not None and best["joint"] > args.max_s:
+        over.append(f"joint plan {best['joint']:.3f} s per period > {args.max_s:g} s")
+    if args.max_gib is not None and peak_mib / 1024 > args.max_gib:
+        over.append(f"peak RSS {peak_mib / 1024:.2f} GiB > {args.max_gib:g} GiB")
+    if over:
+        raise SystemExit("target missed: " + "; ".join(over))
 
 
 if __name__ == "__main__":
