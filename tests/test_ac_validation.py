@@ -23,6 +23,8 @@ def _toy_loop(soc_nominal: list[float], a_cl: float) -> SimpleNamespace:
         gen_p_min_mw=np.array([-10.0]), gen_p_max_mw=np.array([10.0]),
         gen_limits=lambda: (np.full((tl, 1), -10.0), np.full((tl, 1), 10.0)),
         curtail_pv=np.zeros(0, dtype=np.int64), n_dg=1,
+        firm_pv=np.zeros(0, dtype=np.int64), firm_gens=np.zeros(0, dtype=np.int64),
+        network_errors=lambda xi: np.asarray(xi, dtype=float),
         substation_p_min_mw=-10.0, substation_p_max_mw=10.0,
         v_min_pu=0.9, v_max_pu=1.1,
     )

@@ -75,6 +75,14 @@ def test_enums_accept_strings() -> None:
         ({"pv": [{"bus": 3, "curtailment_cost_per_mwh": -1}]},
          "pv at bus 3: curtailment_cost_per_mwh = -1"),
         ({"grid": {"pv_curtailment": 1}}, "grid.pv_curtailment = 1 must be true or false"),
+        ({"pv": [{"bus": 3, "control": "firm"}]},
+         "pv at bus 3: control = 'firm' must be one of 'share', 'setpoint'"),
+        ({"pv": [{"bus": 3, "control": "setpoint", "curtailable": False}]},
+         "pv at bus 3: control = 'setpoint' limits the unit's output, so it needs "
+         "curtailable = true"),
+        ({"pv": [{"bus": 3, "control": "setpoint"}], "grid": {"pv_curtailment": False}},
+         "pv at bus 3: control = 'setpoint' limits the unit's output, but "
+         "grid.pv_curtailment = false"),
     ],
 )
 def test_bad_values_name_the_field(data: dict, needle: str) -> None:

@@ -196,6 +196,10 @@ class GeneratorConfig:
                f"generator at bus {self.bus}: q_min_mvar > q_max_mvar")
 
 
+#: How a curtailable PV unit answers its forecast error (:attr:`PVConfig.control`).
+PV_CONTROLS = ("share", "setpoint")
+
+
 @dataclass(frozen=True, kw_only=True)
 class PVConfig:
     """A PV unit whose forecast error is static uncertainty."""
@@ -207,11 +211,22 @@ class PVConfig:
     curtailable: bool = True
     #: what a curtailed MWh costs (the compensation the operator pays the unit's owner)
     curtailment_cost_per_mwh: float = 50.0
+    #: how a curtailable unit answers its own forecast error: "share" (a share of the
+    #: decision rule, like a DG) or "setpoint" (a firm active-power setpoint below its
+    #: worst-case output: the unit's error stays at the unit, at the price of curtailing
+    #: that margin; for a unit the plan must curtail to zero)
+    control: str = "share"
     #: three-phase feeders: the phase it feeds, or "abc" (balanced); single-phase: "abc"
     phase: str = "abc"
 
     def __post_init__(self) -> None:
         _bus(self, "pv")
+        _check(self.control in PV_CONTROLS,
+               f"pv at bus {self.bus}: control = {self.control!r} must be one of "
+               f"{', '.join(repr(c) for c in PV_CONTROLS)}")
+        _check(self.control == "share" or self.curtailable is True,
+               f"pv at bus {self.bus}: control = 'setpoint' limits the unit's output, so it "
+               "needs curtailable = true (or drop control)")
         _phase(self.phase, f"pv at bus {self.bus}")
         _finite(self.rating_mw, f"pv at bus {self.bus}: rating_mw")
         _check(self.rating_mw > 0,
@@ -493,6 +508,11 @@ class ScenarioConfig:
             buses = [item.bus for item in getattr(self, name)]
             dup = sorted({b for b in buses if buses.count(b) > 1})
             _check(not dup, f"{name}: more than one entry at bus {dup}; merge them into one")
+        firm = [p.bus for p in self.pv if p.control == "setpoint"]
+        _check(not firm or self.grid.pv_curtailment,
+               f"pv at bus {firm[0] if firm else ''}: control = 'setpoint' limits the unit's "
+               "output, but grid.pv_curtailment = false turns every limit off: set "
+               "grid.pv_curtailment = true or drop control")
         if self.risk.target is Target.JOINT and self.risk.allocation in (
                 Allocation.ITERATIVE, Allocation.BONFERRONI):
             _check(self.method is Method.WDR_MPC

@@ -182,7 +182,7 @@ def fast_violations(
     xi = np.asarray(xi, dtype=float)[:, :tl]
     if day_of is None:
         xi, day_of = _distinct(xi)
-    fold = fold_days(xi)
+    fold = fold_days(loop.spec.network_errors(xi))
     groups = voltage_groups(loop, fold)
     return fold_violations(loop, w, xi, day_of, fold, groups, chunk)
 
@@ -223,7 +223,8 @@ def fold_violations(
     tl, n_gen = pg.shape
     w = np.asarray(w, dtype=float)[:, :tl]
     n = w.shape[0]
-    xi = np.asarray(xi, dtype=float)[:, :tl]
+    own = np.asarray(xi, dtype=float)[:, :tl]  # each unit's own error
+    xi = spec.network_errors(own)  # the errors the network sees (``fold`` is of these)
     # per row of xi (a day, or a realisation): the folded features and 1^T xi
     u_rows = xi[:, :, fold.refs]  # (D, Tl, P)
     s_rows = xi.sum(axis=2)  # (D, Tl)
@@ -241,6 +242,7 @@ def fold_violations(
     g_lims = spec.gen_limits()
     g_lo_all, g_hi_all = g_lims[0][:tl], g_lims[1][:tl]  # (Tl, G)
     cut, n_dg = spec.curtail_pv, spec.n_dg
+    firm, firm_g = spec.firm_pv, spec.firm_gens
     pv_f = spec.pv_forecast_mw[:tl]
     n_p, n_st = fold.refs.size, w.shape[2]
     # dV of a group = [W_res, -W_rule alpha(t), -W_st] @ [u; s; K e], per slot
@@ -276,8 +278,11 @@ def fold_violations(
             if cut.size:  # a curtailment unit curtails at most what its PV unit produces
                 g_lo = g_lo.copy()
                 g_lo[n_dg:] = -np.maximum(pv_f[t, cut][:, None] + xi[idx, t][:, cut].T, 0.0)
-            slot["generator"] = np.maximum(g_lo - pg_t, pg_t - g_hi_all[t][:, None]).max(
-                axis=0, initial=0.0)
+            g_hi = np.broadcast_to(g_hi_all[t][:, None], pg_t.shape)
+            if firm.size:  # a setpoint holds while the unit produces it: c + xi_r >= 0
+                g_hi = g_hi.copy()
+                g_hi[firm_g] = np.minimum(own[idx, t][:, firm].T, 0.0)
+            slot["generator"] = np.maximum(g_lo - pg_t, pg_t - g_hi).max(axis=0, initial=0.0)
             p0_t = p0_nom[t] - share0[t] * s + fb.sum(axis=0)
             slot["substation"] = np.maximum(spec.substation_p_min_mw - p0_t,
                                             p0_t - spec.substation_p_max_mw)

@@ -58,6 +58,9 @@ class Realisations:
     #: (n, Tl, G) realised lower limit of each generator: a PV curtailment unit cannot
     #: curtail more than the PV unit produces, ``-max(forecast + xi, 0)``
     pg_min: np.ndarray
+    #: (n, Tl, G) realised upper limit: a setpoint unit's curtailment ``-pg`` holds its
+    #: setpoint only while ``-pg + xi_r >= 0`` (``min(xi_r, 0)``); else the plan's limit
+    pg_max: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,7 +110,8 @@ def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     pb_nom, soc_nom = loop.pb, loop.soc
     tl = pg.shape[0]
     w = np.asarray(w, dtype=float)[:, :tl]
-    xi = np.asarray(xi, dtype=float)[:, :tl]
+    own = np.asarray(xi, dtype=float)[:, :tl]
+    xi = spec.network_errors(own)  # a setpoint unit's error stays at the unit
     n = w.shape[0]
     a_cl = np.asarray(stage1.a_cl)
     gain = np.asarray(stage1.gain)
@@ -137,7 +141,11 @@ def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     if cut.size:
         lo[:, :, spec.n_dg:] = -np.maximum(spec.pv_forecast_mw[None, :tl, cut] + xi[:, :, cut],
                                            0.0)
-    return Realisations(soc=soc, pb=pb, pg=pg_real, v=v, p_inj=p_inj, p0=p0, pg_min=lo)
+    hi = np.broadcast_to(spec.gen_limits()[1][:tl], pg_real.shape).copy()
+    if spec.firm_pv.size:
+        hi[:, :, spec.firm_gens] = np.minimum(own[:, :, spec.firm_pv], 0.0)
+    return Realisations(soc=soc, pb=pb, pg=pg_real, v=v, p_inj=p_inj, p0=p0, pg_min=lo,
+                        pg_max=hi)
 
 
 def _injections(
@@ -177,7 +185,7 @@ def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
     return {
         "soc": over(real.soc, lo_soc, hi_soc),
         "charging_power": over(real.pb, -p_dch, p_ch),
-        "generator": over(real.pg, real.pg_min, spec.gen_limits()[1][: real.pg.shape[1]]),
+        "generator": over(real.pg, real.pg_min, real.pg_max),
         "substation": over(real.p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
         **_ub.voltage_families(spec, real.v, over),
     }
@@ -215,7 +223,7 @@ def evaluate(
     # the PV errors of a test are one of the held-out days: fold and group once, on them
     tl = loop.pg.shape[0]
     days = np.asarray(data.pv_errors_test, dtype=float)[:, :tl]
-    fold = fold_days(days)
+    fold = fold_days(loop.spec.network_errors(days))
     groups = voltage_groups(loop, fold)
     fams = families(loop.spec)
     per_round: dict[str, list[float]] = {k: [] for k in ("joint", *fams, *DIAGNOSTICS)}

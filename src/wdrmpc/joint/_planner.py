@@ -48,6 +48,7 @@ from wdrmpc.mpc import (
     prepare,
     run_stage1,
     select_voltage_rows,
+    setpoint_limits,
 )
 from wdrmpc.simulation import ClosedLoop, assemble, run_periods
 from wdrmpc.tube import Stage1Result, error_support, propagate_errors, tube_at_levels
@@ -164,6 +165,7 @@ class JointPlanner:
         screened = select_voltage_rows(config, spec, data, bounds_from=wide)
         self.voltage_rows, self.voltage_sides = screened.voltage_rows, screened.voltage_sides
         self.rows = screened.row_nodes
+        self.network_errors = spec.network_errors  # a setpoint unit's error stays at it
         self.m_rule = spec.sensitivity_to(spec.rule_nodes)[self.rows]
         self.m_res = spec.sensitivity_to(spec.pv_nodes)[self.rows]
         self.grid = level_grid(self.m_rule, self.m_res)
@@ -293,6 +295,9 @@ class JointPlanner:
         )
         full = feedback_margins(build_spec(cfg, self.network, d, stage1.sets), stage1,
                                 voltage=True)
+        if full.firm_pv.size and cfg.method is not Method.DETERMINISTIC:
+            # the setpoint rows at the candidate's level (the box where it has none)
+            full = setpoint_limits(full, d, level=_one_level(alloc), epsilon=float(epsilon))
         level = self._candidate_level(alloc)
         if level is not None:  # the per-row rows at this candidate, screened at it
             own = dataclasses.replace(cfg, risk=dataclasses.replace(
@@ -328,17 +333,19 @@ class JointPlanner:
     def _dr(self, alloc: RiskAllocation, epsilon: float, d: ScenarioData, m_ref: np.ndarray | None
             ) -> DRTerms:
         """The static rows at ``alloc`` and ``epsilon`` in the configured formulation."""
-        samples = np.asarray(d.pv_errors_train)
+        samples = self.network_errors(d.pv_errors_train)
+        lo, hi = d.pv_error_support
+        support = (self.network_errors(lo), self.network_errors(hi))
         form = self.config.solver.formulation
         level = None if form is Formulation.PROJECTED else _one_level(alloc)
         if level is not None:  # one level: the per-sample rows
             return PerSampleDR(
                 m_rule=self.m_rule, m_res=self.m_res, samples=samples,
-                support=d.pv_error_support, beta=1.0 - level,
+                support=support, beta=1.0 - level,
                 epsilon=epsilon, method=form.value, n_gen=self.n_gen)
         return build_level_dr(
             m_rule=self.m_rule, m_res=self.m_res, samples=samples,
-            support=d.pv_error_support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
+            support=support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
             grid=self.grid, m_ref=m_ref, sides=self.voltage_sides,
         )
 
@@ -367,8 +374,8 @@ class JointPlanner:
         d = self.data if data is None else data
         spec = loop.spec
         tl = self.config.time.periods
-        xs = np.asarray(d.pv_errors_train)[:, :tl]  # (N, Tl, R)
-        lo_s, hi_s = (np.asarray(a)[:tl] for a in d.pv_error_support)
+        xs = self.network_errors(d.pv_errors_train)[:, :tl]  # (N, Tl, R)
+        lo_s, hi_s = (self.network_errors(a)[:tl] for a in d.pv_error_support)
         tot = xs.sum(axis=2)
         g = self.n_gen
         alpha_g = loop.alpha[:, :g]

@@ -20,9 +20,11 @@ from wdrmpc.mpc._prepare import (
     curtailable_pv,
     degradation_cost_per_mwh,
     feedback_margins,
+    network_samples,
     prepare,
     run_stage1,
     select_voltage_rows,
+    setpoint_limits,
 )
 from wdrmpc.mpc._result import PeriodResult, PeriodStatus, Violation
 from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
@@ -36,9 +38,11 @@ __all__ = [
     "curtailable_pv",
     "degradation_cost_per_mwh",
     "feedback_margins",
+    "network_samples",
     "prepare",
     "run_stage1",
     "select_voltage_rows",
+    "setpoint_limits",
     "LEVEL_GRID_POINTS",
     "build_level_dr",
     "level_grid",

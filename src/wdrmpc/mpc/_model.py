@@ -251,6 +251,7 @@ class Stage2Model:
             lp.col_upper[c("qg")] = spec.gen_q_max_mvar
             lp.col_lower[c("alpha")] = 0.0
             lp.col_upper[c("alpha")] = 1.0
+            lp.col_upper[c("alpha")[spec.firm_gens]] = 0.0  # a setpoint has no share
             lp.col_lower[c("p0")] = spec.substation_p_min_mw
             lp.col_upper[c("p0")] = spec.substation_p_max_mw
             lp.col_lower[c("pb_abs")] = 0.0

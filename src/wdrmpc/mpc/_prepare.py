@@ -37,6 +37,7 @@ from wdrmpc.config import (
     VoltageRows,
 )
 from wdrmpc.data import expand_pv_units
+from wdrmpc.dro import Exact1D
 from wdrmpc.errors import ConfigError
 from wdrmpc.mpc._dr import DRTerms, PerSampleDR, build_projected_dr
 from wdrmpc.mpc._model import Stage2Model
@@ -63,9 +64,11 @@ __all__ = [
     "curtailable_pv",
     "degradation_cost_per_mwh",
     "feedback_margins",
+    "network_samples",
     "prepare",
     "run_stage1",
     "select_voltage_rows",
+    "setpoint_limits",
 ]
 
 #: How each closed-loop method builds its SoC tube (FORMULATION section 5).
@@ -132,7 +135,8 @@ def build_spec(
             np.zeros((n_slots, cut.size))])
     cut_units = [config.pv[i] for i in cut]
     zeros = [0.0] * cut.size
-    return Stage2Spec(
+    firm = np.array([i for i in cut if config.pv[i].control == "setpoint"], dtype=np.int64)
+    spec = Stage2Spec(
         parent=np.asarray(net.parent),
         r_pu=np.asarray(net.r),
         x_pu=np.asarray(net.x),
@@ -151,6 +155,7 @@ def build_spec(
         gen_cost_per_mwh=np.array([g.cost_per_mwh for g in gens]
                                   + [-p.curtailment_cost_per_mwh for p in cut_units]),
         curtail_pv=cut,
+        firm_pv=firm,
         **per_slot,
         substation_in_rule=grid.substation_in_decision_rule,
         substation_cost_per_mwh=grid.substation_cost_per_mwh,
@@ -175,6 +180,44 @@ def build_spec(
         bus_ids=np.asarray(net.bus_ids),
         **_shunts(net, grid.v0_pu),
     )
+    if not firm.size:
+        return spec
+    if config.method is Method.DETERMINISTIC:  # no margins: the setpoint may be the forecast
+        return setpoint_limits(spec, data, level=None, epsilon=0.0, margin=False)
+    risk = config.risk
+    return setpoint_limits(spec, data, level=1.0 - risk.beta,
+                           epsilon=0.0 if risk.auto_epsilon else risk.radius)
+
+
+def setpoint_limits(spec: Stage2Spec, data: ScenarioData, *, level: float | None,
+                    epsilon: float, margin: bool = True) -> Stage2Spec:
+    """``spec`` with each setpoint unit's curtailment held above its DR-CVaR margin.
+
+    A unit ``r`` under a firm setpoint ``forecast_r - c_r`` delivers it while its PV
+    produces at least that, ``c_r + xi_r >= 0``; the DR-CVaR row of that event at
+    ``level`` and radius ``epsilon`` is ``c_r >= sup_P CVaR_{1-level}(-xi_r)`` (exact 1-D
+    worst case over the Wasserstein ball within the error's support, per slot), so the
+    curtailment unit's upper limit ``pg = -c_r <= -margin`` per slot. ``level = None``:
+    the support's worst case (the box: ``c_r >= forecast_r``, the unit off); ``margin =
+    False``: no margin (the deterministic reference).
+    """
+    firm = np.asarray(spec.firm_pv, dtype=np.int64)
+    if not firm.size:
+        return spec
+    fc = np.asarray(spec.pv_forecast_mw, dtype=float)[:, firm]  # (H, F)
+    lo = np.asarray(data.pv_error_support[0], dtype=float)[:, firm]
+    if not margin:
+        need = np.zeros_like(fc)
+    elif level is None:
+        need = -lo
+    else:
+        x = -np.asarray(data.pv_errors_train, dtype=float)[:, :, firm]  # (N, H, F)
+        n, h, f = x.shape
+        need = Exact1D(x.reshape(n, h * f), epsilon, -lo.ravel()).value(level).reshape(h, f)
+    need = np.clip(need, 0.0, fc)  # at most the forecast: the unit off is always possible
+    lo_g, hi_g = (np.array(a, dtype=float) for a in spec.gen_limits())
+    hi_g[:, spec.firm_gens] = -need
+    return dataclasses.replace(spec, gen_p_min_slot_mw=lo_g, gen_p_max_slot_mw=hi_g)
 
 
 def _device_nodes(net: Network) -> Callable[[Sequence[Any]], np.ndarray]:
@@ -276,6 +319,16 @@ def run_stage1(config: ScenarioConfig, data: ScenarioData) -> Stage1Result:
     return result
 
 
+def network_samples(spec: Stage2Spec, data: ScenarioData
+                    ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """The training errors and their support as the network sees them: a setpoint unit's
+    columns are zero (:meth:`~wdrmpc.mpc.Stage2Spec.network_errors`), so the DR rows and
+    the decision rule answer only the errors that leave their unit."""
+    lo, hi = data.pv_error_support
+    return (spec.network_errors(data.pv_errors_train),
+            (spec.network_errors(lo), spec.network_errors(hi)))
+
+
 def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData,
                         *, bounds_from: Stage2Spec | None = None, margins: bool = True,
                         dominance: bool = True) -> Stage2Spec:
@@ -296,9 +349,10 @@ def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: Scenario
         cap = "robust"  # rows at levels of their own: keep every row the support can reach
     else:
         cap = "lipschitz" if lipschitz else "exact"
+    samples, support = network_samples(spec, data)
     rows = voltage_rows(
-        spec if bounds_from is None else bounds_from, data.pv_error_support,
-        samples=np.asarray(data.pv_errors_train), beta=config.risk.beta,
+        spec if bounds_from is None else bounds_from, support,
+        samples=samples, beta=config.risk.beta,
         epsilon=0.0 if config.risk.auto_epsilon else config.risk.radius, cap=cap,
         dominance=dominance,
     )
@@ -313,8 +367,7 @@ def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DR
     rows = spec.row_nodes
     m_rule = spec.sensitivity_to(spec.rule_nodes)[rows]
     m_res = spec.sensitivity_to(spec.pv_nodes)[rows]
-    samples = np.asarray(data.pv_errors_train)
-    support = data.pv_error_support
+    samples, support = network_samples(spec, data)
     risk = config.risk
     form = config.solver.formulation
     n_gen = spec.n_margin  # every rule participant with limits: DGs, curtailment, substation

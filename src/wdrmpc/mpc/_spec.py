@@ -90,6 +90,12 @@ class Stage2Spec:
     #: whose cost per MW of ``pg`` is minus the curtailment cost. They take part in the
     #: decision rule like the DGs (docs/formulation.md, item 15).
     curtail_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    #: PV units under a firm setpoint (``control = "setpoint"``; indices into ``pv_nodes``,
+    #: a subset of :attr:`curtail_pv`): the unit's output is a planned setpoint at most its
+    #: forecast less a DR-CVaR margin (:attr:`gen_p_max_slot_mw` of its curtailment unit is
+    #: minus that margin), it has no share of the decision rule, and its forecast error
+    #: stays at the unit instead of entering the network (:meth:`network_errors`)
+    firm_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     #: (H, G) per-slot generator limits replacing ``gen_p_{min,max}_mw`` (the curtailment
     #: units' lower limit is minus the PV forecast); None: the static limits every slot
     gen_p_min_slot_mw: np.ndarray | None = None
@@ -103,6 +109,22 @@ class Stage2Spec:
     def n_dg(self) -> int:
         """The dispatchable generators (the generators that are not PV curtailment)."""
         return int(self.gen_nodes.size - self.curtail_pv.size)
+
+    @property
+    def firm_gens(self) -> np.ndarray:
+        """Generator (and rule-share) positions of the setpoint units' curtailment."""
+        return (self.n_dg + np.searchsorted(self.curtail_pv, self.firm_pv)).astype(np.int64)
+
+    def network_errors(self, xi: np.ndarray) -> np.ndarray:
+        """The PV errors ``(..., R)`` the network sees: a setpoint unit's error stays at the
+        unit (its output is the setpoint while it produces at least that), so its column is
+        zero; ``xi`` itself where no unit has a setpoint."""
+        xi = np.asarray(xi, dtype=float)
+        if self.firm_pv.size == 0:
+            return xi
+        out = xi.copy()
+        out[..., self.firm_pv] = 0.0
+        return out
 
     @property
     def n_margin(self) -> int:
