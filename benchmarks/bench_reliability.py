@@ -12,6 +12,8 @@ and the planning time. Runs are kept in ``--out`` as they finish: a rerun resume
     .venv/bin/python benchmarks/bench_reliability.py --seeds 20 --jobs 2
     .venv/bin/python benchmarks/bench_reliability.py --cases paper-38bus --histories N100 \\
         --betas 0.8 0.9 0.95 0.99 --seeds 20          # beta as a knob
+    .venv/bin/python benchmarks/bench_reliability.py --cases simbench-mvlv-rural \
+        --histories config --only "joint at the config's radius beta 0.95"  # own N, months
 """
 
 from __future__ import annotations
@@ -26,7 +28,10 @@ from pathlib import Path
 import numpy as np
 
 HISTORIES = {"N30": dict(static_samples=30, pv_months=(6, 7, 8)),
-             "N100": dict(static_samples=100, pv_months=(4, 5, 6, 7, 8, 9))}
+             "N100": dict(static_samples=100, pv_months=(4, 5, 6, 7, 8, 9)),
+             # the scenario's own training days and months (the MV/LV built-ins: N = 100
+             # of April-August); not in the default list
+             "config": {}}
 PAPER = dict(target="individual", epsilon=0.001, beta=0.95)
 
 
@@ -61,8 +66,9 @@ def one(case: str, history: str, seed: int, tests: int, opts: dict) -> dict:
     warnings.simplefilter("ignore")
     hist = dict(HISTORIES[history])
     cfg = load_config(case)
-    cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data,
-                                                            pv_months=hist.pop("pv_months")))
+    if "pv_months" in hist:
+        cfg = dataclasses.replace(cfg, data=dataclasses.replace(
+            cfg.data, pv_months=hist.pop("pv_months")))
     t0 = time.perf_counter()
     r = wdrmpc.run(cfg, seed=seed, tests=tests, rounds=1, ac_scenarios=0, **hist, **opts)
     s = r.summary
@@ -175,7 +181,7 @@ def plot(done: dict, cases: list[str], hists: list[str], path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", nargs="+", default=["paper-38bus", "paper-94bus"])
-    ap.add_argument("--histories", nargs="+", default=list(HISTORIES), choices=list(HISTORIES))
+    ap.add_argument("--histories", nargs="+", default=["N30", "N100"], choices=list(HISTORIES))
     ap.add_argument("--betas", nargs="+", type=float, default=[0.9, 0.95])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=0)
