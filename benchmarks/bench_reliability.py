@@ -40,8 +40,9 @@ def variants(betas: list[float], confident: bool) -> dict[str, dict]:
     for b in betas:
         out[f"joint marginal beta {b:g}"] = dict(target="joint", epsilon="auto", beta=b)
     if confident:
-        out["joint confident beta 0.95 (0.9)"] = dict(target="joint", epsilon="auto", beta=0.95,
-                                                      guarantee="confident", confidence=0.9)
+        for b in sorted({0.95, *betas}):
+            out[f"joint confident beta {b:g} (0.9)"] = dict(
+                target="joint", epsilon="auto", beta=b, guarantee="confident", confidence=0.9)
     # the joint target with the knob the scenario's config sets (ieee123: the per-row level
     # at its fixed radius), for configs where the radius is not the knob
     out["joint at the config's radius beta 0.95"] = dict(target="joint", beta=0.95)
@@ -49,11 +50,12 @@ def variants(betas: list[float], confident: bool) -> dict[str, dict]:
     out["wdr-mpc per row (paper)"] = dict(method="wdr-mpc", **PAPER)
     out["saa-mpc per row"] = dict(method="saa-mpc", **PAPER)
     out["normal-mpc per row"] = dict(method="normal-mpc", **PAPER)
-    # the baselines under the joint target, through the same calibration
-    out["saa-mpc joint beta 0.95"] = dict(method="saa-mpc", target="joint", epsilon="auto",
-                                          beta=0.95)
-    out["normal-mpc joint beta 0.95"] = dict(method="normal-mpc", target="joint",
-                                             epsilon="auto", beta=0.95)
+    # the baselines under the joint target, through the same calibration, at each beta
+    for b in sorted({0.95, *betas}):
+        out[f"saa-mpc joint beta {b:g}"] = dict(method="saa-mpc", target="joint",
+                                               epsilon="auto", beta=b)
+        out[f"normal-mpc joint beta {b:g}"] = dict(method="normal-mpc", target="joint",
+                                                  epsilon="auto", beta=b)
     return out
 
 
