@@ -232,6 +232,7 @@ class PerSampleDR:
         probe = self._block(0)
         self._rows = int(probe.A_y.shape[0]) + self.n_con
         self._aux = int(probe.n_aux)
+        self._local: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def n_con(self) -> int:
@@ -301,17 +302,39 @@ class PerSampleDR:
             np.asarray(blk.aux_ub, dtype=float),
         )
 
+    def _local_pattern(self) -> tuple[np.ndarray, np.ndarray]:
+        """Union over all slots of the entries in step-local terms, computed once: the row
+        within the step's block and a column code (``a`` for share ``a``, ``A + z`` for
+        auxiliary ``z``, ``A + n_aux + i`` for margin ``i``; :meth:`entries`' order)."""
+        if self._local is None:
+            n_a, n_aux = self.n_rule, self._aux
+            rows, codes = [], []
+            for t in range(self.samples.shape[1]):
+                blk = self._block(t)
+                a_y, a_z = sp.coo_array(blk.A_y), sp.coo_array(blk.A_z)
+                v_y, v_z = sp.coo_array(blk.value_y), sp.coo_array(blk.value_z)
+                n_blk = int(a_y.shape[0])
+                rows += [a_y.row, a_z.row, n_blk + v_y.row, n_blk + v_z.row,
+                         n_blk + np.arange(self.n_con)]
+                codes += [a_y.col, n_a + a_z.col, v_y.col, n_a + v_z.col,
+                          n_a + n_aux + np.arange(self.n_con)]
+            width = n_a + n_aux + self.n_con
+            keys = np.unique(np.concatenate(rows).astype(np.int64) * width
+                             + np.concatenate(codes).astype(np.int64))
+            self._local = (keys // width, keys % width)
+        return self._local
+
     def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries:
-        """Union of the entry patterns over all slots (blocks are computed once and cached)."""
-        keys: set[tuple[int, int]] = set()
-        first = None
-        for t in range(self.samples.shape[1]):
-            e = self.entries(t, cols, row0, aux0)
-            first = first or e
-            keys.update(zip(e.rows.tolist(), e.cols.tolist(), strict=True))
-        assert first is not None
-        arr = np.array(sorted(keys), dtype=np.int64).reshape(-1, 2)
-        return StepEntries(arr[:, 0], arr[:, 1], np.zeros(arr.shape[0]), first.row_lower,
+        """Union of the entry patterns over all slots (blocks are computed once and cached),
+        sorted by row, then column: the step-local union (:meth:`_local_pattern`) placed at
+        this step's rows and columns."""
+        first = self.entries(0, cols, row0, aux0)
+        rows_l, codes = self._local_pattern()
+        lut = np.concatenate([np.asarray(cols.alpha), aux0 + np.arange(self._aux),
+                              cols.u_v, cols.d_v, cols.u_g, cols.d_g]).astype(np.int64)
+        rows, cs = row0 + rows_l, lut[codes]
+        order = np.lexsort((cs, rows))
+        return StepEntries(rows[order], cs[order], np.zeros(rows.size), first.row_lower,
                            first.row_upper, first.aux_lower, first.aux_upper)
 
 
