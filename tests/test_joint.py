@@ -390,7 +390,8 @@ def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
 
 @pytest.mark.parametrize(("method", "formulation"), [
     ("saa-mpc", "projected"), ("normal-mpc", "projected"), ("static", "projected"),
-    ("deterministic", "projected"), ("wdr-mpc", "lipschitz")])
+    ("deterministic", "projected"), ("wdr-mpc", "lipschitz"),
+    pytest.param("wdr-mpc", "exact", marks=pytest.mark.slow)])  # ~1 min: an LP per fold
 def test_every_method_and_form_runs_under_the_joint_target(method: str,
                                                            formulation: str) -> None:
     """The same calibration for every method: SAA-MPC's knob is the per-row level (radius
