@@ -88,13 +88,14 @@ class Stage2Spec:
     #: of these PV units (indices into ``pv_nodes``), a unit at the PV node whose output
     #: ``pg = -curtailed MW`` lies in ``[-forecast(t), 0]`` (:attr:`gen_p_min_slot_mw`) and
     #: whose cost per MW of ``pg`` is minus the curtailment cost. They take part in the
-    #: decision rule like the DGs (docs/formulation.md, item 15).
+    #: decision rule like the DGs (docs/formulation.md, item 16).
     curtail_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     #: PV units under a firm setpoint (``control = "setpoint"``; indices into ``pv_nodes``,
     #: a subset of :attr:`curtail_pv`): the unit's output is a planned setpoint at most its
     #: forecast less a DR-CVaR margin (:attr:`gen_p_max_slot_mw` of its curtailment unit is
     #: minus that margin), it has no share of the decision rule, and its forecast error
-    #: stays at the unit instead of entering the network (:meth:`network_errors`)
+    #: stays at the unit instead of entering the network (:meth:`network_errors`;
+    #: docs/formulation.md, item 17)
     firm_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     #: (H, G) per-slot generator limits replacing ``gen_p_{min,max}_mw`` (the curtailment
     #: units' lower limit is minus the PV forecast); None: the static limits every slot
