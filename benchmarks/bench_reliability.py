@@ -6,7 +6,8 @@ runs the joint target (conformal calibration, marginal guarantee) at every beta 
 confident guarantee at beta 0.95, the robust box schedule, and the paper's per-row runs
 (WDR-MPC, SAA-MPC, Normal MPC at ``epsilon = 0.001``, beta 0.95). It prints, per cell,
 the mean and worst out-of-sample joint reliability, the share of draws at or above beta,
-the mean cost, the premium over the per-row WDR-MPC run and over the box, the knob chosen
+the soft-fallback periods, the mean cost, the premium over the per-row WDR-MPC run and over
+the box (``n/a`` where the cell has no such run), the knob chosen (radius and per-row level)
 and the planning time. Runs are kept in ``--out`` as they finish: a rerun resumes.
 
     .venv/bin/python benchmarks/bench_reliability.py --seeds 20 --jobs 2
@@ -86,12 +87,20 @@ def _key(case: str, history: str, name: str, seed: int) -> str:
     return f"{case}|{history}|{name}|{seed}"
 
 
+def _mean(res: list[dict], key: str) -> float:
+    vals = [x[key] for x in res if x.get(key) is not None]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
 def table(done: dict, cases: list[str], hists: list[str], names: list[str],
           seeds: int) -> list[str]:
+    """One row per (case, history, method) with kept runs. The premium columns read
+    ``n/a`` in a cell without the per-row paper run (or the box) to compare against."""
     lines = ["| case | history | method | draws | mean joint | worst joint | draws >= beta | "
-             "mean cost ($) | premium vs per-row | premium vs box | share of box premium | "
-             "mean radius (MW) | box draws | planning (s) |",
-             "|" + "---|" * 14]
+             "soft periods | mean cost ($) | premium vs per-row | premium vs box | "
+             "share of box premium | mean radius (MW) | mean level | box draws | "
+             "planning (s) |",
+             "|" + "---|" * 16]
     for case in cases:
         for hist in hists:
             def runs(name: str, case: str = case, hist: str = hist) -> list[dict]:
@@ -99,10 +108,8 @@ def table(done: dict, cases: list[str], hists: list[str], names: list[str],
                         if (k := _key(case, hist, name, s)) in done]
             base = runs("wdr-mpc per row (paper)")
             box = runs("robust box")
-            if not base:
-                continue
-            c_base = np.mean([x["cost"] for x in base])
-            c_box = np.mean([x["cost"] for x in box]) if box else float("nan")
+            c_base = _mean(base, "cost")
+            c_box = _mean(box, "cost")
             for name in names:
                 res = runs(name)
                 if not res:
@@ -111,19 +118,19 @@ def table(done: dict, cases: list[str], hists: list[str], names: list[str],
                 if "beta" in name:
                     beta = float(name.split("beta ")[1].split()[0])
                 j = np.array([x["joint"] for x in res])
-                c = float(np.mean([x["cost"] for x in res]))
-                prem = 100 * (c / c_base - 1)
-                prem_box = 100 * (c / c_box - 1)
-                share = (c - c_base) / (c_box - c_base) if c_box > c_base else float("nan")
-                eps = [x["eps"] for x in res if x["eps"] is not None]
-                plan = [x["planning_s"] for x in res if x["planning_s"] is not None]
+                c = _mean(res, "cost")
+                prem = f"{100 * (c / c_base - 1):+.2f} %" if base else "n/a"
+                prem_box = f"{100 * (c / c_box - 1):+.2f} %" if box else "n/a"
+                share = (f"{(c - c_base) / (c_box - c_base):.2f}"
+                         if base and box and c_box > c_base else "n/a")
                 lines.append(
                     f"| {case} | {hist} | {name} | {len(res)} | {j.mean():.3f} | {j.min():.3f} | "
-                    f"{int((j >= beta - 1e-12).sum())}/{j.size} | {c:.1f} | {prem:+.2f} % | "
-                    f"{prem_box:+.2f} % | {share:.2f} | "
-                    f"{np.mean(eps) if eps else float('nan'):.4f} | "
+                    f"{int((j >= beta - 1e-12).sum())}/{j.size} | "
+                    f"{sum(x.get('soft', 0) for x in res)} | {c:.1f} | {prem} | "
+                    f"{prem_box} | {share} | {_mean(res, 'eps'):.4f} | "
+                    f"{_mean(res, 'level'):.4f} | "
                     f"{sum(x['box'] for x in res)}/{len(res)} | "
-                    f"{np.mean(plan) if plan else 0.0:.1f} |")
+                    f"{np.nan_to_num(_mean(res, 'planning_s')):.1f} |")
     return lines
 
 

@@ -167,3 +167,27 @@ def test_a_cvxpy_difference_above_the_tolerance_fails(harness: Any) -> None:
     assert "c Tc=16 N=10" in failure
     _, failure = cvxpy_difference("c", 16, 10, [100.0], [float("nan")])
     assert failure is not None  # a NaN objective is no agreement
+
+
+def test_reliability_table_prints_cells_without_a_per_row_baseline(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.syspath_prepend(str(BENCH))
+    import bench_reliability as br
+
+    name = "joint at the config's radius beta 0.95"
+    run = {"joint": 0.9, "cost": 100.0, "soft": 0, "eps": 0.001, "level": 0.05,
+           "box": False, "planning_s": 2.0}
+    done = {br._key("grid", "config", name, s): dict(run, joint=j, soft=s)
+            for s, j in enumerate([1.0, 0.9])}
+    rows = br.table(done, ["grid"], ["config"], [name], seeds=2)[2:]
+    assert len(rows) == 1  # no per-row run or box: the row is still printed
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    assert cells[3:8] == ["2", "0.950", "0.900", "1/2", "1"]  # draws, mean, worst, >=, soft
+    assert cells[9:12] == ["n/a", "n/a", "n/a"]
+    assert cells[13] == "0.0500"
+    done[br._key("grid", "config", "wdr-mpc per row (paper)", 0)] = dict(run, cost=80.0)
+    done[br._key("grid", "config", "robust box", 0)] = dict(run, cost=120.0)
+    rows = br.table(done, ["grid"], ["config"], [name], seeds=2)[2:]
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    assert cells[9:12] == ["+25.00 %", "-16.67 %", "0.50"]
