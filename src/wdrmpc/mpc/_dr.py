@@ -232,7 +232,7 @@ class PerSampleDR:
         probe = self._block(0)
         self._rows = int(probe.A_y.shape[0]) + self.n_con
         self._aux = int(probe.n_aux)
-        self._local: tuple[np.ndarray, np.ndarray] | None = None
+        self._local_union: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def n_con(self) -> int:
@@ -277,52 +277,46 @@ class PerSampleDR:
     def aux_per_step(self) -> int:
         return self._aux
 
+    def _local(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Slot ``t``'s entries in step-local terms: the row within the step's block, a
+        column code (``a`` for share ``a``, ``A + z`` for auxiliary ``z``, ``A + n_aux + i``
+        for margin ``i``; decoded by :meth:`_column_lut`) and the value."""
+        blk = self._block(t)
+        n_a, n_aux = self.n_rule, self._aux
+        a_y, a_z = sp.coo_array(blk.A_y), sp.coo_array(blk.A_z)
+        v_y, v_z = sp.coo_array(blk.value_y), sp.coo_array(blk.value_z)
+        n_blk = int(a_y.shape[0])
+        rows = np.concatenate([a_y.row, a_z.row, n_blk + v_y.row, n_blk + v_z.row,
+                               n_blk + np.arange(self.n_con)]).astype(np.int64)
+        codes = np.concatenate([a_y.col, n_a + a_z.col, v_y.col, n_a + v_z.col,
+                                n_a + n_aux + np.arange(self.n_con)]).astype(np.int64)
+        vals = np.concatenate([a_y.data, a_z.data, v_y.data, v_z.data, -np.ones(self.n_con)])
+        return rows, codes, vals
+
+    def _column_lut(self, cols: StepCols, aux0: int) -> np.ndarray:
+        """The model column of each step-local column code of :meth:`_local`."""
+        return np.concatenate([np.asarray(cols.alpha), aux0 + np.arange(self._aux),
+                               cols.u_v, cols.d_v, cols.u_g, cols.d_g]).astype(np.int64)
+
     def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
         blk = self._block(t)
-        a_y = sp.coo_array(blk.A_y)
-        a_z = sp.coo_array(blk.A_z)
-        v_y = sp.coo_array(blk.value_y)
-        v_z = sp.coo_array(blk.value_z)
-        n_blk = int(a_y.shape[0])
-        margins = np.concatenate([cols.u_v, cols.d_v, cols.u_g, cols.d_g])
-        val_rows = row0 + n_blk + np.arange(self.n_con)
-        rows = np.concatenate([
-            row0 + a_y.row, row0 + a_z.row,
-            row0 + n_blk + v_y.row, row0 + n_blk + v_z.row, val_rows,
-        ])
-        cols_all = np.concatenate([
-            cols.alpha[a_y.col], aux0 + a_z.col,
-            cols.alpha[v_y.col], aux0 + v_z.col, margins,
-        ])
-        vals = np.concatenate([a_y.data, a_z.data, v_y.data, v_z.data, -np.ones(self.n_con)])
+        rows, codes, vals = self._local(t)
         upper = np.concatenate([blk.b, -np.asarray(blk.value_const)])
         return StepEntries(
-            rows, cols_all, vals, np.full(upper.size, -INF), upper,
+            row0 + rows, self._column_lut(cols, aux0)[codes], vals,
+            np.full(upper.size, -INF), upper,
             np.asarray(blk.aux_lb, dtype=float),
             np.asarray(blk.aux_ub, dtype=float),
         )
 
     def _local_pattern(self) -> tuple[np.ndarray, np.ndarray]:
-        """Union over all slots of the entries in step-local terms, computed once: the row
-        within the step's block and a column code (``a`` for share ``a``, ``A + z`` for
-        auxiliary ``z``, ``A + n_aux + i`` for margin ``i``; :meth:`entries`' order)."""
-        if self._local is None:
-            n_a, n_aux = self.n_rule, self._aux
-            rows, codes = [], []
-            for t in range(self.samples.shape[1]):
-                blk = self._block(t)
-                a_y, a_z = sp.coo_array(blk.A_y), sp.coo_array(blk.A_z)
-                v_y, v_z = sp.coo_array(blk.value_y), sp.coo_array(blk.value_z)
-                n_blk = int(a_y.shape[0])
-                rows += [a_y.row, a_z.row, n_blk + v_y.row, n_blk + v_z.row,
-                         n_blk + np.arange(self.n_con)]
-                codes += [a_y.col, n_a + a_z.col, v_y.col, n_a + v_z.col,
-                          n_a + n_aux + np.arange(self.n_con)]
-            width = n_a + n_aux + self.n_con
-            keys = np.unique(np.concatenate(rows).astype(np.int64) * width
-                             + np.concatenate(codes).astype(np.int64))
-            self._local = (keys // width, keys % width)
-        return self._local
+        """Union over all slots of :meth:`_local`'s (row, column code) pairs, computed once."""
+        if self._local_union is None:
+            width = self.n_rule + self._aux + self.n_con
+            keys = np.unique(np.concatenate(
+                [r * width + c for r, c, _ in map(self._local, range(self.samples.shape[1]))]))
+            self._local_union = (keys // width, keys % width)
+        return self._local_union
 
     def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries:
         """Union of the entry patterns over all slots (blocks are computed once and cached),
@@ -330,9 +324,7 @@ class PerSampleDR:
         this step's rows and columns."""
         first = self.entries(0, cols, row0, aux0)
         rows_l, codes = self._local_pattern()
-        lut = np.concatenate([np.asarray(cols.alpha), aux0 + np.arange(self._aux),
-                              cols.u_v, cols.d_v, cols.u_g, cols.d_g]).astype(np.int64)
-        rows, cs = row0 + rows_l, lut[codes]
+        rows, cs = row0 + rows_l, self._column_lut(cols, aux0)[codes]
         order = np.lexsort((cs, rows))
         return StepEntries(rows[order], cs[order], np.zeros(rows.size), first.row_lower,
                            first.row_upper, first.aux_lower, first.aux_upper)
