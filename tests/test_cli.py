@@ -8,6 +8,7 @@ import json
 import pytest
 from typer.testing import CliRunner
 
+from wdrmpc import families
 from wdrmpc.cli import app
 
 runner = CliRunner()
@@ -205,7 +206,8 @@ def test_soft_fallback_run_prints_a_short_report_and_fails(tmp_path) -> None:
     assert "p.u. at bus" in res.output  # units and the bus
     assert "08:00" in res.output or "09:00" in res.output or ":00 (slot" in res.output
     rows = (out / "violations.csv").read_text().splitlines()
-    assert rows[0].startswith("t0,family,element,bus,step,slot,clock,amount,unit")
+    assert rows[0].startswith("t0,family,side,element,bus,step,slot,clock,amount,unit")
+    assert rows[1].split(",")[1] in families.names()  # a family of the registry
     assert len(rows) > len(report)
     summary = json.loads((out / "summary.json").read_text())
     assert "every AC power flow diverged" in summary["ac"]["error"]  # reported, not fatal

@@ -34,8 +34,8 @@ def _plain(loop, data, w, xi):
     out = []
     for i in range(w.shape[0]):
         e = np.zeros(w.shape[2])
-        worst = dict.fromkeys(("soc", "charging_power", "generator", "voltage", "substation"),
-                              0.0)
+        worst = dict.fromkeys(("soc", "charging_power", "generator", "curtailment", "voltage",
+                               "substation"), 0.0)
         for t in range(tl):
             fb = s1.gain * e
             pb = loop.pb[t] + fb
@@ -65,11 +65,13 @@ def _plain(loop, data, w, xi):
                  [st.capacity_mwh for st in loop.config.stations]),
                 ("charging_power", pb, [-st.p_discharge_max_mw for st in loop.config.stations],
                  [st.p_charge_max_mw for st in loop.config.stations]),
-                ("generator", pg, g_lo, g_hi),
+                ("generator", pg[:dg], g_lo[:dg], g_hi[:dg]),  # the DGs
+                ("curtailment", pg[dg:], g_lo[dg:], g_hi[dg:]),  # the PV units' curtailment
                 ("substation", p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
                 ("voltage", v, spec.v_min_pu, spec.v_max_pu),
             ):
-                amount = np.maximum(np.maximum(np.asarray(lo) - x, x - np.asarray(hi)), 0).max()
+                amount = np.maximum(np.maximum(np.asarray(lo) - x, x - np.asarray(hi)), 0).max(
+                    initial=0.0)
                 worst[key] = max(worst[key], float(amount))
         out.append(worst)
     return {k: np.array([o[k] for o in out]) for k in out[0]}
@@ -292,7 +294,8 @@ def test_evaluate_equals_plain_realisations(result) -> None:
     of drawing the same realisations and judging them with ``realise`` + ``violations``."""
     import dataclasses
 
-    from wdrmpc.evaluation import evaluate, joint_families
+    from wdrmpc.evaluation import evaluate
+    from wdrmpc.families import counted_names
 
     feeder, _, days, _ = _random_feeder_loop(result)
     cases = [(result.loop, result.data),
@@ -312,7 +315,7 @@ def test_evaluate_equals_plain_realisations(result) -> None:
                     bad[k] = np.r_[bad.get(k, np.zeros(0, dtype=bool)), v > 1e-7]
                     worst[k] = max(worst.get(k, 0.0), float(v.max()))
             joint = np.zeros(250, dtype=bool)
-            for k in joint_families(loop.spec):
+            for k in counted_names(loop.spec):
                 joint |= bad[k]
             bad["joint"] = joint
             for k, v in bad.items():

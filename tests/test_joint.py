@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from wdrmpc.config import Allocation, Reformulation
 from wdrmpc.dro import kappa, worst_case_cvar
 from wdrmpc.dro._allocation import RiskAllocation, iterative_update
 from wdrmpc.dro._level_cvar import (
@@ -70,11 +71,12 @@ def test_total_error_rows_are_exact_in_one_dimension() -> None:
     xi = rng.uniform(-0.2, 0.1, size=(25, 3))
     lo, hi = np.full(3, -0.3), np.full(3, 0.2)
     for beta in (0.9, 0.97):
-        lp = worst_case_cvar(xi, np.ones(3), beta, 0.01, support=(lo, hi), method="exact")
+        lp = worst_case_cvar(xi, np.ones(3), beta, 0.01, support=(lo, hi),
+                             method=Reformulation.EXACT)
         one = cvar_levels_1d(xi.sum(axis=1)[:, None], np.array([1 - beta]), 0.01,
                              np.array([hi.sum()]))[0]
         assert one == pytest.approx(lp, rel=1e-7, abs=1e-9)
-        kp, _ = kappa(xi, beta, 0.01, support=(lo, hi), method="exact")
+        kp, _ = kappa(xi, beta, 0.01, support=(lo, hi), method=Reformulation.EXACT)
         assert one == pytest.approx(kp, rel=1e-7, abs=1e-9)
 
 
@@ -171,7 +173,7 @@ def test_allocation_spends_at_most_the_budget_and_never_exceeds_the_box(short_38
     cfg, net, data = short_38
     planner = JointPlanner(cfg, net, data)
     plan = planner.allocate(2e-4, max_iter=6)
-    robust = planner.allocate(2e-4, method="robust")
+    robust = planner.allocate(2e-4, method=Allocation.ROBUST)
     cost = plan.loop.applied_cost()["total"]
     assert cost <= robust.loop.applied_cost()["total"] + 1e-9
     assert plan.allocation.total() <= 1 - cfg.risk.beta + 1e-12
@@ -225,16 +227,16 @@ def test_calibration_never_reads_the_test_days(short_38) -> None:
 
 
 def test_substation_counts_in_joint_when_its_limits_are_finite(short_38) -> None:
-    from wdrmpc.evaluation import joint_families
+    from wdrmpc.families import counted_names
     from wdrmpc.joint import JointPlanner
 
     cfg, net, data = short_38
     planner = JointPlanner(cfg, net, data)
     loop = planner.run(planner.robust(), 2e-4)
-    assert "substation" in joint_families(loop.spec)
+    assert "substation" in counted_names(loop.spec)
     free = dataclasses.replace(loop.spec, substation_p_min_mw=-np.inf,
                                substation_p_max_mw=np.inf)
-    assert "substation" not in joint_families(free)
+    assert "substation" not in counted_names(free)
 
 
 # ---------------------------------------------------------------- configuration

@@ -274,8 +274,9 @@ def test_violations_per_hour_add_up_to_the_reliability() -> None:
                      tests=400, rounds=1, ac_scenarios=0)
     rel = res.summary.reliability
     per_slot = rel.violated_per_slot
-    assert set(per_slot) == {"joint", "soc", "charging_power", "generator", "voltage",
-                             "substation"}
+    # its PV units are curtailable: curtailment is a family of its own, apart from the DGs'
+    assert set(per_slot) == {"joint", "soc", "charging_power", "generator", "curtailment",
+                             "voltage", "substation"}
     for k, shares in per_slot.items():
         assert len(shares) == 6
         missed = 1.0 - rel.rate(k)  # a realisation violating in some slot

@@ -45,7 +45,7 @@ def test_the_file_is_the_typed_summary_and_reads_back(small) -> None:
     res, path = small
     data = _file(small)
     assert next(iter(data)) == "schema_version"
-    assert data["schema_version"] == SCHEMA_VERSION == 1
+    assert data["schema_version"] == SCHEMA_VERSION == 2
     assert data == json.loads(json.dumps(res.summary.as_dict(), default=json_default))
     back = read_summary(path)
     assert back.as_dict() == data  # key for key, in the file's order
@@ -60,12 +60,14 @@ def test_the_file_is_the_typed_summary_and_reads_back(small) -> None:
 def test_a_summary_written_before_the_version_field_reads_as_version_1(small) -> None:
     data = _file(small)
     old = {k: v for k, v in data.items() if k != "schema_version"}
-    assert RunSummary.from_dict(old).as_dict() == data
+    back = RunSummary.from_dict(old)
+    assert back.schema_version == 1  # its keys keep version 1's meanings
+    assert back.as_dict() == {**data, "schema_version": 1}
 
 
 @pytest.mark.parametrize(("change", "match"), [
-    (lambda d: d.update(schema_version=2), r"schema version 2, newer than this wdrmpc "
-                                           r"reads \(1\): upgrade wdrmpc"),
+    (lambda d: d.update(schema_version=3), r"schema version 3, newer than this wdrmpc "
+                                           r"reads \(2\): upgrade wdrmpc"),
     (lambda d: d.update(schema_version="1"), r"schema_version = '1' is not a version number"),
     (lambda d: d["reliability"].update(foo=1.0), r"summary.json.reliability: unknown key\(s\) "
                                                  r"\['foo'\]"),
@@ -166,7 +168,7 @@ def test_a_sweep_resumes_a_summary_without_version(small, tmp_path) -> None:
     point = tmp_path / "out" / "points" / done
     point.mkdir(parents=True)
     (point / "summary.json").write_text(json.dumps(
-        {**data, "schema_version": 2}), encoding="utf-8")
+        {**data, "schema_version": 3}), encoding="utf-8")
     with pytest.raises(SummaryError, match=rf"{re.escape(str(point))}.*delete "
                                            rf"{re.escape(str(point))} to compute"):
         run_sweep(spec_path, tmp_path / "out")
@@ -180,7 +182,8 @@ def test_a_sweep_resumes_a_summary_without_version(small, tmp_path) -> None:
     result = run_sweep(spec_path, tmp_path / "out")
     assert result.computed == ()
     assert len(result.skipped) == 2
-    assert result.frame["schema_version"].tolist() == [1, 1]  # the old one read as version 1
+    # the old one read as version 1, the other as the version it was written in
+    assert sorted(result.frame["schema_version"].tolist()) == [1, SCHEMA_VERSION]
     assert result.frame["cost.total"].tolist() == [data["cost"]["total"]] * 2
 
 

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any, NoReturn, ParamSpec, TypeVar
 
 import typer
 
+from wdrmpc import families
 from wdrmpc.config import BUILTIN_CONFIGS, Allocation, Target
 
 if TYPE_CHECKING:
@@ -400,10 +401,9 @@ def _summary_table(s: RunSummary) -> Any:
         if risk.estimate_joint is not None:
             table.add_row("joint, held-out training days", f"{risk.estimate_joint:.4f}")
     rel = s.reliability
-    for key, value in (("joint", rel.joint), ("soc", rel.soc),
-                       ("charging_power", rel.charging_power), ("generator", rel.generator),
-                       ("voltage", rel.voltage), ("voltage_unbalance", rel.voltage_unbalance)):
-        if value is not None:  # voltage_unbalance: three-phase feeders only
+    for key in ("joint", *families.names()):
+        value = getattr(rel, key)
+        if value is not None:  # a family the grid has (voltage_unbalance: three phases)
             table.add_row(f"reliability {key}", f"{value:.4f}")
     table.add_row("reliability joint, 95 % interval", f"+/- {rel.ci95['joint']:.4f}")
     table.add_row("tests x rounds", f"{s.n_tests} x {rel.n_rounds}")

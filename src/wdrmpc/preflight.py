@@ -263,7 +263,7 @@ def _blocking(periods: list[Any], cfg: ScenarioConfig) -> dict[str, Any]:
     fams: dict[str, Any] = {}
     for p in periods:
         for v in p.violation_details:  # every step: a later step can block a period
-            f = fams.setdefault(v.family, {"element": v.element, "buses": set(),
+            f = fams.setdefault(v.limit, {"element": v.element, "buses": set(),
                                            "slots": set(), "worst": None})
             f["buses"].add(v.bus)
             f["slots"].add(v.slot)

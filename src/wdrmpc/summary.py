@@ -42,6 +42,7 @@ import numpy as np
 
 from wdrmpc.config import Formulation, Method, TubeMode
 from wdrmpc.errors import SummaryError
+from wdrmpc.families import names
 
 __all__ = ["SCHEMA_VERSION", "ACSection", "CostSection", "PeriodsSection", "ReliabilitySection",
            "RiskSection", "RunSummary", "SoftPeriod", "Stage2Section", "TimingSection",
@@ -50,7 +51,10 @@ __all__ = ["SCHEMA_VERSION", "ACSection", "CostSection", "PeriodsSection", "Reli
 #: Version of the layout :meth:`RunSummary.as_dict` writes. Raise it when a key changes
 #: meaning or disappears (adding a key keeps the version); a file without the field was
 #: written with version 1.
-SCHEMA_VERSION = 1
+#: 2: ``reliability.generator`` counts the DGs only (PV curtailment is its own
+#: ``curtailment``), and a soft period's substation and curtailment rows are named for
+#: their families (``periods.soft_summary``)
+SCHEMA_VERSION = 2
 
 _T = TypeVar("_T")
 _IF_SET = "written only when set"
@@ -184,9 +188,13 @@ class ReliabilitySection(_Section):
     run, jointly and per constraint family (:class:`wdrmpc.evaluation.Reliability`)."""
 
     joint: float
+    # one rate per family of wdrmpc.families.REGISTRY (tests/test_summary.py checks it)
     soc: float
     charging_power: float
+    #: the DGs' output limits (PV curtailment is ``curtailment``)
     generator: float
+    #: grids with a curtailable PV unit: its curtailment within ``[0, output]``
+    curtailment: IfSet[float] = None
     voltage: float
     #: three-phase feeders with unbalance limits: the voltage-unbalance limits
     voltage_unbalance: IfSet[float] = None
@@ -194,7 +202,7 @@ class ReliabilitySection(_Section):
     substation: float
     #: half-width of the 95 % interval of each rate
     ci95: Mapping[str, float]
-    #: the largest violation seen per family (MWh, MW, MW, p.u., MW)
+    #: the largest violation seen per family, in the family's unit
     max_violation: Mapping[str, float]
     n_tests: int
     n_rounds: int
@@ -205,9 +213,7 @@ class ReliabilitySection(_Section):
 
     def rate(self, family: str) -> float:
         """The reliability of ``joint`` or of one family, by name."""
-        value = getattr(self, family, None) if family in (
-            "joint", "soc", "charging_power", "generator", "voltage", "voltage_unbalance",
-            "substation") else None
+        value = getattr(self, family, None) if family in ("joint", *names()) else None
         if not isinstance(value, float | int):
             raise KeyError(f"no reliability rate {family!r} in this summary")
         return float(value)
@@ -361,6 +367,9 @@ class ACSection(_Section):
 class RunSummary(_Section):
     """Everything a run reports, typed; ``as_dict()`` is ``summary.json``."""
 
+    #: the layout's version: this wdrmpc's for a run, a file's own when read (a version-1
+    #: file keeps its meanings, e.g. ``reliability.generator`` with PV curtailment)
+    schema_version: int = SCHEMA_VERSION
     case: str
     method: Method
     formulation: Formulation
@@ -380,13 +389,9 @@ class RunSummary(_Section):
     #: None: the AC check was skipped
     ac: IfSet[ACSection] = None
 
-    def as_dict(self) -> dict[str, Any]:
-        """``summary.json``: ``schema_version``, then every section."""
-        return {"schema_version": SCHEMA_VERSION, **super().as_dict()}
-
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "summary") -> Self:
-        """Read a summary of schema version 1 (with or without its ``schema_version``)."""
+        """Read a summary of schema version 1 or 2 (with or without its ``schema_version``)."""
         version = data.get("schema_version", 1)
         if isinstance(version, bool) or not isinstance(version, int) or version < 1:
             raise SummaryError(f"{where}: schema_version = {version!r} is not a version number "
@@ -395,8 +400,7 @@ class RunSummary(_Section):
             raise SummaryError(
                 f"{where} has summary schema version {version}, newer than this wdrmpc "
                 f"reads ({SCHEMA_VERSION}): upgrade wdrmpc, or rerun the run with this one")
-        return super().from_dict({k: v for k, v in data.items() if k != "schema_version"},
-                                 where)
+        return super().from_dict({**data, "schema_version": version}, where)
 
     def without_config(self) -> RunSummary:
         """The same summary without the embedded configuration."""

@@ -32,8 +32,8 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from wdrmpc.evaluation._ac_tally import ACTally
-from wdrmpc.evaluation._families import _TOL
 from wdrmpc.evaluation._reliability import _test_days, realise
+from wdrmpc.families import TOL as _TOL
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData

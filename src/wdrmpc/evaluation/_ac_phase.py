@@ -31,8 +31,8 @@ import numpy as np
 from wdrmpc.errors import WdrmpcError
 from wdrmpc.evaluation._ac import reactive_injections
 from wdrmpc.evaluation._ac_tally import ACTally
-from wdrmpc.evaluation._families import _TOL
 from wdrmpc.evaluation._reliability import _test_days, realise
+from wdrmpc.families import TOL as _TOL
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData

@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wdrmpc.evaluation import _unbalance as _ub
-from wdrmpc.evaluation._families import _TOL, DIAGNOSTICS, families, joint_families
+from wdrmpc.evaluation._state import device_limits, slot_state
+from wdrmpc.families import TOL, Family, counted_names, present
 
 if TYPE_CHECKING:
     from wdrmpc.simulation import ClosedLoop
@@ -100,7 +100,7 @@ def fold_days(x: np.ndarray) -> _Fold:
 
 @dataclass(frozen=True, eq=False)
 class _VoltageGroups:
-    """Non-root nodes grouped by identical rows of ``[M_res F | M_rule | M_st]``.
+    """Non-root nodes grouped by family and identical rows of ``[M_res F | M_rule | M_st]``.
 
     Nodes of one group have the same voltage deviation in every realisation, so only the
     highest and lowest nominal voltage of each group and slot can be the worst.
@@ -112,7 +112,10 @@ class _VoltageGroups:
     v_hi: np.ndarray  # (Tl, G) highest nominal voltage of the group per slot
     v_lo: np.ndarray  # (Tl, G)
     label: np.ndarray  # (L,) group of each non-root node
-    unbalance: np.ndarray | None = None  # (G,) whether a group is of unbalance nodes
+    #: the network families (:attr:`wdrmpc.families.Family.rows`) and the position among
+    #: them of each group's family, ``(G,)``
+    families: tuple[Family, ...] = ()
+    owner: np.ndarray | None = None
 
     @property
     def n_groups(self) -> int:
@@ -126,8 +129,11 @@ def voltage_groups(loop: ClosedLoop, fold: _Fold) -> _VoltageGroups:
     m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
     m_st = spec.sensitivity_to(spec.station_nodes)[1:]
     rows = np.hstack([m_res, m_rule, m_st])
-    kind = np.isin(np.arange(1, rows.shape[0] + 1), _ub.unbalance_nodes(spec))
-    if kind.any():  # three phases: an unbalance node never groups with a voltage node
+    net = tuple(f for f in present(spec) if f.rows is not None)
+    kind = np.full(rows.shape[0], -1, dtype=np.int64)  # each non-root node's family
+    for i, f in enumerate(net):
+        kind[f.nodes(spec) - 1] = i
+    if len(net) > 1:  # a node of one family never groups with another family's
         rows = np.hstack([rows, kind[:, None]])
     if rows.shape[0] == 0:
         label = np.zeros(0, dtype=np.int64)
@@ -142,7 +148,8 @@ def voltage_groups(loop: ClosedLoop, fold: _Fold) -> _VoltageGroups:
     np.maximum.at(v_hi.T, label, v.T)
     np.minimum.at(v_lo.T, label, v.T)
     return _VoltageGroups(w_res=m_res[first], w_rule=m_rule[first], w_st=m_st[first],
-                          v_hi=v_hi, v_lo=v_lo, label=label, unbalance=kind[first])
+                          v_hi=v_hi, v_lo=v_lo, label=label, families=net,
+                          owner=kind[first])
 
 
 #: A group whose bound over the chunk keeps it this far (p.u.) inside both limits cannot
@@ -217,7 +224,6 @@ def fold_violations(
     ``joint`` -> ``(Tl,)`` counts), also add the realisations violating it in each slot."""
     spec = loop.spec
     stage1 = loop.stage1
-    cfg = loop.config
     pg, alpha = loop.pg, loop.alpha
     pb_nom, soc_nom, p0_nom = loop.pb, loop.soc, loop.p0
     tl, n_gen = pg.shape
@@ -231,14 +237,9 @@ def fold_violations(
     rows = np.arange(n) if day_of is None else np.asarray(day_of, dtype=np.int64)
     if rows.shape != (n,):
         raise ValueError(f"day_of has shape {rows.shape}; expected ({n},)")
-    st = cfg.stations
-    col = lambda x: np.asarray(x, dtype=float).reshape(-1, 1)  # noqa: E731
-    lo_soc = col([x.soc_min_mwh for x in st])
-    hi_soc = col([x.capacity_mwh for x in st])
-    p_ch = col([x.p_charge_max_mw for x in st])
-    p_dch = col([x.p_discharge_max_mw for x in st])
-    a_cl = col(stage1.a_cl)
-    gain = col(stage1.gain)
+    lim = device_limits(loop)
+    a_cl = np.asarray(stage1.a_cl, dtype=float).reshape(-1, 1)
+    gain = np.asarray(stage1.gain, dtype=float).reshape(-1, 1)
     g_lims = spec.gen_limits()
     g_lo_all, g_hi_all = g_lims[0][:tl], g_lims[1][:tl]  # (Tl, G)
     cut, n_dg = spec.curtail_pv, spec.n_dg
@@ -251,8 +252,12 @@ def fold_violations(
     up = groups.v_hi - spec.v_max_pu  # (Tl, G): violation above = up + dV
     dn = spec.v_min_pu - groups.v_lo  # below = dn - dV
     share0 = 1.0 - alpha[:, :n_gen].sum(axis=1)  # substation's share of 1^T xi per slot
-    out = {k: np.zeros(n) for k in (*families(spec), *DIAGNOSTICS)}
-    kinds = _ub.group_kinds(groups.unbalance)  # per family: "voltage" (and "..._unbalance")
+    fams = present(spec)
+    devices = [f for f in fams if f.rows is None]
+    owner = np.zeros(groups.n_groups, dtype=np.int64) if groups.owner is None else groups.owner
+    network = [(f, owner == i, f.scale(spec)) for i, f in enumerate(groups.families)]
+    in_joint = counted_names(spec)
+    out = {f.name: np.zeros(n) for f in fams}
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         c = b - a
@@ -268,11 +273,7 @@ def fold_violations(
             np.multiply(gain, e, out=fb)  # K e(t)
             s = feats[t, n_p]
             pb = pb_nom[t][:, None] + fb
-            slot = {"charging_power": np.maximum(-p_dch - pb, pb - p_ch).max(axis=0,
-                                                                            initial=0.0)}
             e = a_cl * e + w_c[t]
-            soc = soc_nom[t + 1][:, None] + e
-            slot["soc"] = np.maximum(lo_soc - soc, soc - hi_soc).max(axis=0, initial=0.0)
             pg_t = pg[t][:, None] - alpha[t, :n_gen][:, None] * s
             g_lo = np.broadcast_to(g_lo_all[t][:, None], pg_t.shape)
             if cut.size:  # a curtailment unit curtails at most what its PV unit produces
@@ -282,19 +283,18 @@ def fold_violations(
             if firm.size:  # a setpoint holds while the unit produces it: c + xi_r >= 0
                 g_hi = g_hi.copy()
                 g_hi[firm_g] = np.minimum(own[idx, t][:, firm].T, 0.0)
-            slot["generator"] = np.maximum(g_lo - pg_t, pg_t - g_hi).max(axis=0, initial=0.0)
-            p0_t = p0_nom[t] - share0[t] * s + fb.sum(axis=0)
-            slot["substation"] = np.maximum(spec.substation_p_min_mw - p0_t,
-                                            p0_t - spec.substation_p_max_mw)
-            for fam, g in kinds:
-                slot[fam] = np.zeros(c)
-                _voltage_slot(weights[t][g], up[t][g], dn[t][g], feats[t], slot[fam])
-            if len(kinds) > 1:  # the unbalance nodes read it scaled (mpc.PhaseSpec)
-                slot["voltage_unbalance"] /= _ub.unbalance_scale(spec)
+            state = slot_state(lim, soc=soc_nom[t + 1][:, None] + e, pb=pb, pg=pg_t,
+                               pg_lo=g_lo, pg_hi=g_hi,
+                               p0=p0_nom[t] - share0[t] * s + fb.sum(axis=0))
+            slot = {f.name: f.slot_violation(state) for f in devices}
+            for f, g, scale in network:
+                amount = np.zeros(c)
+                _voltage_slot(weights[t][g], up[t][g], dn[t][g], feats[t], amount)
+                slot[f.name] = amount / scale if scale != 1.0 else amount
             for k, amount in slot.items():
                 np.maximum(o[k], amount, out=o[k])
             if per_slot is not None:
-                _count_slot(per_slot, slot, t, joint_families(spec))
+                _count_slot(per_slot, slot, t, in_joint)
     return {k: np.maximum(v, 0.0) for k, v in out.items()}
 
 
@@ -303,7 +303,7 @@ def _count_slot(per_slot: dict[str, np.ndarray], slot: dict[str, np.ndarray], t:
     """Add the realisations violating each family (and any joint one) in slot ``t``."""
     joint = None
     for k, amount in slot.items():
-        bad = amount > _TOL
+        bad = amount > TOL
         per_slot[k][t] += int(bad.sum())
         if k in in_joint:
             joint = bad if joint is None else joint | bad

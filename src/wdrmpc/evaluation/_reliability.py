@@ -20,27 +20,21 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wdrmpc.evaluation import _unbalance as _ub
+from wdrmpc.evaluation._fast import fast_violations, fold_days, fold_violations, voltage_groups
+from wdrmpc.evaluation._state import device_limits, slot_state
+from wdrmpc.families import TOL, counted, counted_names, present
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
     from wdrmpc.simulation import ClosedLoop
 
-from wdrmpc.evaluation._families import _TOL, DIAGNOSTICS, FAMILIES, families, joint_families
-from wdrmpc.evaluation._fast import fast_violations, fold_days, fold_violations, voltage_groups
-
 __all__ = [
-    "DIAGNOSTICS",
-    "FAMILIES",
-    "families",
     "Realisations",
     "Reliability",
-    "evaluate",
     "clean_pairs",
-    "fast_violations",
+    "evaluate",
     "in_sample_joint",
     "joint_failures",
-    "joint_families",
     "realise",
     "violations",
 ]
@@ -69,9 +63,10 @@ class Reliability:
 
     ``rates`` maps ``joint`` and each family to the mean over rounds; ``ci95`` to the
     half-width of a 95 % interval (binomial with the effective sample size, see
-    :func:`evaluate`); ``max_violation`` to the largest violation seen (MWh, MW, MW,
-    p.u.). ``substation`` (realised import within its limits) is reported but not part
-    of ``joint`` (see :data:`DIAGNOSTICS`).
+    :func:`evaluate`); ``max_violation`` to the largest violation seen (in each family's
+    unit, :data:`wdrmpc.families.REGISTRY`). ``joint`` counts the families of
+    :func:`wdrmpc.families.counted` (the substation only where one of its limits is
+    finite).
     """
 
     rates: dict[str, float]
@@ -168,27 +163,26 @@ def _injections(
 
 
 def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
-    """Largest violation per test and family over the run (0 where none), shape (n,)."""
-    cfg = loop.config
+    """Largest violation per test and family over the run (0 where none), shape (n,):
+    every family of :func:`wdrmpc.families.present`, measured as it declares."""
     spec = loop.spec
-    st = cfg.stations
-    lo_soc = np.array([s.soc_min_mwh for s in st])
-    hi_soc = np.array([s.capacity_mwh for s in st])
-    p_ch = np.array([s.p_charge_max_mw for s in st])
-    p_dch = np.array([s.p_discharge_max_mw for s in st])
-
-    def over(x: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float) -> np.ndarray:
-        amount = np.maximum(np.maximum(lo - x, x - hi), 0.0)
-        out: np.ndarray = amount.reshape(amount.shape[0], -1).max(axis=1, initial=0.0)
-        return out
-
-    return {
-        "soc": over(real.soc, lo_soc, hi_soc),
-        "charging_power": over(real.pb, -p_dch, p_ch),
-        "generator": over(real.pg, real.pg_min, real.pg_max),
-        "substation": over(real.p0, spec.substation_p_min_mw, spec.substation_p_max_mw),
-        **_ub.voltage_families(spec, real.v, over),
-    }
+    fams = present(spec)
+    n, tl = real.pg.shape[:2]
+    out = {f.name: np.zeros(n) for f in fams}
+    limits = device_limits(loop)
+    for t in range(tl):
+        state = slot_state(limits, soc=real.soc[:, t].T, pb=real.pb[:, t].T,
+                           pg=real.pg[:, t].T, pg_lo=real.pg_min[:, t].T,
+                           pg_hi=real.pg_max[:, t].T, p0=real.p0[:, t])
+        for f in fams:
+            if not f.network:
+                np.maximum(out[f.name], f.slot_violation(state), out=out[f.name])
+    for f in fams:
+        if f.network:
+            v = real.v[:, :, f.nodes(spec)]
+            amount = np.maximum(np.maximum(spec.v_min_pu - v, v - spec.v_max_pu), 0.0)
+            out[f.name] = amount.reshape(n, -1).max(axis=1, initial=0.0) / f.scale(spec)
+    return out
 
 
 def _test_days(data: ScenarioData, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -219,15 +213,15 @@ def evaluate(
     interval is at least as wide as theirs. With several rounds
     the interval across rounds is reported when it is wider.
     """
-    in_joint = joint_families(loop.spec)
+    in_joint = counted_names(loop.spec)
     # the PV errors of a test are one of the held-out days: fold and group once, on them
     tl = loop.pg.shape[0]
     days = np.asarray(data.pv_errors_test, dtype=float)[:, :tl]
     fold = fold_days(loop.spec.network_errors(days))
     groups = voltage_groups(loop, fold)
-    fams = families(loop.spec)
-    per_round: dict[str, list[float]] = {k: [] for k in ("joint", *fams, *DIAGNOSTICS)}
-    worst = dict.fromkeys((*fams, *DIAGNOSTICS), 0.0)
+    fams = present(loop.spec)
+    per_round: dict[str, list[float]] = {k: [] for k in ("joint", *(f.name for f in fams))}
+    worst = {f.name: 0.0 for f in fams}
     per_slot = {k: np.zeros(tl, dtype=np.int64) for k in per_round}
     for _ in range(rounds):
         ok = {k: 0 for k in per_round}
@@ -239,7 +233,7 @@ def evaluate(
             viol = fold_violations(loop, w, days, day_of, fold, groups, 16384, per_slot)
             joint = np.zeros(n, dtype=bool)
             for k, amount in viol.items():
-                bad = amount > _TOL
+                bad = amount > TOL
                 ok[k] += int(n - bad.sum())
                 if k in in_joint:
                     joint |= bad
@@ -252,13 +246,13 @@ def evaluate(
     rates = {k: float(v.mean()) for k, v in arrays.items()}
     n_days = int(np.asarray(data.pv_errors_test).shape[0])
     n_total = tests * rounds
-    n_eff = {k: n_total for k in per_round}
-    for k in ("generator", "voltage", "substation", "voltage_unbalance"):
-        if k in n_eff:
-            n_eff[k] = min(n_total, n_days)
+    n_eff = {"joint": n_total}
+    for f in fams:  # a family of the PV errors has as many independent draws as test days
+        n_eff[f.name] = min(n_total, n_days) if f.reads_pv_days else n_total
     ci = {k: float(1.96 * np.sqrt(max(r * (1 - r), 0.0) / n_eff[k])) for k, r in rates.items()}
-    ci["joint"] = max(ci["joint"], ci["generator"], ci["voltage"],
-                      ci.get("voltage_unbalance", 0.0))
+    # joint fails where any family it counts fails: at least as wide as each of theirs
+    ci["joint"] = max([ci["joint"], *(ci[f.name] for f in counted(loop.spec)
+                                      if f.reads_pv_days)])
     if rounds > 1:
         for k, v in arrays.items():
             ci[k] = max(ci[k], float(1.96 * v.std(ddof=1) / np.sqrt(rounds)))
@@ -273,8 +267,8 @@ def joint_failures(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray, *,
     (:func:`fast_violations`, same arguments)."""
     viol = fast_violations(loop, w, xi, day_of=day_of)
     bad = np.zeros(np.asarray(w).shape[0], dtype=bool)
-    for k in joint_families(loop.spec):
-        bad |= viol[k] > _TOL
+    for k in counted_names(loop.spec):
+        bad |= viol[k] > TOL
     return bad
 
 

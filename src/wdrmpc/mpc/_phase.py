@@ -43,7 +43,6 @@ whole model stays affine in the injections as the single-phase one is.
 
 from __future__ import annotations
 
-import dataclasses
 import weakref
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -55,11 +54,10 @@ from wdrmpc.mpc._lp import Triplets
 from wdrmpc.mpc._rows import ReducedTree
 
 if TYPE_CHECKING:
-    from wdrmpc.mpc._result import Violation
     from wdrmpc.mpc._spec import Stage2Spec
     from wdrmpc.network import LinDist3Flow, PhaseNetwork
 
-__all__ = ["PhaseSpec", "add_sensitivity_entries", "phase_violation", "phase_voltages",
+__all__ = ["PhaseSpec", "add_sensitivity_entries", "phase_element", "phase_voltages",
            "star_tree"]
 
 _OPERATORS: weakref.WeakKeyDictionary[PhaseNetwork, LinDist3Flow] = weakref.WeakKeyDictionary()
@@ -153,19 +151,15 @@ def add_sensitivity_entries(
         add(m_rows, alpha, spec.sensitivity_to(spec.rule_nodes)[nodes], -1.0)
 
 
-def phase_violation(spec: Stage2Spec, node: int, v: Violation) -> Violation:
-    """A soft-fallback voltage violation of a three-phase spec, named for its node: the
-    phase (``"phase c of bus"``), the balanced node (``"phase mean of bus"``), or the
-    unbalance family (``"voltage unbalance upper"``, in p.u. of deviation)."""
+def phase_element(spec: Stage2Spec, node: int) -> str:
+    """The element a three-phase spec's node is, in words: its phase (``"phase c of
+    bus"``), a balanced injection node (``"phase mean of bus"``), or an unbalance node's
+    phase (``"phase a of bus"``)."""
     ph = spec.phases
     assert ph is not None
     name = ph.names[node] if node < len(ph.names) else ""
     suffix = name.rpartition(".")[2]
     if node in set(ph.unbalance.tolist()):
-        side = v.family.rpartition(" ")[2]
-        return dataclasses.replace(
-            v, family=f"voltage unbalance {side}", element=f"phase {suffix[-1]} of bus",
-            label=f"phase-voltage unbalance limit, {side} side (with DR-CVaR margin)",
-            amount=v.amount / ph.unbalance_scale)
+        return f"phase {suffix[-1]} of bus"
     phase = {"1": "a", "2": "b", "3": "c"}.get(suffix, "mean")
-    return dataclasses.replace(v, element=f"phase {phase} of bus")
+    return f"phase {phase} of bus"

@@ -8,8 +8,19 @@ from enum import Enum
 
 import numpy as np
 
-from wdrmpc.mpc._phase import phase_violation
-from wdrmpc.mpc._spec import Stage2Spec, margin_unit
+from wdrmpc.families import (
+    CURTAILMENT,
+    GENERATOR,
+    SOC,
+    SUBSTATION,
+    VOLTAGE,
+    VOLTAGE_UNBALANCE,
+    Family,
+    Side,
+    by_name,
+)
+from wdrmpc.mpc._phase import phase_element
+from wdrmpc.mpc._spec import Stage2Spec
 
 __all__ = ["PeriodResult", "PeriodStatus", "PlanVoltages", "Violation", "describe_violations"]
 
@@ -28,14 +39,21 @@ class PeriodStatus(str, Enum):  # noqa: UP042 (str(status) names the member, as 
 class Violation:
     """One element of a soft-fallback period that needed slack."""
 
-    family: str  # voltage upper/lower, generator upper/lower, SoC lower/upper
-    label: str  # the family in words, e.g. "voltage upper limit (with DR-CVaR margin)"
-    element: str  # "bus", "generator at bus", "station at bus"
+    family: str  # a family's name (wdrmpc.families.REGISTRY): "voltage", "soc", ...
+    side: Side
+    label: str  # the rows in words, e.g. "voltage upper limit (with DR-CVaR margin)"
+    element: str  # "bus", "generator at bus", "station at bus", "phase a of bus"
     bus: int | str  # a three-phase feeder's bus whose OpenDSS name is not a number: the name
     step: int  # horizon step of the period
     slot: int  # absolute slot t0 + step
     amount: float
-    unit: str  # p.u., MW or MWh
+    unit: str  # the family's: p.u., MW or MWh
+
+    @property
+    def limit(self) -> str:
+        """The side of the family's limits in words, as reports group them
+        (``"voltage lower"``, ``"SoC upper"``)."""
+        return by_name(self.family).limit(self.side)
 
     def __str__(self) -> str:
         return (f"{self.label} violated by {self.amount:.3g} {self.unit} at step {self.step} "
@@ -64,37 +82,45 @@ class PeriodResult:
         return self.update_s + self.solve_s
 
 
+#: The soft problem's slack columns: the side of the limit each relaxes.
+_SLACK_SIDE = {"s_vu": Side.UPPER, "s_vl": Side.LOWER, "s_gu": Side.UPPER,
+               "s_gl": Side.LOWER, "s_zh": Side.UPPER, "s_zl": Side.LOWER}
+
+
+def _margin_family(spec: Stage2Spec, i: int) -> Family:
+    """The family of margin row ``i``: a DG's, a PV unit's curtailment, the substation."""
+    if i >= spec.gen_nodes.size:
+        return SUBSTATION
+    return CURTAILMENT if i >= spec.n_dg else GENERATOR
+
+
 def describe_violations(spec: Stage2Spec, t0: int, slack: dict[str, np.ndarray]
                         ) -> tuple[Violation, ...]:
     """Every element of a soft period's plan that needed slack, by family."""
     lines = spec.row_nodes  # slack column i of a voltage family is row node i
     units = np.concatenate([spec.gen_nodes, [0] if spec.substation_in_rule else []])
-    names = {
-        "s_vu": ("voltage upper", "voltage upper limit (with DR-CVaR margin)", "bus", lines,
-                 "p.u."),
-        "s_vl": ("voltage lower", "voltage lower limit (with DR-CVaR margin)", "bus", lines,
-                 "p.u."),
-        "s_gu": ("generator upper", "generator upper limit (with DR-CVaR margin)",
-                 "generator at bus", units, "MW"),
-        "s_gl": ("generator lower", "generator lower limit (with DR-CVaR margin)",
-                 "generator at bus", units, "MW"),
-        "s_zl": ("SoC lower", "tightened SoC set, lower side", "station at bus",
-                 spec.station_nodes, "MWh"),
-        "s_zh": ("SoC upper", "tightened SoC set, upper side", "station at bus",
-                 spec.station_nodes, "MWh"),
-    }
+    unbalance = set(spec.unbalance_nodes.tolist())
     out = []
     for key, values in slack.items():
-        family, label, kind, nodes, unit = names[key]
+        side = _SLACK_SIDE[key]
         for k, i in zip(*np.nonzero(values > _SLACK_TOL), strict=True):
-            what, element = (margin_unit(spec, int(i), label) if key in ("s_gu", "s_gl")
-                             else (label, kind))
-            v = Violation(
-                family=family, label=what, element=element, bus=spec.bus_label(int(nodes[i])),
-                step=int(k), slot=t0 + int(k), amount=float(values[k, i]), unit=unit,
-            )
-            out.append(v if spec.phases is None or kind != "bus"
-                       else phase_violation(spec, int(nodes[i]), v))
+            amount = float(values[k, i])
+            if key in ("s_vu", "s_vl"):
+                node = int(lines[i])
+                fam = VOLTAGE_UNBALANCE if node in unbalance else VOLTAGE
+                element = (fam.element if spec.phases is None
+                           else phase_element(spec, node))
+                amount /= fam.scale(spec)
+            elif key in ("s_gu", "s_gl"):
+                node, fam = int(units[i]), _margin_family(spec, int(i))
+                element = fam.element
+            else:
+                node, fam = int(spec.station_nodes[i]), SOC
+                element = fam.element
+            out.append(Violation(
+                family=fam.name, side=side, label=fam.row_label(side), element=element,
+                bus=spec.bus_label(node), step=int(k), slot=t0 + int(k), amount=amount,
+                unit=fam.unit))
     return tuple(out)
 
 

@@ -12,7 +12,7 @@ from wdrmpc.config import bus_key
 if TYPE_CHECKING:
     from wdrmpc.mpc._phase import PhaseSpec
 
-__all__ = ["Stage2Spec", "cost_parts", "margin_unit"]
+__all__ = ["Stage2Spec", "cost_parts"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -110,6 +110,57 @@ class Stage2Spec:
     def n_dg(self) -> int:
         """The dispatchable generators (the generators that are not PV curtailment)."""
         return int(self.gen_nodes.size - self.curtail_pv.size)
+
+    @property
+    def n_curtailment(self) -> int:
+        """The PV curtailment units (the last generators)."""
+        return int(self.curtail_pv.size)
+
+    @property
+    def unbalance_nodes(self) -> np.ndarray:
+        """The spec nodes that read a phase's deviation from its bus's mean (the
+        ``voltage_unbalance`` family's rows; :class:`~wdrmpc.mpc.PhaseSpec`); none on a
+        single-phase tree."""
+        if self.phases is None:
+            return np.zeros(0, dtype=np.int64)
+        return np.asarray(self.phases.unbalance, dtype=np.int64)
+
+    @property
+    def unbalance_scale(self) -> float:
+        """An unbalance node's reading per p.u. of deviation (``half / u_max``; 1 without
+        unbalance nodes)."""
+        return 1.0 if self.phases is None else float(self.phases.unbalance_scale)
+
+    @property
+    def voltage_nodes(self) -> np.ndarray:
+        """The spec nodes that are a voltage magnitude: every node of a tree; a
+        three-phase feeder's phase nodes (its balanced injection nodes read their
+        phases' mean and its unbalance nodes a deviation: neither is a voltage)."""
+        n = self.n_nodes if self.phases is None else self.phases.n_phase_nodes
+        return np.arange(n, dtype=np.int64)
+
+    @property
+    def node_names(self) -> np.ndarray:
+        """Each spec node as a user names it: its bus number, or on a three-phase feeder
+        ``"bus.phase"`` as OpenDSS names the phase (``"632.1"``)."""
+        if self.phases is not None:
+            return np.asarray(self.phases.names)
+        return np.asarray(self.bus_ids if self.bus_ids is not None else np.arange(self.n_nodes))
+
+    @property
+    def voltage_model(self) -> str:
+        """The linear power flow the spec's voltages come from."""
+        return "LinDistFlow" if self.phases is None else "LinDist3Flow"
+
+    def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
+        """``(..., U)`` each unbalance node's phase deviation from its bus's mean voltage
+        (p.u.) from the spec nodes' readings ``v`` ``(..., n)``."""
+        u = self.unbalance_nodes
+        if u.size == 0:
+            return np.zeros((*np.shape(v)[:-1], 0))
+        assert self.phases is not None
+        out: np.ndarray = (np.asarray(v)[..., u] - self.phases.offset[u]) / self.unbalance_scale
+        return out
 
     @property
     def firm_gens(self) -> np.ndarray:
@@ -246,17 +297,6 @@ def cost_parts(spec: Stage2Spec, pg: np.ndarray, p0: np.ndarray, pb: np.ndarray,
     if spec.curtail_pv.size:
         parts["curtailment"] = float(np.sum(pg[:, g:] @ cost[g:]) * dt)
     return parts
-
-
-def margin_unit(spec: Stage2Spec, i: int, label: str) -> tuple[str, str]:
-    """(label, element) of margin row ``i``: a DG, a PV unit's curtailment or the
-    substation."""
-    if i >= spec.gen_nodes.size:
-        return label.replace("generator", "substation import"), "substation at bus"
-    if i >= spec.n_dg:
-        return (label.replace("generator upper limit", "curtailment at least 0").replace(
-            "generator lower limit", "curtailment at most the PV forecast"), "PV unit at bus")
-    return label, "generator at bus"
 
 
 def _per_node(mult: np.ndarray, load: np.ndarray) -> np.ndarray:

@@ -23,11 +23,14 @@ import numpy as np
 
 from wdrmpc._io import write_json_atomic
 from wdrmpc.config import ScenarioConfig, config_to_dict
+from wdrmpc.families import Side
 from wdrmpc.mpc import PeriodResult, PeriodStatus, Violation
 
 __all__ = ["config_hash", "load_basis", "load_periods", "save_periods"]
 
-_VERSION = 2  # 2: the solver basis after the last period (exact resumption)
+#: 2: the solver basis after the last period (exact resumption); 3: a soft period's
+#: violations name their family (wdrmpc.families) and side
+_VERSION = 3
 
 
 def config_hash(config: ScenarioConfig) -> str:
@@ -56,7 +59,8 @@ def _period(rec: dict[str, Any]) -> PeriodResult:
         update_s=float(rec["update_s"]), solve_s=float(rec["solve_s"]),
         iterations=int(rec["iterations"]), applied=applied, plan=plan,
         violations=tuple(rec["violations"]),
-        violation_details=tuple(Violation(**v) for v in rec.get("violation_details", [])),
+        violation_details=tuple(Violation(**{**v, "side": Side(v["side"])})
+                                for v in rec.get("violation_details", [])),
     )
 
 

@@ -23,8 +23,8 @@ if TYPE_CHECKING:
 
 __all__ = ["clock_time", "soft_report", "soft_report_lines", "write_violations_csv"]
 
-_FIELDS = ("t0", "family", "element", "bus", "step", "slot", "clock", "amount", "unit",
-           "description")
+_FIELDS = ("t0", "family", "side", "element", "bus", "step", "slot", "clock", "amount",
+           "unit", "description")
 
 
 def clock_time(slot: int, start_hour: float, dt_h: float) -> str:
@@ -43,7 +43,8 @@ def _rows(loop: Any) -> list[dict[str, Any]]:
             continue
         for v in p.violation_details:
             rows.append({
-                "t0": p.t0, "family": v.family, "element": v.element, "bus": v.bus,
+                "t0": p.t0, "family": v.family, "side": str(v.side), "limit": v.limit,
+                "element": v.element, "bus": v.bus,
                 "step": v.step, "slot": v.slot,
                 "clock": clock_time(v.slot, time_cfg.start_hour, time_cfg.dt_h),
                 "amount": v.amount, "unit": v.unit, "description": str(v),
@@ -56,7 +57,7 @@ def soft_report(loop: Any) -> dict[str, Any]:
     soft = [p.t0 for p in loop.periods if p.status is PeriodStatus.SOFT]
     families: dict[str, dict[str, Any]] = {}
     for row in _rows(loop):
-        fam = families.setdefault(row["family"], {"count": 0, "applied": 0, "worst": None})
+        fam = families.setdefault(row["limit"], {"count": 0, "applied": 0, "worst": None})
         fam["count"] += 1
         fam["applied"] += row["step"] == 0
         if fam["worst"] is None or row["amount"] > fam["worst"]["amount"]:
@@ -69,7 +70,7 @@ def write_violations_csv(loop: ClosedLoop, path: str | os.PathLike[str]) -> Path
     """Every violation of every soft-fallback period, one row each (CSV)."""
     target = Path(path)
     with target.open("w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=_FIELDS)
+        writer = csv.DictWriter(fh, fieldnames=_FIELDS, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(_rows(loop))
     return target

@@ -1,0 +1,95 @@
+"""The constraint families: one registry that every stage reads.
+
+A family (:class:`Family`) declares its name (the key of its rate in ``summary.json``),
+its words and unit, its quantity in a realisation (a device's) or its rows of the nodal
+readout (a network's), when a grid has it and whether ``joint`` counts it. The
+evaluation measures every family of :func:`present` on the realisations, ``joint``
+counts those of :func:`counted`, the summary holds a rate per family, the soft
+fallback names its rows ``"<family> upper"`` / ``"lower"``, and the figures and the
+console read their labels here.
+
+Adding a family: a module beside these with its :class:`Family`, a line in
+:data:`REGISTRY`, and its rows in the stage-2 problem (``wdrmpc.mpc``);
+docs/architecture.md walks it through.
+"""
+
+from __future__ import annotations
+
+from wdrmpc.families._charging_power import CHARGING_POWER
+from wdrmpc.families._curtailment import CURTAILMENT
+from wdrmpc.families._family import TOL, Family, GridView, Side, SlotState, box_violation
+from wdrmpc.families._generator import GENERATOR
+from wdrmpc.families._soc import SOC
+from wdrmpc.families._substation import SUBSTATION
+from wdrmpc.families._voltage import VOLTAGE
+from wdrmpc.families._voltage_unbalance import VOLTAGE_UNBALANCE
+
+__all__ = [
+    "CHARGING_POWER",
+    "CURTAILMENT",
+    "GENERATOR",
+    "REGISTRY",
+    "SOC",
+    "SUBSTATION",
+    "TOL",
+    "VOLTAGE",
+    "VOLTAGE_UNBALANCE",
+    "Family",
+    "GridView",
+    "Side",
+    "SlotState",
+    "box_violation",
+    "by_name",
+    "counted",
+    "counted_names",
+    "names",
+    "present",
+    "present_names",
+]
+
+#: Every family, in the order tables, figures and ``summary.json`` list them.
+REGISTRY: tuple[Family, ...] = (
+    SOC,
+    CHARGING_POWER,
+    GENERATOR,
+    CURTAILMENT,
+    VOLTAGE,
+    VOLTAGE_UNBALANCE,
+    SUBSTATION,
+)
+
+_BY_NAME = {f.name: f for f in REGISTRY}
+
+
+def names() -> tuple[str, ...]:
+    """The name of every registered family."""
+    return tuple(_BY_NAME)
+
+
+def by_name(name: str) -> Family:
+    """The family called ``name``; a :class:`KeyError` names the known ones."""
+    try:
+        return _BY_NAME[name]
+    except KeyError:
+        raise KeyError(f"no constraint family {name!r}; the families are "
+                       f"{', '.join(_BY_NAME)}") from None
+
+
+def present(grid: GridView) -> tuple[Family, ...]:
+    """The families a grid has (the evaluation measures each)."""
+    return tuple(f for f in REGISTRY if f.present(grid))
+
+
+def counted(grid: GridView) -> tuple[Family, ...]:
+    """The families whose violations count in ``joint`` on a grid."""
+    return tuple(f for f in present(grid) if f.counted(grid))
+
+
+def present_names(grid: GridView) -> tuple[str, ...]:
+    """:func:`present`'s names."""
+    return tuple(f.name for f in present(grid))
+
+
+def counted_names(grid: GridView) -> tuple[str, ...]:
+    """:func:`counted`'s names."""
+    return tuple(f.name for f in counted(grid))

@@ -1,0 +1,142 @@
+"""What a constraint family declares: its name, words and unit, where its limit sits in
+a realisation, when it is present and counted in ``joint``, and how its violation is
+measured (FORMULATION sections 4-7 and 10: the limits of the plan)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+
+__all__ = ["TOL", "Family", "GridView", "Side", "SlotState", "box_violation"]
+
+#: A realised value beyond its limit by more than this counts as a violation.
+TOL = 1e-7
+
+
+class Side(StrEnum):
+    """The side of a two-sided limit."""
+
+    UPPER = "upper"
+    LOWER = "lower"
+
+
+class GridView(Protocol):
+    """What a family reads of a problem (a :class:`~wdrmpc.mpc.Stage2Spec` is one)."""
+
+    @property
+    def n_nodes(self) -> int: ...
+    @property
+    def n_dg(self) -> int: ...
+    @property
+    def n_curtailment(self) -> int: ...
+    @property
+    def unbalance_nodes(self) -> np.ndarray: ...
+    @property
+    def unbalance_scale(self) -> float: ...
+    @property
+    def substation_p_min_mw(self) -> float: ...
+    @property
+    def substation_p_max_mw(self) -> float: ...
+
+
+@dataclass(frozen=True, eq=False)
+class SlotState:
+    """The realised device quantities of one slot with the realisation axis last
+    (``c`` realisations), and their limits (broadcastable to the quantity)."""
+
+    soc: np.ndarray  # (S, c) SoC at the slot's end (MWh)
+    soc_lo: np.ndarray
+    soc_hi: np.ndarray
+    pb: np.ndarray  # (S, c) battery power (MW)
+    pb_lo: np.ndarray
+    pb_hi: np.ndarray
+    #: (G, c) every rule generator's output: the DGs, then the PV curtailment units
+    #: (``-curtailed MW``; :attr:`~wdrmpc.mpc.Stage2Spec.curtail_pv`)
+    pg: np.ndarray
+    pg_lo: np.ndarray
+    pg_hi: np.ndarray
+    n_dg: int
+    p0: np.ndarray  # (c,) substation import (MW)
+    p0_lo: float
+    p0_hi: float
+
+
+def box_violation(x: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float
+                  ) -> np.ndarray:
+    """``max_e max(lo_e - x_e, x_e - hi_e, 0)`` over the element axis 0, per realisation."""
+    amount = np.maximum(np.asarray(lo) - x, x - np.asarray(hi))
+    if amount.ndim == 1:
+        return np.maximum(amount, 0.0)
+    out: np.ndarray = amount.max(axis=0, initial=0.0)
+    return out
+
+
+Bounds = tuple[np.ndarray, np.ndarray | float, np.ndarray | float]
+
+
+@dataclass(frozen=True, eq=False)
+class Family:
+    """One family of limits: the summary's rate of the same name, the evaluation's
+    violation, the soft fallback's report and the joint target's count all read it.
+
+    A *device* family names its quantity in a slot (:attr:`device`: the realised value
+    and its limits from a :class:`SlotState`); a *network* family is a readout of the
+    nodal injections (voltages), its limits ``[v_min, v_max]`` on the spec nodes
+    :attr:`rows` returns, its amount that readout's violation divided by :attr:`scale`.
+    """
+
+    name: str  #: the key of ``reliability`` in ``summary.json`` and of every table
+    label: str  #: the limits in words (figures, reports)
+    unit: str  #: of its violations
+    #: the soft fallback's words for its rows: ``"<soft_name> upper"`` / ``"... lower"``
+    soft_name: str
+    #: the plan's rows of each side in words, ``(upper, lower)``, as a soft period reports
+    #: the ones that needed slack
+    row_labels: tuple[str, str]
+    #: what one of its elements is, before its bus (``"station at bus"``)
+    element: str
+    #: its rate depends on the PV errors, which the test draws resample from the held-out
+    #: days: its interval counts days, not draws (:func:`wdrmpc.evaluation.evaluate`)
+    reads_pv_days: bool
+    device: Callable[[SlotState], Bounds] | None = None
+    rows: Callable[[GridView], np.ndarray] | None = None
+    scale: Callable[[GridView], float] = lambda grid: 1.0
+    #: present on a grid (default: every grid)
+    present: Callable[[GridView], bool] = lambda grid: True
+    #: counted in ``joint`` where present (default: always; the substation only where one
+    #: of its limits is finite)
+    counted: Callable[[GridView], bool] = lambda grid: True
+
+    def __post_init__(self) -> None:
+        if (self.device is None) == (self.rows is None):
+            raise ValueError(f"family {self.name!r}: declare exactly one of device or rows")
+
+    @property
+    def network(self) -> bool:
+        """Whether its limits are readouts of the nodal injections."""
+        return self.rows is not None
+
+    def limit(self, side: Side) -> str:
+        """The soft fallback's name of one side of its limits (``"voltage lower"``)."""
+        return f"{self.soft_name} {side}"
+
+    def row_label(self, side: Side) -> str:
+        """The plan's rows of one side in words."""
+        return self.row_labels[0 if side is Side.UPPER else 1]
+
+    def nodes(self, grid: GridView) -> np.ndarray:
+        """The spec nodes whose readouts a network family limits (sorted, non-root)."""
+        if self.rows is None:
+            raise TypeError(f"family {self.name!r} is a device family: it has no readout")
+        return np.asarray(self.rows(grid), dtype=np.int64)
+
+    def slot_violation(self, state: SlotState) -> np.ndarray:
+        """``(c,)`` the largest violation of a device family in one slot (0 where none)."""
+        if self.device is None:
+            raise TypeError(f"family {self.name!r} is a network family: its violation "
+                            "is a readout of the injections (wdrmpc.evaluation)")
+        return box_violation(*self.device(state))
