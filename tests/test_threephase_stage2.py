@@ -312,9 +312,17 @@ def test_ieee13_is_feasible_by_check_and_runs_under_the_joint_target(tmp_path) -
 
     with xr.open_dataset(tmp_path / "r" / "trajectories.nc", engine="h5netcdf") as ds:
         names = [str(n) for n in ds["node"].values]
+        assert "LinDist3Flow" in ds["v_pu"].attrs["long_name"]
+        assert "bus.phase" in ds["node"].attrs["long_name"]
+        unbalanced = [str(n) for n in ds["unbalance_node"].values]
+        dev = ds["v_unbalance_pu"].values
     assert names[0] == "sourcebus.1"
     assert "611.3" in names
-    assert "675.abc" in names  # the balanced DG's injection node
+    # the voltages of phases only: no balanced injection node, no unbalance reading
+    assert not any(n.endswith(".abc") or "unbalance" in n for n in names)
+    assert "675.a" in unbalanced
+    limit = load_config("ieee13").grid.voltage_unbalance_max_pu
+    assert 0.0 < np.abs(dev).max() <= limit + 1e-9  # a deviation, within the planned limit
 
 
 def test_feedback_voltage_shift_is_the_box_extremes() -> None:
@@ -387,12 +395,13 @@ def test_unbalance_rows_bound_the_plans_unbalance(net) -> None:
 def test_unbalance_family_fast_path_equals_the_plain_one(net) -> None:
     """``voltage_unbalance`` (and ``voltage`` without it) by the evaluation's fast path
     equal the plain realisations', with violations present."""
-    from wdrmpc.evaluation import families, fast_violations, realise, violations
+    from wdrmpc.evaluation import fast_violations, realise, violations
+    from wdrmpc.families import present_names
 
     cfg = _config(grid__voltage_unbalance_max_pu=0.034)
     data = from_config(cfg, np.random.default_rng(0))
     loop = closed_loop(cfg, net, data)
-    assert families(loop.spec)[-1] == "voltage_unbalance"
+    assert "voltage_unbalance" in present_names(loop.spec)
     rng = np.random.default_rng(5)
     w = data.disturbance_model.sample(rng, 300)
     xi = 4.0 * data.sample_pv_errors_test(rng, 300)  # large errors: some rows violated
@@ -410,8 +419,9 @@ def test_soft_fallback_names_the_unbalance_family_and_the_phase(net) -> None:
     loop = closed_loop(cfg, net, from_config(cfg, np.random.default_rng(0)))
     details = [v for p in loop.periods for v in p.violation_details]
     assert details
-    fams = {v.family for v in details}
-    assert fams <= {"voltage unbalance upper", "voltage unbalance lower"}, fams
+    assert {v.family for v in details} == {"voltage_unbalance"}
+    limits = {v.limit for v in details}
+    assert limits <= {"voltage unbalance upper", "voltage unbalance lower"}, limits
     assert all(v.element in ("phase a of bus", "phase b of bus", "phase c of bus")
                for v in details)
     assert 675 in {v.bus for v in details}  # the most unbalanced bus

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from wdrmpc import families
+
 __all__ = [
     "figure_grid", "plot_charging_power", "plot_generators", "plot_power", "plot_soc",
     "plot_violations", "plot_voltage", "power_panel", "run_title", "soc_panel", "time_axis",
@@ -198,9 +200,8 @@ def _path_resistance_ohm(network: Any) -> Any:
 
 
 def _phase_path_resistance_ohm(spec: Any) -> Any:
-    """Per spec node of a three-phase feeder: the self resistance of its phase's path to
-    the source (ohm at each bus's line-to-neutral base); the mean of the phases for a
-    balanced injection node."""
+    """Per phase node of a three-phase feeder: the self resistance of its phase's path to
+    the source (ohm at each bus's line-to-neutral base)."""
     ph = spec.phases
     net = ph.network
     r_pu = -0.5 * np.asarray(net.m_p.diagonal())  # M_P's diagonal is -2 r_pp
@@ -210,9 +211,7 @@ def _phase_path_resistance_ohm(spec: Any) -> Any:
     for k in range(net.n_nodes):  # breadth-first: parents come first
         if net.parent[k] >= 0:
             out[k] = out[net.parent[k]] + r[k]
-    dist = np.asarray(ph.readout @ out, dtype=float)
-    dist[ph.unbalance] = np.nan  # not a voltage: left out of the profile
-    return dist
+    return out
 
 
 def plot_voltage(result: Any) -> Any:
@@ -220,15 +219,11 @@ def plot_voltage(result: Any) -> Any:
     (LinDistFlow) and, where the AC check ran, the AC power flow's range."""
     ds = result.trajectories
     spec = result.loop.spec
-    v = ds["v_pu"].values  # (Tl, nodes)
-    phases = getattr(spec, "phases", None)
-    if phases is not None and phases.unbalance.size:  # not voltages: left out
-        v = v.copy()
-        v[:, phases.unbalance] = np.nan
+    v = ds["v_pu"].values  # (Tl, nodes): the voltages of buses or phases (spec.voltage_nodes)
     ac = "v_ac_min_pu" in ds
     fig, axes = figure_grid(2, height=3.2)
     ax = axes[0, 0]
-    dist = (_path_resistance_ohm(result.network) if phases is None
+    dist = (_path_resistance_ohm(result.network) if spec.phases is None
             else _phase_path_resistance_ohm(spec))
     order = np.argsort(dist, kind="stable")
     d = dist[order]
@@ -282,13 +277,11 @@ def plot_violations(result: Any) -> Any:
     ax = axes[0, 0]
     t = ds["time"].values
     dt = float(t[1] - t[0]) if t.size > 1 else float(result.loop.config.time.dt_h)
-    fams = [k for k in ("soc", "charging_power", "generator", "voltage", "voltage_unbalance",
-                        "substation")
-            if k in per_slot]
+    fams = [f for f in families.REGISTRY if f.name in per_slot]
     width = 0.8 * dt / max(len(fams), 1)
-    for i, k in enumerate(fams):
-        ax.bar(t + (i + 0.5) * width + 0.1 * dt, 100 * np.asarray(per_slot[k]), width,
-               align="center", label=k.replace("_", " "))
+    for i, f in enumerate(fams):
+        ax.bar(t + (i + 0.5) * width + 0.1 * dt, 100 * np.asarray(per_slot[f.name]), width,
+               align="center", label=f.label)
     if "joint" in per_slot:
         ax.step(ds["time_edge"].values, _held(100 * np.asarray(per_slot["joint"])), "k-",
                 where="post", label="any limit (joint)")
