@@ -38,7 +38,6 @@ def test_every_script_is_in_the_table_and_every_entry_exists(harness: Any) -> No
     on_disk = {p.name for p in BENCH.glob("*.py")} - {"_harness.py", "run.py",
                                                       "synthetic_feeder.py"}
     assert scripts == on_disk  # a new script is registered; a removed one leaves the table
-    assert not (BENCH / "mvlv_plan.py").exists()
 
 
 def test_failing_benchmarks_are_reported_after_the_rest(

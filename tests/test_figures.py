@@ -30,7 +30,7 @@ def test_time_axes_show_clock_time_from_the_start_hour(result) -> None:
 
 
 def test_power_figure_has_a_title(result) -> None:
-    title = result.plot_power()._suptitle.get_text()
+    title = result.plot_power().get_suptitle()
     assert "case38si" in title
     assert "wdr-mpc" in title
 

@@ -6,7 +6,6 @@ import dataclasses
 import re
 from pathlib import Path
 
-import pytest
 from typer.testing import CliRunner
 
 from wdrmpc.cli import app
@@ -72,13 +71,12 @@ def _guide_example() -> str:
     return block.split("```toml\n", 1)[1].split("```", 1)[0]
 
 
-@pytest.mark.parametrize("formulation", ["projected"])
-def test_user_guide_minimal_example_runs_feasibly_as_written(tmp_path, formulation) -> None:
+def test_user_guide_minimal_example_runs_feasibly_as_written(tmp_path) -> None:
     from wdrmpc.runner import run
 
     path = tmp_path / "my-feeder.toml"
     path.write_text(_guide_example())
     assert check(path, fixes=False).feasible
-    result = run(path, formulation=formulation, tests=200, rounds=2)
+    result = run(path, formulation="projected", tests=200, rounds=2)
     assert result.summary.periods.soft == ()
     assert result.summary.periods.count == 12
