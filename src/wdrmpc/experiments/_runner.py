@@ -24,7 +24,7 @@ from wdrmpc._io import json_default
 from wdrmpc.errors import SummaryError
 from wdrmpc.experiments._spec import Experiment, Point, resolve_config
 from wdrmpc.summary import ACSection, RunSummary
-from wdrmpc.sweep import read_summary
+from wdrmpc.sweep import finished_point
 
 if TYPE_CHECKING:
     from wdrmpc.config import ScenarioConfig
@@ -122,7 +122,7 @@ def check_record(point_dir: Path) -> None:
     with this version's :class:`~wdrmpc.summary.RunSummary` (a summary without
     ``schema_version`` is version 1). An unreadable file is recomputed; one of another
     layout raises :class:`~wdrmpc.errors.SummaryError` naming the file and the fix."""
-    record = read_summary(point_dir)
+    record = finished_point(point_dir)
     result = record.get("result") if record is not None else None
     if not isinstance(result, Mapping):
         return

@@ -26,7 +26,7 @@ from wdrmpc._io import write_json_atomic
 from wdrmpc.errors import ConfigError
 from wdrmpc.sweep._spec import check_point_id
 
-__all__ = ["PointsReport", "Task", "connect", "read_summary", "run_points", "run_summary"]
+__all__ = ["PointsReport", "Task", "connect", "finished_point", "run_points", "run_summary"]
 
 logger = logging.getLogger(__name__)
 
@@ -56,7 +56,7 @@ def _execute(runner: Runner, config: Any, overrides: dict[str, Any]) -> dict[str
     return {"summary": summary, "wall_s": time.perf_counter() - t0}
 
 
-def read_summary(point_dir: Path) -> dict[str, Any] | None:
+def finished_point(point_dir: Path) -> dict[str, Any] | None:
     """The point's finished summary, or ``None`` if it is missing or unreadable."""
     path = point_dir / SUMMARY
     if not path.is_file():
@@ -242,7 +242,7 @@ def run_points(
     skipped: list[str] = []
     pending: list[Task] = []
     for task in checked:
-        done = read_summary(points_dir / task[0])
+        done = finished_point(points_dir / task[0])
         if done is None:
             pending.append(task)
         else:

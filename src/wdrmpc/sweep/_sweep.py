@@ -11,7 +11,7 @@ from typing import Any
 from wdrmpc._io import prepare_output_dir
 from wdrmpc.errors import SummaryError
 from wdrmpc.summary import RunSummary
-from wdrmpc.sweep._engine import SUMMARY, PointsReport, Runner, read_summary, run_points
+from wdrmpc.sweep._engine import SUMMARY, PointsReport, Runner, finished_point, run_points
 from wdrmpc.sweep._results import write_outputs
 from wdrmpc.sweep._spec import SweepPoint, SweepSpec, load_spec
 
@@ -66,7 +66,7 @@ def _run_summary(point_dir: Path) -> RunSummary | None:
     Raises :class:`~wdrmpc.errors.SummaryError` naming the file and the fix if it is not
     a run summary this version reads.
     """
-    data = read_summary(point_dir)
+    data = finished_point(point_dir)
     if data is None:
         return None
     try:
