@@ -41,6 +41,10 @@ class ValidationProblem:
     a whole array or a scalar), ``field`` the input it was read from (``"r"``,
     ``"parent"``, ``"base_kv"``), ``ids`` the bus numbers involved (a line is named by the
     bus it feeds; empty for a whole array) and ``message`` the sentence a user reads.
+    The readers use the same record: ``element`` is then also a table or an element
+    class (``"trafo"``, ``"ext_grid"``, ``"isource"``), ``field`` a column of the input
+    (``"BR_B"``, ``"tap_pos"``), and a branch is named by its two end buses (an OpenDSS
+    element by its name in the message, ``ids`` empty).
     """
 
     element: str
@@ -53,11 +57,16 @@ class ValidationProblem:
 
 
 class NetworkValidationError(NetworkError):
-    """A network's arrays hold one or more problems, every one of them listed.
+    """A network's arrays (or a reader's input) hold one or more problems, every one of
+    them listed.
 
     ``problems`` holds each :class:`ValidationProblem`; the message is the one problem's
-    sentence, or a numbered list of all of them.
+    sentence, or a numbered list of all of them (past :attr:`SHOWN` problems, a count of
+    the rest: a transmission case read as a feeder has thousands).
     """
+
+    #: the most problems the message lists one by one
+    SHOWN = 100
 
     def __init__(self, problems: Iterable[ValidationProblem], network: str = "") -> None:
         self.problems = tuple(problems)
@@ -67,7 +76,10 @@ class NetworkValidationError(NetworkError):
         else:
             where = f"network {network!r}" if network else "the network"
             text = f"{where} has {len(self.problems)} problems:\n" + "\n".join(
-                f"  {i}. {p.message}" for i, p in enumerate(self.problems, 1))
+                f"  {i}. {p.message}" for i, p in enumerate(self.problems[:self.SHOWN], 1))
+            if len(self.problems) > self.SHOWN:
+                text += (f"\n  ... and {len(self.problems) - self.SHOWN} more (every one is "
+                         "in the error's problems)")
         super().__init__(text)
 
     def __reduce__(self) -> tuple[object, ...]:

@@ -78,7 +78,9 @@ def load_network(case: Any) -> Network | PhaseNetwork:
         buses of the loop or island), or features LinDistFlow cannot represent:
         for MATPOWER parallel lines, transformers (tap ratio other than 0/1 or a
         phase shift), line charging, bus shunts, several voltage levels; a missing
-        ``simbench``/``pandapower`` package (naming the extra).
+        ``simbench``/``pandapower`` package (naming the extra). The problems of the
+        input are raised together, as one
+        :class:`~wdrmpc.errors.NetworkValidationError` listing every one of them.
 
     Notes
     -----

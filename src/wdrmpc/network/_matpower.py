@@ -6,7 +6,8 @@ matrices but does not run MATLAB code. Many distribution cases in the
 list impedances in ohm and loads in kW and convert them in trailing MATLAB
 statements. :func:`_detect_conversions` recognises those statements in the file
 text and :func:`read_matpower` reproduces them. The
-tree itself is built by :func:`wdrmpc.network._tree.build_network`.
+tree itself is built by :func:`wdrmpc.network._tree.build_network`. Every problem of
+the case is collected into one :class:`~wdrmpc.errors.NetworkValidationError`.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import pandas as pd
 from wdrmpc.errors import NetworkError
 from wdrmpc.network._model import Network
 from wdrmpc.network._tree import Branch, BranchSet, build_network
+from wdrmpc.network._validate import Problems
 
 __all__ = ["available_cases", "read_matpower"]
 
@@ -113,14 +115,11 @@ _PF_P = re.compile(r"^mpc\.bus\(:,PD\)=mpc\.bus\(:,PD\)\*(\w+);?$")
 _TOUCHES = re.compile(r"^mpc\.(bus|branch)\(.*=")
 
 
-def _detect_conversions(text: str, source: str) -> _Conversions:
+def _detect_conversions(text: str, source: str, out: Problems) -> _Conversions:
     """Recognise the unit conversions a case file performs after its matrices.
 
-    Raises
-    ------
-    NetworkError
-        If the file changes ``mpc.bus``/``mpc.branch`` in any other way, since
-        ignoring such code would silently mis-model the network.
+    Reports (into ``out``) every statement that changes ``mpc.bus``/``mpc.branch`` in
+    any other way, since ignoring such code would silently mis-model the network.
     """
     ohm = kw = False
     pf: float | None = None
@@ -128,6 +127,10 @@ def _detect_conversions(text: str, source: str) -> _Conversions:
     sbase: set[str] = set()
     scalars: dict[str, float] = {}
     pf_q_var: str | None = None
+
+    def bad(message: str) -> None:
+        out.add("network", "code", (), f"{source}: {message}")
+
     for stmt in _code_lines(text):
         if m := _VBASE.match(stmt):
             vbase.add(m.group(1))
@@ -135,48 +138,40 @@ def _detect_conversions(text: str, source: str) -> _Conversions:
             sbase.add(m.group(1))
         elif m := _OHM_STMT.match(stmt):
             if m.group(1) not in vbase or m.group(2) not in sbase:
-                raise NetworkError(
-                    f"{source}: unsupported ohm-to-p.u. conversion {stmt!r} (expected Vbase = "
-                    "mpc.bus(1, BASE_KV)*1e3 and Sbase = mpc.baseMVA*1e6)"
-                )
-            if ohm:
-                raise NetworkError(f"{source}: impedances are converted to p.u. twice")
+                bad(f"unsupported ohm-to-p.u. conversion {stmt!r} (expected Vbase = "
+                    "mpc.bus(1, BASE_KV)*1e3 and Sbase = mpc.baseMVA*1e6)")
+            elif ohm:
+                bad("impedances are converted to p.u. twice")
             ohm = True
         elif m := _KW_STMT.match(stmt):
             if kw:
-                raise NetworkError(f"{source}: loads are converted from kW twice")
+                bad("loads are converted from kW twice")
             kw = True
         elif m := _PF_Q.match(stmt):
             if pf_q_var is not None or m.group(1) not in scalars:
-                raise NetworkError(f"{source}: unsupported power-factor statement {stmt!r}")
-            pf_q_var = m.group(1)
+                bad(f"unsupported power-factor statement {stmt!r}")
+            else:
+                pf_q_var = m.group(1)
         elif m := _PF_P.match(stmt):
             if pf_q_var != m.group(1):
-                raise NetworkError(
-                    f"{source}: unsupported load scaling {stmt!r} (QD must be derived first)"
-                )
-            pf = scalars[m.group(1)]
+                bad(f"unsupported load scaling {stmt!r} (QD must be derived first)")
+            else:
+                pf = scalars[m.group(1)]
         elif m := _PF_DEF.match(stmt):
             try:
                 scalars[m.group(1)] = float(m.group(2))
             except ValueError:
                 continue
         elif _TOUCHES.match(stmt):
-            raise NetworkError(
-                f"{source}: the case modifies its data in MATLAB code that wdrmpc does not "
-                f"understand: {stmt!r}; convert the file to plain matrices first"
-            )
+            bad(f"the case modifies its data in MATLAB code that wdrmpc does not "
+                f"understand: {stmt!r}; convert the file to plain matrices first")
     if pf_q_var is not None and pf is None:
-        raise NetworkError(f"{source}: QD is derived from a power factor but PD is not scaled")
+        bad("QD is derived from a power factor but PD is not scaled")
     return _Conversions(ohm_to_pu=ohm, kw_to_mw=kw, power_factor=pf)
 
 
 # ----------------------------------------------------------------------- read
-def _column(frame: pd.DataFrame, name: str, table: str, source: str) -> np.ndarray:
-    if name not in frame.columns:
-        raise NetworkError(
-            f"{source}: mpc.{table} has no column {name} (found {list(frame.columns)})"
-        )
+def _column(frame: pd.DataFrame, name: str) -> np.ndarray:
     return np.asarray(frame[name].to_numpy(), dtype=np.float64)
 
 
@@ -206,11 +201,14 @@ def read_matpower(case: str | os.PathLike[str]) -> Network:
     Raises
     ------
     NetworkError
-        Unknown case (with the closest names), missing columns, NaN or invalid
-        values (naming the bus or line), a network that is not a tree (naming the
-        buses of the loop or island), or features LinDistFlow cannot represent:
-        parallel lines, transformers (tap ratio other than 0/1 or a phase
-        shift), line charging, bus shunts, several voltage levels.
+        Unknown case (with the closest names) or a file that cannot be read.
+    NetworkValidationError
+        (a :class:`NetworkError`) listing every problem of the case at once: missing
+        columns, NaN or invalid values (naming the bus or line), a network that is not
+        a tree (naming the buses of each loop or island), or features LinDistFlow cannot
+        represent: parallel lines, transformers (tap ratio other than 0/1 or a phase
+        shift), line charging, bus shunts, several voltage levels. A file whose matrices
+        cannot be parsed stops the reading at its first such problem.
 
     Notes
     -----
@@ -227,13 +225,15 @@ def read_matpower(case: str | os.PathLike[str]) -> Network:
     """
     path, name = _resolve(case)
     source = f"{name} ({path.name})" if name != path.stem else name
-    bus_df, branch_df, base_mva, conv = _parse(path, source)
-    buses = _read_buses(bus_df, base_mva, conv, source)
-    branches = _read_branches(branch_df, buses, base_mva, conv, source)
-    order = [buses.root] + [int(b) for b in buses.ids[buses.in_service] if int(b) != buses.root]
-    row_of = {int(b): i for i, b in enumerate(buses.ids)}
-    rows = [row_of[b] for b in order]
-    negative = [b for b in order if buses.p_mw[row_of[b]] < 0]
+    out = Problems(name)
+    bus_df, branch_df, base_mva, conv = _parse(path, source, out)
+    buses = _read_buses(bus_df, conv, source, out)
+    branches, complete = _read_branches(branch_df, buses, base_mva, conv, source, out)
+    root = buses.root if buses.root is not None else int(buses.order[0])
+    order = [root] + [b for b in buses.order if b != root]
+    row_of = {b: i for i, b in enumerate(buses.order)}
+    rows = [buses.rows[row_of[b]] for b in order]
+    negative = [b for b, i in zip(order, rows, strict=True) if buses.p_mw[i] < 0]
     if negative:
         shown_buses = ", ".join(str(b) for b in negative[:20])
         more = f" and {len(negative) - 20} more" if len(negative) > 20 else ""
@@ -253,20 +253,29 @@ def read_matpower(case: str | os.PathLike[str]) -> Network:
             q_load=buses.q_mvar[rows],
             base_kv=buses.base_kv,
             base_mva=base_mva,
-        )
+        ),
+        problems=out, root_known=buses.root is not None, complete=complete,
     )
 
 
 def _parse(
-    path: Path, source: str
+    path: Path, source: str, out: Problems
 ) -> tuple[pd.DataFrame, pd.DataFrame, float, _Conversions]:
-    """The bus and branch frames, ``baseMVA`` and the trailing unit conversions."""
+    """The bus and branch frames, ``baseMVA`` and the trailing unit conversions.
+
+    Problems of the matrices' layout (the parser could not read them) and missing
+    columns stop the reading, with every such problem of both tables listed.
+    """
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
         raise NetworkError(f"cannot read {path}: {exc}") from exc
-    _check_matrices(text, source)
-    conv = _detect_conversions(text, source)
+    before = len(out)
+    _check_matrices(text, source, out)
+    unreadable = len(out) > before  # the parser would fail: stop after the code check
+    conv = _detect_conversions(text, source, out)
+    if unreadable:
+        out.raise_any()
 
     from matpowercaseframes import CaseFrames
 
@@ -277,50 +286,65 @@ def _parse(
             warnings.simplefilter("ignore", category=FutureWarning)
             cf = CaseFrames(str(path))
     except Exception as exc:
-        raise NetworkError(f"{source}: cannot parse the MATPOWER file: {exc}") from exc
+        raise out.fatal("network", "", (),
+                        f"{source}: cannot parse the MATPOWER file: {exc}") from exc
     bus_df = getattr(cf, "bus", None)
     branch_df = getattr(cf, "branch", None)
     if not isinstance(bus_df, pd.DataFrame) or not isinstance(branch_df, pd.DataFrame):
-        raise NetworkError(f"{source}: the file defines no mpc.bus or no mpc.branch matrix")
+        raise out.fatal("network", "", (),
+                        f"{source}: the file defines no mpc.bus or no mpc.branch matrix")
     try:
         base_mva = float(cf.baseMVA)
-    except (AttributeError, TypeError, ValueError) as exc:
-        raise NetworkError(f"{source}: mpc.baseMVA is missing or not a number") from exc
+    except (AttributeError, TypeError, ValueError):
+        out.add("network", "baseMVA", (), f"{source}: mpc.baseMVA is missing or not a number")
+        base_mva = 1.0  # a stand-in: the problem is reported, the rest is still checked
     # the bus table's required columns first, then the branch table's
-    for c in _REQUIRED_BUS:
-        _column(bus_df, c, "bus", source)
-    for c in _REQUIRED_BRANCH:
-        _column(branch_df, c, "branch", source)
+    for frame, table, required in ((bus_df, "bus", _REQUIRED_BUS),
+                                   (branch_df, "branch", _REQUIRED_BRANCH)):
+        for c in required:
+            if c not in frame.columns:
+                out.add("network", c, (), f"{source}: mpc.{table} has no column {c} "
+                        f"(found {list(frame.columns)})")
+    out.raise_any()
     return bus_df, branch_df, base_mva, conv
 
 
-def _check_matrices(text: str, source: str) -> None:
+_MAX_ROWS = 20  # odd-width rows listed per matrix
+
+
+def _check_matrices(text: str, source: str, out: Problems) -> None:
     """The ``mpc.bus`` and ``mpc.branch`` matrices exist, are closed and have rows of
-    one width (what a truncated or garbled file breaks first)."""
+    one width (what a truncated or garbled file breaks first): each problem reported."""
     if not re.search(r"^\s*function\s+mpc\s*=", text, re.M):
-        raise NetworkError(f"{source}: not a MATPOWER case file (no 'function mpc = ...' "
-                           "line); give a MATPOWER .m case")
+        raise out.fatal("network", "", (), f"{source}: not a MATPOWER case file (no "
+                        "'function mpc = ...' line); give a MATPOWER .m case")
     for name in ("bus", "branch"):
         start = re.search(rf"^\s*mpc\.{name}\s*=\s*\[", text, re.M)
         if start is None:
-            raise NetworkError(f"{source}: the file defines no mpc.{name} matrix (is it "
-                               "truncated?)")
+            out.add("network", name, (), f"{source}: the file defines no mpc.{name} matrix "
+                    "(is it truncated?)")
+            continue
         body_end = re.compile(r"\]\s*;?").search(_strip_comments(text[start.end():]))
         if body_end is None:
-            raise NetworkError(f"{source}: the mpc.{name} matrix is not closed by '];' (is "
-                               "the file truncated?)")
+            out.add("network", name, (), f"{source}: the mpc.{name} matrix is not closed by "
+                    "'];' (is the file truncated?)")
+            continue
         body = _strip_comments(text[start.end():])[:body_end.start()]
         rows = [r.split() for r in re.split(r"[;\n]", body) if r.strip()]
         widths = [len(r) for r in rows]
         if not widths:
-            raise NetworkError(f"{source}: the mpc.{name} matrix is empty")
+            out.add("network", name, (), f"{source}: the mpc.{name} matrix is empty")
+            continue
         common = max(set(widths), key=widths.count)
         odd = [i for i, w in enumerate(widths) if w != common]
-        if odd:
-            i = odd[0]
-            raise NetworkError(
-                f"{source}: mpc.{name} row {i + 1} has {widths[i]} columns, the other rows "
-                f"{common} (row {i + 1}: {' '.join(rows[i])!r}); complete or remove it")
+        for i in odd[:_MAX_ROWS]:
+            out.add("network", name, (),
+                    f"{source}: mpc.{name} row {i + 1} has {widths[i]} columns, the other "
+                    f"rows {common} (row {i + 1}: {' '.join(rows[i])!r}); complete or "
+                    "remove it")
+        if len(odd) > _MAX_ROWS:
+            out.add("network", name, (), f"{source}: mpc.{name} has {len(odd) - _MAX_ROWS} "
+                    f"more rows without {common} columns")
 
 
 def _strip_comments(text: str) -> str:
@@ -331,50 +355,58 @@ def _strip_comments(text: str) -> str:
 class _Buses:
     ids: np.ndarray
     in_service: np.ndarray
-    root: int
+    order: list[int]  # the in-service bus numbers in file order, each once
+    rows: list[int]  # their rows in the bus table
+    root: int | None  # the first reference bus; None: there is none (reported)
     p_mw: np.ndarray
     q_mvar: np.ndarray
     base_kv: float
     base_kv_first: float  # the file's first bus row: the MATLAB conversion uses it
 
 
-def _read_buses(
-    bus_df: pd.DataFrame, base_mva: float, conv: _Conversions, source: str
-) -> _Buses:
-    cols = {c: _column(bus_df, c, "bus", source) for c in _REQUIRED_BUS}
+def _read_buses(bus_df: pd.DataFrame, conv: _Conversions, source: str, out: Problems
+                ) -> _Buses:
+    """The bus table; NaN loads are reported and read as 0, a bad BASE_KV reported and
+    replaced by a stand-in, so that no later check reports them again."""
+    cols = {c: _column(bus_df, c) for c in _REQUIRED_BUS}
     gs, bs = _optional(bus_df, "GS", 0.0), _optional(bus_df, "BS", 0.0)
     bus_i = cols["BUS_I"]
     if np.any(~np.isfinite(bus_i)) or np.any(bus_i != np.round(bus_i)):
-        raise NetworkError(f"{source}: bus numbers (BUS_I) must be integers")
+        # no other problem could be named without the bus numbers
+        raise out.fatal("bus", "BUS_I", (), f"{source}: bus numbers (BUS_I) must be integers")
     ids = bus_i.astype(np.int64)
     uniq, cnt = np.unique(ids, return_counts=True)
     if np.any(cnt > 1):
-        raise NetworkError(f"{source}: repeated bus numbers {uniq[cnt > 1].tolist()}")
+        out.add("bus", "BUS_I", uniq[cnt > 1],
+                f"{source}: repeated bus numbers {uniq[cnt > 1].tolist()}")
     btype = cols["BUS_TYPE"]
     for col in ("BUS_TYPE", "PD", "QD", "BASE_KV"):
         bad = ids[~np.isfinite(cols[col])]
         if bad.size:
-            raise NetworkError(f"{source}: {col} is NaN at buses {bad.tolist()}")
+            out.add("bus", col, bad, f"{source}: {col} is NaN at buses {bad.tolist()}")
     in_service = btype != _ISOLATED
     refs = ids[(btype == _REF)]
     if refs.size != 1:
-        raise NetworkError(
-            f"{source}: a radial feeder needs exactly one reference bus (BUS_TYPE 3), "
-            f"found {refs.tolist() or 'none'}"
-        )
+        out.add("bus", "BUS_TYPE", refs,
+                f"{source}: a radial feeder needs exactly one reference bus (BUS_TYPE 3), "
+                f"found {refs.tolist() or 'none'}")
     shunt = ids[in_service & ((gs != 0) | (bs != 0))]
     if shunt.size:
-        raise NetworkError(
-            f"{source}: bus shunts (GS/BS) at buses {shunt.tolist()} are not supported"
-        )
+        out.add("bus", "GS, BS", shunt,
+                f"{source}: bus shunts (GS/BS) at buses {shunt.tolist()} are not supported")
     kv = cols["BASE_KV"]
-    kv_used = kv[in_service]
-    if np.any(kv_used <= 0) or np.any(kv_used != kv_used[0]):
-        raise NetworkError(
-            f"{source}: all buses must share one positive BASE_KV (several voltage levels need "
-            f"transformers, which are not supported); found {sorted(set(kv_used.tolist()))}"
-        )
-    pd_mw, qd_mvar = cols["PD"].copy(), cols["QD"].copy()
+    kv_used = kv[in_service & np.isfinite(kv)]
+    if kv_used.size and (np.any(kv_used <= 0) or np.any(kv_used != kv_used[0])):
+        out.add("bus", "BASE_KV", (),
+                f"{source}: all buses must share one positive BASE_KV (several voltage levels "
+                "need transformers, which are not supported); found "
+                f"{sorted(set(kv_used.tolist()))}")
+    good_kv = kv_used[kv_used > 0]
+    base_kv = float(kv_used[0]) if kv_used.size and kv_used[0] > 0 else (
+        float(good_kv[0]) if good_kv.size else 1.0)  # a stand-in where it is reported
+    kv_first = float(kv[0]) if np.isfinite(kv[0]) and kv[0] > 0 else base_kv
+    pd_mw = np.nan_to_num(cols["PD"], nan=0.0)
+    qd_mvar = np.nan_to_num(cols["QD"], nan=0.0)
     if conv.kw_to_mw:
         pd_mw /= 1e3
         qd_mvar /= 1e3
@@ -382,15 +414,33 @@ def _read_buses(
         pf = conv.power_factor
         qd_mvar = pd_mw * np.sin(np.arccos(pf))
         pd_mw = pd_mw * pf
-    return _Buses(ids=ids, in_service=in_service, root=int(refs[0]), p_mw=pd_mw,
-                  q_mvar=qd_mvar, base_kv=float(kv_used[0]), base_kv_first=float(kv[0]))
+    order: list[int] = []
+    rows: list[int] = []
+    seen: set[int] = set()
+    for i in np.flatnonzero(in_service):  # a repeated bus number (reported) counts once
+        if int(ids[i]) not in seen:
+            seen.add(int(ids[i]))
+            order.append(int(ids[i]))
+            rows.append(int(i))
+    if not order:
+        raise out.fatal("bus", "BUS_TYPE", (), f"{source}: the case has no in-service bus")
+    return _Buses(ids=ids, in_service=in_service, order=order, rows=rows,
+                  root=int(refs[0]) if refs.size else None, p_mw=pd_mw, q_mvar=qd_mvar,
+                  base_kv=base_kv, base_kv_first=kv_first)
 
 
 def _read_branches(
-    branch_df: pd.DataFrame, buses: _Buses, base_mva: float, conv: _Conversions, source: str
-) -> list[Branch]:
-    """In-service branches in p.u., refusing what LinDistFlow cannot represent."""
-    bcols = {c: _column(branch_df, c, "branch", source) for c in _REQUIRED_BRANCH}
+    branch_df: pd.DataFrame, buses: _Buses, base_mva: float, conv: _Conversions, source: str,
+    out: Problems,
+) -> tuple[list[Branch], bool]:
+    """In-service branches in p.u., every one LinDistFlow cannot represent reported.
+
+    A branch with a reported impedance keeps its place in the tree with a stand-in
+    impedance (the tree is still checked, its values are not reported twice); one whose
+    end buses are unknown, or a parallel line, is left out. Also returns whether every
+    branch could be placed (False: an island may be a follow-on, so it is not reported).
+    """
+    bcols = {c: _column(branch_df, c) for c in _REQUIRED_BRANCH}
     br_b = _optional(branch_df, "BR_B", 0.0)
     tap = _optional(branch_df, "TAP", 0.0)
     shift = _optional(branch_df, "SHIFT", 0.0)
@@ -401,46 +451,58 @@ def _read_branches(
         r /= z_base
         x /= z_base
     f_raw, t_raw = bcols["F_BUS"], bcols["T_BUS"]
-    known = set(buses.ids[buses.in_service].tolist())
+    known = set(buses.order)
     branches: list[Branch] = []
     pairs: dict[tuple[int, int], int] = {}
+    complete = True
     for k in np.flatnonzero(status != 0):
         fb, tb = f_raw[k], t_raw[k]
         if not (np.isfinite(fb) and np.isfinite(tb)):
-            raise NetworkError(f"{source}: branch row {k + 1} has a NaN end bus")
+            out.add("line", "F_BUS, T_BUS", (),
+                    f"{source}: branch row {k + 1} has a NaN end bus")
+            complete = False
+            continue
         f, t = int(fb), int(tb)
         label = f"line {f}-{t}"
-        for b in (f, t):
+        ends = (f, t)
+        placed = True
+        for b in ends:
             if b not in known:
-                raise NetworkError(
-                    f"{source}: {label} (branch row {k + 1}) ends at bus {b}, which is "
-                    "not an in-service bus"
-                )
+                out.add("line", "F_BUS, T_BUS", ends,
+                        f"{source}: {label} (branch row {k + 1}) ends at bus {b}, which is "
+                        "not an in-service bus")
+                placed = False
         if f == t:
-            raise NetworkError(f"{source}: {label} connects a bus to itself")
+            out.add("line", "F_BUS, T_BUS", ends, f"{source}: {label} connects a bus to itself")
+            placed = False
         if tap[k] not in (0.0, 1.0) or shift[k] != 0.0:
-            raise NetworkError(
-                f"{source}: {label} is a transformer (ratio {tap[k]:g}, shift {shift[k]:g}); "
-                "transformers are not supported"
-            )
+            out.add("line", "TAP, SHIFT", ends,
+                    f"{source}: {label} is a transformer (ratio {tap[k]:g}, shift "
+                    f"{shift[k]:g}); transformers are not supported")
         if br_b[k] != 0.0:
-            raise NetworkError(
-                f"{source}: {label} has line charging BR_B = {br_b[k]:g}; not supported "
-                "(LinDistFlow ignores shunt susceptance)"
-            )
-        if not (np.isfinite(r[k]) and np.isfinite(x[k])):
-            raise NetworkError(f"{source}: {label} has a NaN resistance or reactance")
-        if r[k] < 0 or x[k] < 0 or (r[k] == 0 and x[k] == 0):
-            raise NetworkError(
-                f"{source}: {label} has zero or negative impedance "
-                f"(r = {bcols['BR_R'][k]:g}, x = {bcols['BR_X'][k]:g})"
-            )
+            out.add("line", "BR_B", ends,
+                    f"{source}: {label} has line charging BR_B = {br_b[k]:g}; not supported "
+                    "(LinDistFlow ignores shunt susceptance)")
+        rk, xk = float(r[k]), float(x[k])
+        if not (np.isfinite(rk) and np.isfinite(xk)):
+            out.add("line", "BR_R, BR_X", ends,
+                    f"{source}: {label} has a NaN resistance or reactance")
+            rk = xk = 1.0  # a stand-in: reported here, not again by the tree builder
+        elif rk < 0 or xk < 0 or (rk == 0 and xk == 0):
+            out.add("line", "BR_R, BR_X", ends,
+                    f"{source}: {label} has zero or negative impedance "
+                    f"(r = {bcols['BR_R'][k]:g}, x = {bcols['BR_X'][k]:g})")
+            rk = xk = 1.0
+        if not placed:
+            complete = False
+            continue
         key = (min(f, t), max(f, t))
         if key in pairs:
-            raise NetworkError(
-                f"{source}: parallel lines between buses {key[0]} and {key[1]} (branch rows "
-                f"{pairs[key] + 1} and {k + 1}) are not supported; merge them into one"
-            )
+            out.add("line", "F_BUS, T_BUS", key,
+                    f"{source}: parallel lines between buses {key[0]} and {key[1]} (branch "
+                    f"rows {pairs[key] + 1} and {k + 1}) are not supported; merge them into "
+                    "one")
+            continue
         pairs[key] = int(k)
-        branches.append(Branch(f, t, float(r[k]), float(x[k]), label, f"branch row {k + 1}"))
-    return branches
+        branches.append(Branch(f, t, rk, xk, label, f"branch row {k + 1}"))
+    return branches, complete

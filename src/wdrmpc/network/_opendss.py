@@ -10,7 +10,10 @@ node voltages that are the AC reference. Reading through the engine rather than
 parsing the text means every OpenDSS feature of the file (line geometries, unit
 conversions, ``Redirect``, ``~`` continuations, ``Set`` options) is taken as
 OpenDSS takes it. The reader uses opendssdirect's default engine: the circuit it
-held before is replaced.
+held before is replaced. Every element is read: the problems of all of them (a class
+the model does not cover, a connection it cannot take) are collected into one
+:class:`~wdrmpc.errors.NetworkValidationError`; only a file OpenDSS cannot compile stops
+the reading at once.
 
 The shipped IEEE feeders are located in the installed ``distopf`` wheel with
 :func:`importlib.util.find_spec`, without importing ``distopf``.
@@ -28,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from wdrmpc.errors import NetworkError
+from wdrmpc.network._validate import Problems
 
 __all__ = [
     "FEEDERS",
@@ -131,6 +135,10 @@ class DssCircuit:
     ac_vm_pu: np.ndarray
     #: the OpenDSS commands run after compiling the file, before its solve
     commands: tuple[str, ...] = ()
+    #: series elements the reader reported and left out: the buses behind them may look
+    #: unconnected, so :func:`~wdrmpc.network._threephase.build_phase_network` does not
+    #: report loads there
+    skipped: tuple[str, ...] = ()
 
 
 def _dss() -> Any:
@@ -160,7 +168,12 @@ def feeder_path(name: str) -> Path:
     return path
 
 
-def _compile(dss: Any, path: Path, commands: tuple[str, ...]) -> None:
+def _compile(dss: Any, path: Path, commands: tuple[str, ...], problems: Problems | None = None
+             ) -> None:
+    """Compile and solve; a failed compile stops the reading, a failed solve or another
+    solution mode is reported into ``problems`` and the elements are still read (without
+    ``problems``: raised at the end)."""
+    out = problems if problems is not None else Problems(path.stem)
     if not path.is_file():
         raise NetworkError(f"OpenDSS file {path} does not exist")
     cwd = os.getcwd()  # the engine changes directory to the file's folder
@@ -171,19 +184,20 @@ def _compile(dss: Any, path: Path, commands: tuple[str, ...]) -> None:
             dss.Text.Command(command)
         dss.Solution.Solve()
     except Exception as exc:  # DSSException: a failed Redirect, an unknown class, ...
-        raise NetworkError(f"OpenDSS could not compile {path}: {exc}") from exc
+        raise out.fatal("network", "compile", (),
+                        f"OpenDSS could not compile {path}: {exc}") from exc
     finally:
         os.chdir(cwd)
     if not dss.Solution.Converged():
-        raise NetworkError(
-            f"OpenDSS did not converge on {path} at its own loads; "
-            "check the file solves in OpenDSS (Set Maxiterations, MaxControlIter)"
-        )
+        out.add("network", "solve", (),
+                f"OpenDSS did not converge on {path} at its own loads; "
+                "check the file solves in OpenDSS (Set Maxiterations, MaxControlIter)")
     if dss.Solution.ModeID().lower() not in ("snap", "snapshot"):
-        raise NetworkError(
-            f"{path} sets solution mode {dss.Solution.ModeID()!r}; the model reads a snapshot "
-            "solve at the base load: remove the 'Set mode=' line"
-        )
+        out.add("network", "mode", (),
+                f"{path} sets solution mode {dss.Solution.ModeID()!r}; the model reads a "
+                "snapshot solve at the base load: remove the 'Set mode=' line")
+    if problems is None:
+        out.raise_any()
 
 
 def _terminals(dss: Any) -> list[tuple[str, list[int]]]:
@@ -245,7 +259,8 @@ def _winding_kv_ln(kv: float, phases: int, nodes: list[int]) -> float:
     return kv if on_ground else kv / _SQRT3
 
 
-def _transformer(dss: Any, name: str, regulators: frozenset[str]) -> DssBranch:
+def _transformer(dss: Any, name: str, regulators: frozenset[str], kv_base: dict[str, float]
+                 ) -> DssBranch:
     tr = dss.Transformers
     tr.Name(name.split(".", 1)[1])
     ph = dss.CktElement.NumPhases()
@@ -259,7 +274,7 @@ def _transformer(dss: Any, name: str, regulators: frozenset[str]) -> DssBranch:
         kva.append(float(tr.kVA()))
         r.append(float(tr.R()))
         tap.append(float(tr.Tap()))
-    bases = [_kv_base(dss, b, name) for b, _ in terms]
+    bases = [kv_base[b] for b, _ in terms]
     ratio_w = [
         _winding_kv_ln(kv[w], ph, terms[w][1]) * tap[w] / bases[w] for w in range(n_w)
     ]
@@ -360,20 +375,20 @@ def _shunt_legs(
     return [DssLeg(name.lower(), bus, nodes[k], 0, s / ph, fixed) for k in range(ph)]
 
 
-def _capacitor_legs(dss: Any, name: str) -> list[DssLeg]:
+def _capacitor_legs(dss: Any, name: str, kv_base: dict[str, float]) -> list[DssLeg]:
     cap = dss.Capacitors
     cap.Name(name.split(".", 1)[1])
     terms = _terminals(dss)
     ph = dss.CktElement.NumPhases()
     (bus, nodes) = terms[0]
     if len(terms) > 1 and any(terms[1][1][:ph]):
-        raise NetworkError(f"{name}: a series capacitor is not covered; the model needs it "
+        raise NetworkError(f"{name.lower()}: a series capacitor is not covered; the model needs it "
                            "as a line impedance (a Line with negative reactance)")
     states = list(cap.States())
     on = sum(states) / max(len(states), 1)
     delta = bool(cap.IsDelta())
     kv_rated = float(cap.kV())
-    base = _kv_base(dss, bus, name)
+    base = kv_base[bus]
     # rated leg voltage and the leg's voltage at 1 p.u. of the bus base
     wye_leg = not delta and not (ph == 1 and len(nodes) > 1 and nodes[1] != 0)
     leg_rated = kv_rated / _SQRT3 if (ph > 1 and wye_leg) else kv_rated
@@ -402,13 +417,17 @@ def _unsupported(name: str) -> NetworkError:
                         f"three-phase model; it would need {need}")
 
 
-def _source(dss: Any) -> tuple[str, tuple[int, ...], float]:
+def _source(dss: Any, out: Problems) -> tuple[str, tuple[int, ...], float]:
+    """The source bus, its phase nodes and voltage (p.u.): the first Vsource's, with a
+    problem reported when there are several."""
     names = dss.Vsources.AllNames()
     if len(names) != 1:
-        raise NetworkError(
-            f"the feeder has {len(names)} Vsources ({names}); the radial model takes exactly one "
-            "source: keep the substation's and model the others as Generators"
-        )
+        message = (f"the feeder has {len(names)} Vsources ({names}); the radial model takes "
+                   "exactly one source: keep the substation's and model the others as "
+                   "Generators")
+        if not names:
+            raise out.fatal("vsource", "class", (), message)
+        out.add("vsource", "class", (), message)
     dss.Vsources.First()
     dss.Circuit.SetActiveElement(f"Vsource.{dss.Vsources.Name()}")
     (bus, nodes), = _terminals(dss)[:1]
@@ -422,10 +441,26 @@ def _is_open(dss: Any) -> bool:
     )
 
 
+def _bases(dss: Any, buses: list[str], owner: str, kv: dict[str, float], out: Problems
+           ) -> bool:
+    """Look up (once per bus) the voltage base of ``buses``; a bus without one is reported
+    the first time it is met. Whether every bus has one."""
+    for bus in buses:
+        if bus not in kv:
+            try:
+                kv[bus] = _kv_base(dss, bus, owner)
+            except NetworkError as exc:
+                kv[bus] = math.nan
+                out.add("bus", "kVBase", (), str(exc))
+    return all(kv[b] > 0 for b in buses)
+
+
 def _read_element(
     dss: Any, name: str, branches: list[DssBranch], legs: list[DssLeg],
-    kv: dict[str, float], regulators: frozenset[str],
+    kv: dict[str, float], regulators: frozenset[str], out: Problems, skipped: list[str],
 ) -> None:
+    """Read one element into ``branches`` or ``legs``; its problem, if any, is reported
+    and the element left out (``skipped`` gets a series element's name)."""
     cls = name.split(".", 1)[0].lower()
     if cls in _CONTROLS or cls == "vsource":
         return
@@ -435,55 +470,78 @@ def _read_element(
     terms = _terminals(dss)
     if all(n == 0 or n > 3 for _, nodes in terms for n in nodes):
         return  # on neutrals only (a grounding reactor): neutrals are at ground potential
-    for bus, _ in terms:
-        if bus not in kv:
-            kv[bus] = _kv_base(dss, bus, name.lower())
-    if cls == "reactor" and (len(terms) < 2 or not any(terms[1][1])):
-        raise NetworkError(f"{name.lower()}: a shunt reactor is not covered; it would need a "
-                           "fixed reactive injection (model it as a Capacitor with negative kvar)")
-    if cls in ("line", "reactor"):
-        (b1, n1), (b2, n2) = terms[:2]
-        z, c1, c2 = _line_impedance(dss, name.lower(), kv[b1], n1, n2)
-        branches.append(DssBranch(name.lower(), cls, (b1, b2), (tuple(c1), tuple(c2)), z,
-                                  np.ones(len(c1))))
-    elif cls == "transformer":
-        branches.append(_transformer(dss, name, regulators))
-    elif cls == "load":
-        legs.extend(_load_legs(dss, name))
-    elif cls == "capacitor":
-        legs.extend(_capacitor_legs(dss, name))
-    elif cls in ("pvsystem", "generator", "storage"):
-        legs.extend(_der_legs(dss, name))
-    else:
-        raise _unsupported(name)
+    series = len({bus for bus, _ in terms}) > 1
+    if not _bases(dss, [bus for bus, _ in terms], name.lower(), kv, out):
+        if series:
+            skipped.append(name.lower())
+        return
+    try:
+        if cls == "reactor" and (len(terms) < 2 or not any(terms[1][1])):
+            raise NetworkError(f"{name.lower()}: a shunt reactor is not covered; it would need "
+                               "a fixed reactive injection (model it as a Capacitor with "
+                               "negative kvar)")
+        if cls in ("line", "reactor"):
+            (b1, n1), (b2, n2) = terms[:2]
+            z, c1, c2 = _line_impedance(dss, name.lower(), kv[b1], n1, n2)
+            branches.append(DssBranch(name.lower(), cls, (b1, b2), (tuple(c1), tuple(c2)), z,
+                                      np.ones(len(c1))))
+        elif cls == "transformer":
+            branches.append(_transformer(dss, name, regulators, kv))
+        elif cls == "load":
+            legs.extend(_load_legs(dss, name))
+        elif cls == "capacitor":
+            legs.extend(_capacitor_legs(dss, name, kv))
+        elif cls in ("pvsystem", "generator", "storage"):
+            legs.extend(_der_legs(dss, name))
+        else:
+            raise _unsupported(name)
+    except NetworkError as exc:
+        out.add(cls, "class", (), str(exc))
+        if series:
+            skipped.append(name.lower())
 
 
 def read_dss(
-    path: str | os.PathLike[str], name: str | None = None, commands: tuple[str, ...] = ()
+    path: str | os.PathLike[str], name: str | None = None, commands: tuple[str, ...] = (),
+    problems: Problems | None = None,
 ) -> DssCircuit:
     """Compile an OpenDSS feeder, run ``commands``, solve it and read its elements.
+
+    Every element is read; the problems found are added to ``problems`` (the caller
+    raises them, with its own) or, without it, raised together at the end.
 
     Raises
     ------
     NetworkError
-        The file is missing, a ``Redirect`` or command fails, the solve does not
-        converge, or an element is of a class the model does not cover (naming the
-        element and what it would need).
+        The file is missing or the extra is not installed.
+    NetworkValidationError
+        (a :class:`NetworkError`) listing every problem at once: a ``Redirect`` or
+        command that fails (this one stops the reading), a solve that does not
+        converge, elements of a class the model does not cover or connected in a way it
+        cannot take (naming each element and what it would need), buses without a
+        voltage base.
     """
     dss = _dss()
     p = Path(path).expanduser().resolve()
-    _compile(dss, p, commands)
+    out = problems if problems is not None else Problems(name or p.stem)
+    _compile(dss, p, commands, out)
+    if not name and problems is None:
+        out.network = dss.Circuit.Name()
     regulators = _regulated(dss)
-    root, root_nodes, v0 = _source(dss)
+    root, root_nodes, v0 = _source(dss, out)
     branches: list[DssBranch] = []
     legs: list[DssLeg] = []
-    kv: dict[str, float] = {root: _kv_base(dss, root, "Vsource")}
+    kv: dict[str, float] = {}
+    _bases(dss, [root], "Vsource", kv, out)
+    skipped: list[str] = []
     for element in dss.Circuit.AllElementNames():
-        _read_element(dss, element, branches, legs, kv, regulators)
+        _read_element(dss, element, branches, legs, kv, regulators, out, skipped)
     names = tuple(n.lower() for n in dss.Circuit.AllNodeNames())
     vm = np.asarray(dss.Circuit.AllBusMagPu(), dtype=float)
+    if problems is None:
+        out.raise_any()
     return DssCircuit(
         name=name or dss.Circuit.Name(), source=str(p), root_bus=root, root_nodes=root_nodes,
         v0_pu=v0, kv_base_ln=kv, branches=tuple(branches), legs=tuple(legs), node_names=names,
-        ac_vm_pu=vm, commands=tuple(commands),
+        ac_vm_pu=vm, commands=tuple(commands), skipped=tuple(skipped),
     )

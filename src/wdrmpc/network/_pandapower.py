@@ -19,7 +19,8 @@ Conversion (docs/network.md, "pandapower and SimBench"):
   (admittances add);
 * the ext_grid bus is the root; loads (``p_mw * scaling``) of merged buses add up.
 
-The tree is built by :func:`wdrmpc.network._tree.build_network`.
+The tree is built by :func:`wdrmpc.network._tree.build_network`. Every problem of the
+net is collected into one :class:`~wdrmpc.errors.NetworkValidationError`.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import numpy as np
 from wdrmpc.errors import NetworkError
 from wdrmpc.network._model import Network
 from wdrmpc.network._tree import Branch, BranchSet, build_network
+from wdrmpc.network._validate import Problems
 
 __all__ = [
     "EXTRA_HINT",
@@ -180,9 +182,14 @@ def _in_service_buses(net: Any) -> list[int]:
     return sorted(int(b) for b in _on(net.bus).index)
 
 
-def bus_map(net: Any) -> dict[int, int]:
+def bus_map(net: Any, problems: Problems | None = None) -> dict[int, int]:
     """``{pandapower bus: node bus id}`` for every in-service bus (closed bus-bus switches
-    merged onto their lowest index)."""
+    merged onto their lowest index).
+
+    A closed switch with an impedance is reported (into ``problems``, or raised with every
+    other such switch) and merged as if ideal.
+    """
+    out = problems if problems is not None else Problems(str(getattr(net, "name", "") or ""))
     buses = _in_service_buses(net)
     merge = _Merge(buses)
     sw = net.switch
@@ -192,11 +199,12 @@ def bus_map(net: Any) -> dict[int, int]:
             a, b = int(row["bus"]), int(row["element"])
             if a in merge.up and b in merge.up:
                 if "z_ohm" in bb.columns and float(row.get("z_ohm", 0.0) or 0.0) > 0:
-                    raise NetworkError(
-                        f"switch {row.name} (bus {a}-{b}) is closed with z_ohm = "
-                        f"{row['z_ohm']:g}; only ideal (z_ohm = 0) switches are supported"
-                    )
+                    out.add("switch", "z_ohm", (a, b),
+                            f"switch {row.name} (bus {a}-{b}) is closed with z_ohm = "
+                            f"{row['z_ohm']:g}; only ideal (z_ohm = 0) switches are supported")
                 merge.union(a, b)
+    if problems is None:
+        out.raise_any()
     return {b: merge.find(b) for b in buses}
 
 
@@ -274,11 +282,13 @@ def _trafo_ratio(tr: Any) -> tuple[float, float]:
 
 def _trafo_branches(
     net: Any, bmap: dict[int, int], sn_mva: float, source: str, shunt: dict[int, complex],
-    taps: str,
+    taps: str, out: Problems,
 ) -> list[Branch]:
-    out: list[Branch] = []
+    """The transformers as branches; one with a reported problem keeps its place in the
+    tree with a stand-in impedance."""
+    branches: list[Branch] = []
     if "trafo" not in net or not len(net.trafo):
-        return out
+        return branches
     opened = _open_branch_switches(net, "t")
     vn = net.bus["vn_kv"]
     for idx, tr in _on(net.trafo).iterrows():
@@ -295,12 +305,12 @@ def _trafo_branches(
             vn_hv, vn_lv = float(tr["vn_hv_kv"]), float(tr["vn_lv_kv"])
             ratio = (vn_hv / vn_lv) / (float(vn[hv]) / float(vn[lv]))
         if abs(ratio - 1.0) > _RATIO_TOL:
-            raise NetworkError(
-                f"{source}: {label} has an off-nominal ratio {ratio:.6g} (rated "
-                f"{vn_hv:g}/{vn_lv:g} kV with tap position {tr.get('tap_pos')}, buses "
-                f"{float(vn[hv]):g}/{float(vn[lv]):g} kV); LinDistFlow has no transformer "
-                "ratios: set tap_pos = tap_neutral or the buses' vn_kv to the rated voltages"
-            )
+            out.add("trafo", "tap_pos", (hv, lv),
+                    f"{source}: {label} has an off-nominal ratio {ratio:.6g} (rated "
+                    f"{vn_hv:g}/{vn_lv:g} kV with tap position {tr.get('tap_pos')}, buses "
+                    f"{float(vn[hv]):g}/{float(vn[lv]):g} kV); LinDistFlow has no transformer "
+                    "ratios: set tap_pos = tap_neutral or the buses' vn_kv to the rated "
+                    "voltages")
         par = float(tr.get("parallel", 1) or 1)
         sn = float(tr["sn_mva"])
         # pandapower: z in p.u. of the lv bus, (vn_lv / vn_lv_bus)^2 * sn_base / sn_trafo
@@ -308,9 +318,11 @@ def _trafo_branches(
         z = float(tr["vk_percent"]) / 100.0 * scale
         r = float(tr["vkr_percent"]) / 100.0 * scale
         if not (np.isfinite(z) and np.isfinite(r)) or r > z:
-            raise NetworkError(f"{source}: {label} has vkr_percent > vk_percent or NaN values")
+            out.add("trafo", "vk_percent, vkr_percent", (hv, lv),
+                    f"{source}: {label} has vkr_percent > vk_percent or NaN values")
+            z, r, par = float(np.sqrt(2.0)), 1.0, 1.0  # a stand-in: r = x = 1, not reported again
         x = float(np.sqrt(z * z - r * r))
-        out.append(Branch(bmap[hv], bmap[lv], r / par, x / par, label))
+        branches.append(Branch(bmap[hv], bmap[lv], r / par, x / par, label))
         # magnetising admittance as pandapower computes it, split half/half (pi model)
         base = float(vn[lv]) ** 2 / sn_mva / vn_lv**2
         pfe_mw = float(tr.get("pfe_kw", 0.0) or 0.0) / 1000.0
@@ -319,44 +331,49 @@ def _trafo_branches(
         b_m = -np.sqrt(max(i0_mva**2 - pfe_mw**2, 0.0)) * base
         for b in (bmap[hv], bmap[lv]):
             shunt[b] = shunt.get(b, 0j) + complex(g_m, b_m) * par / 2.0
-    return out
+    return branches
 
 
-def _combine_parallel(branches: list[Branch], source: str) -> list[Branch]:
-    """One branch per bus pair: admittances of parallel branches add."""
+def _combine_parallel(branches: list[Branch], source: str, out: Problems) -> list[Branch]:
+    """One branch per bus pair: admittances of parallel branches add. A branch between
+    two buses that closed switches merge is reported and left out (it changes nothing in
+    the tree); a parallel group with a zero impedance is reported and kept with a
+    stand-in impedance."""
     groups: dict[tuple[int, int], list[Branch]] = {}
     for br in branches:
         if br.from_bus == br.to_bus:
-            raise NetworkError(
-                f"{source}: {br.label} connects buses that closed bus-bus switches merge into "
-                f"bus {br.from_bus} (a loop through a switch); open the switch or the branch"
-            )
+            out.add("line", "bus", (br.from_bus,),
+                    f"{source}: {br.label} connects buses that closed bus-bus switches merge "
+                    f"into bus {br.from_bus} (a loop through a switch); open the switch or the "
+                    "branch")
+            continue
         key = (min(br.from_bus, br.to_bus), max(br.from_bus, br.to_bus))
         groups.setdefault(key, []).append(br)
-    out: list[Branch] = []
+    combined: list[Branch] = []
     for (a, b), grp in groups.items():
         if len(grp) == 1:
-            out.append(grp[0])
+            combined.append(grp[0])
             continue
+        labels = ", ".join(g.label for g in grp)
+        label = f"{labels} in parallel (bus {a}-{b})"
         bad = [g.label for g in grp if g.r == 0 and g.x == 0]
         if bad:
-            raise NetworkError(f"{source}: {bad[0]} has zero impedance")
+            out.add("line", "r, x", (a, b), f"{source}: {bad[0]} has zero impedance")
+            combined.append(Branch(a, b, 1.0, 1.0, label))  # a stand-in: reported once
+            continue
         y = sum(1.0 / complex(g.r, g.x) for g in grp)
         z = 1.0 / y
-        labels = ", ".join(g.label for g in grp)
-        out.append(Branch(a, b, float(z.real), float(z.imag),
-                          f"{labels} in parallel (bus {a}-{b})"))
-    return out
+        combined.append(Branch(a, b, float(z.real), float(z.imag), label))
+    return combined
 
 
-def _refuse_unsupported(net: Any, source: str) -> None:
+def _refuse_unsupported(net: Any, source: str, out: Problems) -> None:
     for table in _UNSUPPORTED:
         if table in net and len(net[table]) and len(_on(net[table])):
-            raise NetworkError(
-                f"{source}: the net has in-service {table} elements "
-                f"(indices {sorted(int(i) for i in _on(net[table]).index)[:10]}); LinDistFlow "
-                "cannot represent them: set them out of service or remove them"
-            )
+            out.add(table, "in_service", (),
+                    f"{source}: the net has in-service {table} elements "
+                    f"(indices {sorted(int(i) for i in _on(net[table]).index)[:10]}); "
+                    "LinDistFlow cannot represent them: set them out of service or remove them")
 
 
 def _per_bus_sum(table: Any, bmap: dict[int, int], order: list[int], col: str) -> np.ndarray:
@@ -409,37 +426,49 @@ def from_pandapower(
     Raises
     ------
     NetworkError
-        No or several ext_grids, in-service elements LinDistFlow cannot represent
-        (impedance, trafo3w, shunt, ward, xward, dcline, ...), an off-nominal
-        transformer ratio, merged buses of different rated voltages, a loop or an
-        island (naming pandapower bus indices).
+        An unknown ``taps`` option.
+    NetworkValidationError
+        (a :class:`NetworkError`) listing every problem of the net at once: no or
+        several ext_grids, in-service elements LinDistFlow cannot represent
+        (impedance, trafo3w, shunt, ward, xward, dcline, ...), off-nominal transformer
+        ratios, merged buses of different rated voltages, loops or an island (naming
+        pandapower bus indices), invalid values.
     """
     label = name or (str(getattr(net, "name", "") or "") or "pandapower")
     source = label
-    _refuse_unsupported(net, source)
-    bmap = bus_map(net)
-    vn = net.bus["vn_kv"]
-    for b, rep in bmap.items():
-        if float(vn[b]) != float(vn[rep]):
-            raise NetworkError(f"{source}: a closed switch merges bus {b} ({float(vn[b]):g} kV) "
-                               f"into bus {rep} ({float(vn[rep]):g} kV)")
-    ext = _on(net.ext_grid)
-    if len(ext) != 1:
-        raise NetworkError(f"{source}: a radial feeder needs exactly one in-service ext_grid, "
-                           f"found {len(ext)}")
-    ext_bus = int(ext["bus"].iloc[0])
-    if ext_bus not in bmap:
-        raise NetworkError(f"{source}: the ext_grid bus {ext_bus} is out of service")
-    root = bmap[ext_bus]
     if taps not in ("refuse", "neutral"):
         raise NetworkError(f"taps = {taps!r} must be 'refuse' or 'neutral'")
+    out = Problems(label)
+    _refuse_unsupported(net, source, out)
+    bmap = bus_map(net, out)
+    vn = net.bus["vn_kv"]
+    for b, rep in bmap.items():
+        if b != rep and float(vn[b]) != float(vn[rep]):
+            out.add("switch", "vn_kv", (b, rep),
+                    f"{source}: a closed switch merges bus {b} ({float(vn[b]):g} kV) "
+                    f"into bus {rep} ({float(vn[rep]):g} kV)")
+    ext = _on(net.ext_grid)
+    if len(ext) != 1:
+        out.add("ext_grid", "bus", (), f"{source}: a radial feeder needs exactly one in-service "
+                f"ext_grid, found {len(ext)}")
+    root: int | None = None
+    if len(ext):  # several: the tree is still checked from the first
+        ext_bus = int(ext["bus"].iloc[0])
+        if ext_bus not in bmap:
+            out.add("ext_grid", "bus", (ext_bus,),
+                    f"{source}: the ext_grid bus {ext_bus} is out of service")
+        else:
+            root = bmap[ext_bus]
+    if not bmap:
+        raise out.fatal("bus", "in_service", (), f"{source}: the net has no in-service bus")
     sn_mva = float(getattr(net, "sn_mva", 1.0) or 1.0)
     y_sh: dict[int, complex] = {}
     branches = (_line_branches(net, bmap, sn_mva, source, y_sh)
-                + _trafo_branches(net, bmap, sn_mva, source, y_sh, taps))
-    branches = _combine_parallel(branches, source)
+                + _trafo_branches(net, bmap, sn_mva, source, y_sh, taps, out))
+    branches = _combine_parallel(branches, source, out)
     nodes = sorted(set(bmap.values()))
-    order = [root] + [b for b in nodes if b != root]
+    first = nodes[0] if root is None else root  # no usable root (reported): no tree check
+    order = [first] + [b for b in nodes if b != first]
     rated = np.array([float(vn[b]) for b in order])
     multi = np.unique(rated).size > 1
     limited = rated != rated[0] if multi else np.ones(len(order), dtype=bool)
@@ -463,6 +492,7 @@ def from_pandapower(
             b_shunt=np.array([y_sh.get(b, 0j).imag for b in order]) if shunts else None,
         ),
         fix_hint="Open a switch or set a line out of service.",
+        problems=out, root_known=root is not None,
     )
 
 

@@ -10,6 +10,11 @@ Phases are the model's ``a, b, c`` (1, 2, 3). A node is keyed by ``(phase, half)
 a center-tap service transformer and its triplex lines) the OpenDSS nodes ``.1`` and
 ``.2`` are the halves 1 and 2 of the primary's phase, with the angles ``alpha`` and
 ``-alpha`` in LinDist3Flow's ``Gamma``.
+
+Every problem of the feeder (each loop, each element on a phase its bus lacks, each
+load that cannot be placed) is collected, with the reader's, into one
+:class:`~wdrmpc.errors.NetworkValidationError`. A bus whose feed has a problem is
+*broken*: what hangs below it is not checked (its problems would only follow on).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
@@ -32,6 +38,7 @@ from wdrmpc.network._opendss import (
     feeder_path,
     read_dss,
 )
+from wdrmpc.network._validate import Problems
 
 __all__ = ["DSS_PREFIX", "PhaseNetwork", "available_feeders", "build_phase_network", "gamma",
            "load_feeder"]
@@ -153,12 +160,13 @@ class _Feed:
     ratio: list[np.ndarray]
 
 
-def _groups(circuit: DssCircuit) -> dict[str, list[tuple[str, DssBranch]]]:
+def _groups(circuit: DssCircuit, out: Problems) -> dict[str, list[tuple[str, DssBranch]]]:
     adj: dict[str, list[tuple[str, DssBranch]]] = {}
     for br in circuit.branches:
         a, b = br.buses
         if a == b:
-            raise NetworkError(f"{br.name}: both terminals on bus {a!r}")
+            out.add(br.kind, "bus", (), f"{br.name}: both terminals on bus {a!r}")
+            continue
         adj.setdefault(a, []).append((b, br))
         adj.setdefault(b, []).append((a, br))
     return adj
@@ -208,11 +216,12 @@ def _map_phases(
 
 
 def _spanning_tree(
-    circuit: DssCircuit,
+    circuit: DssCircuit, out: Problems,
 ) -> tuple[list[str], dict[str, str], dict[str, list[tuple[DssBranch, bool]]]]:
     """Bus-level breadth-first search from the source; any element that reaches a bus a
-    second time (other than a parallel element from the same parent) closes a loop."""
-    adj = _groups(circuit)
+    second time (other than a parallel element from the same parent) closes a loop: each
+    one is reported and left out."""
+    adj = _groups(circuit, out)
     root = circuit.root_bus
     order = [root]
     parent: dict[str, str] = {}
@@ -226,7 +235,8 @@ def _spanning_tree(
                 continue
             used.add(br.name)
             if other == root or (other in parent and parent[other] != bus):
-                raise _loop_error(parent, bus, other, br.name)
+                out.add(br.kind, "bus", (), str(_loop_error(parent, bus, other, br.name)))
+                continue
             if other not in parent:
                 parent[other] = bus
                 feeding[other] = []
@@ -236,45 +246,58 @@ def _spanning_tree(
     return order, parent, feeding
 
 
-def _orient(circuit: DssCircuit) -> tuple[list[str], dict[str, _Feed], dict[str, dict[int, Key]]]:
-    """The buses in breadth-first order, how each is fed and its OpenDSS node -> phase map."""
-    order, parent, feeding = _spanning_tree(circuit)
+def _orient(circuit: DssCircuit, out: Problems
+            ) -> tuple[list[str], dict[str, _Feed], dict[str, dict[int, Key]], set[str]]:
+    """The buses in breadth-first order, how each is fed, its OpenDSS node -> phase map and
+    the broken buses (a feeding element reported, or below such a bus)."""
+    order, parent, feeding = _spanning_tree(circuit, out)
     maps: dict[str, dict[int, Key]] = {
         circuit.root_bus: {n: (n, 0) for n in circuit.root_nodes}
     }
     feeds: dict[str, _Feed] = {}
+    broken: set[str] = set()
     for bus in order[1:]:
         up = parent[bus]
         feed = feeds[bus] = _Feed(up, [], [], [], [], [])
         maps[bus] = {}
+        if up in broken:
+            broken.add(bus)
+            continue
         for br, rev in feeding[bus]:
-            above, ph, child_map, z, ratio = _map_phases(br, rev, maps[up], up)
+            try:
+                above, ph, child_map, z, ratio = _map_phases(br, rev, maps[up], up)
+            except NetworkError as exc:
+                out.add(br.kind, "phases", (), str(exc))
+                broken.add(bus)
+                continue
             clash = set(ph) & {p for phs in feed.phases for p in phs}
             if clash:
                 names = ", ".join(e.name for e, _ in feed.elements)
-                raise NetworkError(
-                    f"the feeder is not radial: {br.name} and {names} both feed bus {bus!r} "
-                    f"on phase(s) {sorted(clash)} from bus {up!r}"
-                )
+                out.add(br.kind, "phases", (),
+                        f"the feeder is not radial: {br.name} and {names} both feed bus "
+                        f"{bus!r} on phase(s) {sorted(clash)} from bus {up!r}")
+                continue
             feed.elements.append((br, rev))
             feed.up.append(above)
             feed.phases.append(ph)
             feed.z.append(z)
             feed.ratio.append(ratio)
             maps[bus].update(child_map)
-    return order, feeds, maps
+    return order, feeds, maps, broken
 
 
-def _check_reached(circuit: DssCircuit, maps: dict[str, dict[int, Key]]) -> list[str]:
-    """Buses not reached from the source: an error if a load or source leg sits there."""
+def _check_reached(circuit: DssCircuit, maps: dict[str, dict[int, Key]], out: Problems
+                   ) -> list[str]:
+    """Buses not reached from the source: a problem if a load or source leg sits there
+    (not reported when the reader left out a series element: it may feed them)."""
     loose = sorted({b for br in circuit.branches for b in br.buses} - set(maps))
     stranded = [leg for leg in circuit.legs if leg.bus not in maps and leg.s_kva != 0]
-    if stranded:
+    if stranded and not circuit.skipped:
         leg = stranded[0]
-        raise NetworkError(
-            f"{leg.element} on bus {leg.bus!r} is not connected to the source "
-            f"({len(stranded)} such shunt leg(s)); close the switch that feeds it or remove it"
-        )
+        out.add(leg.element.split(".", 1)[0], "bus", (),
+                f"{leg.element} on bus {leg.bus!r} is not connected to the source "
+                f"({len(stranded)} such shunt leg(s)); close the switch that feeds it or "
+                "remove it")
     return loose
 
 
@@ -360,15 +383,21 @@ def _blocks(
 
 
 def _injections(
-    circuit: DssCircuit, maps: dict[str, dict[int, Key]], index: dict[tuple[str, Key], int]
+    circuit: DssCircuit, maps: dict[str, dict[int, Key]], index: dict[tuple[str, Key], int],
+    broken: set[str], out: Problems,
 ) -> tuple[np.ndarray, np.ndarray]:
     n = len(index)
     load = np.zeros(n, dtype=complex)
     fixed = np.zeros(n, dtype=complex)
     for leg in circuit.legs:
-        if leg.bus not in maps:
+        if leg.bus not in maps or leg.bus in broken:
             continue
-        for p, s in _leg_powers(leg, maps[leg.bus]):
+        try:
+            powers = _leg_powers(leg, maps[leg.bus])
+        except NetworkError as exc:
+            out.add(leg.element.split(".", 1)[0], "bus", (), str(exc))
+            continue
+        for p, s in powers:
             k = index[(leg.bus, p)]
             if leg.fixed:
                 fixed[k] -= s / BASE_KVA_PHASE
@@ -391,22 +420,29 @@ def _dss_index(
     return names, idx, vm
 
 
-def build_phase_network(circuit: DssCircuit) -> PhaseNetwork:
+def build_phase_network(circuit: DssCircuit, problems: Problems | None = None
+                        ) -> PhaseNetwork:
     """Orient the feeder from its source and build the :class:`PhaseNetwork`.
+
+    ``problems`` holds what the reader found (default: none); every problem is raised
+    together.
 
     Raises
     ------
-    NetworkError
-        A loop (naming its buses and the element that closes it), parallel elements
-        on the same phase, an element or load on a phase its bus is not fed on, a
-        load on a bus not connected to the source.
+    NetworkValidationError
+        (a :class:`NetworkError`) listing every problem: each loop (naming its buses and
+        the element that closes it), parallel elements on the same phase, each element
+        or load on a phase its bus is not fed on, a load on a bus not connected to the
+        source; and the reader's.
     """
-    order, feeds, maps = _orient(circuit)
-    loose = _check_reached(circuit, maps)
+    out = problems if problems is not None else Problems(circuit.name)
+    order, feeds, maps, broken = _orient(circuit, out)
+    loose = _check_reached(circuit, maps, out)
     index = _nodes(order, maps)
     n = len(index)
+    load, fixed = _injections(circuit, maps, index, broken, out)
+    out.raise_any()
     parent, ratio, edge, m_p, m_q, t = _blocks(feeds, index, n)
-    load, fixed = _injections(circuit, maps, index)
     names, idx, vm = _dss_index(circuit, maps, index)
     bus_pos = {b: i for i, b in enumerate(order)}
     keys = list(index)
@@ -444,14 +480,20 @@ def load_feeder(case: str) -> PhaseNetwork:
     Raises
     ------
     NetworkError
-        An unknown name, a missing extra or ``.dss`` file, a failed ``Redirect``, an element
-        the model does not cover, a meshed feeder (naming the loop).
+        An unknown name, a missing extra or ``.dss`` file.
+    NetworkValidationError
+        (a :class:`NetworkError`) listing every problem of the feeder at once, the
+        reader's and the phase network's: a failed ``Redirect`` (which stops the
+        reading), elements the model does not cover, a meshed feeder (naming each loop).
     """
     if case.startswith(DSS_PREFIX):
         path = case[len(DSS_PREFIX):]
         if not path:
             raise NetworkError("'dss:' needs a path: 'dss:path/to/Master.dss'")
-        return build_phase_network(read_dss(path))
-    return build_phase_network(
-        read_dss(feeder_path(case), case, FEEDER_COMMANDS.get(case, ()))
-    )
+        out = Problems(Path(path).stem)
+        circuit = read_dss(path, problems=out)
+    else:
+        out = Problems(case)
+        circuit = read_dss(feeder_path(case), case, FEEDER_COMMANDS.get(case, ()), problems=out)
+    out.network = circuit.name
+    return build_phase_network(circuit, problems=out)

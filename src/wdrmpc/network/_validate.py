@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from wdrmpc.errors import NetworkValidationError, ValidationProblem
 
-__all__ = ["Checked", "breadth_first", "validate_network"]
+__all__ = ["Checked", "Problems", "breadth_first", "validate_network"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -48,20 +48,42 @@ class Checked(NamedTuple):
     depth: IntArray
 
 
-class _Problems:
-    """The problems found so far."""
+class Problems:
+    """The problems found so far, raised together as one
+    :class:`~wdrmpc.errors.NetworkValidationError`.
+
+    :func:`validate_network` and every reader (MATPOWER, pandapower, OpenDSS, the phase
+    network) collect into one: :meth:`add` records a problem and the reading goes on,
+    :meth:`raise_any` raises them all at the end, and :meth:`fatal` adds the problem that
+    stops the reading (an unparseable file) and returns the error to raise, with every
+    problem found before it.
+    """
 
     def __init__(self, network: str) -> None:
         self.network = network
         self.found: list[ValidationProblem] = []
 
+    def __len__(self) -> int:
+        return len(self.found)
+
     def add(self, element: str, field: str, ids: Iterable[int], message: str) -> None:
         self.found.append(ValidationProblem(element, field, tuple(int(i) for i in ids),
                                             message))
 
+    def extend(self, problems: Iterable[ValidationProblem]) -> None:
+        self.found.extend(problems)
+
+    def error(self) -> NetworkValidationError:
+        return NetworkValidationError(self.found, network=self.network)
+
+    def fatal(self, element: str, field: str, ids: Iterable[int], message: str
+              ) -> NetworkValidationError:
+        self.add(element, field, ids, message)
+        return self.error()
+
     def raise_any(self) -> None:
         if self.found:
-            raise NetworkValidationError(self.found, network=self.network)
+            raise self.error()
 
 
 def validate_network(*, name: str, bus_ids: ArrayLike, parent: ArrayLike, r: ArrayLike,
@@ -76,7 +98,7 @@ def validate_network(*, name: str, bus_ids: ArrayLike, parent: ArrayLike, r: Arr
     NetworkValidationError
         Listing every problem found, each naming the buses or lines involved.
     """
-    out = _Problems(str(name))
+    out = Problems(str(name))
     bus = _bus_ids(bus_ids, out)
     if bus is None:
         out.raise_any()
@@ -105,7 +127,7 @@ def _got(value: T | None) -> T:
 
 
 # ---------------------------------------------------------------------- the checks
-def _bus_ids(values: ArrayLike, out: _Problems) -> IntArray | None:
+def _bus_ids(values: ArrayLike, out: Problems) -> IntArray | None:
     """Bus numbers: a non-empty 1-D array of unique integers (None: not readable)."""
     raw = np.asarray(values)
     if raw.ndim != 1 or raw.size < 1:
@@ -129,7 +151,7 @@ def _bus_ids(values: ArrayLike, out: _Problems) -> IntArray | None:
     return bus
 
 
-def _parent(values: ArrayLike, bus: IntArray, out: _Problems) -> IntArray | None:
+def _parent(values: ArrayLike, bus: IntArray, out: Problems) -> IntArray | None:
     """Parent node indices, ``-1`` at the root and in range elsewhere (None: not usable)."""
     n = bus.size
     raw = np.asarray(values)
@@ -163,7 +185,7 @@ def _parent(values: ArrayLike, bus: IntArray, out: _Problems) -> IntArray | None
     return par if usable else None
 
 
-def _vector(name: str, values: ArrayLike, n: int, out: _Problems) -> FloatArray | None:
+def _vector(name: str, values: ArrayLike, n: int, out: Problems) -> FloatArray | None:
     """A numeric ``(n,)`` array (None: not numeric or another shape)."""
     try:
         a = np.asarray(values, dtype=np.float64)
@@ -178,7 +200,7 @@ def _vector(name: str, values: ArrayLike, n: int, out: _Problems) -> FloatArray 
 
 
 def _impedances(r_in: ArrayLike, x_in: ArrayLike, bus: IntArray, par: IntArray | None,
-                out: _Problems) -> tuple[FloatArray | None, FloatArray | None]:
+                out: Problems) -> tuple[FloatArray | None, FloatArray | None]:
     """Line resistance and reactance: 0 at the root, finite, >= 0, not both 0 on a line."""
     def line(k: int) -> str:
         if par is None:  # the parent array is itself at fault: name the fed bus
@@ -199,7 +221,7 @@ def _impedances(r_in: ArrayLike, x_in: ArrayLike, bus: IntArray, par: IntArray |
 
 
 def _line_values(nm: str, arr: FloatArray, bus: IntArray, line: Callable[[int], str],
-                 out: _Problems) -> None:
+                 out: Problems) -> None:
     """One impedance array: 0 at the root, finite and non-negative on every line."""
     if arr[0] != 0.0:
         out.add("bus", nm, bus[:1], f"{nm}[0] must be 0 (no line feeds the root), got {arr[0]}")
@@ -213,7 +235,7 @@ def _line_values(nm: str, arr: FloatArray, bus: IntArray, line: Callable[[int], 
                 + ", ".join(f"{line(int(k))} ({arr[k]:g})" for k in neg))
 
 
-def _finite_per_bus(name: str, values: ArrayLike, bus: IntArray, out: _Problems
+def _finite_per_bus(name: str, values: ArrayLike, bus: IntArray, out: Problems
                     ) -> FloatArray | None:
     """A finite numeric value per bus."""
     a = _vector(name, values, bus.size, out)
@@ -225,7 +247,7 @@ def _finite_per_bus(name: str, values: ArrayLike, bus: IntArray, out: _Problems
     return a
 
 
-def _positive_scalar(name: str, value: object, out: _Problems) -> float | None:
+def _positive_scalar(name: str, value: object, out: Problems) -> float | None:
     """A positive finite number."""
     try:
         v = (float(value) if isinstance(value, (SupportsFloat, SupportsIndex, str, bytes))
@@ -239,7 +261,7 @@ def _positive_scalar(name: str, value: object, out: _Problems) -> float | None:
 
 
 def _rated_kv(values: ArrayLike | None, base_kv: float | None, bus: IntArray,
-              out: _Problems) -> FloatArray | None:
+              out: Problems) -> FloatArray | None:
     """Rated voltage per node, kV, positive (default ``base_kv`` everywhere)."""
     if values is None:
         return None if base_kv is None else np.full(bus.size, base_kv)
@@ -253,7 +275,7 @@ def _rated_kv(values: ArrayLike | None, base_kv: float | None, bus: IntArray,
     return rated
 
 
-def _voltage_limited(values: ArrayLike | None, n: int, out: _Problems
+def _voltage_limited(values: ArrayLike | None, n: int, out: Problems
                      ) -> NDArray[np.bool_] | None:
     """Whether the voltage limits apply per node (default: every node but the root)."""
     if values is None:
@@ -268,7 +290,7 @@ def _voltage_limited(values: ArrayLike | None, n: int, out: _Problems
     return limited
 
 
-def _tree(par: IntArray, bus: IntArray, out: _Problems
+def _tree(par: IntArray, bus: IntArray, out: Problems
           ) -> tuple[tuple[IntArray, ...], IntArray, IntArray] | None:
     """Children, breadth-first order and depth; a problem naming the buses the root does
     not reach (on a loop, or below one)."""
