@@ -288,6 +288,7 @@ def test_violations_per_hour_add_up_to_the_reliability() -> None:
 def _summary(joint: float, cost: float) -> Any:
     """A run summary with the given joint reliability and total cost, the rest filler."""
     from wdrmpc.config import Formulation, Method, TubeMode
+    from wdrmpc.simulation import SoftReport
     from wdrmpc.summary import (
         CostSection,
         PeriodsSection,
@@ -310,7 +311,8 @@ def _summary(joint: float, cost: float) -> Any:
         timing=TimingSection(**dict.fromkeys(
             ("offline_s", "stage1_s", "precompute_s", "build_s", "online_s_per_period",
              "online_s_max", "solve_s_per_period", "evaluation_s", "total_s"), 0.0)),
-        periods=PeriodsSection(count=0, soft=(), soft_summary={}, objective=()))
+        periods=PeriodsSection(count=0, soft=(), soft_summary=SoftReport(
+            periods=(), count=0, families={}), objective=()))
 
 
 def test_frontier_point_labels_do_not_overlap() -> None:

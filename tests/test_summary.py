@@ -9,6 +9,7 @@ import json
 import re
 import textwrap
 import types
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Union, get_args, get_origin
 
@@ -127,16 +128,19 @@ def _unwrapped(tp: Any) -> Any:
 
 def _schema_keys(cls: type, prefix: str = "") -> set[str]:
     """Every key of the typed summary, dotted (``periods.soft[].t0``)."""
-    from wdrmpc.summary import _hints, _Section
+    from wdrmpc.summary import _hints
 
     keys = set()
     for f in dataclasses.fields(cls):
         name = f"{prefix}{f.name}"
         tp = _unwrapped(_hints(cls)[f.name])
         item = get_args(tp)[0] if get_origin(tp) is tuple else None
-        if isinstance(item, type) and issubclass(item, _Section):
+        value = get_args(tp)[1] if get_origin(tp) is Mapping else None
+        if isinstance(item, type) and dataclasses.is_dataclass(item):
             keys |= _schema_keys(item, f"{name}[].")
-        elif isinstance(tp, type) and issubclass(tp, _Section):
+        elif isinstance(value, type) and dataclasses.is_dataclass(value):  # {key: record}
+            keys |= _schema_keys(value, f"{name}{{}}.")
+        elif isinstance(tp, type) and dataclasses.is_dataclass(tp):  # a section or record
             keys |= _schema_keys(tp, f"{name}.")
         else:
             keys.add(name)
@@ -213,3 +217,23 @@ def test_an_experiment_reads_an_old_record_and_names_a_foreign_one(small, tmp_pa
                                            r"\(result.summary\).timing: unknown key.*'wall_s'"
                                            rf".*delete {re.escape(str(folder))}"):
         run_experiment(exp, tmp_path)
+
+
+def test_a_soft_report_reads_back_typed_and_a_foreign_key_is_named(small) -> None:
+    from wdrmpc.simulation import SoftLimit, SoftReport, SoftWorst
+
+    worst = SoftWorst(t0=1, element="phase a of bus", bus="rg60", step=0, slot=1,
+                      clock="09:00", amount=0.004, unit="p.u.")
+    report = SoftReport(periods=(1,), count=1,
+                        families={"voltage lower": SoftLimit(count=3, applied=1, worst=worst)})
+    res, _ = small
+    summary = dataclasses.replace(res.summary, periods=dataclasses.replace(
+        res.summary.periods, soft_summary=report))
+    data = json.loads(json.dumps(summary.as_dict(), default=json_default))
+    assert data["periods"]["soft_summary"]["families"]["voltage lower"]["worst"]["bus"] == "rg60"
+    back = RunSummary.from_dict(data)
+    assert back.periods.soft_summary == report  # the same typed record, key for key
+    data["periods"]["soft_summary"]["families"]["voltage lower"]["worst"]["where"] = 1
+    with pytest.raises(SummaryError, match=r"soft_summary.families.voltage lower.worst: "
+                                           r"unknown key\(s\) \['where'\]"):
+        RunSummary.from_dict(data)

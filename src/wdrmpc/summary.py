@@ -43,6 +43,7 @@ import numpy as np
 from wdrmpc.config import Formulation, Method, TubeMode
 from wdrmpc.errors import SummaryError
 from wdrmpc.families import names
+from wdrmpc.simulation import SoftReport
 
 __all__ = ["SCHEMA_VERSION", "ACSection", "CostSection", "PeriodsSection", "ReliabilitySection",
            "RiskSection", "RunSummary", "SoftPeriod", "Stage2Section", "TimingSection",
@@ -88,6 +89,8 @@ def _plain(value: Any) -> Any:
     """JSON-ready data: sections as dicts, enums as their values, tuples as lists."""
     if isinstance(value, _Section):
         return value.as_dict()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, Enum):
         return value.value
     if isinstance(value, Mapping):
@@ -110,6 +113,26 @@ def _scalar_ok(tp: type, value: Any) -> bool:
     return isinstance(value, tp)
 
 
+def _is_record(tp: Any) -> bool:
+    """Whether ``tp`` is a stage's plain dataclass (not a section) the summary holds."""
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp) and not issubclass(tp, _Section)
+
+
+def _record(tp: type, value: Mapping[str, Any], where: str) -> Any:
+    """A stage's dataclass read from plain data: every field, converted by its type."""
+    hints = _hints(tp)
+    names = [f.name for f in dataclasses.fields(tp)]
+    unknown = [k for k in value if k not in names]
+    if unknown:
+        raise SummaryError(f"{where}: unknown key(s) {unknown} ({tp.__name__} has {names})")
+    missing = [f.name for f in dataclasses.fields(tp) if f.name not in value
+               and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise SummaryError(f"{where}: the key {missing[0]!r} is missing")
+    return tp(**{k: _convert(hints[k], v, f"{where}.{k}") for k, v in value.items()})
+
+
 def _convert(tp: Any, value: Any, where: str) -> Any:
     """``value`` read as the annotation ``tp``: sections, enums and tuples built, scalars
     checked; plain data (mappings, unions of scalars) kept as it is."""
@@ -126,10 +149,19 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise SummaryError(f"{where} must be a list, got {value!r}")
         item = get_args(tp)[0]
         return tuple(_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value))
+    if origin in (Mapping, dict) and _is_record(get_args(tp)[1]):  # {key: record}
+        if not isinstance(value, Mapping):
+            raise SummaryError(f"{where} must be a table of keys, got {value!r}")
+        item = get_args(tp)[1]
+        return {k: _convert(item, v, f"{where}.{k}") for k, v in value.items()}
     if isinstance(tp, type) and issubclass(tp, _Section):
         if not isinstance(value, Mapping):
             raise SummaryError(f"{where} must be a table of keys, got {value!r}")
         return tp.from_dict(value, where)
+    if _is_record(tp):  # another stage's frozen dataclass, held as it is typed
+        if not isinstance(value, Mapping):
+            raise SummaryError(f"{where} must be a table of keys, got {value!r}")
+        return _record(tp, value, where)
     if isinstance(tp, type) and issubclass(tp, Enum):
         try:
             return tp(value)
@@ -313,9 +345,9 @@ class PeriodsSection(_Section):
 
     count: int
     soft: tuple[SoftPeriod, ...]
-    #: :func:`wdrmpc.simulation.soft_report`: the soft periods and, per family, the count
-    #: and the worst element
-    soft_summary: Mapping[str, Any]
+    #: :func:`wdrmpc.simulation.soft_report`: the soft periods and, per side of a family's
+    #: limits, the count and the worst element
+    soft_summary: SoftReport
     #: each period's objective ($, the whole horizon's plan)
     objective: tuple[float, ...]
 

@@ -8,6 +8,9 @@ from wdrmpc.simulation._loop import (
     soft_periods,
 )
 from wdrmpc.simulation._report import (
+    SoftLimit,
+    SoftReport,
+    SoftWorst,
     clock_time,
     soft_report,
     soft_report_lines,
@@ -16,6 +19,9 @@ from wdrmpc.simulation._report import (
 
 __all__ = [
     "ClosedLoop",
+    "SoftLimit",
+    "SoftReport",
+    "SoftWorst",
     "assemble",
     "clock_time",
     "closed_loop",

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,7 +22,8 @@ from wdrmpc.mpc import PeriodStatus
 if TYPE_CHECKING:
     from wdrmpc.simulation._loop import ClosedLoop
 
-__all__ = ["clock_time", "soft_report", "soft_report_lines", "write_violations_csv"]
+__all__ = ["SoftLimit", "SoftReport", "SoftWorst", "clock_time", "soft_report",
+           "soft_report_lines", "write_violations_csv"]
 
 _FIELDS = ("t0", "family", "side", "element", "bus", "step", "slot", "clock", "amount",
            "unit", "description")
@@ -52,18 +54,55 @@ def _rows(loop: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def soft_report(loop: Any) -> dict[str, Any]:
-    """Soft-fallback periods, and per family the count and the worst element (plain data)."""
-    soft = [p.t0 for p in loop.periods if p.status is PeriodStatus.SOFT]
-    families: dict[str, dict[str, Any]] = {}
+@dataclass(frozen=True)
+class SoftWorst:
+    """The element of one side of a family's limits that needed the most slack."""
+
+    t0: int
+    element: str
+    bus: int | str
+    step: int
+    slot: int
+    clock: str
+    amount: float
+    unit: str
+
+
+@dataclass(frozen=True)
+class SoftLimit:
+    """One side of a family's limits (``"voltage lower"``) over the soft periods: the
+    elements that needed slack, those at applied steps, and the worst."""
+
+    count: int
+    applied: int
+    worst: SoftWorst
+
+
+@dataclass(frozen=True)
+class SoftReport:
+    """The soft-fallback periods, and per side of a family's limits what needed slack
+    (``summary.json``'s ``periods.soft_summary``)."""
+
+    periods: tuple[int, ...]
+    count: int
+    families: Mapping[str, SoftLimit]
+
+
+def soft_report(loop: Any) -> SoftReport:
+    """Soft-fallback periods, and per side of a family's limits the count and the worst
+    element."""
+    soft = tuple(p.t0 for p in loop.periods if p.status is PeriodStatus.SOFT)
+    rows: dict[str, list[dict[str, Any]]] = {}
     for row in _rows(loop):
-        fam = families.setdefault(row["limit"], {"count": 0, "applied": 0, "worst": None})
-        fam["count"] += 1
-        fam["applied"] += row["step"] == 0
-        if fam["worst"] is None or row["amount"] > fam["worst"]["amount"]:
-            fam["worst"] = {k: row[k] for k in ("t0", "element", "bus", "step", "slot",
-                                                "clock", "amount", "unit")}
-    return {"periods": soft, "count": len(soft), "families": families}
+        rows.setdefault(row["limit"], []).append(row)
+    limits = {}
+    for limit, group in rows.items():
+        w = max(group, key=lambda r: r["amount"])  # the first of equal amounts
+        limits[limit] = SoftLimit(
+            count=len(group), applied=sum(r["step"] == 0 for r in group),
+            worst=SoftWorst(**{k: w[k] for k in ("t0", "element", "bus", "step", "slot",
+                                                 "clock", "amount", "unit")}))
+    return SoftReport(periods=soft, count=len(soft), families=limits)
 
 
 def write_violations_csv(loop: ClosedLoop, path: str | os.PathLike[str]) -> Path:
@@ -76,23 +115,23 @@ def write_violations_csv(loop: ClosedLoop, path: str | os.PathLike[str]) -> Path
     return target
 
 
-def soft_report_lines(report: Mapping[str, Any], n_periods: int, where: str | None) -> list[str]:
+def soft_report_lines(report: SoftReport, n_periods: int, where: str | None) -> list[str]:
     """The console summary of :func:`soft_report`: one line per family (at most ~10 lines)."""
-    if not report["count"]:
+    if not report.count:
         return []
-    periods = ", ".join(str(t) for t in report["periods"][:12])
-    more = ", ..." if report["count"] > 12 else ""
+    periods = ", ".join(str(t) for t in report.periods[:12])
+    more = ", ..." if report.count > 12 else ""
     lines = [
-        f"{report['count']} of {n_periods} periods were infeasible and fell back to the soft "
+        f"{report.count} of {n_periods} periods were infeasible and fell back to the soft "
         f"problem (periods {periods}{more}); their plans needed slack on these limits "
         "(step 0 of each plan is applied):",
     ]
-    for family, info in sorted(report["families"].items()):
-        w = info["worst"]
+    for family, info in sorted(report.families.items()):
+        w = info.worst
         lines.append(
-            f"  {family}: {info['count']} violations ({info['applied']} at applied steps), "
-            f"worst {w['amount']:.3g} {w['unit']} at "
-            f"{w['element']} {w['bus']}, {w['clock']} (slot {w['slot']}, period {w['t0']})"
+            f"  {family}: {info.count} violations ({info.applied} at applied steps), "
+            f"worst {w.amount:.3g} {w.unit} at "
+            f"{w.element} {w.bus}, {w.clock} (slot {w.slot}, period {w.t0})"
         )
     if where is not None:
         lines.append(f"every violation: {where}")
