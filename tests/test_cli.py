@@ -251,3 +251,43 @@ def test_no_highs_banner_on_stdout() -> None:
                          check=True, timeout=120)
     assert out.stdout.strip() == "done"
     assert "Running HiGHS" not in out.stdout + out.stderr
+
+
+def test_run_loads_its_scenario_once_for_the_preflight_and_the_run(tmp_path,
+                                                                    monkeypatch) -> None:
+    """One way in: `wdrmpc run` reads the network and draws the data once, and the run
+    matches the Python API's, which loads them itself."""
+    import sys
+
+    import wdrmpc
+    from wdrmpc import network
+    from wdrmpc.data import _scenario
+
+    reads: list[str] = []
+    draws: list[int] = []
+    original, draw = network.load_network, _scenario.from_config
+
+    def counted(case, *a, **k):
+        reads.append(str(case))
+        return original(case, *a, **k)
+
+    def counted_draw(cfg, rng):
+        draws.append(cfg.seed)
+        return draw(cfg, rng)
+
+    for mod in list(sys.modules.values()):  # every binding of the two, in every module
+        if getattr(mod, "__name__", "").startswith("wdrmpc"):
+            if getattr(mod, "load_network", None) is original:
+                monkeypatch.setattr(mod, "load_network", counted)
+            if getattr(mod, "from_config", None) is draw:
+                monkeypatch.setattr(mod, "from_config", counted_draw)
+    args = ["--periods", "2", "--horizon", "3", "--tests", "100", "--no-ac",
+            "--target", "individual", "--epsilon", "0.001"]
+    res = runner.invoke(app, ["run", "paper-38bus", *args, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert reads == ["case38si"] and len(draws) == 1  # the pre-flight ran on the same data
+    api = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=100, ac_scenarios=0,
+                     target="individual", epsilon=0.001)
+    cli = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert cli["reliability"]["joint"] == api.summary.reliability.joint  # the same stream
+    assert cli["cost"]["total"] == api.summary.cost.total

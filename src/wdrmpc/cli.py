@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from wdrmpc.config import ScenarioConfig
+    from wdrmpc.data import Scenario
     from wdrmpc.mpc import PeriodResult
     from wdrmpc.summary import RunSummary
 
@@ -267,7 +268,9 @@ def run_cmd(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.data import load_scenario
     from wdrmpc.errors import WdrmpcError
+    from wdrmpc.preflight import check_memory
     from wdrmpc.runner import run
     from wdrmpc.simulation import soft_report_lines
 
@@ -292,9 +295,10 @@ def run_cmd(
             cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, pv_months=months))
         out = Path("results") / cfg.name if out is None else out
         _check_run_out(out, cfg, force)
-        _check_memory(cfg)
+        # loaded once (the memory check before the arrays), for the pre-flight and the run
+        scenario = load_scenario(cfg, before_data=check_memory)
         if not no_check:
-            _preflight(cfg, config, console)
+            _preflight(scenario, config, console)
         with Progress(TextColumn("{task.description}", markup=False), BarColumn(),
                       MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                       transient=False) as bar:
@@ -313,7 +317,7 @@ def run_cmd(
                 if cal_task is not None:
                     bar.update(cal_task, completed=j)
 
-            result = run(cfg, progress=tick, out=out, calibration_progress=calibrated,
+            result = run(scenario, progress=tick, out=out, calibration_progress=calibrated,
                          ac_scenarios=0 if no_ac else ac_scenarios)
     except WdrmpcError as exc:
         _fail(exc)
@@ -340,15 +344,6 @@ def run_cmd(
         raise typer.Exit(code=1)
 
 
-def _check_memory(cfg: ScenarioConfig) -> None:
-    """Refuse a run whose arrays would not fit in memory, before the pre-flight builds any."""
-    from wdrmpc.data import expand_pv_units
-    from wdrmpc.network import load_network
-    from wdrmpc.preflight import check_memory
-
-    check_memory(expand_pv_units(cfg), int(load_network(cfg.case).n_nodes))
-
-
 def _interrupted(out: Path | None) -> NoReturn:
     """Ctrl-C: say what was kept and how to go on, exit 130."""
     if out is None:
@@ -363,11 +358,11 @@ def _interrupted(out: Path | None) -> NoReturn:
     raise typer.Exit(code=EXIT_INTERRUPTED)
 
 
-def _preflight(cfg: ScenarioConfig, name: str, console: Console) -> None:
+def _preflight(scenario: Scenario, name: str, console: Console) -> None:
     """Before stage 1: warn (and go on) if even the deterministic problem is infeasible."""
     from wdrmpc.preflight import check
 
-    report = check(cfg, fixes=False)
+    report = check(scenario, fixes=False)
     if report.feasible:
         return
     for line in report.lines():

@@ -19,13 +19,17 @@ still need room (a smaller ``risk.epsilon`` or ``risk.beta`` gives them more).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from wdrmpc.config import Method, ScenarioConfig, Target, load_config
+
+if TYPE_CHECKING:
+    from wdrmpc.data import Scenario
 
 __all__ = ["CheckReport", "available_memory", "check", "check_memory", "memory_estimate"]
 
@@ -193,22 +197,17 @@ def _size(n_bytes: float) -> str:
 class _Problem:
     """The deterministic stage-2 problem of a config, rebuilt cheaply for other values."""
 
-    def __init__(self, cfg: ScenarioConfig) -> None:
-        from wdrmpc.data import expand_pv_units, from_config
+    def __init__(self, scenario: Scenario) -> None:
         from wdrmpc.mpc import run_stage1
-        from wdrmpc.network import PhaseNetwork, load_network
 
-        cfg = expand_pv_units(cfg)  # data.pv_units = "simbench": SimBench's PV sites
-        # no margins and no tube: the risk settings do not enter (radius 0, per-row target)
+        cfg = scenario.config  # its PV units expanded (data.pv_units = "simbench")
+        # no margins and no tube: the risk settings do not enter (radius 0, per-row target);
+        # the data do not depend on them either, so the run's scenario serves as it is
         self.cfg = dataclasses.replace(
             cfg, method=Method.DETERMINISTIC,
             risk=dataclasses.replace(cfg.risk, target=Target.INDIVIDUAL, epsilon=0.0))
-        self.network = load_network(cfg.case)
-        self.cfg.validate_against(self.network.bus_ids, int(self.network.bus_ids[0]),
-                                  self.network.buses if isinstance(self.network, PhaseNetwork)
-                                  else None)
-        check_memory(self.cfg, int(self.network.n_nodes), evaluation=False)
-        self.data = from_config(self.cfg, np.random.default_rng(cfg.seed))
+        self.network = scenario.network
+        self.data = scenario.data
         self.stage1 = run_stage1(self.cfg, self.data)
 
     def variant(self, *, load_scale: float | None = None, dg_extra_mw: float = 0.0,
@@ -289,24 +288,37 @@ def _blocking(periods: list[Any], cfg: ScenarioConfig) -> dict[str, Any]:
 
 
 def check(
-    config: str | os.PathLike[str] | ScenarioConfig, *, fixes: bool = True, **overrides: Any
+    config: str | os.PathLike[str] | ScenarioConfig | Scenario, *, fixes: bool = True,
+    **overrides: Any,
 ) -> CheckReport:
     """Solve the deterministic problem of every period and say what blocks it.
 
     Parameters
     ----------
-    config : a built-in name, a TOML path or a :class:`~wdrmpc.config.ScenarioConfig`.
+    config : a built-in name, a TOML path, a :class:`~wdrmpc.config.ScenarioConfig`, or a
+        :class:`~wdrmpc.data.Scenario` already loaded (``wdrmpc run`` hands its own; no
+        ``overrides`` then).
     fixes : also search the largest feasible ``load_scale``, the missing DG capacity and
         the largest voltage margin (a few dozen more deterministic solves, about a
         second on the built-in cases); ``False``: feasibility and the blocking limits only.
     **overrides : as for :func:`wdrmpc.run` (``periods``, ``horizon``, ...).
     """
     from wdrmpc.config import with_overrides
-    from wdrmpc.errors import InfeasibleError
+    from wdrmpc.data import Scenario, load_scenario
+    from wdrmpc.errors import ConfigError, InfeasibleError
 
-    cfg = with_overrides(load_config(config), **overrides)
-    name = cfg.name if not isinstance(config, (str, os.PathLike)) else str(config)
-    prob = _Problem(cfg)
+    if isinstance(config, Scenario):
+        if overrides:
+            raise ConfigError(f"check(scenario, ...): {sorted(overrides)} cannot change a "
+                              "scenario already loaded; apply them to its config")
+        scenario, name = config, config.config.name
+    else:
+        cfg = with_overrides(load_config(config), **overrides)
+        name = cfg.name if not isinstance(config, (str, os.PathLike)) else str(config)
+        scenario = load_scenario(cfg, before_data=functools.partial(check_memory,
+                                                                    evaluation=False))
+    cfg = scenario.config
+    prob = _Problem(scenario)
     base: dict[str, Any] = dict(config=name, periods=cfg.time.periods,
                                 load_scale=cfg.grid.load_scale,
                 voltage_margin_pu=cfg.grid.voltage_margin_pu)

@@ -42,7 +42,7 @@ if TYPE_CHECKING:
     import xarray as xr
     from matplotlib.figure import Figure
 
-    from wdrmpc.data import ScenarioData
+    from wdrmpc.data import Scenario, ScenarioData
     from wdrmpc.evaluation import Reliability
     from wdrmpc.network import Network, PhaseNetwork
     from wdrmpc.simulation import ClosedLoop
@@ -199,7 +199,7 @@ def _warn_ac_gap(ac: ACSection, cfg: ScenarioConfig) -> ACSection:
 
 
 def run(
-    config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus",
+    config: str | os.PathLike[str] | ScenarioConfig | Scenario = "paper-38bus",
     *,
     method: str | None = None,
     formulation: str | None = None,
@@ -213,7 +213,9 @@ def run(
 
     Parameters
     ----------
-    config : a built-in name (``paper-38bus``, ``paper-94bus``), a TOML path or a config.
+    config : a built-in name (``paper-38bus``, ``paper-94bus``), a TOML path, a config, or a
+        :class:`~wdrmpc.data.Scenario` already loaded (:func:`~wdrmpc.data.load_scenario`;
+        then ``method``, ``formulation`` and ``overrides`` must be left out).
     method : ``wdr-mpc`` (default of the config), ``saa-mpc``, ``normal-mpc``, ``static``
         or ``deterministic``.
     formulation : ``projected`` (default), ``exact`` or ``lipschitz``.
@@ -232,11 +234,10 @@ def run(
     -------
     RunResult
     """
-    from wdrmpc.data import expand_pv_units, from_config
+    from wdrmpc.data import Scenario, load_scenario
     from wdrmpc.errors import ConfigError
     from wdrmpc.evaluation import evaluate
     from wdrmpc.mpc import PeriodStatus
-    from wdrmpc.network import PhaseNetwork, load_network
     from wdrmpc.preflight import check_memory
     from wdrmpc.simulation import closed_loop, soft_report
 
@@ -245,16 +246,24 @@ def run(
             ac_scenarios, (int, np.integer)) or ac_scenarios < 0):
         raise ConfigError(f"ac_scenarios (--ac-scenarios) = {ac_scenarios!r} must be a whole "
                           "number >= 0 (0, or --no-ac, skips the AC check)")
-    cfg = expand_pv_units(with_overrides(load_config(config), method=method,
-                                         formulation=formulation, **overrides))
-    if out is not None:
-        prepare_output_dir(out, what="out")
-    network = load_network(cfg.case)
-    cfg.validate_against(network.bus_ids, int(network.bus_ids[0]),
-                         network.buses if isinstance(network, PhaseNetwork) else None)
-    check_memory(cfg, int(network.n_nodes))  # before the arrays: a named error, not swap
-    rng = np.random.default_rng(cfg.seed)
-    data = from_config(cfg, rng)
+    if isinstance(config, Scenario):
+        given = {k: v for k, v in {"method": method, "formulation": formulation,
+                                   **overrides}.items() if v is not None}
+        if given:
+            raise ConfigError(f"run(scenario, ...): {sorted(given)} cannot change a scenario "
+                              "already loaded; apply them to its config and load it again")
+        scenario = config
+        if out is not None:
+            prepare_output_dir(out, what="out")
+    else:
+        cfg = with_overrides(load_config(config), method=method, formulation=formulation,
+                             **overrides)
+        if out is not None:
+            prepare_output_dir(out, what="out")
+        # the memory check before the arrays: a named error, not swap
+        scenario = load_scenario(cfg, before_data=check_memory)
+    cfg, network, data = scenario.config, scenario.network, scenario.data
+    rng = scenario.evaluation_rng()
     checkpoint = Path(out) / "periods.json" if out is not None else None
     deterministic = cfg.method is Method.DETERMINISTIC
     if cfg.risk.target is Target.JOINT and deterministic and cfg.risk.auto_epsilon:

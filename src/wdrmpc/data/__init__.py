@@ -18,6 +18,7 @@ from wdrmpc.data._ev import (
     ev_demand_pred_mw,
 )
 from wdrmpc.data._io import SERIES_KINDS, read_series
+from wdrmpc.data._load import Scenario, load_scenario
 from wdrmpc.data._price import builtin_price_day, price_per_mwh
 from wdrmpc.data._pv import PvHistory, pv_days_per_unit, split_pv_days
 from wdrmpc.data._scenario import EV_MODELS, ScenarioData, build_scenario_data, from_config
@@ -35,6 +36,7 @@ __all__ = [
     "PoissonSessionDisturbance",
     "PoissonSessionParams",
     "PvHistory",
+    "Scenario",
     "ScenarioData",
     "UniformDisturbance",
     "build_scenario_data",
@@ -47,6 +49,7 @@ __all__ = [
     "from_config",
     "clock_axis",
     "hour_of_day",
+    "load_scenario",
     "plot_profiles",
     "price_per_mwh",
     "profiles_frame",

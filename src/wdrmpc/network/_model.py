@@ -196,6 +196,12 @@ class Network:
         return int(self.bus_ids.size)
 
     @property
+    def bus_names(self) -> None:
+        """A case numbers its buses (a three-phase feeder names them:
+        :attr:`PhaseNetwork.bus_names`); a device's bus is one of :attr:`bus_ids`."""
+        return None
+
+    @property
     def n_lines(self) -> int:
         """Number of lines, ``n_nodes - 1``."""
         return self.n_nodes - 1

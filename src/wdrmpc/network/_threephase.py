@@ -134,6 +134,12 @@ class PhaseNetwork:
                 for b, p, h in zip(self.node_bus, self.node_phase, self.node_half, strict=True)]
 
     @property
+    def bus_names(self) -> tuple[str, ...]:
+        """The feeder's OpenDSS bus names, the source bus first: a device may name its bus
+        (:meth:`~wdrmpc.config.ScenarioConfig.validate_against`)."""
+        return self.buses
+
+    @property
     def bus_ids(self) -> np.ndarray:
         """The bus number of each node: its bus's OpenDSS name where that is a whole number
         (the buses a scenario can put devices on), ``-1 - position`` otherwise (the source
