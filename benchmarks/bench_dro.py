@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wdrmpc.config import Reformulation
 from wdrmpc.dro import (
     voltage_cuts,
     worst_case_cvar,
@@ -55,7 +56,7 @@ def main() -> None:
         cm = rng.normal(size=(50, 5))
         t, _ = best_of(
             lambda xs=xs, cm=cm: worst_case_cvar_batch(
-                xs, cm, 0.95, 0.1, support=box, method="exact"
+                xs, cm, 0.95, 0.1, support=box, method=Reformulation.EXACT
             ),
             1,
         )
@@ -64,7 +65,7 @@ def main() -> None:
     x30 = np.clip(rng.normal(scale=0.4, size=(30, 5)), -1, 1)
     mr = rng.uniform(0.0, 0.05, size=(38, 5))
     mg = rng.uniform(0.0, 0.05, size=(38, 3))
-    for meth in ("lipschitz", "exact"):
+    for meth in (Reformulation.LIPSCHITZ, Reformulation.EXACT):
         t, vc = best_of(
             lambda meth=meth: voltage_cuts(
                 mr,
@@ -77,11 +78,11 @@ def main() -> None:
                 method=meth,
                 tol=1e-4,
             ),
-            1 if meth == "exact" else args.repeat,
+            1 if meth is Reformulation.EXACT else args.repeat,
         )
         rows.append(
             {
-                "case": f"voltage_cuts {meth}, 38 nodes, d=5, N=30, tol=1e-4",
+                "case": f"voltage_cuts {meth.value}, 38 nodes, d=5, N=30, tol=1e-4",
                 "seconds": t,
                 "max_cuts_upper": int(vc.n_cuts_upper.max()),  # type: ignore[attr-defined]
                 "max_cuts_lower": int(vc.n_cuts_lower.max()),  # type: ignore[attr-defined]

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wdrmpc.config import Method, Reformulation
 from wdrmpc.tube import compute_stage1, design_gain
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -49,19 +50,19 @@ def main() -> None:
     for s in (1, 2, 4, 6):
         for n in (500, 5000):
             w, sup = _data(n, t, s, seed=s * 10 + n)
-            for ref in ("exact", "lipschitz"):
+            for ref in (Reformulation.EXACT, Reformulation.LIPSCHITZ):
                 best_total, best_per = np.inf, np.inf
                 for _ in range(args.repeat):
                     res = compute_stage1(
-                        w, sup, dt_h=1.0, beta=0.95, epsilon=0.001, method="wdr",
+                        w, sup, dt_h=1.0, beta=0.95, epsilon=0.001, method=Method.WDR_MPC,
                         reformulation=ref, soc_min=0.0, soc_max=0.3, p_ch_max=0.1,
                         p_dch_max=0.1, n_jobs=args.n_jobs,
                     )  # fmt: skip
                     best_total = min(best_total, res.time_s)
                     best_per = min(best_per, float(res.time_s_per_station.mean()))
-                print(f"{s:>8} {n:>6} {ref:>10} {best_total:>10.4f} {best_per:>14.4f}",
+                print(f"{s:>8} {n:>6} {ref.value:>10} {best_total:>10.4f} {best_per:>14.4f}",
                       flush=True)
-                rows.append({"stations": s, "N": n, "reformulation": ref,
+                rows.append({"stations": s, "N": n, "reformulation": ref.value,
                              "total_s": best_total, "per_station_s": best_per})
     write_results("stage1", {"gain_s": t_gain, "gain": k, "repeat": args.repeat,
                              "n_jobs": args.n_jobs, "rows": rows})

@@ -285,7 +285,8 @@ def test_run_loads_its_scenario_once_for_the_preflight_and_the_run(tmp_path,
             "--target", "individual", "--epsilon", "0.001"]
     res = runner.invoke(app, ["run", "paper-38bus", *args, "--out", str(tmp_path / "o")])
     assert res.exit_code == 0, res.output
-    assert reads == ["case38si"] and len(draws) == 1  # the pre-flight ran on the same data
+    assert reads == ["case38si"]
+    assert len(draws) == 1  # the pre-flight ran on the same data
     api = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=100, ac_scenarios=0,
                      target="individual", epsilon=0.001)
     cli = json.loads((tmp_path / "o" / "summary.json").read_text())

@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from wdrmpc.config import Reformulation
 from wdrmpc.mpc import PerSampleDR, StepCols
 
 
-@pytest.mark.parametrize("method", ["exact", "lipschitz"])
-def test_pattern_is_the_sorted_union_of_every_slots_entries(method: str) -> None:
+@pytest.mark.parametrize("method", [Reformulation.EXACT, Reformulation.LIPSCHITZ])
+def test_pattern_is_the_sorted_union_of_every_slots_entries(method: Reformulation) -> None:
     rng = np.random.default_rng(3)
     n_rows, n_rule, n_gen, d, n, h = 3, 4, 2, 2, 6, 4
     m_rule = rng.normal(size=(n_rows, n_rule))
@@ -37,3 +38,31 @@ def test_pattern_is_the_sorted_union_of_every_slots_entries(method: str) -> None
     assert list(zip(p.rows.tolist(), p.cols.tolist(), strict=True)) == sorted(union)
     assert not p.vals.any()
     assert dr.pattern(cols, row0 + 1, aux0).rows.tolist() == (p.rows + 1).tolist()
+
+
+def test_every_unit_states_every_hook_the_model_reads() -> None:
+    """The DR-unit protocol's hooks have a value on every unit (the model never probes)."""
+    from wdrmpc.mpc import build_projected_dr
+    from wdrmpc.mpc._dr import NoDR
+
+    rng = np.random.default_rng(4)
+    m_rule, m_res = rng.uniform(0.0, 0.1, size=(2, 3)), rng.uniform(0.0, 0.1, size=(2, 2))
+    samples = rng.normal(scale=0.05, size=(5, 2, 2))
+    support = (np.full((2, 2), -0.2), np.full((2, 2), 0.2))
+    kw = dict(m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=0.9,
+              epsilon=0.01, n_gen=2)
+    per_sample = PerSampleDR(method=Reformulation.LIPSCHITZ, **kw)  # type: ignore[arg-type]
+    projected = build_projected_dr(method=Reformulation.LIPSCHITZ, **kw)  # type: ignore[arg-type]
+    for unit in (NoDR(), per_sample):
+        assert unit.fixed_pattern is False
+        assert unit.uses_m is False
+        assert unit.keep is None
+        assert unit.m_bounds() is None
+    assert projected.fixed_pattern is True
+    assert projected.uses_m is True
+    assert projected.keep.shape[0] == 2
+    lo, hi = projected.m_bounds()
+    np.testing.assert_array_equal(lo, m_rule.min(axis=1))
+    np.testing.assert_array_equal(hi, m_rule.max(axis=1))
+    with pytest.raises(ValueError, match="method"):
+        PerSampleDR(method="lipschitz", **kw)  # type: ignore[arg-type]

@@ -7,6 +7,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
+from wdrmpc.config import Reformulation
 from wdrmpc.dro import DRBlock, dr_cvar_block, worst_case_cvar
 
 
@@ -32,10 +33,11 @@ def _min_values(block: DRBlock, y0: np.ndarray) -> np.ndarray:
     return np.asarray(vals)
 
 
-@pytest.mark.parametrize("method", ["exact", "lipschitz"])
+@pytest.mark.parametrize("method", [Reformulation.EXACT, Reformulation.LIPSCHITZ])
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("bounded", [True, False])
-def test_block_certificate_equals_worst_case_cvar(method: str, seed: int, bounded: bool) -> None:
+def test_block_certificate_equals_worst_case_cvar(method: Reformulation, seed: int,
+                                                  bounded: bool) -> None:
     rng = np.random.default_rng(seed)
     n, d, n_con, ny = int(rng.integers(3, 12)), int(rng.integers(1, 4)), 3, 4
     x = rng.uniform(-1, 1, size=(n, d))
@@ -72,5 +74,5 @@ def test_block_shapes() -> None:
     assert blk.A_z.shape == (blk.n_rows, blk.n_aux)
     assert blk.n_aux == 3 * (2 + 5 + 5 * 4)
     assert blk.n_rows == 3 * (2 * 5 + 2 * 5 * 2)
-    lip = dr_cvar_block(None, np.ones((3, 2)), x, 0.9, 0.1, method="lipschitz", n_y=7)
+    lip = dr_cvar_block(None, np.ones((3, 2)), x, 0.9, 0.1, method=Reformulation.LIPSCHITZ, n_y=7)
     assert lip.n_rows == 3 * (2 * 5 + 2 * 2)

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from test_dro_reference import candidates_1d, primal_cvar_lp
+from wdrmpc.config import Reformulation
 from wdrmpc.dro import empirical_cvar, worst_case_cvar_columns
 
 
@@ -33,7 +34,7 @@ def test_columns_limits() -> None:
     emp = np.array([empirical_cvar(x[:, j], 0.9) for j in range(4)])
     np.testing.assert_allclose(worst_case_cvar_columns(x, 0.9, 0.0, support=(lo, hi)), emp)
     ex = worst_case_cvar_columns(x, 0.9, 0.3, support=(lo, hi))
-    lip = worst_case_cvar_columns(x, 0.9, 0.3, support=(lo, hi), method="lipschitz")
+    lip = worst_case_cvar_columns(x, 0.9, 0.3, support=(lo, hi), method=Reformulation.LIPSCHITZ)
     assert np.all(lip >= ex - 1e-12)
     np.testing.assert_allclose(worst_case_cvar_columns(x, 0.9, 0.3), emp + 0.3 / 0.1)
     np.testing.assert_allclose(worst_case_cvar_columns(x, 0.9, 1e3, support=(lo, hi)), hi)
@@ -54,7 +55,7 @@ def test_columns_properties(n: int, beta: float, eps: float, seed: int) -> None:
     v = worst_case_cvar_columns(x, beta, eps, support=sup)
     v2 = worst_case_cvar_columns(x, beta, eps * 1.5 + 0.01, support=sup)
     emp = worst_case_cvar_columns(x, beta, 0.0, support=sup)
-    lip = worst_case_cvar_columns(x, beta, eps, support=sup, method="lipschitz")
+    lip = worst_case_cvar_columns(x, beta, eps, support=sup, method=Reformulation.LIPSCHITZ)
     assert np.all(v >= emp - 1e-9)
     assert np.all(v2 >= v - 1e-9)
     assert np.all(v <= lip + 1e-9)

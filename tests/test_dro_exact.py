@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from test_dro_reference import candidates_box, primal_cvar_lp, primal_expectation_lp
+from wdrmpc.config import Reformulation
 from wdrmpc.dro import (
     empirical_cvar,
     worst_case_cvar,
@@ -35,7 +36,7 @@ def test_worst_case_cvar_exact_matches_primal(seed: int) -> None:
     got = worst_case_cvar(x, c, beta, eps, support=(lo, hi))
     ref = primal_cvar_lp(x, c, beta, eps, candidates_box(x, c, lo, hi))
     np.testing.assert_allclose(got, ref, rtol=1e-6, atol=1e-7)
-    lip = worst_case_cvar(x, c, beta, eps, support=(lo, hi), method="lipschitz")
+    lip = worst_case_cvar(x, c, beta, eps, support=(lo, hi), method=Reformulation.LIPSCHITZ)
     assert lip >= got - 1e-8
 
 
@@ -53,7 +54,7 @@ def test_worst_case_expectation_exact_matches_primal(seed: int) -> None:
     got = worst_case_expectation(a, b, x, eps, support=(lo, hi))
     ref = primal_expectation_lp(x, a, b, eps, _pieces_candidates(x, a, lo, hi))
     np.testing.assert_allclose(got, ref, rtol=1e-6, atol=1e-7)
-    lip = worst_case_expectation(a, b, x, eps, support=(lo, hi), method="lipschitz")
+    lip = worst_case_expectation(a, b, x, eps, support=(lo, hi), method=Reformulation.LIPSCHITZ)
     assert lip >= got - 1e-8
 
 
@@ -78,7 +79,7 @@ def test_batch_matches_single() -> None:
     x, lo, hi = _instance(5, 3, 15)
     cm = np.random.default_rng(5).normal(size=(4, 3))
     cm[2] = 0.0
-    for method in ("exact", "lipschitz"):
+    for method in (Reformulation.EXACT, Reformulation.LIPSCHITZ):
         batch = worst_case_cvar_batch(x, cm, 0.8, 0.3, support=(lo, hi), method=method)
         single = [worst_case_cvar(x, c, 0.8, 0.3, support=(lo, hi), method=method) for c in cm]
         np.testing.assert_allclose(batch, single, rtol=1e-7, atol=1e-9)
@@ -87,7 +88,7 @@ def test_batch_matches_single() -> None:
 def test_batch_exact_1d_negative_direction() -> None:
     x, lo, hi = _instance(6, 1, 15)
     cm = np.array([[2.0], [-1.5], [0.0]])
-    got = worst_case_cvar_batch(x, cm, 0.8, 0.3, support=(lo, hi), method="exact")
+    got = worst_case_cvar_batch(x, cm, 0.8, 0.3, support=(lo, hi), method=Reformulation.EXACT)
     ref = [primal_cvar_lp(x, c, 0.8, 0.3, candidates_box(x, c, lo, hi)) for c in cm]
     np.testing.assert_allclose(got, ref, rtol=1e-7, atol=1e-9)
 
@@ -108,5 +109,5 @@ def test_cvar_monotone_and_bounded(n: int, d: int, beta: float, eps: float, seed
     assert v >= empirical_cvar(x @ c, beta) - 1e-7
     assert worst_case_cvar(x, c, beta, eps + 0.3, support=sup) >= v - 1e-7
     assert worst_case_cvar(x, c, min(beta + 0.04, 0.99), eps, support=sup) >= v - 1e-7
-    assert v <= worst_case_cvar(x, c, beta, eps, support=sup, method="lipschitz") + 1e-7
+    assert v <= worst_case_cvar(x, c, beta, eps, support=sup, method=Reformulation.LIPSCHITZ) + 1e-7
     assert v <= float(np.sum(np.where(c > 0, c * hi, c * lo))) + 1e-7

@@ -7,6 +7,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
+from wdrmpc.config import Reformulation
 from wdrmpc.dro import dr_cvar_block, kappa, voltage_cuts, worst_case_cvar, worst_case_cvar_batch
 
 
@@ -33,8 +34,8 @@ def test_kappa_and_homogeneity() -> None:
         )
 
 
-@pytest.mark.parametrize("method", ["lipschitz", "exact"])
-def test_voltage_cuts_upper_bound_and_gap(method: str) -> None:
+@pytest.mark.parametrize("method", [Reformulation.LIPSCHITZ, Reformulation.EXACT])
+def test_voltage_cuts_upper_bound_and_gap(method: Reformulation) -> None:
     s = _setup(1)
     x, sup, mr, mg = s["x"], s["sup"], s["m_res"], s["m_g"]
     lo, hi = mg.min(axis=1), mg.max(axis=1)
@@ -101,8 +102,9 @@ def _bisection_reference(mr, lo, hi, x, beta, eps, sup, method, tol, max_points)
 
 
 @pytest.mark.parametrize(("seed", "method", "tol", "max_points"), [
-    (3, "lipschitz", 1e-4, 65), (4, "lipschitz", 1e-7, 6), (5, "exact", 1e-4, 9),
-    (6, "lipschitz", 1e-6, 2), (7, "lipschitz", 1e-6, 3)])
+    (3, Reformulation.LIPSCHITZ, 1e-4, 65), (4, Reformulation.LIPSCHITZ, 1e-7, 6),
+    (5, Reformulation.EXACT, 1e-4, 9), (6, Reformulation.LIPSCHITZ, 1e-6, 2),
+    (7, Reformulation.LIPSCHITZ, 1e-6, 3)])
 def test_voltage_cuts_grids_are_the_per_function_bisection(seed, method, tol, max_points) -> None:
     """All functions are refined in one array per round: the grids, and the cuts through
     them, are those of refining each function on its own."""
@@ -126,7 +128,7 @@ def test_voltage_cuts_grids_are_the_per_function_bisection(seed, method, tol, ma
                                        v, atol=1e-9)
 
 
-def _solve_stage2(s: dict, method: str, use_cuts: bool, eps: float, beta: float) -> tuple:
+def _solve_stage2(s: dict, method: Reformulation, use_cuts: bool, eps: float, beta: float) -> tuple:
     x, sup, mr, mg = s["x"], s["sup"], s["m_res"], s["m_g"]
     nk, d = mr.shape
     ng = mg.shape[1]
@@ -178,9 +180,9 @@ def _solve_stage2(s: dict, method: str, use_cuts: bool, eps: float, beta: float)
     return res.x[:ng], res.fun, 0.0
 
 
-@pytest.mark.parametrize("method", ["exact", "lipschitz"])
+@pytest.mark.parametrize("method", [Reformulation.EXACT, Reformulation.LIPSCHITZ])
 @pytest.mark.parametrize("seed", [3, 4])
-def test_stage2_blocks_vs_projected_cuts(method: str, seed: int) -> None:
+def test_stage2_blocks_vs_projected_cuts(method: Reformulation, seed: int) -> None:
     s = _setup(seed)
     beta, eps = 0.9, 0.15
     a_blk, f_blk, _ = _solve_stage2(s, method, False, eps, beta)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from wdrmpc.dro import (
+    RadiusRule,
     dr_cvar_block,
     empirical_cvar,
     select_radius,
@@ -29,6 +30,7 @@ BOX = (-np.ones(2), np.ones(2))
         ({"epsilon": -0.1}, "epsilon"),
         ({"epsilon": float("inf")}, "epsilon"),
         ({"method": "wrong"}, "method"),
+        ({"method": "exact"}, "method"),  # the choice travels as the enum, not its value
         ({"samples": np.full((3, 2), np.nan)}, "samples"),
         ({"samples": np.ones((3, 3))}, "c"),
         ({"support": (-np.ones(2), 0.5 * np.ones(2))}, "support"),
@@ -82,9 +84,11 @@ def test_select_radius_cv_and_concentration() -> None:
     i = cand.index(sel.epsilon)
     assert sel.coverage[i] >= 0.8
     assert i == 0 or sel.coverage[i - 1] < 0.8
-    conc = select_radius(x, np.ones(2), 0.9, method="concentration", reliability=0.9)
+    conc = select_radius(x, np.ones(2), 0.9, method=RadiusRule.CONCENTRATION, reliability=0.9)
     assert conc.epsilon > 0
     with pytest.raises(ValueError, match="folds"):
         select_radius(x, np.ones(2), 0.9, cand, folds=1)
     with pytest.raises(ValueError, match="method"):
-        select_radius(x, np.ones(2), 0.9, cand, method="bogus")
+        select_radius(x, np.ones(2), 0.9, cand, method="bogus")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="method"):  # the enum, not its value
+        select_radius(x, np.ones(2), 0.9, method="concentration")  # type: ignore[arg-type]

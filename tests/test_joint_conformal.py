@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+from wdrmpc.config import Guarantee
 from wdrmpc.joint import (
     crc_allowed_loss,
     first_feasible,
@@ -22,6 +23,7 @@ from wdrmpc.joint import (
     min_marginal_days,
     scan,
 )
+from wdrmpc.joint._conformal import Knob
 
 
 def test_conformal_threshold_and_day_counts() -> None:
@@ -51,7 +53,7 @@ def test_hb_p_value_is_valid_at_the_null_boundary() -> None:
 
 
 def _synthetic_scan(rng: np.random.Generator, n: int, beta: float, grid: np.ndarray,
-                    guarantee: str, delta: float = 0.1) -> tuple[float, float]:
+                    guarantee: Guarantee, delta: float = 0.1) -> tuple[float, float]:
     """One training draw of a toy plan: a day fails at knob theta when its score (uniform
     on [0, 1]) exceeds theta. Returns (chosen theta, its true failure probability)."""
     scores = rng.random(n)
@@ -60,7 +62,7 @@ def _synthetic_scan(rng: np.random.Generator, n: int, beta: float, grid: np.ndar
     def losses_at(j: int) -> tuple[np.ndarray, int]:
         return (scores > desc[j]).astype(float), 0
 
-    allowed = crc_allowed_loss(n, beta) if guarantee == "marginal" else 1 - beta
+    allowed = crc_allowed_loss(n, beta) if guarantee is Guarantee.MARGINAL else 1 - beta
     chosen, *_ = scan(losses_at, desc.size, guarantee=guarantee, allowed=allowed,
                       alpha=1 - beta, delta=delta)
     theta = float(desc[chosen])
@@ -71,7 +73,7 @@ def test_marginal_scan_holds_beta_on_average_and_not_much_more() -> None:
     """Conformal risk control: mean failure over draws <= 1 - beta, and close to it."""
     rng = np.random.default_rng(1)
     grid = np.linspace(0.0, 1.0, 401)
-    fails = np.array([_synthetic_scan(rng, 30, 0.9, grid, "marginal")[1]
+    fails = np.array([_synthetic_scan(rng, 30, 0.9, grid, Guarantee.MARGINAL)[1]
                       for _ in range(3000)])
     assert fails.mean() <= 0.1 + 3 * fails.std() / math.sqrt(fails.size)
     assert fails.mean() >= 0.1 - 1 / 31 - 0.01  # the order statistic's slack is 1/(n+1)
@@ -80,7 +82,7 @@ def test_marginal_scan_holds_beta_on_average_and_not_much_more() -> None:
 def test_confident_scan_holds_beta_on_the_asked_share_of_draws() -> None:
     rng = np.random.default_rng(2)
     grid = np.linspace(0.0, 1.0, 201)
-    fails = np.array([_synthetic_scan(rng, 100, 0.9, grid, "confident", delta=0.2)[1]
+    fails = np.array([_synthetic_scan(rng, 100, 0.9, grid, Guarantee.CONFIDENT, delta=0.2)[1]
                       for _ in range(2000)])
     share_ok = np.mean(fails <= 0.1)
     assert share_ok >= 0.8 - 3 * math.sqrt(0.16 / fails.size)
@@ -93,12 +95,18 @@ def test_scan_stops_at_the_first_failure_and_never_evaluates_the_box() -> None:
         seen.append(j)
         return np.full(10, 0.0 if j < 3 else 1.0), 0
 
-    chosen, losses, _, _, _ = scan(losses_at, 8, guarantee="marginal", allowed=0.01,
+    chosen, losses, _, _, _ = scan(losses_at, 8, guarantee=Guarantee.MARGINAL, allowed=0.01,
                                 alpha=0.05, delta=0.1)
     assert chosen == 2
     assert seen == [1, 2, 3]
     assert math.isnan(losses[0])
     assert losses[3] == 1.0
+
+
+def test_scan_refuses_a_guarantee_given_as_its_string() -> None:
+    with pytest.raises(ValueError, match="guarantee"):
+        scan(lambda j: (np.zeros(3), 0), 3, guarantee="marginal",  # type: ignore[arg-type]
+             allowed=0.1, alpha=0.05, delta=0.1)
 
 
 def test_marginal_losses_are_monotonised_from_the_box() -> None:
@@ -108,8 +116,8 @@ def test_marginal_losses_are_monotonised_from_the_box() -> None:
         day[0] = 1.0 if j == 1 else 0.0  # fails at the conservative end only
         return day, 0
 
-    _, losses, _, _, _ = scan(losses_at, 4, guarantee="marginal", allowed=0.1, alpha=0.05,
-                           delta=0.1)
+    _, losses, _, _, _ = scan(losses_at, 4, guarantee=Guarantee.MARGINAL, allowed=0.1,
+                              alpha=0.05, delta=0.1)
     assert losses[1] == losses[2] == losses[3] == pytest.approx(0.05)
 
 
@@ -117,7 +125,7 @@ def test_knob_candidates_run_from_the_box_to_the_per_row_plan() -> None:
     rng = np.random.default_rng(3)
     xi = rng.normal(0, 0.05, size=(30, 4, 2))
     knob, cands = knob_candidates(xi, 0.95, None)
-    assert knob == "radius"
+    assert knob is Knob.RADIUS
     assert cands[0].is_box
     radii = [c.epsilon for c in cands[1:]]
     assert radii == sorted(radii, reverse=True)
@@ -125,7 +133,7 @@ def test_knob_candidates_run_from_the_box_to_the_per_row_plan() -> None:
     assert {c.level for c in cands[1:]} == {0.05}
     knob, cands = knob_candidates(xi, 0.9, 0.002)
     levels = [c.level for c in cands]
-    assert knob == "level"
+    assert knob is Knob.LEVEL
     assert levels[0] == 0.0
     assert levels[-1] == pytest.approx(0.1)
     assert levels == sorted(levels)
@@ -176,7 +184,8 @@ def test_confident_on_few_days_is_the_box_with_the_numbers(short_38) -> None:
     from wdrmpc.joint import JointPlanner, calibrate_knob
 
     cfg, net, data = short_38  # 30 training days: 15 calibrate, 45 would be needed
-    cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.95, guarantee="confident")
+    cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.95,
+                         guarantee=Guarantee.CONFIDENT)
     assert cal.candidate.is_box
     assert cal.plan_data is data
     assert "needs at least 45 calibration days" in cal.box_reason
@@ -189,7 +198,8 @@ def test_confident_plan_is_deployed_from_its_fit_days(short_38) -> None:
     from wdrmpc.joint import JointPlanner, calibrate_knob
 
     cfg, net, data = short_38
-    cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.8, guarantee="confident")
+    cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.8,
+                         guarantee=Guarantee.CONFIDENT)
     assert not cal.candidate.is_box
     assert np.nanmin(cal.p_values[1 : cal.chosen + 1]) <= 0.1
     pd = cal.plan_data
@@ -247,8 +257,8 @@ def test_scan_passes_over_candidates_the_grid_cannot_carry() -> None:
             return np.ones(20), 3
         return np.zeros(20) if j < 6 else np.ones(20), 0
 
-    chosen, losses, _, soft, start = scan(losses_at, 8, guarantee="marginal", allowed=0.01,
-                                   alpha=0.05, delta=0.1)
+    chosen, losses, _, soft, start = scan(losses_at, 8, guarantee=Guarantee.MARGINAL,
+                                          allowed=0.01, alpha=0.05, delta=0.1)
     assert chosen == 5
     assert soft == 6
     assert start == 3

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import wdrmpc
-from wdrmpc.config import load_config
+from wdrmpc.config import Reformulation, load_config
 from wdrmpc.dro import kappa
 from wdrmpc.evaluation import fast_violations, realise, violations
 
@@ -50,7 +50,7 @@ def test_a_setpoint_has_no_share_and_keeps_its_margin(per_row) -> None:
     for t in range(tl):
         for k, r in enumerate(FIRM):
             need = kappa(data.pv_errors_train[:, t, [r]], cfg.risk.beta, cfg.risk.radius,
-                         (lo[t, [r]], hi[t, [r]]), method="exact")[1]
+                         (lo[t, [r]], hi[t, [r]]), method=Reformulation.EXACT)[1]
             need = min(max(need, 0.0), spec.pv_forecast_mw[t, r])
             assert curtailed[t, k] >= need - 1e-7, (t, r)
             assert curtailed[t, k] <= spec.pv_forecast_mw[t, r] + 1e-7
@@ -59,8 +59,8 @@ def test_a_setpoint_has_no_share_and_keeps_its_margin(per_row) -> None:
 
 def test_a_setpoint_units_error_stays_at_the_unit(per_row) -> None:
     """The network sees the setpoint, whatever the unit's own error (while it produces
-    the setpoint); a unit that cannot produce it is a generator violation, by the
-    shortfall, in both evaluation paths."""
+    the setpoint); a unit that cannot produce it is a curtailment violation (its family,
+    not the DGs'), by the shortfall, in both evaluation paths."""
     loop = per_row.loop
     spec = loop.spec
     tl = loop.pg.shape[0]
@@ -76,11 +76,12 @@ def test_a_setpoint_units_error_stays_at_the_unit(per_row) -> None:
     np.testing.assert_allclose(real.pg[1], real.pg[0], atol=1e-12)
     plain = violations(loop, real)
     fast = fast_violations(loop, w, xi)
-    assert plain["generator"][0] == pytest.approx(0.0, abs=1e-9)
-    assert plain["generator"][1] == pytest.approx(0.0, abs=1e-9)
+    assert plain["curtailment"][0] == pytest.approx(0.0, abs=1e-9)
+    assert plain["curtailment"][1] == pytest.approx(0.0, abs=1e-9)
     short = (spec.pv_forecast_mw[:tl][:, list(FIRM)] - curtailed).max()
     assert short > 1e-3
-    assert plain["generator"][2] == pytest.approx(short, abs=1e-9)
+    assert plain["curtailment"][2] == pytest.approx(short, abs=1e-9)
+    np.testing.assert_allclose(plain["generator"], 0.0, atol=1e-9)  # the DGs see nothing
     for k in plain:
         np.testing.assert_allclose(fast[k], plain[k], atol=1e-9, err_msg=k)
 

@@ -7,8 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from wdrmpc.config import Method, Reformulation
 from wdrmpc.errors import TubeError
 from wdrmpc.tube import (
+    TUBE_METHODS,
     Stage1Result,
     TightenedSets,
     compute_stage1,
@@ -237,9 +239,9 @@ def test_errors_bad_input() -> None:
 # ----------------------------------------------------------------------------- bounds
 
 
-@pytest.mark.parametrize("method", ["wdr", "saa", "none", "static"])
-@pytest.mark.parametrize("reformulation", ["exact", "lipschitz"])
-def test_zero_disturbance_gives_zero_tube(method: str, reformulation: str) -> None:
+@pytest.mark.parametrize("method", TUBE_METHODS)
+@pytest.mark.parametrize("reformulation", [Reformulation.EXACT, Reformulation.LIPSCHITZ])
+def test_zero_disturbance_gives_zero_tube(method: Method, reformulation: Reformulation) -> None:
     w = np.zeros((50, 8, 2))
     sup = (np.zeros((8, 2)), np.zeros((8, 2)))
     lo, hi = tube_bounds(w, BETA, EPS, sup, method, reformulation)
@@ -264,21 +266,21 @@ def test_zero_disturbance_gives_zero_tube(method: str, reformulation: str) -> No
     np.testing.assert_array_equal(res.sets.v_lo, -P_DCH)
 
 
-@pytest.mark.parametrize("reformulation", ["exact", "lipschitz"])
-def test_wdr_tube_widens_with_epsilon_and_beta(reformulation: str) -> None:
+@pytest.mark.parametrize("reformulation", [Reformulation.EXACT, Reformulation.LIPSCHITZ])
+def test_wdr_tube_widens_with_epsilon_and_beta(reformulation: Reformulation) -> None:
     rng = np.random.default_rng(3)
     e = rng.uniform(-1.0, 1.0, size=(400, 5)).cumsum(axis=1)
     k = np.arange(1, 6)
     sup = (-k.astype(float), k.astype(float))
     widths = []
     for eps in [0.0, 0.001, 0.01, 0.05]:
-        lo, hi = tube_bounds(e, BETA, eps, sup, "wdr", reformulation)
+        lo, hi = tube_bounds(e, BETA, eps, sup, Method.WDR_MPC, reformulation)
         widths.append(hi - lo)
     assert np.all(np.diff(widths, axis=0) >= -1e-12)
     assert np.all(widths[-1] > widths[0])
     widths_b = []
     for beta in [0.6, 0.8, 0.9, 0.95, 0.99]:
-        lo, hi = tube_bounds(e, beta, 0.001, sup, "wdr", reformulation)
+        lo, hi = tube_bounds(e, beta, 0.001, sup, Method.WDR_MPC, reformulation)
         widths_b.append(hi - lo)
     assert np.all(np.diff(widths_b, axis=0) >= -1e-12)
     assert np.all(widths_b[-1] > widths_b[0])
@@ -288,11 +290,12 @@ def test_lipschitz_bounds_exact_and_support_clip() -> None:
     rng = np.random.default_rng(4)
     e = rng.uniform(-1.0, 1.0, size=(300, 4))
     sup = (-np.ones(4), np.ones(4))
-    lo_x, hi_x = tube_bounds(e, BETA, 0.01, sup, "wdr", "exact")
-    lo_l, hi_l = tube_bounds(e, BETA, 0.01, sup, "wdr", "lipschitz")
+    lo_x, hi_x = tube_bounds(e, BETA, 0.01, sup, Method.WDR_MPC, Reformulation.EXACT)
+    lo_l, hi_l = tube_bounds(e, BETA, 0.01, sup, Method.WDR_MPC, Reformulation.LIPSCHITZ)
     assert np.all(hi_l >= hi_x - 1e-12)
     assert np.all(lo_l <= lo_x + 1e-12)
-    lo_h, hi_h = tube_bounds(e, BETA, 10.0, sup, "wdr", "lipschitz")  # huge radius
+    # a huge radius
+    lo_h, hi_h = tube_bounds(e, BETA, 10.0, sup, Method.WDR_MPC, Reformulation.LIPSCHITZ)
     np.testing.assert_array_equal(hi_h, 1.0)
     np.testing.assert_array_equal(lo_h, -1.0)
 
@@ -306,14 +309,16 @@ def test_saa_matches_true_quantile_of_uniform() -> None:
     rng = np.random.default_rng(5)
     u = rng.uniform(size=(n, 10))
     for beta in [0.9, 0.95, 0.99]:
-        lo, hi = tube_bounds(u, beta, 0.0, method="saa")
+        lo, hi = tube_bounds(u, beta, 0.0, method=Method.SAA_MPC)
         np.testing.assert_allclose(hi, beta, atol=tol)
         np.testing.assert_allclose(lo, 1.0 - beta, atol=tol)
 
 
 def test_constant_columns_with_zero_radius() -> None:
     x = np.full((20, 3), 0.7)
-    for method, ref in [("wdr", "exact"), ("wdr", "lipschitz"), ("saa", "exact")]:
+    for method, ref in [(Method.WDR_MPC, Reformulation.EXACT),
+                        (Method.WDR_MPC, Reformulation.LIPSCHITZ),
+                        (Method.SAA_MPC, Reformulation.EXACT)]:
         lo, hi = tube_bounds(x, BETA, 0.0, None, method, ref)
         np.testing.assert_allclose(lo, 0.7, atol=1e-12)
         np.testing.assert_allclose(hi, 0.7, atol=1e-12)
@@ -321,8 +326,8 @@ def test_constant_columns_with_zero_radius() -> None:
 
 def test_static_is_wdr_on_w_shifted_by_one_step() -> None:
     w, sup = paper_w(200, 6, 2, seed=6)
-    lo_s, hi_s = tube_bounds(w, BETA, EPS, sup, "static")
-    lo_w, hi_w = tube_bounds(w, BETA, EPS, sup, "wdr")
+    lo_s, hi_s = tube_bounds(w, BETA, EPS, sup, Method.STATIC)
+    lo_w, hi_w = tube_bounds(w, BETA, EPS, sup, Method.WDR_MPC)
     assert lo_s.shape == (7, 2)
     np.testing.assert_array_equal(lo_s[0], 0.0)
     np.testing.assert_array_equal(hi_s[1:], hi_w)
@@ -336,11 +341,13 @@ def test_static_is_wdr_on_w_shifted_by_one_step() -> None:
         ({"beta": 0.0}, "beta"),
         ({"epsilon": -0.1}, "epsilon"),
         ({"method": "magic"}, "method"),
+        ({"method": "wdr-mpc"}, "method"),  # the choice travels as the enum, not its value
         ({"reformulation": "approx"}, "reformulation"),
+        ({"reformulation": "exact"}, "reformulation"),
         ({"support": (np.zeros(3), np.ones(3))}, "support"),
         ({"errors": np.array([[np.nan, 0.0, 0.0, 0.0]])}, "errors"),
         ({"errors": np.zeros(4)}, "errors"),
-        ({"method": "saa", "beta": 0.4}, "beta"),
+        ({"method": Method.SAA_MPC, "beta": 0.4}, "beta"),
     ],
 )
 def test_tube_bounds_bad_input(kwargs: dict, word: str) -> None:
@@ -358,8 +365,9 @@ def test_samples_outside_support_rejected() -> None:
 
 
 @pytest.mark.parametrize("gain", [None, -0.5])
-@pytest.mark.parametrize("reformulation", ["exact", "lipschitz"])
-def test_wdr_tube_coverage_on_fresh_samples(gain: float | None, reformulation: str) -> None:
+@pytest.mark.parametrize("reformulation", [Reformulation.EXACT, Reformulation.LIPSCHITZ])
+def test_wdr_tube_coverage_on_fresh_samples(gain: float | None,
+                                            reformulation: Reformulation) -> None:
     """Per-step, per-side coverage >= beta on fresh samples of the paper's uniform model.
 
     For one uniform step (deadbeat gain) the CVaR_0.95 bound is 0.95 r, whose true
@@ -375,7 +383,7 @@ def test_wdr_tube_coverage_on_fresh_samples(gain: float | None, reformulation: s
         dt_h=1.0,
         beta=BETA,
         epsilon=EPS,
-        method="wdr",
+        method=Method.WDR_MPC,
         reformulation=reformulation,
         soc_min=SOC_MIN,
         soc_max=SOC_MAX,
@@ -397,7 +405,7 @@ def test_saa_tube_coverage_is_near_beta() -> None:
     t, s = 12, 1
     w, sup = paper_w(2000, t, s, seed=9)
     res = compute_stage1(
-        w, sup, dt_h=1.0, beta=BETA, epsilon=0.0, method="saa", soc_min=SOC_MIN,
+        w, sup, dt_h=1.0, beta=BETA, epsilon=0.0, method=Method.SAA_MPC, soc_min=SOC_MIN,
         soc_max=SOC_MAX, p_ch_max=P_CH, p_dch_max=P_DCH, gain=-0.5,
     )  # fmt: skip
     w_test, _ = paper_w(20000, t, s, seed=10)
@@ -460,7 +468,7 @@ def test_too_wide_tube_names_station_and_step() -> None:
     w, sup = paper_w(200, 8, 2, seed=11)
     with pytest.raises(TubeError, match="bus 6") as info:
         compute_stage1(
-            w, sup, dt_h=1.0, beta=BETA, epsilon=EPS, method="wdr", soc_min=[0.0, 0.0],
+            w, sup, dt_h=1.0, beta=BETA, epsilon=EPS, method=Method.WDR_MPC, soc_min=[0.0, 0.0],
             soc_max=[0.3, 0.005], p_ch_max=P_CH, p_dch_max=P_DCH, gain=-0.2,
             station_names=["bus 2", "bus 6"],
         )  # fmt: skip
@@ -485,7 +493,7 @@ def test_too_wide_power_tube() -> None:
 def test_stage1_result_and_parallel_equals_serial() -> None:
     w, sup = paper_w(300, 24, 3, seed=12)
     kw = {
-        "dt_h": 1.0, "beta": BETA, "epsilon": EPS, "method": "wdr", "soc_min": SOC_MIN,
+        "dt_h": 1.0, "beta": BETA, "epsilon": EPS, "method": Method.WDR_MPC, "soc_min": SOC_MIN,
         "soc_max": SOC_MAX, "p_ch_max": P_CH, "p_dch_max": P_DCH,
     }  # fmt: skip
     serial = compute_stage1(w, sup, **kw)
@@ -510,9 +518,9 @@ def test_stage1_bad_input() -> None:
     with pytest.raises(ValueError, match="method"):
         compute_stage1(w, sup, method="bogus", **kw)
     with pytest.raises(ValueError, match="w_train"):
-        compute_stage1(w[0], sup, method="wdr", **kw)
+        compute_stage1(w[0], sup, method=Method.WDR_MPC, **kw)
     with pytest.raises(TubeError, match="does not stabilise"):
-        compute_stage1(w, sup, method="wdr", gain=1.0, **kw)
+        compute_stage1(w, sup, method=Method.WDR_MPC, gain=1.0, **kw)
 
 
 # ----------------------------------------------------------------------------- plot
@@ -523,7 +531,7 @@ def test_plot_tube_returns_figure() -> None:
 
     w, sup = paper_w(100, 12, 2, seed=14)
     res = compute_stage1(
-        w, sup, dt_h=1.0, beta=BETA, epsilon=EPS, method="wdr", soc_min=SOC_MIN,
+        w, sup, dt_h=1.0, beta=BETA, epsilon=EPS, method=Method.WDR_MPC, soc_min=SOC_MIN,
         soc_max=SOC_MAX, p_ch_max=P_CH, p_dch_max=P_DCH, gain=-0.5,
     )  # fmt: skip
     z = np.full(13, 0.15)
@@ -542,7 +550,7 @@ def test_partly_given_gains_design_only_the_missing_station() -> None:
     rng = np.random.default_rng(5)
     w = rng.uniform(-0.05, 0.05, size=(60, 6, 2))
     sup = (np.full((6, 2), -0.05), np.full((6, 2), 0.05))
-    kw = dict(dt_h=1.0, beta=BETA, epsilon=EPS, method="wdr", soc_min=SOC_MIN,
+    kw = dict(dt_h=1.0, beta=BETA, epsilon=EPS, method=Method.WDR_MPC, soc_min=SOC_MIN,
               soc_max=SOC_MAX, p_ch_max=P_CH, p_dch_max=P_DCH)
     mixed = compute_stage1(w, sup, gain=[-0.5, np.nan], **kw)
     designed = compute_stage1(w, sup, gain=None, **kw)

@@ -15,6 +15,7 @@ __all__ = [
     "JointRows",
     "Method",
     "PHASES",
+    "PVControl",
     "PVUnits",
     "ProfileSource",
     "Reformulation",
@@ -121,6 +122,14 @@ class ProfileSource(_StrEnum):
 
     BUILTIN = "builtin"
     SIMBENCH = "simbench"
+
+
+class PVControl(_StrEnum):
+    """How a curtailable PV unit answers its own forecast error: a share of the decision
+    rule, like a DG, or a firm setpoint below its worst-case output."""
+
+    SHARE = "share"
+    SETPOINT = "setpoint"
 
 
 class PVUnits(_StrEnum):

@@ -21,6 +21,7 @@ from wdrmpc.config._choices import (
     JointRows,
     Method,
     ProfileSource,
+    PVControl,
     PVUnits,
     Reformulation,
     Target,
@@ -197,7 +198,7 @@ class GeneratorConfig:
 
 
 #: How a curtailable PV unit answers its forecast error (:attr:`PVConfig.control`).
-PV_CONTROLS = ("share", "setpoint")
+PV_CONTROLS = tuple(c.value for c in PVControl)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -215,16 +216,17 @@ class PVConfig:
     #: decision rule, like a DG) or "setpoint" (a firm active-power setpoint below its
     #: worst-case output: the unit's error stays at the unit, at the price of curtailing
     #: that margin; for a unit the plan must curtail to zero)
-    control: str = "share"
+    control: PVControl = PVControl.SHARE
     #: three-phase feeders: the phase it feeds, or "abc" (balanced); single-phase: "abc"
     phase: str = "abc"
 
     def __post_init__(self) -> None:
         _bus(self, "pv")
         _check(self.control in PV_CONTROLS,
-               f"pv at bus {self.bus}: control = {self.control!r} must be one of "
+               f"pv at bus {self.bus}: control = {str(self.control)!r} must be one of "
                f"{', '.join(repr(c) for c in PV_CONTROLS)}")
-        _check(self.control == "share" or self.curtailable is True,
+        object.__setattr__(self, "control", PVControl(self.control))
+        _check(self.control is PVControl.SHARE or self.curtailable is True,
                f"pv at bus {self.bus}: control = 'setpoint' limits the unit's output, so it "
                "needs curtailable = true (or drop control)")
         _phase(self.phase, f"pv at bus {self.bus}")

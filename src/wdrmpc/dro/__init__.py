@@ -21,7 +21,7 @@ from wdrmpc.dro._level_cvar import (
     smallest_budget,
 )
 from wdrmpc.dro._projection import VoltageCuts, kappa, voltage_cuts
-from wdrmpc.dro._radius import RadiusSelection, select_radius
+from wdrmpc.dro._radius import RadiusRule, RadiusSelection, select_radius
 from wdrmpc.dro._validate import check_beta, check_epsilon
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "robust_rows",
     "smallest_budget",
     "dr_cvar_block",
+    "RadiusRule",
     "RadiusSelection",
     "VoltageCuts",
     "empirical_cvar",

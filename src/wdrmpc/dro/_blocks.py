@@ -18,6 +18,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
+from wdrmpc.config import Reformulation
 from wdrmpc.dro._validate import (
     FloatArray,
     Support,
@@ -86,7 +87,7 @@ def dr_cvar_block(
     beta: float,
     epsilon: float,
     support: Support = None,
-    method: str = "exact",
+    method: Reformulation = Reformulation.EXACT,
     n_y: int | None = None,
 ) -> DRBlock:
     """Build the DR-CVaR certificate rows for affine loss directions.
@@ -105,16 +106,16 @@ def dr_cvar_block(
     epsilon : float
         Ball radius (>= 0).
     support : (lo, hi) or None
-        Box support (used by ``"exact"`` only).
-    method : {"exact", "lipschitz"}
-        ``"exact"``: Esfahani & Kuhn (2018, Cor. 5.1) applied to the Rockafellar-Uryasev
+        Box support (used by ``EXACT`` only).
+    method : Reformulation
+        ``EXACT``: Esfahani & Kuhn (2018, Cor. 5.1) applied to the Rockafellar-Uryasev
         loss ``max(w, w + (h^T xi - w)/(1-beta))``; per constraint the auxiliaries are
         ``[w, lam, s_1..s_N, gp_1..gp_N, gm_1..gm_N]`` (``gp_i``/``gm_i`` multiply the
         finite upper/lower box faces; the zero-slope piece needs none) and the rows are
         ``w <= s_i``, ``-beta w/(1-beta) + h^T xi_i/(1-beta) + gp_i^T (hi - xi_i) +
         gm_i^T (xi_i - lo) <= s_i`` and ``|gp_i - gm_i - h/(1-beta)|_k <= lam``:
         ``2N + 2Nd`` rows and ``2 + N + N(#finite faces)`` auxiliaries per constraint.
-        ``"lipschitz"``: ``gamma = 0``; auxiliaries ``[w, lam, s_1..s_N]``, rows
+        ``LIPSCHITZ``: ``gamma = 0``; auxiliaries ``[w, lam, s_1..s_N]``, rows
         ``w <= s_i``, the second piece, and ``|h_k|/(1-beta) <= lam``: ``2N + 2d`` rows.
         With an unbounded support both give the same value.
     n_y : int, optional
@@ -160,7 +161,7 @@ def dr_cvar_block(
     x = clip_to_support(x, lo, hi)
     inv = 1.0 / (1.0 - b_)
 
-    if meth == "exact":
+    if meth is Reformulation.EXACT:
         hidx, lidx = np.flatnonzero(np.isfinite(hi)), np.flatnonzero(np.isfinite(lo))
     else:
         hidx, lidx = np.zeros(0, dtype=int), np.zeros(0, dtype=int)
@@ -200,7 +201,7 @@ def dr_cvar_block(
     kron = sp.kron(sp.eye_array(n_con, format="csr"), sp.csr_array(x), format="csr")
     ay1 = (kron @ gm_) * inv
     base2 = 2 * n_con * n
-    if meth == "exact":
+    if meth is Reformulation.EXACT:
         kk = np.arange(d)
         idx = (ci[..., None] * n + ii[..., None]) * d + kk  # (n_con, n, d) -> row in block
         nb = n_con * n * d

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from wdrmpc.config import Reformulation
 from wdrmpc.dro._level_cvar import Exact1D
 from wdrmpc.dro._validate import (
     FloatArray,
@@ -116,7 +117,7 @@ def worst_case_cvar_columns(
     beta: float,
     epsilon: float,
     support: Support = None,
-    method: str = "exact",
+    method: Reformulation = Reformulation.EXACT,
 ) -> FloatArray:
     """Worst-case CVaR of many independent scalar variables at once.
 
@@ -132,10 +133,10 @@ def worst_case_cvar_columns(
     support : (lo, hi) or None
         Per-column support interval, arrays of shape ``(m,)`` (entries may be
         infinite); ``None`` is unbounded.
-    method : {"exact", "lipschitz"}
-        ``"exact"``: the exact supremum using the support (see
+    method : Reformulation
+        ``EXACT``: the exact supremum using the support (see
         :func:`exact_cvar_columns_1d` for the closed form; ``O(N log N)`` per column).
-        ``"lipschitz"``: ``CVaR_emp + epsilon / (1 - beta)``, which ignores the box and is
+        ``LIPSCHITZ``: ``CVaR_emp + epsilon / (1 - beta)``, which ignores the box and is
         an upper bound of the exact value (equal when ``hi = +inf``).
 
     Returns
@@ -163,7 +164,7 @@ def worst_case_cvar_columns(
     x = check_samples(samples)
     lo, hi = check_support(support, x.shape[1], x)
     x = clip_to_support(x, lo, hi)
-    if meth == "lipschitz":
+    if meth is Reformulation.LIPSCHITZ:
         out: FloatArray = empirical_cvar_rows(x.T, b) + e / (1.0 - b)
         return out
     return exact_cvar_columns_1d(x, b, e, hi)

@@ -13,6 +13,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
 from wdrmpc._highs import quiet_highs
+from wdrmpc.config import Reformulation
 from wdrmpc.dro._cvar import empirical_cvar_rows, exact_cvar_columns_1d
 from wdrmpc.dro._validate import (
     FloatArray,
@@ -204,7 +205,7 @@ def worst_case_expectation(
     samples: ArrayLike,
     epsilon: float,
     support: Support = None,
-    method: str = "exact",
+    method: Reformulation = Reformulation.EXACT,
 ) -> float:
     """Worst-case expectation of ``max_j (a_j^T xi + b_j)`` over the Wasserstein ball.
 
@@ -220,9 +221,9 @@ def worst_case_expectation(
         Radius (>= 0) of the type-1 Wasserstein ball (l1 ground metric).
     support : (lo, hi) or None
         Box support, arrays of shape ``(d,)`` (infinite entries allowed).
-    method : {"exact", "lipschitz"}
-        ``"exact"``: the LP of Mohajerin Esfahani & Kuhn (2018, Cor. 5.1), solved with
-        HiGHS; ``N * J * d``-ish variables. ``"lipschitz"``: ``gamma = 0`` (paper Prop. 2),
+    method : Reformulation
+        ``EXACT``: the LP of Mohajerin Esfahani & Kuhn (2018, Cor. 5.1), solved with
+        HiGHS; ``N * J * d``-ish variables. ``LIPSCHITZ``: ``gamma = 0`` (paper Prop. 2),
         ``epsilon * max_j ||a_j||_inf + mean_i max_j (a_j^T xi_i + b_j)``; an upper bound,
         exact for an unbounded support.
 
@@ -253,7 +254,7 @@ def worst_case_expectation(
     lo, hi = check_support(support, d, x)
     x = clip_to_support(x, lo, hi)
     unbounded = not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
-    if meth == "lipschitz" or unbounded:
+    if meth is Reformulation.LIPSCHITZ or unbounded:
         lam = float(np.abs(aa).max())
         return e * lam + float(np.mean(np.max(x @ aa.T + bb, axis=1)))
     return ek_lp_value(aa, bb, None, x, e, lo, hi)
@@ -275,11 +276,11 @@ def _batch_core(
     eps: float,
     lo: FloatArray,
     hi: FloatArray,
-    meth: str,
+    meth: Reformulation,
 ) -> FloatArray:
     """Worst-case CVaR of each row of ``cm`` (validated inputs)."""
     m, d = cm.shape
-    if meth == "lipschitz" or not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+    if meth is Reformulation.LIPSCHITZ or not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
         vals = cm @ x.T  # (m, N)
         out: FloatArray = empirical_cvar_rows(vals, beta) + eps * np.abs(cm).max(axis=1) / (
             1.0 - beta
@@ -313,15 +314,15 @@ def worst_case_cvar(
     beta: float,
     epsilon: float,
     support: Support = None,
-    method: str = "exact",
+    method: Reformulation = Reformulation.EXACT,
 ) -> float:
     """Worst-case CVaR of the linear loss ``c^T xi`` over the Wasserstein ball.
 
     ``sup_{P in B_eps} CVaR_beta^P(c^T xi) = min_w sup_P E_P[max(w, w + (c^T xi - w) /
-    (1 - beta))]``, a two-piece loss whose first piece has zero slope. ``"exact"``
+    (1 - beta))]``, a two-piece loss whose first piece has zero slope. ``EXACT``
     solves the Esfahani-Kuhn LP with ``w`` as an extra variable (one LP, ``N (2 + 2d)``
     rows; closed form when ``d = 1``; for an unbounded support the Lipschitz value,
-    which is then exact). ``"lipschitz"`` returns
+    which is then exact). ``LIPSCHITZ`` returns
     ``CVaR_emp(c^T xi_hat) + epsilon * ||c||_inf / (1 - beta)``.
 
     Parameters
@@ -336,8 +337,8 @@ def worst_case_cvar(
         Ball radius (>= 0).
     support : (lo, hi) or None
         Box support.
-    method : {"exact", "lipschitz"}
-        Reformulation.
+    method : Reformulation
+        The reformulation.
 
     Returns
     -------
@@ -364,7 +365,7 @@ def worst_case_cvar_batch(
     beta: float,
     epsilon: float,
     support: Support = None,
-    method: str = "lipschitz",
+    method: Reformulation = Reformulation.LIPSCHITZ,
 ) -> FloatArray:
     """Worst-case CVaR of ``c^T xi`` for every row ``c`` of ``C`` at once.
 
@@ -376,11 +377,11 @@ def worst_case_cvar_batch(
         One loss direction per row.
     beta, epsilon, support
         As in :func:`worst_case_cvar`.
-    method : {"lipschitz", "exact"}
-        ``"lipschitz"`` (default): one matrix product ``C @ xi_hat^T`` and a partial
+    method : Reformulation
+        ``LIPSCHITZ`` (default): one matrix product ``C @ xi_hat^T`` and a partial
         sort of the top ``floor((1 - beta) N) + 1`` values per row, plus
         ``epsilon ||c||_inf / (1 - beta)``; about 30-60 ms for 10,000 rows, N = 500.
-        ``"exact"``: one Esfahani-Kuhn LP per row (a few ms to ~0.1 s each for
+        ``EXACT``: one Esfahani-Kuhn LP per row (a few ms to ~0.1 s each for
         N = 30..100, d = 5), or the closed form when ``d = 1`` or the support is
         unbounded.
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from wdrmpc.config import Reformulation
 from wdrmpc.dro._exact import _batch_core
 from wdrmpc.dro._validate import (
     FloatArray,
@@ -36,7 +37,7 @@ def kappa(
     beta: float,
     epsilon: float,
     support: Support = None,
-    method: str = "exact",
+    method: Reformulation = Reformulation.EXACT,
 ) -> tuple[float, float]:
     """Worst-case CVaR of the total and of minus the total of the uncertainty.
 
@@ -133,7 +134,7 @@ def voltage_cuts(
     beta: float,
     epsilon: float,
     support: Support = None,
-    method: str = "lipschitz",
+    method: Reformulation = Reformulation.LIPSCHITZ,
     tol: float = 1e-4,
     max_points: int = 65,
 ) -> VoltageCuts:
@@ -149,8 +150,8 @@ def voltage_cuts(
     samples : array_like, shape (N, d)
         Empirical samples.
     beta, epsilon, support, method
-        As in :func:`wdrmpc.dro.worst_case_cvar_batch` (default ``"lipschitz"``, a sort
-        per point; ``"exact"`` solves one LP per point and node).
+        As in :func:`wdrmpc.dro.worst_case_cvar_batch` (default ``LIPSCHITZ``, a sort
+        per point; ``EXACT`` solves one LP per point and node).
     tol : float
         Target midpoint gap (absolute, in the units of the loss).
     max_points : int

@@ -1,12 +1,12 @@
 """Choosing the Wasserstein radius.
 
-``method="cv"``: k-fold cross-validation in the spirit of Mohajerin Esfahani & Kuhn
+``RadiusRule.CV``: k-fold cross-validation in the spirit of Mohajerin Esfahani & Kuhn
 (2018, Sec. 7.2, "reliability-driven" holdout): for every candidate radius and fold,
 compute the certificate ``J = sup_{P in B_eps(train)} CVaR_beta(c^T xi)`` on the other
 folds and check whether it covers the held-out empirical CVaR; the chosen radius is the
 smallest candidate whose coverage frequency is at least ``reliability``.
 
-``method="concentration"``: the a-priori rate of Fournier & Guillin (2015) / Esfahani &
+``RadiusRule.CONCENTRATION``: the a-priori rate of Fournier & Guillin (2015) / Esfahani &
 Kuhn (2018, Thm. 3.4), ``eps_N = scale * (log(1/delta) / N)^(1/max(d, 2))`` with
 ``delta = 1 - reliability``; the constants of the theorem are not computable in
 practice, so ``scale`` (default: the mean l1 distance of the samples to their mean) is
@@ -16,10 +16,12 @@ an assumption to be documented by the caller; it is conservative in practice.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from wdrmpc.config import Reformulation
 from wdrmpc.dro._cvar import empirical_cvar_rows
 from wdrmpc.dro._exact import _batch_core
 from wdrmpc.dro._validate import (
@@ -33,7 +35,14 @@ from wdrmpc.dro._validate import (
     clip_to_support,
 )
 
-__all__ = ["RadiusSelection", "select_radius"]
+__all__ = ["RadiusRule", "RadiusSelection", "select_radius"]
+
+
+class RadiusRule(Enum):
+    """How :func:`select_radius` picks the radius (see the module docstring)."""
+
+    CV = "cv"  # k-fold cross-validation of the certificate
+    CONCENTRATION = "concentration"  # the a-priori concentration rate
 
 
 @dataclass(frozen=True)
@@ -45,20 +54,20 @@ class RadiusSelection:
     epsilon : float
         The chosen radius.
     candidates : numpy.ndarray
-        The candidates considered (sorted); empty for ``"concentration"``.
+        The candidates considered (sorted); empty for ``CONCENTRATION``.
     coverage : numpy.ndarray
         Per candidate, the fraction of folds whose certificate covered the held-out CVaR.
     mean_certificate : numpy.ndarray
         Per candidate, the mean certificate over folds.
-    method : str
-        ``"cv"`` or ``"concentration"``.
+    method : RadiusRule
+        The rule that chose it.
     """
 
     epsilon: float
     candidates: FloatArray
     coverage: FloatArray
     mean_certificate: FloatArray
-    method: str
+    method: RadiusRule
 
 
 def select_radius(
@@ -66,11 +75,11 @@ def select_radius(
     c: ArrayLike,
     beta: float,
     candidates: ArrayLike | None = None,
-    method: str = "cv",
+    method: RadiusRule = RadiusRule.CV,
     folds: int = 5,
     reliability: float = 0.9,
     support: Support = None,
-    reformulation: str = "lipschitz",
+    reformulation: Reformulation = Reformulation.LIPSCHITZ,
     rng: np.random.Generator | int | None = None,
     scale: float | None = None,
 ) -> RadiusSelection:
@@ -85,8 +94,8 @@ def select_radius(
     beta : float
         CVaR level.
     candidates : array_like, optional
-        Radii to try (``"cv"`` only; required there).
-    method : {"cv", "concentration"}
+        Radii to try (``CV`` only; required there).
+    method : RadiusRule
         See the module docstring.
     folds : int
         Number of folds (2 <= folds <= N).
@@ -94,7 +103,7 @@ def select_radius(
         Target coverage frequency in (0, 1).
     support : (lo, hi) or None
         Box support.
-    reformulation : {"lipschitz", "exact"}
+    reformulation : Reformulation
         How the certificate is computed.
     rng : numpy.random.Generator or int or None
         Shuffles the samples into folds.
@@ -106,6 +115,9 @@ def select_radius(
     RadiusSelection
         If no candidate reaches the target, the largest candidate is returned.
     """
+    if not isinstance(method, RadiusRule):
+        choices = ", ".join(f"RadiusRule.{m.name}" for m in RadiusRule)
+        raise ValueError(f"method must be one of {choices}, got {method!r}")
     x = check_samples(samples)
     n, d = x.shape
     cv = check_matrix(np.ravel(np.asarray(c, dtype=np.float64)), "c", ndim=1)
@@ -116,16 +128,14 @@ def select_radius(
     meth = check_method(reformulation, "reformulation")
     lo, hi = check_support(support, d, x)
     x = clip_to_support(x, lo, hi)
-    if method == "concentration":
+    if method is RadiusRule.CONCENTRATION:
         sc = float(np.mean(np.abs(x - x.mean(axis=0)).sum(axis=1))) if scale is None else scale
         if not np.isfinite(sc) or sc < 0:
             raise ValueError(f"scale must be finite and >= 0, got {scale!r}")
         eps = sc * (np.log(1.0 / (1.0 - rel)) / n) ** (1.0 / max(d, 2))
         return RadiusSelection(float(eps), np.zeros(0), np.zeros(0), np.zeros(0), method)
-    if method != "cv":
-        raise ValueError(f"method must be 'cv' or 'concentration', got {method!r}")
     if candidates is None:
-        raise ValueError("candidates is required for method='cv'")
+        raise ValueError("candidates is required for method=RadiusRule.CV")
     cand = np.sort(
         check_matrix(np.ravel(np.asarray(candidates, dtype=np.float64)), "candidates", 1)
     )
@@ -147,4 +157,4 @@ def select_radius(
     coverage = cover / len(parts)
     ok = np.flatnonzero(coverage >= rel)
     eps = float(cand[ok[0]]) if ok.size else float(cand[-1])
-    return RadiusSelection(eps, cand, coverage, cert_sum / len(parts), "cv")
+    return RadiusSelection(eps, cand, coverage, cert_sum / len(parts), RadiusRule.CV)

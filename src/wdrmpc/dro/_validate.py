@@ -5,13 +5,12 @@ Every check raises a plain :class:`ValueError` whose message names the argument.
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from wdrmpc.config import Reformulation
+
 FloatArray = NDArray[np.float64]
-Method = Literal["exact", "lipschitz"]
 Support = tuple[ArrayLike, ArrayLike] | None
 
 #: Relative tolerance by which samples may lie outside the support box.
@@ -19,7 +18,6 @@ SUPPORT_TOL = 1e-9
 
 __all__ = [
     "FloatArray",
-    "Method",
     "Support",
     "check_beta",
     "check_epsilon",
@@ -52,13 +50,13 @@ def check_epsilon(epsilon: float, name: str = "epsilon") -> float:
     return e
 
 
-def check_method(method: str, name: str = "method") -> Method:
-    """Return ``method`` if it is ``"exact"`` or ``"lipschitz"``."""
-    if method == "exact":
-        return "exact"
-    if method == "lipschitz":
-        return "lipschitz"
-    raise ValueError(f"{name} must be 'exact' or 'lipschitz', got {method!r}")
+def check_method(method: Reformulation, name: str = "method") -> Reformulation:
+    """Return ``method`` if it is a :class:`~wdrmpc.config.Reformulation` member (a plain
+    string such as ``"exact"`` is refused: the choice travels as the enum)."""
+    if isinstance(method, Reformulation):
+        return method
+    choices = ", ".join(f"Reformulation.{m.name}" for m in Reformulation)
+    raise ValueError(f"{name} must be one of {choices}, got {method!r}")
 
 
 def check_matrix(x: ArrayLike, name: str, ndim: int = 2) -> FloatArray:

@@ -18,6 +18,7 @@ from __future__ import annotations
 from wdrmpc.joint._conformal import (
     GUARANTEES,
     Candidate,
+    Knob,
     KnobCalibration,
     calibrate_knob,
     crc_allowed_loss,
@@ -41,6 +42,7 @@ __all__ = [
     "JointPlan",
     "JointPlanner",
     "JointRun",
+    "Knob",
     "KnobCalibration",
     "RadiusCalibration",
     "calibrate_knob",

@@ -43,6 +43,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -60,6 +61,7 @@ if TYPE_CHECKING:
 __all__ = [
     "GUARANTEES",
     "Candidate",
+    "Knob",
     "KnobCalibration",
     "calibrate_knob",
     "crc_allowed_loss",
@@ -75,6 +77,14 @@ __all__ = [
 ]
 
 GUARANTEES = tuple(g.value for g in Guarantee)
+
+
+class Knob(Enum):
+    """The scalar the calibration moves: the radius (``risk.epsilon = "auto"``) or, at a
+    fixed radius, the per-row level."""
+
+    RADIUS = "radius"
+    LEVEL = "level"
 
 #: radii of the knob, relative to ``level * spread`` (``spread``: the mean l1 distance of
 #: the training errors to their mean): the largest plans at the box on both paper cases
@@ -104,8 +114,8 @@ class KnobCalibration:
     ``p_values`` are NaN for the candidates the scan did not reach.
     """
 
-    guarantee: str
-    knob: str
+    guarantee: Guarantee
+    knob: Knob
     beta: float
     confidence: float | None
     candidates: tuple[Candidate, ...]
@@ -140,7 +150,7 @@ class KnobCalibration:
             return None if math.isnan(x) else float(x)
 
         return {
-            "guarantee": self.guarantee, "knob": self.knob, "beta": self.beta,
+            "guarantee": self.guarantee, "knob": self.knob.value, "beta": self.beta,
             "confidence": self.confidence,
             "candidates": [{"level": c.level, "epsilon": c.epsilon} for c in self.candidates],
             "losses": [num(x) for x in self.losses],
@@ -218,7 +228,7 @@ def error_spread(pv_errors_train: np.ndarray) -> float:
 
 
 def knob_candidates(pv_errors_train: np.ndarray, beta: float,
-                    epsilon: float | None) -> tuple[str, tuple[Candidate, ...]]:
+                    epsilon: float | None) -> tuple[Knob, tuple[Candidate, ...]]:
     """The knob and its candidates, from the box to the least conservative.
 
     ``epsilon = None`` (``"auto"``): the radius at level ``1 - beta``, from
@@ -231,9 +241,9 @@ def knob_candidates(pv_errors_train: np.ndarray, beta: float,
     if epsilon is None:
         top = _RADIUS_TOP * level * max(error_spread(pv_errors_train), 1e-6)
         radii = [top * _RATIO**k for k in range(_RADIUS_STEPS + 1)] + [0.0]
-        return "radius", (box, *(Candidate(level, r) for r in radii))
+        return Knob.RADIUS, (box, *(Candidate(level, r) for r in radii))
     levels = [level * _RATIO**k for k in range(_RADIUS_STEPS, -1, -1)]
-    return "level", (box, *(Candidate(d, float(epsilon)) for d in levels))
+    return Knob.LEVEL, (box, *(Candidate(d, float(epsilon)) for d in levels))
 
 
 def fold_data(data: ScenarioData, train_days: np.ndarray, held_days: np.ndarray,
@@ -333,11 +343,20 @@ def first_feasible(soft_at: Callable[[int], bool], n_candidates: int) -> int | N
     return hi
 
 
+def _check_guarantee(guarantee: Guarantee) -> Guarantee:
+    """``guarantee`` if it is a :class:`~wdrmpc.config.Guarantee` member (a plain string
+    such as ``"marginal"`` is refused: the choice travels as the enum)."""
+    if not isinstance(guarantee, Guarantee):
+        raise ValueError(f"guarantee = {guarantee!r} must be one of "
+                         f"{', '.join(f'Guarantee.{g.name}' for g in Guarantee)}")
+    return guarantee
+
+
 def scan(
     losses_at: Callable[[int], tuple[np.ndarray, int]],
     n_candidates: int,
     *,
-    guarantee: str,
+    guarantee: Guarantee,
     allowed: float,
     alpha: float,
     delta: float,
@@ -358,6 +377,7 @@ def scan(
     ``soft`` counts the soft answers of the candidates asked before the start (0: none)
     and ``start`` is the first feasible candidate (None: none was found).
     """
+    _check_guarantee(guarantee)
     losses = [float("nan")] * n_candidates
     pvals = [float("nan")] * n_candidates
     asked: dict[int, tuple[np.ndarray, int]] = {}
@@ -378,7 +398,7 @@ def scan(
     for j in range(n_candidates if start is None else start, n_candidates):
         day, soft_j = ask(j)
         running = day if running is None else np.maximum(running, day)
-        if guarantee == "marginal":
+        if guarantee is Guarantee.MARGINAL:
             losses[j] = float(running.mean())
             ok = losses[j] <= allowed + 1e-12
         else:
@@ -395,7 +415,7 @@ def calibrate_knob(
     planner: JointPlanner,
     *,
     beta: float,
-    guarantee: str = "marginal",
+    guarantee: Guarantee = Guarantee.MARGINAL,
     confidence: float = 0.9,
     epsilon: float | None = None,
     folds: int = 5,
@@ -409,15 +429,14 @@ def calibrate_knob(
     the radius, a number fixes it and calibrates the per-row level. ``progress(j, n)`` is
     called after candidate ``j`` of ``n`` has been scored (the scan may stop early).
     """
-    if guarantee not in GUARANTEES:
-        raise ValueError(f"guarantee = {guarantee!r} must be one of {', '.join(GUARANTEES)}")
+    marginal = _check_guarantee(guarantee) is Guarantee.MARGINAL
     data = planner.data
     n_days = int(np.asarray(data.pv_errors_train).shape[0])
     n_seq = int(np.asarray(data.disturbances_train).shape[0])
     gen = np.random.default_rng(seed)
     perm_d, perm_s = gen.permutation(n_days), gen.permutation(n_seq)
     alpha = 1.0 - beta
-    if guarantee == "marginal":
+    if marginal:
         k = int(min(folds, n_days))
         if k < 2:
             raise ValueError(f"calibrating the joint target needs at least 2 training days, "
@@ -444,7 +463,7 @@ def calibrate_knob(
     splits = fold_splits(data, parts, seq_parts, max_w_per_fold)
     # the candidates are fixed before any calibration day is scored: for the confident
     # split from the fit days alone (Learn then Test needs an order set in advance)
-    scale_from = data if guarantee == "marginal" else splits[0].data
+    scale_from = data if marginal else splits[0].data
     knob, cands = knob_candidates(scale_from.pv_errors_train, beta, epsilon)
     losses = [float("nan")] * len(cands)
     pvals = [float("nan")] * len(cands)
@@ -461,29 +480,30 @@ def calibrate_knob(
             guarantee=guarantee, allowed=allowed, alpha=alpha, delta=1.0 - confidence)
     reason, warning = short, None
     if chosen == 0 and reason is None and soft and passed is None:
-        last = cands[-1].epsilon if knob == "radius" else cands[-1].level
+        last = cands[-1].epsilon if knob is Knob.RADIUS else cands[-1].level
         reason = (f"the fold plans fall back to the soft problem at every candidate, down to "
-                  f"the least conservative ({knob} {last:.4g}): the grid's limits block the "
-                  "target, not the data; see wdrmpc check")
+                  f"the least conservative ({knob.value} {last:.4g}): the grid's limits block "
+                  "the target, not the data; see wdrmpc check")
     elif chosen == 0 and reason is None:
         first = 1 if passed is None else passed
-        what = ("mean held-out loss" if guarantee == "marginal" else "Hoeffding-Bentkus p-value")
-        got = losses[first] if guarantee == "marginal" else pvals[first]
-        lim = allowed if guarantee == "marginal" else 1.0 - confidence
-        value = cands[first].epsilon if knob == "radius" else cands[first].level
+        what = "mean held-out loss" if marginal else "Hoeffding-Bentkus p-value"
+        got = losses[first] if marginal else pvals[first]
+        lim = allowed if marginal else 1.0 - confidence
+        value = cands[first].epsilon if knob is Knob.RADIUS else cands[first].level
         reason = (f"even the most conservative {'feasible ' if soft else ''}plan below the box "
                   f"fails the test on the training days ({what} {got:.4f} > {lim:.4f} at "
-                  f"{knob} {value:.4g})")
+                  f"{knob.value} {value:.4g})")
         if soft and passed is not None:  # the box and the plans near it are soft: the most
             chosen = passed  # conservative feasible plan is the safer one to deploy
             warning = (f"the joint target is not met on the training days: the plans at the "
-                       f"{passed - 1} most conservative {knob} candidates fall back to the soft "
-                       f"problem and {reason}; the run uses that plan. "
+                       f"{passed - 1} most conservative {knob.value} candidates fall back to the "
+                       f"soft problem and {reason}; the run uses that plan. "
                        "The grid's limits, not the data, stand in the way: see wdrmpc check")
     seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))
     plan_data = data
-    if guarantee == "confident" and chosen > 0:  # deployed as certified: planned on the fit
-        fit = splits[0].data  # days, so the test days' errors are taken against its forecast
+    if guarantee is Guarantee.CONFIDENT and chosen > 0:  # deployed as certified: planned on
+        fit = splits[0].data  # the fit days, so the test days' errors are taken against its
+        # forecast
         actual = np.asarray(data.pv_forecast_mw)[None] + np.asarray(data.pv_errors_test)
         plan_data = dataclasses.replace(
             fit, pv_errors_test=actual - np.asarray(fit.pv_forecast_mw)[None])

@@ -67,12 +67,12 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Network | Ph
                          folds=risk.folds, seed=cfg.seed, progress=calibration_progress)
     cand = cal.candidate
     alloc = per_row_allocation(planner, cand.level, cand.epsilon, risk.beta)
-    prep = planner.prepare(alloc, cand.epsilon, cal.plan_data)
+    prep = planner.problem(alloc, cand.epsilon, cal.plan_data)
     loop = closed_loop(cfg, network, cal.plan_data, progress=progress, checkpoint=checkpoint,
                        prepared=prep)
     out: dict[str, Any] = {
         **_risk(cfg, epsilon_used=cand.epsilon, level_used=cand.level, box=cand.is_box),
-        "allocation": {**alloc.as_dict(), "method": "conformal",
+        "allocation": {**alloc.as_dict(), "method": Allocation.CONFORMAL,
                        "kept_iterate": alloc.label},
         "estimate_joint": None if cand.is_box else cal.estimate,
         "calibration": cal.as_dict(),
@@ -159,10 +159,11 @@ def plan_joint(
         eps = 0.0 if cfg.risk.auto_epsilon else cfg.risk.radius
         alloc = per_row_allocation(planner, 0.0, eps, cfg.risk.beta)
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=ckpt,
-                           prepared=planner.prepare(alloc, eps))
+                           prepared=planner.problem(alloc, eps))
         return JointRun(loop, {
             **_risk(cfg, epsilon_used=eps, level_used=0.0, box=True),
-            "allocation": {**alloc.as_dict(), "method": "robust", "kept_iterate": "robust"},
+            "allocation": {**alloc.as_dict(), "method": Allocation.ROBUST,
+                           "kept_iterate": "robust"},
             "estimate_joint": None, "calibration": None,
             "planning_s": time.perf_counter() - t0,
         }, data)

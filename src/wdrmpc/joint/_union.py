@@ -15,7 +15,7 @@ row has (the DG rows see the total error, a voltage row ``c^T xi``):
 ``eps_min = spread * sqrt(log(1 / (1 - beta)) / N)``, with ``spread`` the mean l1
 distance of the training errors to their mean over the slots where they vary (the
 theorem's constants are not computable; the spread sets the scale, as in
-:func:`wdrmpc.dro.select_radius` with ``method="concentration"``). It shrinks like
+:func:`wdrmpc.dro.select_radius` with ``method=RadiusRule.CONCENTRATION``). It shrinks like
 ``N^(-1/2)`` as the history grows. A radius below it certifies the empirical tail of a
 few dozen days, which a held-out estimate on the same few days cannot check: on seed 0
 of the 38-bus case the 30 training noons miss the 10 driest of the 62 held-out noons,

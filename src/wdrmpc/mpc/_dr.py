@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 import scipy.sparse as sp
 
+from wdrmpc.config import Formulation, Reformulation
 from wdrmpc.mpc._lp import INF
 
 if TYPE_CHECKING:
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DRTerms", "NoDR", "PerSampleDR", "ProjectedDR", "StepCols", "StepEntries",
-    "build_projected_dr",
+    "build_projected_dr", "per_sample_reformulation",
 ]
 
 
@@ -58,19 +59,67 @@ class StepEntries:
 
 
 class DRTerms(Protocol):
-    """Contract of a DR reformulation unit (exact, Lipschitz or projected)."""
+    """Contract of a DR reformulation unit (exact, Lipschitz or projected).
+
+    Every hook :class:`~wdrmpc.mpc.Stage2Model` reads is declared here, and every unit
+    gives each one a value (no probing for optional ones).
+    """
 
     name: str
 
     @property
-    def rows_per_step(self) -> int: ...
+    def rows_per_step(self) -> int:
+        """LP rows the unit adds per horizon step."""
+        ...
 
     @property
-    def aux_per_step(self) -> int: ...
+    def aux_per_step(self) -> int:
+        """Auxiliary LP columns the unit adds per horizon step."""
+        ...
 
-    def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries: ...
+    @property
+    def fixed_pattern(self) -> bool:
+        """Whether the entries' positions are the same in every slot (then a period
+        changes values in place, and a unit of the same pattern can replace it through
+        :meth:`~wdrmpc.mpc.Stage2Model.reconfigure`)."""
+        ...
 
-    def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries: ...
+    @property
+    def uses_m(self) -> bool:
+        """Whether the rows read the model's ``m_j`` columns (:attr:`StepCols.m`)."""
+        ...
+
+    @property
+    def keep(self) -> np.ndarray | None:
+        """(2, L, J) which (side, node, cut) rows the LP keeps; a node without any on a
+        side gets no margin there. None: the unit has no cut rows."""
+        ...
+
+    def m_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Bounds of the model's ``m_j`` columns the unit states (None: none)."""
+        ...
+
+    def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
+        """Slot ``t``'s matrix entries, row bounds and auxiliary bounds of one step."""
+        ...
+
+    def pattern(self, cols: StepCols, row0: int, aux0: int) -> StepEntries:
+        """The entry pattern of one step, covering every slot's entries."""
+        ...
+
+
+#: The DR-CVaR reformulation of each per-sample formulation (:class:`PerSampleDR`).
+_PER_SAMPLE = {Formulation.EXACT: Reformulation.EXACT,
+               Formulation.LIPSCHITZ: Reformulation.LIPSCHITZ}
+
+
+def per_sample_reformulation(form: Formulation) -> Reformulation:
+    """The reformulation of a per-sample formulation's rows (``EXACT`` or ``LIPSCHITZ``;
+    the projected form has none: it is :class:`ProjectedDR`)."""
+    if not isinstance(form, Formulation) or form not in _PER_SAMPLE:
+        raise ValueError(f"formulation {form!r} has no per-sample rows; one of "
+                         f"{', '.join(f'Formulation.{f.name}' for f in _PER_SAMPLE)}")
+    return _PER_SAMPLE[form]
 
 
 class ProjectedDR:
@@ -124,7 +173,7 @@ class ProjectedDR:
         # rows kept in the LP: a (side, node, cut) that is a distinct cut in some slot.
         # Padding that no slot uses is dropped, so a node whose interval is a point (one
         # cut in every slot) costs one row, not J.
-        self.keep = self.active.any(axis=0)  # (2, L, J)
+        self.keep: np.ndarray = np.asarray(self.active.any(axis=0))  # (2, L, J)
         self.n_cut_rows = int(self.keep.sum())
 
     @property
@@ -200,9 +249,15 @@ class PerSampleDR:
     samples : (N, H, R) PV forecast-error samples.
     support : ``(lo, hi)`` each (H, R), or None.
     beta, epsilon : CVaR level and Wasserstein radius.
-    method : ``"exact"`` or ``"lipschitz"``.
+    method : the reformulation, ``Reformulation.EXACT`` or ``Reformulation.LIPSCHITZ``
+        (:func:`per_sample_reformulation` of the configured formulation).
     n_gen : number of DGs (first ``n_gen`` rule participants).
     """
+
+    #: a slot's blocks differ in their pattern (the sample rows of each slot)
+    fixed_pattern = False
+    uses_m = False
+    keep: np.ndarray | None = None  # no cut rows
 
     def __init__(
         self,
@@ -213,10 +268,12 @@ class PerSampleDR:
         support: tuple[np.ndarray, np.ndarray] | None,
         beta: float,
         epsilon: float,
-        method: str,
+        method: Reformulation,
         n_gen: int,
     ) -> None:
-        self.name = method
+        if not isinstance(method, Reformulation):
+            raise ValueError(f"method must be a Reformulation member, got {method!r}")
+        self.name = method.value
         self.m_rule = np.asarray(m_rule, dtype=float)
         self.m_res = np.asarray(m_res, dtype=float)
         self.samples = np.asarray(samples, dtype=float)
@@ -276,6 +333,9 @@ class PerSampleDR:
     @property
     def aux_per_step(self) -> int:
         return self._aux
+
+    def m_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return None  # the rows do not read the model's m_j
 
     def _local(self, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Slot ``t``'s entries in step-local terms: the row within the step's block, a
@@ -338,7 +398,7 @@ def build_projected_dr(
     support: tuple[np.ndarray, np.ndarray] | None,
     beta: float,
     epsilon: float,
-    method: str,
+    method: Reformulation,
     n_gen: int,
     tol: float = 1e-4,
     max_points: int = 65,
@@ -346,10 +406,10 @@ def build_projected_dr(
 ) -> ProjectedDR:
     """Precompute the projected form for every slot: ``kappa`` and the voltage cuts.
 
-    ``samples`` has shape (N, H, R). ``method`` (``"exact"`` or ``"lipschitz"``) is the
-    reformulation used to evaluate ``kappa_t`` and ``phi_k`` at the grid points.
+    ``samples`` has shape (N, H, R). ``method`` (a :class:`~wdrmpc.config.Reformulation`)
+    is the reformulation used to evaluate ``kappa_t`` and ``phi_k`` at the grid points.
     ``sides`` (H, 2, L): whether each node's upper / lower limit can bind in each slot
-    (:class:`~wdrmpc.mpc.VoltageRows`); a side that cannot gets free cut rows there, and
+    (:class:`~wdrmpc.mpc.ScreenedRows`); a side that cannot gets free cut rows there, and
     none where it cannot in any slot.
     """
     from wdrmpc.dro import kappa, voltage_cuts
@@ -406,6 +466,12 @@ class NoDR:
     name = "none"
     rows_per_step = 0
     aux_per_step = 0
+    fixed_pattern = False
+    uses_m = False
+    keep: np.ndarray | None = None
+
+    def m_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return None
 
     def entries(self, t: int, cols: StepCols, row0: int, aux0: int) -> StepEntries:
         raise NotImplementedError

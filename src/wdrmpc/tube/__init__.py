@@ -9,7 +9,7 @@ See ``docs/tube.md``.
 
 from __future__ import annotations
 
-from wdrmpc.tube._bounds import TUBE_METHODS, TubeMethod, tube_bounds
+from wdrmpc.tube._bounds import TUBE_METHODS, check_tube_method, tube_bounds
 from wdrmpc.tube._errors import error_support, propagate_errors
 from wdrmpc.tube._gain import (
     closed_loop_factor,
@@ -26,7 +26,7 @@ __all__ = [
     "TUBE_METHODS",
     "Stage1Result",
     "TightenedSets",
-    "TubeMethod",
+    "check_tube_method",
     "closed_loop_factor",
     "compute_stage1",
     "design_gain",

@@ -1,25 +1,27 @@
 """Tube bounds ``[a_lo(k), a_hi(k)]`` of the error per step and station.
 
-Four methods, differing only in how the interval is built (FORMULATION.md Sec. 5):
+Four tubes, differing only in how the interval is built (FORMULATION.md Sec. 5), keyed
+on the closed-loop :class:`~wdrmpc.config.Method` they serve:
 
-``"wdr"``
+``Method.WDR_MPC`` (WDR)
     ``a_hi = sup_Q CVaR_beta(e)``, ``a_lo = -sup_Q CVaR_beta(-e)`` over the type-1
     Wasserstein ball of radius ``epsilon`` around the empirical distribution of the
     samples of each ``(k, j)`` separately (one-dimensional balls), evaluated by
-    :func:`wdrmpc.dro.worst_case_cvar_columns` with ``reformulation`` ``"exact"``
-    (uses the support) or ``"lipschitz"`` (``CVaR_emp + epsilon / (1 - beta)``).
+    :func:`wdrmpc.dro.worst_case_cvar_columns` with ``reformulation``
+    ``Reformulation.EXACT`` (uses the support) or ``Reformulation.LIPSCHITZ``
+    (``CVaR_emp + epsilon / (1 - beta)``).
     When a support is given the bounds are clipped into it: the error cannot leave
     its support, so a bound outside it only adds conservatism.
-``"saa"``
+``Method.SAA_MPC`` (SAA)
     Empirical one-sided ``beta``-quantiles on each side ("two-sided" = each tail
     has mass at most ``1 - beta``): ``a_hi`` is the smallest sample with empirical
     CDF ``>= beta`` (numpy's ``inverted_cdf``), ``a_lo`` the mirror image,
     ``-quantile_beta(-e)``. Each one-sided constraint is then met with empirical
     probability ``>= beta``, as with the CVaR tube; both together with ``>= 2 beta - 1``.
     Requires ``beta > 0.5`` (otherwise ``a_lo > a_hi`` is possible).
-``"none"``
+``Method.NORMAL_MPC``, ``Method.DETERMINISTIC`` (none)
     Zeros (normal MPC on the mean forecast).
-``"static"``
+``Method.STATIC`` (static)
     Guo et al. (2018): the disturbance is a per-slot static uncertainty, bounded
     without accumulation. The input is the **disturbance** array ``w`` of shape
     ``(N, T, ...)``; the output is indexed like the error, ``(T + 1, ...)``, with
@@ -29,18 +31,36 @@ Four methods, differing only in how the interval is built (FORMULATION.md Sec. 5
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from wdrmpc.config import Method, Reformulation
 from wdrmpc.dro import check_beta, check_epsilon
 
-__all__ = ["TUBE_METHODS", "TubeMethod", "tube_bounds"]
+__all__ = ["TUBE_METHODS", "check_tube_method", "tube_bounds"]
 
-TubeMethod = Literal["wdr", "saa", "none", "static"]
-TUBE_METHODS: tuple[str, ...] = ("wdr", "saa", "none", "static")
-_REFORMULATIONS = ("exact", "lipschitz")
+#: The closed-loop methods with a tube here (every one: a new ``Method`` needs its branch
+#: in :func:`tube_bounds` and its entry here).
+TUBE_METHODS: tuple[Method, ...] = (Method.WDR_MPC, Method.SAA_MPC, Method.NORMAL_MPC,
+                                    Method.STATIC, Method.DETERMINISTIC)
+#: The methods without a tube (zeros): normal MPC and the deterministic reference.
+_NO_TUBE = (Method.NORMAL_MPC, Method.DETERMINISTIC)
+
+
+def check_tube_method(method: Method) -> Method:
+    """Return ``method`` if it is a :data:`TUBE_METHODS` member (a plain string such as
+    ``"wdr-mpc"`` is refused: the choice travels as the enum)."""
+    if not isinstance(method, Method) or method not in TUBE_METHODS:
+        choices = ", ".join(f"Method.{m.name}" for m in TUBE_METHODS)
+        raise ValueError(f"method must be one of {choices}, got {method!r}")
+    return method
+
+
+def _check_reformulation(reformulation: Reformulation) -> Reformulation:
+    if not isinstance(reformulation, Reformulation):
+        choices = ", ".join(f"Reformulation.{m.name}" for m in Reformulation)
+        raise ValueError(f"reformulation must be one of {choices}, got {reformulation!r}")
+    return reformulation
 
 
 def tube_bounds(
@@ -48,8 +68,8 @@ def tube_bounds(
     beta: float,
     epsilon: float,
     support: tuple[ArrayLike, ArrayLike] | None = None,
-    method: str = "wdr",
-    reformulation: str = "exact",
+    method: Method = Method.WDR_MPC,
+    reformulation: Reformulation = Reformulation.EXACT,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Lower and upper tube bounds per step (and station) from samples.
 
@@ -57,24 +77,24 @@ def tube_bounds(
     ----------
     errors : array_like, shape (N, T) or (N, T, d)
         ``N`` samples of the error at each of ``T`` steps (and ``d`` stations).
-        For ``method="static"`` this is the disturbance array ``w`` instead.
+        For ``Method.STATIC`` this is the disturbance array ``w`` instead.
     beta : float
         Level in (0, 1); each side is violated with (worst-case) probability at
         most ``1 - beta``.
     epsilon : float
-        Wasserstein radius (>= 0, same unit as the samples); ignored by "saa"/"none".
+        Wasserstein radius (>= 0, same unit as the samples); ignored by SAA and none.
     support : (lo, hi) or None
         Box support of the samples, each of the samples' trailing shape
         (``(T,)`` or ``(T, d)``), entries may be infinite; ``None`` is unbounded.
-    method : {"wdr", "saa", "none", "static"}
-        How the tube is built; see the module docstring.
-    reformulation : {"exact", "lipschitz"}
-        WDR evaluation for "wdr" and "static".
+    method : Method
+        The closed-loop method whose tube is built; see the module docstring.
+    reformulation : Reformulation
+        WDR evaluation for WDR-MPC and Static.
 
     Returns
     -------
     lo, hi : numpy.ndarray
-        Of the trailing shape of ``errors`` (``(T + 1, ...)`` for "static").
+        Of the trailing shape of ``errors`` (``(T + 1, ...)`` for Static).
 
     Raises
     ------
@@ -90,10 +110,8 @@ def tube_bounds(
     >>> float(lo[0]), float(hi[0])
     (0.5, 2.5)
     """
-    if method not in TUBE_METHODS:
-        raise ValueError(f"method must be one of {TUBE_METHODS}, got {method!r}")
-    if reformulation not in _REFORMULATIONS:
-        raise ValueError(f"reformulation must be one of {_REFORMULATIONS}, got {reformulation!r}")
+    check_tube_method(method)
+    _check_reformulation(reformulation)
     b = check_beta(beta)
     eps = check_epsilon(epsilon)
     x = np.asarray(errors, dtype=float)
@@ -114,19 +132,19 @@ def tube_bounds(
             raise ValueError("errors: some samples lie outside support; widen the support")
         cols = np.clip(cols, slo, shi)
 
-    if method == "none":
+    if method in _NO_TUBE:
         z = np.zeros(trailing)
         return z, z.copy()
-    if method == "saa":
+    if method is Method.SAA_MPC:
         if b <= 0.5:
-            raise ValueError(f"beta must be > 0.5 for method 'saa' (each tail 1 - beta), got {b}")
+            raise ValueError(f"beta must be > 0.5 for method SAA-MPC (each tail 1 - beta), got {b}")
         hi = np.quantile(cols, b, axis=0, method="inverted_cdf")
         lo = -np.quantile(-cols, b, axis=0, method="inverted_cdf")
         return lo.reshape(trailing), hi.reshape(trailing)
 
     lo, hi = _wdr_columns(cols, b, eps, sup, reformulation)
     lo, hi = lo.reshape(trailing), hi.reshape(trailing)
-    if method == "static":
+    if method is Method.STATIC:
         pad = np.zeros((1, *trailing[1:]))
         return np.concatenate([pad, lo]), np.concatenate([pad, hi])
     return lo, hi
@@ -137,7 +155,7 @@ def _wdr_columns(
     beta: float,
     eps: float,
     sup: tuple[NDArray[np.float64], NDArray[np.float64]] | None,
-    reformulation: str,
+    reformulation: Reformulation,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     from wdrmpc.dro import worst_case_cvar_columns
 

@@ -5,7 +5,7 @@
 Wasserstein balls of the error samples, evaluated exactly with the error's support
 (:func:`wdrmpc.dro._level_cvar.cvar_levels_1d`; ``delta = 0`` gives the support's end, the
 robust tube). The gain is that of a stage-1 result already computed (the LMI design
-does not depend on the levels).
+does not depend on the levels), and so is the method the tube serves.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
+from wdrmpc.config import Reformulation
 from wdrmpc.dro import cvar_levels_1d
 from wdrmpc.tube._errors import error_support, propagate_errors
 from wdrmpc.tube._sets import tighten
@@ -56,5 +57,5 @@ def tube_at_levels(
     a_hi = np.vstack([np.zeros((1, s)), hi])
     sets = tighten(a_lo, a_hi, base.gain, soc_min, soc_max, p_dch_max, p_ch_max,
                    base.sets.station_names)
-    return replace(base, lo=a_lo, hi=a_hi, sets=sets, method="wdr-levels",
-                   reformulation="exact", epsilon=float(epsilon))
+    return replace(base, lo=a_lo, hi=a_hi, sets=sets, reformulation=Reformulation.EXACT,
+                   epsilon=float(epsilon))

@@ -86,7 +86,7 @@ def plot_tube(
             z + stage1.hi[:, station],
             color="tab:blue",
             alpha=0.25,
-            label=f"tube ({stage1.method})",
+            label=f"tube ({stage1.method.value})",
         )
     if realised is not None:
         x = np.atleast_2d(np.asarray(realised, dtype=float))

@@ -10,7 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from wdrmpc.tube._bounds import TUBE_METHODS, tube_bounds
+from wdrmpc.config import Method, Reformulation
+from wdrmpc.tube._bounds import check_tube_method, tube_bounds
 from wdrmpc.tube._errors import error_support, propagate_errors
 from wdrmpc.tube._gain import closed_loop_factor, design_gain, validate_gain
 from wdrmpc.tube._sets import TightenedSets, tighten
@@ -39,8 +40,10 @@ class Stage1Result:
     time_s_gain : float
         Wall time of the gain design (0 when the gain was given; cached designs
         are near 0).
-    method, reformulation : str
-        Tube method and WDR reformulation used.
+    method : Method
+        The closed-loop method whose tube this is.
+    reformulation : Reformulation
+        The WDR reformulation used.
     beta, epsilon, dt_h : float
         Parameters used.
     """
@@ -53,8 +56,8 @@ class Stage1Result:
     time_s_per_station: NDArray[np.float64]
     time_s: float
     time_s_gain: float
-    method: str
-    reformulation: str
+    method: Method
+    reformulation: Reformulation
     beta: float
     epsilon: float
     dt_h: float
@@ -78,14 +81,14 @@ def _station_bounds(
     a_cl: float,
     beta: float,
     epsilon: float,
-    method: str,
-    reformulation: str,
+    method: Method,
+    reformulation: Reformulation,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """Bounds of one station; ``w`` is (N, T), ``w_lo/w_hi`` (T,). Top level for pickling."""
     t0 = time.perf_counter()
     t = w.shape[1]
-    if method == "static":
-        lo, hi = tube_bounds(w, beta, epsilon, (w_lo, w_hi), "static", reformulation)
+    if method is Method.STATIC:
+        lo, hi = tube_bounds(w, beta, epsilon, (w_lo, w_hi), Method.STATIC, reformulation)
     else:
         e = propagate_errors(w[:, :, None], np.array([a_cl]))[:, 1:, 0]  # (N, T)
         e_lo, e_hi = error_support(w_lo[:, None], w_hi[:, None], np.array([a_cl]))
@@ -105,8 +108,8 @@ def compute_stage1(
     dt_h: float,
     beta: float,
     epsilon: float,
-    method: str,
-    reformulation: str = "exact",
+    method: Method,
+    reformulation: Reformulation = Reformulation.EXACT,
     soc_min: ArrayLike,
     soc_max: ArrayLike,
     p_ch_max: ArrayLike,
@@ -132,9 +135,9 @@ def compute_stage1(
         Slot length (h).
     beta, epsilon : float
         CVaR level in (0, 1) and Wasserstein radius (MWh) >= 0.
-    method : {"wdr", "saa", "none", "static"}
-        Tube method (see :func:`tube_bounds`).
-    reformulation : {"exact", "lipschitz"}
+    method : Method
+        The closed-loop method whose tube is built (see :func:`tube_bounds`).
+    reformulation : Reformulation
         WDR evaluation.
     soc_min, soc_max, p_ch_max, p_dch_max : array_like, scalar or (S,)
         Battery limits (MWh, MW).
@@ -163,8 +166,7 @@ def compute_stage1(
         If a given gain is not stabilising or a tube does not fit its station.
     """
     t_start = time.perf_counter()
-    if method not in TUBE_METHODS:
-        raise ValueError(f"method must be one of {TUBE_METHODS}, got {method!r}")
+    check_tube_method(method)
     w, w_lo, w_hi = _checked_disturbances(w_train, w_support)
     if int(n_jobs) != n_jobs or n_jobs < 1:
         raise ValueError(f"n_jobs must be a positive integer, got {n_jobs!r}")
@@ -246,8 +248,8 @@ def _gains(
 
 def _all_station_bounds(
     w: NDArray[np.float64], w_lo: NDArray[np.float64], w_hi: NDArray[np.float64],
-    a_cl: NDArray[np.float64], beta: float, epsilon: float, method: str, reformulation: str,
-    n_jobs: int,
+    a_cl: NDArray[np.float64], beta: float, epsilon: float, method: Method,
+    reformulation: Reformulation, n_jobs: int,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Tube bounds (T + 1, S) of every station, serially or in a process pool, and times."""
     s = w.shape[2]
