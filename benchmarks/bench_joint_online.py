@@ -48,7 +48,7 @@ def main() -> None:
     for _ in range(args.repeat):
         for name in times:
             loop = (closed_loop(row_cfg, net, data) if name == "per-row" else closed_loop(
-                cfg, net, data, prepared=planner.prepare(alloc, args.epsilon)))
+                cfg, net, data, prepared=planner.problem(alloc, args.epsilon)))
             times[name].append(float(np.median(loop.online_s)))
             info[name] = (int(loop.spec.row_nodes.size),
                           float(sum(p.objective for p in loop.periods)))

@@ -143,6 +143,7 @@ def _random_feeder_loop(result, seed: int = 11, n: int = 80):
     import dataclasses
     from types import SimpleNamespace
 
+    from wdrmpc.mpc import TreeGrid
     from wdrmpc.network import Network
 
     loop, data = result.loop, result.data
@@ -169,12 +170,11 @@ def _random_feeder_loop(result, seed: int = 11, n: int = 80):
     cols = np.unique(np.r_[0, nodes])
     m_r, m_x = net.voltage_sensitivity_to(cols, spec.v0_pu)
     spec2 = dataclasses.replace(
-        spec, parent=np.asarray(net.parent), r_pu=np.asarray(net.r), x_pu=np.asarray(net.x),
-        base_mva=net.base_mva, p_load_mw=np.asarray(net.p_load),
+        spec, grid=TreeGrid.from_network(net), p_load_mw=np.asarray(net.p_load),
         q_load_mvar=np.asarray(net.q_load), gen_nodes=gen_nodes, pv_nodes=pv_nodes,
         station_nodes=st_nodes, pv_forecast_mw=np.abs(rng.normal(0.1, 0.05, (h, r_pv))),
         sensitivity_nodes=cols, sensitivity_pu_per_mw=m_r, sensitivity_x_pu_per_mvar=m_x,
-        bus_ids=None, v_row_lo_pu=None, v_row_hi_pu=None, shunt_p_mw=None,
+        v_row_lo_pu=None, v_row_hi_pu=None, shunt_p_mw=None,
         shunt_q_mvar=None, demand_multiplier=np.asarray(spec.demand_multiplier))
     tl = loop.pg.shape[0]
     p = -spec2.load_p_mw[:tl].copy()

@@ -187,7 +187,7 @@ def test_reconfigure_equals_a_fresh_model(short_38) -> None:
     planner = JointPlanner(cfg, net, data)
     planner.run(planner.uniform(0.05), 2e-4)  # the model now holds another allocation
     target = planner.robust()
-    prep = planner.prepare(target, 5e-4)  # reconfigured in place
+    prep = planner.problem(target, 5e-4)  # reconfigured in place
     warm = prep.model.solve(0, np.array([cfg.stations[0].soc_init_mwh]))
     dr = prep.model.dr
     fresh = Stage2Model(prep.spec, dr).solve(0, np.array([cfg.stations[0].soc_init_mwh]))

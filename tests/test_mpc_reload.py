@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import wdrmpc.mpc._model as model_mod
 from wdrmpc.config import load_config, with_overrides
 from wdrmpc.data import from_config
 from wdrmpc.mpc import Stage2Model, build_dr, build_spec, run_stage1
@@ -13,8 +12,7 @@ from wdrmpc.network import load_network
 
 
 @pytest.mark.parametrize("formulation", ["lipschitz", "projected"])
-def test_reload_with_basis_matches_cold(monkeypatch: pytest.MonkeyPatch, formulation: str) -> None:
-    monkeypatch.setattr(model_mod, "_MAX_COEFF_CHANGES", 0)  # every period reloads
+def test_reload_with_basis_matches_cold(formulation: str) -> None:
     cfg = with_overrides(load_config("paper-38bus"), target="individual", epsilon=0.001,
                          formulation=formulation, horizon=5,
                          periods=4, static_samples=8)
@@ -22,7 +20,8 @@ def test_reload_with_basis_matches_cold(monkeypatch: pytest.MonkeyPatch, formula
     s1 = run_stage1(cfg, data)
     spec = build_spec(cfg, load_network(cfg.case), data, s1.sets)
     dr = build_dr(cfg, spec, data)
-    warm = Stage2Model(spec, dr)  # type: ignore[arg-type]
+    # max_coeff_changes=0: every warm period reloads the model with its basis
+    warm = Stage2Model(spec, dr, max_coeff_changes=0)  # type: ignore[arg-type]
     soc = np.array([s.soc_init_mwh for s in cfg.stations])
     for t0 in range(cfg.time.periods):
         a = warm.solve(t0, soc)

@@ -9,7 +9,7 @@ import pytest
 
 from wdrmpc.config import load_config, with_overrides
 from wdrmpc.data import from_config
-from wdrmpc.mpc import build_spec, constant_voltages, run_stage1, voltage_rows
+from wdrmpc.mpc import MarginCap, build_spec, constant_voltages, run_stage1, voltage_rows
 from wdrmpc.mpc._rows import decision_voltage_range
 from wdrmpc.network import Network, lindistflow, load_network
 from wdrmpc.simulation import closed_loop
@@ -126,7 +126,7 @@ def test_tighter_limits_keep_more_rows_and_none_without_risk() -> None:
     sup = data.pv_error_support  # type: ignore[attr-defined]
     base = voltage_rows(spec, sup)  # type: ignore[arg-type]
     wide = voltage_rows(dataclasses.replace(spec, v_min_pu=0.5, v_max_pu=1.5), sup)  # type: ignore[type-var]
-    none = voltage_rows(spec, sup, cap="none")  # type: ignore[arg-type]
+    none = voltage_rows(spec, sup, cap=MarginCap.NONE)  # type: ignore[arg-type]
     assert wide.nodes.size == 0
     assert wide.n_screened == wide.n_candidates
     assert 0 < none.nodes.size <= base.nodes.size < base.n_candidates
@@ -141,13 +141,13 @@ def test_dominance_keeps_the_node_nearest_to_the_limit() -> None:
     net = Network.from_arrays(np.arange(1, n + 1), [-1, 0, 1, 2, 3, 4], np.r_[0, [0.02] * 5],
                               np.r_[0, [0.01] * 5], [0, 0, .5, .5, .5, .5], [0, 0, .1, .1, .1, .1],
                               base_kv=12.66, base_mva=10.0)
-    from wdrmpc.mpc import Stage2Spec
+    from wdrmpc.mpc import Stage2Spec, TreeGrid
 
     nodes = np.array([0, 1])
     m_r, m_x = net.voltage_sensitivity_to(nodes)
     h = 2
     spec = Stage2Spec(
-        parent=net.parent, r_pu=net.r, x_pu=net.x, base_mva=10.0, v0_pu=1.0,
+        grid=TreeGrid.from_network(net), v0_pu=1.0,
         v_min_pu=0.99, v_max_pu=1.1, p_load_mw=net.p_load, q_load_mvar=net.q_load,
         gen_nodes=np.array([1]), gen_p_min_mw=np.zeros(1), gen_p_max_mw=np.ones(1),
         gen_q_min_mvar=-np.ones(1), gen_q_max_mvar=np.ones(1), gen_cost_per_mwh=np.ones(1),

@@ -76,6 +76,11 @@ def _bus_labels(buses: list[int | str]) -> list[int] | list[str]:
     return [int(b) for b in buses]
 
 
+#: what the ``node`` coordinate holds, per grid model
+_NODE_NAMES = {"LinDistFlow": "bus number in the case (the substation first)",
+               "LinDist3Flow": "bus.phase as OpenDSS names it (the source first)"}
+
+
 def trajectories(result: Any) -> Any:
     """The run's trajectories as an xarray Dataset in CF conventions (``trajectories.nc``):
     ``result`` is a :class:`~wdrmpc.RunResult` (its loop, network and AC envelope)."""
@@ -92,7 +97,7 @@ def trajectories(result: Any) -> Any:
     # the voltages of buses (or phases), not the readouts that are no voltage of their own
     nodes = spec.voltage_nodes
     names = spec.node_names
-    bus = np.asarray(result.network.bus_ids if spec.phases is None else names[nodes])
+    bus = names[nodes]
     unbalance = spec.unbalance_nodes
     station = _bus_labels([s.bus for s in cfg.stations])
     gen = _bus_labels([g.bus for g in cfg.generators])
@@ -150,9 +155,7 @@ def trajectories(result: Any) -> Any:
                       {"long_name": "clock time of day at the start of the slot"}),
             "clock_edge": ("time_edge", [clock_time(k, start, dt) for k in range(tl + 1)],
                            {"long_name": "clock time of day at the slot edge"}),
-            "node": ("node", bus, {"long_name": (
-                "bus number in the case (the substation first)" if spec.phases is None else
-                "bus.phase as OpenDSS names it (the source first)")}),
+            "node": ("node", bus, {"long_name": _NODE_NAMES[model]}),
             **coords,
             "station": ("station", station, {"long_name": "bus of the charging station"}),
             "generator": ("generator", gen, {"long_name": "bus of the DG"}),

@@ -190,30 +190,6 @@ def plot_generators(result: Any) -> Any:
     return fig
 
 
-def _path_resistance_ohm(network: Any) -> Any:
-    """Resistance of each node's path to the substation (ohm)."""
-    r = np.asarray(network.r_ohm, dtype=float)
-    out = np.zeros(network.n_nodes)
-    for k in network.depth_order[1:]:
-        out[k] = out[network.parent[k]] + r[k]
-    return out
-
-
-def _phase_path_resistance_ohm(spec: Any) -> Any:
-    """Per phase node of a three-phase feeder: the self resistance of its phase's path to
-    the source (ohm at each bus's line-to-neutral base)."""
-    ph = spec.phases
-    net = ph.network
-    r_pu = -0.5 * np.asarray(net.m_p.diagonal())  # M_P's diagonal is -2 r_pp
-    kv = np.asarray(net.kv_base_ln)[np.asarray(net.node_bus)]
-    r = r_pu * kv**2 * 1e3 / net.base_kva_phase
-    out = np.zeros(net.n_nodes)
-    for k in range(net.n_nodes):  # breadth-first: parents come first
-        if net.parent[k] >= 0:
-            out[k] = out[net.parent[k]] + r[k]
-    return out
-
-
 def plot_voltage(result: Any) -> Any:
     """Voltage magnitudes along the feeder and over the day, with the limits, the plan's
     (LinDistFlow) and, where the AC check ran, the AC power flow's range."""
@@ -223,8 +199,7 @@ def plot_voltage(result: Any) -> Any:
     ac = "v_ac_min_pu" in ds
     fig, axes = figure_grid(2, height=3.2)
     ax = axes[0, 0]
-    dist = (_path_resistance_ohm(result.network) if spec.phases is None
-            else _phase_path_resistance_ohm(spec))
+    dist = spec.grid.path_resistance_ohm()[spec.voltage_nodes]
     order = np.argsort(dist, kind="stable")
     d = dist[order]
     ax.plot(d, v.min(axis=0)[order], "b.", ms=4, label="plan, lowest over the day")

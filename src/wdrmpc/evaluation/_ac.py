@@ -243,7 +243,7 @@ def ac_validate(
     loop, data, network = _parts(result_or_loop, data, network)
     if not isinstance(rng, np.random.Generator):
         rng = np.random.default_rng(0 if rng is None else rng)
-    if getattr(loop.spec, "phases", None) is not None:  # a three-phase feeder: OpenDSS
+    if loop.spec.phases is not None:  # a phase grid: OpenDSS (LinDist3Flow's data)
         from wdrmpc.evaluation._ac_phase import phase_ac_validate
 
         return ACValidation(**phase_ac_validate(loop, data, n_scenarios=int(n_scenarios),

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from wdrmpc.config import Formulation, JointRows, Method, ScenarioConfig, Target
+from wdrmpc.config import Allocation, Formulation, JointRows, Method, ScenarioConfig, Target
 from wdrmpc.dro import (
     Exact1D,
     LipschitzRows,
@@ -45,6 +45,7 @@ from wdrmpc.mpc import (
     build_spec,
     feedback_margins,
     level_grid,
+    per_sample_reformulation,
     prepare,
     run_stage1,
     select_voltage_rows,
@@ -274,7 +275,7 @@ class JointPlanner:
                                    voltage_rows=self.n_rows, gens=self.n_gen, stations=self.n_st)
 
     # ------------------------------------------------------------------ one closed loop
-    def prepare(self, alloc: RiskAllocation, epsilon: float, data: ScenarioData | None = None,
+    def problem(self, alloc: RiskAllocation, epsilon: float, data: ScenarioData | None = None,
                 m_ref: np.ndarray | None = None) -> Prepared:
         """Stage 1, spec and (warm) model at ``alloc`` and radius ``epsilon``."""
         d = self.data if data is None else data
@@ -342,7 +343,7 @@ class JointPlanner:
             return PerSampleDR(
                 m_rule=self.m_rule, m_res=self.m_res, samples=samples,
                 support=support, beta=1.0 - level,
-                epsilon=epsilon, method=form.value, n_gen=self.n_gen)
+                epsilon=epsilon, method=per_sample_reformulation(form), n_gen=self.n_gen)
         return build_level_dr(
             m_rule=self.m_rule, m_res=self.m_res, samples=samples,
             support=support, epsilon=epsilon, allocation=alloc, n_gen=self.n_gen,
@@ -355,7 +356,7 @@ class JointPlanner:
 
         ``fallback = False`` raises :class:`~wdrmpc.errors.HardInfeasibleError` at the
         first period that would need the soft problem (the calibration's fold plans)."""
-        prep = self.prepare(alloc, epsilon, data, m_ref)
+        prep = self.problem(alloc, epsilon, data, m_ref)
         results, soc = run_periods(prep.model, self.config, fallback=fallback)
         return assemble(self.config, prep.spec, prep.stage1, results, soc,
                         offline_s=prep.offline_s, stage1_s=prep.stage1_s,
@@ -478,18 +479,21 @@ class JointPlanner:
         epsilon: float,
         *,
         start: RiskAllocation | None = None,
-        method: str = "iterative",
+        method: Allocation = Allocation.ITERATIVE,
         max_iter: int = 15,
         rel_tol: float = 1e-4,
         data: ScenarioData | None = None,
     ) -> JointPlan:
         """Allocate ``1 - beta`` over the run's rows at radius ``epsilon``.
 
-        ``method``: ``"iterative"`` (default), ``"bonferroni"`` (uniform only) or
-        ``"robust"`` (no budget: the support box schedule).
+        ``method``: ``Allocation.ITERATIVE`` (default), ``Allocation.BONFERRONI`` (uniform
+        only) or ``Allocation.ROBUST`` (no budget: the support box schedule).
         """
+        if not isinstance(method, Allocation) or method is Allocation.CONFORMAL:
+            raise ValueError(f"method must be Allocation.ITERATIVE, BONFERRONI or ROBUST, "
+                             f"got {method!r}")
         budget = 1.0 - self.config.risk.beta
-        if method == "robust":
+        if method is Allocation.ROBUST:
             alloc = self.robust()
             t0 = time.perf_counter()
             loop = self.run(alloc, epsilon, data)
@@ -502,7 +506,8 @@ class JointPlanner:
         fallback: tuple[RiskAllocation, ClosedLoop] | None = None
         bonf_cost = float("nan")
         m_ref: np.ndarray | None = None
-        for it in range(max_iter if method == "iterative" else 1):
+        iterative = method is Allocation.ITERATIVE
+        for it in range(max_iter if iterative else 1):
             t0 = time.perf_counter()
             loop = self.run(alloc, epsilon, data, m_ref)
             cost, soft = _cost(loop), _n_soft(loop)
@@ -516,7 +521,7 @@ class JointPlanner:
                 fallback = (alloc, loop)
             if soft == 0 and (best is None or cost < best[0] - 1e-9):
                 best = (cost, alloc, loop)
-            if method != "iterative" or n_active == 0:
+            if not iterative or n_active == 0:
                 break
             # converged when the budget stops moving (the cost need not fall every step:
             # the first steps only drain the slack rows)

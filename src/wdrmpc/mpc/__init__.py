@@ -7,13 +7,14 @@ from wdrmpc.mpc._dr import (
     StepCols,
     StepEntries,
     build_projected_dr,
+    per_sample_reformulation,
 )
+from wdrmpc.mpc._grid import HIGHS_OPTIONS_PHASE, GridModel, PhaseGrid, TreeGrid
 from wdrmpc.mpc._level_dr import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
-from wdrmpc.mpc._model import HIGHS_OPTIONS, HIGHS_OPTIONS_PHASE, Stage2Model
+from wdrmpc.mpc._model import HIGHS_OPTIONS, Stage2Model
 from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
 from wdrmpc.mpc._prepare import (
-    TUBE_METHOD,
     Prepared,
     build_dr,
     build_spec,
@@ -27,11 +28,10 @@ from wdrmpc.mpc._prepare import (
     setpoint_limits,
 )
 from wdrmpc.mpc._result import PeriodResult, PeriodStatus, Violation
-from wdrmpc.mpc._rows import VoltageRows, constant_voltages, voltage_rows
+from wdrmpc.mpc._rows import MarginCap, ScreenedRows, constant_voltages, voltage_rows
 from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 
 __all__ = [
-    "TUBE_METHOD",
     "Prepared",
     "build_dr",
     "build_spec",
@@ -44,12 +44,15 @@ __all__ = [
     "select_voltage_rows",
     "setpoint_limits",
     "LEVEL_GRID_POINTS",
+    "MarginCap",
     "build_level_dr",
     "level_grid",
     "DRTerms",
+    "GridModel",
     "HIGHS_OPTIONS",
     "HIGHS_OPTIONS_PHASE",
     "PerSampleDR",
+    "PhaseGrid",
     "PhaseSpec",
     "PeriodResult",
     "PeriodStatus",
@@ -60,9 +63,11 @@ __all__ = [
     "StepEntries",
     "TemplateLP",
     "Triplets",
+    "TreeGrid",
     "Violation",
-    "VoltageRows",
+    "ScreenedRows",
     "build_projected_dr",
+    "per_sample_reformulation",
     "constant_voltages",
     "cost_parts",
     "phase_voltages",

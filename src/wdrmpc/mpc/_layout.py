@@ -27,13 +27,17 @@ class StepLayout:
         g, nm = spec.gen_nodes.size, spec.n_margin
         a, s = spec.rule_nodes.size, spec.station_nodes.size
         lines = spec.row_nodes.size
-        edges = tree.nodes.size - 1
-        #: the DR unit's m_j come from the model's recursion (:attr:`ProjectedDR.uses_m`)
-        self.uses_m = bool(getattr(dr, "uses_m", False))
-        m_edges = edges if self.uses_m else 0
+        n_v = tree.nodes.size - 1  # a voltage column per non-root LP node
+        #: the DR unit's m_j come from the model's rows (:attr:`ProjectedDR.uses_m`)
+        self.uses_m = bool(dr.uses_m)
+        n_m = n_v if self.uses_m else 0
+        # the flow recursion's columns and rows: a LinDistFlow tree's lines (a LinDist3Flow
+        # grid writes its voltages as sensitivity rows and has none)
+        edges = n_v if spec.grid.flows else 0
+        m_edges = n_m if spec.grid.flows else 0
         col_sizes = [
             ("pg", g), ("qg", g), ("alpha", a), ("p0", 1), ("q0", 1),
-            ("fp", edges), ("fq", edges), ("v", edges), ("fa", m_edges), ("m", m_edges),
+            ("fp", edges), ("fq", edges), ("v", n_v), ("fa", m_edges), ("m", n_m),
             ("uV", lines), ("dV", lines), ("uG", nm), ("dG", nm),
             ("pb", s), ("pb_abs", s), ("soc", s), ("soc_prev", s),
             ("s_vu", lines), ("s_vl", lines), ("s_gu", nm), ("s_gl", nm), ("s_zl", s),
@@ -41,8 +45,8 @@ class StepLayout:
             ("aux", dr.aux_per_step),
         ]
         row_sizes = [
-            ("bal_p", 1), ("bal_q", 1), ("flow_p", edges), ("flow_q", edges), ("volt", edges),
-            ("flow_a", m_edges), ("m_rec", m_edges),
+            ("bal_p", 1), ("bal_q", 1), ("flow_p", edges), ("flow_q", edges), ("volt", n_v),
+            ("flow_a", m_edges), ("m_rec", n_m),
             ("v_up", lines), ("v_lo", lines),
             ("g_up", nm), ("g_lo", nm), ("alpha_sum", 1), ("soc_dyn", s), ("soc_link", s),
             ("z_lo", s), ("z_hi", s),

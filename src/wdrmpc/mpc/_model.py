@@ -44,12 +44,11 @@ from wdrmpc.errors import HardInfeasibleError, InfeasibleError
 from wdrmpc.mpc._dr import DRTerms, NoDR, StepCols, StepEntries
 from wdrmpc.mpc._layout import StepLayout
 from wdrmpc.mpc._lp import INF, TemplateLP, Triplets
-from wdrmpc.mpc._phase import add_sensitivity_entries, star_tree
 from wdrmpc.mpc._result import PeriodResult, PeriodStatus, PlanVoltages, describe_violations
-from wdrmpc.mpc._rows import balance_loads, constant_voltages, reduced_tree
+from wdrmpc.mpc._rows import balance_loads, constant_voltages
 from wdrmpc.mpc._spec import Stage2Spec, cost_parts
 
-__all__ = ["HIGHS_OPTIONS", "HIGHS_OPTIONS_PHASE", "Stage2Model"]
+__all__ = ["HIGHS_OPTIONS", "Stage2Model"]
 
 #: Above this many changed matrix entries a period reloads the model (with its basis)
 #: instead of calling ``changeCoeff`` per entry (3 us each on the projected LP, over
@@ -61,13 +60,6 @@ _MAX_COEFF_CHANGES = 2000
 #: (docs/performance.md: 1.8-1.9x faster per period on the 38-bus case with Tc = 16,
 #: 2.6-3.5x on the 94-bus case with Tc = 8, measured in one run; same objectives).
 HIGHS_OPTIONS: dict[str, bool | int | float | str] = {"simplex_dual_edge_weight_strategy": 1}
-#: On top of :data:`HIGHS_OPTIONS` for a three-phase spec (LinDist3Flow sensitivity rows):
-#: HiGHS scales the matrix by each row's and column's largest entry instead of its own
-#: choice (equilibration). Its warm re-solves after a period's reload then take about a
-#: fifth of the iterations (ieee123: 93 against 434, median over 11 periods) and 1.7x less
-#: time (docs/performance.md, benchmarks/bench_stage2.py); single-phase specs keep the
-#: default, where the two are within noise.
-HIGHS_OPTIONS_PHASE: dict[str, bool | int | float | str] = {"simplex_scale_strategy": 4}
 
 
 class Stage2Model:
@@ -80,14 +72,18 @@ class Stage2Model:
         :class:`~wdrmpc.mpc.PerSampleDR`), or ``None`` for no margins (the
         deterministic perfect-forecast reference).
     time_limit_s : HiGHS time limit per solve.
-    highs_options : HiGHS options set on top of :data:`HIGHS_OPTIONS` (and, for a
-        three-phase spec, :data:`HIGHS_OPTIONS_PHASE`; names as in the HiGHS
-        documentation, e.g. ``{"simplex_dual_edge_weight_strategy": 2}``).
+    highs_options : HiGHS options set on top of :data:`HIGHS_OPTIONS` and the grid's own
+        (:attr:`GridModel.highs_options`; names as in the HiGHS documentation, e.g.
+        ``{"simplex_dual_edge_weight_strategy": 2}``).
+    max_coeff_changes : above this many changed matrix entries a warm period reloads the
+        model with its basis instead of changing each entry (default 2000; ``0``: every
+        warm period reloads).
     """
 
     def __init__(
         self, spec: Stage2Spec, dr: DRTerms | None, *, time_limit_s: float = 600.0,
         highs_options: dict[str, bool | int | float | str] | None = None,
+        max_coeff_changes: int = _MAX_COEFF_CHANGES,
     ) -> None:
         import highspy
 
@@ -97,9 +93,9 @@ class Stage2Model:
         self.margins = dr is not None
         self.tc = spec.horizon
         keys = np.concatenate([spec.gen_nodes, spec.station_nodes, spec.row_nodes])
-        # three-phase: a star of zero impedance plus sensitivity rows (mpc._phase)
-        self.tree = (reduced_tree(spec.parent, spec.r_pu, spec.x_pu, keys)
-                     if spec.phases is None else star_tree(keys))
+        # the nodes with voltage columns: a reduced tree with its flows (LinDistFlow), or
+        # the keys alone, their voltages sensitivity rows (LinDist3Flow; mpc._grid)
+        self.tree = spec.grid.lp_nodes(keys)
         self.lay = StepLayout(spec, self.dr, self.tree)
         self._sens = PlanVoltages(spec)
         self._row_pos = self.tree.position(spec.row_nodes) - 1  # v column of each row node
@@ -115,8 +111,8 @@ class Stage2Model:
         self.highs = quiet_highs()
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("time_limit", float(time_limit_s))
-        phase = HIGHS_OPTIONS_PHASE if spec.phases is not None else {}
-        for key, value in {**HIGHS_OPTIONS, **phase, **(highs_options or {})}.items():
+        for key, value in {**HIGHS_OPTIONS, **spec.grid.highs_options,
+                           **(highs_options or {})}.items():
             if self.highs.setOptionValue(key, value) != highspy.HighsStatus.kOk:
                 raise ValueError(f"HiGHS rejected option {key} = {value!r}; see the HiGHS "
                                  "documentation for option names and types")
@@ -134,8 +130,9 @@ class Stage2Model:
         # LP and the basis it starts from: a resumed run restores that basis (resume_from)
         # and solves exactly as the uninterrupted one. The incremental forms keep HiGHS's
         # whole state (factors, pricing weights) from period to period instead.
-        self.history_free = self.margins and not getattr(self.dr, "fixed_pattern", False)
+        self.history_free = self.margins and not self.dr.fixed_pattern
         self._resume_basis: tuple[np.ndarray, np.ndarray] | None = None
+        self._max_coeff_changes = int(max_coeff_changes)
         self.build_s = time.perf_counter() - t_build
 
     # ------------------------------------------------------------------ building
@@ -147,12 +144,9 @@ class Stage2Model:
 
     def _build_static(self, trip: Triplets) -> None:
         spec, lay, tree = self.spec, self.lay, self.tree
-        inv_v0 = 1.0 / (spec.v0_pu * spec.base_mva)
-        e = np.arange(1, tree.nodes.size)  # reduced-tree node i has flow/voltage column i-1
+        e = np.arange(1, tree.nodes.size)  # LP node i has voltage (and flow) column i-1
         tpar = tree.parent[e]
         inner = tpar > 0  # the parent is a non-root node (a voltage column)
-        unit_pos = {"pg": tree.position(spec.gen_nodes), "pb": tree.position(spec.station_nodes)}
-        tree_rule_pos = tree.position(spec.rule_nodes)
         self._dr_patterns: list[StepEntries] = []
         for k in range(self.tc):
             c = lambda name, k=k: lay.c(k, name)  # noqa: E731
@@ -164,42 +158,17 @@ class Stage2Model:
                 trip.add(np.full(spec.gen_nodes.size, row), c(gen), 1.0)
             if spec.station_nodes.size:
                 trip.add(np.full(spec.station_nodes.size, r("bal_p")[0]), c("pb"), -1.0)
-            # reduced tree, decision flows: f_i - sum_children f_c + pg_i - pb_i = 0 (the
-            # fixed injections are in v_const), and the voltage recursion
-            # v_i - v_parent + (r_i fp_i + x_i fq_i) / (V0 S) = v_const_i - v_const_parent
-            for kind, flow in (("flow_p", "fp"), ("flow_q", "fq")):
-                rows_f, flows = r(kind), c(flow)
-                trip.add(rows_f, flows, 1.0)
-                trip.add(rows_f[tpar[inner] - 1], flows[inner], -1.0)
-            for unit, kind, gen_col, sign in (("pg", "flow_p", "pg", 1.0),
-                                              ("pg", "flow_q", "qg", 1.0),
-                                              ("pb", "flow_p", "pb", -1.0)):
-                pos = unit_pos[unit]
-                at = pos > 0  # a unit at the root moves no voltage
-                trip.add(r(kind)[pos[at] - 1], c(gen_col)[at], sign)
             rv, v = r("volt"), c("v")
             trip.add(rv, v, 1.0)
             trip.add(rv[inner], v[tpar[inner] - 1], -1.0)
-            trip.add(rv, c("fp"), tree.r[1:] * inv_v0)
-            trip.add(rv, c("fq"), tree.x[1:] * inv_v0)
-            if lay.uses_m:
-                # the DR rows' m_j = sum_a M[j, a] alpha_a by the same recursion, with the
-                # shares as injections: fa_i - sum_children fa_c - alpha_i = 0 and
-                # m_i - m_parent - r_i fa_i / (V0 S) = 0 (M[j, a] = R(lca(j, a)) / (V0 S))
-                ra, fa = r("flow_a"), c("fa")
-                trip.add(ra, fa, 1.0)
-                trip.add(ra[tpar[inner] - 1], fa[inner], -1.0)
-                rule = tree_rule_pos
-                at = rule > 0
-                trip.add(ra[rule[at] - 1], c("alpha")[at], -1.0)
-                rm, m = r("m_rec"), c("m")
-                trip.add(rm, m, 1.0)
-                trip.add(rm[inner], m[tpar[inner] - 1], -1.0)
-                trip.add(rm, fa, -tree.r[1:] * inv_v0)
-            if spec.phases is not None:
-                add_sensitivity_entries(
-                    trip, spec, tree, volt_rows=rv, m_rows=r("m_rec") if lay.uses_m else None,
-                    pg=c("pg"), qg=c("qg"), pb=c("pb"), alpha=c("alpha"))
+            rm = r("m_rec") if lay.uses_m else None
+            if rm is not None:
+                trip.add(rm, c("m"), 1.0)
+                trip.add(rm[inner], c("m")[tpar[inner] - 1], -1.0)
+            # the decisions' part: LinDistFlow's flow recursion, or LinDist3Flow's
+            # sensitivity rows (mpc._grid)
+            spec.grid.add_voltage_entries(trip, spec, tree, c=c, r=r, uses_m=lay.uses_m,
+                                          v0=spec.v0_pu)
             # voltage margins: v + uV - s_vu <= vmax ; v - dV + s_vl >= vmin
             trip.add(r("v_up"), c("v")[self._row_pos], 1.0)
             trip.add(r("v_up"), c("uV"), 1.0)
@@ -274,11 +243,11 @@ class Stage2Model:
             lp.row_upper[r("alpha_sum")] = 1.0
             lp.row_upper[r("v_up")] = spec.v_plan_max_pu  # per slot: _write_block
             lp.row_lower[r("v_lo")] = spec.v_plan_min_pu
-            if lay.uses_m and hasattr(self.dr, "m_bounds"):
-                m_lo, m_hi = self.dr.m_bounds()
+            m_bounds = self.dr.m_bounds() if lay.uses_m else None
+            if m_bounds is not None:
                 cols = c("m")[self._row_pos]
-                lp.col_lower[cols], lp.col_upper[cols] = m_lo, m_hi
-            keep = getattr(self.dr, "keep", None)  # projected: (2, K, J) cut rows kept
+                lp.col_lower[cols], lp.col_upper[cols] = m_bounds
+            keep = self.dr.keep  # projected: (2, K, J) cut rows kept
             if self.margins and keep is not None:
                 for side, name in ((0, "uV"), (1, "dV")):  # no cut rows: no margin
                     cols = c(name)[~keep[side].any(axis=1)]
@@ -296,10 +265,10 @@ class Stage2Model:
         """
         if dr is not None:
             old = self.dr
-            keep_new, keep_old = getattr(dr, "keep", None), getattr(old, "keep", None)
+            keep_new, keep_old = dr.keep, old.keep
             same = (dr.rows_per_step == old.rows_per_step
                     and dr.aux_per_step == old.aux_per_step
-                    and getattr(dr, "fixed_pattern", False)
+                    and dr.fixed_pattern
                     and keep_new is not None and keep_old is not None
                     and np.array_equal(keep_new, keep_old))
             if not same:
@@ -365,7 +334,7 @@ class Stage2Model:
         row0 = lay.row["dr"].start + b * lay.n_row
         aux0 = lay.col["aux"].start + b * lay.n_col
         e = self.dr.entries(t, self._step_cols(b), row0, aux0)
-        if getattr(self.dr, "fixed_pattern", False):
+        if self.dr.fixed_pattern:
             if b not in self._fixed_pos:
                 self._fixed_pos[b] = self.lp.positions(e.rows, e.cols)
             lp.values[self._fixed_pos[b]] = e.vals
@@ -422,7 +391,7 @@ class Stage2Model:
             return
         cost, cl, cu, rl, ru, vals = self._synced
         changed = np.flatnonzero(lp.values != vals)
-        if self.history_free or changed.size > _MAX_COEFF_CHANGES:
+        if self.history_free or changed.size > self._max_coeff_changes:
             # many matrix entries moved (the per-sample forms: every sample row of the
             # dropped slot): one changeCoeff per entry costs more than reloading the
             # model; reload it and keep the warm start by handing back the basis (the

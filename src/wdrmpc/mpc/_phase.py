@@ -11,9 +11,9 @@ sensitivities,
 
 through the same :meth:`~wdrmpc.mpc.Stage2Spec.sensitivity_to` columns the DR rows, the
 screening of voltage rows and the evaluation read (docs/network.md, "Three-phase feeders
-in stage 2"). The model keeps its layout: its tree is a *star* (every key node hangs from
-the root with zero impedance, so the recursion contributes nothing) and
-:func:`add_sensitivity_entries` adds the coupling.
+in stage 2"). :class:`~wdrmpc.mpc.PhaseGrid` (the grid model) gives the LP one voltage
+column per key node (:func:`star_tree`: the root and the keys, no lines between them)
+and no flow rows or columns; :func:`add_sensitivity_entries` writes the coupling.
 
 Nodes of a three-phase spec: the feeder's phase nodes (node 0 phase a of the source
 bus; its other phases are non-root nodes held at the source voltage), then one
@@ -54,7 +54,7 @@ from wdrmpc.mpc._lp import Triplets
 from wdrmpc.mpc._rows import ReducedTree
 
 if TYPE_CHECKING:
-    from wdrmpc.mpc._spec import Stage2Spec
+    from wdrmpc.mpc._grid import Sensitivities
     from wdrmpc.network import LinDist3Flow, PhaseNetwork
 
 __all__ = ["PhaseSpec", "add_sensitivity_entries", "phase_element", "phase_voltages",
@@ -107,12 +107,9 @@ class PhaseSpec:
         return out
 
 
-def phase_voltages(spec: Stage2Spec, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarray
+def phase_voltages(ph: PhaseSpec, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarray
                    ) -> np.ndarray:
     """``(H, n)`` voltages of every spec node for net injections ``(H, n)`` (MW, MVAr)."""
-    ph = spec.phases
-    if ph is None:
-        raise ValueError("phase_voltages needs a three-phase spec (Stage2Spec.phases)")
     p = np.asarray(p_inj_mw, dtype=float)
     q = np.asarray(q_inj_mvar, dtype=float)
     scale = 1.0 / ph.mw_per_pu
@@ -122,8 +119,9 @@ def phase_voltages(spec: Stage2Spec, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarra
 
 
 def star_tree(keys: np.ndarray) -> ReducedTree:
-    """The model's tree on a three-phase feeder: every key node hangs from the root with
-    zero impedance (the voltages come from :func:`add_sensitivity_entries` instead)."""
+    """The LP's voltage nodes on a three-phase feeder: the root, then every key node (as
+    the root's child, with no line: the LP has no flows there, and the voltages come
+    from :func:`add_sensitivity_entries`)."""
     nodes = np.r_[0, np.unique(np.asarray(keys, dtype=np.int64))]
     nodes = nodes[np.r_[True, nodes[1:] != 0]]
     n = nodes.size
@@ -132,7 +130,7 @@ def star_tree(keys: np.ndarray) -> ReducedTree:
 
 
 def add_sensitivity_entries(
-    trip: Triplets, spec: Stage2Spec, tree: ReducedTree, *, volt_rows: np.ndarray,
+    trip: Triplets, spec: Sensitivities, tree: ReducedTree, *, volt_rows: np.ndarray,
     m_rows: np.ndarray | None, pg: np.ndarray, qg: np.ndarray, pb: np.ndarray,
     alpha: np.ndarray,
 ) -> None:
@@ -151,12 +149,10 @@ def add_sensitivity_entries(
         add(m_rows, alpha, spec.sensitivity_to(spec.rule_nodes)[nodes], -1.0)
 
 
-def phase_element(spec: Stage2Spec, node: int) -> str:
+def phase_element(ph: PhaseSpec, node: int) -> str:
     """The element a three-phase spec's node is, in words: its phase (``"phase c of
     bus"``), a balanced injection node (``"phase mean of bus"``), or an unbalance node's
     phase (``"phase a of bus"``)."""
-    ph = spec.phases
-    assert ph is not None
     name = ph.names[node] if node < len(ph.names) else ""
     suffix = name.rpartition(".")[2]
     if node in set(ph.unbalance.tolist()):

@@ -2,24 +2,25 @@
 
 :func:`phase_view` places the scenario's devices on the feeder's phase nodes (a device
 on ``phase = "a" | "b" | "c"``) or on a balanced injection node of its bus (``"abc"``)
-and returns a :class:`PhaseView`: the attributes of a :class:`~wdrmpc.network.Network`
-that :func:`~wdrmpc.mpc.build_spec` reads, over the spec's nodes, with
-LinDist3Flow's sensitivities. ``build_spec`` then builds the spec as for a single-phase
-network and attaches the :class:`~wdrmpc.mpc.PhaseSpec` that tells the LP to write its
-voltages as sensitivity rows.
+and returns a :class:`PhaseView`, the feeder as :func:`~wdrmpc.mpc.build_spec` reads a
+grid (:class:`GridSource`): its :class:`~wdrmpc.mpc.PhaseGrid` (LinDist3Flow over the
+spec's nodes), the loads per node in MW, the devices' nodes and LinDist3Flow's
+sensitivity columns. :class:`TreeSource` is a single-phase network's, and
+:func:`grid_source` the one place that chooses between the two.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypeGuard
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import scipy.sparse as sp
 
 from wdrmpc.config import ScenarioConfig, bus_key
 from wdrmpc.errors import ConfigError
+from wdrmpc.mpc._grid import GridModel, PhaseGrid, TreeGrid
 from wdrmpc.mpc._phase import PhaseSpec
 from wdrmpc.network import PhaseNetwork
 
@@ -28,24 +29,16 @@ if TYPE_CHECKING:
 
     from wdrmpc.network import Network
 
-__all__ = ["PhaseView", "check_single_phase", "feedback_voltage_shift", "is_phase_network",
-           "phase_view"]
+__all__ = ["GridSource", "PhaseView", "TreeSource", "check_single_phase",
+           "feedback_voltage_shift", "grid_source", "phase_view"]
 
 _LETTER = {1: "a", 2: "b", 3: "c"}
 _SECTIONS = (("generators", "generator"), ("pv", "pv"), ("stations", "station"))
 
 
-def is_phase_network(network: Any) -> TypeGuard[PhaseNetwork]:
-    """Whether ``network`` is a three-phase feeder (:class:`~wdrmpc.network.PhaseNetwork`)."""
-    return isinstance(network, PhaseNetwork)
-
-
-def check_single_phase(config: ScenarioConfig, network: Network | PhaseView) -> None:
+def check_single_phase(config: ScenarioConfig, network: Network) -> None:
     """A single-phase network has no phases to choose and numbers its buses: every device
-    keeps ``"abc"`` and a bus number (a :class:`PhaseView` is a three-phase feeder's, and
-    passes)."""
-    if isinstance(network, PhaseView):
-        return
+    keeps ``"abc"`` and a bus number."""
     for section, what in _SECTIONS:
         for item in getattr(config, section):
             if isinstance(item.bus, str):
@@ -68,28 +61,96 @@ def feedback_voltage_shift(m_st: np.ndarray, k_min: np.ndarray, k_max: np.ndarra
     return k_min @ pos.T + k_max @ neg.T, k_max @ pos.T + k_min @ neg.T
 
 
+class GridSource(Protocol):
+    """What :func:`~wdrmpc.mpc.build_spec` reads of a grid: its model, the loads per
+    node (MW, MVAr, before ``grid.load_scale``), the devices' nodes, the sensitivity
+    columns of the units' nodes, the fixed injections, and the source voltage if the grid
+    sets it (a feeder's own; None: the config's ``grid.v0_pu``)."""
+
+    @property
+    def grid(self) -> GridModel: ...
+    @property
+    def p_load(self) -> np.ndarray: ...
+    @property
+    def q_load(self) -> np.ndarray: ...
+    @property
+    def v0(self) -> float | None: ...
+
+    def device_nodes(self, items: Sequence[Any]) -> np.ndarray: ...
+    def voltage_sensitivity_to(self, nodes: ArrayLike, v0: float = 1.0
+                               ) -> tuple[np.ndarray, np.ndarray]: ...
+    def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@dataclass(frozen=True, eq=False)
+class TreeSource:
+    """A single-phase :class:`~wdrmpc.network.Network` as a :class:`GridSource`."""
+
+    network: Network
+
+    @property
+    def grid(self) -> TreeGrid:
+        return TreeGrid.from_network(self.network)
+
+    @property
+    def p_load(self) -> np.ndarray:
+        return np.asarray(self.network.p_load)
+
+    @property
+    def q_load(self) -> np.ndarray:
+        return np.asarray(self.network.q_load)
+
+    @property
+    def v0(self) -> None:
+        return None
+
+    def device_nodes(self, items: Sequence[Any]) -> np.ndarray:
+        """The node of each device's bus."""
+        return self.network.node_indices([i.bus for i in items])
+
+    def voltage_sensitivity_to(self, nodes: ArrayLike, v0: float = 1.0
+                               ) -> tuple[np.ndarray, np.ndarray]:
+        return self.network.voltage_sensitivity_to(nodes, v0)
+
+    def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        return self.network.shunt_injections(v0)
+
+
+def grid_source(network: Network | PhaseNetwork, config: ScenarioConfig) -> GridSource:
+    """The grid ``build_spec`` reads: a feeder's :class:`PhaseView` (LinDist3Flow), or a
+    single-phase network's :class:`TreeSource` (LinDistFlow), after checking that its
+    devices name no phase and no bus by name."""
+    if isinstance(network, PhaseNetwork):
+        return phase_view(network, config)
+    check_single_phase(config, network)
+    return TreeSource(network)
+
+
 @dataclass(frozen=True, eq=False)
 class PhaseView:
-    """A three-phase feeder seen over the spec's nodes, as ``build_spec`` reads a network."""
+    """A three-phase feeder over the spec's nodes, as ``build_spec`` reads a grid."""
 
     name: str
-    parent: np.ndarray
-    r: np.ndarray
-    x: np.ndarray
+    #: the spec nodes' loads in MW and MVAr (none at a balanced or unbalance node)
     p_load: np.ndarray
     q_load: np.ndarray
     bus_ids: np.ndarray
-    base_mva: float
     phases: PhaseSpec
     #: (bus, phase) -> spec node of every device; a bus is its number where its OpenDSS
     #: name is a whole number, else its name (lower case), as the config holds it
     device_node: dict[tuple[int | str, str], int]
     p_fixed_mw: np.ndarray
     q_fixed_mvar: np.ndarray
+    #: the feeder's source voltage (p.u.)
+    v0: float
+
+    @property
+    def grid(self) -> PhaseGrid:
+        return PhaseGrid(phases=self.phases, bus_ids=self.bus_ids)
 
     @property
     def n_nodes(self) -> int:
-        return int(self.parent.size)
+        return int(self.p_load.size)
 
     def device_nodes(self, items: Sequence[Any]) -> np.ndarray:
         """The spec node of each device (a config item with ``bus`` and ``phase``)."""
@@ -226,9 +287,8 @@ def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
     names = (*net.node_names(), *(f"{b}.abc" for _, b in balanced),
              *(f"{net.buses[p]}.unbalance_{x}" for p in unbalanced for x in "abc"))
     return PhaseView(
-        name=net.name, parent=np.r_[-1, np.zeros(n - 1, dtype=np.int64)], r=np.zeros(n),
-        x=np.zeros(n), p_load=np.r_[net.p_load * mw, pad], q_load=np.r_[net.q_load * mw, pad],
-        bus_ids=bus_ids, base_mva=1.0,
+        name=net.name, p_load=np.r_[net.p_load * mw, pad], q_load=np.r_[net.q_load * mw, pad],
+        bus_ids=bus_ids, v0=float(net.v0[0]),
         phases=PhaseSpec(
             network=net, spread=spread, readout=readout, offset=offset, v_ref=v_ref,
             mw_per_pu=mw, names=names,

@@ -22,15 +22,15 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from wdrmpc.config import (
     Formulation,
     Method,
+    PVControl,
     Reformulation,
     ScenarioConfig,
     Target,
@@ -39,16 +39,10 @@ from wdrmpc.config import (
 from wdrmpc.data import expand_pv_units
 from wdrmpc.dro import Exact1D
 from wdrmpc.errors import ConfigError
-from wdrmpc.mpc._dr import DRTerms, PerSampleDR, build_projected_dr
+from wdrmpc.mpc._dr import DRTerms, PerSampleDR, build_projected_dr, per_sample_reformulation
 from wdrmpc.mpc._model import Stage2Model
-from wdrmpc.mpc._phase_view import (
-    PhaseView,
-    check_single_phase,
-    feedback_voltage_shift,
-    is_phase_network,
-    phase_view,
-)
-from wdrmpc.mpc._rows import voltage_rows
+from wdrmpc.mpc._phase_view import GridSource, feedback_voltage_shift, grid_source
+from wdrmpc.mpc._rows import MarginCap, voltage_rows
 from wdrmpc.mpc._spec import Stage2Spec
 from wdrmpc.tube import Stage1Result, TightenedSets, compute_stage1
 
@@ -57,7 +51,6 @@ if TYPE_CHECKING:
     from wdrmpc.network import Network, PhaseNetwork
 
 __all__ = [
-    "TUBE_METHOD",
     "Prepared",
     "build_dr",
     "build_spec",
@@ -70,16 +63,6 @@ __all__ = [
     "select_voltage_rows",
     "setpoint_limits",
 ]
-
-#: How each closed-loop method builds its SoC tube (FORMULATION section 5).
-TUBE_METHOD = {
-    Method.WDR_MPC: "wdr",
-    Method.SAA_MPC: "saa",
-    Method.NORMAL_MPC: "none",
-    Method.STATIC: "static",
-    Method.DETERMINISTIC: "none",
-}
-
 
 def degradation_cost_per_mwh(config: ScenarioConfig) -> np.ndarray:
     """Battery degradation cost per MWh of throughput, per station.
@@ -107,21 +90,14 @@ def build_spec(
     (:func:`wdrmpc.data.expand_pv_units`), so its PV units match the data's columns.
     """
     config = expand_pv_units(config)
-    if is_phase_network(network):  # a three-phase feeder: LinDist3Flow (mpc._phase_view)
-        view: Any = phase_view(network, config)  # reads as a Network here
-        return dataclasses.replace(build_spec(config, view, data, sets), phases=view.phases,
-                                   v0_pu=float(network.v0[0]))  # the feeder's source
-    # a single-phase Network, or the PhaseView of a feeder (the recursion above), which
-    # offers the attributes of a Network that this reads
-    net = cast("Network", network)
-    check_single_phase(config, net)
+    net = grid_source(network, config)  # LinDistFlow on a tree, or LinDist3Flow on phases
     n_pv = np.shape(data.pv_forecast_mw)[1]
     if len(config.pv) != n_pv:
         raise ConfigError(f"the config has {len(config.pv)} PV units but the scenario data "
                           f"{n_pv}: build the data from this config (wdrmpc.data.from_config)")
     gens = config.generators
     grid = config.grid
-    node = _device_nodes(net)
+    node = net.device_nodes
     cut = curtailable_pv(config)
     forecast = np.asarray(data.pv_forecast_mw, dtype=float)
     n_slots = forecast.shape[0]
@@ -135,13 +111,10 @@ def build_spec(
             np.zeros((n_slots, cut.size))])
     cut_units = [config.pv[i] for i in cut]
     zeros = [0.0] * cut.size
-    firm = np.array([i for i in cut if config.pv[i].control == "setpoint"], dtype=np.int64)
+    firm = np.array([i for i in cut if config.pv[i].control is PVControl.SETPOINT], dtype=np.int64)
     spec = Stage2Spec(
-        parent=np.asarray(net.parent),
-        r_pu=np.asarray(net.r),
-        x_pu=np.asarray(net.x),
-        base_mva=float(net.base_mva),
-        v0_pu=grid.v0_pu,
+        grid=net.grid,
+        v0_pu=grid.v0_pu if net.v0 is None else net.v0,  # a feeder's source: its own
         v_min_pu=grid.v_min_pu,
         v_max_pu=grid.v_max_pu,
         p_load_mw=np.asarray(net.p_load) * grid.load_scale,
@@ -177,7 +150,6 @@ def build_spec(
         soft_penalty=config.solver.soft_penalty_per_unit,
         **_sensitivity(net, grid.v0_pu, config),
         v_margin_pu=grid.voltage_margin_pu,
-        bus_ids=np.asarray(net.bus_ids),
         **_shunts(net, grid.v0_pu),
     )
     if not firm.size:
@@ -220,14 +192,6 @@ def setpoint_limits(spec: Stage2Spec, data: ScenarioData, *, level: float | None
     return dataclasses.replace(spec, gen_p_min_slot_mw=lo_g, gen_p_max_slot_mw=hi_g)
 
 
-def _device_nodes(net: Network) -> Callable[[Sequence[Any]], np.ndarray]:
-    """The spec node of each device: on a feeder's PhaseView by its bus and phase (devices
-    of one bus may sit on different phases), on a single-phase network by its bus."""
-    if isinstance(net, PhaseView):
-        return net.device_nodes
-    return lambda items: net.node_indices([i.bus for i in items])
-
-
 def curtailable_pv(config: ScenarioConfig) -> np.ndarray:
     """Indices of the PV units whose curtailment the plan and the decision rule use: the
     ``curtailable`` ones, none with ``grid.pv_curtailment = false``."""
@@ -236,21 +200,18 @@ def curtailable_pv(config: ScenarioConfig) -> np.ndarray:
     return np.array([i for i, p in enumerate(config.pv) if p.curtailable], dtype=np.int64)
 
 
-def _sensitivity(net: Network, v0: float, config: ScenarioConfig) -> dict[str, Any]:
+def _sensitivity(net: GridSource, v0: float, config: ScenarioConfig) -> dict[str, Any]:
     """The sensitivity columns of every unit's node (and the root), never ``n x n``."""
-    units = _device_nodes(net)([*config.generators, *config.pv, *config.stations])
+    units = net.device_nodes([*config.generators, *config.pv, *config.stations])
     nodes = np.unique(np.concatenate([[0], units])).astype(np.int64)
     m_r, m_x = net.voltage_sensitivity_to(nodes, v0)
     return {"sensitivity_nodes": nodes, "sensitivity_pu_per_mw": m_r,
             "sensitivity_x_pu_per_mvar": m_x}
 
 
-def _shunts(net: Network, v0: float) -> dict[str, Any]:
+def _shunts(net: GridSource, v0: float) -> dict[str, Any]:
     """Constant shunt consumption at v0 for the LP (none for MATPOWER cases)."""
-    inj = getattr(net, "shunt_injections", None)
-    if inj is None:
-        return {}
-    p_inj, q_inj = inj(v0)
+    p_inj, q_inj = net.shunt_injections(v0)
     if not (np.any(p_inj) or np.any(q_inj)):
         return {}
     return {"shunt_p_mw": -p_inj, "shunt_q_mvar": -q_inj}
@@ -279,8 +240,9 @@ def feedback_margins(spec: Stage2Spec, stage1: Stage1Result, *, voltage: bool = 
     }
     if voltage and spec.station_nodes.size:
         m_st = spec.sensitivity_to(spec.station_nodes)[1:]  # (L, S), >= 0 on a tree
-        up, dn = ((k_min @ m_st.T, k_max @ m_st.T) if spec.phases is None
-                  else feedback_voltage_shift(m_st, k_min, k_max))  # three phases: signed
+        # min and max of M_st K e over the feedback box, for sensitivities of either sign
+        # (phases; on a tree M_st >= 0 and they are k_min M_st, k_max M_st)
+        up, dn = feedback_voltage_shift(m_st, k_min, k_max)
         changes["v_row_hi_pu"] = spec.v_plan_max_pu + up
         changes["v_row_lo_pu"] = spec.v_plan_min_pu + dn
     return dataclasses.replace(spec, **changes)
@@ -302,7 +264,7 @@ def run_stage1(config: ScenarioConfig, data: ScenarioData) -> Stage1Result:
         dt_h=config.time.dt_h,
         beta=config.risk.beta,
         epsilon=config.risk.epsilon_tube,
-        method=TUBE_METHOD[config.method],
+        method=config.method,  # the tube stage keys on the method (FORMULATION section 5)
         reformulation=config.solver.tube_reformulation,
         soc_min=[s.soc_min_mwh for s in st],
         soc_max=[s.capacity_mwh for s in st],
@@ -344,11 +306,12 @@ def select_voltage_rows(config: ScenarioConfig, spec: Stage2Spec, data: Scenario
     lipschitz = form is Formulation.LIPSCHITZ or (
         form is Formulation.PROJECTED and config.solver.dr_reformulation is Reformulation.LIPSCHITZ)
     if config.method is Method.DETERMINISTIC or not margins:
-        cap = "none"
+        cap = MarginCap.NONE
     elif config.risk.target is not Target.INDIVIDUAL:
-        cap = "robust"  # rows at levels of their own: keep every row the support can reach
+        # rows at levels of their own: keep every row the support can reach
+        cap = MarginCap.ROBUST
     else:
-        cap = "lipschitz" if lipschitz else "exact"
+        cap = MarginCap.LIPSCHITZ if lipschitz else MarginCap.EXACT
     samples, support = network_samples(spec, data)
     rows = voltage_rows(
         spec if bounds_from is None else bounds_from, support,
@@ -379,7 +342,7 @@ def build_dr(config: ScenarioConfig, spec: Stage2Spec, data: ScenarioData) -> DR
         )
     return PerSampleDR(
         m_rule=m_rule, m_res=m_res, samples=samples, support=support, beta=risk.beta,
-        epsilon=risk.radius, method=form.value, n_gen=n_gen,
+        epsilon=risk.radius, method=per_sample_reformulation(form), n_gen=n_gen,
     )
 
 

@@ -19,7 +19,6 @@ from wdrmpc.families import (
     Side,
     by_name,
 )
-from wdrmpc.mpc._phase import phase_element
 from wdrmpc.mpc._spec import Stage2Spec
 
 __all__ = ["PeriodResult", "PeriodStatus", "PlanVoltages", "Violation", "describe_violations"]
@@ -108,8 +107,7 @@ def describe_violations(spec: Stage2Spec, t0: int, slack: dict[str, np.ndarray]
             if key in ("s_vu", "s_vl"):
                 node = int(lines[i])
                 fam = VOLTAGE_UNBALANCE if node in unbalance else VOLTAGE
-                element = (fam.element if spec.phases is None
-                           else phase_element(spec, node))
+                element = spec.grid.element(node)  # "bus", "phase a of bus"
                 amount /= fam.scale(spec)
             elif key in ("s_gu", "s_gl"):
                 node, fam = int(units[i]), _margin_family(spec, int(i))

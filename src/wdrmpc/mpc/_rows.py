@@ -34,6 +34,7 @@ matrix entries from period to period.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
@@ -42,18 +43,17 @@ from wdrmpc.mpc._spec import Stage2Spec
 from wdrmpc.network import (
     breadth_first,
     cumulative_impedance,
-    path_matrix_from_parent,
-    tree_voltages,
 )
 
-__all__ = ["VoltageRows", "constant_voltages", "decision_voltage_range", "voltage_rows"]
+__all__ = ["MarginCap", "ScreenedRows", "constant_voltages", "decision_voltage_range",
+           "voltage_rows"]
 
 #: A side is screened out only when it stays this far (p.u.) inside its limit.
 SCREEN_TOL_PU = 1e-6
 
 
 @dataclass(frozen=True)
-class VoltageRows:
+class ScreenedRows:
     """The kept voltage rows and what was left out.
 
     ``nodes`` (K,) the nodes (non-root indices into the network) that keep rows;
@@ -84,12 +84,7 @@ def constant_voltages(spec: Stage2Spec) -> np.ndarray:
     """``(H, n)`` LinDistFlow voltages of the fixed injections alone (loads, shunts, the
     predicted charging demand and the PV forecast), every decision at zero."""
     p_rhs, q_rhs = balance_loads(spec)
-    if spec.phases is not None:  # a three-phase feeder: LinDist3Flow
-        from wdrmpc.mpc._phase import phase_voltages
-
-        return phase_voltages(spec, -p_rhs, -q_rhs)
-    return tree_voltages(path_matrix_from_parent(spec.parent), spec.r_pu, spec.x_pu,
-                         spec.base_mva, -p_rhs, -q_rhs, spec.v0_pu)
+    return spec.grid.voltages(-p_rhs, -q_rhs, spec.v0_pu)
 
 
 def balance_loads(spec: Stage2Spec) -> tuple[np.ndarray, np.ndarray]:
@@ -115,7 +110,7 @@ def decision_voltage_range(spec: Stage2Spec, v_const: np.ndarray | None = None
     mr_g = spec.sensitivity_to(spec.gen_nodes)
     mx_g = spec.sensitivity_to(spec.gen_nodes, reactive=True)
     mr_s = spec.sensitivity_to(spec.station_nodes)
-    if spec.phases is not None:  # LinDist3Flow couples phases with either sign
+    if spec.grid.signed:  # LinDist3Flow couples phases with either sign
         return _signed_range(vc, spec, mr_g, mx_g, mr_s)
     hi = vc + (mr_g @ spec.gen_p_max_mw + mx_g @ spec.gen_q_max_mvar)[None, :]
     lo = vc + (mr_g @ spec.gen_p_min_mw + mx_g @ spec.gen_q_min_mvar)[None, :]
@@ -144,13 +139,18 @@ def _signed_range(vc: np.ndarray, spec: Stage2Spec, mr_g: np.ndarray, mx_g: np.n
     return lo, hi
 
 
-#: The margin caps :func:`voltage_rows` can screen with (module docstring).
-CAPS = ("robust", "lipschitz", "exact", "none")
+class MarginCap(Enum):
+    """The margin cap :func:`voltage_rows` screens with (module docstring)."""
+
+    ROBUST = "robust"  # the support's worst case (a joint target's rows)
+    LIPSCHITZ = "lipschitz"  # the Lipschitz bound (the Lipschitz reformulations)
+    EXACT = "exact"  # the smaller of the two (the exact reformulation)
+    NONE = "none"  # zero: no DR rows (the deterministic reference)
 
 
 def _margin_caps(
     spec: Stage2Spec, nodes: np.ndarray, support: tuple[np.ndarray, np.ndarray],
-    samples: np.ndarray | None, beta: float, epsilon: float, cap: str,
+    samples: np.ndarray | None, beta: float, epsilon: float, cap: MarginCap,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(H, len(nodes))`` upper bounds of the upper- and lower-side margins over alpha."""
     m_res = spec.sensitivity_to(spec.pv_nodes)[nodes]  # (K, R)
@@ -169,16 +169,16 @@ def _margin_caps(
     rob_dn = -(cn @ hi_s.T + cp @ lo_s.T)
     up = rob_up.reshape(n_k, 2, h).max(axis=1).T
     dn = rob_dn.reshape(n_k, 2, h).max(axis=1).T
-    if cap == "robust":
+    if cap is MarginCap.ROBUST:
         return up, dn
     if samples is None:
-        raise ValueError(f"cap = {cap!r} needs the samples")
+        raise ValueError(f"cap = {cap} needs the samples")
     en = epsilon * np.abs(c).max(axis=1)
     for t in range(h):
         vals = c @ np.asarray(samples)[:, t, :].T  # (2K, N)
         lu = lipschitz_levels(vals, 1.0 - beta, en).reshape(n_k, 2).max(axis=1)
         ld = lipschitz_levels(-vals, 1.0 - beta, en).reshape(n_k, 2).max(axis=1)
-        if cap == "lipschitz":
+        if cap is MarginCap.LIPSCHITZ:
             up[t], dn[t] = lu, ld
         else:  # exact: both bound the exact worst case
             up[t], dn[t] = np.minimum(up[t], lu), np.minimum(dn[t], ld)
@@ -206,29 +206,30 @@ def voltage_rows(
     samples: np.ndarray | None = None,
     beta: float = 0.95,
     epsilon: float = 0.0,
-    cap: str = "robust",
+    cap: MarginCap = MarginCap.ROBUST,
     dominance: bool = True,
-) -> VoltageRows:
+) -> ScreenedRows:
     """The voltage rows the stage-2 LP needs (module docstring), from the spec's bounds.
 
-    ``support`` (each (H, R)) is the PV error box. ``cap`` (:data:`CAPS`) bounds the
-    margins: ``"robust"`` the support's worst case, ``"lipschitz"`` the Lipschitz bound
-    at level ``beta`` and radius ``epsilon`` of ``samples`` (N, H, R), ``"exact"`` the
-    smaller of the two, ``"none"`` zero (no DR rows: the deterministic reference).
+    ``support`` (each (H, R)) is the PV error box. ``cap`` (:class:`MarginCap`) bounds
+    the margins: ``ROBUST`` the support's worst case, ``LIPSCHITZ`` the Lipschitz bound
+    at level ``beta`` and radius ``epsilon`` of ``samples`` (N, H, R), ``EXACT`` the
+    smaller of the two, ``NONE`` zero (no DR rows: the deterministic reference).
 
     ``dominance = False`` keeps every node that can bind. The optimum is the same either
     way; the soft fallback differs: its penalty sums the slack of the rows there are, so
     with dominance a group's violation counts once, at its worst node, and the violation
     report names that node (the pre-flight check keeps every node, to name them all).
     """
-    if cap not in CAPS:
-        raise ValueError(f"cap = {cap!r} must be one of {CAPS}")
+    if not isinstance(cap, MarginCap):
+        choices = ", ".join(f"MarginCap.{m.name}" for m in MarginCap)
+        raise ValueError(f"cap = {cap!r} must be one of {choices}")
     n = spec.n_nodes
     cand = np.arange(1, n)
     vc = constant_voltages(spec)
     v_lo, v_hi = decision_voltage_range(spec, vc)
     h = spec.n_slots
-    if cap != "none" and support is not None and spec.pv_nodes.size:
+    if cap is not MarginCap.NONE and support is not None and spec.pv_nodes.size:
         cap_up, cap_dn = _margin_caps(spec, cand, support, samples, beta, epsilon, cap)
     else:
         cap_up = cap_dn = np.zeros((h, cand.size))
@@ -257,7 +258,7 @@ def voltage_rows(
                 continue
             keep[members[np.argmin(slack[:, members], axis=1)]] = True
     screened = ~(can_up | can_lo)
-    return VoltageRows(
+    return ScreenedRows(
         nodes=cand[keep], n_candidates=int(cand.size), n_groups=int(starts.size),
         n_screened=int(screened.sum()), n_dominated=int((~keep & ~screened).sum()),
         n_upper=int(can_up.sum()), n_lower=int(can_lo.sum()),

@@ -7,9 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wdrmpc.config import bus_key
-
 if TYPE_CHECKING:
+    from wdrmpc.mpc._grid import GridModel
     from wdrmpc.mpc._phase import PhaseSpec
 
 __all__ = ["Stage2Spec", "cost_parts"]
@@ -23,10 +22,10 @@ class Stage2Spec:
     MVAr, energies in MWh, voltages in p.u., money in $.
     """
 
-    parent: np.ndarray
-    r_pu: np.ndarray
-    x_pu: np.ndarray
-    base_mva: float
+    #: the grid the problem stands on: LinDistFlow on a tree or LinDist3Flow on phases
+    #: (:class:`~wdrmpc.mpc.GridModel`): its nodes, names and the map from injections to
+    #: voltages
+    grid: GridModel
     v0_pu: float
     v_min_pu: float
     v_max_pu: float
@@ -63,7 +62,6 @@ class Stage2Spec:
     sensitivity_pu_per_mw: np.ndarray
     sensitivity_x_pu_per_mvar: np.ndarray
     v_margin_pu: float = 0.0
-    bus_ids: np.ndarray | None = None
     #: Per-slot substation import bounds (H,) replacing the static ones: the limits
     #: less the tube of the battery feedback ``sum_k K e_k`` that the import balances.
     p0_lo_mw: np.ndarray | None = None
@@ -101,10 +99,12 @@ class Stage2Spec:
     #: units' lower limit is minus the PV forecast); None: the static limits every slot
     gen_p_min_slot_mw: np.ndarray | None = None
     gen_p_max_slot_mw: np.ndarray | None = None
-    #: A three-phase feeder (:class:`~wdrmpc.mpc.PhaseSpec`): the nodes are its phase
-    #: nodes and balanced injection nodes, the sensitivities LinDist3Flow's, and the LP
-    #: writes its voltages as sensitivity rows; None: a single-phase tree (LinDistFlow)
-    phases: PhaseSpec | None = None
+
+    @property
+    def phases(self) -> PhaseSpec | None:
+        """A phase grid's LinDist3Flow data (:class:`~wdrmpc.mpc.PhaseSpec`; the OpenDSS
+        AC check reads it); None on a tree."""
+        return self.grid.phases
 
     @property
     def n_dg(self) -> int:
@@ -119,48 +119,37 @@ class Stage2Spec:
     @property
     def unbalance_nodes(self) -> np.ndarray:
         """The spec nodes that read a phase's deviation from its bus's mean (the
-        ``voltage_unbalance`` family's rows; :class:`~wdrmpc.mpc.PhaseSpec`); none on a
-        single-phase tree."""
-        if self.phases is None:
-            return np.zeros(0, dtype=np.int64)
-        return np.asarray(self.phases.unbalance, dtype=np.int64)
+        ``voltage_unbalance`` family's rows); none on a tree."""
+        return self.grid.unbalance_nodes
 
     @property
     def unbalance_scale(self) -> float:
         """An unbalance node's reading per p.u. of deviation (``half / u_max``; 1 without
         unbalance nodes)."""
-        return 1.0 if self.phases is None else float(self.phases.unbalance_scale)
+        return self.grid.unbalance_scale
 
     @property
     def voltage_nodes(self) -> np.ndarray:
-        """The spec nodes that are a voltage magnitude: every node of a tree; a
-        three-phase feeder's phase nodes (its balanced injection nodes read their
-        phases' mean and its unbalance nodes a deviation: neither is a voltage)."""
-        n = self.n_nodes if self.phases is None else self.phases.n_phase_nodes
-        return np.arange(n, dtype=np.int64)
+        """The spec nodes that are a voltage magnitude: every node of a tree; a phase
+        grid's phase nodes (its balanced injection nodes read their phases' mean and its
+        unbalance nodes a deviation: neither is a voltage)."""
+        return self.grid.voltage_nodes
 
     @property
     def node_names(self) -> np.ndarray:
-        """Each spec node as a user names it: its bus number, or on a three-phase feeder
+        """Each spec node as a user names it: its bus number, or on a phase grid
         ``"bus.phase"`` as OpenDSS names the phase (``"632.1"``)."""
-        if self.phases is not None:
-            return np.asarray(self.phases.names)
-        return np.asarray(self.bus_ids if self.bus_ids is not None else np.arange(self.n_nodes))
+        return self.grid.node_names
 
     @property
     def voltage_model(self) -> str:
         """The linear power flow the spec's voltages come from."""
-        return "LinDistFlow" if self.phases is None else "LinDist3Flow"
+        return self.grid.name
 
     def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
         """``(..., U)`` each unbalance node's phase deviation from its bus's mean voltage
         (p.u.) from the spec nodes' readings ``v`` ``(..., n)``."""
-        u = self.unbalance_nodes
-        if u.size == 0:
-            return np.zeros((*np.shape(v)[:-1], 0))
-        assert self.phases is not None
-        out: np.ndarray = (np.asarray(v)[..., u] - self.phases.offset[u]) / self.unbalance_scale
-        return out
+        return self.grid.unbalance_deviation(v)
 
     @property
     def firm_gens(self) -> np.ndarray:
@@ -214,16 +203,10 @@ class Stage2Spec:
             return np.arange(1, self.n_nodes, dtype=np.int64)
         return np.asarray(self.voltage_rows, dtype=np.int64)
 
-    def bus_of(self, node: int) -> int:
-        """The case bus number of node index ``node`` (the index itself without bus ids)."""
-        return int(self.bus_ids[node]) if self.bus_ids is not None else int(node)
-
     def bus_label(self, node: int) -> int | str:
-        """The bus of node ``node`` as a user names it: its number, or on a three-phase
-        feeder its OpenDSS name where that is not a whole number (``"rg60"``)."""
-        if self.phases is not None and node < len(self.phases.names):
-            return bus_key(self.phases.names[node].rpartition(".")[0])
-        return self.bus_of(node)
+        """The bus of node ``node`` as a user names it: its number, or on a phase grid
+        its OpenDSS name where that is not a whole number (``"rg60"``)."""
+        return self.grid.bus_label(node)
 
     @property
     def v_plan_min_pu(self) -> float:
@@ -237,7 +220,7 @@ class Stage2Spec:
 
     @property
     def n_nodes(self) -> int:
-        return int(self.parent.size)
+        return self.grid.n_nodes
 
     @property
     def n_slots(self) -> int:
