@@ -61,10 +61,10 @@ def test_nominal_soc_follows_dynamics_and_tightened_sets(net38) -> None:
     spec, dt = loop.spec, loop.spec.dt_h
     np.testing.assert_allclose(loop.soc[1:], loop.soc[:-1] + dt * loop.pb, atol=1e-9)
     tl = loop.pb.shape[0]
-    assert np.all(loop.soc[1:] >= spec.z_lo[1: tl + 1] - 1e-9)
-    assert np.all(loop.soc[1:] <= spec.z_hi[1: tl + 1] + 1e-9)
-    assert np.all(loop.pb >= spec.v_lo[:tl] - 1e-9)
-    assert np.all(loop.pb <= spec.v_hi[:tl] + 1e-9)
+    assert np.all(loop.soc[1:] >= spec.soc_lo_mwh[1: tl + 1] - 1e-9)
+    assert np.all(loop.soc[1:] <= spec.soc_hi_mwh[1: tl + 1] + 1e-9)
+    assert np.all(loop.pb >= spec.pb_lo_mw[:tl] - 1e-9)
+    assert np.all(loop.pb <= spec.pb_hi_mw[:tl] + 1e-9)
 
 
 def test_projected_matches_lipschitz_per_sample(net38) -> None:
@@ -159,8 +159,8 @@ def test_static_method_has_no_feedback_and_one_step_tightening(net38) -> None:
     st = cfg.stations[0]
     np.testing.assert_array_equal(loop.stage1.gain, 0.0)
     np.testing.assert_array_equal(loop.stage1.a_cl, 1.0)
-    np.testing.assert_allclose(loop.spec.v_lo, -st.p_discharge_max_mw)
-    np.testing.assert_allclose(loop.spec.v_hi, st.p_charge_max_mw)
+    np.testing.assert_allclose(loop.spec.pb_lo_mw, -st.p_discharge_max_mw)
+    np.testing.assert_allclose(loop.spec.pb_hi_mw, st.p_charge_max_mw)
     # one-step bound: the SoC tube at step k only covers w(k-1), never more than its support
     w_lo, w_hi = data.disturbance_model.support()
     assert np.all(loop.stage1.hi[1:] <= w_hi + 1e-12)

@@ -174,7 +174,7 @@ def _random_feeder_loop(result, seed: int = 11, n: int = 80):
         q_load_mvar=np.asarray(net.q_load), gen_nodes=gen_nodes, pv_nodes=pv_nodes,
         station_nodes=st_nodes, pv_forecast_mw=np.abs(rng.normal(0.1, 0.05, (h, r_pv))),
         sensitivity_nodes=cols, sensitivity_pu_per_mw=m_r, sensitivity_x_pu_per_mvar=m_x,
-        v_row_lo_pu=None, v_row_hi_pu=None, shunt_p_mw=None,
+        shunt_p_mw=None,
         shunt_q_mvar=None, demand_multiplier=np.asarray(spec.demand_multiplier))
     tl = loop.pg.shape[0]
     p = -spec2.load_p_mw[:tl].copy()

@@ -113,7 +113,7 @@ def test_decision_range_contains_every_sampled_decision() -> None:
         t = int(rng.integers(0, spec.n_slots))  # type: ignore[attr-defined]
         pg = rng.uniform(spec.gen_p_min_mw, spec.gen_p_max_mw)  # type: ignore[attr-defined]
         qg = rng.uniform(spec.gen_q_min_mvar, spec.gen_q_max_mvar)  # type: ignore[attr-defined]
-        pb = rng.uniform(spec.v_lo[t], spec.v_hi[t])  # type: ignore[attr-defined]
+        pb = rng.uniform(spec.pb_lo_mw[t], spec.pb_hi_mw[t])  # type: ignore[attr-defined]
         v = vc[t] + mr_g @ pg + mx_g @ qg - mr_s @ pb
         assert np.all(v >= lo[t] - 1e-12)
         assert np.all(v <= hi[t] + 1e-12)
@@ -125,7 +125,10 @@ def test_tighter_limits_keep_more_rows_and_none_without_risk() -> None:
     spec, data = _spec()
     sup = data.pv_error_support  # type: ignore[attr-defined]
     base = voltage_rows(spec, sup)  # type: ignore[arg-type]
-    wide = voltage_rows(dataclasses.replace(spec, v_min_pu=0.5, v_max_pu=1.5), sup)  # type: ignore[type-var]
+    b = spec.bounds  # type: ignore[attr-defined]
+    band = dataclasses.replace(b, v_lo_pu=np.full_like(b.v_lo_pu, 0.5),
+                               v_hi_pu=np.full_like(b.v_hi_pu, 1.5))
+    wide = voltage_rows(dataclasses.replace(spec, bounds=band), sup)  # type: ignore[type-var]
     none = voltage_rows(spec, sup, cap=MarginCap.NONE)  # type: ignore[arg-type]
     assert wide.nodes.size == 0
     assert wide.n_screened == wide.n_candidates
@@ -141,7 +144,7 @@ def test_dominance_keeps_the_node_nearest_to_the_limit() -> None:
     net = Network.from_arrays(np.arange(1, n + 1), [-1, 0, 1, 2, 3, 4], np.r_[0, [0.02] * 5],
                               np.r_[0, [0.01] * 5], [0, 0, .5, .5, .5, .5], [0, 0, .1, .1, .1, .1],
                               base_kv=12.66, base_mva=10.0)
-    from wdrmpc.mpc import Stage2Spec, TreeGrid
+    from wdrmpc.mpc import PlanBounds, Stage2Spec, TreeGrid
 
     nodes = np.array([0, 1])
     m_r, m_x = net.voltage_sensitivity_to(nodes)
@@ -155,9 +158,12 @@ def test_dominance_keeps_the_node_nearest_to_the_limit() -> None:
         substation_p_max_mw=10.0, pv_nodes=np.array([1]),
         station_nodes=np.zeros(0, dtype=np.int64), degradation_cost_per_mwh=np.zeros(0),
         dt_h=1.0, horizon=1, demand_multiplier=np.ones(h), pv_forecast_mw=np.zeros((h, 1)),
-        ev_demand_pred_mw=np.zeros((h, 0)), price_per_mwh=np.ones(h), z_lo=np.zeros((h + 1, 0)),
-        z_hi=np.zeros((h + 1, 0)), v_lo=np.zeros((h, 0)), v_hi=np.zeros((h, 0)),
+        ev_demand_pred_mw=np.zeros((h, 0)), price_per_mwh=np.ones(h),
+        soc_lo_mwh=np.zeros((h + 1, 0)), soc_hi_mwh=np.zeros((h + 1, 0)),
+        pb_lo_mw=np.zeros((h, 0)), pb_hi_mw=np.zeros((h, 0)),
         sensitivity_nodes=nodes, sensitivity_pu_per_mw=m_r, sensitivity_x_pu_per_mvar=m_x,
+        bounds=PlanBounds.constant(h, n, gen_lo_mw=np.zeros(1), gen_hi_mw=np.ones(1),
+                                   p0_lo_mw=0.0, p0_hi_mw=10.0, v_lo_pu=0.99, v_hi_pu=1.1),
     )
     sup = (np.full((h, 1), -0.2), np.full((h, 1), 0.2))
     rows = voltage_rows(spec, sup)

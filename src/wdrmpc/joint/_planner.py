@@ -158,10 +158,10 @@ class JointPlanner:
         st = config.stations
         w_lo, w_hi = data.disturbance_model.support()
         e_lo, e_hi = error_support(w_lo, w_hi, self.base_stage1.a_cl)
-        shape = np.shape(spec.v_lo)
+        shape = np.shape(spec.pb_lo_mw)
         wide = feedback_margins(dataclasses.replace(
-            spec, v_lo=np.broadcast_to(-np.array([s.p_discharge_max_mw for s in st]), shape),
-            v_hi=np.broadcast_to(np.array([s.p_charge_max_mw for s in st]), shape)),
+            spec, pb_lo_mw=np.broadcast_to(-np.array([s.p_discharge_max_mw for s in st]), shape),
+            pb_hi_mw=np.broadcast_to(np.array([s.p_charge_max_mw for s in st]), shape)),
             dataclasses.replace(self.base_stage1, lo=e_lo, hi=e_hi), voltage=True)
         screened = select_voltage_rows(config, spec, data, bounds_from=wide)
         self.voltage_rows, self.voltage_sides = screened.voltage_rows, screened.voltage_sides
@@ -401,10 +401,8 @@ class JointPlanner:
 
         # voltage rows at the applied m = M[k, rule] alpha, every slot at once
         v = loop.v[:, self.rows]
-        hi_row = spec.v_row_hi_pu[:, self.rows - 1] if spec.v_row_hi_pu is not None else np.full(
-            (spec.n_slots, self.n_rows), spec.v_plan_max_pu)
-        lo_row = spec.v_row_lo_pu[:, self.rows - 1] if spec.v_row_lo_pu is not None else np.full(
-            (spec.n_slots, self.n_rows), spec.v_plan_min_pu)
+        hi_row = spec.bounds.v_hi_pu[:, self.rows - 1]
+        lo_row = spec.bounds.v_lo_pu[:, self.rows - 1]
         m_t = loop.alpha @ self.m_rule.T  # (Tl, L)
         c = self.m_res[None, :, :] - m_t[:, :, None]  # (Tl, L, R)
         vals = np.einsum("tlr,ntr->tln", c, xs).reshape(tl * self.n_rows, xs.shape[0])
@@ -464,14 +462,13 @@ class JointPlanner:
             need[name][1 : tl + 1] = nd.reshape(tl, -1)
         # the import's rows: a binding import bound makes the slot's tube rows active
         spec = loop.spec
-        if spec.p0_lo_mw is not None and spec.p0_hi_mw is not None:
-            tol = 1e-7
-            p0 = loop.p0
-            at_lo = p0[1:] <= spec.p0_lo_mw[1:tl] + tol  # slot tau = 1..Tl-1
-            at_hi = p0[1:] >= spec.p0_hi_mw[1:tl] - tol
-            # K < 0: the import falls when e rises (e_up binds the lower import limit)
-            out["e_up"][1:tl] = np.where(at_lo[:, None], alloc.e_up[1:tl], out["e_up"][1:tl])
-            out["e_lo"][1:tl] = np.where(at_hi[:, None], alloc.e_lo[1:tl], out["e_lo"][1:tl])
+        tol = 1e-7
+        p0 = loop.p0
+        at_lo = p0[1:] <= spec.bounds.p0_lo_mw[1:tl] + tol  # slot tau = 1..Tl-1
+        at_hi = p0[1:] >= spec.bounds.p0_hi_mw[1:tl] - tol
+        # K < 0: the import falls when e rises (e_up binds the lower import limit)
+        out["e_up"][1:tl] = np.where(at_lo[:, None], alloc.e_up[1:tl], out["e_up"][1:tl])
+        out["e_lo"][1:tl] = np.where(at_hi[:, None], alloc.e_lo[1:tl], out["e_lo"][1:tl])
 
     # ------------------------------------------------------------------ allocation
     def allocate(

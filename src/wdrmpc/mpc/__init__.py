@@ -29,7 +29,7 @@ from wdrmpc.mpc._prepare import (
 )
 from wdrmpc.mpc._result import PeriodResult, PeriodStatus, Violation
 from wdrmpc.mpc._rows import MarginCap, ScreenedRows, constant_voltages, voltage_rows
-from wdrmpc.mpc._spec import Stage2Spec, cost_parts
+from wdrmpc.mpc._spec import PlanBounds, Stage2Spec, cost_parts
 
 __all__ = [
     "Prepared",
@@ -54,6 +54,7 @@ __all__ = [
     "PerSampleDR",
     "PhaseGrid",
     "PhaseSpec",
+    "PlanBounds",
     "PeriodResult",
     "PeriodStatus",
     "ProjectedDR",

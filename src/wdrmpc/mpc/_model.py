@@ -306,26 +306,23 @@ class Stage2Model:
         lp.row_lower[rp] = lp.row_upper[rp] = self._p_rhs[t]
         lp.row_lower[rq] = lp.row_upper[rq] = self._q_rhs[t]
         lp.row_lower[rv] = lp.row_upper[rv] = self._volt_rhs[t]
-        lp.row_lower[lay.r(b, "z_lo")] = spec.z_lo[t + 1]
-        lp.row_upper[lay.r(b, "z_hi")] = spec.z_hi[t + 1]
+        lp.row_lower[lay.r(b, "z_lo")] = spec.soc_lo_mwh[t + 1]
+        lp.row_upper[lay.r(b, "z_hi")] = spec.soc_hi_mwh[t + 1]
         pb = lay.c(b, "pb")
-        lp.col_lower[pb] = spec.v_lo[t]
-        lp.col_upper[pb] = spec.v_hi[t]
+        lp.col_lower[pb] = spec.pb_lo_mw[t]
+        lp.col_upper[pb] = spec.pb_hi_mw[t]
         lp.cost[pb] = spec.price_per_mwh[t] * spec.dt_h
         pg_lo, pg_hi, m_lo, m_hi = self._limits
         lp.col_lower[lay.c(b, "pg")] = pg_lo[t]
         lp.col_upper[lay.c(b, "pg")] = pg_hi[t]
         lp.row_upper[lay.r(b, "g_up")] = m_hi[t]
         lp.row_lower[lay.r(b, "g_lo")] = m_lo[t]
-        if spec.p0_lo_mw is not None and spec.p0_hi_mw is not None:
-            p0 = lay.c(b, "p0")
-            lp.col_lower[p0] = spec.p0_lo_mw[t]
-            lp.col_upper[p0] = spec.p0_hi_mw[t]
-        hi_row: Any = spec.v_plan_max_pu
-        lo_row: Any = spec.v_plan_min_pu
-        if spec.v_row_lo_pu is not None and spec.v_row_hi_pu is not None:
-            hi_row = spec.v_row_hi_pu[t, spec.row_nodes - 1]
-            lo_row = spec.v_row_lo_pu[t, spec.row_nodes - 1]
+        bounds = spec.bounds  # the plan's limits of this slot (mpc.PlanBounds)
+        p0 = lay.c(b, "p0")
+        lp.col_lower[p0] = bounds.p0_lo_mw[t]
+        lp.col_upper[p0] = bounds.p0_hi_mw[t]
+        hi_row = bounds.v_hi_pu[t, spec.row_nodes - 1]
+        lo_row = bounds.v_lo_pu[t, spec.row_nodes - 1]
         # a side that cannot bind in this slot: a free row
         lp.row_upper[lay.r(b, "v_up")] = np.where(self._sides[t, 0], hi_row, INF)
         lp.row_lower[lay.r(b, "v_lo")] = np.where(self._sides[t, 1], lo_row, -INF)

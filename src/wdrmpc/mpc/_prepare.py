@@ -43,7 +43,7 @@ from wdrmpc.mpc._dr import DRTerms, PerSampleDR, build_projected_dr, per_sample_
 from wdrmpc.mpc._model import Stage2Model
 from wdrmpc.mpc._phase_view import GridSource, feedback_voltage_shift, grid_source
 from wdrmpc.mpc._rows import MarginCap, voltage_rows
-from wdrmpc.mpc._spec import Stage2Spec
+from wdrmpc.mpc._spec import PlanBounds, Stage2Spec
 from wdrmpc.tube import Stage1Result, TightenedSets, compute_stage1
 
 if TYPE_CHECKING:
@@ -102,18 +102,24 @@ def build_spec(
     forecast = np.asarray(data.pv_forecast_mw, dtype=float)
     n_slots = forecast.shape[0]
     dg = len(gens)
-    per_slot: dict[str, Any] = {}
-    if cut.size:  # the curtailment units' limits follow the forecast: [-forecast(t), 0]
-        per_slot["gen_p_min_slot_mw"] = np.hstack([
-            np.broadcast_to([g.p_min_mw for g in gens], (n_slots, dg)), -forecast[:, cut]])
-        per_slot["gen_p_max_slot_mw"] = np.hstack([
-            np.broadcast_to([g.p_max_mw for g in gens], (n_slots, dg)),
-            np.zeros((n_slots, cut.size))])
+    grid_model = net.grid
+    # the plan's limits per slot: the curtailment units' follow the forecast, [-forecast(t), 0]
+    bounds = PlanBounds(
+        gen_lo_mw=np.hstack([np.broadcast_to([g.p_min_mw for g in gens], (n_slots, dg)),
+                             -forecast[:, cut]]),
+        gen_hi_mw=np.hstack([np.broadcast_to([g.p_max_mw for g in gens], (n_slots, dg)),
+                             np.zeros((n_slots, cut.size))]),
+        p0_lo_mw=np.full(n_slots, float(grid.substation_p_min_mw)),
+        p0_hi_mw=np.full(n_slots, float(grid.substation_p_max_mw)),
+        v_lo_pu=np.full((n_slots, grid_model.n_nodes - 1),
+                        grid.v_min_pu + grid.voltage_margin_pu),
+        v_hi_pu=np.full((n_slots, grid_model.n_nodes - 1),
+                        grid.v_max_pu - grid.voltage_margin_pu))
     cut_units = [config.pv[i] for i in cut]
     zeros = [0.0] * cut.size
     firm = np.array([i for i in cut if config.pv[i].control is PVControl.SETPOINT], dtype=np.int64)
     spec = Stage2Spec(
-        grid=net.grid,
+        grid=grid_model,
         v0_pu=grid.v0_pu if net.v0 is None else net.v0,  # a feeder's source: its own
         v_min_pu=grid.v_min_pu,
         v_max_pu=grid.v_max_pu,
@@ -129,7 +135,7 @@ def build_spec(
                                   + [-p.curtailment_cost_per_mwh for p in cut_units]),
         curtail_pv=cut,
         firm_pv=firm,
-        **per_slot,
+        bounds=bounds,
         substation_in_rule=grid.substation_in_decision_rule,
         substation_cost_per_mwh=grid.substation_cost_per_mwh,
         substation_p_min_mw=grid.substation_p_min_mw,
@@ -143,10 +149,10 @@ def build_spec(
         pv_forecast_mw=np.asarray(data.pv_forecast_mw),
         ev_demand_pred_mw=np.asarray(data.ev_demand_pred_mw),
         price_per_mwh=np.asarray(data.price_per_mwh),
-        z_lo=np.asarray(sets.z_lo),
-        z_hi=np.asarray(sets.z_hi),
-        v_lo=np.asarray(sets.v_lo),
-        v_hi=np.asarray(sets.v_hi),
+        soc_lo_mwh=np.asarray(sets.z_lo),
+        soc_hi_mwh=np.asarray(sets.z_hi),
+        pb_lo_mw=np.asarray(sets.v_lo),
+        pb_hi_mw=np.asarray(sets.v_hi),
         soft_penalty=config.solver.soft_penalty_per_unit,
         **_sensitivity(net, grid.v0_pu, config),
         v_margin_pu=grid.voltage_margin_pu,
@@ -187,9 +193,9 @@ def setpoint_limits(spec: Stage2Spec, data: ScenarioData, *, level: float | None
         n, h, f = x.shape
         need = Exact1D(x.reshape(n, h * f), epsilon, -lo.ravel()).value(level).reshape(h, f)
     need = np.clip(need, 0.0, fc)  # at most the forecast: the unit off is always possible
-    lo_g, hi_g = (np.array(a, dtype=float) for a in spec.gen_limits())
+    hi_g = np.array(spec.bounds.gen_hi_mw, dtype=float)
     hi_g[:, spec.firm_gens] = -need
-    return dataclasses.replace(spec, gen_p_min_slot_mw=lo_g, gen_p_max_slot_mw=hi_g)
+    return dataclasses.replace(spec, bounds=dataclasses.replace(spec.bounds, gen_hi_mw=hi_g))
 
 
 def curtailable_pv(config: ScenarioConfig) -> np.ndarray:
@@ -234,6 +240,7 @@ def feedback_margins(spec: Stage2Spec, stage1: Stage1Result, *, voltage: bool = 
     ka = gain * np.asarray(stage1.lo)[:n_slots]
     kb = gain * np.asarray(stage1.hi)[:n_slots]
     k_min, k_max = np.minimum(ka, kb), np.maximum(ka, kb)  # (H, S)
+    # each from its configured limit (so the tightening applies once however often asked)
     changes: dict[str, Any] = {
         "p0_lo_mw": spec.substation_p_min_mw - k_min.sum(axis=1),
         "p0_hi_mw": spec.substation_p_max_mw - k_max.sum(axis=1),
@@ -243,9 +250,9 @@ def feedback_margins(spec: Stage2Spec, stage1: Stage1Result, *, voltage: bool = 
         # min and max of M_st K e over the feedback box, for sensitivities of either sign
         # (phases; on a tree M_st >= 0 and they are k_min M_st, k_max M_st)
         up, dn = feedback_voltage_shift(m_st, k_min, k_max)
-        changes["v_row_hi_pu"] = spec.v_plan_max_pu + up
-        changes["v_row_lo_pu"] = spec.v_plan_min_pu + dn
-    return dataclasses.replace(spec, **changes)
+        changes["v_hi_pu"] = spec.v_plan_max_pu + up
+        changes["v_lo_pu"] = spec.v_plan_min_pu + dn
+    return dataclasses.replace(spec, bounds=dataclasses.replace(spec.bounds, **changes))
 
 
 def run_stage1(config: ScenarioConfig, data: ScenarioData) -> Stage1Result:

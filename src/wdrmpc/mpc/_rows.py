@@ -115,8 +115,8 @@ def decision_voltage_range(spec: Stage2Spec, v_const: np.ndarray | None = None
     hi = vc + (mr_g @ spec.gen_p_max_mw + mx_g @ spec.gen_q_max_mvar)[None, :]
     lo = vc + (mr_g @ spec.gen_p_min_mw + mx_g @ spec.gen_q_min_mvar)[None, :]
     if spec.station_nodes.size:  # a station draws p_b: more charging, lower voltage
-        hi = hi - np.asarray(spec.v_lo) @ mr_s.T
-        lo = lo - np.asarray(spec.v_hi) @ mr_s.T
+        hi = hi - np.asarray(spec.pb_lo_mw) @ mr_s.T
+        lo = lo - np.asarray(spec.pb_hi_mw) @ mr_s.T
     return lo, hi
 
 
@@ -133,7 +133,7 @@ def _signed_range(vc: np.ndarray, spec: Stage2Spec, mr_g: np.ndarray, mx_g: np.n
         lo += (pos @ d_lo + neg @ d_hi)[None, :]
     if spec.station_nodes.size:  # v -= M_s pb, pb in [v_lo(t), v_hi(t)]
         pos, neg = np.maximum(mr_s, 0.0), np.minimum(mr_s, 0.0)
-        b_lo, b_hi = np.asarray(spec.v_lo), np.asarray(spec.v_hi)
+        b_lo, b_hi = np.asarray(spec.pb_lo_mw), np.asarray(spec.pb_hi_mw)
         hi -= b_lo @ pos.T + b_hi @ neg.T
         lo -= b_hi @ pos.T + b_lo @ neg.T
     return lo, hi
@@ -233,10 +233,8 @@ def voltage_rows(
         cap_up, cap_dn = _margin_caps(spec, cand, support, samples, beta, epsilon, cap)
     else:
         cap_up = cap_dn = np.zeros((h, cand.size))
-    hi_row = (np.asarray(spec.v_row_hi_pu) if spec.v_row_hi_pu is not None
-              else np.full((h, cand.size), spec.v_plan_max_pu))
-    lo_row = (np.asarray(spec.v_row_lo_pu) if spec.v_row_lo_pu is not None
-              else np.full((h, cand.size), spec.v_plan_min_pu))
+    hi_row = np.asarray(spec.bounds.v_hi_pu)
+    lo_row = np.asarray(spec.bounds.v_lo_pu)
     can_up_t = v_hi[:, cand] + cap_up > hi_row - SCREEN_TOL_PU  # (H, L) per slot
     can_lo_t = v_lo[:, cand] - cap_dn < lo_row + SCREEN_TOL_PU
     can_up, can_lo = can_up_t.any(axis=0), can_lo_t.any(axis=0)

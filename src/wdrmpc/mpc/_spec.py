@@ -11,7 +11,44 @@ if TYPE_CHECKING:
     from wdrmpc.mpc._grid import GridModel
     from wdrmpc.mpc._phase import PhaseSpec
 
-__all__ = ["Stage2Spec", "cost_parts"]
+__all__ = ["PlanBounds", "Stage2Spec", "cost_parts"]
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class PlanBounds:
+    """The limits the plan keeps in each absolute slot, each resolved once where the
+    spec is built or tightened (:func:`~wdrmpc.mpc.build_spec`,
+    :func:`~wdrmpc.mpc.setpoint_limits`, :func:`~wdrmpc.mpc.feedback_margins`):
+
+    * ``gen_lo_mw``, ``gen_hi_mw`` ``(H, G)``: every rule generator's output (a DG's
+      rating; a PV unit's curtailment ``[-forecast(t), 0]``, a setpoint unit's upper
+      limit minus its DR-CVaR margin);
+    * ``p0_lo_mw``, ``p0_hi_mw`` ``(H,)``: the substation import (the configured limits,
+      less the tube of the battery feedback ``sum_k K e_k`` it balances);
+    * ``v_lo_pu``, ``v_hi_pu`` ``(H, n - 1)``: each non-root node's voltage rows (the
+      limits less the AC-loss margin, and under the joint target less the feedback's
+      voltage effect).
+    """
+
+    gen_lo_mw: np.ndarray
+    gen_hi_mw: np.ndarray
+    p0_lo_mw: np.ndarray
+    p0_hi_mw: np.ndarray
+    v_lo_pu: np.ndarray
+    v_hi_pu: np.ndarray
+
+    @classmethod
+    def constant(cls, n_slots: int, n_nodes: int, *, gen_lo_mw: np.ndarray,
+                 gen_hi_mw: np.ndarray, p0_lo_mw: float, p0_hi_mw: float, v_lo_pu: float,
+                 v_hi_pu: float) -> PlanBounds:
+        """The same limits in every slot (and the same voltage limits at every node)."""
+        g = np.asarray(gen_lo_mw).size
+        return cls(gen_lo_mw=np.broadcast_to(np.asarray(gen_lo_mw, float), (n_slots, g)),
+                   gen_hi_mw=np.broadcast_to(np.asarray(gen_hi_mw, float), (n_slots, g)),
+                   p0_lo_mw=np.full(n_slots, float(p0_lo_mw)),
+                   p0_hi_mw=np.full(n_slots, float(p0_hi_mw)),
+                   v_lo_pu=np.full((n_slots, n_nodes - 1), float(v_lo_pu)),
+                   v_hi_pu=np.full((n_slots, n_nodes - 1), float(v_hi_pu)))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -50,10 +87,12 @@ class Stage2Spec:
     pv_forecast_mw: np.ndarray
     ev_demand_pred_mw: np.ndarray
     price_per_mwh: np.ndarray
-    z_lo: np.ndarray
-    z_hi: np.ndarray
-    v_lo: np.ndarray
-    v_hi: np.ndarray
+    #: the tightened sets of stage 1 (FORMULATION (4)): the nominal SoC's ``Z(k)``
+    #: ``(H + 1, S)`` (MWh) and the nominal battery power's ``V(k)`` ``(H, S)`` (MW)
+    soc_lo_mwh: np.ndarray
+    soc_hi_mwh: np.ndarray
+    pb_lo_mw: np.ndarray
+    pb_hi_mw: np.ndarray
     soft_penalty: float = 1.0e5
     #: Columns of the LinDistFlow sensitivity for the nodes ``sensitivity_nodes`` (sorted,
     #: unique; every DG, PV, station and rule node): ``(n, C)`` p.u. per MW (``m_r``) and
@@ -62,14 +101,9 @@ class Stage2Spec:
     sensitivity_pu_per_mw: np.ndarray
     sensitivity_x_pu_per_mvar: np.ndarray
     v_margin_pu: float = 0.0
-    #: Per-slot substation import bounds (H,) replacing the static ones: the limits
-    #: less the tube of the battery feedback ``sum_k K e_k`` that the import balances.
-    p0_lo_mw: np.ndarray | None = None
-    p0_hi_mw: np.ndarray | None = None
-    #: Per-slot voltage row bounds (H, L) of the non-root nodes replacing
-    #: ``v_plan_{min,max}_pu`` (joint target: less the feedback's voltage effect).
-    v_row_lo_pu: np.ndarray | None = None
-    v_row_hi_pu: np.ndarray | None = None
+    #: the limits the plan keeps in each slot, each resolved once (:class:`PlanBounds`);
+    #: the fields above are the configured limits, which the evaluation judges by
+    bounds: PlanBounds
     # constant shunt consumption at v0 (line charging: negative q), MW / MVAr per node;
     # enters the LP's balance rows, not load_p_mw / load_q_mvar (the AC check models
     # the shunts itself)
@@ -84,21 +118,17 @@ class Stage2Spec:
     voltage_sides: np.ndarray | None = None
     #: PV curtailment units: the last ``curtail_pv.size`` generators are the curtailment
     #: of these PV units (indices into ``pv_nodes``), a unit at the PV node whose output
-    #: ``pg = -curtailed MW`` lies in ``[-forecast(t), 0]`` (:attr:`gen_p_min_slot_mw`) and
+    #: ``pg = -curtailed MW`` lies in ``[-forecast(t), 0]`` (:attr:`PlanBounds.gen_lo_mw`) and
     #: whose cost per MW of ``pg`` is minus the curtailment cost. They take part in the
     #: decision rule like the DGs (docs/formulation.md, item 16).
     curtail_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     #: PV units under a firm setpoint (``control = "setpoint"``; indices into ``pv_nodes``,
     #: a subset of :attr:`curtail_pv`): the unit's output is a planned setpoint at most its
-    #: forecast less a DR-CVaR margin (:attr:`gen_p_max_slot_mw` of its curtailment unit is
+    #: forecast less a DR-CVaR margin (:attr:`PlanBounds.gen_hi_mw` of its curtailment unit is
     #: minus that margin), it has no share of the decision rule, and its forecast error
     #: stays at the unit instead of entering the network (:meth:`network_errors`;
     #: docs/formulation.md, item 17)
     firm_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    #: (H, G) per-slot generator limits replacing ``gen_p_{min,max}_mw`` (the curtailment
-    #: units' lower limit is minus the PV forecast); None: the static limits every slot
-    gen_p_min_slot_mw: np.ndarray | None = None
-    gen_p_max_slot_mw: np.ndarray | None = None
 
     @property
     def phases(self) -> PhaseSpec | None:
@@ -175,26 +205,16 @@ class Stage2Spec:
 
     def gen_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """``(H, G)`` lower and upper active-power limits of every generator per slot."""
-        h, g = self.n_slots, self.gen_nodes.size
-        lo = (np.broadcast_to(self.gen_p_min_mw, (h, g)) if self.gen_p_min_slot_mw is None
-              else np.asarray(self.gen_p_min_slot_mw))
-        hi = (np.broadcast_to(self.gen_p_max_mw, (h, g)) if self.gen_p_max_slot_mw is None
-              else np.asarray(self.gen_p_max_slot_mw))
-        return lo, hi
+        return self.bounds.gen_lo_mw, self.bounds.gen_hi_mw
 
     def margin_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """``(H, n_margin)`` limits of the margin rows: the generators', then the
-        substation's import (less the battery feedback's tube where set) if it is in the
-        rule."""
+        substation's import (:attr:`PlanBounds.p0_lo_mw`) if it is in the rule."""
         lo, hi = self.gen_limits()
         if not self.substation_in_rule:
             return lo, hi
-        h = self.n_slots
-        p_lo = (np.full(h, self.substation_p_min_mw) if self.p0_lo_mw is None
-                else np.asarray(self.p0_lo_mw, dtype=float))
-        p_hi = (np.full(h, self.substation_p_max_mw) if self.p0_hi_mw is None
-                else np.asarray(self.p0_hi_mw, dtype=float))
-        return np.column_stack([lo, p_lo]), np.column_stack([hi, p_hi])
+        b = self.bounds
+        return np.column_stack([lo, b.p0_lo_mw]), np.column_stack([hi, b.p0_hi_mw])
 
     @property
     def row_nodes(self) -> np.ndarray:
