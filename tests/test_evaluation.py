@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -328,7 +331,52 @@ def test_evaluate_equals_plain_realisations(result) -> None:
             assert rel.max_violation[k] == pytest.approx(v, abs=1e-12), k
 
 
-def test_a_curtailment_beyond_production_is_a_generator_violation() -> None:
+def test_each_element_s_failure_share_is_its_own_and_bounds_the_family_s(result) -> None:
+    """Per element (a station, a DG, a PV unit, the substation): the share of realisations
+    in which it is violated, from the same draws as ``realise`` + the families' own limits;
+    a family fails where some element does, so its failure share lies between the largest
+    element's and their sum."""
+    from wdrmpc.evaluation import evaluate
+    from wdrmpc.families import REGISTRY
+
+    loop, data = result.loop, result.data
+    big = dataclasses.replace(data, disturbance_model=_Scaled(data.disturbance_model, 6.0))
+    rel = evaluate(loop, big, tests=300, rounds=1, rng=np.random.default_rng(8), chunk=120)
+    rng = np.random.default_rng(8)
+    st = loop.config.stations
+    parts = []
+    for n in (120, 120, 60):  # evaluate's chunks, drawn as it draws them
+        w = big.disturbance_model.sample(rng, n)
+        xi = np.asarray(big.pv_errors_test)[rng.integers(0, len(big.pv_errors_test), n)]
+        soc = realise(loop, w, xi).soc
+        parts.append(((soc < np.array([s.soc_min_mwh for s in st]) - 1e-7)
+                      | (soc > np.array([s.capacity_mwh for s in st]) + 1e-7)).any(axis=1))
+    soc_bad = np.concatenate(parts)
+    shares = [e.share for e in rel.per_element["soc"]]
+    np.testing.assert_allclose(shares, soc_bad.mean(axis=0), atol=1e-15)
+    assert max(shares) > 0.01, "the test should see some element fail"
+    assert [e.element for e in rel.per_element["soc"]] == [
+        f"station at bus {s.bus}" for s in st]
+    devices = [f.name for f in REGISTRY if f.name in rel.per_element]
+    assert devices == [f.name for f in REGISTRY if f.units is not None
+                       and f.name in rel.rates]
+    for k in devices:
+        each = [e.share for e in rel.per_element[k]]
+        missed = 1.0 - rel.rates[k]
+        assert max(each, default=0.0) <= missed + 1e-12 <= sum(each) + 2e-12, k
+
+
+class _Scaled:
+    """A disturbance model with every draw scaled (larger errors: violations happen)."""
+
+    def __init__(self, base: Any, factor: float) -> None:
+        self.base, self.factor = base, factor
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return self.base.sample(rng, n) * self.factor
+
+
+def test_a_curtailment_beyond_production_is_a_curtailment_violation() -> None:
     """The plan bounds a PV unit's curtailment by the forecast; the evaluation by what the
     unit produces: with the PV gone (xi = -forecast) a planned curtailment cannot happen,
     and both evaluation paths count it, by the amount the plan curtails."""
@@ -350,11 +398,11 @@ def test_a_curtailment_beyond_production_is_a_generator_violation() -> None:
     real = realise(loop, w, xi)
     plain = violations(loop, real)
     fast = fast_violations(loop, w, xi)
-    assert plain["generator"][0] == pytest.approx(0.0, abs=1e-7)
+    assert plain["curtailment"][0] == pytest.approx(0.0, abs=1e-7)
     # with no PV, s = -sum(forecast) and every participant's realised share follows; the
     # curtailment units' realised curtailment c + alpha s can only be 0
     alpha_c = loop.alpha[:, spec.n_dg:spec.gen_nodes.size]
     s = xi[1].sum(axis=1)[:, None]
     want = np.maximum(curtailed + alpha_c * s, 0.0).max()
-    assert plain["generator"][1] >= want - 1e-9
-    assert fast["generator"][1] == pytest.approx(plain["generator"][1], abs=1e-9)
+    assert plain["curtailment"][1] >= want - 1e-9  # the curtailment family, not the DGs'
+    assert fast["curtailment"][1] == pytest.approx(plain["curtailment"][1], abs=1e-9)

@@ -32,6 +32,8 @@ class _Grid:
     n_nodes: int = 6
     n_dg: int = 2
     n_curtailment: int = 0
+    gen_nodes: np.ndarray = dataclasses.field(default_factory=lambda: np.array([1, 2]))
+    station_nodes: np.ndarray = dataclasses.field(default_factory=lambda: np.array([3]))
     unbalance_nodes: np.ndarray = dataclasses.field(
         default_factory=lambda: np.zeros(0, dtype=np.int64))
     unbalance_scale: float = 1.0
@@ -42,7 +44,7 @@ class _Grid:
 def test_every_family_is_a_rate_of_the_summary_and_a_documented_key() -> None:
     fields = {f.name for f in dataclasses.fields(ReliabilitySection)}
     not_rates = {"joint", "ci95", "max_violation", "n_tests", "n_rounds", "violated_per_slot",
-                 "in_sample_joint"}
+                 "violated_per_element", "in_sample_joint"}
     assert set(families.names()) == fields - not_rates  # no rate without a family
     assert len(set(families.names())) == len(families.REGISTRY)
     doc = DOC.read_text(encoding="utf-8")
@@ -65,6 +67,10 @@ def test_presence_and_the_joint_count_follow_the_grid() -> None:
     assert VOLTAGE_UNBALANCE.scale(three) == 4.0
     with pytest.raises(TypeError, match="device family"):
         SUBSTATION.nodes(tree)
+    np.testing.assert_array_equal(families.GENERATOR.unit_nodes(limited), [1, 2])
+    np.testing.assert_array_equal(families.SOC.unit_nodes(tree), [3])
+    with pytest.raises(TypeError, match="network family"):
+        VOLTAGE.unit_nodes(tree)
 
 
 def test_the_soft_fallback_vocabulary_is_the_registry_s() -> None:
@@ -83,6 +89,8 @@ def test_a_family_declares_a_device_quantity_or_readout_rows_not_both() -> None:
     with pytest.raises(ValueError, match="exactly one of device or rows"):
         Family(**base, device=lambda s: (s.p0, 0.0, 1.0),
                rows=lambda g: np.arange(1, g.n_nodes))
+    with pytest.raises(ValueError, match="a device family names its units"):
+        Family(**base, device=lambda s: (s.p0, 0.0, 1.0))
 
 
 @given(arrays(float, (3, 5), elements=st.floats(-10, 10)),

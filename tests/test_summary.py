@@ -136,10 +136,13 @@ def _schema_keys(cls: type, prefix: str = "") -> set[str]:
         tp = _unwrapped(_hints(cls)[f.name])
         item = get_args(tp)[0] if get_origin(tp) is tuple else None
         value = get_args(tp)[1] if get_origin(tp) is Mapping else None
+        listed = get_args(value)[0] if get_origin(value) is tuple else None
         if isinstance(item, type) and dataclasses.is_dataclass(item):
             keys |= _schema_keys(item, f"{name}[].")
         elif isinstance(value, type) and dataclasses.is_dataclass(value):  # {key: record}
             keys |= _schema_keys(value, f"{name}{{}}.")
+        elif isinstance(listed, type) and dataclasses.is_dataclass(listed):  # {key: [record]}
+            keys |= _schema_keys(listed, f"{name}{{}}[].")
         elif isinstance(tp, type) and dataclasses.is_dataclass(tp):  # a section or record
             keys |= _schema_keys(tp, f"{name}.")
         else:

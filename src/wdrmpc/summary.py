@@ -42,6 +42,7 @@ import numpy as np
 
 from wdrmpc.config import Formulation, Method, TubeMode
 from wdrmpc.errors import SummaryError
+from wdrmpc.evaluation import ElementShare
 from wdrmpc.families import names
 from wdrmpc.simulation import SoftReport
 
@@ -118,6 +119,13 @@ def _is_record(tp: Any) -> bool:
     return isinstance(tp, type) and dataclasses.is_dataclass(tp) and not issubclass(tp, _Section)
 
 
+def _holds_records(tp: Any) -> bool:
+    """Whether ``tp`` is a record or a tuple of records."""
+    if get_origin(tp) is tuple:
+        return _is_record(get_args(tp)[0])
+    return _is_record(tp)
+
+
 def _record(tp: type, value: Mapping[str, Any], where: str) -> Any:
     """A stage's dataclass read from plain data: every field, converted by its type."""
     hints = _hints(tp)
@@ -149,7 +157,7 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise SummaryError(f"{where} must be a list, got {value!r}")
         item = get_args(tp)[0]
         return tuple(_convert(item, v, f"{where}[{i}]") for i, v in enumerate(value))
-    if origin in (Mapping, dict) and _is_record(get_args(tp)[1]):  # {key: record}
+    if origin in (Mapping, dict) and _holds_records(get_args(tp)[1]):  # {key: record(s)}
         if not isinstance(value, Mapping):
             raise SummaryError(f"{where} must be a table of keys, got {value!r}")
         item = get_args(tp)[1]
@@ -240,6 +248,8 @@ class ReliabilitySection(_Section):
     n_rounds: int
     #: per family and ``joint``: share of realisations violating it in each applied slot
     violated_per_slot: IfSet[Mapping[str, Sequence[float]]] = None
+    #: per device family: each element and the share of realisations violating it
+    violated_per_element: IfSet[Mapping[str, tuple[ElementShare, ...]]] = None
     #: the joint reliability of the same plan on its own training days
     in_sample_joint: IfSet[float] = None
 

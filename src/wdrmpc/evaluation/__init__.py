@@ -6,6 +6,7 @@ The families measured and counted in ``joint`` are :mod:`wdrmpc.families`'.
 from wdrmpc.evaluation._ac import ACValidation, ac_validate, reactive_injections
 from wdrmpc.evaluation._fast import fast_violations
 from wdrmpc.evaluation._reliability import (
+    ElementShare,
     Realisations,
     Reliability,
     clean_pairs,
@@ -18,6 +19,7 @@ from wdrmpc.evaluation._reliability import (
 
 __all__ = [
     "ACValidation",
+    "ElementShare",
     "Realisations",
     "Reliability",
     "ac_validate",

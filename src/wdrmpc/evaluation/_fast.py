@@ -219,9 +219,12 @@ def fold_violations(
     loop: ClosedLoop, w: np.ndarray, xi: np.ndarray, day_of: np.ndarray | None,
     fold: _Fold, groups: _VoltageGroups, chunk: int,
     per_slot: dict[str, np.ndarray] | None = None,
+    per_element: dict[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Largest violation of each family per realisation; with ``per_slot`` (family and
-    ``joint`` -> ``(Tl,)`` counts), also add the realisations violating it in each slot."""
+    ``joint`` -> ``(Tl,)`` counts), also add the realisations violating it in each slot;
+    with ``per_element`` (device family -> ``(E,)`` counts), the realisations in which
+    each of its elements is violated in some slot."""
     spec = loop.spec
     stage1 = loop.stage1
     pg, alpha = loop.pg, loop.alpha
@@ -268,6 +271,8 @@ def fold_violations(
         feats[:, n_p] = s_rows[idx].T
         e = np.zeros((n_st, c))
         o = {k: v[a:b] for k, v in out.items()}  # views: written in place
+        hit = ({f.name: np.zeros((per_element[f.name].size, c), dtype=bool) for f in devices}
+               if per_element is not None else None)
         for t in range(tl):
             fb = feats[t, n_p + 1:]
             np.multiply(gain, e, out=fb)  # K e(t)
@@ -287,6 +292,9 @@ def fold_violations(
                                pg_lo=g_lo, pg_hi=g_hi,
                                p0=p0_nom[t] - share0[t] * s + fb.sum(axis=0))
             slot = {f.name: f.slot_violation(state) for f in devices}
+            if hit is not None:
+                for f in devices:
+                    hit[f.name] |= f.element_violated(state)
             for f, g, scale in network:
                 amount = np.zeros(c)
                 _voltage_slot(weights[t][g], up[t][g], dn[t][g], feats[t], amount)
@@ -295,6 +303,9 @@ def fold_violations(
                 np.maximum(o[k], amount, out=o[k])
             if per_slot is not None:
                 _count_slot(per_slot, slot, t, in_joint)
+        if hit is not None and per_element is not None:
+            for k, h in hit.items():
+                per_element[k] += h.sum(axis=1)
     return {k: np.maximum(v, 0.0) for k, v in out.items()}
 
 

@@ -22,13 +22,14 @@ import numpy as np
 
 from wdrmpc.evaluation._fast import fast_violations, fold_days, fold_violations, voltage_groups
 from wdrmpc.evaluation._state import device_limits, slot_state
-from wdrmpc.families import TOL, counted, counted_names, present
+from wdrmpc.families import TOL, Family, counted, counted_names, present
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
     from wdrmpc.simulation import ClosedLoop
 
 __all__ = [
+    "ElementShare",
     "Realisations",
     "Reliability",
     "clean_pairs",
@@ -57,6 +58,14 @@ class Realisations:
     pg_max: np.ndarray
 
 
+@dataclass(frozen=True)
+class ElementShare:
+    """One element of a device family and the share of realisations violating it."""
+
+    element: str  # "station at bus 5", "generator at bus 12", "substation at bus 1"
+    share: float
+
+
 @dataclass(frozen=True, eq=False)
 class Reliability:
     """Joint and per-constraint-family reliability (share of tests with no violation).
@@ -78,6 +87,9 @@ class Reliability:
     #: per family and ``joint``: the share of realisations violating it in each applied
     #: slot (the SoC at the slot's end), ``(Tl,)`` each
     per_slot: dict[str, np.ndarray] | None = None
+    #: per device family: the share of realisations in which each element (a station, a
+    #: DG, a PV unit's curtailment, the substation) is violated in some slot
+    per_element: dict[str, tuple[ElementShare, ...]] | None = None
 
     def as_dict(self) -> dict[str, object]:
         """Plain-data form for ``summary.json``."""
@@ -91,6 +103,10 @@ class Reliability:
         if self.per_slot is not None:
             out["violated_per_slot"] = {k: [float(x) for x in v]
                                         for k, v in self.per_slot.items()}
+        if self.per_element is not None:
+            out["violated_per_element"] = {
+                k: [{"element": e.element, "share": e.share} for e in v]
+                for k, v in self.per_element.items()}
         return out
 
 
@@ -223,6 +239,9 @@ def evaluate(
     per_round: dict[str, list[float]] = {k: [] for k in ("joint", *(f.name for f in fams))}
     worst = {f.name: 0.0 for f in fams}
     per_slot = {k: np.zeros(tl, dtype=np.int64) for k in per_round}
+    devices = [f for f in fams if f.units is not None]
+    per_element = {f.name: np.zeros(f.unit_nodes(loop.spec).size, dtype=np.int64)
+                   for f in devices}
     for _ in range(rounds):
         ok = {k: 0 for k in per_round}
         done = 0
@@ -230,7 +249,8 @@ def evaluate(
             n = min(chunk, tests - done)
             w = data.disturbance_model.sample(rng, n)
             day_of = _test_days(data, rng, n)
-            viol = fold_violations(loop, w, days, day_of, fold, groups, 16384, per_slot)
+            viol = fold_violations(loop, w, days, day_of, fold, groups, 16384, per_slot,
+                                   per_element)
             joint = np.zeros(n, dtype=bool)
             for k, amount in viol.items():
                 bad = amount > TOL
@@ -258,7 +278,17 @@ def evaluate(
             ci[k] = max(ci[k], float(1.96 * v.std(ddof=1) / np.sqrt(rounds)))
     return Reliability(rates=rates, ci95=ci, per_round=arrays, max_violation=worst,
                        n_tests=tests, n_rounds=rounds,
-                       per_slot={k: v / n_total for k, v in per_slot.items()})
+                       per_slot={k: v / n_total for k, v in per_slot.items()},
+                       per_element={f.name: _element_shares(loop, f, per_element[f.name],
+                                                            n_total) for f in devices})
+
+
+def _element_shares(loop: ClosedLoop, fam: Family, counts: np.ndarray, n: int
+                    ) -> tuple[ElementShare, ...]:
+    """Each element of ``fam`` by its bus, with its share of violating realisations."""
+    nodes = fam.unit_nodes(loop.spec)
+    return tuple(ElementShare(element=f"{fam.element} {loop.spec.bus_label(int(k))}",
+                              share=float(c) / n) for k, c in zip(nodes, counts, strict=True))
 
 
 def joint_failures(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray, *,

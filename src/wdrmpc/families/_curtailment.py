@@ -2,6 +2,8 @@
 produces; a setpoint unit's output holds its setpoint only while the unit produces it
 (docs/formulation.md, items 16 and 17). Present where a PV unit is curtailable."""
 
+import numpy as np
+
 from wdrmpc.families._family import Family
 
 CURTAILMENT = Family(
@@ -11,6 +13,7 @@ CURTAILMENT = Family(
                 "curtailment at most the PV forecast (with DR-CVaR margin)"),
     element="PV unit at bus",
     device=lambda s: (s.pg[s.n_dg:], s.pg_lo[s.n_dg:], s.pg_hi[s.n_dg:]),
+    units=lambda grid: np.asarray(grid.gen_nodes)[grid.n_dg:],
     present=lambda grid: grid.n_curtailment > 0,
 )
 

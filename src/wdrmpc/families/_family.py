@@ -38,6 +38,10 @@ class GridView(Protocol):
     @property
     def unbalance_scale(self) -> float: ...
     @property
+    def gen_nodes(self) -> np.ndarray: ...
+    @property
+    def station_nodes(self) -> np.ndarray: ...
+    @property
     def substation_p_min_mw(self) -> float: ...
     @property
     def substation_p_max_mw(self) -> float: ...
@@ -103,6 +107,9 @@ class Family:
     #: days: its interval counts days, not draws (:func:`wdrmpc.evaluation.evaluate`)
     reads_pv_days: bool
     device: Callable[[SlotState], Bounds] | None = None
+    #: a device family's elements: the node of each, in the order of :attr:`device`'s
+    #: quantity (the stations, the DGs, the PV units' curtailment, the substation)
+    units: Callable[[GridView], np.ndarray] | None = None
     rows: Callable[[GridView], np.ndarray] | None = None
     scale: Callable[[GridView], float] = lambda grid: 1.0
     #: present on a grid (default: every grid)
@@ -114,6 +121,9 @@ class Family:
     def __post_init__(self) -> None:
         if (self.device is None) == (self.rows is None):
             raise ValueError(f"family {self.name!r}: declare exactly one of device or rows")
+        if (self.device is None) != (self.units is None):
+            raise ValueError(f"family {self.name!r}: a device family names its units (the "
+                             "node of each element), a network family none")
 
     @property
     def network(self) -> bool:
@@ -134,9 +144,26 @@ class Family:
             raise TypeError(f"family {self.name!r} is a device family: it has no readout")
         return np.asarray(self.rows(grid), dtype=np.int64)
 
+    def unit_nodes(self, grid: GridView) -> np.ndarray:
+        """The node of each element of a device family (:attr:`units`)."""
+        if self.units is None:
+            raise TypeError(f"family {self.name!r} is a network family: its rows are "
+                            "readouts, not units")
+        return np.asarray(self.units(grid), dtype=np.int64)
+
     def slot_violation(self, state: SlotState) -> np.ndarray:
         """``(c,)`` the largest violation of a device family in one slot (0 where none)."""
+        return box_violation(*self._bounds(state))
+
+    def element_violated(self, state: SlotState) -> np.ndarray:
+        """``(E, c)`` whether each element of a device family (a station, a DG, a PV unit,
+        the substation) is beyond its limits by more than :data:`TOL` in one slot."""
+        x, lo, hi = self._bounds(state)
+        out: np.ndarray = np.atleast_2d(np.maximum(np.asarray(lo) - x, x - np.asarray(hi))) > TOL
+        return out
+
+    def _bounds(self, state: SlotState) -> Bounds:
         if self.device is None:
             raise TypeError(f"family {self.name!r} is a network family: its violation "
                             "is a readout of the injections (wdrmpc.evaluation)")
-        return box_violation(*self.device(state))
+        return self.device(state)

@@ -1,6 +1,8 @@
 """The output limits of the dispatchable generators (MW): the DGs only; the PV
 curtailment units that share the decision rule are :data:`~wdrmpc.families.CURTAILMENT`."""
 
+import numpy as np
+
 from wdrmpc.families._family import Family
 
 GENERATOR = Family(
@@ -10,6 +12,7 @@ GENERATOR = Family(
                 "generator lower limit (with DR-CVaR margin)"),
     element="generator at bus",
     device=lambda s: (s.pg[:s.n_dg], s.pg_lo[:s.n_dg], s.pg_hi[:s.n_dg]),
+    units=lambda grid: np.asarray(grid.gen_nodes)[:grid.n_dg],
 )
 
 __all__ = ["GENERATOR"]

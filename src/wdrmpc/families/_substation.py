@@ -14,6 +14,7 @@ SUBSTATION = Family(
                 "substation import lower limit (with DR-CVaR margin)"),
     element="substation at bus",
     device=lambda s: (s.p0, s.p0_lo, s.p0_hi),
+    units=lambda grid: np.zeros(1, dtype=np.int64),
     counted=lambda grid: bool(np.isfinite(grid.substation_p_min_mw)
                               or np.isfinite(grid.substation_p_max_mw)),
 )
