@@ -401,10 +401,10 @@ def _summary_table(s: RunSummary) -> Any:
         if value is not None:  # a family the grid has (voltage_unbalance: three phases)
             table.add_row(f"reliability {key}", f"{value:.4f}")
     table.add_row("reliability joint, 95 % interval", f"+/- {rel.ci95['joint']:.4f}")
-    worst = max(((e.share, f"{e.element} ({fam})") for fam, es in
-                 (rel.violated_per_element or {}).items() for e in es), default=None)
+    worst = max(((e.share, e.element) for es in (rel.violated_per_element or {}).values()
+                 for e in es), default=None)
     if worst is not None and worst[0] > 0:  # the unit that fails most often (summary.json)
-        table.add_row("most often violated unit", f"{worst[1]}: {worst[0]:.4f}")
+        table.add_row("most often violated unit", f"{worst[1]}, {worst[0]:.4f}")
     table.add_row("tests x rounds", f"{s.n_tests} x {rel.n_rounds}")
     ac = s.ac
     if ac is not None and ac.failed:
