@@ -379,7 +379,7 @@ def test_an_infeasible_grid_does_not_inflate_the_knob(allocation: str) -> None:
     cal = r.summary.risk.calibration
     assert r.summary.risk.allocation["method"] == allocation
     if allocation == "iterative":
-        assert cal["candidates"] == [cal["floor"]]  # no doubling
+        assert cal.candidates == (cal.floor,)  # no doubling
         assert cal["soft_periods"] > 0
     else:  # the most and the least conservative candidate below the box are soft, so
         # (feasibility being monotone in the knob) every one between is: the box, with
@@ -415,7 +415,7 @@ def test_every_method_and_form_runs_under_the_joint_target(method: str,
     cal = risk.calibration
     assert cal["knob"] == ("level" if method == "saa-mpc" else "radius")
     if method == "saa-mpc":
-        assert {c["epsilon"] for c in cal["candidates"]} == {0.0}
+        assert {c.epsilon for c in cal.candidates} == {0.0}
     if method in ("normal-mpc", "static"):  # their own stage 1, whatever the candidate
         from wdrmpc.mpc import run_stage1
 

@@ -288,6 +288,7 @@ def test_violations_per_hour_add_up_to_the_reliability() -> None:
 def _summary(joint: float, cost: float) -> Any:
     """A run summary with the given joint reliability and total cost, the rest filler."""
     from wdrmpc.config import Formulation, Method, TubeMode
+    from wdrmpc.dro import AllocationSummary
     from wdrmpc.simulation import SoftReport
     from wdrmpc.summary import (
         CostSection,
@@ -305,7 +306,7 @@ def _summary(joint: float, cost: float) -> Any:
         reliability=ReliabilitySection(joint=joint, **rates, ci95={}, max_violation={},
                                        n_tests=1, n_rounds=1),
         risk=RiskSection(target="individual", beta=0.95, epsilon=0.001, epsilon_used=0.001,
-                         allocation={}),
+                         allocation=AllocationSummary(method="none: every row at 1 - beta")),
         cost=CostSection(generation=cost, substation=0.0, charging=0.0, degradation=0.0,
                          total=cost),
         timing=TimingSection(**dict.fromkeys(

@@ -1,4 +1,5 @@
-"""Small I/O helpers shared by the run checkpoint, sweeps and experiments."""
+"""Small I/O helpers shared by the run checkpoint, sweeps, experiments and the summary's
+records."""
 
 from __future__ import annotations
 
@@ -11,7 +12,20 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["json_default", "prepare_output_dir", "write_atomic", "write_json_atomic"]
+__all__ = ["KeyedRecord", "json_default", "prepare_output_dir", "write_atomic",
+           "write_json_atomic"]
+
+
+class KeyedRecord:
+    """A frozen dataclass a stage hands to the run summary, also read by key
+    (``record["method"]``) as the summary's plain mappings were read before they were
+    typed; an unknown key is a :class:`KeyError` naming the record's fields."""
+
+    def __getitem__(self, key: str) -> Any:
+        names = list(getattr(self, "__dataclass_fields__", {}))
+        if key not in names:
+            raise KeyError(f"{type(self).__name__} has no {key!r}; its keys are {names}")
+        return getattr(self, key)
 
 
 def json_default(value: Any) -> Any:

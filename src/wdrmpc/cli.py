@@ -333,6 +333,9 @@ def run_cmd(
                 else f"resumed from period {resume} of {where}")
         console.print(f"{head}: periods 0-{resume - 1} {how}", soft_wrap=True)
     console.print(_summary_table(s))
+    worst = _worst_unit(s)
+    if worst is not None:
+        console.print(worst, soft_wrap=True)
     if s.ac is not None and s.ac.failed:
         console.print(f"AC check: {s.ac.error}", style="yellow", soft_wrap=True)
     lines = soft_report_lines(s.periods.soft_summary, s.periods.count,
@@ -372,6 +375,18 @@ def _preflight(scenario: Scenario, name: str, console: Console) -> None:
                   soft_wrap=True)
 
 
+def _worst_unit(s: RunSummary) -> str | None:
+    """The unit violated in the most out-of-sample realisations, in words (None: none is)."""
+    per_unit = s.reliability.violated_per_element or {}
+    worst = max(((e.share, e.element, fam) for fam, es in per_unit.items() for e in es),
+                default=None)
+    if worst is None or worst[0] <= 0:
+        return None
+    share, element, fam = worst
+    return (f"most often violated unit: {element} ({fam}), in {share:.4f} of the "
+            "realisations (summary.json: reliability.violated_per_element)")
+
+
 def _summary_table(s: RunSummary) -> Any:
     from rich.table import Table
 
@@ -401,10 +416,6 @@ def _summary_table(s: RunSummary) -> Any:
         if value is not None:  # a family the grid has (voltage_unbalance: three phases)
             table.add_row(f"reliability {key}", f"{value:.4f}")
     table.add_row("reliability joint, 95 % interval", f"+/- {rel.ci95['joint']:.4f}")
-    worst = max(((e.share, e.element) for es in (rel.violated_per_element or {}).values()
-                 for e in es), default=None)
-    if worst is not None and worst[0] > 0:  # the unit that fails most often (summary.json)
-        table.add_row("most often violated unit", f"{worst[1]}, {worst[0]:.4f}")
     table.add_row("tests x rounds", f"{s.n_tests} x {rel.n_rounds}")
     ac = s.ac
     if ac is not None and ac.failed:

@@ -235,6 +235,7 @@ def run(
     RunResult
     """
     from wdrmpc.data import Scenario, load_scenario
+    from wdrmpc.dro import AllocationSummary
     from wdrmpc.errors import ConfigError
     from wdrmpc.evaluation import evaluate
     from wdrmpc.mpc import PeriodStatus
@@ -279,7 +280,7 @@ def run(
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint)
         risk = {"target": cfg.risk.target, "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
                 "epsilon_used": cfg.risk.radius,
-                "allocation": {"method": "none: every row at 1 - beta"}}
+                "allocation": AllocationSummary(method="none: every row at 1 - beta")}
     t_eval = time.perf_counter()
     rel = evaluate(loop, data, tests=cfg.risk.tests, rounds=cfg.risk.rounds, rng=rng)
     eval_s = time.perf_counter() - t_eval

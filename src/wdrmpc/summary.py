@@ -41,9 +41,11 @@ from typing import (
 import numpy as np
 
 from wdrmpc.config import Formulation, Method, TubeMode
+from wdrmpc.dro import AllocationSummary
 from wdrmpc.errors import SummaryError
 from wdrmpc.evaluation import ElementShare
 from wdrmpc.families import names
+from wdrmpc.joint import AllocationStep, KnobCalibrationSummary, RadiusCalibrationSummary
 from wdrmpc.simulation import SoftReport
 
 __all__ = ["SCHEMA_VERSION", "ACSection", "CostSection", "PeriodsSection", "ReliabilitySection",
@@ -91,7 +93,11 @@ def _plain(value: Any) -> Any:
     if isinstance(value, _Section):
         return value.as_dict()
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        # a stage's record: a field whose default is None is written only when set (unless
+        # its metadata says {"null": True}: written as null, absent in files before it)
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if not (getattr(value, f.name) is None and f.default is None
+                        and not f.metadata.get("null"))}
     if isinstance(value, Enum):
         return value.value
     if isinstance(value, Mapping):
@@ -126,6 +132,22 @@ def _holds_records(tp: Any) -> bool:
     return _is_record(tp)
 
 
+def _record_of(kinds: list[Any], value: Any, where: str) -> Any:
+    """Of records of several shapes, the one ``value`` is (an instance, or plain data whose
+    keys it declares, every required one among them)."""
+    for kind in kinds:
+        if isinstance(value, kind):
+            return kind
+    if isinstance(value, Mapping):
+        for kind in kinds:
+            names = {f.name for f in dataclasses.fields(kind)}
+            need = {f.name for f in dataclasses.fields(kind) if f.default is dataclasses.MISSING
+                    and f.default_factory is dataclasses.MISSING}
+            if need <= set(value) <= names:
+                return kind
+    raise SummaryError(f"{where} is none of {[k.__name__ for k in kinds]}: got {value!r}")
+
+
 def _record(tp: type, value: Mapping[str, Any], where: str) -> Any:
     """A stage's dataclass read from plain data: every field, converted by its type."""
     hints = _hints(tp)
@@ -151,7 +173,12 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
     origin = get_origin(tp)
     if origin in (Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
-        return _convert(args[0], value, where) if len(args) == 1 else value
+        if len(args) == 1:
+            return _convert(args[0], value, where)
+        records = [a for a in args if _is_record(a)]
+        if records:  # records of several shapes: the one whose keys the value has
+            return _convert(_record_of(records, value, where), value, where)
+        return value
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
             raise SummaryError(f"{where} must be a list, got {value!r}")
@@ -167,6 +194,8 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise SummaryError(f"{where} must be a table of keys, got {value!r}")
         return tp.from_dict(value, where)
     if _is_record(tp):  # another stage's frozen dataclass, held as it is typed
+        if isinstance(value, tp):  # handed over by its stage as it is
+            return value
         if not isinstance(value, Mapping):
             raise SummaryError(f"{where} must be a table of keys, got {value!r}")
         return _record(tp, value, where)
@@ -278,15 +307,15 @@ class RiskSection(_Section):
     level_used: JointOnly[float] = None
     box: JointOnly[bool] = None
     #: the per-row levels in total, per family and per period, and the method
-    allocation: Mapping[str, Any]
+    allocation: AllocationSummary
     #: the training-only estimate of the joint reliability
     estimate_joint: JointOnly[float] = None
     #: the calibration's candidates, losses or p-values, the chosen one (None: none ran)
-    calibration: JointOnly[Mapping[str, Any]] = None
+    calibration: JointOnly[KnobCalibrationSummary | RadiusCalibrationSummary] = None
     planned_on_days: IfSet[int] = None
     #: union bound: the cost of the Bonferroni allocation ($) and the iterations
     bonferroni_cost: IfSet[float] = None
-    allocation_steps: IfSet[tuple[Mapping[str, Any], ...]] = None
+    allocation_steps: IfSet[tuple[AllocationStep, ...]] = None
     planning_s: JointOnly[float] = None
     warning: IfSet[str] = None
 

@@ -8,7 +8,12 @@ E[(X - w)_+] / (1 - beta)`` is the upper-tail CVaR.
 
 from __future__ import annotations
 
-from wdrmpc.dro._allocation import FAMILY_FIELDS, RiskAllocation, iterative_update
+from wdrmpc.dro._allocation import (
+    FAMILY_FIELDS,
+    AllocationSummary,
+    RiskAllocation,
+    iterative_update,
+)
 from wdrmpc.dro._blocks import DRBlock, dr_cvar_block
 from wdrmpc.dro._cvar import empirical_cvar, worst_case_cvar_columns
 from wdrmpc.dro._exact import worst_case_cvar, worst_case_cvar_batch, worst_case_expectation
@@ -29,6 +34,7 @@ __all__ = [
     "DRBlock",
     "Exact1D",
     "LipschitzRows",
+    "AllocationSummary",
     "RiskAllocation",
     "check_beta",
     "check_epsilon",

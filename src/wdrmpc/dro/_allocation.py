@@ -22,12 +22,15 @@ only and each is planned at the level it is applied with.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-__all__ = ["FAMILY_FIELDS", "RiskAllocation", "iterative_update"]
+from wdrmpc._io import KeyedRecord
+
+__all__ = ["FAMILY_FIELDS", "AllocationSummary", "RiskAllocation", "iterative_update"]
 
 #: Budget fields of each family of constraints.
 FAMILY_FIELDS = {
@@ -138,9 +141,28 @@ class RiskAllocation:
         return replace(self, **vals)
 
     def as_dict(self) -> dict[str, object]:
-        """Plain data for ``summary.json``: totals per family and per period."""
+        """Plain data: totals per family and per period."""
         return {"total": self.total(), "by_family": self.by_family(),
                 "by_period": self.by_period(), "method": self.label}
+
+    def summary(self, method: str, kept_iterate: str | None = None) -> AllocationSummary:
+        """The run summary's record of these levels (``risk.allocation``)."""
+        return AllocationSummary(total=self.total(), by_family=self.by_family(),
+                                 by_period=tuple(self.by_period()), method=method,
+                                 kept_iterate=kept_iterate)
+
+
+@dataclass(frozen=True, kw_only=True)
+class AllocationSummary(KeyedRecord):
+    """How a run set its per-row levels (``summary.json``'s ``risk.allocation``): the
+    levels summed in total, per family and per applied period, the method, and under the
+    joint target which allocation was kept. A per-row run names its method only."""
+
+    total: float | None = None
+    by_family: Mapping[str, float] | None = None
+    by_period: tuple[float, ...] | None = None
+    method: str
+    kept_iterate: str | None = None
 
 
 def iterative_update(

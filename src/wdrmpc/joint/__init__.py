@@ -20,6 +20,7 @@ from wdrmpc.joint._conformal import (
     Candidate,
     Knob,
     KnobCalibration,
+    KnobCalibrationSummary,
     calibrate_knob,
     crc_allowed_loss,
     first_feasible,
@@ -33,7 +34,12 @@ from wdrmpc.joint._conformal import (
 )
 from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
 from wdrmpc.joint._target import JointRun, plan_joint
-from wdrmpc.joint._union import RadiusCalibration, calibrate_radius, radius_floor
+from wdrmpc.joint._union import (
+    RadiusCalibration,
+    RadiusCalibrationSummary,
+    calibrate_radius,
+    radius_floor,
+)
 
 __all__ = [
     "GUARANTEES",
@@ -44,7 +50,9 @@ __all__ = [
     "JointRun",
     "Knob",
     "KnobCalibration",
+    "KnobCalibrationSummary",
     "RadiusCalibration",
+    "RadiusCalibrationSummary",
     "calibrate_knob",
     "calibrate_radius",
     "crc_allowed_loss",

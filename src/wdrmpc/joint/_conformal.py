@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from wdrmpc._io import KeyedRecord
 from wdrmpc.config import Guarantee
 from wdrmpc.dro import RiskAllocation
 from wdrmpc.errors import HardInfeasibleError, TubeError
@@ -63,6 +64,7 @@ __all__ = [
     "Candidate",
     "Knob",
     "KnobCalibration",
+    "KnobCalibrationSummary",
     "calibrate_knob",
     "crc_allowed_loss",
     "fold_data",
@@ -145,23 +147,50 @@ class KnobCalibration:
         loss = self.losses[self.chosen]
         return float("nan") if math.isnan(loss) else 1.0 - loss
 
-    def as_dict(self) -> dict[str, object]:
+    def summary(self) -> KnobCalibrationSummary:
+        """The run summary's record of this calibration (``risk.calibration``): NaN (a
+        candidate the scan did not reach) is null there."""
         def num(x: float) -> float | None:
             return None if math.isnan(x) else float(x)
 
-        return {
-            "guarantee": self.guarantee, "knob": self.knob.value, "beta": self.beta,
-            "confidence": self.confidence,
-            "candidates": [{"level": c.level, "epsilon": c.epsilon} for c in self.candidates],
-            "losses": [num(x) for x in self.losses],
-            "p_values": [num(x) for x in self.p_values],
-            "chosen": self.chosen, "level_used": self.candidate.level,
-            "epsilon_used": self.candidate.epsilon, "box": self.candidate.is_box,
-            "box_reason": self.box_reason, "warning": self.warning,
-            "allowed_loss": self.allowed_loss,
-            "calibration_days": self.calibration_days, "fit_days": self.fit_days,
-            "sequences_per_day": self.sequences_per_day, "folds": self.folds,
-        }
+        return KnobCalibrationSummary(
+            guarantee=self.guarantee, knob=self.knob.value, beta=self.beta,
+            confidence=self.confidence, candidates=self.candidates,
+            losses=tuple(num(x) for x in self.losses),
+            p_values=tuple(num(x) for x in self.p_values), chosen=self.chosen,
+            level_used=self.candidate.level, epsilon_used=self.candidate.epsilon,
+            box=self.candidate.is_box, box_reason=self.box_reason, warning=self.warning,
+            allowed_loss=self.allowed_loss, calibration_days=self.calibration_days,
+            fit_days=self.fit_days, sequences_per_day=self.sequences_per_day,
+            folds=self.folds)
+
+
+@dataclass(frozen=True, kw_only=True)
+class KnobCalibrationSummary(KeyedRecord):
+    """The conformal calibration as the run summary holds it (docs/summary-schema.md,
+    ``risk.calibration``): every candidate from the box to the least conservative with
+    its held-out loss or p-value (null where the scan did not reach it), the one chosen,
+    and the days it stands on."""
+
+    guarantee: Guarantee
+    knob: str
+    beta: float
+    confidence: float | None
+    candidates: tuple[Candidate, ...]
+    losses: tuple[float | None, ...]
+    p_values: tuple[float | None, ...]
+    chosen: int
+    level_used: float
+    epsilon_used: float
+    box: bool
+    box_reason: str | None
+    #: written as null when none; a file from before it has no such key
+    warning: str | None = field(default=None, metadata={"null": True})
+    allowed_loss: float
+    calibration_days: int
+    fit_days: int
+    sequences_per_day: int
+    folds: int
 
 
 # --------------------------------------------------------------------------- statistics

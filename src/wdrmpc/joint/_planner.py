@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from wdrmpc._io import KeyedRecord
 from wdrmpc.config import Allocation, Formulation, JointRows, Method, ScenarioConfig, Target
 from wdrmpc.dro import (
     Exact1D,
@@ -62,7 +63,7 @@ __all__ = ["AllocationStep", "JointPlanner", "JointPlan"]
 
 
 @dataclass(frozen=True)
-class AllocationStep:
+class AllocationStep(KeyedRecord):
     """One iteration of the allocation: cost, budget in use, active rows, soft periods."""
 
     iteration: int

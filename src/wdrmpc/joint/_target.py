@@ -8,7 +8,6 @@ resumes and reports progress like the per-row path.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import warnings
 from collections.abc import Callable
@@ -72,10 +71,9 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Network | Ph
                        prepared=prep)
     out: dict[str, Any] = {
         **_risk(cfg, epsilon_used=cand.epsilon, level_used=cand.level, box=cand.is_box),
-        "allocation": {**alloc.as_dict(), "method": Allocation.CONFORMAL,
-                       "kept_iterate": alloc.label},
+        "allocation": alloc.summary(Allocation.CONFORMAL.value, kept_iterate=alloc.label),
         "estimate_joint": None if cand.is_box else cal.estimate,
-        "calibration": cal.as_dict(),
+        "calibration": cal.summary(),
         "planned_on_days": int(np.asarray(cal.plan_data.pv_errors_train).shape[0]),
         "planning_s": time.perf_counter() - t0,
     }
@@ -109,12 +107,12 @@ def _union(cfg: ScenarioConfig, planner: JointPlanner,
             progress(p)
     risk: dict[str, Any] = {
         **_risk(cfg, epsilon_used=eps, level_used=None, box=False),
-        "allocation": {**plan.allocation.as_dict(), "method": cfg.risk.allocation,
-                       "kept_iterate": plan.allocation.label},
+        "allocation": plan.allocation.summary(cfg.risk.allocation.value,
+                                              kept_iterate=plan.allocation.label),
         "estimate_joint": cal.estimate if cal is not None else None,
-        "calibration": cal.as_dict() if cal is not None else None,
+        "calibration": cal.summary() if cal is not None else None,
         "bonferroni_cost": plan.bonferroni_cost,
-        "allocation_steps": [dataclasses.asdict(s) for s in plan.steps],
+        "allocation_steps": plan.steps,
         "planning_s": time.perf_counter() - t0,
     }
     if cal is not None and not cal.reached:
@@ -162,8 +160,7 @@ def plan_joint(
                            prepared=planner.problem(alloc, eps))
         return JointRun(loop, {
             **_risk(cfg, epsilon_used=eps, level_used=0.0, box=True),
-            "allocation": {**alloc.as_dict(), "method": Allocation.ROBUST,
-                           "kept_iterate": "robust"},
+            "allocation": alloc.summary(Allocation.ROBUST.value, kept_iterate="robust"),
             "estimate_joint": None, "calibration": None,
             "planning_s": time.perf_counter() - t0,
         }, data)

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from wdrmpc._io import KeyedRecord
 from wdrmpc.errors import TubeError
 from wdrmpc.evaluation import clean_pairs
 from wdrmpc.joint._conformal import error_spread, fold_splits
@@ -42,7 +43,7 @@ from wdrmpc.mpc import PeriodStatus
 if TYPE_CHECKING:
     from wdrmpc.joint._planner import JointPlanner
 
-__all__ = ["RadiusCalibration", "calibrate_radius", "radius_floor"]
+__all__ = ["RadiusCalibration", "RadiusCalibrationSummary", "calibrate_radius", "radius_floor"]
 
 
 @dataclass(frozen=True)
@@ -68,11 +69,28 @@ class RadiusCalibration:
         """The training-only estimate of the joint reliability at the chosen radius."""
         return self.estimates[self.candidates.index(self.epsilon)]
 
-    def as_dict(self) -> dict[str, object]:
-        return {"floor": self.floor, "candidates": list(self.candidates),
-                "estimates": list(self.estimates), "folds": self.folds,
-                "heldout_pairs": self.heldout_pairs, "reached": self.reached,
-                "soft_periods": self.soft_periods}
+    def summary(self) -> RadiusCalibrationSummary:
+        """The run summary's record of this calibration (``risk.calibration``)."""
+        return RadiusCalibrationSummary(
+            floor=self.floor, candidates=tuple(self.candidates),
+            estimates=tuple(self.estimates), folds=self.folds,
+            heldout_pairs=self.heldout_pairs, reached=self.reached,
+            soft_periods=self.soft_periods)
+
+
+@dataclass(frozen=True)
+class RadiusCalibrationSummary(KeyedRecord):
+    """The union bound's radius calibration as the run summary holds it: the floor, every
+    radius tried (MW, ascending) with its held-out estimate, the folds and held-out pairs,
+    whether beta was reached and the soft periods of the last radius's fold plans."""
+
+    floor: float
+    candidates: tuple[float, ...]
+    estimates: tuple[float, ...]
+    folds: int
+    heldout_pairs: int
+    reached: bool
+    soft_periods: int
 
 
 def radius_floor(pv_errors_train: np.ndarray, beta: float = 0.95) -> float:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from wdrmpc._io import KeyedRecord
 from wdrmpc.mpc import PeriodStatus
 
 if TYPE_CHECKING:
@@ -55,7 +56,7 @@ def _rows(loop: Any) -> list[dict[str, Any]]:
 
 
 @dataclass(frozen=True)
-class SoftWorst:
+class SoftWorst(KeyedRecord):
     """The element of one side of a family's limits that needed the most slack."""
 
     t0: int
@@ -69,7 +70,7 @@ class SoftWorst:
 
 
 @dataclass(frozen=True)
-class SoftLimit:
+class SoftLimit(KeyedRecord):
     """One side of a family's limits (``"voltage lower"``) over the soft periods: the
     elements that needed slack, those at applied steps, and the worst."""
 
@@ -79,7 +80,7 @@ class SoftLimit:
 
 
 @dataclass(frozen=True)
-class SoftReport:
+class SoftReport(KeyedRecord):
     """The soft-fallback periods, and per side of a family's limits what needed slack
     (``summary.json``'s ``periods.soft_summary``)."""
 
