@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -190,6 +191,35 @@ def test_confident_on_few_days_is_the_box_with_the_numbers(short_38) -> None:
     assert cal.plan_data is data
     assert "needs at least 45 calibration days" in cal.box_reason
     assert "15" in cal.box_reason
+
+
+@pytest.mark.parametrize(("guarantee", "dynamic", "fix"), [
+    # the confident half: 50 calibration days, a fifth of 100 sequences held out
+    (Guarantee.CONFIDENT, 100, "set risk.dynamic_samples >= 250 (now 100"),
+    # five folds of 20 days against five of 12 sequences
+    (Guarantee.MARGINAL, 60, "set risk.dynamic_samples >= 100 (now 60)"),
+])
+def test_too_few_held_out_sequences_for_the_days_is_a_named_error(
+        guarantee: Guarantee, dynamic: int, fix: str) -> None:
+    """A held-out day is scored on sequences of its own; with fewer sequences than days
+    some day had none and its loss was NaN (a crash, exit 3): now a ConfigError with the
+    numbers and the fix, before any candidate is planned."""
+    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.data import from_config
+    from wdrmpc.errors import ConfigError
+    from wdrmpc.joint import JointPlanner, calibrate_knob
+    from wdrmpc.network import load_network
+
+    cfg = with_overrides(load_config("paper-38bus"), periods=2, horizon=2, static_samples=100,
+                         dynamic_samples=dynamic)
+    cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, pv_months=(4, 5, 6, 7,
+                                                                                  8, 9)))
+    net = load_network(cfg.case)
+    data = from_config(cfg, np.random.default_rng(cfg.seed))
+    assert np.asarray(data.pv_errors_train).shape[0] == 100
+    with pytest.raises(ConfigError, match=r"held-out EV disturbance sequences of its own, "
+                                          r"but there are \d+ for them: " + re.escape(fix)):
+        calibrate_knob(JointPlanner(cfg, net, data), beta=0.95, guarantee=guarantee)
 
 
 def test_confident_plan_is_deployed_from_its_fit_days(short_38) -> None:

@@ -51,7 +51,7 @@ import numpy as np
 from wdrmpc._io import KeyedRecord
 from wdrmpc.config import Guarantee
 from wdrmpc.dro import RiskAllocation
-from wdrmpc.errors import HardInfeasibleError, TubeError
+from wdrmpc.errors import ConfigError, HardInfeasibleError, TubeError
 from wdrmpc.evaluation import joint_failures
 
 if TYPE_CHECKING:
@@ -306,6 +306,33 @@ class _Split:
     blocks: list[np.ndarray]
 
 
+def _check_sequences(parts: list[np.ndarray], seq_parts: list[np.ndarray], max_w: int, *,
+                     marginal: bool, n_seq: int, n_days: int) -> None:
+    """Every held-out day is scored on held-out disturbance sequences of its own: a fold
+    (or the confident half) with fewer sequences than days would leave days with none
+    (their loss undefined). Raises :class:`~wdrmpc.errors.ConfigError` with the fix."""
+    for held_d, held_s in zip(parts, seq_parts, strict=True):
+        have = min(held_s.size, max_w)
+        if have >= held_d.size:
+            continue
+        where = (f"each of the {len(parts)} folds holds out about {held_d.size} training days"
+                 if marginal else f"the confident guarantee calibrates on {held_d.size} "
+                 "training days (half of them)")
+        if held_s.size > max_w:  # the cap, not the samples: fewer days per fold
+            fix = (f"use at most {max_w * len(parts)} training days (risk.static_samples, "
+                   f"now {n_days})")
+        elif marginal:
+            fix = (f"set risk.dynamic_samples >= {n_days} (now {n_seq}), or use fewer "
+                   "training days (risk.static_samples)")
+        else:  # the confident half holds out a fifth of the sequences
+            fix = (f"set risk.dynamic_samples >= {5 * held_d.size} (now {n_seq}: a fifth is "
+                   "held out for the calibration days), or use fewer training days "
+                   "(risk.static_samples)")
+        raise ConfigError(
+            f"{where}, and scores each on held-out EV disturbance sequences of its own, but "
+            f"there are {have} for them: {fix}")
+
+
 def fold_splits(data: ScenarioData, parts: list[np.ndarray], seq_parts: list[np.ndarray],
                 max_w: int) -> list[_Split]:
     """Per fold (held-out days ``parts[f]``, held-out sequences ``seq_parts[f]``): the data
@@ -489,6 +516,8 @@ def calibrate_knob(
                  f"(beta^n <= 1 - confidence); {n_days} training days give {n_cal} (half "
                  f"calibrate, half plan): only the support certifies, so the plan is the box. "
                  f"{2 * need} training days or guarantee = 'marginal' would allow more")
+    _check_sequences(parts, seq_parts, max_w_per_fold, marginal=marginal, n_seq=n_seq,
+                     n_days=n_days)
     splits = fold_splits(data, parts, seq_parts, max_w_per_fold)
     # the candidates are fixed before any calibration day is scored: for the confident
     # split from the fit days alone (Learn then Test needs an order set in advance)
