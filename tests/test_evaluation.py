@@ -306,6 +306,7 @@ def test_evaluate_equals_plain_realisations(result) -> None:
     for loop, data in cases:
         rel = evaluate(loop, data, tests=250, rounds=2, rng=np.random.default_rng(12),
                        chunk=100)
+        assert rel.n_test_days == np.asarray(data.pv_errors_test).shape[0]  # what it stands on
         rng = np.random.default_rng(12)
         ok: dict[str, list[float]] = {}
         worst: dict[str, float] = {}

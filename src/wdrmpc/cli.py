@@ -417,6 +417,8 @@ def _summary_table(s: RunSummary) -> Any:
             table.add_row(f"reliability {key}", f"{value:.4f}")
     table.add_row("reliability joint, 95 % interval", f"+/- {rel.ci95['joint']:.4f}")
     table.add_row("tests x rounds", f"{s.n_tests} x {rel.n_rounds}")
+    if rel.n_test_days:  # the PV errors of every test are one of these days
+        table.add_row("held-out PV days", str(rel.n_test_days))
     ac = s.ac
     if ac is not None and ac.failed:
         table.add_row("AC check", "failed (summary.json: ac.error)")

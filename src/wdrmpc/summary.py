@@ -275,6 +275,9 @@ class ReliabilitySection(_Section):
     max_violation: Mapping[str, float]
     n_tests: int
     n_rounds: int
+    #: the held-out PV days the tests resample (the PV families' independent draws);
+    #: absent in files from before it
+    n_test_days: IfSet[int] = None
     #: per family and ``joint``: share of realisations violating it in each applied slot
     violated_per_slot: IfSet[Mapping[str, Sequence[float]]] = None
     #: per device family: each element and the share of realisations violating it

@@ -84,6 +84,9 @@ class Reliability:
     max_violation: dict[str, float]
     n_tests: int
     n_rounds: int
+    #: the held-out PV days the test draws resample: the PV families' (and the joint)
+    #: independent draws, whatever ``n_tests`` (0 where unknown)
+    n_test_days: int = 0
     #: per family and ``joint``: the share of realisations violating it in each applied
     #: slot (the SoC at the slot's end), ``(Tl,)`` each
     per_slot: dict[str, np.ndarray] | None = None
@@ -99,6 +102,7 @@ class Reliability:
             "max_violation": {k: float(v) for k, v in self.max_violation.items()},
             "n_tests": self.n_tests,
             "n_rounds": self.n_rounds,
+            "n_test_days": self.n_test_days,
         }
         if self.per_slot is not None:
             out["violated_per_slot"] = {k: [float(x) for x in v]
@@ -277,7 +281,7 @@ def evaluate(
         for k, v in arrays.items():
             ci[k] = max(ci[k], float(1.96 * v.std(ddof=1) / np.sqrt(rounds)))
     return Reliability(rates=rates, ci95=ci, per_round=arrays, max_violation=worst,
-                       n_tests=tests, n_rounds=rounds,
+                       n_tests=tests, n_rounds=rounds, n_test_days=n_days,
                        per_slot={k: v / n_total for k, v in per_slot.items()},
                        per_element={f.name: _element_shares(loop, f, per_element[f.name],
                                                             n_total) for f in devices})
