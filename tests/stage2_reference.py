@@ -224,14 +224,14 @@ def reference_stage2(
     lines = n - 1
     node = network.node_indices
     gens, stations = config.generators, config.stations
-    gen_nodes = np.asarray(node([g.bus for g in gens]), dtype=int)
+    unit_nodes = np.asarray(node([g.bus for g in gens]), dtype=int)
     pv_nodes = np.asarray(node([p.bus for p in config.pv]), dtype=int)
     st_nodes = np.asarray(node([s.bus for s in stations]), dtype=int)
     cut = curtailable(config)
     cut_nodes = pv_nodes[cut]
-    rule_nodes = np.concatenate([gen_nodes, cut_nodes] + (
+    rule_nodes = np.concatenate([unit_nodes, cut_nodes] + (
         [[0]] if grid.substation_in_decision_rule else [])).astype(int)
-    g_n, s_n, a_n, c_n = gen_nodes.size, st_nodes.size, rule_nodes.size, len(cut)
+    g_n, s_n, a_n, c_n = unit_nodes.size, st_nodes.size, rule_nodes.size, len(cut)
     at = lambda nodes: np.eye(n)[:, nodes]  # noqa: E731  (n, units) placement
     # incidence of the flows: + at the node a line feeds, - at its parent
     inc = np.zeros((n, lines))
@@ -270,9 +270,9 @@ def reference_stage2(
         if s_n:
             p_net = p_net + at(st_nodes) @ data.ev_demand_pred_mw[t]
         root = np.eye(n)[:, [0]]
-        cons += [inc @ pl + root @ p0 + at(gen_nodes) @ pg - at(st_nodes) @ pb
+        cons += [inc @ pl + root @ p0 + at(unit_nodes) @ pg - at(st_nodes) @ pb
                  - at(cut_nodes) @ curt == p_net,
-                 inc @ ql + root @ q0 + at(gen_nodes) @ qg == q_load * mult,
+                 inc @ ql + root @ q0 + at(unit_nodes) @ qg == q_load * mult,
                  v == grid.v0_pu - path[:, 1:].T @ (cp.multiply(r_line, pl)
                                                     + cp.multiply(x_line, ql))]
         bound = None

@@ -43,8 +43,8 @@ def test_plan_satisfies_lindistflow_balance(net38) -> None:
         assert period.status.value == "optimal"
         p = -spec.p_load_mw * spec.demand_multiplier[t]
         q = -spec.q_load_mvar * spec.demand_multiplier[t]
-        np.add.at(p, spec.gen_nodes, loop.pg[t])
-        np.add.at(q, spec.gen_nodes, loop.qg[t])
+        np.add.at(p, spec.unit_nodes, loop.pg[t])
+        np.add.at(q, spec.unit_nodes, loop.qg[t])
         np.add.at(p, spec.pv_nodes, spec.pv_forecast_mw[t])
         np.subtract.at(p, spec.station_nodes, spec.ev_demand_pred_mw[t] + loop.pb[t])
         # the substation balances the rest (LinDistFlow is lossless)

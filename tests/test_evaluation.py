@@ -55,11 +55,11 @@ def _plain(loop, data, w, xi):
                 cut.size)])
             assert g_lo.size == pg.size == dg + cut.size
             p = -spec.p_load_mw * spec.demand_multiplier[t]
-            np.add.at(p, spec.gen_nodes, pg)
+            np.add.at(p, spec.unit_nodes, pg)
             np.add.at(p, spec.pv_nodes, spec.pv_forecast_mw[t] + xi[i, t])
             np.subtract.at(p, spec.station_nodes, spec.ev_demand_pred_mw[t] + pb)
             q = -spec.q_load_mvar * spec.demand_multiplier[t]
-            np.add.at(q, spec.gen_nodes, loop.qg[t])
+            np.add.at(q, spec.unit_nodes, loop.qg[t])
             p0 = -p.sum()
             net = data["net"].with_loads(spec.p_load_mw, spec.q_load_mvar)
             v = lindistflow(net, p, q, v0=spec.v0_pu)[1:]
@@ -157,10 +157,10 @@ def _random_feeder_loop(result, seed: int = 11, n: int = 80):
         bus_ids=np.arange(n), parent=parent, r=np.r_[0.0, rng.uniform(1e-3, 2e-2, n - 1)],
         x=np.r_[0.0, rng.uniform(1e-3, 2e-2, n - 1)], p_load=rng.uniform(0, 0.05, n),
         q_load=rng.uniform(0, 0.02, n), base_kv=12.66, base_mva=10.0, name="random")
-    g, s = spec.gen_nodes.size, spec.station_nodes.size
+    g, s = spec.unit_nodes.size, spec.station_nodes.size
     # units on the first half of the nodes only: the second half's laterals share rows
     nodes = rng.choice(np.arange(1, n // 2), size=g + s + 12, replace=False)
-    gen_nodes, st_nodes, pv_nodes = nodes[:g], nodes[g:g + s], nodes[g + s:]
+    unit_nodes, st_nodes, pv_nodes = nodes[:g], nodes[g:g + s], nodes[g + s:]
     pv_nodes[1] = pv_nodes[0]  # two units on one node
     r_pv = pv_nodes.size
     profile = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 4, 5])  # 3, 4: own; 5: no error
@@ -174,18 +174,20 @@ def _random_feeder_loop(result, seed: int = 11, n: int = 80):
     m_r, m_x = net.voltage_sensitivity_to(cols, spec.v0_pu)
     spec2 = dataclasses.replace(
         spec, grid=TreeGrid.from_network(net), p_load_mw=np.asarray(net.p_load),
-        q_load_mvar=np.asarray(net.q_load), gen_nodes=gen_nodes, pv_nodes=pv_nodes,
+        q_load_mvar=np.asarray(net.q_load), pv_nodes=pv_nodes,
+        dgs=dataclasses.replace(spec.dgs, nodes=unit_nodes[:spec.n_dg]),
         station_nodes=st_nodes, pv_forecast_mw=np.abs(rng.normal(0.1, 0.05, (h, r_pv))),
         sensitivity_nodes=cols, sensitivity_pu_per_mw=m_r, sensitivity_x_pu_per_mvar=m_x,
         shunt_p_mw=None,
         shunt_q_mvar=None, demand_multiplier=np.asarray(spec.demand_multiplier))
+    unit_nodes = spec2.unit_nodes  # the DGs at random nodes, the curtailment at its PV
     tl = loop.pg.shape[0]
     p = -spec2.load_p_mw[:tl].copy()
-    np.add.at(p.T, gen_nodes, loop.pg.T)
+    np.add.at(p.T, unit_nodes, loop.pg.T)
     np.add.at(p.T, pv_nodes, spec2.pv_forecast_mw[:tl].T)
     np.subtract.at(p.T, st_nodes, (spec2.ev_demand_pred_mw[:tl] + loop.pb).T)
     q = -spec2.load_q_mvar[:tl].copy()
-    np.add.at(q.T, gen_nodes, loop.qg.T)
+    np.add.at(q.T, unit_nodes, loop.qg.T)
     v = lindistflow(net, p, q, v0=spec2.v0_pu)
     # limits just outside the nominal range: PV errors and the feedback push over them
     spec2 = dataclasses.replace(spec2, v_min_pu=float(v[:, 1:].min()) - 0.0005,
@@ -402,7 +404,7 @@ def test_a_curtailment_beyond_production_is_a_curtailment_violation() -> None:
     assert plain["curtailment"][0] == pytest.approx(0.0, abs=1e-7)
     # with no PV, s = -sum(forecast) and every participant's realised share follows; the
     # curtailment units' realised curtailment c + alpha s can only be 0
-    alpha_c = loop.alpha[:, spec.n_dg:spec.gen_nodes.size]
+    alpha_c = loop.alpha[:, spec.n_dg:spec.unit_nodes.size]
     s = xi[1].sum(axis=1)[:, None]
     want = np.maximum(curtailed + alpha_c * s, 0.0).max()
     assert plain["curtailment"][1] >= want - 1e-9  # the curtailment family, not the DGs'

@@ -32,7 +32,7 @@ class _Grid:
     n_nodes: int = 6
     n_dg: int = 2
     n_curtailment: int = 0
-    gen_nodes: np.ndarray = dataclasses.field(default_factory=lambda: np.array([1, 2]))
+    unit_nodes: np.ndarray = dataclasses.field(default_factory=lambda: np.array([1, 2]))
     station_nodes: np.ndarray = dataclasses.field(default_factory=lambda: np.array([3]))
     unbalance_nodes: np.ndarray = dataclasses.field(
         default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -44,7 +44,7 @@ class _Grid:
 def test_every_family_is_a_rate_of_the_summary_and_a_documented_key() -> None:
     fields = {f.name for f in dataclasses.fields(ReliabilitySection)}
     not_rates = {"joint", "ci95", "max_violation", "n_tests", "n_rounds", "violated_per_slot",
-                 "violated_per_element", "in_sample_joint"}
+                 "violated_per_element", "in_sample_joint", "n_test_days"}
     assert set(families.names()) == fields - not_rates  # no rate without a family
     assert len(set(families.names())) == len(families.REGISTRY)
     doc = DOC.read_text(encoding="utf-8")

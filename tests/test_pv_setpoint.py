@@ -37,7 +37,7 @@ def test_a_setpoint_has_no_share_and_keeps_its_margin(per_row) -> None:
     loop = per_row.loop
     spec, cfg = loop.spec, loop.config
     assert list(spec.firm_pv) == list(FIRM)
-    g = spec.firm_gens
+    g = spec.firm_units
     assert np.all(loop.alpha[:, g] == 0.0)
     assert loop.alpha[:, : spec.n_dg].sum() > 0  # the others still share the error
     # the curtailment keeps sup CVaR(-xi_r) of the unit's own error, by another code path
@@ -64,7 +64,7 @@ def test_a_setpoint_units_error_stays_at_the_unit(per_row) -> None:
     loop = per_row.loop
     spec = loop.spec
     tl = loop.pg.shape[0]
-    g = spec.firm_gens
+    g = spec.firm_units
     w = np.zeros((3, tl, len(loop.config.stations)))
     xi = np.zeros((3, tl, spec.pv_nodes.size))
     curtailed = -loop.pg[:, g]  # (Tl, 2)
@@ -95,4 +95,4 @@ def test_the_joint_target_calibrates_the_setpoint_rows() -> None:
     s = r.summary
     assert not s.periods.soft
     assert s.risk.estimate_joint >= s.risk.beta
-    assert np.all(r.loop.alpha[:, r.loop.spec.firm_gens] == 0.0)
+    assert np.all(r.loop.alpha[:, r.loop.spec.firm_units] == 0.0)

@@ -179,7 +179,7 @@ def test_substation_in_the_decision_rule_matches() -> None:
     for t0 in range(cfg.time.periods):
         res = model.solve(t0, soc)
         ref = reference_stage2(cfg, net, data, sets, t0, soc, feedback=s1)
-        assert ref.first["alpha"].size == spec.gen_nodes.size + 1
+        assert ref.first["alpha"].size == spec.unit_nodes.size + 1
         assert _rel(res.objective, ref.objective) <= REL_TOL
         soc = res.applied["soc_next"]
 
@@ -197,7 +197,7 @@ def test_curtailment_and_substation_margins_match_on_high_pv() -> None:
     s1 = run_stage1(cfg, data)
     spec = feedback_margins(build_spec(cfg, net, data, s1.sets), s1)
     assert spec.curtail_pv.size == len(cfg.pv)
-    assert spec.n_margin == spec.gen_nodes.size + 1
+    assert spec.n_margin == spec.unit_nodes.size + 1
     model = Stage2Model(spec, build_dr(cfg, spec, data))
     soc = np.array([s.soc_init_mwh for s in cfg.stations])
     for t0 in range(cfg.time.periods):

@@ -82,8 +82,8 @@ def test_plan_voltages_of_every_node_are_lindistflow_of_the_plan() -> None:
         plan = period.plan
         p = -np.asarray(spec.load_p_mw[t], dtype=float).copy()
         q = -np.asarray(spec.load_q_mvar[t], dtype=float).copy()
-        np.add.at(p, spec.gen_nodes, plan["pg"][0])
-        np.add.at(q, spec.gen_nodes, plan["qg"][0])
+        np.add.at(p, spec.unit_nodes, plan["pg"][0])
+        np.add.at(q, spec.unit_nodes, plan["qg"][0])
         np.add.at(p, spec.pv_nodes, spec.pv_forecast_mw[t])
         np.subtract.at(p, spec.station_nodes, spec.ev_demand_pred_mw[t] + plan["pb"][0])
         expect = lindistflow(net.with_loads(np.zeros(net.n_nodes), np.zeros(net.n_nodes)),
@@ -106,13 +106,13 @@ def test_decision_range_contains_every_sampled_decision() -> None:
     lo, hi = decision_voltage_range(spec)  # type: ignore[arg-type]
     vc = constant_voltages(spec)  # type: ignore[arg-type]
     rng = np.random.default_rng(3)
-    mr_g = spec.sensitivity_to(spec.gen_nodes)  # type: ignore[attr-defined]
-    mx_g = spec.sensitivity_to(spec.gen_nodes, reactive=True)  # type: ignore[attr-defined]
+    mr_g = spec.sensitivity_to(spec.unit_nodes)  # type: ignore[attr-defined]
+    mx_g = spec.sensitivity_to(spec.unit_nodes, reactive=True)  # type: ignore[attr-defined]
     mr_s = spec.sensitivity_to(spec.station_nodes)  # type: ignore[attr-defined]
     for _ in range(200):
         t = int(rng.integers(0, spec.n_slots))  # type: ignore[attr-defined]
-        pg = rng.uniform(spec.gen_p_min_mw, spec.gen_p_max_mw)  # type: ignore[attr-defined]
-        qg = rng.uniform(spec.gen_q_min_mvar, spec.gen_q_max_mvar)  # type: ignore[attr-defined]
+        pg = rng.uniform(spec.unit_p_min_mw, spec.unit_p_max_mw)  # type: ignore[attr-defined]
+        qg = rng.uniform(spec.unit_q_min_mvar, spec.unit_q_max_mvar)  # type: ignore[attr-defined]
         pb = rng.uniform(spec.pb_lo_mw[t], spec.pb_hi_mw[t])  # type: ignore[attr-defined]
         v = vc[t] + mr_g @ pg + mx_g @ qg - mr_s @ pb
         assert np.all(v >= lo[t] - 1e-12)
@@ -144,7 +144,7 @@ def test_dominance_keeps_the_node_nearest_to_the_limit() -> None:
     net = Network.from_arrays(np.arange(1, n + 1), [-1, 0, 1, 2, 3, 4], np.r_[0, [0.02] * 5],
                               np.r_[0, [0.01] * 5], [0, 0, .5, .5, .5, .5], [0, 0, .1, .1, .1, .1],
                               base_kv=12.66, base_mva=10.0)
-    from wdrmpc.mpc import PlanBounds, Stage2Spec, TreeGrid
+    from wdrmpc.mpc import DGUnits, PlanBounds, Stage2Spec, TreeGrid
 
     nodes = np.array([0, 1])
     m_r, m_x = net.voltage_sensitivity_to(nodes)
@@ -152,8 +152,8 @@ def test_dominance_keeps_the_node_nearest_to_the_limit() -> None:
     spec = Stage2Spec(
         grid=TreeGrid.from_network(net), v0_pu=1.0,
         v_min_pu=0.99, v_max_pu=1.1, p_load_mw=net.p_load, q_load_mvar=net.q_load,
-        gen_nodes=np.array([1]), gen_p_min_mw=np.zeros(1), gen_p_max_mw=np.ones(1),
-        gen_q_min_mvar=-np.ones(1), gen_q_max_mvar=np.ones(1), gen_cost_per_mwh=np.ones(1),
+        dgs=DGUnits(nodes=np.array([1]), p_min_mw=np.zeros(1), p_max_mw=np.ones(1),
+                    q_min_mvar=-np.ones(1), q_max_mvar=np.ones(1), cost_per_mwh=np.ones(1)),
         substation_in_rule=False, substation_cost_per_mwh=1.0, substation_p_min_mw=0.0,
         substation_p_max_mw=10.0, pv_nodes=np.array([1]),
         station_nodes=np.zeros(0, dtype=np.int64), degradation_cost_per_mwh=np.zeros(0),
@@ -162,7 +162,7 @@ def test_dominance_keeps_the_node_nearest_to_the_limit() -> None:
         soc_lo_mwh=np.zeros((h + 1, 0)), soc_hi_mwh=np.zeros((h + 1, 0)),
         pb_lo_mw=np.zeros((h, 0)), pb_hi_mw=np.zeros((h, 0)),
         sensitivity_nodes=nodes, sensitivity_pu_per_mw=m_r, sensitivity_x_pu_per_mvar=m_x,
-        bounds=PlanBounds.constant(h, n, gen_lo_mw=np.zeros(1), gen_hi_mw=np.ones(1),
+        bounds=PlanBounds.constant(h, n, unit_lo_mw=np.zeros(1), unit_hi_mw=np.ones(1),
                                    p0_lo_mw=0.0, p0_hi_mw=10.0, v_lo_pu=0.99, v_hi_pu=1.1),
     )
     sup = (np.full((h, 1), -0.2), np.full((h, 1), 0.2))

@@ -147,7 +147,7 @@ def reactive_injections(loop: ClosedLoop) -> np.ndarray:
     qg = np.asarray(loop.qg, dtype=float)
     tl = qg.shape[0]
     q = -np.asarray(spec.load_q_mvar)[:tl]
-    np.add.at(q.T, np.asarray(spec.gen_nodes), qg.T)
+    np.add.at(q.T, np.asarray(spec.unit_nodes), qg.T)
     q[:, 0] = 0.0
     return q
 

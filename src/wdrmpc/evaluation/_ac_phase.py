@@ -48,7 +48,7 @@ _CHUNK_VALUES = 2**24
 def _device_columns(spec: Stage2Spec) -> tuple[np.ndarray, np.ndarray, Any]:
     """The spec nodes with devices, the phase nodes their power reaches, and the
     ``(phase nodes, device nodes)`` spread between them."""
-    dev = np.unique(np.concatenate([spec.gen_nodes, spec.pv_nodes, spec.station_nodes])
+    dev = np.unique(np.concatenate([spec.unit_nodes, spec.pv_nodes, spec.station_nodes])
                     .astype(np.int64))
     dev = dev[dev > 0]
     assert spec.phases is not None  # a three-phase run's spec

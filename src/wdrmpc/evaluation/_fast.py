@@ -243,10 +243,10 @@ def fold_violations(
     lim = device_limits(loop)
     a_cl = np.asarray(stage1.a_cl, dtype=float).reshape(-1, 1)
     gain = np.asarray(stage1.gain, dtype=float).reshape(-1, 1)
-    g_lims = spec.gen_limits()
+    g_lims = spec.unit_limits()
     g_lo_all, g_hi_all = g_lims[0][:tl], g_lims[1][:tl]  # (Tl, G)
     cut, n_dg = spec.curtail_pv, spec.n_dg
-    firm, firm_g = spec.firm_pv, spec.firm_gens
+    firm, firm_g = spec.firm_pv, spec.firm_units
     pv_f = spec.pv_forecast_mw[:tl]
     n_p, n_st = fold.refs.size, w.shape[2]
     # dV of a group = [W_res, -W_rule alpha(t), -W_st] @ [u; s; K e], per slot

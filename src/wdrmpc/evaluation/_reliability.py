@@ -151,14 +151,14 @@ def realise(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray) -> Realisations:
     v += v_nom[None]
     p_inj = _injections(loop, xi, fb, alpha, s)
     p0 = loop.p0[None] - (1.0 - alpha[None, :, : pg.shape[1]].sum(axis=2)) * s + fb.sum(axis=2)
-    lo = np.broadcast_to(spec.gen_limits()[0][:tl], pg_real.shape).copy()
+    lo = np.broadcast_to(spec.unit_limits()[0][:tl], pg_real.shape).copy()
     cut = spec.curtail_pv
     if cut.size:
         lo[:, :, spec.n_dg:] = -np.maximum(spec.pv_forecast_mw[None, :tl, cut] + xi[:, :, cut],
                                            0.0)
-    hi = np.broadcast_to(spec.gen_limits()[1][:tl], pg_real.shape).copy()
+    hi = np.broadcast_to(spec.unit_limits()[1][:tl], pg_real.shape).copy()
     if spec.firm_pv.size:
-        hi[:, :, spec.firm_gens] = np.minimum(own[:, :, spec.firm_pv], 0.0)
+        hi[:, :, spec.firm_units] = np.minimum(own[:, :, spec.firm_pv], 0.0)
     return Realisations(soc=soc, pb=pb, pg=pg_real, v=v, p_inj=p_inj, p0=p0, pg_min=lo,
                         pg_max=hi)
 
@@ -171,13 +171,13 @@ def _injections(
     tl = pg.shape[0]
     n = xi.shape[0]
     base = -spec.load_p_mw[:tl]  # (Tl, nodes)
-    np.add.at(base.T, spec.gen_nodes, pg.T)
+    np.add.at(base.T, spec.unit_nodes, pg.T)
     np.add.at(base.T, spec.pv_nodes, spec.pv_forecast_mw[:tl].T)
     np.subtract.at(base.T, spec.station_nodes, (spec.ev_demand_pred_mw[:tl] + pb).T)
     out = np.broadcast_to(base, (n, *base.shape)).copy()
     out[:, :, spec.pv_nodes] += xi
-    g = spec.gen_nodes.size
-    out[:, :, spec.gen_nodes] -= alpha[None, :, :g] * s[:, :, None]
+    g = spec.unit_nodes.size
+    out[:, :, spec.unit_nodes] -= alpha[None, :, :g] * s[:, :, None]
     out[:, :, spec.station_nodes] -= fb
     return out
 

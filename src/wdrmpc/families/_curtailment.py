@@ -13,7 +13,7 @@ CURTAILMENT = Family(
                 "curtailment at most the PV forecast (with DR-CVaR margin)"),
     element="PV unit at bus",
     device=lambda s: (s.pg[s.n_dg:], s.pg_lo[s.n_dg:], s.pg_hi[s.n_dg:]),
-    units=lambda grid: np.asarray(grid.gen_nodes)[grid.n_dg:],
+    units=lambda grid: np.asarray(grid.unit_nodes)[grid.n_dg:],
     present=lambda grid: grid.n_curtailment > 0,
 )
 

@@ -12,7 +12,7 @@ GENERATOR = Family(
                 "generator lower limit (with DR-CVaR margin)"),
     element="generator at bus",
     device=lambda s: (s.pg[:s.n_dg], s.pg_lo[:s.n_dg], s.pg_hi[:s.n_dg]),
-    units=lambda grid: np.asarray(grid.gen_nodes)[:grid.n_dg],
+    units=lambda grid: np.asarray(grid.unit_nodes)[:grid.n_dg],
 )
 
 __all__ = ["GENERATOR"]

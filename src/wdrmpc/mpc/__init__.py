@@ -29,7 +29,7 @@ from wdrmpc.mpc._prepare import (
 )
 from wdrmpc.mpc._result import PeriodResult, PeriodStatus, Violation
 from wdrmpc.mpc._rows import MarginCap, ScreenedRows, constant_voltages, voltage_rows
-from wdrmpc.mpc._spec import PlanBounds, Stage2Spec, cost_parts
+from wdrmpc.mpc._spec import Curtailment, DGUnits, PlanBounds, Stage2Spec, cost_parts
 
 __all__ = [
     "Prepared",
@@ -47,6 +47,8 @@ __all__ = [
     "MarginCap",
     "build_level_dr",
     "level_grid",
+    "Curtailment",
+    "DGUnits",
     "DRTerms",
     "GridModel",
     "HIGHS_OPTIONS",

@@ -140,7 +140,7 @@ class Sensitivities(Protocol):
     (:meth:`~wdrmpc.mpc.Stage2Spec.sensitivity_to`)."""
 
     @property
-    def gen_nodes(self) -> np.ndarray: ...
+    def unit_nodes(self) -> np.ndarray: ...
     @property
     def station_nodes(self) -> np.ndarray: ...
     @property
@@ -229,8 +229,8 @@ class TreeGrid:
             rows_f, flows = r(kind), c(flow)
             trip.add(rows_f, flows, 1.0)
             trip.add(rows_f[tpar[inner] - 1], flows[inner], -1.0)
-        for nodes, kind, gen_col, sign in ((sens.gen_nodes, "flow_p", "pg", 1.0),
-                                           (sens.gen_nodes, "flow_q", "qg", 1.0),
+        for nodes, kind, gen_col, sign in ((sens.unit_nodes, "flow_p", "pg", 1.0),
+                                           (sens.unit_nodes, "flow_q", "qg", 1.0),
                                            (sens.station_nodes, "flow_p", "pb", -1.0)):
             pos = tree.position(nodes)
             at = pos > 0  # a unit at the root moves no voltage

@@ -24,7 +24,7 @@ class StepLayout:
     """
 
     def __init__(self, spec: Stage2Spec, dr: DRTerms, tree: ReducedTree) -> None:
-        g, nm = spec.gen_nodes.size, spec.n_margin
+        g, nm = spec.unit_nodes.size, spec.n_margin
         a, s = spec.rule_nodes.size, spec.station_nodes.size
         lines = spec.row_nodes.size
         n_v = tree.nodes.size - 1  # a voltage column per non-root LP node

@@ -92,7 +92,7 @@ class Stage2Model:
         self.dr: DRTerms = dr if dr is not None else NoDR()
         self.margins = dr is not None
         self.tc = spec.horizon
-        keys = np.concatenate([spec.gen_nodes, spec.station_nodes, spec.row_nodes])
+        keys = np.concatenate([spec.unit_nodes, spec.station_nodes, spec.row_nodes])
         # the nodes with voltage columns: a reduced tree with its flows (LinDistFlow), or
         # the keys alone, their voltages sensitivity rows (LinDist3Flow; mpc._grid)
         self.tree = spec.grid.lp_nodes(keys)
@@ -107,7 +107,7 @@ class Stage2Model:
         self._dr_pos = [self.lp.positions(e.rows, e.cols) for e in self._dr_patterns]
         self._set_static_bounds()
         self._p_rhs, self._q_rhs, self._volt_rhs = self._balance_rhs()
-        self._limits = (*spec.gen_limits(), *spec.margin_limits())
+        self._limits = (*spec.unit_limits(), *spec.margin_limits())
         self.highs = quiet_highs()
         self.highs.setOptionValue("output_flag", False)
         self.highs.setOptionValue("time_limit", float(time_limit_s))
@@ -155,7 +155,7 @@ class Stage2Model:
             for kind, gen, sub in (("bal_p", "pg", "p0"), ("bal_q", "qg", "q0")):
                 row = r(kind)[0]
                 trip.add([row], c(sub), 1.0)
-                trip.add(np.full(spec.gen_nodes.size, row), c(gen), 1.0)
+                trip.add(np.full(spec.unit_nodes.size, row), c(gen), 1.0)
             if spec.station_nodes.size:
                 trip.add(np.full(spec.station_nodes.size, r("bal_p")[0]), c("pb"), -1.0)
             rv, v = r("volt"), c("v")
@@ -178,7 +178,7 @@ class Stage2Model:
             trip.add(r("v_lo"), c("s_vl"), 1.0)
             # generator margins: pg + uG - s_gu <= pmax ; pg - dG + s_gl >= pmin (and the
             # substation's import p0 in the last row when it takes part in the rule)
-            n_g = spec.gen_nodes.size
+            n_g = spec.unit_nodes.size
             for kind, margin, slack, sign in (("g_up", "uG", "s_gu", 1.0),
                                               ("g_lo", "dG", "s_gl", -1.0)):
                 trip.add(r(kind)[:n_g], c("pg"), 1.0)
@@ -216,11 +216,11 @@ class Stage2Model:
         for k in range(self.tc):
             c = lambda name, k=k: lay.c(k, name)  # noqa: E731
             r = lambda name, k=k: lay.r(k, name)  # noqa: E731
-            lp.col_lower[c("qg")] = spec.gen_q_min_mvar
-            lp.col_upper[c("qg")] = spec.gen_q_max_mvar
+            lp.col_lower[c("qg")] = spec.unit_q_min_mvar
+            lp.col_upper[c("qg")] = spec.unit_q_max_mvar
             lp.col_lower[c("alpha")] = 0.0
             lp.col_upper[c("alpha")] = 1.0
-            lp.col_upper[c("alpha")[spec.firm_gens]] = 0.0  # a setpoint has no share
+            lp.col_upper[c("alpha")[spec.firm_units]] = 0.0  # a setpoint has no share
             lp.col_lower[c("p0")] = spec.substation_p_min_mw
             lp.col_upper[c("p0")] = spec.substation_p_max_mw
             lp.col_lower[c("pb_abs")] = 0.0
@@ -232,7 +232,7 @@ class Stage2Model:
                 lp.col_lower[c(name)] = 0.0
                 lp.col_upper[c(name)] = 0.0
                 lp.cost[c(name)] = pinf
-            lp.cost[c("pg")] = spec.gen_cost_per_mwh * spec.dt_h
+            lp.cost[c("pg")] = spec.unit_cost_per_mwh * spec.dt_h
             lp.cost[c("p0")] = spec.substation_cost_per_mwh * spec.dt_h
             lp.cost[c("pb_abs")] = spec.degradation_cost_per_mwh * spec.dt_h
             for name in ("flow_p", "flow_q", "volt", "flow_a", "m_rec", "soc_dyn", "soc_link",
@@ -282,7 +282,7 @@ class Stage2Model:
                              "new Stage2Model for other rows")
         self.spec = spec
         self._p_rhs, self._q_rhs, self._volt_rhs = self._balance_rhs()
-        self._limits = (*spec.gen_limits(), *spec.margin_limits())
+        self._limits = (*spec.unit_limits(), *spec.margin_limits())
         self._block_slot[:] = -1
         self._couple_done = False
 

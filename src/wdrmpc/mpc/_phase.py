@@ -142,8 +142,8 @@ def add_sensitivity_entries(
         r, c = np.nonzero(m)
         trip.add(rows[r], cols[c], sign * m[r, c])
 
-    add(volt_rows, pg, spec.sensitivity_to(spec.gen_nodes)[nodes], -1.0)
-    add(volt_rows, qg, spec.sensitivity_to(spec.gen_nodes, reactive=True)[nodes], -1.0)
+    add(volt_rows, pg, spec.sensitivity_to(spec.unit_nodes)[nodes], -1.0)
+    add(volt_rows, qg, spec.sensitivity_to(spec.unit_nodes, reactive=True)[nodes], -1.0)
     add(volt_rows, pb, spec.sensitivity_to(spec.station_nodes)[nodes], 1.0)
     if m_rows is not None:
         add(m_rows, alpha, spec.sensitivity_to(spec.rule_nodes)[nodes], -1.0)

@@ -43,7 +43,7 @@ from wdrmpc.mpc._dr import DRTerms, PerSampleDR, build_projected_dr, per_sample_
 from wdrmpc.mpc._model import Stage2Model
 from wdrmpc.mpc._phase_view import GridSource, feedback_voltage_shift, grid_source
 from wdrmpc.mpc._rows import MarginCap, voltage_rows
-from wdrmpc.mpc._spec import PlanBounds, Stage2Spec
+from wdrmpc.mpc._spec import Curtailment, DGUnits, PlanBounds, Stage2Spec
 from wdrmpc.tube import Stage1Result, TightenedSets, compute_stage1
 
 if TYPE_CHECKING:
@@ -105,9 +105,9 @@ def build_spec(
     grid_model = net.grid
     # the plan's limits per slot: the curtailment units' follow the forecast, [-forecast(t), 0]
     bounds = PlanBounds(
-        gen_lo_mw=np.hstack([np.broadcast_to([g.p_min_mw for g in gens], (n_slots, dg)),
+        unit_lo_mw=np.hstack([np.broadcast_to([g.p_min_mw for g in gens], (n_slots, dg)),
                              -forecast[:, cut]]),
-        gen_hi_mw=np.hstack([np.broadcast_to([g.p_max_mw for g in gens], (n_slots, dg)),
+        unit_hi_mw=np.hstack([np.broadcast_to([g.p_max_mw for g in gens], (n_slots, dg)),
                              np.zeros((n_slots, cut.size))]),
         p0_lo_mw=np.full(n_slots, float(grid.substation_p_min_mw)),
         p0_hi_mw=np.full(n_slots, float(grid.substation_p_max_mw)),
@@ -116,7 +116,6 @@ def build_spec(
         v_hi_pu=np.full((n_slots, grid_model.n_nodes - 1),
                         grid.v_max_pu - grid.voltage_margin_pu))
     cut_units = [config.pv[i] for i in cut]
-    zeros = [0.0] * cut.size
     firm = np.array([i for i in cut if config.pv[i].control is PVControl.SETPOINT], dtype=np.int64)
     spec = Stage2Spec(
         grid=grid_model,
@@ -125,16 +124,16 @@ def build_spec(
         v_max_pu=grid.v_max_pu,
         p_load_mw=np.asarray(net.p_load) * grid.load_scale,
         q_load_mvar=np.asarray(net.q_load) * grid.load_scale,
-        gen_nodes=np.asarray(node([*gens, *cut_units]),
-                             dtype=np.int64),
-        gen_p_min_mw=np.array([g.p_min_mw for g in gens] + [-p.rating_mw for p in cut_units]),
-        gen_p_max_mw=np.array([g.p_max_mw for g in gens] + zeros),
-        gen_q_min_mvar=np.array([g.q_min_mvar for g in gens] + zeros),
-        gen_q_max_mvar=np.array([g.q_max_mvar for g in gens] + zeros),
-        gen_cost_per_mwh=np.array([g.cost_per_mwh for g in gens]
-                                  + [-p.curtailment_cost_per_mwh for p in cut_units]),
-        curtail_pv=cut,
-        firm_pv=firm,
+        dgs=DGUnits(nodes=np.asarray(node(gens), dtype=np.int64),
+                    p_min_mw=np.array([g.p_min_mw for g in gens], dtype=float),
+                    p_max_mw=np.array([g.p_max_mw for g in gens], dtype=float),
+                    q_min_mvar=np.array([g.q_min_mvar for g in gens], dtype=float),
+                    q_max_mvar=np.array([g.q_max_mvar for g in gens], dtype=float),
+                    cost_per_mwh=np.array([g.cost_per_mwh for g in gens], dtype=float)),
+        curtailment=Curtailment(
+            pv=cut, rating_mw=np.array([p.rating_mw for p in cut_units], dtype=float),
+            cost_per_mwh=np.array([p.curtailment_cost_per_mwh for p in cut_units], dtype=float),
+            firm=firm),
         bounds=bounds,
         substation_in_rule=grid.substation_in_decision_rule,
         substation_cost_per_mwh=grid.substation_cost_per_mwh,
@@ -193,9 +192,9 @@ def setpoint_limits(spec: Stage2Spec, data: ScenarioData, *, level: float | None
         n, h, f = x.shape
         need = Exact1D(x.reshape(n, h * f), epsilon, -lo.ravel()).value(level).reshape(h, f)
     need = np.clip(need, 0.0, fc)  # at most the forecast: the unit off is always possible
-    hi_g = np.array(spec.bounds.gen_hi_mw, dtype=float)
-    hi_g[:, spec.firm_gens] = -need
-    return dataclasses.replace(spec, bounds=dataclasses.replace(spec.bounds, gen_hi_mw=hi_g))
+    hi_g = np.array(spec.bounds.unit_hi_mw, dtype=float)
+    hi_g[:, spec.firm_units] = -need
+    return dataclasses.replace(spec, bounds=dataclasses.replace(spec.bounds, unit_hi_mw=hi_g))
 
 
 def curtailable_pv(config: ScenarioConfig) -> np.ndarray:

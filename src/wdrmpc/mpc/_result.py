@@ -88,7 +88,7 @@ _SLACK_SIDE = {"s_vu": Side.UPPER, "s_vl": Side.LOWER, "s_gu": Side.UPPER,
 
 def _margin_family(spec: Stage2Spec, i: int) -> Family:
     """The family of margin row ``i``: a DG's, a PV unit's curtailment, the substation."""
-    if i >= spec.gen_nodes.size:
+    if i >= spec.unit_nodes.size:
         return SUBSTATION
     return CURTAILMENT if i >= spec.n_dg else GENERATOR
 
@@ -97,7 +97,7 @@ def describe_violations(spec: Stage2Spec, t0: int, slack: dict[str, np.ndarray]
                         ) -> tuple[Violation, ...]:
     """Every element of a soft period's plan that needed slack, by family."""
     lines = spec.row_nodes  # slack column i of a voltage family is row node i
-    units = np.concatenate([spec.gen_nodes, [0] if spec.substation_in_rule else []])
+    units = np.concatenate([spec.unit_nodes, [0] if spec.substation_in_rule else []])
     unbalance = set(spec.unbalance_nodes.tolist())
     out = []
     for key, values in slack.items():
@@ -126,8 +126,8 @@ class PlanVoltages:
     """The spec's sensitivity columns the LP and the plan's voltages use."""
 
     def __init__(self, spec: Stage2Spec) -> None:
-        self.all_r_gen = spec.sensitivity_to(spec.gen_nodes)[1:]  # (L, G), every non-root
-        self.all_x_gen = spec.sensitivity_to(spec.gen_nodes, reactive=True)[1:]
+        self.all_r_gen = spec.sensitivity_to(spec.unit_nodes)[1:]  # (L, G), every non-root
+        self.all_x_gen = spec.sensitivity_to(spec.unit_nodes, reactive=True)[1:]
         self.all_r_st = spec.sensitivity_to(spec.station_nodes)[1:]
 
     def voltages(self, v_const: np.ndarray, pg: np.ndarray, qg: np.ndarray, pb: np.ndarray

@@ -107,13 +107,13 @@ def decision_voltage_range(spec: Stage2Spec, v_const: np.ndarray | None = None
                            ) -> tuple[np.ndarray, np.ndarray]:
     """``(H, n)`` lowest and highest nominal voltage any decision within its bounds gives."""
     vc = constant_voltages(spec) if v_const is None else v_const
-    mr_g = spec.sensitivity_to(spec.gen_nodes)
-    mx_g = spec.sensitivity_to(spec.gen_nodes, reactive=True)
+    mr_g = spec.sensitivity_to(spec.unit_nodes)
+    mx_g = spec.sensitivity_to(spec.unit_nodes, reactive=True)
     mr_s = spec.sensitivity_to(spec.station_nodes)
     if spec.grid.signed:  # LinDist3Flow couples phases with either sign
         return _signed_range(vc, spec, mr_g, mx_g, mr_s)
-    hi = vc + (mr_g @ spec.gen_p_max_mw + mx_g @ spec.gen_q_max_mvar)[None, :]
-    lo = vc + (mr_g @ spec.gen_p_min_mw + mx_g @ spec.gen_q_min_mvar)[None, :]
+    hi = vc + (mr_g @ spec.unit_p_max_mw + mx_g @ spec.unit_q_max_mvar)[None, :]
+    lo = vc + (mr_g @ spec.unit_p_min_mw + mx_g @ spec.unit_q_min_mvar)[None, :]
     if spec.station_nodes.size:  # a station draws p_b: more charging, lower voltage
         hi = hi - np.asarray(spec.pb_lo_mw) @ mr_s.T
         lo = lo - np.asarray(spec.pb_hi_mw) @ mr_s.T
@@ -126,8 +126,8 @@ def _signed_range(vc: np.ndarray, spec: Stage2Spec, mr_g: np.ndarray, mx_g: np.n
     injection on one phase can lower another's voltage)."""
     lo = vc.copy()
     hi = vc.copy()
-    for m, d_lo, d_hi in ((mr_g, spec.gen_p_min_mw, spec.gen_p_max_mw),
-                          (mx_g, spec.gen_q_min_mvar, spec.gen_q_max_mvar)):
+    for m, d_lo, d_hi in ((mr_g, spec.unit_p_min_mw, spec.unit_p_max_mw),
+                          (mx_g, spec.unit_q_min_mvar, spec.unit_q_max_mvar)):
         pos, neg = np.maximum(m, 0.0), np.minimum(m, 0.0)
         hi += (pos @ d_hi + neg @ d_lo)[None, :]
         lo += (pos @ d_lo + neg @ d_hi)[None, :]
@@ -188,8 +188,8 @@ def _margin_caps(
 def _groups(spec: Stage2Spec, nodes: np.ndarray) -> np.ndarray:
     """Group label per node: equal labels for equal sensitivity rows (exact comparison)."""
     key = np.hstack([
-        spec.sensitivity_to(spec.gen_nodes)[nodes],
-        spec.sensitivity_to(spec.gen_nodes, reactive=True)[nodes],
+        spec.sensitivity_to(spec.unit_nodes)[nodes],
+        spec.sensitivity_to(spec.unit_nodes, reactive=True)[nodes],
         spec.sensitivity_to(spec.station_nodes)[nodes],
         spec.sensitivity_to(spec.pv_nodes)[nodes],
     ])

@@ -11,7 +11,42 @@ if TYPE_CHECKING:
     from wdrmpc.mpc._grid import GridModel
     from wdrmpc.mpc._phase import PhaseSpec
 
-__all__ = ["PlanBounds", "Stage2Spec", "cost_parts"]
+__all__ = ["Curtailment", "DGUnits", "PlanBounds", "Stage2Spec", "cost_parts"]
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class DGUnits:
+    """The dispatchable generators: node, active and reactive limits (MW, MVAr) and cost
+    ($/MWh) of each."""
+
+    nodes: np.ndarray
+    p_min_mw: np.ndarray
+    p_max_mw: np.ndarray
+    q_min_mvar: np.ndarray
+    q_max_mvar: np.ndarray
+    cost_per_mwh: np.ndarray
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Curtailment:
+    """The curtailable PV units (``pv``: indices into the spec's ``pv_nodes``, sorted): the
+    plan may curtail each by up to its forecast (docs/formulation.md, item 16), at
+    ``cost_per_mwh`` curtailed; ``rating_mw`` bounds it over the day. ``firm`` (a subset)
+    are under a firm setpoint (``control = "setpoint"``, item 17): a planned output at
+    most the forecast less a DR-CVaR margin, no share of the decision rule, the unit's
+    error kept at the unit (:meth:`Stage2Spec.network_errors`)."""
+
+    pv: np.ndarray
+    rating_mw: np.ndarray
+    cost_per_mwh: np.ndarray
+    firm: np.ndarray
+
+    @classmethod
+    def none(cls) -> Curtailment:
+        """No curtailable unit."""
+        empty = np.zeros(0)
+        return cls(pv=np.zeros(0, dtype=np.int64), rating_mw=empty, cost_per_mwh=empty,
+                   firm=np.zeros(0, dtype=np.int64))
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -20,7 +55,7 @@ class PlanBounds:
     spec is built or tightened (:func:`~wdrmpc.mpc.build_spec`,
     :func:`~wdrmpc.mpc.setpoint_limits`, :func:`~wdrmpc.mpc.feedback_margins`):
 
-    * ``gen_lo_mw``, ``gen_hi_mw`` ``(H, G)``: every rule generator's output (a DG's
+    * ``unit_lo_mw``, ``unit_hi_mw`` ``(H, G)``: every rule unit's output (a DG's
       rating; a PV unit's curtailment ``[-forecast(t), 0]``, a setpoint unit's upper
       limit minus its DR-CVaR margin);
     * ``p0_lo_mw``, ``p0_hi_mw`` ``(H,)``: the substation import (the configured limits,
@@ -30,21 +65,21 @@ class PlanBounds:
       voltage effect).
     """
 
-    gen_lo_mw: np.ndarray
-    gen_hi_mw: np.ndarray
+    unit_lo_mw: np.ndarray
+    unit_hi_mw: np.ndarray
     p0_lo_mw: np.ndarray
     p0_hi_mw: np.ndarray
     v_lo_pu: np.ndarray
     v_hi_pu: np.ndarray
 
     @classmethod
-    def constant(cls, n_slots: int, n_nodes: int, *, gen_lo_mw: np.ndarray,
-                 gen_hi_mw: np.ndarray, p0_lo_mw: float, p0_hi_mw: float, v_lo_pu: float,
+    def constant(cls, n_slots: int, n_nodes: int, *, unit_lo_mw: np.ndarray,
+                 unit_hi_mw: np.ndarray, p0_lo_mw: float, p0_hi_mw: float, v_lo_pu: float,
                  v_hi_pu: float) -> PlanBounds:
         """The same limits in every slot (and the same voltage limits at every node)."""
-        g = np.asarray(gen_lo_mw).size
-        return cls(gen_lo_mw=np.broadcast_to(np.asarray(gen_lo_mw, float), (n_slots, g)),
-                   gen_hi_mw=np.broadcast_to(np.asarray(gen_hi_mw, float), (n_slots, g)),
+        g = np.asarray(unit_lo_mw).size
+        return cls(unit_lo_mw=np.broadcast_to(np.asarray(unit_lo_mw, float), (n_slots, g)),
+                   unit_hi_mw=np.broadcast_to(np.asarray(unit_hi_mw, float), (n_slots, g)),
                    p0_lo_mw=np.full(n_slots, float(p0_lo_mw)),
                    p0_hi_mw=np.full(n_slots, float(p0_hi_mw)),
                    v_lo_pu=np.full((n_slots, n_nodes - 1), float(v_lo_pu)),
@@ -68,12 +103,8 @@ class Stage2Spec:
     v_max_pu: float
     p_load_mw: np.ndarray
     q_load_mvar: np.ndarray
-    gen_nodes: np.ndarray
-    gen_p_min_mw: np.ndarray
-    gen_p_max_mw: np.ndarray
-    gen_q_min_mvar: np.ndarray
-    gen_q_max_mvar: np.ndarray
-    gen_cost_per_mwh: np.ndarray
+    #: the dispatchable generators (:class:`DGUnits`)
+    dgs: DGUnits
     substation_in_rule: bool
     substation_cost_per_mwh: float
     substation_p_min_mw: float
@@ -116,19 +147,8 @@ class Stage2Spec:
     #: (H, 2, K) whether the upper / lower limit of each row node can bind in each slot (a
     #: side that cannot gets a free row and free margin cuts there); None: everywhere
     voltage_sides: np.ndarray | None = None
-    #: PV curtailment units: the last ``curtail_pv.size`` generators are the curtailment
-    #: of these PV units (indices into ``pv_nodes``), a unit at the PV node whose output
-    #: ``pg = -curtailed MW`` lies in ``[-forecast(t), 0]`` (:attr:`PlanBounds.gen_lo_mw`) and
-    #: whose cost per MW of ``pg`` is minus the curtailment cost. They take part in the
-    #: decision rule like the DGs (docs/formulation.md, item 16).
-    curtail_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    #: PV units under a firm setpoint (``control = "setpoint"``; indices into ``pv_nodes``,
-    #: a subset of :attr:`curtail_pv`): the unit's output is a planned setpoint at most its
-    #: forecast less a DR-CVaR margin (:attr:`PlanBounds.gen_hi_mw` of its curtailment unit is
-    #: minus that margin), it has no share of the decision rule, and its forecast error
-    #: stays at the unit instead of entering the network (:meth:`network_errors`;
-    #: docs/formulation.md, item 17)
-    firm_pv: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    #: the curtailable PV units (:class:`Curtailment`; none by default)
+    curtailment: Curtailment = field(default_factory=lambda: Curtailment.none())
 
     @property
     def phases(self) -> PhaseSpec | None:
@@ -136,15 +156,58 @@ class Stage2Spec:
         AC check reads it); None on a tree."""
         return self.grid.phases
 
+    # ---- the decision rule's units: the DGs, then the PV units' curtailment. The LP gives
+    # each an output column ``pg`` (a curtailment unit's is minus the MW it curtails, in
+    # [-forecast(t), 0], at minus the curtailment cost), a share ``alpha`` and margin rows
+    # (docs/formulation.md, items 16 and 17); the substation follows them in the rule.
     @property
     def n_dg(self) -> int:
-        """The dispatchable generators (the generators that are not PV curtailment)."""
-        return int(self.gen_nodes.size - self.curtail_pv.size)
+        """The dispatchable generators."""
+        return int(self.dgs.nodes.size)
 
     @property
     def n_curtailment(self) -> int:
-        """The PV curtailment units (the last generators)."""
-        return int(self.curtail_pv.size)
+        """The PV curtailment units (the rule's units after the DGs)."""
+        return int(self.curtailment.pv.size)
+
+    @property
+    def curtail_pv(self) -> np.ndarray:
+        """The curtailable PV units (indices into :attr:`pv_nodes`)."""
+        return self.curtailment.pv
+
+    @property
+    def firm_pv(self) -> np.ndarray:
+        """The PV units under a firm setpoint (indices into :attr:`pv_nodes`)."""
+        return self.curtailment.firm
+
+    @property
+    def unit_nodes(self) -> np.ndarray:
+        """The node of each of the rule's units: the DGs', then the curtailed PV units'."""
+        return np.concatenate([self.dgs.nodes, self.pv_nodes[self.curtailment.pv]]
+                              ).astype(np.int64)
+
+    @property
+    def unit_p_min_mw(self) -> np.ndarray:
+        """Each unit's lowest output over the day (a curtailment unit's: minus its rating)."""
+        return np.concatenate([self.dgs.p_min_mw, -self.curtailment.rating_mw])
+
+    @property
+    def unit_p_max_mw(self) -> np.ndarray:
+        """Each unit's highest output (a curtailment unit's: 0, nothing curtailed)."""
+        return np.concatenate([self.dgs.p_max_mw, np.zeros(self.n_curtailment)])
+
+    @property
+    def unit_q_min_mvar(self) -> np.ndarray:
+        return np.concatenate([self.dgs.q_min_mvar, np.zeros(self.n_curtailment)])
+
+    @property
+    def unit_q_max_mvar(self) -> np.ndarray:
+        return np.concatenate([self.dgs.q_max_mvar, np.zeros(self.n_curtailment)])
+
+    @property
+    def unit_cost_per_mwh(self) -> np.ndarray:
+        """Cost per MWh of each unit's output ``pg``: a DG's; minus the curtailment cost."""
+        return np.concatenate([self.dgs.cost_per_mwh, -self.curtailment.cost_per_mwh])
 
     @property
     def unbalance_nodes(self) -> np.ndarray:
@@ -182,7 +245,7 @@ class Stage2Spec:
         return self.grid.unbalance_deviation(v)
 
     @property
-    def firm_gens(self) -> np.ndarray:
+    def firm_units(self) -> np.ndarray:
         """Generator (and rule-share) positions of the setpoint units' curtailment."""
         return (self.n_dg + np.searchsorted(self.curtail_pv, self.firm_pv)).astype(np.int64)
 
@@ -199,18 +262,18 @@ class Stage2Spec:
 
     @property
     def n_margin(self) -> int:
-        """Rule participants with limit rows (DR-CVaR margins): every generator, and the
+        """Rule participants with limit rows (DR-CVaR margins): every unit, and the
         substation when it takes part in the decision rule."""
-        return int(self.gen_nodes.size + (1 if self.substation_in_rule else 0))
+        return int(self.unit_nodes.size + (1 if self.substation_in_rule else 0))
 
-    def gen_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(H, G)`` lower and upper active-power limits of every generator per slot."""
-        return self.bounds.gen_lo_mw, self.bounds.gen_hi_mw
+    def unit_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(H, G)`` lower and upper active-power limits of every unit per slot."""
+        return self.bounds.unit_lo_mw, self.bounds.unit_hi_mw
 
     def margin_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(H, n_margin)`` limits of the margin rows: the generators', then the
+        """``(H, n_margin)`` limits of the margin rows: the units', then the
         substation's import (:attr:`PlanBounds.p0_lo_mw`) if it is in the rule."""
-        lo, hi = self.gen_limits()
+        lo, hi = self.unit_limits()
         if not self.substation_in_rule:
             return lo, hi
         b = self.bounds
@@ -260,8 +323,8 @@ class Stage2Spec:
     def rule_nodes(self) -> np.ndarray:
         """Nodes of the decision-rule participants (DGs, then the substation if it takes part)."""
         if self.substation_in_rule:
-            return np.concatenate([self.gen_nodes, [0]]).astype(np.int64)
-        return np.asarray(self.gen_nodes, dtype=np.int64)
+            return np.concatenate([self.unit_nodes, [0]]).astype(np.int64)
+        return np.asarray(self.unit_nodes, dtype=np.int64)
 
     def sensitivity_to(self, nodes: np.ndarray, *, reactive: bool = False) -> np.ndarray:
         """``(n, len(nodes))`` columns ``M[:, nodes]`` of the LinDistFlow sensitivity
@@ -289,7 +352,7 @@ def cost_parts(spec: Stage2Spec, pg: np.ndarray, p0: np.ndarray, pb: np.ndarray,
     """Cost ($) of a schedule by part; ``curtailment`` only where the spec has PV
     curtailment units (their ``pg`` is minus the curtailed power, their cost negative)."""
     dt = spec.dt_h
-    cost = spec.gen_cost_per_mwh
+    cost = spec.unit_cost_per_mwh
     g = spec.n_dg
     parts = {
         "generation": float(np.sum(pg[:, :g] @ cost[:g]) * dt),
