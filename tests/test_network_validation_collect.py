@@ -11,6 +11,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from wdrmpc.errors import NetworkError, NetworkValidationError
@@ -259,6 +260,26 @@ def test_opendss_reader_and_phase_network_problems_together(tmp_path: Path) -> N
     assert [p.element for p in err.problems] == ["isource", "fault", "line", "line", "load"]
     # load.lc sits below line.l4, already reported: not reported again
     assert "load.lc" not in str(err)
+
+
+def test_protection_devices_load_as_the_elements_they_watch(tmp_path: Path) -> None:
+    """A utility export's fuses, reclosers and relays have no power-flow effect until they
+    operate: the feeder reads as without them (they were refused at the first one). One
+    that operates in the solve opens its line, and the reader names what that strands."""
+    plain = load_network(f"dss:{_dss(tmp_path, '')}")
+    extra = """\
+    new fuse.f1 monitoredobj=line.l2 monitoredterm=1 ratedcurrent=100
+    new recloser.r1 monitoredobj=line.l1 monitoredterm=1 phasetrip=400 groundtrip=400
+    new relay.rl1 monitoredobj=line.l1 monitoredterm=1 type=current phasetrip=400 groundtrip=400"""
+    guarded = load_network(f"dss:{_dss(tmp_path, extra)}")
+    assert guarded.n_buses == plain.n_buses == 3
+    np.testing.assert_array_equal(guarded.p_load, plain.p_load)
+    np.testing.assert_allclose(guarded.m_p.toarray(), plain.m_p.toarray(), rtol=0, atol=0)
+    # OpenDSS's default recloser settings trip on this load: the solve opens line.l1
+    tripped = "\n    new recloser.r1 monitoredobj=line.l1 monitoredterm=1"
+    with pytest.raises(NetworkValidationError, match=r"load.la on bus 'a' is not connected "
+                                                     r"to the source"):
+        load_network(f"dss:{_dss(tmp_path, tripped)}")
 
 
 def test_read_dss_alone_raises_every_element_problem(tmp_path: Path) -> None:

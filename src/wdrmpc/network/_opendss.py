@@ -60,8 +60,12 @@ BASE_KVA_PHASE = 1000.0
 
 _SQRT3 = math.sqrt(3.0)
 
-#: Classes whose effect the snapshot solve already contains, or that have none on it.
-_CONTROLS = {"regcontrol", "capcontrol", "energymeter", "monitor"}
+#: Classes whose effect the snapshot solve already contains, or that have none on it:
+#: controls and meters, and the protection devices (a fuse, recloser or relay watches a
+#: line or transformer and opens it when it operates; until then it has no power-flow
+#: effect, and an element it has opened is open in the circuit, which the reader skips)
+_CONTROLS = {"regcontrol", "capcontrol", "energymeter", "monitor", "fuse", "recloser",
+             "relay", "swtcontrol"}
 #: What an element the model does not cover would need, by class.
 _NEEDS = {
     "vsource": "a second source, which a radial model from one source has no place for",
