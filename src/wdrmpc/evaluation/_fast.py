@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wdrmpc.evaluation._state import device_limits, slot_state
-from wdrmpc.families import TOL, Family, counted_names, present
+from wdrmpc.families import TOL, Family, counted_names, network_owner, present
 
 if TYPE_CHECKING:
     from wdrmpc.simulation import ClosedLoop
@@ -129,10 +129,8 @@ def voltage_groups(loop: ClosedLoop, fold: _Fold) -> _VoltageGroups:
     m_rule = spec.sensitivity_to(spec.rule_nodes)[1:]
     m_st = spec.sensitivity_to(spec.station_nodes)[1:]
     rows = np.hstack([m_res, m_rule, m_st])
-    net = tuple(f for f in present(spec) if f.rows is not None)
-    kind = np.full(rows.shape[0], -1, dtype=np.int64)  # each non-root node's family
-    for i, f in enumerate(net):
-        kind[f.nodes(spec) - 1] = i
+    net, owner = network_owner(spec)
+    kind = owner[1:]  # each non-root node's family
     if len(net) > 1:  # a node of one family never groups with another family's
         rows = np.hstack([rows, kind[:, None]])
     if rows.shape[0] == 0:
@@ -291,10 +289,12 @@ def fold_violations(
             state = slot_state(lim, soc=soc_nom[t + 1][:, None] + e, pb=pb, pg=pg_t,
                                pg_lo=g_lo, pg_hi=g_hi,
                                p0=p0_nom[t] - share0[t] * s + fb.sum(axis=0))
-            slot = {f.name: f.slot_violation(state) for f in devices}
-            if hit is not None:
-                for f in devices:
-                    hit[f.name] |= f.element_violated(state)
+            slot = {}
+            for f in devices:  # per element once: the family's worst, and which count
+                beyond = f.element_beyond(state)
+                slot[f.name] = beyond.max(axis=0, initial=0.0)
+                if hit is not None:
+                    hit[f.name] |= beyond > TOL
             for f, g, scale in network:
                 amount = np.zeros(c)
                 _voltage_slot(weights[t][g], up[t][g], dn[t][g], feats[t], amount)

@@ -22,7 +22,7 @@ import numpy as np
 
 from wdrmpc.evaluation._fast import fast_violations, fold_days, fold_violations, voltage_groups
 from wdrmpc.evaluation._state import device_limits, slot_state
-from wdrmpc.families import TOL, Family, counted, counted_names, present
+from wdrmpc.families import TOL, Family, box_violation, counted, counted_names, present
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
@@ -198,10 +198,9 @@ def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
             if not f.network:
                 np.maximum(out[f.name], f.slot_violation(state), out=out[f.name])
     for f in fams:
-        if f.network:
-            v = real.v[:, :, f.nodes(spec)]
-            amount = np.maximum(np.maximum(spec.v_min_pu - v, v - spec.v_max_pu), 0.0)
-            out[f.name] = amount.reshape(n, -1).max(axis=1, initial=0.0) / f.scale(spec)
+        if f.network:  # every (slot, node) of its readouts an element, realisations last
+            v = real.v[:, :, f.nodes(spec)].reshape(n, -1).T
+            out[f.name] = box_violation(v, spec.v_min_pu, spec.v_max_pu) / f.scale(spec)
     return out
 
 

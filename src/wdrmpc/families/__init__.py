@@ -15,9 +15,19 @@ docs/architecture.md walks it through.
 
 from __future__ import annotations
 
+import numpy as np
+
 from wdrmpc.families._charging_power import CHARGING_POWER
 from wdrmpc.families._curtailment import CURTAILMENT
-from wdrmpc.families._family import TOL, Family, GridView, Side, SlotState, box_violation
+from wdrmpc.families._family import (
+    TOL,
+    Family,
+    GridView,
+    Side,
+    SlotState,
+    beyond,
+    box_violation,
+)
 from wdrmpc.families._generator import GENERATOR
 from wdrmpc.families._soc import SOC
 from wdrmpc.families._substation import SUBSTATION
@@ -38,11 +48,13 @@ __all__ = [
     "GridView",
     "Side",
     "SlotState",
+    "beyond",
     "box_violation",
     "by_name",
     "counted",
     "counted_names",
     "names",
+    "network_owner",
     "present",
     "present_names",
 ]
@@ -83,6 +95,17 @@ def present(grid: GridView) -> tuple[Family, ...]:
 def counted(grid: GridView) -> tuple[Family, ...]:
     """The families whose violations count in ``joint`` on a grid."""
     return tuple(f for f in present(grid) if f.counted(grid))
+
+
+def network_owner(grid: GridView) -> tuple[tuple[Family, ...], np.ndarray]:
+    """The network families a grid has, and the position among them of the family whose
+    readout each node is (``(n,)``; -1 for the root): the evaluation groups nodes by it,
+    the soft fallback names a row's family by it."""
+    net = tuple(f for f in present(grid) if f.network)
+    owner = np.full(grid.n_nodes, -1, dtype=np.int64)
+    for i, f in enumerate(net):
+        owner[f.nodes(grid)] = i
+    return net, owner
 
 
 def present_names(grid: GridView) -> tuple[str, ...]:

@@ -69,13 +69,18 @@ class SlotState:
     p0_hi: float
 
 
+def beyond(x: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float) -> np.ndarray:
+    """``(E, c)`` how far each element is beyond the nearer of its limits,
+    ``max(lo_e - x_e, x_e - hi_e)`` (negative inside them; a ``(c,)`` quantity is one
+    element)."""
+    out: np.ndarray = np.atleast_2d(np.maximum(np.asarray(lo) - x, x - np.asarray(hi)))
+    return out
+
+
 def box_violation(x: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float
                   ) -> np.ndarray:
     """``max_e max(lo_e - x_e, x_e - hi_e, 0)`` over the element axis 0, per realisation."""
-    amount = np.maximum(np.asarray(lo) - x, x - np.asarray(hi))
-    if amount.ndim == 1:
-        return np.maximum(amount, 0.0)
-    out: np.ndarray = amount.max(axis=0, initial=0.0)
+    out: np.ndarray = beyond(x, lo, hi).max(axis=0, initial=0.0)
     return out
 
 
@@ -151,19 +156,16 @@ class Family:
                             "readouts, not units")
         return np.asarray(self.units(grid), dtype=np.int64)
 
-    def slot_violation(self, state: SlotState) -> np.ndarray:
-        """``(c,)`` the largest violation of a device family in one slot (0 where none)."""
-        return box_violation(*self._bounds(state))
-
-    def element_violated(self, state: SlotState) -> np.ndarray:
-        """``(E, c)`` whether each element of a device family (a station, a DG, a PV unit,
-        the substation) is beyond its limits by more than :data:`TOL` in one slot."""
-        x, lo, hi = self._bounds(state)
-        out: np.ndarray = np.atleast_2d(np.maximum(np.asarray(lo) - x, x - np.asarray(hi))) > TOL
-        return out
-
-    def _bounds(self, state: SlotState) -> Bounds:
+    def element_beyond(self, state: SlotState) -> np.ndarray:
+        """``(E, c)`` how far each element of a device family (a station, a DG, a PV unit,
+        the substation) is beyond its limits in one slot (:func:`beyond`): its
+        violation where positive, ``> TOL`` where it counts."""
         if self.device is None:
             raise TypeError(f"family {self.name!r} is a network family: its violation "
                             "is a readout of the injections (wdrmpc.evaluation)")
-        return self.device(state)
+        return beyond(*self.device(state))
+
+    def slot_violation(self, state: SlotState) -> np.ndarray:
+        """``(c,)`` the largest violation of a device family in one slot (0 where none)."""
+        out: np.ndarray = self.element_beyond(state).max(axis=0, initial=0.0)
+        return out

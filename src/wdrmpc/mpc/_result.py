@@ -13,11 +13,10 @@ from wdrmpc.families import (
     GENERATOR,
     SOC,
     SUBSTATION,
-    VOLTAGE,
-    VOLTAGE_UNBALANCE,
     Family,
     Side,
     by_name,
+    network_owner,
 )
 from wdrmpc.mpc._spec import Stage2Spec
 
@@ -98,7 +97,7 @@ def describe_violations(spec: Stage2Spec, t0: int, slack: dict[str, np.ndarray]
     """Every element of a soft period's plan that needed slack, by family."""
     lines = spec.row_nodes  # slack column i of a voltage family is row node i
     units = np.concatenate([spec.unit_nodes, [0] if spec.substation_in_rule else []])
-    unbalance = set(spec.unbalance_nodes.tolist())
+    net, owner = network_owner(spec)  # each voltage row's family: voltage or unbalance
     out = []
     for key, values in slack.items():
         side = _SLACK_SIDE[key]
@@ -106,7 +105,7 @@ def describe_violations(spec: Stage2Spec, t0: int, slack: dict[str, np.ndarray]
             amount = float(values[k, i])
             if key in ("s_vu", "s_vl"):
                 node = int(lines[i])
-                fam = VOLTAGE_UNBALANCE if node in unbalance else VOLTAGE
+                fam = net[owner[node]]
                 element = spec.grid.element(node)  # "bus", "phase a of bus"
                 amount /= fam.scale(spec)
             elif key in ("s_gu", "s_gl"):
