@@ -27,7 +27,12 @@ from wdrmpc.config import bus_key
 from wdrmpc.mpc._phase import PhaseSpec, add_sensitivity_entries, phase_element, star_tree
 from wdrmpc.mpc._phase import phase_voltages as _phase_voltages
 from wdrmpc.mpc._rows import ReducedTree, reduced_tree
-from wdrmpc.network import path_matrix_from_parent, tree_voltages
+from wdrmpc.network import (
+    breadth_first,
+    cumulative_impedance,
+    path_matrix_from_parent,
+    tree_voltages,
+)
 
 if TYPE_CHECKING:
     from wdrmpc.mpc._lp import Triplets
@@ -249,10 +254,8 @@ class TreeGrid:
 
     def path_resistance_ohm(self) -> np.ndarray:
         r = np.zeros(self.n_nodes) if self.r_ohm is None else np.asarray(self.r_ohm, float)
-        out = np.zeros(self.n_nodes)
-        for k in range(1, self.n_nodes):  # a parent before its children (node order)
-            out[k] = out[self.parent[k]] + r[k]
-        return out
+        order = breadth_first(self.parent)[1]  # a node's index need not follow its parent's
+        return cumulative_impedance(self.parent, r, np.zeros(self.n_nodes), order)[0]
 
 
 @dataclass(frozen=True, eq=False)
