@@ -221,8 +221,7 @@ class Stage2Model:
             lp.col_lower[c("alpha")] = 0.0
             lp.col_upper[c("alpha")] = 1.0
             lp.col_upper[c("alpha")[spec.firm_units]] = 0.0  # a setpoint has no share
-            lp.col_lower[c("p0")] = spec.substation_p_min_mw
-            lp.col_upper[c("p0")] = spec.substation_p_max_mw
+            # p0's bounds and the voltage rows' are the slot's (spec.bounds): _write_block
             lp.col_lower[c("pb_abs")] = 0.0
             if not self.margins:
                 for name in ("uV", "dV", "uG", "dG"):
@@ -241,8 +240,6 @@ class Stage2Model:
                 lp.row_upper[r(name)] = 0.0
             lp.row_lower[r("alpha_sum")] = 1.0
             lp.row_upper[r("alpha_sum")] = 1.0
-            lp.row_upper[r("v_up")] = spec.v_plan_max_pu  # per slot: _write_block
-            lp.row_lower[r("v_lo")] = spec.v_plan_min_pu
             m_bounds = self.dr.m_bounds() if lay.uses_m else None
             if m_bounds is not None:
                 cols = c("m")[self._row_pos]
