@@ -132,6 +132,12 @@ def _holds_records(tp: Any) -> bool:
     return _is_record(tp)
 
 
+def _required(tp: Any) -> set[str]:
+    """The fields of dataclass ``tp`` without a default: the keys a file must hold."""
+    return {f.name for f in dataclasses.fields(tp) if f.default is dataclasses.MISSING
+            and f.default_factory is dataclasses.MISSING}
+
+
 def _record_of(kinds: list[Any], value: Any, where: str) -> Any:
     """Of records of several shapes, the one ``value`` is (an instance, or plain data whose
     keys it declares, every required one among them)."""
@@ -140,27 +146,35 @@ def _record_of(kinds: list[Any], value: Any, where: str) -> Any:
             return kind
     if isinstance(value, Mapping):
         for kind in kinds:
-            names = {f.name for f in dataclasses.fields(kind)}
-            need = {f.name for f in dataclasses.fields(kind) if f.default is dataclasses.MISSING
-                    and f.default_factory is dataclasses.MISSING}
-            if need <= set(value) <= names:
+            if _required(kind) <= set(value) <= {f.name for f in dataclasses.fields(kind)}:
                 return kind
     raise SummaryError(f"{where} is none of {[k.__name__ for k in kinds]}: got {value!r}")
 
 
+def _fields_from(tp: Any, data: Mapping[str, Any], where: str, unknown_hint: str
+                 ) -> dict[str, Any]:
+    """The field values of dataclass ``tp`` (a section or a stage's record) from plain
+    data, each converted by its type; a key no field declares (``unknown_hint`` says what
+    to do) or a required key missing is a :class:`~wdrmpc.errors.SummaryError` naming it."""
+    hints = _hints(tp)
+    names = {f.name for f in dataclasses.fields(tp)}
+    unknown = [k for k in data if k not in names]
+    if unknown:
+        raise SummaryError(f"{where}: unknown key(s) {unknown} {unknown_hint}")
+    need = _required(tp)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(tp):
+        if f.name in data:
+            values[f.name] = _convert(hints[f.name], data[f.name], f"{where}.{f.name}")
+        elif f.name in need:
+            raise SummaryError(f"{where}: the key {f.name!r} is missing")
+    return values
+
+
 def _record(tp: type, value: Mapping[str, Any], where: str) -> Any:
     """A stage's dataclass read from plain data: every field, converted by its type."""
-    hints = _hints(tp)
     names = [f.name for f in dataclasses.fields(tp)]
-    unknown = [k for k in value if k not in names]
-    if unknown:
-        raise SummaryError(f"{where}: unknown key(s) {unknown} ({tp.__name__} has {names})")
-    missing = [f.name for f in dataclasses.fields(tp) if f.name not in value
-               and f.default is dataclasses.MISSING
-               and f.default_factory is dataclasses.MISSING]
-    if missing:
-        raise SummaryError(f"{where}: the key {missing[0]!r} is missing")
-    return tp(**{k: _convert(hints[k], v, f"{where}.{k}") for k, v in value.items()})
+    return tp(**_fields_from(tp, value, where, f"({tp.__name__} has {names})"))
 
 
 def _convert(tp: Any, value: Any, where: str) -> Any:
@@ -234,21 +248,10 @@ class _Section:
         Raises :class:`~wdrmpc.errors.SummaryError` naming the key at fault: a required
         key missing, a key no field declares, a value of the wrong kind.
         """
-        hints = _hints(cls)
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = [k for k in data if k not in names]
-        if unknown:
-            raise SummaryError(
-                f"{where}: unknown key(s) {unknown} (summary schema version "
-                f"{SCHEMA_VERSION} has {sorted(names)}); a new key is a field of "
-                f"{cls.__name__} in wdrmpc/summary.py and a line of docs/summary-schema.md")
-        values: dict[str, Any] = {}
-        for f in dataclasses.fields(cls):
-            if f.name in data:
-                values[f.name] = _convert(hints[f.name], data[f.name], f"{where}.{f.name}")
-            elif f.default is dataclasses.MISSING:
-                raise SummaryError(f"{where}: the key {f.name!r} is missing")
-        return cls(**values)
+        names = sorted(f.name for f in dataclasses.fields(cls))
+        return cls(**_fields_from(cls, data, where, (
+            f"(summary schema version {SCHEMA_VERSION} has {names}); a new key is a field "
+            f"of {cls.__name__} in wdrmpc/summary.py and a line of docs/summary-schema.md")))
 
 
 @dataclass(frozen=True, kw_only=True)
