@@ -8,8 +8,8 @@ from pathlib import Path
 SRC = Path(__file__).resolve().parents[1] / "src" / "wdrmpc"
 #: Stages in the order of the algorithm; shared basics may be imported by every stage.
 STAGES = ("config", "families", "network", "data", "dro", "tube", "mpc", "simulation",
-          "evaluation", "joint", "summary", "plots", "outputs", "preflight", "runner", "sweep",
-          "experiments", "cli")
+          "evaluation", "joint", "summary", "plots", "outputs", "preflight", "runner",
+          "backtest", "sweep", "experiments", "cli")
 BASICS = ("errors", "_io", "_highs")
 
 

@@ -207,6 +207,7 @@ def run(
     out: str | os.PathLike[str] | None = None,
     ac_scenarios: int | None = None,
     calibration_progress: Callable[[int, int], None] | None = None,
+    knob: float | None = None,
     **overrides: Any,
 ) -> RunResult:
     """Run one closed loop of the scenario and evaluate it out of sample.
@@ -225,6 +226,8 @@ def run(
     out : if given, the outputs are written there (see :meth:`RunResult.save`), and every
         finished period is checkpointed to ``out/periods.json``: rerunning the same
         configuration into the same folder resumes a killed run where it stopped.
+    knob : ``risk.guarantee = "rolling"`` only: the online knob the day is planned at
+        (:class:`~wdrmpc.joint.RollingRiskControl`; ``wdrmpc backtest`` moves it).
     ac_scenarios : test realisations of the AC check of the voltages (power-grid-model,
         with losses; ``summary.ac``); default ``min(1000, tests)``; 0 skips it.
     **overrides : ``beta``, ``epsilon``, ``static_samples``, ``dynamic_samples``,
@@ -274,9 +277,12 @@ def run(
         from wdrmpc.joint import plan_joint
 
         joint = plan_joint(cfg, network, data, progress=progress, checkpoint=checkpoint,
-                           calibration_progress=calibration_progress)
+                           calibration_progress=calibration_progress, knob=knob)
         loop, risk, data = joint.loop, joint.risk, joint.data
     else:
+        if knob is not None:
+            raise ConfigError("a knob value is the rolling guarantee's, a joint target's: "
+                              "set risk.target = 'joint' and risk.guarantee = 'rolling'")
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint)
         risk = {"target": cfg.risk.target, "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
                 "epsilon_used": cfg.risk.radius,

@@ -319,6 +319,8 @@ class RiskSection(_Section):
     #: the calibration's candidates, losses or p-values, the chosen one (None: none ran)
     calibration: JointOnly[KnobCalibrationSummary | RadiusCalibrationSummary] = None
     planned_on_days: IfSet[int] = None
+    #: the rolling guarantee's online knob theta the day was planned at (docs/backtest.md)
+    knob: IfSet[float] = None
     #: union bound: the cost of the Bonferroni allocation ($) and the iterations
     bonferroni_cost: IfSet[float] = None
     allocation_steps: IfSet[tuple[AllocationStep, ...]] = None

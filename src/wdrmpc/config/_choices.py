@@ -86,6 +86,7 @@ class Guarantee(_StrEnum):
 
     MARGINAL = "marginal"  # on average over the draw of the training days
     CONFIDENT = "confident"  # for at least ``risk.confidence`` of the draws
+    ROLLING = "rolling"  # over a long stretch of days, online (``wdrmpc backtest`` only)
 
 
 class Reformulation(_StrEnum):

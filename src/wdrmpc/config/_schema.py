@@ -346,9 +346,13 @@ class RiskConfig:
                "draws on which a confident run holds beta (e.g. 0.9)")
         _check(self.guarantee is Guarantee.MARGINAL or self.allocation in (
                    Allocation.CONFORMAL, Allocation.ROBUST),
-               f"risk.guarantee = 'confident' is certified by the conformal calibration (or the "
-               f"robust box); risk.allocation = {self.allocation!r} makes no confident promise: "
-               "set risk.allocation = 'conformal'")
+               (f"risk.guarantee = 'confident' is certified by the conformal calibration (or "
+                f"the robust box); risk.allocation = {self.allocation!r} makes no confident "
+                "promise: set risk.allocation = 'conformal'")
+               if self.guarantee is Guarantee.CONFIDENT else
+               (f"risk.guarantee = 'rolling' moves the conformal knob online (or plans the "
+                f"robust box); risk.allocation = {self.allocation!r} has no such knob: set "
+                "risk.allocation = 'conformal'"))
         if isinstance(self.epsilon, str):
             _check(self.epsilon == "auto",
                    f"risk.epsilon = {self.epsilon!r} must be a number >= 0 (MW) or 'auto'")

@@ -8,6 +8,8 @@ documented synthetic models; see ``docs/data.md``. Everything random takes a
 from __future__ import annotations
 
 from wdrmpc.data._bundle import BUNDLE_FILES, plot_profiles, profiles_frame, write_data_bundle
+from wdrmpc.data._dated import DatedHistory, dated_history
+from wdrmpc.data._day import LivedDay, day_scenario
 from wdrmpc.data._demand import builtin_demand_day, demand_multiplier
 from wdrmpc.data._ev import (
     DisturbanceModel,
@@ -32,7 +34,9 @@ __all__ = [
     "BUNDLE_FILES",
     "EV_MODELS",
     "SERIES_KINDS",
+    "DatedHistory",
     "DisturbanceModel",
+    "LivedDay",
     "PoissonSessionDisturbance",
     "PoissonSessionParams",
     "PvHistory",
@@ -43,6 +47,8 @@ __all__ = [
     "builtin_demand_day",
     "builtin_ev_day",
     "builtin_price_day",
+    "dated_history",
+    "day_scenario",
     "demand_multiplier",
     "ev_demand_pred_mw",
     "expand_pv_units",

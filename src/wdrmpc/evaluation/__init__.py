@@ -4,6 +4,7 @@ The families measured and counted in ``joint`` are :mod:`wdrmpc.families`'.
 """
 
 from wdrmpc.evaluation._ac import ACValidation, ac_validate, reactive_injections
+from wdrmpc.evaluation._day import DayOutcome, realised_day
 from wdrmpc.evaluation._fast import fast_violations
 from wdrmpc.evaluation._reliability import (
     ElementShare,
@@ -19,6 +20,7 @@ from wdrmpc.evaluation._reliability import (
 
 __all__ = [
     "ACValidation",
+    "DayOutcome",
     "ElementShare",
     "Realisations",
     "Reliability",
@@ -30,5 +32,6 @@ __all__ = [
     "joint_failures",
     "reactive_injections",
     "realise",
+    "realised_day",
     "violations",
 ]

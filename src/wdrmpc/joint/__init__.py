@@ -33,6 +33,7 @@ from wdrmpc.joint._conformal import (
     scan,
 )
 from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
+from wdrmpc.joint._rolling import THETA_BOX, RollingRiskControl, knob_at, theta_of
 from wdrmpc.joint._target import JointRun, plan_joint
 from wdrmpc.joint._union import (
     RadiusCalibration,
@@ -43,6 +44,7 @@ from wdrmpc.joint._union import (
 
 __all__ = [
     "GUARANTEES",
+    "THETA_BOX",
     "AllocationStep",
     "Candidate",
     "JointPlan",
@@ -53,12 +55,14 @@ __all__ = [
     "KnobCalibrationSummary",
     "RadiusCalibration",
     "RadiusCalibrationSummary",
+    "RollingRiskControl",
     "calibrate_knob",
     "calibrate_radius",
     "crc_allowed_loss",
     "first_feasible",
     "fold_data",
     "hb_p_value",
+    "knob_at",
     "knob_candidates",
     "min_confident_days",
     "min_marginal_days",
@@ -66,4 +70,5 @@ __all__ = [
     "plan_joint",
     "radius_floor",
     "scan",
+    "theta_of",
 ]

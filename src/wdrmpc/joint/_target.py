@@ -18,8 +18,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from wdrmpc.config import Allocation, Guarantee, Method, ScenarioConfig
+from wdrmpc.errors import ConfigError
 from wdrmpc.joint._conformal import calibrate_knob, per_row_allocation
 from wdrmpc.joint._planner import JointPlanner
+from wdrmpc.joint._rolling import knob_at
 from wdrmpc.joint._union import calibrate_radius
 from wdrmpc.mpc import PeriodResult
 from wdrmpc.simulation import ClosedLoop, closed_loop
@@ -87,6 +89,28 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Network | Ph
     return JointRun(loop, out, cal.plan_data)
 
 
+def _at_knob(cfg: ScenarioConfig, planner: JointPlanner, network: Network | PhaseNetwork,
+             data: ScenarioData, theta: float,
+             progress: Callable[[PeriodResult], None] | None,
+             checkpoint: Path | None, t0: float) -> JointRun:
+    """The rolling guarantee's day: the plan at the online knob ``theta`` (no calibration:
+    the knob comes from the realised days before this one, :mod:`wdrmpc.joint._rolling`)."""
+    risk = cfg.risk
+    fixed: float | None = None if risk.auto_epsilon else risk.radius
+    if fixed is None and cfg.method is Method.SAA_MPC:
+        fixed = 0.0
+    _, cand = knob_at(theta, np.asarray(data.pv_errors_train), risk.beta, fixed)
+    alloc = per_row_allocation(planner, cand.level, cand.epsilon, risk.beta)
+    loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint,
+                       prepared=planner.problem(alloc, cand.epsilon))
+    return JointRun(loop, {
+        **_risk(cfg, epsilon_used=cand.epsilon, level_used=cand.level, box=cand.is_box),
+        "allocation": alloc.summary(Guarantee.ROLLING.value, kept_iterate=alloc.label),
+        "estimate_joint": None, "calibration": None, "knob": float(theta),
+        "planning_s": time.perf_counter() - t0,
+    }, data)
+
+
 def _union(cfg: ScenarioConfig, planner: JointPlanner,
            progress: Callable[[PeriodResult], None] | None, t0: float) -> JointRun:
     cal = None
@@ -140,6 +164,7 @@ def plan_joint(
     progress: Callable[[PeriodResult], None] | None = None,
     checkpoint: str | Path | None = None,
     calibration_progress: Callable[[int, int], None] | None = None,
+    knob: float | None = None,
 ) -> JointRun:
     """The closed loop of a joint-target scenario and the summary's ``risk`` section.
 
@@ -149,8 +174,19 @@ def plan_joint(
     ``"robust"`` is the support box schedule; ``"iterative"`` and ``"bonferroni"`` the
     union-bound allocation (:meth:`~wdrmpc.joint.JointPlanner.allocate`).
     ``calibration_progress(j, n)``: after each calibration candidate scored.
+    ``risk.guarantee = "rolling"`` plans at the online ``knob`` (required there, refused
+    elsewhere): the backtest's day (:class:`~wdrmpc.joint.RollingRiskControl`).
     """
     t0 = time.perf_counter()
+    rolling = (cfg.risk.guarantee is Guarantee.ROLLING
+               and cfg.risk.allocation is Allocation.CONFORMAL)
+    if rolling and knob is None:
+        raise ConfigError("risk.guarantee = 'rolling' adapts the knob from day to day on the "
+                          "realised days: run it with wdrmpc backtest, or choose 'marginal' "
+                          "or 'confident' for a single run")
+    if knob is not None and not rolling:
+        raise ConfigError("a knob value is the rolling guarantee's: set risk.guarantee = "
+                          "'rolling' with risk.allocation = 'conformal'")
     planner = JointPlanner(cfg, network, data)
     ckpt = Path(checkpoint) if checkpoint is not None else None
     if cfg.risk.allocation is Allocation.ROBUST:
@@ -164,6 +200,8 @@ def plan_joint(
             "estimate_joint": None, "calibration": None,
             "planning_s": time.perf_counter() - t0,
         }, data)
+    if rolling and knob is not None:
+        return _at_knob(cfg, planner, network, data, float(knob), progress, ckpt, t0)
     if cfg.risk.allocation is Allocation.CONFORMAL:
         return _conformal(cfg, planner, network, data, progress, ckpt, t0,
                           calibration_progress)

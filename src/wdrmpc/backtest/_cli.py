@@ -1,0 +1,110 @@
+"""``wdrmpc backtest CONFIG`` (registered by :mod:`wdrmpc.cli`)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+__all__ = ["backtest_cmd"]
+
+
+def _plans(text: str) -> tuple[str, ...]:
+    return tuple(p.strip() for p in text.split(",") if p.strip())
+
+
+def backtest_cmd(
+    config: Annotated[str, typer.Argument(
+        metavar="CONFIG", help="Built-in config name or a TOML path.")] = "paper-38bus",
+    window: Annotated[int, typer.Option(
+        help="Training window W: the days just before each day.")] = 30,
+    start: Annotated[str | None, typer.Option(
+        help="First day (ISO date). Unset: the first day with a whole window.")] = None,
+    end: Annotated[str | None, typer.Option(
+        help="Last day (ISO date). Unset: the history's last day.")] = None,
+    plans: Annotated[str, typer.Option(
+        help="Comma-separated plans run on the same days: rolling, marginal, confident, "
+        "per-row, box, deterministic.")] = "rolling,per-row,box",
+    step: Annotated[float, typer.Option(
+        help="The rolling guarantee's step gamma (knob ladder steps per unit of loss).")] = 2.0,
+    theta_start: Annotated[float | None, typer.Option(
+        help="The rolling knob before the first day. Unset: the marginal calibration's "
+        "choice on the first window.")] = None,
+    ev_draws: Annotated[int, typer.Option(
+        help="Extra EV draws per day for the day's estimate.")] = 100,
+    year: Annotated[int, typer.Option(
+        help="Calendar year the built-in typical year is dated in.")] = 2025,
+    beta: Annotated[float | None, typer.Option(help="Unset: the config's value.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Unset: the config's value.")] = None,
+    out: Annotated[Path | None, typer.Option(
+        help="Output folder (reused to resume). Unset: results/backtest-<name>.")] = None,
+    progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
+) -> None:
+    """Live a span of dated days: each day planned on the W days behind it, then run
+    against the day as it came; rerun with the same --out to resume."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from wdrmpc._io import prepare_output_dir
+    from wdrmpc.backtest._loop import span_of
+    from wdrmpc.backtest._run import backtest
+    from wdrmpc.backtest._settings import BacktestSettings
+    from wdrmpc.config import load_config, with_overrides
+    from wdrmpc.data import dated_history, load_scenario
+
+    console = Console(markup=False, highlight=False, emoji=False)
+    settings = BacktestSettings(window=window, start=start, end=end, plans=_plans(plans),
+                                step=step, theta_start=theta_start, ev_draws=ev_draws,
+                                year=year)
+    scenario = load_scenario(with_overrides(load_config(config), beta=beta, seed=seed))
+    folder = out if out is not None else Path("results") / f"backtest-{scenario.config.name}"
+    prepare_output_dir(folder)
+    history = dated_history(scenario.config, year=settings.year)
+    first, last = span_of(history, settings)
+    n_days = last - first + 1
+    report: Any = None
+    if progress:
+        from rich.progress import Progress
+
+        bar = Progress(console=Console(stderr=True, markup=False, highlight=False))
+        tasks = {p: bar.add_task(f"{scenario.config.name} {p}", total=n_days)
+                 for p in settings.plans}
+
+        def report(plan: str, rec: dict[str, Any]) -> None:
+            bar.update(tasks[plan], advance=1)
+
+        bar.start()
+    try:
+        result = backtest(scenario, settings, out=folder, progress=report)
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted: the finished days are kept in {folder}/<plan>/days.jsonl; "
+                   "rerun the same command to resume", err=True)
+        raise typer.Exit(code=130) from None
+    finally:
+        if progress:
+            bar.stop()
+    summary = result.summary()
+    table = Table(title=f"backtest {scenario.config.name}: {result.span[0]} .. "
+                  f"{result.span[1]}, W = {window} days, beta = {scenario.config.risk.beta:g}")
+    for col in ("plan", "days", "held", "share held (95 % Wilson)", "cost ($)", "soft days",
+                "time (s)"):
+        table.add_column(col, justify="left" if col == "plan" else "right")
+    for plan, rec in summary["plans"].items():
+        lo, hi = rec["ci95"]
+        table.add_row(plan, str(rec["days"]), str(rec["held"]),
+                      f"{rec['share_held']:.4f} [{lo:.3f}, {hi:.3f}]", f"{rec['cost']:.2f}",
+                      str(rec["soft_days"]), f"{rec['time_s']:.1f}")
+    console.print(table)
+    rolling = summary["plans"].get("rolling", {}).get("bounds")
+    if rolling:
+        adv = rolling["bound_in_advance"]
+        console.print(
+            f"rolling guarantee (theorem, docs/backtest.md): share of violated days "
+            f"{rolling['share_violated']:.4f} <= {rolling['bound_realised']:.4f} (bound (1), "
+            f"from the knob's own record); bound (2) fixed in advance: "
+            + ("void: a day planned at the box failed" if math.isnan(adv) else f"{adv:.4f}"))
+    console.print(f"outputs in {folder}")
+    if any(rec["soft_days"] for rec in summary["plans"].values()):
+        raise typer.Exit(code=1)

@@ -1,0 +1,114 @@
+"""What a backtest runs: the span, the window, the plans compared, the online step."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from wdrmpc.config import (
+    Allocation,
+    Guarantee,
+    Method,
+    ScenarioConfig,
+    Target,
+    with_overrides,
+)
+from wdrmpc.errors import ConfigError
+
+__all__ = ["PLANS", "BacktestSettings", "plan_config"]
+
+#: the plans a backtest can compare on the same days, by label
+PLANS: dict[str, str] = {
+    "rolling": "joint target, rolling risk control: the knob moved online by the realised days",
+    "marginal": "joint target, the marginal calibration on each day's window",
+    "confident": "joint target, the confident calibration on each day's window",
+    "per-row": "the paper's per-row DR-CVaR plan (target individual, radius 0.001 MW)",
+    "box": "the support box (joint target, robust allocation)",
+    "deterministic": "the perfect-forecast reference (no margins)",
+}
+
+
+@dataclass(frozen=True)
+class BacktestSettings:
+    """A backtest's settings (``wdrmpc backtest`` options; docs/backtest.md).
+
+    Attributes
+    ----------
+    window : int
+        ``W``: the training days just before each day (30 and 100 are both in use).
+    start, end : str or None
+        First and last day (ISO dates, inclusive); None: the first day with a whole
+        window before it, and the history's last day.
+    year : int
+        The calendar year the built-in typical year is dated in (non-leap).
+    plans : tuple of str
+        Labels of :data:`PLANS`, each run on the same days.
+    step : float
+        The rolling guarantee's ``gamma`` (ladder steps per unit of loss).
+    theta_start : float or None
+        The rolling knob before the first day; None: the marginal calibration's choice on
+        the first day's window (read from the days before the span only).
+    ev_draws : int
+        Extra EV disturbance draws per day on the day's own PV, for the day's estimate
+        (the realised day is one more draw of its own).
+    """
+
+    window: int = 30
+    start: str | None = None
+    end: str | None = None
+    year: int = 2025
+    plans: tuple[str, ...] = ("rolling",)
+    step: float = 2.0
+    theta_start: float | None = None
+    ev_draws: int = 100
+
+    def __post_init__(self) -> None:
+        if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 2:
+            raise ConfigError(f"the training window = {self.window!r} days must be a whole "
+                              "number >= 2 (--window 30)")
+        if not self.plans:
+            raise ConfigError(f"a backtest needs at least one plan: one or more of {list(PLANS)}")
+        bad = [p for p in self.plans if p not in PLANS]
+        if bad:
+            raise ConfigError(f"unknown plan(s) {bad} (--plans): choose among {list(PLANS)}")
+        if len(set(self.plans)) != len(self.plans):
+            raise ConfigError(f"plans {list(self.plans)} name one twice")
+        if not (math.isfinite(self.step) and self.step > 0):
+            raise ConfigError(f"the rolling step = {self.step!r} must be a number > 0 "
+                              "(--step 2)")
+        if self.theta_start is not None and not math.isfinite(self.theta_start):
+            raise ConfigError(f"theta_start = {self.theta_start!r} must be a finite number")
+        if isinstance(self.ev_draws, bool) or not isinstance(self.ev_draws, int) \
+                or self.ev_draws < 1:
+            raise ConfigError(f"ev_draws = {self.ev_draws!r} must be a whole number >= 1 "
+                              "(--ev-draws 100)")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: (list(v) if isinstance(v, tuple) else v)
+                for k, v in dataclasses.asdict(self).items()}
+
+
+def plan_config(config: ScenarioConfig, plan: str, settings: BacktestSettings
+                ) -> ScenarioConfig:
+    """The scenario's config for one plan of a backtest: the day's estimate over
+    ``ev_draws`` EV draws in one round, and the plan's target, guarantee or method."""
+    cfg = with_overrides(config, tests=int(settings.ev_draws), rounds=1)
+    risk = cfg.risk
+    if plan == "per-row":
+        risk = dataclasses.replace(risk, target=Target.INDIVIDUAL,
+                                   allocation=Allocation.CONFORMAL,
+                                   guarantee=Guarantee.MARGINAL,
+                                   epsilon=0.001 if isinstance(risk.epsilon, str)
+                                   else risk.epsilon)
+        return dataclasses.replace(cfg, risk=risk)
+    if plan == "deterministic":
+        return dataclasses.replace(cfg, method=Method.DETERMINISTIC)
+    if plan == "box":
+        return dataclasses.replace(cfg, risk=dataclasses.replace(
+            risk, target=Target.JOINT, allocation=Allocation.ROBUST,
+            guarantee=Guarantee.MARGINAL))
+    guarantee = Guarantee(plan)
+    return dataclasses.replace(cfg, risk=dataclasses.replace(
+        risk, target=Target.JOINT, allocation=Allocation.CONFORMAL, guarantee=guarantee))
