@@ -520,12 +520,15 @@ def reproduce_cmd(
 
 def _register_optional_commands() -> None:
     from wdrmpc.backtest import backtest_cmd
-    from wdrmpc.sweep import sweep_cmd
+    from wdrmpc.sweep import fleet_cmd, sweep_cmd
 
     app.command("backtest", help="Live a span of dated days: each day planned on the days "
                 "behind it, then run against the day as it came (resumable).",
                 short_help="Run a rolling backtest over dated days (resumable).")(
         guarded(backtest_cmd))
+    app.command("fleet", help="Run one backtest spec over many feeders on dask.distributed "
+                "(resumable).", short_help="Run a backtest over a fleet of feeders on dask "
+                "(resumable).")(guarded(fleet_cmd))
 
     app.command("sweep", help="Run a sweep of closed-loop runs on dask.distributed "
                 "(resumable).", short_help="Run a sweep of closed-loop runs on dask "

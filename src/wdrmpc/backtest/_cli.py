@@ -102,7 +102,8 @@ def backtest_cmd(
         adv = rolling["bound_in_advance"]
         console.print(
             f"rolling guarantee (theorem, docs/backtest.md): share of violated days "
-            f"{rolling['share_violated']:.4f} <= {rolling['bound_realised']:.4f} (bound (1), "
+            f"{rolling['share_violated']:.4f} <= {max(rolling['bound_realised'], 0.0):.4f} "
+            "(bound (1), "
             f"from the knob's own record); bound (2) fixed in advance: "
             + ("void: a day planned at the box failed" if math.isnan(adv) else f"{adv:.4f}"))
     console.print(f"outputs in {folder}")

@@ -1,4 +1,4 @@
-"""``wdrmpc sweep SPEC --out DIR [--scheduler ADDRESS]`` (registered by :mod:`wdrmpc.cli`)."""
+"""``wdrmpc sweep SPEC`` and ``wdrmpc fleet SPEC`` (registered by :mod:`wdrmpc.cli`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-__all__ = ["sweep_cmd"]
+__all__ = ["fleet_cmd", "sweep_cmd"]
 
 
 def sweep_cmd(
@@ -53,4 +53,44 @@ def sweep_cmd(
                       f"(see {out / 'points' / pid / 'error.json'})")
     console.print(f"results in {result.csv}; figures in {out / 'plots'}")
     if result.errors:
+        raise typer.Exit(code=1)
+
+
+def fleet_cmd(
+    spec: Annotated[Path, typer.Argument(
+        metavar="SPEC", help="Fleet spec (TOML): feeders and a [backtest] table.")],
+    out: Annotated[Path, typer.Option(help="Output folder (reused to resume).")] = Path(
+        "results/fleet"
+    ),
+    workers: Annotated[int | None, typer.Option(
+        help="Local dask workers (default: the CPU count, at most the tasks).")] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(help="Address of a running dask scheduler (default: a local cluster)."),
+    ] = None,
+) -> None:
+    """Run one backtest spec over many feeders on dask; rerun with the same --out to resume."""
+    from rich.console import Console
+
+    from wdrmpc._io import prepare_output_dir
+    from wdrmpc.sweep._fleet import run_fleet
+
+    console = Console(markup=False, highlight=False, emoji=False)
+    prepare_output_dir(out)
+    try:
+        result = run_fleet(spec, out, scheduler=scheduler, n_workers=workers, progress=True)
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted: finished days are kept under {out}/<feeder>/<plan>/; rerun "
+                   "the same command to resume", err=True)
+        raise typer.Exit(code=130) from None
+    rep = result.report
+    console.print(f"fleet: {len(rep.order)} tasks, {len(rep.computed)} computed now, "
+                  f"{len(rep.skipped)} already finished, {len(rep.errors)} failed; "
+                  f"{rep.wall_s:.1f} s")
+    for pid, err in rep.errors.items():
+        console.print(f"failed {pid}: {err['error']}: {err['message']} "
+                      f"(see {out / 'points' / pid / 'error.json'})")
+    console.print(f"per feeder and plan: {result.table}; each feeder's tables and figures in "
+                  f"{out}/<feeder>/")
+    if rep.errors:
         raise typer.Exit(code=1)

@@ -1,0 +1,159 @@
+"""A fleet: one backtest spec over many feeders, on the sweep engine (resumable).
+
+The spec (TOML)::
+
+    feeders = ["paper-38bus", "paper-94bus", "configs/"]  # names, TOML paths, folders
+    [backtest]        # wdrmpc.backtest.BacktestSettings' fields
+    window = 30
+    plans = ["rolling", "per-row", "box"]
+    end = "2025-12-31"
+
+Each (feeder, plan) is one task of :func:`~wdrmpc.sweep.run_points` (a plan's days run in
+order: the rolling knob carries from day to day); it appends its days to
+``<out>/<feeder>/<plan>/days.jsonl`` as the single backtest does, so a killed fleet, rerun,
+skips the finished tasks and resumes each unfinished one at its last finished day. When
+every task of a feeder has finished, its outputs are written to ``<out>/<feeder>/`` as
+``wdrmpc backtest`` writes them, and ``<out>/fleet.csv`` holds one row per feeder and plan.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from wdrmpc.backtest import BacktestSettings
+from wdrmpc.errors import ConfigError
+from wdrmpc.sweep._engine import run_points
+
+__all__ = ["FleetResult", "FleetSpec", "load_fleet", "run_fleet"]
+
+
+@dataclass(frozen=True)
+class FleetSpec:
+    """The feeders (built-in names or TOML paths) and the backtest each one runs."""
+
+    feeders: tuple[str, ...]
+    settings: BacktestSettings
+
+    def names(self) -> tuple[str, ...]:
+        """A folder name per feeder: its built-in name or its file's stem (unique)."""
+        out = tuple(Path(f).stem if f.endswith(".toml") else f for f in self.feeders)
+        if len(set(out)) != len(out):
+            raise ConfigError(f"the fleet's feeders {list(self.feeders)} give one folder name "
+                              "twice; rename a config file")
+        return out
+
+
+def _expand(entry: str, root: Path) -> list[str]:
+    from wdrmpc.config import BUILTIN_CONFIGS
+
+    if entry in BUILTIN_CONFIGS:
+        return [entry]
+    path = (root / entry) if not Path(entry).is_absolute() else Path(entry)
+    if path.is_dir():
+        found = sorted(str(p) for p in path.glob("*.toml"))
+        if not found:
+            raise ConfigError(f"fleet feeder folder {str(path)!r} holds no *.toml config")
+        return found
+    if path.is_file():
+        return [str(path)]
+    raise ConfigError(f"fleet feeder {entry!r} is neither a built-in config "
+                      f"({', '.join(BUILTIN_CONFIGS)}), a TOML file nor a folder of them")
+
+
+def load_fleet(spec: str | os.PathLike[str] | FleetSpec) -> FleetSpec:
+    """Read and check a fleet spec (module docstring)."""
+    if isinstance(spec, FleetSpec):
+        return spec
+    path = Path(spec)
+    if not path.is_file():
+        raise ConfigError(f"fleet spec {str(path)!r} does not exist or is not a file")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    unknown = set(data) - {"feeders", "backtest"}
+    if unknown:
+        raise ConfigError(f"{path}: unknown key(s) {sorted(unknown)}; a fleet spec has "
+                          "'feeders' and a [backtest] table")
+    feeders = data.get("feeders")
+    if not isinstance(feeders, list) or not feeders or not all(
+            isinstance(f, str) for f in feeders):
+        raise ConfigError(f"{path}: 'feeders' must be a non-empty list of config names, "
+                          "TOML paths or folders")
+    table = dict(data.get("backtest", {}))
+    fields = set(BacktestSettings.__dataclass_fields__)
+    bad = set(table) - fields
+    if bad:
+        raise ConfigError(f"{path}: [backtest] has unknown key(s) {sorted(bad)} "
+                          f"(allowed: {', '.join(sorted(fields))})")
+    if "plans" in table:
+        table["plans"] = tuple(table["plans"])
+    expanded = [f for entry in feeders for f in _expand(entry, path.parent)]
+    fleet = FleetSpec(feeders=tuple(expanded), settings=BacktestSettings(**table))
+    fleet.names()
+    return fleet
+
+
+def _task(config: Any, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Worker body: one plan of one feeder, its days appended to its folder."""
+    from wdrmpc.backtest import run_plan
+    from wdrmpc.config import load_config
+    from wdrmpc.data import dated_history, load_scenario
+
+    settings = BacktestSettings(**overrides["settings"])
+    scenario = load_scenario(load_config(config))
+    history = dated_history(scenario.config, year=settings.year)
+    rec = run_plan(scenario, history, overrides["plan"], settings,
+                   folder=Path(overrides["folder"]))
+    return {"feeder": overrides["feeder"], "plan": overrides["plan"],
+            "days": len(rec.records), "resumed_at": rec.resumed_at}
+
+
+@dataclass(frozen=True)
+class FleetResult:
+    """What :func:`run_fleet` did: the engine's report and the fleet table's path."""
+
+    report: Any
+    table: Path
+    feeders_written: tuple[str, ...]
+
+
+def run_fleet(spec: str | os.PathLike[str] | FleetSpec, out: str | os.PathLike[str], *,
+              scheduler: str | None = None, n_workers: int | None = None,
+              progress: bool = False) -> FleetResult:
+    """Run every (feeder, plan) of the fleet on dask and write each feeder's outputs."""
+    import pandas as pd
+
+    from wdrmpc.backtest import backtest
+
+    fleet = load_fleet(spec)
+    root = Path(out)
+    settings = fleet.settings
+    as_dict = {**settings.as_dict(), "plans": tuple(settings.plans)}
+    tasks = []
+    for config, name in zip(fleet.feeders, fleet.names(), strict=True):
+        for plan in settings.plans:
+            tasks.append((f"{name}.{plan}", config, {
+                "feeder": name, "plan": plan, "settings": as_dict,
+                "folder": str(root / name / plan)}))
+    report = run_points(tasks, root, scheduler=scheduler, n_workers=n_workers,
+                        runner=_task, progress=progress, description="fleet tasks")
+    rows, written = [], []
+    for config, name in zip(fleet.feeders, fleet.names(), strict=True):
+        if any(f"{name}.{p}" not in report.summaries for p in settings.plans):
+            continue  # a task failed: its feeder's outputs wait for the rerun
+        res = backtest(config, settings, out=root / name)  # every day is read back
+        written.append(name)
+        for plan, rec in res.summary()["plans"].items():
+            lo, hi = rec["ci95"]
+            rows.append({"feeder": name, "plan": plan, "days": rec["days"],
+                         "held": rec["held"], "share_held": rec["share_held"],
+                         "ci_low": lo, "ci_high": hi, "cost": rec["cost"],
+                         "soft_days": rec["soft_days"], "time_s": rec["time_s"]})
+    table = root / "fleet.csv"
+    pd.DataFrame(rows).to_csv(table, index=False)
+    return FleetResult(report=report, table=table, feeders_written=tuple(written))
