@@ -487,6 +487,10 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "the price of reliability: joint reliability and cost across draws", False),
     Benchmark("joint_candidates", "joint_candidates.py", ("ieee13",), ("ieee13", "--tests", "50"),
               "the joint plan at chosen candidates, by family and rule participant", False),
+    Benchmark("backtest", "bench_backtest.py", (),
+              ("--cases", "paper-38bus", "--windows", "30", "--betas", "0.95", "--end",
+               "2025-03-15", "--out", "{tmp}"),
+              "a year of operation: the rolling guarantee against its targets", False),
     Benchmark("compare", "compare_commit.py", (), (),
               "stage 2 and evaluation of another revision (REV argument)", False),
 )

@@ -11,6 +11,13 @@ import typer
 __all__ = ["backtest_cmd"]
 
 
+def _finished_days(folder: Path) -> int:
+    from wdrmpc.backtest._loop import DAYS_FILE
+
+    path = folder / DAYS_FILE
+    return max(len(path.read_text(encoding="utf-8").splitlines()) - 1, 0) if path.is_file() else 0
+
+
 def _plans(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in text.split(",") if p.strip())
 
@@ -79,8 +86,9 @@ def backtest_cmd(
     try:
         result = backtest(scenario, settings, out=folder, progress=report)
     except KeyboardInterrupt:
-        typer.echo(f"interrupted: the finished days are kept in {folder}/<plan>/days.jsonl; "
-                   "rerun the same command to resume", err=True)
+        kept = ", ".join(f"{p} {_finished_days(folder / p)}" for p in settings.plans)
+        typer.echo(f"interrupted: finished days kept in {folder}/<plan>/days.jsonl ({kept} "
+                   f"of {n_days}); rerun the same command to resume", err=True)
         raise typer.Exit(code=130) from None
     finally:
         if progress:

@@ -40,6 +40,11 @@ def sweep_cmd(
     except WdrmpcError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from None
+    except KeyboardInterrupt:
+        done = len(list((out / "points").glob("*/summary.json")))
+        typer.echo(f"interrupted: {done} finished point(s) are kept in {out / 'points'}; "
+                   "rerun the same command to compute only the missing ones", err=True)
+        raise typer.Exit(code=130) from None
     table = Table(title=f"sweep {spec}")
     table.add_column("points")
     table.add_column("count", justify="right")
@@ -80,8 +85,10 @@ def fleet_cmd(
     try:
         result = run_fleet(spec, out, scheduler=scheduler, n_workers=workers, progress=True)
     except KeyboardInterrupt:
-        typer.echo(f"interrupted: finished days are kept under {out}/<feeder>/<plan>/; rerun "
-                   "the same command to resume", err=True)
+        done = len(list((out / "points").glob("*/summary.json")))
+        typer.echo(f"interrupted: {done} finished task(s) and every finished day are kept "
+                   f"under {out}/<feeder>/<plan>/days.jsonl; rerun the same command to "
+                   "resume", err=True)
         raise typer.Exit(code=130) from None
     rep = result.report
     console.print(f"fleet: {len(rep.order)} tasks, {len(rep.computed)} computed now, "

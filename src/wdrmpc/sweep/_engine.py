@@ -47,10 +47,23 @@ def run_summary(config: Any, overrides: dict[str, Any]) -> dict[str, Any]:
     return run(config, **overrides).summary.as_dict()
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str,
+                  lineno: int, file: Any = None, line: str | None = None) -> None:
+    """A worker's warning as ``warning: <message>`` on its stderr, as the command line
+    prints them (not Python's source line)."""
+    import sys
+
+    print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
 def _execute(runner: Runner, config: Any, overrides: dict[str, Any]) -> dict[str, Any]:
     """Worker-side wrapper: run one point and time it."""
+    import warnings
+
     t0 = time.perf_counter()
-    summary = runner(config, dict(overrides))
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        summary = runner(config, dict(overrides))
     if not isinstance(summary, dict):
         raise TypeError(f"a point runner must return a dict, got {type(summary).__name__}")
     return {"summary": summary, "wall_s": time.perf_counter() - t0}
@@ -125,21 +138,43 @@ def _connect(scheduler: str | None, client: Any, n_workers: int) -> Iterator[Any
         return
     import dask
 
-    with dask.config.set(_LOCAL_WORKER_CONFIG), LocalCluster(
-        n_workers=n_workers,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        # loopback only, a free port: the scheduler's HTTP server (and, with bokeh, the
-        # dashboard) never collides with another cluster on the default :8787
-        dashboard_address="127.0.0.1:0",
-        silence_logs=logging.ERROR,
-        # one compute thread per worker process: BLAS and OpenMP pools sized for the
-        # whole machine in every worker would oversubscribe the cores
-        env=_SINGLE_THREAD_ENV,
-    ) as cluster, Client(cluster) as own:
-        own.wait_for_workers(n_workers)
-        yield own
+    with dask.config.set(_LOCAL_WORKER_CONFIG):
+        with _workers_ignore_ctrl_c():
+            cluster = LocalCluster(
+                n_workers=n_workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                # loopback only, a free port: the scheduler's HTTP server (and, with bokeh,
+                # the dashboard) never collides with another cluster on the default :8787
+                dashboard_address="127.0.0.1:0",
+                silence_logs=logging.ERROR,
+                # one compute thread per worker process: BLAS and OpenMP pools sized for
+                # the whole machine in every worker would oversubscribe the cores
+                env=_SINGLE_THREAD_ENV,
+            )
+        with cluster, Client(cluster) as own:
+            own.wait_for_workers(n_workers)
+            yield own
+
+
+@contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Start the local cluster's processes with SIGINT ignored (a disposition they
+    inherit), so that Ctrl-C reaches only this process: it cancels the work and closes the
+    cluster, instead of every worker printing its own KeyboardInterrupt traceback. The
+    handler of this process is restored as soon as the cluster is up."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _dashboard(client: Any, local: bool) -> str | None:
