@@ -130,13 +130,34 @@ def test_other_year_dates_the_same_days() -> None:
 
 
 @pytest.mark.parametrize(("data", "match"), [
-    ({"profile_source": "simbench", "profile_date": "2016-06-01"},
-     "SimBench profiles by date are not supported yet.*use the built-in data or dated"),
     ({"demand": "feeder"}, "feeder.*no dates.*'builtin'"),
 ])
 def test_unsupported_sources(data: dict[str, Any], match: str) -> None:
     with pytest.raises(DataError, match=match):
         dated_history(_cfg(**data))
+
+
+def test_simbench_year_by_date() -> None:
+    """SimBench's own 2016: per-node demand and per-profile PV, each day its own rows,
+    equal to the single-day reader's on that day."""
+    pytest.importorskip("simbench")
+    from wdrmpc.data import expand_pv_units
+    from wdrmpc.data._simbench import simbench_demand_multiplier, simbench_year
+
+    cfg = expand_pv_units(load_config("simbench-mv-rural"))
+    h = dated_history(cfg)
+    assert (h.n_days, h.label(0), h.label(365)) == (366, "2016-01-01", "2016-12-31")
+    assert h.pv_pu.ndim == 3
+    assert h.pv_profile_index is not None
+    assert h.pv_profile_index.size == len(cfg.pv)
+    year = simbench_year(str(cfg.case))
+    d = h.day("2016-06-01")
+    single = simbench_demand_multiplier(year, day=d, n_slots=24, dt_h=1.0, start_hour=0.0)
+    np.testing.assert_allclose(h.demand[d], single, rtol=1e-12, atol=1e-12)
+    summer, winter = h.pv_pu[h.day("2016-06-21")].sum(), h.pv_pu[h.day("2016-12-21")].sum()
+    assert summer > 2 * winter
+    with pytest.raises(DataError, match="2016's"):
+        dated_history(cfg, year=2025)
 
 
 def test_resolution_checks() -> None:

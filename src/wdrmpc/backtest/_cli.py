@@ -41,8 +41,9 @@ def backtest_cmd(
         "choice on the first window.")] = None,
     ev_draws: Annotated[int, typer.Option(
         help="Extra EV draws per day for the day's estimate.")] = 100,
-    year: Annotated[int, typer.Option(
-        help="Calendar year the built-in typical year is dated in.")] = 2025,
+    year: Annotated[int | None, typer.Option(
+        help="Calendar year the built-in typical year is dated in. Unset: 2025 (SimBench: "
+        "2016).")] = None,
     beta: Annotated[float | None, typer.Option(help="Unset: the config's value.")] = None,
     seed: Annotated[int | None, typer.Option(help="Unset: the config's value.")] = None,
     out: Annotated[Path | None, typer.Option(

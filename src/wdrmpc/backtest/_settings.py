@@ -41,8 +41,9 @@ class BacktestSettings:
     start, end : str or None
         First and last day (ISO dates, inclusive); None: the first day with a whole
         window before it, and the history's last day.
-    year : int
-        The calendar year the built-in typical year is dated in (non-leap).
+    year : int or None
+        The calendar year the built-in typical year is dated in (non-leap; None: 2025;
+        SimBench profiles are 2016's).
     plans : tuple of str
         Labels of :data:`PLANS`, each run on the same days.
     step : float
@@ -58,7 +59,7 @@ class BacktestSettings:
     window: int = 30
     start: str | None = None
     end: str | None = None
-    year: int = 2025
+    year: int | None = None
     plans: tuple[str, ...] = ("rolling",)
     step: float = 2.0
     theta_start: float | None = None

@@ -59,16 +59,22 @@ class DatedHistory:
     dt_h : float
         Slot length, h.
     pv_pu : numpy.ndarray
-        ``(D, per_day)`` PV output per unit of rating; slot ``k`` of a day starts at
+        ``(D, per_day)`` PV output per unit of rating, the same for every unit; or
+        ``(D, per_day, P)`` the distinct per-unit profiles of the units (SimBench), each
+        unit's column in :attr:`pv_profile_index`. Slot ``k`` of a day starts at
         ``k * dt_h`` h (local standard time).
     demand : numpy.ndarray
-        ``(D, per_day)`` demand multiplier shape; the largest value over the whole
-        history is 1.0.
+        ``(D, per_day)`` demand multiplier shape, the largest value over the whole
+        history 1.0; or ``(D, per_day, n)`` one multiplier of each node's nominal load
+        (SimBench's relative profiles, not normalised).
     price_per_mwh : numpy.ndarray
         ``(D, per_day)`` charging price, $/MWh.
     sources : Mapping of str to str
         Keys ``"pv"``, ``"demand"``, ``"price"``: one sentence each naming the data set
         and where it comes from.
+    pv_profile_index : numpy.ndarray or None
+        ``(R,)`` int, each PV unit's column of a three-dimensional :attr:`pv_pu`; None
+        with one profile for all units.
 
     The arrays are read-only copies of the ones passed in.
     """
@@ -79,6 +85,7 @@ class DatedHistory:
     demand: np.ndarray
     price_per_mwh: np.ndarray
     sources: Mapping[str, str]
+    pv_profile_index: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         per_day = slots_per_day(float(self.dt_h))
@@ -94,7 +101,8 @@ class DatedHistory:
         fields: dict[str, Any] = {"dates": dates.copy(), "dt_h": float(self.dt_h)}
         for name in ("pv_pu", "demand", "price_per_mwh"):
             arr = np.array(getattr(self, name), dtype=float)
-            if arr.shape != (dates.size, per_day):
+            wide = name != "price_per_mwh" and arr.ndim == 3
+            if arr.shape[:2] != (dates.size, per_day) or (arr.ndim != 2 and not wide):
                 raise DataError(f"DatedHistory.{name} has shape {arr.shape}, expected "
                                 f"({dates.size}, {per_day}): one row per date, "
                                 f"24 / dt_h = {per_day} slots a day")
@@ -106,6 +114,17 @@ class DatedHistory:
             raise DataError(f"DatedHistory.sources lacks the key(s) {missing}; give one "
                             "sentence each for 'pv', 'demand' and 'price'")
         fields["sources"] = MappingProxyType({str(k): str(v) for k, v in self.sources.items()})
+        index = self.pv_profile_index
+        if (index is None) != (fields["pv_pu"].ndim == 2):
+            raise DataError("DatedHistory.pv_profile_index is needed with (and only with) "
+                            "one PV profile per unit, a (D, per_day, P) pv_pu")
+        if index is not None:
+            index = np.array(index, dtype=np.int64)
+            if index.ndim != 1 or index.size == 0 or index.min() < 0 \
+                    or index.max() >= fields["pv_pu"].shape[2]:
+                raise DataError(f"DatedHistory.pv_profile_index {index.tolist()} must name "
+                                f"columns 0 .. {fields['pv_pu'].shape[2] - 1} of pv_pu")
+            fields["pv_profile_index"] = index
         for name, value in fields.items():
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
@@ -419,7 +438,7 @@ def _peak_normalised(values: np.ndarray, what: str) -> np.ndarray:
 # ---------------------------------------------------------------- the history
 
 
-def dated_history(config: ScenarioConfig, *, year: int = 2025) -> DatedHistory:
+def dated_history(config: ScenarioConfig, *, year: int | None = None) -> DatedHistory:
     """Every series of a scenario by calendar date, for a rolling backtest.
 
     Parameters
@@ -427,9 +446,10 @@ def dated_history(config: ScenarioConfig, *, year: int = 2025) -> DatedHistory:
     config : ScenarioConfig
         Reads ``time.dt_h``, ``case`` and ``data.{pv_weather, pv_csv, demand, price,
         profile_source}`` (``data.pv_months`` is not used: every day is kept).
-    year : int, default 2025
-        Year the built-in PV's 365 TMY days are dated in; not a leap year. Ignored with
-        ``data.pv_csv`` (the file's dates are used).
+    year : int, optional
+        Year the built-in PV's 365 TMY days are dated in (default 2025); not a leap year.
+        Ignored with ``data.pv_csv`` (the file's dates are used). SimBench profiles are
+        2016's (another year is refused).
 
     Returns
     -------
@@ -444,11 +464,8 @@ def dated_history(config: ScenarioConfig, *, year: int = 2025) -> DatedHistory:
         date of the PV history (the dates are listed).
     """
     if str(_get(config, "data.profile_source", "builtin")) == "simbench":
-        raise DataError(
-            "backtests over SimBench profiles by date are not supported yet "
-            "(data.profile_source = 'simbench' gives the profiles of one day, "
-            "data.profile_date); use the built-in data or dated files "
-            "(data.profile_source = 'builtin' with data.pv_csv, data.demand, data.price)")
+        return _simbench_history(config, year)
+    year = 2025 if year is None else year
     dt_h = float(_get(config, "time.dt_h", 1.0))
     per_day = slots_per_day(dt_h)
 
@@ -526,3 +543,36 @@ def _builtin_pv(config: ScenarioConfig, year: int,
            f"from months of different years, its 365 days dated {year}-01-01 .. "
            f"{year}-12-31 by day of year.")
     return dates, np.array(pu, dtype=float), src
+
+
+def _simbench_history(config: ScenarioConfig, year: int | None) -> DatedHistory:
+    """SimBench's own 2016 by date: per-node demand, per-profile PV; the built-in price
+    (by hour, held over the hour's slots) or a dated price file."""
+    from wdrmpc.data._simbench import SIMBENCH_YEAR, simbench_days
+
+    if year is not None and int(year) != SIMBENCH_YEAR:
+        raise DataError(f"year = {year}: SimBench profiles are {SIMBENCH_YEAR}'s; leave the "
+                        "year unset (--year) for a SimBench scenario")
+    dates, pv, index, demand = simbench_days(config)
+    dt_h = float(_get(config, "time.dt_h", 1.0))
+    per_day = slots_per_day(dt_h)
+    price_src = _get(config, "data.price", "builtin")
+    if _is_builtin(price_src):
+        hours = (np.arange(per_day) * dt_h).astype(np.int64) % 24
+        price = np.tile(builtin_price_day()[hours], (dates.size, 1))
+        pr_src = ("The built-in synthetic Nordic summer day-ahead day (wdrmpc.data._price), "
+                  "each hour's price held over its slots, on every date; no seasons.")
+    else:
+        _, price = _read_dated(price_src, "price_per_mwh", "price", dt_h, "data.price",
+                               need=dates)
+        pr_src = f"User file {price_src} (column price_per_mwh, $/MWh), {_span(dates)}."
+    code = str(_get(config, "case", ""))
+    return DatedHistory(
+        dates=dates, dt_h=dt_h, pv_pu=pv, demand=demand, price_per_mwh=price,
+        pv_profile_index=index,
+        sources={"pv": f"SimBench {code}: the relative renewable profiles of {SIMBENCH_YEAR} "
+                       "of the PV generators at each unit's bus (capacity-weighted), slot "
+                       "means of the 15-min rows.",
+                 "demand": f"SimBench {code}: the relative load profiles of {SIMBENCH_YEAR} "
+                           "per node, per unit of its nominal load.",
+                 "price": pr_src})

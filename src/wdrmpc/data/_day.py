@@ -98,16 +98,25 @@ def day_scenario(config: ScenarioConfig, history: DatedHistory, day: int,
     sod = slot_of_day(n_slots, dt_h, start)
     rating = np.array([float(u.rating_mw) for u in config.pv], dtype=float)
     pv = np.asarray(history.pv_pu, dtype=float)
-    train = pv[idx][:, sod][:, :, None] * rating[None, None, :]
+    if pv.ndim == 3:  # one profile per unit (SimBench): the units' columns
+        index = np.asarray(history.pv_profile_index, dtype=np.int64)
+        if index.size != rating.size:
+            raise DataError(f"the dated history has profiles for {index.size} PV units, the "
+                            f"config lists {rating.size}")
+        unit_pu = pv[:, :, index]
+    else:
+        index = np.zeros(rating.size, dtype=np.int64)
+        unit_pu = pv[:, :, None]
+    train = unit_pu[idx][:, sod] * rating[None, None, :]
     forecast = train.mean(axis=0)
-    actual = pv[day][sod][:, None] * rating[None, :]
+    actual = unit_pu[day][sod] * rating[None, :]
     date = str(np.datetime64(history.dates[day], "D"))
     pred, model, w_train = ev_part(
         n_slots=n_slots, dt_h=dt_h, start_hour=start,
         station_demand_peak_mw=[float(s.demand_peak_mw) for s in config.stations],
         n_dynamic=int(config.risk.dynamic_samples), rng=day_rng(config.seed, date, _PLAN),
         ev_model=str(config.data.ev_model), ev_radius=float(config.data.ev_radius),
-        ev_source=config.data.ev_csv)
+        ev_source=config.data.ev_csv, hold_hourly=dt_h != 1.0)
     realised_w = model.sample(day_rng(config.seed, date, _REALISED), 1)[0]
     errors = actual - forecast
     data = ScenarioData(
@@ -124,7 +133,7 @@ def day_scenario(config: ScenarioConfig, history: DatedHistory, day: int,
         disturbance_model=model,
         disturbances_train=w_train,
         station_buses=tuple(s.bus for s in config.stations),
-        pv_profile_index=np.zeros(rating.size, dtype=np.int64),
+        pv_profile_index=index,
     )
     return LivedDay(index=int(day), date=date, window=idx, data=data,
                     pv_errors=errors, disturbance=np.asarray(realised_w, dtype=float))

@@ -52,6 +52,7 @@ __all__ = [
     "dispatchable_units",
     "expand_pv_units",
     "pv_sites",
+    "simbench_days",
     "simbench_demand_multiplier",
     "simbench_pv_samples",
     "simbench_year",
@@ -425,3 +426,37 @@ def simbench_scenario_parts(
         n_static=int(config.risk.static_samples), rng=rng)
     hod = hour_of_day(n_slots, float(tcfg.dt_h), float(tcfg.start_hour))
     return mult, hod, rating, pv.forecast_pu * rating, pv.train_pu * rating, pv
+
+
+def simbench_days(config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray]:
+    """The SimBench year by date for a backtest (``wdrmpc.data.dated_history``).
+
+    Returns ``(dates, pv, profile_index, demand)``: the 366 dates of 2016; ``(D, per_day,
+    P)`` the distinct per-unit PV profiles of the configured units (slot means of the
+    quarter-hours), ``(R,)`` each unit's profile; ``(D, per_day, n)`` the per-node demand
+    multiplier of ``p_load`` (as :func:`simbench_demand_multiplier`, 0 at nodes without
+    load). Each day holds only its own quarter-hours (no slot reads the next day).
+    """
+    config = expand_pv_units(config)
+    dt_h = float(config.time.dt_h)
+    per = dt_h / _STEP_H
+    k = int(round(per))
+    if k < 1 or abs(per - k) > 1e-9 or 96 % k:
+        raise DataError(f"time.dt_h = {dt_h} h: SimBench profiles have 15-min steps; dt_h "
+                        "must be a whole multiple of 0.25 h that divides 24 h")
+    year = simbench_year(str(config.case))
+    n_days, per_day = year.n_days, 96 // k
+    rows = (np.arange(n_days)[:, None, None] * 96 + np.arange(per_day)[None, :, None] * k
+            + np.arange(k)[None, None, :])  # (D, per_day, k)
+    mixes, index = _pv_mixtures(year, [int(u.bus) for u in config.pv])
+    pv = _mix_rows(year, mixes, rows).mean(axis=2)
+    prof = year.load_p[rows.reshape(-1)].astype(float).reshape(n_days, per_day, k, -1)
+    p_node = prof.mean(axis=2) @ year.load_weight_p  # (D, per_day, n) MW
+    nominal = year.load_weight_p.sum(axis=0)
+    demand = np.zeros_like(p_node)
+    has = nominal > 0
+    demand[:, :, has] = p_node[:, :, has] / nominal[has]
+    dates = np.arange(np.datetime64(f"{SIMBENCH_YEAR}-01-01", "D"),
+                      np.datetime64(f"{SIMBENCH_YEAR}-01-01", "D") + n_days)
+    return dates, np.clip(pv, 0.0, 1.0), index, demand
