@@ -248,7 +248,7 @@ def test_cli_backtest_writes_its_tables(tmp_path) -> None:
     assert summary["plans"]["rolling"]["days"] == 3
     lo, hi = summary["plans"]["rolling"]["ci95"]
     assert 0.0 <= lo <= summary["plans"]["rolling"]["share_held"] <= hi <= 1.0
-    for name in ("comparison.csv", "monthly_reliability.png", "knob.png",
+    for name in ("comparison.csv", "monthly_reliability.png", "knob.png", "report.html",
                  "rolling/days.csv", "rolling/monthly.csv", "box/days.parquet"):
         assert (out / name).is_file(), name
     assert "bound (1)" in res.output

@@ -20,6 +20,7 @@ from wdrmpc.backtest._figures import (
     plot_monthly_reliability,
 )
 from wdrmpc.backtest._loop import PlanRecord, rolling_bounds, run_plan, span_of
+from wdrmpc.backtest._report import render_report
 from wdrmpc.backtest._settings import PLANS, BacktestSettings
 from wdrmpc.backtest._tables import comparison_table, monthly_table, wilson_interval
 from wdrmpc.config import ScenarioConfig, config_to_dict, load_config
@@ -111,7 +112,8 @@ class Backtest:
 
     def save(self, out: str | os.PathLike[str]) -> list[Path]:
         """Per plan ``<plan>/days.csv``, ``<plan>/days.parquet`` and ``<plan>/monthly.csv``;
-        ``comparison.csv``, the figures and, last, ``backtest.json``."""
+        ``comparison.csv``, the figures, ``report.html`` (all of it on one page) and,
+        last, ``backtest.json``."""
         root = Path(out)
         root.mkdir(parents=True, exist_ok=True)
         written: list[Path] = []
@@ -126,16 +128,29 @@ class Backtest:
                 write_atomic(path, writer)
                 written.append(path)
         comp = root / "comparison.csv"
-        write_atomic(comp, functools.partial(_csv, self.comparison()))
+        comparison = self.comparison()
+        write_atomic(comp, functools.partial(_csv, comparison))
         written.append(comp)
+        pictures: dict[str, Path] = {}
         for name, fig in self.figures().items():
             path = root / name
             write_atomic(path, functools.partial(_savefig, fig))
             written.append(path)
+            pictures[name] = path
+        body = json.loads(json.dumps(self.summary(), default=str))
+        page = root / "report.html"
+        text = render_report(body, comparison, {p: self.monthly(p) for p in self.plans},
+                             pictures)
+        write_atomic(page, functools.partial(_text, text))
+        written.append(page)
         summary = root / "backtest.json"
-        write_json_atomic(summary, json.loads(json.dumps(self.summary(), default=str)))
+        write_json_atomic(summary, body)
         written.append(summary)
         return written
+
+
+def _text(text: str, path: Path) -> None:
+    path.write_text(text, encoding="utf-8")
 
 
 def _csv(frame: pd.DataFrame, path: Path) -> None:
