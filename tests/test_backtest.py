@@ -257,3 +257,15 @@ def test_cli_backtest_writes_its_tables(tmp_path) -> None:
     assert bad.exit_code == 2
     assert "2025-01-31 or later" in bad.output
     assert math.isfinite(summary["plans"]["rolling"]["bounds"]["bound_realised"])
+
+
+def test_a_stride_plans_every_kth_day_and_not_the_rolling_plan(scenario, history) -> None:  # type: ignore[no-untyped-def]
+    from wdrmpc.backtest import BacktestSettings, run_plan
+    from wdrmpc.errors import ConfigError
+
+    s = BacktestSettings(window=25, start="2025-04-01", end="2025-04-07", ev_draws=10,
+                         plans=("per-row",), stride=3)
+    rec = run_plan(scenario, history, "per-row", s)
+    assert [r["date"] for r in rec.records] == ["2025-04-01", "2025-04-04", "2025-04-07"]
+    with pytest.raises(ConfigError, match="learns from every realised day"):
+        BacktestSettings(plans=("rolling", "box"), stride=2)

@@ -41,6 +41,8 @@ def backtest_cmd(
         "choice on the first window.")] = None,
     ev_draws: Annotated[int, typer.Option(
         help="Extra EV draws per day for the day's estimate.")] = 100,
+    stride: Annotated[int, typer.Option(
+        help="Plan every STRIDE-th day (not with the rolling plan).")] = 1,
     year: Annotated[int | None, typer.Option(
         help="Calendar year the built-in typical year is dated in. Unset: 2025 (SimBench: "
         "2016).")] = None,
@@ -65,13 +67,13 @@ def backtest_cmd(
     console = Console(markup=False, highlight=False, emoji=False)
     settings = BacktestSettings(window=window, start=start, end=end, plans=_plans(plans),
                                 step=step, theta_start=theta_start, ev_draws=ev_draws,
-                                year=year)
+                                year=year, stride=stride)
     scenario = load_scenario(with_overrides(load_config(config), beta=beta, seed=seed))
     folder = out if out is not None else Path("results") / f"backtest-{scenario.config.name}"
     prepare_output_dir(folder)
     history = dated_history(scenario.config, year=settings.year)
     first, last = span_of(history, settings)
-    n_days = last - first + 1
+    n_days = len(range(first, last + 1, settings.stride))
     report: Any = None
     if progress:
         from rich.progress import Progress

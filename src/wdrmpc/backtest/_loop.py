@@ -200,7 +200,8 @@ def run_plan(
     if rolling:
         theta = float(done[-1]["theta_next"]) if done else None
     records = list(done)
-    for d in range(first + len(done), last + 1):
+    days = range(first, last + 1, settings.stride)
+    for d in days[len(done):]:
         t0 = time.perf_counter()
         lived = day_scenario(cfg, history, d, settings.window)
         day = _Scenario(config=cfg, network=scenario.network, data=lived.data,

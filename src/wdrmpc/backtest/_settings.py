@@ -54,6 +54,10 @@ class BacktestSettings:
     ev_draws : int
         Extra EV disturbance draws per day on the day's own PV, for the day's estimate
         (the realised day is one more draw of its own).
+    stride : int
+        Plan every ``stride``-th day of the span (1: every day). Each day of the other
+        plans depends on no other day, so a stride samples the same year at a fraction
+        of the time; the rolling knob learns from every day and needs 1.
     """
 
     window: int = 30
@@ -64,6 +68,7 @@ class BacktestSettings:
     step: float = 2.0
     theta_start: float | None = None
     ev_draws: int = 100
+    stride: int = 1
 
     def __post_init__(self) -> None:
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 2:
@@ -85,6 +90,15 @@ class BacktestSettings:
                 or self.ev_draws < 1:
             raise ConfigError(f"ev_draws = {self.ev_draws!r} must be a whole number >= 1 "
                               "(--ev-draws 100)")
+
+        if isinstance(self.stride, bool) or not isinstance(self.stride, int) \
+                or self.stride < 1:
+            raise ConfigError(f"stride = {self.stride!r} must be a whole number >= 1 "
+                              "(--stride 1: every day)")
+        if self.stride > 1 and "rolling" in self.plans:
+            raise ConfigError(f"--stride {self.stride} skips days, but the rolling guarantee "
+                              "learns from every realised day: run it with --stride 1, and "
+                              "the other plans with a stride into another --out")
 
     def as_dict(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v)
