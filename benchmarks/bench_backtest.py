@@ -88,6 +88,32 @@ def table(points: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def fleet_speedup(feeders: list[str], days: int, workers: int = 2) -> str:
+    """A fleet of ``feeders`` (the rolling plan over ``days`` days from 1 June) on one dask
+    worker and on ``workers``, each into a fresh folder: the wall times and their ratio
+    (target: 4 feeders at least 1.7x faster on 2 workers)."""
+    import tempfile
+    import time
+
+    from wdrmpc.backtest import BacktestSettings
+    from wdrmpc.sweep import FleetSpec, run_fleet
+
+    end = f"2025-06-{days:02d}"
+    times = {}
+    for n in (1, workers):
+        spec = FleetSpec(feeders=tuple(feeders), settings=BacktestSettings(
+            start="2025-06-01", end=end, plans=("rolling",), theta_start=10.0))
+        with tempfile.TemporaryDirectory(prefix="bench_fleet_") as tmp:
+            t0 = time.perf_counter()
+            run_fleet(spec, Path(tmp), n_workers=n)
+            times[n] = time.perf_counter() - t0
+    ratio = times[1] / times[workers]
+    verdict = "met" if ratio >= 1.7 else "MISSED"
+    return (f"fleet of {len(feeders)} feeders x {days} days (rolling): 1 worker "
+            f"{times[1]:.1f} s, {workers} workers {times[workers]:.1f} s, speed-up "
+            f"{ratio:.2f}x (target >= 1.7x: {verdict})")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default=",".join(DEFAULT_CASES))
@@ -98,7 +124,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default="results/bench/backtest")
     ap.add_argument("--json", default=None, help="also write the points as JSON here")
+    ap.add_argument("--fleet", default=None,
+                    help="comma-separated feeders: measure only the fleet's speed-up")
+    ap.add_argument("--fleet-days", type=int, default=20)
     a = ap.parse_args(argv)
+    if a.fleet:
+        print(fleet_speedup(a.fleet.split(","), a.fleet_days))
+        return
     plans = tuple(a.plans.split(","))
     grid = [(c, int(w), float(b)) for c in a.cases.split(",") for w in a.windows.split(",")
             for b in a.betas.split(",")]

@@ -129,12 +129,20 @@ def test_other_year_dates_the_same_days() -> None:
     assert h.label(364) == "2023-12-31"
 
 
-@pytest.mark.parametrize(("data", "match"), [
-    ({"demand": "feeder"}, "feeder.*no dates.*'builtin'"),
-])
-def test_unsupported_sources(data: dict[str, Any], match: str) -> None:
-    with pytest.raises(DataError, match=match):
-        dated_history(_cfg(**data))
+def test_feeder_demand_needs_a_feeder() -> None:
+    with pytest.raises(DataError, match="three-phase OpenDSS feeder.*'case38si'"):
+        dated_history(_cfg(demand="feeder"))
+
+
+def test_feeder_demand_repeats_its_load_shape() -> None:
+    pytest.importorskip("opendssdirect")
+    from wdrmpc.network import daily_load_shape
+
+    h = dated_history(load_config("ieee123"))
+    shape = np.asarray(daily_load_shape("ieee123"), dtype=float)[:24]
+    np.testing.assert_allclose(h.demand[0], shape / shape.max())
+    np.testing.assert_array_equal(h.demand[0], h.demand[200])
+    assert "no seasons" in h.sources["demand"]
 
 
 def test_simbench_year_by_date() -> None:

@@ -489,11 +489,7 @@ def dated_history(config: ScenarioConfig, *, year: int | None = None) -> DatedHi
             "USFederalHolidayCalendar) as Sundays, because the built-in weather is a US "
             "TMY; 15 min averaged to hourly means, normalised by the history's peak hour.")
     elif str(demand_src) == "feeder":
-        raise DataError(
-            f"data.demand = 'feeder': the daily load shape of feeder "
-            f"{str(_get(config, 'case', ''))!r} repeats one day and has no dates; use "
-            "data.demand = 'builtin' (BDEW profiles by date) or a dated file with columns "
-            "timestamp, demand")
+        demand, dem_src = _feeder_days(config, dates, dt_h)
     else:
         _, raw = _read_dated(demand_src, "demand", "demand", dt_h, "data.demand",
                              need=dates)
@@ -576,3 +572,27 @@ def _simbench_history(config: ScenarioConfig, year: int | None) -> DatedHistory:
                  "demand": f"SimBench {code}: the relative load profiles of {SIMBENCH_YEAR} "
                            "per node, per unit of its nominal load.",
                  "price": pr_src})
+
+
+def _feeder_days(config: ScenarioConfig, dates: np.ndarray, dt_h: float
+                 ) -> tuple[np.ndarray, str]:
+    """``data.demand = "feeder"``: the three-phase feeder's own daily load shape (its
+    OpenDSS ``LoadShape``) on every date, normalised by its peak; it has no seasons."""
+    from wdrmpc.errors import NetworkError
+    from wdrmpc.network import available_feeders, daily_load_shape
+
+    case = str(_get(config, "case", ""))
+    if case not in available_feeders() and not case.startswith("dss:"):
+        raise DataError(f"data.demand = 'feeder' reads the daily load shape of a three-phase "
+                        f"OpenDSS feeder; case {case!r} is not one (use 'builtin' or a dated "
+                        "file)")
+    check_builtin_resolution(dt_h, "feeder demand")
+    try:
+        shape = np.asarray(daily_load_shape(case), dtype=float)
+    except NetworkError as exc:
+        raise DataError(f"data.demand = 'feeder': {exc}") from None
+    day = _peak_normalised(shape[np.arange(24)][None, :], "the feeder's load shape")
+    return (np.tile(day, (dates.size, 1)),
+            f"The daily load shape of feeder {case!r} (its OpenDSS LoadShape) on every "
+            "date, normalised by its peak; it has no seasons, weekdays or holidays: give a "
+            "dated file (data.demand) for those.")
