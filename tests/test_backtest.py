@@ -229,6 +229,14 @@ def test_rolling_needs_the_backtest(scenario) -> None:  # type: ignore[no-untype
         run(sc, ac_scenarios=0)
     with pytest.raises(ConfigError, match="rolling guarantee"):
         run(scenario, ac_scenarios=0, knob=3.0)
+    from typer.testing import CliRunner
+
+    from wdrmpc.cli import app
+
+    res = CliRunner().invoke(app, ["run", "paper-38bus", "--guarantee", "rolling", "--no-ac"])
+    assert res.exit_code == 2
+    assert "wdrmpc backtest" in res.output
+    assert "periods" not in res.output  # refused before any work
 
 
 def test_cli_backtest_writes_its_tables(tmp_path) -> None:

@@ -293,6 +293,9 @@ def run_cmd(
         months = parse_months(pv_months)
         if months is not None:
             cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, pv_months=months))
+        from wdrmpc.joint import check_knob
+
+        check_knob(cfg, None)  # a rolling run needs wdrmpc backtest: say so before any work
         out = Path("results") / cfg.name if out is None else out
         _check_run_out(out, cfg, force)
         # loaded once (the memory check before the arrays), for the pre-flight and the run

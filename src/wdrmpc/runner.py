@@ -250,7 +250,10 @@ def run(
             ac_scenarios, (int, np.integer)) or ac_scenarios < 0):
         raise ConfigError(f"ac_scenarios (--ac-scenarios) = {ac_scenarios!r} must be a whole "
                           "number >= 0 (0, or --no-ac, skips the AC check)")
+    from wdrmpc.joint import check_knob
+
     if isinstance(config, Scenario):
+        check_knob(config.config, knob)
         given = {k: v for k, v in {"method": method, "formulation": formulation,
                                    **overrides}.items() if v is not None}
         if given:
@@ -262,6 +265,7 @@ def run(
     else:
         cfg = with_overrides(load_config(config), method=method, formulation=formulation,
                              **overrides)
+        check_knob(cfg, knob)  # before any work: a rolling run needs the days before it
         if out is not None:
             prepare_output_dir(out, what="out")
         # the memory check before the arrays: a named error, not swap
@@ -280,9 +284,6 @@ def run(
                            calibration_progress=calibration_progress, knob=knob)
         loop, risk, data = joint.loop, joint.risk, joint.data
     else:
-        if knob is not None:
-            raise ConfigError("a knob value is the rolling guarantee's, a joint target's: "
-                              "set risk.target = 'joint' and risk.guarantee = 'rolling'")
         loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint)
         risk = {"target": cfg.risk.target, "beta": cfg.risk.beta, "epsilon": cfg.risk.epsilon,
                 "epsilon_used": cfg.risk.radius,

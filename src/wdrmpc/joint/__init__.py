@@ -34,7 +34,7 @@ from wdrmpc.joint._conformal import (
 )
 from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
 from wdrmpc.joint._rolling import THETA_BOX, RollingRiskControl, knob_at, theta_of
-from wdrmpc.joint._target import JointRun, plan_joint
+from wdrmpc.joint._target import JointRun, check_knob, plan_joint
 from wdrmpc.joint._union import (
     RadiusCalibration,
     RadiusCalibrationSummary,
@@ -58,6 +58,7 @@ __all__ = [
     "RollingRiskControl",
     "calibrate_knob",
     "calibrate_radius",
+    "check_knob",
     "crc_allowed_loss",
     "first_feasible",
     "fold_data",

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
     from wdrmpc.network import Network, PhaseNetwork
 
-__all__ = ["JointRun", "plan_joint"]
+__all__ = ["JointRun", "check_knob", "plan_joint"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,6 +156,26 @@ def _union(cfg: ScenarioConfig, planner: JointPlanner,
     return JointRun(loop, risk, planner.data)
 
 
+def check_knob(cfg: ScenarioConfig, knob: float | None) -> bool:
+    """Whether the run plans at the rolling guarantee's online ``knob``; a ConfigError if a
+    rolling run has none (a single run cannot learn from days before it) or another run
+    has one."""
+    from wdrmpc.config import Target
+
+    rolling = (cfg.risk.target is Target.JOINT and cfg.risk.guarantee is Guarantee.ROLLING
+               and cfg.risk.allocation is Allocation.CONFORMAL
+               and cfg.method is not Method.DETERMINISTIC)
+    if rolling and knob is None:
+        raise ConfigError("risk.guarantee = 'rolling' adapts the knob from day to day on the "
+                          "realised days: run it with wdrmpc backtest, or choose 'marginal' "
+                          "or 'confident' for a single run")
+    if knob is not None and not rolling:
+        raise ConfigError("a knob value is the rolling guarantee's: set risk.target = "
+                          "'joint', risk.guarantee = 'rolling' and risk.allocation = "
+                          "'conformal'")
+    return rolling
+
+
 def plan_joint(
     cfg: ScenarioConfig,
     network: Network | PhaseNetwork,
@@ -178,15 +198,7 @@ def plan_joint(
     elsewhere): the backtest's day (:class:`~wdrmpc.joint.RollingRiskControl`).
     """
     t0 = time.perf_counter()
-    rolling = (cfg.risk.guarantee is Guarantee.ROLLING
-               and cfg.risk.allocation is Allocation.CONFORMAL)
-    if rolling and knob is None:
-        raise ConfigError("risk.guarantee = 'rolling' adapts the knob from day to day on the "
-                          "realised days: run it with wdrmpc backtest, or choose 'marginal' "
-                          "or 'confident' for a single run")
-    if knob is not None and not rolling:
-        raise ConfigError("a knob value is the rolling guarantee's: set risk.guarantee = "
-                          "'rolling' with risk.allocation = 'conformal'")
+    rolling = check_knob(cfg, knob)
     planner = JointPlanner(cfg, network, data)
     ckpt = Path(checkpoint) if checkpoint is not None else None
     if cfg.risk.allocation is Allocation.ROBUST:
