@@ -183,9 +183,10 @@ def test_a_killed_backtest_resumes_to_the_same_days(scenario, history, tmp_path)
     (part / DAYS_FILE).write_text("\n".join(lines) + "\n" + lines[-1][:40])  # a torn line
     again = run_plan(scenario, history, "rolling", s, folder=part)
     assert again.resumed_at == 2
-    drop = ("time_s",)
-    assert ([{k: v for k, v in r.items() if k not in drop} for r in again.records]
-            == [{k: v for k, v in r.items() if k not in drop} for r in whole.records])
+    def same(r: dict) -> str:  # type: ignore[type-arg]  # NaN-aware: as written to the file
+        return json.dumps({k: v for k, v in r.items() if k != "time_s"}, sort_keys=True)
+
+    assert [same(r) for r in again.records] == [same(r) for r in whole.records]
     # the knob moved by the realised days only
     for a, b in zip(whole.records, whole.records[1:], strict=False):
         assert b["theta"] == a["theta_next"]
@@ -277,3 +278,49 @@ def test_a_stride_plans_every_kth_day_and_not_the_rolling_plan(scenario, history
     assert [r["date"] for r in rec.records] == ["2025-04-01", "2025-04-04", "2025-04-07"]
     with pytest.raises(ConfigError, match="learns from every realised day"):
         BacktestSettings(plans=("rolling", "box"), stride=2)
+
+
+@pytest.mark.slow
+def test_a_month_end_to_end_killed_and_resumed(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``wdrmpc backtest`` over a month, interrupted by Ctrl-C and rerun, gives the days of
+    an uninterrupted run (every record but its time), and its bounds hold."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / "wdrmpc"
+    args = ["backtest", "paper-38bus", "--start", "2025-07-01", "--end", "2025-07-31",
+            "--plans", "rolling,per-row", "--ev-draws", "20", "--no-progress"]
+    whole = subprocess.run([str(exe), *args, "--out", str(tmp_path / "a")],
+                           capture_output=True, text=True, check=False)
+    assert whole.returncode in (0, 1), whole.stderr
+    out = tmp_path / "b"
+    proc = subprocess.Popen([str(exe), *args, "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 300
+    days = out / "rolling" / "days.jsonl"
+    while time.time() < deadline and (not days.is_file()
+                                      or len(days.read_text().splitlines()) < 8):
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "rerun the same command to resume" in err
+    again = subprocess.run([str(exe), *args, "--out", str(out)], capture_output=True,
+                           text=True, check=False)
+    assert again.returncode == whole.returncode, again.stderr
+    for plan in ("rolling", "per-row"):
+        a = [json.loads(x) for x in (tmp_path / "a" / plan / "days.jsonl").read_text()
+             .splitlines()[1:]]
+        b = [json.loads(x) for x in (out / plan / "days.jsonl").read_text().splitlines()[1:]]
+        assert len(a) == len(b) == 31
+        for ra, rb in zip(a, b, strict=True):
+            ra.pop("time_s")
+            rb.pop("time_s")
+            assert json.dumps(ra, sort_keys=True) == json.dumps(rb, sort_keys=True)
+    summary = json.loads((out / "backtest.json").read_text())
+    bounds = summary["plans"]["rolling"]["bounds"]
+    assert bounds["share_violated"] <= bounds["bound_realised"] + 1e-12
