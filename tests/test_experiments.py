@@ -170,6 +170,11 @@ def test_reproduce_quick_writes_everything(quick_out: Path) -> None:
     assert set(t1["epsilon"]) == {0.0, 0.001, 0.002, 0.005}
     t4 = pd.read_csv(quick_out / "table4.csv")
     assert sorted(set(t4["n_stations"])) == [1, 2, 4, 6]
+    bt = pd.read_csv(quick_out / "backtest.csv")
+    assert list(bt["label"]) == ["rolling", "per-row", "box"]
+    assert (bt["days"] == 29).all()  # 31 January .. 28 February, the same days for each
+    assert "(fig_backtest.png)" in md
+    assert "A year of operation" in md
 
 
 def _chromium() -> str | None:

@@ -13,6 +13,7 @@ from typing import Any
 import pandas as pd
 
 from wdrmpc._io import prepare_output_dir, write_json_atomic
+from wdrmpc.backtest import plot_monthly_reliability
 from wdrmpc.experiments import _figures as figs
 from wdrmpc.experiments import _tables as tabs
 from wdrmpc.experiments._paper import CASES, paper_experiments
@@ -28,6 +29,7 @@ TABLE_TITLES = {
     "table4": "Table IV: offline/online time and reliability vs the number of stations",
     "ac": "AC validation (power-grid-model) of the LinDistFlow voltages",
     "joint": "Joint reliability across training draws: the joint target against the baselines",
+    "backtest": "A year of operation (paper-38bus): each day planned on the 30 days before it",
 }
 
 FIGURE_TITLES = {
@@ -38,6 +40,7 @@ FIGURE_TITLES = {
     "fig6": "Fig. 6: SoC with its bounds (94-bus)",
     "fig7": "Fig. 7: charging power with its bounds (94-bus)",
     "fig_frontier": "Cost against out-of-sample joint reliability, each method over its knob",
+    "fig_backtest": "Share of days held per month over the year, Wilson 95 % band, the beta line",
 }
 
 
@@ -89,6 +92,9 @@ def reproduce(
         for exp in experiments:
             res = run_experiment(exp, out_dir, quick=quick, progress=progress, client=client)
             records[exp.name] = res.records()
+    backtest, bt_note = _backtest(out_dir, quick)
+    if progress is not None:
+        progress("backtest finished")
     written: dict[str, Path] = {}
     tables = {
         "table1": tabs.table1(records),
@@ -97,6 +103,7 @@ def reproduce(
         "table4": tabs.table4(records),
         "ac": tabs.ac_table(records),
         "joint": tabs.joint_table(records),
+        "backtest": backtest.comparison()[_BACKTEST_COLUMNS],
     }
     for name, df in tables.items():
         csv = out_dir / f"{name}.csv"
@@ -115,13 +122,15 @@ def reproduce(
         "fig6": figs.fig_soc(traj94, soc_lim),
         "fig7": figs.fig_charging_power(traj94, p_lim),
         "fig_frontier": figs.fig_frontier(records, tables["joint"]),
+        "fig_backtest": plot_monthly_reliability(
+            {p: backtest.days(p) for p in backtest.plans}, float(backtest.config.risk.beta)),
     }
     for name, fig in figures.items():
         path = out_dir / f"{name}.png"
         fig.savefig(path, dpi=100)
         written[name] = path
     elapsed = time.perf_counter() - t_start
-    blocks = _report_blocks(tables, records, quick, elapsed, experiments)
+    blocks = _report_blocks(tables, records, quick, elapsed, experiments, bt_note)
     md = out_dir / "report.md"
     md.write_text(_render_md(blocks), encoding="utf-8")
     page = out_dir / "report.html"
@@ -175,8 +184,38 @@ def exact_coverage(experiments: list[Experiment], quick: bool) -> str:
     return "Exact runs " + "; ".join(parts) + "." if parts else ""
 
 
+_BACKTEST_COLUMNS = ["label", "days", "held", "share_violated", "ci_low", "ci_high", "cost",
+                     "premium_vs_per_row_pct", "premium_share_of_box",
+                     "max_rolling_60_violated", "soft_days", "time_s"]
+
+
+def _backtest(out_dir: Path, quick: bool) -> tuple[Any, str]:
+    """The year of operation of docs/backtest.md on paper-38bus (rolling, per-row, box;
+    quick: February), resumable in ``out_dir/backtest``, and the report's paragraph."""
+    from wdrmpc.backtest import BacktestSettings, backtest
+
+    settings = BacktestSettings(plans=("rolling", "per-row", "box"),
+                                end="2025-02-28" if quick else None,
+                                ev_draws=20 if quick else 100)
+    bt = backtest("paper-38bus", settings, out=out_dir / "backtest")
+    s = bt.summary()
+    bounds = s["plans"]["rolling"]["bounds"]
+    adv = bounds["bound_in_advance"]
+    note = (f"Beyond the paper (docs/backtest.md): {s['span'][0]} .. {s['span'][1]}, each day "
+            "planned on the 30 days just before it (the forecast their mean) and lived "
+            "against its own PV and one EV draw; 'held' counts the days with no violation of "
+            "any family. The rolling guarantee moves its knob from the realised days: share "
+            f"of violated days {bounds['share_violated']:.4f} <= "
+            f"{max(bounds['bound_realised'], 0.0):.4f} by the identity (1) of its update, "
+            + ("(2) void: a day at the box failed" if adv != adv else
+               f"and <= {adv:.4f} by the bound (2) fixed in advance")
+            + ". Intervals: Wilson 95 % over the days. Outputs in backtest/.")
+    return bt, note
+
+
 def _report_blocks(tables: dict[str, pd.DataFrame], records: dict[str, list[dict[str, Any]]],
-                   quick: bool, elapsed: float, experiments: list[Experiment]) -> list[Block]:
+                   quick: bool, elapsed: float, experiments: list[Experiment],
+                   backtest_note: str = "") -> list[Block]:
     mode = ("QUICK mode (small counts: 500 tests, 1-6 periods, N <= 10; numbers are a "
             "smoke test, not estimates)" if quick else "full mode")
     b: list[Block] = [
@@ -237,6 +276,9 @@ def _report_blocks(tables: dict[str, pd.DataFrame], records: dict[str, list[dict
                 "with no violation in any family over the whole run; `premium_pct` is the "
                 "mean cost over the per-row WDR-MPC at the paper's radius."),
           ("table", tables["joint"]), ("img", "fig_frontier")]
+    if "backtest" in tables:
+        b += [("h2", TABLE_TITLES["backtest"]), ("p", backtest_note),
+              ("table", tables["backtest"]), ("img", "fig_backtest")]
     ac = tables["ac"]
     b += [("h2", TABLE_TITLES["ac"]), ("table", ac)]
     notes = []
