@@ -34,6 +34,7 @@ import numpy as np
 from wdrmpc.data._io import _read_table, read_series
 from wdrmpc.data._price import builtin_price_day
 from wdrmpc.data._pv import _yearly_pu, tmy_path
+from wdrmpc.data._scenario import _get, _is_builtin
 from wdrmpc.data._time import check_builtin_resolution, slots_per_day
 from wdrmpc.errors import DataError, shown
 
@@ -250,19 +251,6 @@ def _listed(items: list[str]) -> str:
     if len(items) > _SHOWN:
         return f"{text}, ... (first {_SHOWN} of {len(items)})"
     return f"{text} ({len(items)} in all)" if len(items) > 1 else text
-
-
-def _is_builtin(source: object) -> bool:
-    return source is None or (isinstance(source, str) and source == "builtin")
-
-
-def _get(obj: Any, dotted: str, default: Any = None) -> Any:
-    cur = obj
-    for part in dotted.split("."):
-        if cur is None:
-            return default
-        cur = getattr(cur, part, None)
-    return default if cur is None else cur
 
 
 # ---------------------------------------------------------------- dated files

@@ -19,7 +19,6 @@ every task of a feeder has finished, its outputs are written to ``<out>/<feeder>
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from typing import Any
 from wdrmpc.backtest import BacktestSettings
 from wdrmpc.errors import ConfigError
 from wdrmpc.sweep._engine import run_points
+from wdrmpc.sweep._spec import read_spec_file
 
 __all__ = ["FleetResult", "FleetSpec", "load_fleet", "run_fleet"]
 
@@ -69,12 +69,7 @@ def load_fleet(spec: str | os.PathLike[str] | FleetSpec) -> FleetSpec:
     if isinstance(spec, FleetSpec):
         return spec
     path = Path(spec)
-    if not path.is_file():
-        raise ConfigError(f"fleet spec {str(path)!r} does not exist or is not a file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    data = read_spec_file(path, "fleet spec")
     unknown = set(data) - {"feeders", "backtest"}
     if unknown:
         raise ConfigError(f"{path}: unknown key(s) {sorted(unknown)}; a fleet spec has "

@@ -279,10 +279,16 @@ def load_spec(spec: str | os.PathLike[str] | SweepSpec) -> SweepSpec:
     if isinstance(spec, SweepSpec):
         return spec
     path = Path(spec)
+    return SweepSpec.from_dict(read_spec_file(path, "sweep spec"), root=path.parent,
+                               where=str(path))
+
+
+def read_spec_file(path: Path, what: str) -> dict[str, Any]:
+    """The TOML table of a spec file (a sweep's or a fleet's); ConfigError naming ``what``
+    and the file if it is missing or not valid TOML."""
     if not path.is_file():
-        raise ConfigError(f"sweep spec {str(path)!r} does not exist or is not a file")
+        raise ConfigError(f"{what} {str(path)!r} does not exist or is not a file")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: invalid TOML: {exc}") from None
-    return SweepSpec.from_dict(data, root=path.parent, where=str(path))
