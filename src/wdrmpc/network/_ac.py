@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading as _threading
 import weakref
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -101,6 +101,17 @@ def _model_for(network: Network, v0: float) -> tuple[Any, _threading.Lock]:
         return entry
 
 
+@overload
+def ac_power_flow(network: Network, p_inj_mw: ArrayLike, q_inj_mvar: ArrayLike,
+                  v0: float = ..., *, threading: int = ..., method: str = ...,
+                  tolerance: float = ..., on_divergence: str = ...,
+                  branch_flows: Literal[False] = ...) -> NDArray[np.float64]: ...
+@overload
+def ac_power_flow(network: Network, p_inj_mw: ArrayLike, q_inj_mvar: ArrayLike,
+                  v0: float = ..., *, threading: int = ..., method: str = ...,
+                  tolerance: float = ..., on_divergence: str = ...,
+                  branch_flows: Literal[True]
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
 def ac_power_flow(
     network: Network,
     p_inj_mw: ArrayLike,
@@ -111,8 +122,10 @@ def ac_power_flow(
     method: str = "iterative_current",
     tolerance: float = 1e-10,
     on_divergence: str = "raise",
-) -> NDArray[np.float64]:
-    """Voltage magnitudes by a full (balanced) AC power flow.
+    branch_flows: bool = False,
+) -> Any:
+    """Voltage magnitudes (and with ``branch_flows`` the branches' apparent power) by a
+    full (balanced) AC power flow.
 
     Model (power-grid-model): a source at node 0 with ``u_ref = v0`` and
     short-circuit power ``1e18`` VA (an ideal slack), one line per non-root
@@ -147,11 +160,16 @@ def ac_power_flow(
     on_divergence : {"raise", "nan"}, optional
         If a scenario does not converge: raise :class:`~wdrmpc.errors.WdrmpcError`
         (default), or return NaN voltages for that scenario.
+    branch_flows : bool, optional
+        Also return each branch's apparent power (MVA), the larger of power-grid-model's
+        line ``s_from`` and ``s_to`` (the ends differ by the line's losses), indexed by
+        the node the branch feeds (entry 0 is 0; NaN where the flow diverged).
 
     Returns
     -------
     numpy.ndarray, shape (n,) or (S, n)
-        Voltage magnitudes (p.u.); entry 0 equals ``v0``.
+        Voltage magnitudes (p.u.); entry 0 equals ``v0``. With ``branch_flows`` a pair
+        ``(v, s_mva)`` of that shape each.
 
     Raises
     ------
@@ -177,7 +195,8 @@ def ac_power_flow(
     q2 = np.atleast_2d(q)
     n_scen = p2.shape[0]
     if n_scen == 0:
-        return np.empty((0, network.n_nodes))
+        empty = np.empty((0, network.n_nodes))
+        return (empty, empty.copy()) if branch_flows else empty
 
     from power_grid_model import ComponentType
 
@@ -189,7 +208,8 @@ def ac_power_flow(
         }
     }
     with model_lock:
-        return _solve(network, model, update, single, threading, method, tolerance, on_divergence)
+        return _solve(network, model, update, single, threading, method, tolerance, on_divergence,
+                      branch_flows)
 
 
 def _solve(
@@ -201,7 +221,8 @@ def _solve(
     method: str,
     tolerance: float,
     on_divergence: str,
-) -> NDArray[np.float64]:
+    branch_flows: bool = False,
+) -> Any:
     from power_grid_model import ComponentType
     from power_grid_model.errors import PowerGridBatchError, PowerGridError
 
@@ -214,7 +235,9 @@ def _solve(
                 calculation_method=meth,
                 error_tolerance=tolerance,
                 max_iterations=100,
-                output_component_types={ComponentType.node: ["u_pu"]},
+                output_component_types=(
+                    {ComponentType.node: ["u_pu"], ComponentType.line: ["s_from", "s_to"]}
+                    if branch_flows else {ComponentType.node: ["u_pu"]}),
                 continue_on_batch_error=on_divergence == "nan" and attempt == len(methods) - 1,
             )
             break
@@ -226,7 +249,19 @@ def _solve(
                 "are probably beyond the network's loadability"
             ) from exc
     v = np.array(out[ComponentType.node]["u_pu"], dtype=np.float64)
+    s_mva = None
+    if branch_flows:
+        line = out[ComponentType.line]
+        flows = np.maximum(np.asarray(line["s_from"], dtype=np.float64),
+                           np.asarray(line["s_to"], dtype=np.float64)) / 1e6
+        s_mva = np.zeros(v.shape)
+        s_mva[..., 1:] = flows  # line k feeds node k + 1 (_build_model)
     batch_error = getattr(model, "batch_error", None)
     if on_divergence == "nan" and batch_error is not None:
-        v[np.asarray(batch_error.failed_scenarios, dtype=np.int64)] = np.nan
-    return v[0] if single else v
+        failed = np.asarray(batch_error.failed_scenarios, dtype=np.int64)
+        v[failed] = np.nan
+        if s_mva is not None:
+            s_mva[failed] = np.nan
+    if s_mva is None:
+        return v[0] if single else v
+    return (v[0], s_mva[0]) if single else (v, s_mva)

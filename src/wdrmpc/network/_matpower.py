@@ -445,6 +445,7 @@ def _read_branches(
     tap = _optional(branch_df, "TAP", 0.0)
     shift = _optional(branch_df, "SHIFT", 0.0)
     status = _optional(branch_df, "BR_STATUS", 1.0)
+    rate_a = _optional(branch_df, "RATE_A", 0.0)  # MVA; 0 (MATPOWER's "unlimited"): unrated
     r, x = bcols["BR_R"].copy(), bcols["BR_X"].copy()
     if conv.ohm_to_pu:
         z_base = (buses.base_kv_first * 1e3) ** 2 / (base_mva * 1e6)
@@ -504,5 +505,6 @@ def _read_branches(
                     "one")
             continue
         pairs[key] = int(k)
-        branches.append(Branch(f, t, rk, xk, label, f"branch row {k + 1}"))
+        rating = float(rate_a[k]) if rate_a[k] != 0 else float("nan")
+        branches.append(Branch(f, t, rk, xk, label, f"branch row {k + 1}", rating))
     return branches, complete

@@ -19,12 +19,37 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wdrmpc.errors import NetworkError
-from wdrmpc.network._validate import breadth_first, validate_network
+from wdrmpc.network._validate import Problems, breadth_first, validate_network
 
 __all__ = ["Network", "breadth_first", "cumulative_impedance", "path_matrix_from_parent"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+
+def _ratings(net: Network) -> np.ndarray:
+    """The checked per-node branch ratings (MVA; NaN unrated, 0 read as unrated); a
+    negative, infinite or misshapen rating is a :class:`NetworkValidationError` naming
+    the branch."""
+    n = int(np.asarray(net.bus_ids).size)
+    if net.rating_mva is None:
+        return np.full(n, np.nan)
+    out = Problems(str(net.name))
+    s = np.array(net.rating_mva, dtype=float).reshape(-1)
+    if s.size != n:
+        raise out.fatal("line", "rating_mva", (), f"rating_mva has {s.size} entries; the "
+                        f"network has {n} nodes (one rating per branch, by its child node)")
+    for j in range(1, n):
+        if s[j] < 0 or np.isinf(s[j]):
+            bus, par = int(net.bus_ids[j]), int(net.bus_ids[int(net.parent[j])])
+            out.add("line", "rating_mva", (par, bus),
+                    f"the branch {par}-{bus} (feeding bus {bus}) has rating {s[j]:g} MVA; "
+                    "a rating is > 0 MVA (0 or NaN: unrated): fix the source's rating "
+                    "(rateA, max_i_ka, sn_mva)")
+    out.raise_any()
+    s[0] = np.nan
+    s[s == 0] = np.nan
+    return s
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -69,6 +94,13 @@ class Network:
         ``base_mva`` (``b > 0`` capacitive: line charging; ``b < 0`` inductive:
         transformer magnetising). Default 0. Only :func:`ac_power_flow` models them;
         LinDistFlow (and the MPC built on it) neglects them, see docs/network.md.
+    rating_mva : numpy.ndarray of float, shape (n,), optional
+        Thermal rating (apparent power, MVA) of the branch feeding each node, NaN where
+        the branch is unrated (entry 0, the root, is NaN). Read from MATPOWER's
+        ``rateA`` (0: unrated), pandapower's line ``max_i_ka`` (``sqrt(3) vn_kv
+        max_i_ka``) and transformer ``sn_mva``; the ``thermal`` constraint family limits
+        the rated branches (docs/network.md). A rating of 0 is read as unrated; a
+        negative one is an input error naming the branch. Default: every branch unrated.
 
     Notes
     -----
@@ -90,6 +122,7 @@ class Network:
     voltage_limited: NDArray[np.bool_] | None = None
     g_shunt: FloatArray | None = None
     b_shunt: FloatArray | None = None
+    rating_mva: FloatArray | None = None
     _children: tuple[IntArray, ...] = field(init=False, repr=False)
     _depth_order: IntArray = field(init=False, repr=False)
     _depth: IntArray = field(init=False, repr=False)
@@ -114,6 +147,7 @@ class Network:
         voltage_limited: ArrayLike | None = None,
         g_shunt: ArrayLike | None = None,
         b_shunt: ArrayLike | None = None,
+        rating_mva: ArrayLike | None = None,
     ) -> Network:
         """Build and validate a network from per-node arrays.
 
@@ -138,6 +172,9 @@ class Network:
             Nodes where the voltage limits apply (default: all but the root).
         g_shunt, b_shunt : array_like of float, shape (n,), optional
             Shunt admittance to ground per node, p.u. (default 0).
+        rating_mva : array_like of float, shape (n,), optional
+            Thermal rating (MVA) of the branch feeding each node; NaN or 0: unrated
+            (default: every branch unrated).
 
         Returns
         -------
@@ -166,7 +203,7 @@ class Network:
                    r=np.asarray(r), x=np.asarray(x), p_load=np.asarray(p_load),
                    q_load=np.asarray(q_load), base_kv=base_kv, base_mva=base_mva,
                    rated_kv=opt(rated_kv), voltage_limited=opt(voltage_limited),
-                   g_shunt=opt(g_shunt), b_shunt=opt(b_shunt))
+                   g_shunt=opt(g_shunt), b_shunt=opt(b_shunt), rating_mva=opt(rating_mva))
 
     def __post_init__(self) -> None:
         ok = validate_network(
@@ -182,12 +219,18 @@ class Network:
                             ("g_shunt", ok.g_shunt), ("b_shunt", ok.b_shunt),
                             ("_depth_order", ok.order), ("_depth", ok.depth)):
             setattr_(self, attr, _readonly(value))
+        setattr_(self, "rating_mva", _readonly(_ratings(self)))
         setattr_(self, "base_kv", ok.base_kv)
         setattr_(self, "base_mva", ok.base_mva)
         setattr_(self, "_children", ok.children)
         setattr_(self, "_path", None)
         setattr_(self, "_path_sparse", None)
         setattr_(self, "_index", {int(b): k for k, b in enumerate(ok.bus)})
+
+    @property
+    def rated(self) -> bool:
+        """Whether any branch has a thermal rating (:attr:`rating_mva`)."""
+        return bool(np.isfinite(np.asarray(self.rating_mva)).any())
 
     # ------------------------------------------------------------ properties
     @property

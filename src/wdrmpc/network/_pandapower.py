@@ -248,8 +248,12 @@ def _line_branches(
         g_us = float(ln.get("g_us_per_km", 0.0) or 0.0)
         y_half = complex(g_us * 1e-6, omega * c_nf * 1e-9) * length * par * z_base / 2.0
         opened = open_at.get(k, set())
+        # thermal rating S = sqrt(3) vn max_i_ka per parallel line (MVA); NaN: unrated
+        i_max = float(ln.get("max_i_ka", np.nan) or np.nan)
+        rating = np.sqrt(3.0) * float(vn[f]) * i_max * par
         if not opened:
-            out.append(Branch(bmap[f], bmap[t], z.real, z.imag, f"line {k} (bus {f}-{t})"))
+            out.append(Branch(bmap[f], bmap[t], z.real, z.imag, f"line {k} (bus {f}-{t})",
+                              rating_mva=rating))
             for b in (bmap[f], bmap[t]):
                 shunt[b] = shunt.get(b, 0j) + y_half
         elif (f in opened) != (t in opened):
@@ -322,7 +326,8 @@ def _trafo_branches(
                     f"{source}: {label} has vkr_percent > vk_percent or NaN values")
             z, r, par = float(np.sqrt(2.0)), 1.0, 1.0  # a stand-in: r = x = 1, not reported again
         x = float(np.sqrt(z * z - r * r))
-        branches.append(Branch(bmap[hv], bmap[lv], r / par, x / par, label))
+        branches.append(Branch(bmap[hv], bmap[lv], r / par, x / par, label,
+                               rating_mva=sn * par))
         # magnetising admittance as pandapower computes it, split half/half (pi model)
         base = float(vn[lv]) ** 2 / sn_mva / vn_lv**2
         pfe_mw = float(tr.get("pfe_kw", 0.0) or 0.0) / 1000.0
@@ -363,7 +368,9 @@ def _combine_parallel(branches: list[Branch], source: str, out: Problems) -> lis
             continue
         y = sum(1.0 / complex(g.r, g.x) for g in grp)
         z = 1.0 / y
-        combined.append(Branch(a, b, float(z.real), float(z.imag), label))
+        # parallel ratings add (NaN, unrated, where any of them is: no limit is known)
+        rating = float(sum(g.rating_mva for g in grp))
+        combined.append(Branch(a, b, float(z.real), float(z.imag), label, rating_mva=rating))
     return combined
 
 

@@ -39,6 +39,8 @@ class Branch:
     x: float
     label: str
     where: str = ""
+    #: thermal rating (MVA); NaN unrated
+    rating_mva: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,11 @@ def check_branches(branches: list[Branch], known: set[int], source: str, out: Pr
                     f"{source}: {br.label} has zero or negative impedance "
                     f"(r = {br.r:g}, x = {br.x:g} p.u.)")
             bad.add(k)
+        if br.rating_mva < 0 or np.isinf(br.rating_mva):
+            out.add("line", "rating", ends,
+                    f"{source}: {br.label}{where} has rating {br.rating_mva:g} MVA; a rating "
+                    "is > 0 MVA (0 or NaN: unrated): fix it in the source (MATPOWER rateA, "
+                    "pandapower max_i_ka or sn_mva)")
     return unplaced, bad
 
 
@@ -195,9 +202,12 @@ def build_network(
     parent = np.full(n, -1, dtype=np.int64)
     r_node = np.zeros(n)
     x_node = np.zeros(n)
+    rating = np.full(n, np.nan)
     for j, b in enumerate(bs.bus_order[1:], start=1):
         parent_bus, k = tree[b]
         parent[j] = node_of[parent_bus]
+        s_k = bs.branches[k].rating_mva  # a bad one is reported above, not again here
+        rating[j] = s_k if s_k >= 0 and np.isfinite(s_k) else np.nan
         # a branch already reported keeps its place, not its values (no second report)
         r_node[j], x_node[j] = (1.0, 1.0) if k in bad else (bs.branches[k].r,
                                                              bs.branches[k].x)
@@ -216,6 +226,7 @@ def build_network(
             voltage_limited=bs.voltage_limited,
             g_shunt=bs.g_shunt,
             b_shunt=bs.b_shunt,
+            rating_mva=rating,
         )
     except NetworkValidationError as exc:
         out.extend(exc.problems)
