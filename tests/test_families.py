@@ -77,8 +77,8 @@ def test_the_soft_fallback_vocabulary_is_the_registry_s() -> None:
     assert VOLTAGE.limit(Side.LOWER) == "voltage lower"
     assert families.by_name("soc").limit(Side.UPPER) == "SoC upper"
     assert CURTAILMENT.row_label(Side.UPPER).startswith("curtailment at least 0")
-    with pytest.raises(KeyError, match="no constraint family 'thermal'; the families are soc"):
-        families.by_name("thermal")
+    with pytest.raises(KeyError, match="no constraint family .frequency.; the families are soc"):
+        families.by_name("frequency")
 
 
 def test_a_family_declares_a_device_quantity_or_readout_rows_not_both() -> None:

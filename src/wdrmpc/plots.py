@@ -17,7 +17,8 @@ from wdrmpc import families
 
 __all__ = [
     "figure_grid", "plot_charging_power", "plot_generators", "plot_power", "plot_soc",
-    "plot_violations", "plot_voltage", "power_panel", "run_title", "soc_panel", "time_axis",
+    "plot_thermal", "plot_violations", "plot_voltage", "power_panel", "run_title", "soc_panel",
+    "time_axis",
 ]
 
 _LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 7,
@@ -266,4 +267,39 @@ def plot_violations(result: Any) -> Any:
     ax.set_title(f"out of sample: {rel.n_tests} x {rel.n_rounds} realisations", fontsize=9)
     ax.legend(**_LEGEND)
     fig.suptitle(run_title(result, "violations per hour"), fontsize=10)
+    return fig
+
+
+def plot_thermal(result: Any, n_branches: int = 6) -> Any:
+    """The most loaded rated branches over the day: the plan's apparent power
+    ``sqrt(P^2 + Q^2)`` (LinDistFlow) as a share of each branch's rating, with the rating
+    and the inscribed octagon's inner radius the plan keeps in the worst direction
+    (``thermal`` family; a grid without ratings has no such figure)."""
+    spec = result.loop.spec
+    fam = families.THERMAL
+    ro = fam.readout_of(spec)
+    if ro is None or fam.measure is None:
+        raise ValueError("the run's grid has no rated branch: no thermal figure")
+    ds = result.trajectories
+    tl = int(np.asarray(result.loop.pg).shape[0])
+    rows = np.asarray(result.loop.v, dtype=float)[:tl, ro.nodes].T  # (E, Tl)
+    loading = 100.0 * (fam.measure(ro, rows) / ro.limit[:, None] + 1.0)  # (M, Tl) %
+    top = np.argsort(-loading.max(axis=1), kind="stable")[:n_branches]
+    fig, axes = figure_grid(1, height=3.6)
+    ax = axes[0, 0]
+    t = ds["time_edge"].values
+    for e in top:
+        bus = spec.bus_label(int(ro.element_node[e]))
+        ax.step(t, _held(loading[e]), where="post",
+                label=f"{fam.element} {bus} ({ro.limit[e]:.3g} MVA)")
+    ax.axhline(100.0, color="r", lw=0.8, label="rating")
+    ax.axhline(100.0 * (1.0 - families.POLYGON_GAP), color="r", lw=0.6, ls=":",
+               label=f"octagon's inner radius ({100 * (1 - families.POLYGON_GAP):.1f} %)")
+    time_axis(ax, ds)
+    ax.set_ylabel("plan's apparent power (% of rating)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"the {top.size} most loaded of {ro.limit.size} rated branches (LinDistFlow, "
+                 "lossless)", fontsize=9)
+    ax.legend(**_LEGEND)
+    fig.suptitle(run_title(result, "branch loading"), fontsize=10)
     return fig

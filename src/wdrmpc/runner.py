@@ -25,6 +25,7 @@ from wdrmpc.config import (
     load_config,
     with_overrides,
 )
+from wdrmpc.families import THERMAL, present
 from wdrmpc.outputs import trajectories, write_netcdf
 from wdrmpc.summary import (
     ACSection,
@@ -103,6 +104,12 @@ class RunResult:
 
         return plot_violations(self)
 
+    def plot_thermal(self) -> Figure:
+        """The most loaded rated branches over the day against their ratings (a Figure)."""
+        from wdrmpc.plots import plot_thermal
+
+        return plot_thermal(self)
+
     def plot_generators(self) -> Figure:
         """Each DG's output and the substation import against their limits (a Figure)."""
         from wdrmpc.plots import plot_generators
@@ -128,6 +135,8 @@ class RunResult:
         figures = [("power.png", self.plot_power), ("voltage.png", self.plot_voltage),
                    ("generators.png", self.plot_generators),
                    ("violations_by_hour.png", self.plot_violations)]
+        if THERMAL in present(self.loop.spec):  # a grid with rated branches
+            figures.append(("thermal.png", self.plot_thermal))
         if self.loop.config.stations:  # a grid without charging stations has no SoC
             figures += [("soc.png", self.plot_soc), ("charging_power.png",
                                                      self.plot_charging_power)]

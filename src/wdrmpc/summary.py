@@ -270,6 +270,8 @@ class ReliabilitySection(_Section):
     voltage: float
     #: three-phase feeders with unbalance limits: the voltage-unbalance limits
     voltage_unbalance: IfSet[float] = None
+    #: single-phase grids with rated branches: the branch thermal limits (apparent power)
+    thermal: IfSet[float] = None
     #: the realised substation import within its limits (part of ``joint`` when finite)
     substation: float
     #: half-width of the 95 % interval of each rate
@@ -428,6 +430,12 @@ class ACSection(_Section):
     v_lin_max_pu: IfSet[float] = None
     max_violation_ac_pu: IfSet[float] = None
     diverged: IfSet[int] = None
+    #: grids with rated branches: the largest branch apparent power over its rating, AC
+    #: and LinDistFlow, and the share of realisations over a rating
+    max_loading: IfSet[float] = None
+    max_loading_lin: IfSet[float] = None
+    overloaded_share: IfSet[float] = None
+    overloaded_share_lin: IfSet[float] = None
     #: a check on its own (the reproduction's AC table); a run's are in ``timing``
     ac_s: IfSet[float] = None
     total_s: IfSet[float] = None

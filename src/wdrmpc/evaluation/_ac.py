@@ -27,12 +27,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from wdrmpc.evaluation._ac_tally import ACTally
 from wdrmpc.evaluation._reliability import _test_days, realise
+from wdrmpc.families import THERMAL, Readout
 from wdrmpc.families import TOL as _TOL
 
 if TYPE_CHECKING:
@@ -90,6 +91,14 @@ class ACValidation:
         Wall time of the AC batch (s).
     total_s : float
         Wall time including sampling and preparing injections (s).
+    max_loading, max_loading_lin : float, optional
+        Grids with rated branches (the ``thermal`` family): the largest apparent power of
+        a rated branch over its rating, over realisations, periods and branches, from the
+        AC engine's branch results (the larger of the line's ``s_from`` and ``s_to``) and
+        from the LinDistFlow flows; None without ratings (and then not in the summary).
+    overloaded_share, overloaded_share_lin : float, optional
+        The share of realisations in which some rated branch carries more than its
+        rating in some period (by more than ``1e-7`` MVA), under AC and LinDistFlow.
     v_node_min_pu, v_node_max_pu : numpy.ndarray, optional
         ``(Tl, n_nodes)``: the lowest and highest AC voltage of each node in each period
         over the realisations (the root at ``v0``; NaN where every flow diverged). Not
@@ -113,6 +122,10 @@ class ACValidation:
     diverged: int
     ac_s: float
     total_s: float
+    max_loading: float | None = None
+    max_loading_lin: float | None = None
+    overloaded_share: float | None = None
+    overloaded_share_lin: float | None = None
     v_node_min_pu: np.ndarray | None = None
     v_node_max_pu: np.ndarray | None = None
 
@@ -130,7 +143,7 @@ class ACValidation:
         """Plain-data form (for JSON)."""
         out: dict[str, float | int] = {
             k: getattr(self, k) for k in self.__dataclass_fields__
-            if not k.startswith("v_node_")
+            if not k.startswith("v_node_") and getattr(self, k) is not None
         }
         out["power_flows_per_s"] = self.power_flows_per_s
         out["scenarios_per_s"] = self.scenarios_per_s
@@ -150,6 +163,41 @@ def reactive_injections(loop: ClosedLoop) -> np.ndarray:
     np.add.at(q.T, np.asarray(spec.unit_nodes), qg.T)
     q[:, 0] = 0.0
     return q
+
+
+class _Loading:
+    """The rated branches' loading over the AC check's realisations (the ``thermal``
+    family's elements), AC and LinDistFlow; nothing without a rating."""
+
+    def __init__(self, readout: Readout | None, n_total: int) -> None:
+        self.readout = readout
+        self.over_ac = np.zeros(n_total, dtype=bool)
+        self.over_lin = np.zeros(n_total, dtype=bool)
+        self.max_ac = self.max_lin = 0.0
+
+    def add(self, at: slice, s_ac: np.ndarray, v_lin: np.ndarray) -> None:
+        """A batch: the AC branch flows ``(n, Tl, nodes)`` (MVA, NaN where diverged) and the
+        LinDistFlow readings ``(n, Tl, spec nodes)`` of realisations ``at``."""
+        ro = self.readout
+        assert ro is not None
+        n, tl = s_ac.shape[:2]
+        beyond_ac = s_ac[:, :, ro.element_node] - ro.limit  # (n, Tl, M)
+        rows = v_lin[:, :, ro.nodes].reshape(n * tl, ro.size).T
+        measure = THERMAL.measure
+        assert measure is not None
+        beyond_lin = measure(ro, rows).T.reshape(n, tl, -1)
+        self.over_ac[at] = (np.nan_to_num(beyond_ac) > _TOL).any(axis=(1, 2))
+        self.over_lin[at] = (beyond_lin > _TOL).any(axis=(1, 2))
+        self.max_ac = max(self.max_ac, float(np.nanmax(1.0 + beyond_ac / ro.limit, initial=0.0)))
+        self.max_lin = max(self.max_lin, float(np.max(1.0 + beyond_lin / ro.limit, initial=0.0)))
+
+    def fields(self) -> dict[str, Any]:
+        """:class:`ACValidation`'s loading fields (none without a rating)."""
+        if self.readout is None:
+            return {}
+        return {"max_loading": self.max_ac, "max_loading_lin": self.max_lin,
+                "overloaded_share": float(self.over_ac.mean()),
+                "overloaded_share_lin": float(self.over_lin.mean())}
 
 
 def _parts(result_or_loop: RunParts | ClosedLoop, data: ScenarioData | None,
@@ -255,8 +303,9 @@ def ac_validate(
                         f"{type(network).__name__}")
     spec = loop.spec
     tl = int(np.asarray(loop.pg).shape[0])
-    n_nodes = int(network.n_nodes)
-    q_t = reactive_injections(loop)  # (Tl, nodes)
+    n_nodes = int(network.n_nodes)  # the spec's readout rows (branch flows) follow them
+    q_t = reactive_injections(loop)[:, :n_nodes]  # (Tl, nodes)
+    thermal = _Loading(THERMAL.readout_of(spec), int(n_scenarios))
     v_min, v_max = float(spec.v_min_pu), float(spec.v_max_pu)
     days = getattr(data, "pv_errors_test", None)
     # draws in blocks of chunk_flows // Tl realisations (the random stream does not depend
@@ -278,15 +327,23 @@ def ac_validate(
             n = b - a
             xi = xi_all[a:b] if days is None else days[day_of[a:b]]
             real = realise(loop, w_all[a:b], xi)
-            p = real.p_inj.reshape(n * tl, n_nodes)
+            p = real.p_inj[:, :, :n_nodes].reshape(n * tl, n_nodes)
             q = np.broadcast_to(q_t, (n, tl, n_nodes)).reshape(n * tl, n_nodes)
             t_ac = time.perf_counter()
-            v_flat = ac_power_flow(network, p, q, v0=float(spec.v0_pu), threading=threading,
-                                   tolerance=tolerance, on_divergence="nan")
+            if thermal.readout is None:
+                v_flat = ac_power_flow(network, p, q, v0=float(spec.v0_pu),
+                                       threading=threading, tolerance=tolerance,
+                                       on_divergence="nan")
+            else:
+                v_flat, s_flat = ac_power_flow(network, p, q, v0=float(spec.v0_pu),
+                                               threading=threading, tolerance=tolerance,
+                                               on_divergence="nan", branch_flows=True)
+                thermal.add(slice(done + a, done + b), s_flat.reshape(n, tl, n_nodes),
+                            real.v)
             ac_s += time.perf_counter() - t_ac
             del p, q
             v_ac = v_flat.reshape(n, tl, n_nodes)[:, :, 1:]
-            v_lin = real.v[:, :, 1:]
+            v_lin = real.v[:, :, 1:n_nodes]
             row_nan = np.asarray(np.isnan(v_ac).any(axis=2))  # (n, Tl)
             bad_flow = row_nan.any(axis=1)
             # violations from each flow's extremes (no more (n, Tl, nodes) temporaries); a
@@ -307,6 +364,7 @@ def ac_validate(
         done += n_draw
     return ACValidation(
         **tally.fields(n_nodes - 1, "AC"),
+        **thermal.fields(),
         ac_s=ac_s,
         total_s=time.perf_counter() - t_start,
         v_node_min_pu=np.hstack([np.full((tl, 1), float(spec.v0_pu)), tally.node_lo]),

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wdrmpc.evaluation._state import device_limits, slot_state
-from wdrmpc.families import TOL, Family, counted_names, network_owner, present
+from wdrmpc.families import TOL, Family, Readout, counted_names, network_owner, present
 
 if TYPE_CHECKING:
     from wdrmpc.simulation import ClosedLoop
@@ -256,7 +256,10 @@ def fold_violations(
     fams = present(spec)
     devices = [f for f in fams if f.rows is None]
     owner = np.zeros(groups.n_groups, dtype=np.int64) if groups.owner is None else groups.owner
-    network = [(f, owner == i, f.scale(spec)) for i, f in enumerate(groups.families)]
+    network = [(f, owner == i, f.scale(spec)) for i, f in enumerate(groups.families)
+               if f.measure is None]
+    measured = [_Measured.of(f, loop, fold) for f in groups.families if f.measure is not None]
+    counts = devices + [m.family for m in measured]  # the families counted per element
     in_joint = counted_names(spec)
     out = {f.name: np.zeros(n) for f in fams}
     for a in range(0, n, chunk):
@@ -269,7 +272,7 @@ def fold_violations(
         feats[:, n_p] = s_rows[idx].T
         e = np.zeros((n_st, c))
         o = {k: v[a:b] for k, v in out.items()}  # views: written in place
-        hit = ({f.name: np.zeros((per_element[f.name].size, c), dtype=bool) for f in devices}
+        hit = ({f.name: np.zeros((per_element[f.name].size, c), dtype=bool) for f in counts}
                if per_element is not None else None)
         for t in range(tl):
             fb = feats[t, n_p + 1:]
@@ -299,6 +302,11 @@ def fold_violations(
                 amount = np.zeros(c)
                 _voltage_slot(weights[t][g], up[t][g], dn[t][g], feats[t], amount)
                 slot[f.name] = amount / scale if scale != 1.0 else amount
+            for m in measured:  # per element: the family's own measure of its rows
+                beyond = m.beyond(t, alpha[t], feats[t])
+                slot[m.family.name] = beyond.max(axis=0, initial=0.0)
+                if hit is not None:
+                    hit[m.family.name] |= beyond > TOL
             for k, amount in slot.items():
                 np.maximum(o[k], amount, out=o[k])
             if per_slot is not None:
@@ -307,6 +315,42 @@ def fold_violations(
             for k, h in hit.items():
                 per_element[k] += h.sum(axis=1)
     return {k: np.maximum(v, 0.0) for k, v in out.items()}
+
+
+@dataclass(frozen=True, eq=False)
+class _Measured:
+    """A network family that measures its own elements (:attr:`Family.measure`: a branch's
+    apparent power from its rows): its rows' readings are formed one by one, not grouped,
+    ``v = v_nom + [W_res, -W_rule alpha, -W_st] @ [u; s; K e]``."""
+
+    family: Family
+    readout: Readout
+    v_nom: np.ndarray  # (Tl, E) the plan's readings
+    w_res: np.ndarray  # (E, P) folded
+    w_rule: np.ndarray  # (E, A)
+    w_st: np.ndarray  # (E, S)
+
+    @classmethod
+    def of(cls, fam: Family, loop: ClosedLoop, fold: _Fold) -> _Measured:
+        spec = loop.spec
+        ro = fam.readout_of(spec)
+        assert ro is not None
+        rows = ro.nodes
+        tl = loop.pg.shape[0]
+        return cls(family=fam, readout=ro,
+                   v_nom=np.asarray(loop.v, dtype=float)[:tl, rows],
+                   w_res=spec.sensitivity_to(spec.pv_nodes)[rows] @ fold.matrix(),
+                   w_rule=spec.sensitivity_to(spec.rule_nodes)[rows],
+                   w_st=spec.sensitivity_to(spec.station_nodes)[rows])
+
+    def beyond(self, t: int, alpha: np.ndarray, feats: np.ndarray) -> np.ndarray:
+        """``(M, c)`` each element's amount beyond its limit in slot ``t``."""
+        w = np.hstack([self.w_res, -(self.w_rule @ alpha)[:, None], -self.w_st])
+        vals = w @ feats + self.v_nom[t][:, None]
+        measure = self.family.measure
+        assert measure is not None
+        out: np.ndarray = measure(self.readout, vals)
+        return out
 
 
 def _count_slot(per_slot: dict[str, np.ndarray], slot: dict[str, np.ndarray], t: int,

@@ -90,7 +90,8 @@ class Reliability:
     #: per family and ``joint``: the share of realisations violating it in each applied
     #: slot (the SoC at the slot's end), ``(Tl,)`` each
     per_slot: dict[str, np.ndarray] | None = None
-    #: per device family: the share of realisations in which each element (a station, a
+    #: per device family (and per family measuring elements, a branch): the share of
+    #: realisations in which each element (a station, a branch, a
     #: DG, a PV unit's curtailment, the substation) is violated in some slot
     per_element: dict[str, tuple[ElementShare, ...]] | None = None
 
@@ -198,9 +199,17 @@ def violations(loop: ClosedLoop, real: Realisations) -> dict[str, np.ndarray]:
             if not f.network:
                 np.maximum(out[f.name], f.slot_violation(state), out=out[f.name])
     for f in fams:
-        if f.network:  # every (slot, node) of its readouts an element, realisations last
-            v = real.v[:, :, f.nodes(spec)].reshape(n, -1).T
-            out[f.name] = box_violation(v, spec.v_min_pu, spec.v_max_pu) / f.scale(spec)
+        if not f.network:
+            continue
+        ro = f.readout_of(spec)
+        if f.measure is not None and ro is not None:  # the family's measure, per element
+            v = real.v[:, :, ro.nodes].reshape(n * tl, ro.size).T
+            amount = f.measure(ro, v).reshape(-1, n, tl)
+            out[f.name] = np.maximum(amount.max(axis=(0, 2), initial=0.0), 0.0)
+            continue
+        # every (slot, node) of its readouts an element, realisations last
+        v = real.v[:, :, f.nodes(spec)].reshape(n, -1).T
+        out[f.name] = box_violation(v, spec.v_min_pu, spec.v_max_pu) / f.scale(spec)
     return out
 
 
@@ -242,8 +251,9 @@ def evaluate(
     per_round: dict[str, list[float]] = {k: [] for k in ("joint", *(f.name for f in fams))}
     worst = {f.name: 0.0 for f in fams}
     per_slot = {k: np.zeros(tl, dtype=np.int64) for k in per_round}
-    devices = [f for f in fams if f.units is not None]
-    per_element = {f.name: np.zeros(f.unit_nodes(loop.spec).size, dtype=np.int64)
+    # counted per element: the device families, and the network ones measuring elements
+    devices = [f for f in fams if f.units is not None or f.measure is not None]
+    per_element = {f.name: np.zeros(f.element_nodes(loop.spec).size, dtype=np.int64)
                    for f in devices}
     for _ in range(rounds):
         ok = {k: 0 for k in per_round}
@@ -289,7 +299,7 @@ def evaluate(
 def _element_shares(loop: ClosedLoop, fam: Family, counts: np.ndarray, n: int
                     ) -> tuple[ElementShare, ...]:
     """Each element of ``fam`` by its bus, with its share of violating realisations."""
-    nodes = fam.unit_nodes(loop.spec)
+    nodes = fam.element_nodes(loop.spec)
     return tuple(ElementShare(element=f"{fam.element} {loop.spec.bus_label(int(k))}",
                               share=float(c) / n) for k, c in zip(nodes, counts, strict=True))
 

@@ -9,7 +9,9 @@ fallback names its rows ``"<family> upper"`` / ``"lower"``, and the figures and 
 console read their labels here.
 
 Adding a family: a module beside these with its :class:`Family`, a line in
-:data:`REGISTRY`, and its rows in the stage-2 problem (``wdrmpc.mpc``);
+:data:`REGISTRY`, and (a device family) its rows in the stage-2 problem (``wdrmpc.mpc``);
+a network family over a readout of its own declares it (:attr:`Family.readout`, a
+:class:`Readout`) and the single-phase grid model builds its rows from the registry.
 docs/architecture.md walks it through.
 """
 
@@ -23,14 +25,18 @@ from wdrmpc.families._family import (
     TOL,
     Family,
     GridView,
+    Readout,
     Side,
     SlotState,
+    TreeView,
     beyond,
     box_violation,
+    readouts,
 )
 from wdrmpc.families._generator import GENERATOR
 from wdrmpc.families._soc import SOC
 from wdrmpc.families._substation import SUBSTATION
+from wdrmpc.families._thermal import K_SIDES, POLYGON_GAP, THERMAL, branch_ratings
 from wdrmpc.families._voltage import VOLTAGE
 from wdrmpc.families._voltage_unbalance import VOLTAGE_UNBALANCE
 
@@ -38,18 +44,24 @@ __all__ = [
     "CHARGING_POWER",
     "CURTAILMENT",
     "GENERATOR",
+    "K_SIDES",
+    "POLYGON_GAP",
     "REGISTRY",
     "SOC",
     "SUBSTATION",
+    "THERMAL",
     "TOL",
     "VOLTAGE",
     "VOLTAGE_UNBALANCE",
     "Family",
     "GridView",
+    "Readout",
     "Side",
     "SlotState",
+    "TreeView",
     "beyond",
     "box_violation",
+    "branch_ratings",
     "by_name",
     "counted",
     "counted_names",
@@ -57,6 +69,7 @@ __all__ = [
     "network_owner",
     "present",
     "present_names",
+    "readouts",
 ]
 
 #: Every family, in the order tables, figures and ``summary.json`` list them.
@@ -67,6 +80,7 @@ REGISTRY: tuple[Family, ...] = (
     CURTAILMENT,
     VOLTAGE,
     VOLTAGE_UNBALANCE,
+    THERMAL,
     SUBSTATION,
 )
 

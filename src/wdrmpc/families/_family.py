@@ -7,11 +7,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+import scipy.sparse as sp
 
-__all__ = ["TOL", "Family", "GridView", "Side", "SlotState", "box_violation"]
+if TYPE_CHECKING:
+    from wdrmpc.config import GridConfig
+
+__all__ = ["TOL", "Family", "GridView", "Readout", "Side", "SlotState", "box_violation",
+           "readouts"]
 
 #: A realised value beyond its limit by more than this counts as a violation.
 TOL = 1e-7
@@ -45,6 +50,49 @@ class GridView(Protocol):
     def substation_p_min_mw(self) -> float: ...
     @property
     def substation_p_max_mw(self) -> float: ...
+
+
+@dataclass(frozen=True, eq=False)
+class Readout:
+    """A network family's rows on a single-phase grid beyond the voltages: spec nodes whose
+    value is affine in the nodal injections, ``offset + p_sens @ p + q_sens @ q`` (``p``,
+    ``q`` the injections in MW and MVAr at the network's nodes, injection positive), held
+    within the voltage rows' limits like a voltage (so the LP, the DR-CVaR margins, the
+    screening and the joint target treat them as voltage rows).
+
+    Each row belongs to an element (a branch, ...) with a limit in the family's unit;
+    ``gain`` is a row's reading per unit of the family (a soft period's slack divided by it
+    is in the family's unit). Built by the family's :attr:`Family.readout`.
+    """
+
+    family: str
+    nodes: np.ndarray  #: (E,) the spec nodes of the rows
+    p_sens: sp.csr_array  #: (E, n) reading per MW injected at each network node
+    q_sens: sp.csr_array  #: (E, n) per MVAr
+    offset: np.ndarray  #: (E,)
+    gain: np.ndarray  #: (E,) reading per unit of the family
+    element: np.ndarray  #: (E,) the element of each row
+    element_node: np.ndarray  #: (M,) the network node that names each element
+    limit: np.ndarray  #: (M,) each element's limit, in the family's unit
+
+    @property
+    def size(self) -> int:
+        """Its rows."""
+        return int(self.nodes.size)
+
+    def values(self, p_inj: np.ndarray, q_inj: np.ndarray) -> np.ndarray:
+        """``(..., E)`` the rows' readings of injections ``(..., n)`` at the network's
+        nodes."""
+        p, q = np.asarray(p_inj, dtype=float), np.asarray(q_inj, dtype=float)
+        out: np.ndarray = (self.p_sens @ p.reshape(-1, p.shape[-1]).T
+                           + self.q_sens @ q.reshape(-1, q.shape[-1]).T).T
+        return (out + self.offset).reshape(*p.shape[:-1], self.size)
+
+
+def readouts(grid: GridView) -> tuple[Readout, ...]:
+    """The grid's :class:`Readout` rows of network families beyond the voltages
+    (:attr:`~wdrmpc.mpc.Stage2Spec.readouts`); a view without any has none."""
+    return tuple(getattr(grid, "readouts", ()))
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,6 +135,20 @@ def box_violation(x: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float
 Bounds = tuple[np.ndarray, np.ndarray | float, np.ndarray | float]
 
 
+class TreeView(Protocol):
+    """What a family's :attr:`Family.readout` reads of a single-phase network (a
+    :class:`~wdrmpc.network.Network` is one)."""
+
+    @property
+    def parent(self) -> np.ndarray: ...
+    @property
+    def bus_ids(self) -> np.ndarray: ...
+    @property
+    def rating_mva(self) -> np.ndarray | None: ...
+
+    def path_matrix_sparse(self) -> sp.csr_array: ...
+
+
 @dataclass(frozen=True, eq=False)
 class Family:
     """One family of limits: the summary's rate of the same name, the evaluation's
@@ -96,6 +158,9 @@ class Family:
     and its limits from a :class:`SlotState`); a *network* family is a readout of the
     nodal injections (voltages), its limits ``[v_min, v_max]`` on the spec nodes
     :attr:`rows` returns, its amount that readout's violation divided by :attr:`scale`.
+    A network family over a readout of its own (branch flows) declares :attr:`readout`,
+    which builds its rows on a single-phase grid, and :attr:`measure`, its amount per
+    element from its rows' readings (the evaluation calls it on the realisations).
     """
 
     name: str  #: the key of ``reliability`` in ``summary.json`` and of every table
@@ -122,6 +187,13 @@ class Family:
     #: counted in ``joint`` where present (default: always; the substation only where one
     #: of its limits is finite)
     counted: Callable[[GridView], bool] = lambda grid: True
+    #: a network family's rows of its own readout on a single-phase grid: from the
+    #: network (:class:`TreeView`), the ``[grid]`` settings and the first spec node they
+    #: take, a :class:`Readout` (None: the grid has none)
+    readout: Callable[[TreeView, GridConfig, int], Readout | None] | None = None
+    #: ``(M, c)`` the amount beyond each element's limit from its :class:`Readout`'s
+    #: readings ``(E, c)`` (default: each row's violation of the limits over :attr:`scale`)
+    measure: Callable[[Readout, np.ndarray], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         if (self.device is None) == (self.rows is None):
@@ -134,6 +206,31 @@ class Family:
     def network(self) -> bool:
         """Whether its limits are readouts of the nodal injections."""
         return self.rows is not None
+
+    def readout_of(self, grid: GridView) -> Readout | None:
+        """Its :class:`Readout` on a grid (None: the family has none there)."""
+        return next((r for r in readouts(grid) if r.family == self.name), None)
+
+    def row_scale(self, grid: GridView, nodes: np.ndarray) -> np.ndarray:
+        """Each row node's reading per unit of the family: :attr:`scale`, or its
+        :class:`Readout`'s gain."""
+        nodes = np.asarray(nodes, dtype=np.int64)
+        ro = self.readout_of(grid)
+        if ro is None:
+            return np.full(nodes.size, float(self.scale(grid)))
+        out: np.ndarray = ro.gain[np.searchsorted(ro.nodes, nodes)]
+        return out
+
+    def element_nodes(self, grid: GridView) -> np.ndarray:
+        """The node naming each element whose violations the evaluation counts one by
+        one: a device family's units, a measured network family's elements (a branch by
+        the node it feeds); none for the voltages (every node's row its own element)."""
+        if self.units is not None:
+            return self.unit_nodes(grid)
+        ro = self.readout_of(grid)
+        if ro is None or self.measure is None:
+            return np.zeros(0, dtype=np.int64)
+        return np.asarray(ro.element_node, dtype=np.int64)
 
     def limit(self, side: Side) -> str:
         """The soft fallback's name of one side of its limits (``"voltage lower"``)."""

@@ -9,7 +9,7 @@ from wdrmpc.mpc._dr import (
     build_projected_dr,
     per_sample_reformulation,
 )
-from wdrmpc.mpc._grid import HIGHS_OPTIONS_PHASE, GridModel, PhaseGrid, TreeGrid
+from wdrmpc.mpc._grid import HIGHS_OPTIONS_PHASE, GridModel, PhaseGrid, TreeGrid, tree_readouts
 from wdrmpc.mpc._level_dr import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, Stage2Model
@@ -67,6 +67,7 @@ __all__ = [
     "TemplateLP",
     "Triplets",
     "TreeGrid",
+    "tree_readouts",
     "Violation",
     "ScreenedRows",
     "build_projected_dr",

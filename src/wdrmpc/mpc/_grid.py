@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from wdrmpc.config import bus_key
+from wdrmpc.config import GridConfig, bus_key
+from wdrmpc.families import REGISTRY, Readout, by_name
 from wdrmpc.mpc._phase import PhaseSpec, add_sensitivity_entries, phase_element, star_tree
 from wdrmpc.mpc._phase import phase_voltages as _phase_voltages
 from wdrmpc.mpc._rows import ReducedTree, reduced_tree
@@ -38,7 +39,7 @@ if TYPE_CHECKING:
     from wdrmpc.mpc._lp import Triplets
     from wdrmpc.network import Network
 
-__all__ = ["HIGHS_OPTIONS_PHASE", "GridModel", "PhaseGrid", "TreeGrid"]
+__all__ = ["HIGHS_OPTIONS_PHASE", "GridModel", "PhaseGrid", "TreeGrid", "tree_readouts"]
 
 #: HiGHS options of a LinDist3Flow problem on top of the model's: HiGHS scales the matrix by
 #: each row's and column's largest entry instead of its own choice (equilibration). Its warm
@@ -102,6 +103,12 @@ class GridModel(Protocol):
         """The LinDist3Flow data of a phase network (the OpenDSS AC check reads it)."""
         ...
 
+    @property
+    def readouts(self) -> tuple[Readout, ...]:
+        """The rows of network families beyond the voltages (branch flows), spec nodes
+        after the voltages' (:class:`~wdrmpc.families.Readout`); none on a phase grid."""
+        ...
+
     def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
         """``(..., U)`` each unbalance node's deviation (p.u.) from readings ``(..., n)``."""
         ...
@@ -161,7 +168,14 @@ _NONE = np.zeros(0, dtype=np.int64)
 class TreeGrid:
     """LinDistFlow on a radial tree: node 0 the root, ``parent``, ``r_pu``, ``x_pu`` per
     node (its line from the parent), ``base_mva``, the case's ``bus_ids`` and the lines'
-    resistance ``r_ohm`` (plots)."""
+    resistance ``r_ohm`` (plots).
+
+    ``readouts``: the rows of network families beyond the voltages (the ``thermal``
+    family's branch flows, :class:`~wdrmpc.families.Readout`), spec nodes after the
+    network's ``n_base`` nodes. Each is affine in the injections with either sign; the LP
+    writes it as a sensitivity row (as on a phase grid) beside the flow recursion of the
+    voltages, and it injects nothing.
+    """
 
     parent: np.ndarray
     r_pu: np.ndarray
@@ -169,30 +183,45 @@ class TreeGrid:
     base_mva: float
     bus_ids: np.ndarray
     r_ohm: np.ndarray | None = None
+    readouts: tuple[Readout, ...] = ()
     name: str = "LinDistFlow"
-    signed: bool = False
     flows: bool = True
     highs_options: dict[str, bool | int | float | str] = field(default_factory=dict)
     phases: None = None
 
     @classmethod
-    def from_network(cls, net: Network) -> TreeGrid:
-        """A single-phase :class:`~wdrmpc.network.Network`'s grid model."""
+    def from_network(cls, net: Network, readouts: tuple[Readout, ...] = ()) -> TreeGrid:
+        """A single-phase :class:`~wdrmpc.network.Network`'s grid model, with the network
+        families' ``readouts`` built on it (:func:`tree_readouts`)."""
         return cls(parent=np.asarray(net.parent), r_pu=np.asarray(net.r),
                    x_pu=np.asarray(net.x), base_mva=float(net.base_mva),
-                   bus_ids=np.asarray(net.bus_ids), r_ohm=np.asarray(net.r_ohm))
+                   bus_ids=np.asarray(net.bus_ids), r_ohm=np.asarray(net.r_ohm),
+                   readouts=readouts)
 
     @property
-    def n_nodes(self) -> int:
+    def n_base(self) -> int:
+        """The network's nodes (the voltages); the readout rows follow them."""
         return int(self.parent.size)
 
     @property
+    def n_nodes(self) -> int:
+        return self.n_base + sum(r.size for r in self.readouts)
+
+    @property
+    def signed(self) -> bool:
+        """A voltage's sensitivities are >= 0 on a tree; a readout row's have either sign."""
+        return bool(self.readouts)
+
+    @property
     def node_names(self) -> np.ndarray:
-        return np.asarray(self.bus_ids)
+        """The bus numbers; a readout row is named by its element's bus."""
+        return np.concatenate([np.asarray(self.bus_ids),
+                               *(np.asarray(self.bus_ids)[r.element_node[r.element]]
+                                 for r in self.readouts)])
 
     @property
     def voltage_nodes(self) -> np.ndarray:
-        return np.arange(self.n_nodes, dtype=np.int64)
+        return np.arange(self.n_base, dtype=np.int64)
 
     @property
     def unbalance_nodes(self) -> np.ndarray:
@@ -205,19 +234,46 @@ class TreeGrid:
     def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
         return np.zeros((*np.shape(v)[:-1], 0))
 
+    def _readout_at(self, node: int) -> tuple[Readout, int] | None:
+        for r in self.readouts:
+            if r.nodes.size and r.nodes[0] <= node <= r.nodes[-1]:
+                return r, int(node - r.nodes[0])
+        return None
+
     def bus_label(self, node: int) -> int | str:
+        at = self._readout_at(node)
+        if at is not None:
+            ro, i = at
+            node = int(ro.element_node[ro.element[i]])
         return int(self.bus_ids[node])
 
     def element(self, node: int) -> str:
-        return "bus"
+        at = self._readout_at(node)
+        return "bus" if at is None else by_name(at[0].family).element
 
     def voltages(self, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarray, v0: float
                  ) -> np.ndarray:
-        return tree_voltages(path_matrix_from_parent(self.parent), self.r_pu, self.x_pu,
-                             self.base_mva, p_inj_mw, q_inj_mvar, v0)
+        """The voltages of the network's nodes, then the readout rows' readings."""
+        p = np.asarray(p_inj_mw, dtype=float)[..., :self.n_base]
+        q = np.asarray(q_inj_mvar, dtype=float)[..., :self.n_base]
+        v = tree_voltages(path_matrix_from_parent(self.parent), self.r_pu, self.x_pu,
+                          self.base_mva, p, q, v0)
+        if not self.readouts:
+            return v
+        return np.concatenate([v, *(r.values(p, q) for r in self.readouts)], axis=-1)
 
     def lp_nodes(self, keys: np.ndarray) -> ReducedTree:
-        return reduced_tree(self.parent, self.r_pu, self.x_pu, keys)
+        """The reduced tree of the keys among the network's nodes; the readout keys hang
+        from the root without a line (their rows are sensitivity rows)."""
+        keys = np.asarray(keys, dtype=np.int64)
+        tree = reduced_tree(self.parent, self.r_pu, self.x_pu, keys[keys < self.n_base])
+        extra = np.unique(keys[keys >= self.n_base])
+        if extra.size == 0:
+            return tree
+        k = extra.size
+        return ReducedTree(nodes=np.r_[tree.nodes, extra],
+                           parent=np.r_[tree.parent, np.zeros(k, dtype=np.int64)],
+                           r=np.r_[tree.r, np.zeros(k)], x=np.r_[tree.x, np.zeros(k)])
 
     def add_voltage_entries(self, trip: Triplets, sens: Sensitivities, tree: ReducedTree, *,
                             c: Block, r: Block, uses_m: bool, v0: float) -> None:
@@ -226,10 +282,13 @@ class TreeGrid:
         ``v_const``), and the voltage rows' ``+ (r_i fp_i + x_i fq_i) / (V0 S)``; the DR
         rows' ``m_j = sum_a M[j, a] alpha_a`` by the same recursion with the shares as
         injections: ``fa_i - sum_children fa_c - alpha_i = 0`` and the ``m`` rows'
-        ``- r_i fa_i / (V0 S)`` (``M[j, a] = R(lca(j, a)) / (V0 S)``)."""
+        ``- r_i fa_i / (V0 S)`` (``M[j, a] = R(lca(j, a)) / (V0 S)``). A readout row (a
+        root child without a line, after the tree's nodes) is ``v = v_const + M [pg; qg;
+        -pb]`` and ``m = M[:, rule] alpha``, its sensitivity rows; its flow columns stay 0."""
         inv_v0 = 1.0 / (v0 * self.base_mva)
         tpar = tree.parent[1:]
         inner = tpar > 0  # the parent is a non-root node (a flow and voltage column)
+        line = tree.nodes[1:] < self.n_base  # a tree node (not a readout row)
         for kind, flow in (("flow_p", "fp"), ("flow_q", "fq")):
             rows_f, flows = r(kind), c(flow)
             trip.add(rows_f, flows, 1.0)
@@ -241,8 +300,8 @@ class TreeGrid:
             at = pos > 0  # a unit at the root moves no voltage
             trip.add(r(kind)[pos[at] - 1], c(gen_col)[at], sign)
         rv = r("volt")
-        trip.add(rv, c("fp"), tree.r[1:] * inv_v0)
-        trip.add(rv, c("fq"), tree.x[1:] * inv_v0)
+        trip.add(rv[line], c("fp")[line], tree.r[1:][line] * inv_v0)
+        trip.add(rv[line], c("fq")[line], tree.x[1:][line] * inv_v0)
         if uses_m:
             ra, fa = r("flow_a"), c("fa")
             trip.add(ra, fa, 1.0)
@@ -250,12 +309,34 @@ class TreeGrid:
             rule_pos = tree.position(sens.rule_nodes)
             at = rule_pos > 0
             trip.add(ra[rule_pos[at] - 1], c("alpha")[at], -1.0)
-            trip.add(r("m_rec"), fa, -tree.r[1:] * inv_v0)
+            trip.add(r("m_rec")[line], fa[line], -tree.r[1:][line] * inv_v0)
+        if not line.all():
+            rows = ReducedTree(nodes=np.r_[0, tree.nodes[1:][~line]], parent=_NONE,
+                               r=_NONE, x=_NONE)
+            add_sensitivity_entries(trip, sens, rows, volt_rows=rv[~line],
+                                    m_rows=r("m_rec")[~line] if uses_m else None,
+                                    pg=c("pg"), qg=c("qg"), pb=c("pb"), alpha=c("alpha"))
 
     def path_resistance_ohm(self) -> np.ndarray:
-        r = np.zeros(self.n_nodes) if self.r_ohm is None else np.asarray(self.r_ohm, float)
+        r = np.zeros(self.n_base) if self.r_ohm is None else np.asarray(self.r_ohm, float)
         order = breadth_first(self.parent)[1]  # a node's index need not follow its parent's
-        return cumulative_impedance(self.parent, r, np.zeros(self.n_nodes), order)[0]
+        return cumulative_impedance(self.parent, r, np.zeros(self.n_base), order)[0]
+
+
+def tree_readouts(net: Network, grid: GridConfig) -> tuple[Readout, ...]:
+    """The readout rows of every network family of the registry that declares one
+    (:attr:`~wdrmpc.families.Family.readout`) on a single-phase network, in registry
+    order, numbered after its nodes."""
+    out: list[Readout] = []
+    first = int(net.n_nodes)
+    for fam in REGISTRY:
+        if fam.readout is None:
+            continue
+        ro = fam.readout(net, grid, first)
+        if ro is not None and ro.size:
+            out.append(ro)
+            first += ro.size
+    return tuple(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -271,6 +352,11 @@ class PhaseGrid:
     flows: bool = False
     highs_options: dict[str, bool | int | float | str] = field(
         default_factory=lambda: dict(HIGHS_OPTIONS_PHASE))
+
+    @property
+    def readouts(self) -> tuple[Readout, ...]:
+        """None yet on three-phase feeders (docs/network.md, "Thermal ratings")."""
+        return ()
 
     @property
     def n_nodes(self) -> int:

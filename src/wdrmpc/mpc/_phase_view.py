@@ -20,7 +20,8 @@ import scipy.sparse as sp
 
 from wdrmpc.config import ScenarioConfig, bus_key
 from wdrmpc.errors import ConfigError
-from wdrmpc.mpc._grid import GridModel, PhaseGrid, TreeGrid
+from wdrmpc.families import Readout
+from wdrmpc.mpc._grid import GridModel, PhaseGrid, TreeGrid, tree_readouts
 from wdrmpc.mpc._phase import PhaseSpec
 from wdrmpc.network import PhaseNetwork
 
@@ -84,21 +85,29 @@ class GridSource(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class TreeSource:
-    """A single-phase :class:`~wdrmpc.network.Network` as a :class:`GridSource`."""
+    """A single-phase :class:`~wdrmpc.network.Network` as a :class:`GridSource`, with the
+    readout rows of the network families that declare one (the ``thermal`` family's
+    branch flows, from the ``[grid]`` settings; :func:`~wdrmpc.mpc.tree_readouts`): spec
+    nodes after the network's, without loads or injections."""
 
     network: Network
+    readouts: tuple[Readout, ...] = ()
 
     @property
     def grid(self) -> TreeGrid:
-        return TreeGrid.from_network(self.network)
+        return TreeGrid.from_network(self.network, self.readouts)
+
+    def _pad(self, a: np.ndarray) -> np.ndarray:
+        extra = sum(r.size for r in self.readouts)
+        return np.r_[np.asarray(a), np.zeros(extra)] if extra else np.asarray(a)
 
     @property
     def p_load(self) -> np.ndarray:
-        return np.asarray(self.network.p_load)
+        return self._pad(self.network.p_load)
 
     @property
     def q_load(self) -> np.ndarray:
-        return np.asarray(self.network.q_load)
+        return self._pad(self.network.q_load)
 
     @property
     def v0(self) -> None:
@@ -110,10 +119,18 @@ class TreeSource:
 
     def voltage_sensitivity_to(self, nodes: ArrayLike, v0: float = 1.0
                                ) -> tuple[np.ndarray, np.ndarray]:
-        return self.network.voltage_sensitivity_to(nodes, v0)
+        """The network's voltage sensitivities, then each readout row's (its reading per
+        MW and per MVAr injected at ``nodes``)."""
+        m_r, m_x = self.network.voltage_sensitivity_to(nodes, v0)
+        if not self.readouts:
+            return m_r, m_x
+        cols = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        return (np.vstack([m_r, *(r.p_sens[:, cols].toarray() for r in self.readouts)]),
+                np.vstack([m_x, *(r.q_sens[:, cols].toarray() for r in self.readouts)]))
 
     def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-        return self.network.shunt_injections(v0)
+        p, q = self.network.shunt_injections(v0)
+        return self._pad(p), self._pad(q)
 
 
 def grid_source(network: Network | PhaseNetwork, config: ScenarioConfig) -> GridSource:
@@ -123,7 +140,7 @@ def grid_source(network: Network | PhaseNetwork, config: ScenarioConfig) -> Grid
     if isinstance(network, PhaseNetwork):
         return phase_view(network, config)
     check_single_phase(config, network)
-    return TreeSource(network)
+    return TreeSource(network, tree_readouts(network, config.grid))
 
 
 @dataclass(frozen=True, eq=False)

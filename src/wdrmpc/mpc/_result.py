@@ -107,7 +107,7 @@ def describe_violations(spec: Stage2Spec, t0: int, slack: dict[str, np.ndarray]
                 node = int(lines[i])
                 fam = net[owner[node]]
                 element = spec.grid.element(node)  # "bus", "phase a of bus"
-                amount /= fam.scale(spec)
+                amount /= float(fam.row_scale(spec, np.array([node]))[0])
             elif key in ("s_gu", "s_gl"):
                 node, fam = int(units[i]), _margin_family(spec, int(i))
                 element = fam.element

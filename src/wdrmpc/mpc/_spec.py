@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from wdrmpc.families import Readout
     from wdrmpc.mpc._grid import GridModel
     from wdrmpc.mpc._phase import PhaseSpec
 
@@ -210,6 +211,13 @@ class Stage2Spec:
         return np.concatenate([self.dgs.cost_per_mwh, -self.curtailment.cost_per_mwh])
 
     @property
+    def readouts(self) -> tuple[Readout, ...]:
+        """The grid's rows of network families beyond the voltages (the ``thermal``
+        family's branch flows, :class:`~wdrmpc.families.Readout`): spec nodes after the
+        voltages, treated by the LP as voltage rows."""
+        return self.grid.readouts
+
+    @property
     def unbalance_nodes(self) -> np.ndarray:
         """The spec nodes that read a phase's deviation from its bus's mean (the
         ``voltage_unbalance`` family's rows); none on a tree."""
@@ -368,4 +376,6 @@ def cost_parts(spec: Stage2Spec, pg: np.ndarray, p0: np.ndarray, pb: np.ndarray,
 def _per_node(mult: np.ndarray, load: np.ndarray) -> np.ndarray:
     m = np.asarray(mult, dtype=float)
     base = np.asarray(load, dtype=float)
+    if m.ndim == 2 and m.shape[1] < base.size:  # the network's nodes: readout rows have no load
+        m = np.pad(m, ((0, 0), (0, base.size - m.shape[1])))
     return m * base[None, :] if m.ndim == 2 else np.outer(m, base)
