@@ -23,7 +23,9 @@ the spec assembly, the ring of step blocks, the DR rows or the per-period update
 * the tube-tightened SoC and battery-power sets of the stations and the nominal SoC
   dynamics (section 5), indexed by absolute slot (section 7, default mode);
 * the cost of section 6: generation and substation import, charging at the price
-  ``c_B(t)``, battery degradation ``C^B B1 exp(B2 I_c) |P^B| dt / (1 - eta_end)``.
+  ``c_B(t)``, battery degradation ``C^B B1 exp(B2 I_c) |P^B| dt / (1 - eta_end)``;
+* optionally (``thermal``) branch thermal limits (section 11) as the eight rows of the
+  inscribed octagon on the flows ``pl_j, ql_j``, each a DR-CVaR row in MVA.
 
 It is used by ``tests/test_stage2_reference.py`` and by ``benchmarks/bench_stage2.py``
 (the plain formulation the benchmark times and checks the model against).
@@ -203,6 +205,7 @@ def reference_stage2(
     v_tighten: np.ndarray | float = 0.0,
     fix_first: dict[str, np.ndarray] | None = None,
     feedback: Any = None,
+    thermal: dict[int, float] | None = None,
 ) -> ReferenceResult:
     """Solve period ``t0`` from nominal SoC ``soc0`` (MWh) with cvxpy + HiGHS.
 
@@ -210,8 +213,11 @@ def reference_stage2(
     reference) or ``"default"`` (:func:`reference_form` of ``config``). ``v_tighten``
     (p.u., scalar or ``(H, n - 1)`` per absolute slot and non-root node) moves both
     voltage limits inwards. ``fix_first`` pins first-step variables (names of
-    :data:`FIRST_ACTION`) to the given values. Raises RuntimeError when the LP is not
-    solved to optimality (infeasible included).
+    :data:`FIRST_ACTION`) to the given values. ``thermal`` maps a node to the rating
+    (MVA) of the line feeding it: ``cos(2 pi k / 8) P + sin(2 pi k / 8) Q + margin_k <=
+    S cos(pi / 8)`` for ``k = 0..7``, ``P = pl_j - B[j, res] xi + B[j, rule] alpha 1^T xi``
+    realised (``B`` the path matrix: the PV units and rule units below ``j``). Raises
+    RuntimeError when the LP is not solved to optimality (infeasible included).
     """
     import cvxpy as cp
 
@@ -290,6 +296,18 @@ def reference_stage2(
             (up_v, c1), (lo_v, c2) = bound(coef_v), bound(-coef_v)
             cons += c1 + c2
         cons += [v + up_v <= v_hi[t], v - lo_v >= v_lo[t]]
+        for j, rating in (thermal or {}).items():
+            below = path[j - 1]  # 1 at the nodes below line j
+            for k in range(8):
+                c, sn = np.cos(2 * np.pi * k / 8), np.sin(2 * np.pi * k / 8)
+                margin: Any = 0.0
+                if form is not None:  # P's error: -sum of the PV errors below, + the rule's
+                    share = cp.reshape(below[rule_nodes] @ alpha, (1, 1), order="C")
+                    coef = c * (-below[pv_nodes][:, None] + ones_r @ share)  # (R, 1)
+                    margin, c3 = bound(coef)
+                    cons += c3
+                cons.append(c * pl[j - 1] + sn * ql[j - 1] + margin
+                            <= rating * np.cos(np.pi / 8))
         rows, step_cost = unit_rows(cp, config, data, sets, t, pg=pg, qg=qg, alpha=alpha,
                                     p0=p0, pb=pb, soc=soc, soc_prev=soc_prev, curt=curt,
                                     feedback=feedback, bound=bound)
