@@ -88,7 +88,7 @@ def test_the_grid_settings_scale_and_default_the_ratings(tmp_path: Path) -> None
                                                 thermal_default_mva=2.0))
     np.testing.assert_allclose(s[1:], [2.25, 2.0])
     assert np.isnan(branch_ratings(net, grid)[2])
-    with pytest.raises(ConfigError, match="thermal_default_mva = -1"):
+    with pytest.raises(ConfigError, match="thermal_default_mva = -1.0 must be > 0 MVA"):
         dataclasses.replace(grid, thermal_default_mva=-1.0)
 
 

@@ -146,10 +146,9 @@ class GridConfig:
     #: ``max_phi |V_phi - mean V|`` (p.u., about the share of the mean), a DR-CVaR family
     #: like the voltage limits (``reliability.voltage_unbalance``); unused on one phase
     voltage_unbalance_max_pu: float = 0.02
-    #: single-phase networks: every branch rating (MVA, from the source) times this; the
-    #: ``thermal`` family limits the rated branches (docs/network.md, "Thermal ratings")
+    #: single-phase networks (docs/network.md, "Thermal ratings"): every branch rating times
+    #: this, and the rating (MVA) of the branches the source leaves unrated (unset: no row)
     thermal_rating_scale: float = 1.0
-    #: the rating (MVA) of every branch the source leaves unrated; unset: those get no row
     thermal_default_mva: float | None = None
 
     def __post_init__(self) -> None:
@@ -164,9 +163,8 @@ class GridConfig:
                f"grid.thermal_rating_scale = {self.thermal_rating_scale} must be > 0")
         if self.thermal_default_mva is not None:
             _finite(self.thermal_default_mva, "grid.thermal_default_mva")
-            _check(self.thermal_default_mva > 0,
-                   f"grid.thermal_default_mva = {self.thermal_default_mva} must be > 0 MVA "
-                   "(leave it out: unrated branches get no thermal row)")
+            _check(self.thermal_default_mva > 0, f"grid.thermal_default_mva = "
+                   f"{self.thermal_default_mva} must be > 0 MVA (or left out: no row)")
         for name in ("v_min_pu", "v_max_pu", "v0_pu", "voltage_margin_pu", "load_scale",
                      "substation_cost_per_mwh",
                      "substation_p_min_mw", "substation_p_max_mw"):
