@@ -146,6 +146,10 @@ class GridConfig:
     #: ``max_phi |V_phi - mean V|`` (p.u., about the share of the mean), a DR-CVaR family
     #: like the voltage limits (``reliability.voltage_unbalance``); unused on one phase
     voltage_unbalance_max_pu: float = 0.02
+    #: single-phase networks (docs/network.md, "Thermal ratings"): every branch rating times
+    #: this, and the rating (MVA) of the branches the source leaves unrated (unset: no row)
+    thermal_rating_scale: float = 1.0
+    thermal_default_mva: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("substation_in_decision_rule", "pv_curtailment"):
@@ -154,6 +158,13 @@ class GridConfig:
         _finite(self.voltage_unbalance_max_pu, "grid.voltage_unbalance_max_pu")
         _check(self.voltage_unbalance_max_pu > 0,
                f"grid.voltage_unbalance_max_pu = {self.voltage_unbalance_max_pu} must be > 0")
+        _finite(self.thermal_rating_scale, "grid.thermal_rating_scale")
+        _check(self.thermal_rating_scale > 0,
+               f"grid.thermal_rating_scale = {self.thermal_rating_scale} must be > 0")
+        if self.thermal_default_mva is not None:
+            _finite(self.thermal_default_mva, "grid.thermal_default_mva")
+            _check(self.thermal_default_mva > 0, f"grid.thermal_default_mva = "
+                   f"{self.thermal_default_mva} must be > 0 MVA (or left out: no row)")
         for name in ("v_min_pu", "v_max_pu", "v0_pu", "voltage_margin_pu", "load_scale",
                      "substation_cost_per_mwh",
                      "substation_p_min_mw", "substation_p_max_mw"):
