@@ -324,3 +324,29 @@ def test_a_month_end_to_end_killed_and_resumed(tmp_path) -> None:  # type: ignor
     summary = json.loads((out / "backtest.json").read_text())
     bounds = summary["plans"]["rolling"]["bounds"]
     assert bounds["share_violated"] <= bounds["bound_realised"] + 1e-12
+
+
+def test_a_dated_ev_file_gives_each_day_its_prediction(scenario, history, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import pandas as pd
+
+    from wdrmpc.data import day_scenario
+    from wdrmpc.errors import DataError
+
+    stamps = pd.date_range("2025-01-01", "2025-12-31 23:00", freq="h")
+    level = 0.05 + 0.001 * stamps.dayofyear.to_numpy()  # a different level every day
+    path = tmp_path / "ev.csv"
+    pd.DataFrame({"timestamp": stamps, "ev_demand_mw_0": level}).to_csv(path, index=False)
+    cfg = dataclasses.replace(scenario.config, data=dataclasses.replace(
+        scenario.config.data, ev_csv=str(path)))
+    d = history.day("2025-05-10")
+    lived = day_scenario(cfg, history, d, 30)
+    np.testing.assert_allclose(lived.data.ev_demand_pred_mw[:, 0], 0.05 + 0.001 * 130)
+    lo, hi = lived.data.disturbance_model.support()
+    assert np.all(lo <= lived.disturbance)
+    assert np.all(lived.disturbance <= hi)
+    pd.DataFrame({"timestamp": stamps[:24 * 100], "ev_demand_mw_0": level[:24 * 100]}).to_csv(
+        tmp_path / "short.csv", index=False)
+    short = dataclasses.replace(cfg, data=dataclasses.replace(
+        cfg.data, ev_csv=str(tmp_path / "short.csv")))
+    with pytest.raises(DataError, match="2025-04-11"):
+        day_scenario(short, history, d, 30)

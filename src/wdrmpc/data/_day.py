@@ -25,11 +25,13 @@ data whether the backtest ran through or resumed, and whichever days ran before 
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wdrmpc.data._ev import DisturbanceModel, PoissonSessionDisturbance, UniformDisturbance
 from wdrmpc.data._scenario import ScenarioData, ev_part
 from wdrmpc.data._time import hour_of_day, slot_of_day
 from wdrmpc.errors import DataError
@@ -111,12 +113,20 @@ def day_scenario(config: ScenarioConfig, history: DatedHistory, day: int,
     forecast = train.mean(axis=0)
     actual = unit_pu[day][sod] * rating[None, :]
     date = str(np.datetime64(history.dates[day], "D"))
-    pred, model, w_train = ev_part(
-        n_slots=n_slots, dt_h=dt_h, start_hour=start,
-        station_demand_peak_mw=[float(s.demand_peak_mw) for s in config.stations],
-        n_dynamic=int(config.risk.dynamic_samples), rng=day_rng(config.seed, date, _PLAN),
-        ev_model=str(config.data.ev_model), ev_radius=float(config.data.ev_radius),
-        ev_source=config.data.ev_csv, hold_hourly=dt_h != 1.0)
+    ev_csv = config.data.ev_csv
+    if ev_csv is not None and str(ev_csv) != "builtin":  # a dated file: day d's prediction
+        pred = _dated_ev(str(ev_csv), dt_h, str(history.dates[0]), history.n_days,
+                         len(config.stations))[day][sod]
+        model = _ev_model(config, pred, dt_h)
+        w_train = model.sample(day_rng(config.seed, date, _PLAN),
+                               int(config.risk.dynamic_samples))
+    else:
+        pred, model, w_train = ev_part(
+            n_slots=n_slots, dt_h=dt_h, start_hour=start,
+            station_demand_peak_mw=[float(s.demand_peak_mw) for s in config.stations],
+            n_dynamic=int(config.risk.dynamic_samples),
+            rng=day_rng(config.seed, date, _PLAN), ev_model=str(config.data.ev_model),
+            ev_radius=float(config.data.ev_radius), hold_hourly=dt_h != 1.0)
     realised_w = model.sample(day_rng(config.seed, date, _REALISED), 1)[0]
     errors = actual - forecast
     data = ScenarioData(
@@ -138,3 +148,32 @@ def day_scenario(config: ScenarioConfig, history: DatedHistory, day: int,
     return LivedDay(index=int(day), date=date, window=idx, data=data,
                     pv_errors=errors, disturbance=np.asarray(realised_w, dtype=float))
 
+
+
+@functools.lru_cache(maxsize=4)
+def _dated_ev(path: str, dt_h: float, first: str, n_days: int, n_stations: int
+              ) -> np.ndarray:
+    """``(D, per_day, S)`` the predicted charging demand (MW) of each station by date, from
+    a dated ``data.ev_csv`` (columns ``timestamp, ev_demand_mw_0 .. ev_demand_mw_{S-1}``)
+    covering the history's dates (missing dates named)."""
+    from wdrmpc.data._dated import _read_dated
+
+    dates = np.datetime64(first, "D") + np.arange(n_days)
+    cols = [_read_dated(path, f"ev_demand_mw_{s}", "ev", dt_h, "data.ev_csv", need=dates)[1]
+            for s in range(n_stations)]
+    out = np.stack(cols, axis=2) if cols else np.zeros((n_days, int(round(24 / dt_h)), 0))
+    if np.any(out < 0):
+        raise DataError(f"data.ev_csv = {path!r}: a predicted charging demand is negative")
+    out.setflags(write=False)
+    return out
+
+
+def _ev_model(config: ScenarioConfig, pred: np.ndarray, dt_h: float) -> DisturbanceModel:
+    """The disturbance model around a day's predicted demand from a dated file."""
+    model = str(config.data.ev_model)
+    if model == "uniform":
+        return UniformDisturbance(pred, dt_h, float(config.data.ev_radius))
+    if model == "poisson":
+        return PoissonSessionDisturbance(pred, dt_h)
+    raise DataError(f"data.ev_model = {model!r} builds its own EV prediction; with a dated "
+                    "data.ev_csv use 'uniform' or 'poisson'")
