@@ -187,6 +187,11 @@ def test_a_killed_backtest_resumes_to_the_same_days(scenario, history, tmp_path)
         return json.dumps({k: v for k, v in r.items() if k != "time_s"}, sort_keys=True)
 
     assert [same(r) for r in again.records] == [same(r) for r in whole.records]
+    # the file was mended: read again, every day is whole and nothing is recomputed
+    third = run_plan(scenario, history, "rolling", s, folder=part)
+    assert third.resumed_at == 5
+    assert [same(r) for r in third.records] == [same(r) for r in whole.records]
+    assert all(json.loads(x) for x in (part / DAYS_FILE).read_text().splitlines())
     # the knob moved by the realised days only
     for a, b in zip(whole.records, whole.records[1:], strict=False):
         assert b["theta"] == a["theta_next"]
@@ -201,9 +206,44 @@ def test_another_backtests_folder_is_refused(scenario, history, tmp_path) -> Non
     s = BacktestSettings(window=25, start="2025-04-01", end="2025-04-01", ev_draws=10,
                          theta_start=6.0)
     run_plan(scenario, history, "rolling", s, folder=tmp_path)
-    with pytest.raises(ConfigError, match="another backtest"):
+    with pytest.raises(ConfigError, match="another backtest \\(window differ\\)"):
         run_plan(scenario, history, "rolling", dataclasses.replace(s, window=26),
                  folder=tmp_path)
+    with pytest.raises(ConfigError, match="step differ"):
+        run_plan(scenario, history, "rolling", dataclasses.replace(s, step=3.0),
+                 folder=tmp_path)
+    # the rolling plan's settings are not the other plans': their days stand
+    run_plan(scenario, history, "box", s, folder=tmp_path / "box")
+    again = run_plan(scenario, history, "box", dataclasses.replace(s, step=3.0),
+                     folder=tmp_path / "box")
+    assert again.resumed_at == 1
+
+
+def test_a_confident_day_is_lived_against_its_own_forecast(scenario, history) -> None:  # type: ignore[no-untyped-def]
+    """A confident plan is planned on its fit days (another forecast than the window's):
+    its day is judged on the day's own PV all the same."""
+    from wdrmpc.backtest import BacktestSettings, plan_config, run_plan
+    from wdrmpc.config import with_overrides
+    from wdrmpc.data import Scenario, day_scenario
+    from wdrmpc.evaluation import realised_day
+    from wdrmpc.runner import run
+
+    sc = Scenario(config=with_overrides(scenario.config, beta=0.7, dynamic_samples=200),
+                  network=scenario.network, data=scenario.data, rng_state=scenario.rng_state)
+    s = BacktestSettings(window=60, start="2025-07-02", end="2025-07-02", ev_draws=10,
+                         plans=("confident",))
+    cfg = plan_config(sc.config, "confident", s)
+    lived = day_scenario(cfg, history, history.day("2025-07-02"), 60)
+    day = Scenario(config=cfg, network=sc.network, data=lived.data,
+                   rng_state=lived.evaluation_rng(cfg.seed).bit_generator.state)
+    res = run(day, ac_scenarios=0)
+    assert res.data is not lived.data  # planned on the fit days
+    assert not np.array_equal(res.data.pv_forecast_mw, lived.data.pv_forecast_mw)
+    actual = lived.data.pv_forecast_mw + lived.pv_errors
+    want = realised_day(res.loop, lived.disturbance, actual - res.data.pv_forecast_mw)
+    rec = run_plan(sc, history, "confident", s).records[0]
+    assert rec["realised_cost"] == pytest.approx(want.cost["total"], rel=1e-12)
+    assert rec["held"] == want.held
 
 
 def test_span_errors_name_the_dates(scenario, history) -> None:  # type: ignore[no-untyped-def]

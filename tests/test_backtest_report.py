@@ -313,10 +313,13 @@ def test_monthly_reliability_figure() -> None:
     beta_line = ax.get_lines()[-1]
     assert beta_line.get_linestyle() == "--"
     assert _data(beta_line) == [0.9, 0.9]
-    assert [t.get_text() for t in ax.get_xticklabels()] == ["Jan", "Feb", "Mar"]
+    # each month with the days it stands on
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["Jan\nn=31", "Feb\nn=28",
+                                                            "Mar\nn=31"]
     assert _data(ax.get_lines()[0]) == pytest.approx([27 / 31, 26 / 28, 28 / 31])
     labels = [t.get_text() for t in _legend(ax).get_texts()]
-    assert labels == ["rolling", "per-row", "beta = 0.9"]
+    assert labels == ["rolling", "per-row",
+                      "beta = 0.9 (a long-run target, not a monthly promise)"]
     _renders(fig)
 
 

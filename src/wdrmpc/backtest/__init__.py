@@ -19,7 +19,7 @@ from wdrmpc.backtest._figures import (
 )
 from wdrmpc.backtest._loop import DAYS_FILE, PlanRecord, rolling_bounds, run_plan, span_of
 from wdrmpc.backtest._run import Backtest, backtest
-from wdrmpc.backtest._settings import PLANS, BacktestSettings, plan_config
+from wdrmpc.backtest._settings import PLANS, PROMISES, BacktestSettings, plan_config
 from wdrmpc.backtest._tables import (
     comparison_table,
     monthly_table,
@@ -30,6 +30,7 @@ from wdrmpc.backtest._tables import (
 __all__ = [
     "DAYS_FILE",
     "PLANS",
+    "PROMISES",
     "Backtest",
     "BacktestSettings",
     "PlanRecord",

@@ -99,7 +99,7 @@ def backtest_cmd(
     summary = result.summary()
     table = Table(title=f"backtest {scenario.config.name}: {result.span[0]} .. "
                   f"{result.span[1]}, W = {window} days, beta = {scenario.config.risk.beta:g}")
-    for col in ("plan", "days", "held", "share held (95 % Wilson)", "cost ($)", "soft days",
+    for col in ("plan", "days", "held", "share held (Wilson 95 %*)", "cost ($)", "soft days",
                 "time (s)"):
         table.add_column(col, justify="left" if col == "plan" else "right")
     for plan, rec in summary["plans"].items():
@@ -108,6 +108,9 @@ def backtest_cmd(
                       f"{rec['share_held']:.4f} [{lo:.3f}, {hi:.3f}]", f"{rec['cost']:.2f}",
                       str(rec["soft_days"]), f"{rec['time_s']:.1f}")
     console.print(table)
+    console.print("* as if the days were independent: nominal (violations cluster with the "
+                  "weather; the rolling knob reacts to past days). Days are judged on the "
+                  "plan's network model, without an AC check.")
     rolling = summary["plans"].get("rolling", {}).get("bounds")
     if rolling:
         adv = rolling["bound_in_advance"]
@@ -118,5 +121,9 @@ def backtest_cmd(
             f"from the knob's own record); bound (2) fixed in advance: "
             + ("void: a day planned at the box failed" if math.isnan(adv) else f"{adv:.4f}"))
     console.print(f"outputs in {folder}")
-    if any(rec["soft_days"] for rec in summary["plans"].values()):
+    soft = {p: rec["soft_days"] for p, rec in summary["plans"].items() if rec["soft_days"]}
+    if soft:
+        console.print("exit 1: soft-fallback days (a period needed slack; violations.csv of a "
+                      "single run names them): "
+                      + ", ".join(f"{p} {n}" for p, n in soft.items()))
         raise typer.Exit(code=1)

@@ -96,12 +96,19 @@ def plot_monthly_reliability(runs: Mapping[str, pd.DataFrame], beta: float) -> F
         ax.fill_between(x, t["ci_low"].to_numpy(dtype=float),
                         t["ci_high"].to_numpy(dtype=float), color=line.get_color(),
                         alpha=0.2, lw=0)
-    ax.axhline(beta, color="k", ls="--", lw=1, label=f"beta = {beta:g}")
-    ax.set_xticks(range(len(order)), [calendar.month_abbr[m] for m in order])
-    ax.set_xlabel("month")
+    ax.axhline(beta, color="k", ls="--", lw=1,
+               label=f"beta = {beta:g} (a long-run target, not a monthly promise)")
+    counts: dict[int, int] = {}
+    for t in tables.values():
+        for m, n in zip(t["month"], t["days"], strict=True):
+            counts[int(m)] = max(counts.get(int(m), 0), int(n))
+    ax.set_xticks(range(len(order)),
+                  [f"{calendar.month_abbr[m]}\nn={counts.get(m, 0)}" for m in order])
+    ax.set_xlabel("month (n: days)")
     ax.set_ylabel("share of days held")
     ax.set_ylim(top=1.02)
-    ax.set_title("days held per month (band: Wilson 95 % interval)", fontsize=10)
+    ax.set_title("days held per month (band: Wilson 95 %, as if the days were independent)",
+                 fontsize=10)
     _legend(ax)
     return fig
 

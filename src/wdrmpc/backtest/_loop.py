@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from wdrmpc._io import write_atomic
 from wdrmpc.backtest._settings import BacktestSettings, plan_config
 from wdrmpc.config import Guarantee, ScenarioConfig, config_to_dict
 from wdrmpc.errors import ConfigError, DataError
@@ -75,15 +76,51 @@ class PlanRecord:
         return pd.DataFrame(list(self.records))
 
 
-def _fingerprint(cfg: ScenarioConfig, settings: BacktestSettings, plan: str) -> str:
-    body = {"config": config_to_dict(cfg), "plan": plan,
-            **{k: v for k, v in settings.as_dict().items() if k not in ("plans", "end")}}
+#: settings only the rolling plan reads: the other plans' folders do not depend on them
+_ROLLING_ONLY = ("step", "theta_start")
+
+
+def _fingerprint_body(cfg: ScenarioConfig, settings: BacktestSettings, plan: str
+                      ) -> dict[str, Any]:
+    """What a plan's days depend on: the config, the plan, the settings it reads (not the
+    span's end, nor the list of plans) and the bytes of the user's data files."""
+    skip = ("plans", "end", *(() if plan == "rolling" else _ROLLING_ONLY))
+    files = {}
+    for name in ("pv_csv", "demand", "price", "ev_csv"):
+        value = getattr(cfg.data, name, None)
+        if value is not None and Path(str(value)).is_file():
+            files[name] = hashlib.sha256(Path(str(value)).read_bytes()).hexdigest()
+    return {"config": config_to_dict(cfg), "plan": plan, "files": files,
+            **{k: v for k, v in settings.as_dict().items() if k not in skip}}
+
+
+def _fingerprint(body: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def _read(path: Path, fingerprint: str) -> list[dict[str, Any]]:
-    """The finished days of an earlier run with the same settings (a torn last line, from a
-    kill mid-write, is dropped); ConfigError if the file is another backtest's."""
+def _differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
+    """The keys (dotted) whose values differ between two fingerprint bodies."""
+    out = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key), new.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _differences(a, b, f"{prefix}{key}.")
+        elif a != b:
+            out.append(f"{prefix}{key}")
+    return out
+
+
+def _nan(value: Any) -> Any:
+    """A record's value as read back: null (a NaN written as JSON null) is NaN again."""
+    return math.nan if value is None else value
+
+
+def _read(path: Path, body: dict[str, Any], days: range, history: DatedHistory
+          ) -> list[dict[str, Any]]:
+    """The finished days of an earlier run with the same settings. A torn last line (a
+    kill mid-write) is dropped and the file rewritten without it, so that later days are
+    appended after whole lines; ConfigError if the file is another backtest's (naming
+    what differs) or its days are not the span's."""
     if not path.is_file():
         return []
     lines = path.read_text(encoding="utf-8").splitlines()
@@ -93,21 +130,37 @@ def _read(path: Path, fingerprint: str) -> list[dict[str, Any]]:
         head = json.loads(lines[0])
     except json.JSONDecodeError:
         head = {}
-    if head.get("format") != _FORMAT or head.get("fingerprint") != fingerprint:
-        raise ConfigError(f"{path} holds another backtest (other settings, config or plan): "
-                          "give another --out folder, or delete it to start again")
-    out = []
+    if head.get("format") != _FORMAT or head.get("fingerprint") != _fingerprint(body):
+        what = _differences(head.get("body") or {}, body) if head.get("body") else []
+        named = f" ({', '.join(what[:8])} differ)" if what else ""
+        raise ConfigError(f"{path} holds another backtest{named}: give another --out "
+                          "folder, or delete it to start again")
+    out: list[dict[str, Any]] = []
     for line in lines[1:]:
         try:
-            out.append(json.loads(line))
+            rec = json.loads(line)
         except json.JSONDecodeError:
             break  # the last line was being written when the run was killed
+        out.append({k: _nan(v) for k, v in rec.items()})
+    if len(out) < len(lines) - 1:  # cut the torn line before anything is appended
+        keep = lines[: len(out) + 1]
+        write_atomic(path, lambda tmp: tmp.write_text("\n".join(keep) + "\n",
+                                                      encoding="utf-8"))
+    out = [r for r in out if history.day(r["date"]) <= days[-1]] if len(days) else []
+    for i, r in enumerate(out):
+        if i >= len(days) or history.day(r["date"]) != days[i]:
+            want = history.label(days[i]) if i < len(days) else "none"
+            raise ConfigError(f"{path}: finished day {i + 1} is {r['date']}, the span's is "
+                              f"{want} (another --start or --stride?): give another --out "
+                              "folder")
     return out
 
 
 def _append(path: Path, obj: dict[str, Any]) -> None:
+    clean = {k: (None if isinstance(v, float) and math.isnan(v) else v)
+             for k, v in obj.items()}  # JSON has no NaN: null
     with open(path, "a", encoding="utf-8") as f:
-        f.write(json.dumps(obj, allow_nan=True) + "\n")
+        f.write(json.dumps(clean, allow_nan=False) + "\n")
         f.flush()
         os.fsync(f.fileno())
 
@@ -117,10 +170,10 @@ def _first_theta(scenario: Scenario, cfg: ScenarioConfig, settings: BacktestSett
     calibration's choice on the first day's window (the days before the span)."""
     if settings.theta_start is not None:
         return float(settings.theta_start)
-    from wdrmpc.joint import JointPlanner, calibrate_knob, theta_of
+    from wdrmpc.joint import JointPlanner, calibrate_knob, fixed_radius, theta_of
 
     risk = cfg.risk
-    fixed = None if risk.auto_epsilon else risk.radius
+    fixed = fixed_radius(cfg)  # the ladder the day's plan moves on (SAA: the level's)
     planner = JointPlanner(cfg, scenario.network, scenario.data)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -130,7 +183,8 @@ def _first_theta(scenario: Scenario, cfg: ScenarioConfig, settings: BacktestSett
 
 
 def _record(plan: str, lived: Any, result: Any, theta: float | None, outcome: Any,
-            wall_s: float, beta: float, window: int, caught: list[str]) -> dict[str, Any]:
+            wall_s: float, beta: float, window: int, caught: list[str],
+            dt_h: float) -> dict[str, Any]:
     s = result.summary
     risk = s.risk
     date = np.datetime64(lived.date, "D")
@@ -149,7 +203,7 @@ def _record(plan: str, lived: Any, result: Any, theta: float | None, outcome: An
         rec[f"held_{name}"] = bool(outcome.held_family(name))
         rec[f"worst_{name}"] = float(amount)
     rec.update({
-        "violation_hours": int(np.count_nonzero(outcome.violation_slots)),
+        "violation_hours": float(np.count_nonzero(outcome.violation_slots) * dt_h),
         "curtailment_mwh": float(outcome.curtailment_mwh),
         "soft_periods": len(s.periods.soft),
         "estimate_joint": float(s.reliability.joint), "ev_draws": int(s.n_tests),
@@ -183,16 +237,14 @@ def run_plan(
     rolling = plan == "rolling"
     rrc = RollingRiskControl(beta=cfg.risk.beta, step=settings.step) if rolling else None
     path = None if folder is None else folder / DAYS_FILE
-    fp = _fingerprint(cfg, settings, plan)
-    done = _read(path, fp) if path is not None else []
-    done = [r for r in done if history.day(r["date"]) <= last]
-    if done and history.day(done[0]["date"]) != first:
-        raise ConfigError(f"{path} starts on {done[0]['date']}, not on the span's first day "
-                          f"{history.label(first)}: give another --out folder")
+    body = _fingerprint_body(cfg, settings, plan)
+    days = range(first, last + 1, settings.stride)
+    done = _read(path, body, days, history) if path is not None else []
     if path is not None and not path.is_file():
         path.parent.mkdir(parents=True, exist_ok=True)
-        _append(path, {"format": _FORMAT, "version": _VERSION, "fingerprint": fp,
-                       "plan": plan})
+        _append(path, {"format": _FORMAT, "version": _VERSION,
+                       "fingerprint": _fingerprint(body), "plan": plan,
+                       "body": json.loads(json.dumps(body, default=str))})
     for r in done:
         if progress is not None:
             progress(r)
@@ -200,7 +252,6 @@ def run_plan(
     if rolling:
         theta = float(done[-1]["theta_next"]) if done else None
     records = list(done)
-    days = range(first, last + 1, settings.stride)
     for d in days[len(done):]:
         t0 = time.perf_counter()
         lived = day_scenario(cfg, history, d, settings.window)
@@ -211,9 +262,16 @@ def run_plan(
         with warnings.catch_warnings(record=True) as seen:
             warnings.simplefilter("always")
             result = run(day, ac_scenarios=0, knob=theta if rolling else None)
-        outcome = realised_day(result.loop, lived.disturbance, lived.pv_errors)
+        # the day's own PV against the forecast the deployed plan was made on (a confident
+        # plan is planned on its fit days: another forecast than the window's)
+        xi = lived.pv_errors
+        if result.data is not lived.data:
+            xi = (np.asarray(lived.data.pv_forecast_mw) + xi
+                  - np.asarray(result.data.pv_forecast_mw))
+        outcome = realised_day(result.loop, lived.disturbance, xi)
         rec = _record(plan, lived, result, theta, outcome, time.perf_counter() - t0,
-                      cfg.risk.beta, settings.window, [str(w.message) for w in seen])
+                      cfg.risk.beta, settings.window, [str(w.message) for w in seen],
+                      float(history.dt_h))
         if rrc is not None and theta is not None:
             theta = rrc.update(theta, 0.0 if outcome.held else 1.0)
             rec["theta_next"] = theta

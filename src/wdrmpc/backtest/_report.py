@@ -20,6 +20,8 @@ _STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}
 def _cell(v: Any) -> str:
     if isinstance(v, bool):
         return "yes" if v else "no"
+    if v is None:
+        return "-"
     if isinstance(v, float):
         if math.isnan(v):
             return "-"
@@ -51,14 +53,20 @@ def render_report(summary: dict[str, Any], comparison: pd.DataFrame,
             f"window {s['settings']['window']} days, beta = {s['config']['risk']['beta']}. "
             "Each day is planned on the days just before it and lived against its own PV "
             "and one EV draw (docs/backtest.md). A day held if no family counted in the "
-            "joint target was violated; intervals are Wilson 95 % over the days.</p>",
+            "joint target was violated, judged on the plan's network model. Intervals are "
+            "Wilson 95 % over the days as if they were independent (nominal: violations "
+            "cluster with the weather, and the rolling knob reacts to past days).</p>",
+            "<h2>What each plan promises</h2><ul>" + "".join(
+                f"<li><b>{html.escape(p)}</b>: {html.escape(str(r['promise']))}</li>"
+                for p, r in s["plans"].items()) + "</ul>",
             "<h2>Data</h2><ul>" + "".join(
                 f"<li><b>{html.escape(k)}</b>: {html.escape(v)}</li>"
                 for k, v in s["sources"].items()) + "</ul>",
             "<h2>Every plan on the same days</h2>", _table(comparison)]
     bounds = s["plans"].get("rolling", {}).get("bounds")
     if bounds:
-        adv = bounds.get("bound_in_advance", math.nan)
+        adv = bounds.get("bound_in_advance")
+        adv = math.nan if adv is None else float(adv)  # null in the JSON: void
         body.append(
             "<p>Rolling guarantee (a theorem about the deployed knob, docs/backtest.md): "
             f"share of violated days {bounds['share_violated']:.4f} &le; "

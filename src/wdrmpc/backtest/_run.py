@@ -21,7 +21,7 @@ from wdrmpc.backtest._figures import (
 )
 from wdrmpc.backtest._loop import PlanRecord, rolling_bounds, run_plan, span_of
 from wdrmpc.backtest._report import render_report
-from wdrmpc.backtest._settings import PLANS, BacktestSettings
+from wdrmpc.backtest._settings import PLANS, PROMISES, BacktestSettings
 from wdrmpc.backtest._tables import comparison_table, monthly_table, wilson_interval
 from wdrmpc.config import ScenarioConfig, config_to_dict, load_config
 
@@ -83,8 +83,12 @@ class Backtest:
             rec: dict[str, Any] = {
                 "description": PLANS[plan], "days": n, "held": held,
                 "share_held": held / n if n else math.nan, "ci95": [lo, hi],
-                "promise": ("share of realised days with no violation of any counted family "
-                            "(one realised EV day and the date's own PV each)"),
+                "measured": ("share of realised days with no violation of any counted "
+                             "family (each day its own PV and one EV draw, judged on the "
+                             "plan's network model); ci95 is the Wilson interval as if the "
+                             "days were independent (nominal: violations cluster with the "
+                             "weather, and the rolling knob reacts to past days)"),
+                "promise": PROMISES[plan],
                 "cost": float(f["realised_cost"].sum()) if n else 0.0,
                 "planned_cost": float(f["planned_cost"].sum()) if n else 0.0,
                 "soft_days": int((f["soft_periods"] > 0).sum()) if n else 0,
@@ -137,7 +141,7 @@ class Backtest:
             write_atomic(path, functools.partial(_savefig, fig))
             written.append(path)
             pictures[name] = path
-        body = json.loads(json.dumps(self.summary(), default=str))
+        body = _null_nan(json.loads(json.dumps(self.summary(), default=str)))
         page = root / "report.html"
         text = render_report(body, comparison, {p: self.monthly(p) for p in self.plans},
                              pictures)
@@ -147,6 +151,17 @@ class Backtest:
         write_json_atomic(summary, body)
         written.append(summary)
         return written
+
+
+def _null_nan(obj: Any) -> Any:
+    """``obj`` with every NaN as None: ``backtest.json`` is strict JSON (null)."""
+    if isinstance(obj, float) and math.isnan(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _null_nan(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_null_nan(v) for v in obj]
+    return obj
 
 
 def _text(text: str, path: Path) -> None:

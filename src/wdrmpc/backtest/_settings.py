@@ -17,7 +17,7 @@ from wdrmpc.config import (
 )
 from wdrmpc.errors import ConfigError
 
-__all__ = ["PLANS", "BacktestSettings", "plan_config"]
+__all__ = ["PLANS", "PROMISES", "BacktestSettings", "plan_config"]
 
 #: the plans a backtest can compare on the same days, by label
 PLANS: dict[str, str] = {
@@ -27,6 +27,22 @@ PLANS: dict[str, str] = {
     "per-row": "the paper's per-row DR-CVaR plan (target individual, radius 0.001 MW)",
     "box": "the support box (joint target, robust allocation)",
     "deterministic": "the perfect-forecast reference (no margins)",
+}
+
+#: what each plan promises about the days it plans (docs/backtest.md)
+PROMISES: dict[str, str] = {
+    "rolling": "the long-run share of violated days is at most 1 - beta plus a slack of "
+               "order 1/(gamma T), on every sequence of days (a theorem: bound (1) from the "
+               "knob's record, bound (2) in advance if every day at the box holds)",
+    "marginal": "P(the day holds) >= beta on average over exchangeable training days and "
+                "day; not a theorem here (a cross-validated estimate, and the window's days "
+                "are not exchangeable with the day under the seasons' drift)",
+    "confident": "P(the day holds | data) >= beta on a share risk.confidence of draws of "
+                 "exchangeable days; under drift the days are not exchangeable",
+    "per-row": "each uncertain row at level beta (the paper's reading): nothing about the day",
+    "box": "every row over the support of the window's errors: the day holds unless its "
+           "errors leave that support or a period falls back to the soft problem",
+    "deterministic": "none: the perfect-forecast reference",
 }
 
 
@@ -45,7 +61,8 @@ class BacktestSettings:
         The calendar year the built-in typical year is dated in (non-leap; None: 2025;
         SimBench profiles are 2016's).
     plans : tuple of str
-        Labels of :data:`PLANS`, each run on the same days.
+        Labels of :data:`PLANS`, each run on the same days (default: the rolling
+        guarantee, the paper's per-row plan and the box, as ``wdrmpc backtest``).
     step : float
         The rolling guarantee's ``gamma`` (ladder steps per unit of loss).
     theta_start : float or None
@@ -64,7 +81,7 @@ class BacktestSettings:
     start: str | None = None
     end: str | None = None
     year: int | None = None
-    plans: tuple[str, ...] = ("rolling",)
+    plans: tuple[str, ...] = ("rolling", "per-row", "box")
     step: float = 2.0
     theta_start: float | None = None
     ev_draws: int = 100
@@ -109,8 +126,14 @@ def plan_config(config: ScenarioConfig, plan: str, settings: BacktestSettings
                 ) -> ScenarioConfig:
     """The scenario's config for one plan of a backtest: the day's estimate over
     ``ev_draws`` EV draws in one round, and the plan's target, guarantee or method."""
+    from wdrmpc.errors import ConfigError as _ConfigError
+
     cfg = with_overrides(config, tests=int(settings.ev_draws), rounds=1)
     risk = cfg.risk
+    if cfg.method is Method.DETERMINISTIC and plan not in ("deterministic", "per-row"):
+        raise _ConfigError(f"the {plan!r} plan moves the plan's margins, and the config's "
+                           "method 'deterministic' has none: set method = 'wdr-mpc' (or "
+                           "another) in the config, or run the 'deterministic' plan")
     if plan == "per-row":
         risk = dataclasses.replace(risk, target=Target.INDIVIDUAL,
                                    allocation=Allocation.CONFORMAL,

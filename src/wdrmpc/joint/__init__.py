@@ -34,7 +34,7 @@ from wdrmpc.joint._conformal import (
 )
 from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
 from wdrmpc.joint._rolling import THETA_BOX, RollingRiskControl, knob_at, theta_of
-from wdrmpc.joint._target import JointRun, check_knob, plan_joint
+from wdrmpc.joint._target import JointRun, check_knob, fixed_radius, plan_joint
 from wdrmpc.joint._union import (
     RadiusCalibration,
     RadiusCalibrationSummary,
@@ -61,6 +61,7 @@ __all__ = [
     "check_knob",
     "crc_allowed_loss",
     "first_feasible",
+    "fixed_radius",
     "fold_data",
     "hb_p_value",
     "knob_at",

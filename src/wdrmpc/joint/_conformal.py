@@ -320,14 +320,14 @@ def _check_sequences(parts: list[np.ndarray], seq_parts: list[np.ndarray], max_w
                  "training days (half of them)")
         if held_s.size > max_w:  # the cap, not the samples: fewer days per fold
             fix = (f"use at most {max_w * len(parts)} training days (risk.static_samples, "
-                   f"now {n_days})")
+                   f"now {n_days}; in a backtest, --window)")
         elif marginal:
             fix = (f"set risk.dynamic_samples >= {n_days} (now {n_seq}), or use fewer "
-                   "training days (risk.static_samples)")
+                   "training days (risk.static_samples; in a backtest, --window)")
         else:  # the confident half holds out a fifth of the sequences
             fix = (f"set risk.dynamic_samples >= {5 * held_d.size} (now {n_seq}: a fifth is "
                    "held out for the calibration days), or use fewer training days "
-                   "(risk.static_samples)")
+                   "(risk.static_samples; in a backtest, --window)")
         raise ConfigError(
             f"{where}, and scores each on held-out EV disturbance sequences of its own, but "
             f"there are {have} for them: {fix}")

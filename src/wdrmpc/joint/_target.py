@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
     from wdrmpc.network import Network, PhaseNetwork
 
-__all__ = ["JointRun", "check_knob", "plan_joint"]
+__all__ = ["JointRun", "check_knob", "fixed_radius", "plan_joint"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,11 +60,8 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Network | Ph
                checkpoint: Path | None, t0: float,
                calibration_progress: Callable[[int, int], None] | None) -> JointRun:
     risk = cfg.risk
-    fixed: float | None = None if risk.auto_epsilon else risk.radius
-    if fixed is None and cfg.method is Method.SAA_MPC:
-        fixed = 0.0  # SAA is empirical (radius 0) throughout: its knob is the per-row level
     cal = calibrate_knob(planner, beta=risk.beta, guarantee=risk.guarantee,
-                         confidence=risk.confidence, epsilon=fixed,
+                         confidence=risk.confidence, epsilon=fixed_radius(cfg),
                          folds=risk.folds, seed=cfg.seed, progress=calibration_progress)
     cand = cal.candidate
     alloc = per_row_allocation(planner, cand.level, cand.epsilon, risk.beta)
@@ -89,6 +86,16 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Network | Ph
     return JointRun(loop, out, cal.plan_data)
 
 
+def fixed_radius(cfg: ScenarioConfig) -> float | None:
+    """The radius the joint target's knob keeps fixed (None: the knob is the radius, at
+    ``risk.epsilon = "auto"``); SAA-MPC is empirical throughout, radius 0, its knob the
+    per-row level."""
+    fixed: float | None = None if cfg.risk.auto_epsilon else cfg.risk.radius
+    if fixed is None and cfg.method is Method.SAA_MPC:
+        fixed = 0.0
+    return fixed
+
+
 def _at_knob(cfg: ScenarioConfig, planner: JointPlanner, network: Network | PhaseNetwork,
              data: ScenarioData, theta: float,
              progress: Callable[[PeriodResult], None] | None,
@@ -96,10 +103,7 @@ def _at_knob(cfg: ScenarioConfig, planner: JointPlanner, network: Network | Phas
     """The rolling guarantee's day: the plan at the online knob ``theta`` (no calibration:
     the knob comes from the realised days before this one, :mod:`wdrmpc.joint._rolling`)."""
     risk = cfg.risk
-    fixed: float | None = None if risk.auto_epsilon else risk.radius
-    if fixed is None and cfg.method is Method.SAA_MPC:
-        fixed = 0.0
-    _, cand = knob_at(theta, np.asarray(data.pv_errors_train), risk.beta, fixed)
+    _, cand = knob_at(theta, np.asarray(data.pv_errors_train), risk.beta, fixed_radius(cfg))
     alloc = per_row_allocation(planner, cand.level, cand.epsilon, risk.beta)
     loop = closed_loop(cfg, network, data, progress=progress, checkpoint=checkpoint,
                        prepared=planner.problem(alloc, cand.epsilon))
@@ -171,6 +175,10 @@ def check_knob(cfg: ScenarioConfig, knob: float | None) -> bool:
                           "or 'confident' for a single run")
     if knob is not None and not rolling:
         raise ConfigError("a knob value is the rolling guarantee's: set risk.target = "
+                          "'joint', risk.guarantee = 'rolling' and risk.allocation = "
+                          "'conformal', with a method that has margins (not "
+                          f"{cfg.method.value!r})" if cfg.method is Method.DETERMINISTIC else
+                          "a knob value is the rolling guarantee's: set risk.target = "
                           "'joint', risk.guarantee = 'rolling' and risk.allocation = "
                           "'conformal'")
     return rolling

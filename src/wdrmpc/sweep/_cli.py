@@ -99,5 +99,7 @@ def fleet_cmd(
                       f"(see {out / 'points' / pid / 'error.json'})")
     console.print(f"per feeder and plan: {result.table}; each feeder's tables and figures in "
                   f"{out}/<feeder>/")
-    if rep.errors:
+    if result.soft:
+        console.print(f"exit 1: plans with soft-fallback days: {', '.join(result.soft)}")
+    if rep.errors or result.soft:
         raise typer.Exit(code=1)

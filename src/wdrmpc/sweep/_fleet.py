@@ -18,6 +18,8 @@ every task of a feeder has finished, its outputs are written to ``<out>/<feeder>
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,6 +117,8 @@ class FleetResult:
     report: Any
     table: Path
     feeders_written: tuple[str, ...]
+    #: ``"<feeder> <plan>"`` of every plan with a soft-fallback day
+    soft: tuple[str, ...] = ()
 
 
 def run_fleet(spec: str | os.PathLike[str] | FleetSpec, out: str | os.PathLike[str], *,
@@ -129,17 +133,21 @@ def run_fleet(spec: str | os.PathLike[str] | FleetSpec, out: str | os.PathLike[s
     root = Path(out)
     settings = fleet.settings
     as_dict = {**settings.as_dict(), "plans": tuple(settings.plans)}
+    # the settings' hash in each task's id: a rerun with other settings (a longer span, say)
+    # is new work for the engine, which resumes each plan at its last finished day
+    tag = hashlib.sha256(json.dumps(as_dict, sort_keys=True, default=str).encode()
+                         ).hexdigest()[:8]
     tasks = []
     for config, name in zip(fleet.feeders, fleet.names(), strict=True):
         for plan in settings.plans:
-            tasks.append((f"{name}.{plan}", config, {
+            tasks.append((f"{name}.{plan}.{tag}", config, {
                 "feeder": name, "plan": plan, "settings": as_dict,
                 "folder": str(root / name / plan)}))
     report = run_points(tasks, root, scheduler=scheduler, n_workers=n_workers,
                         runner=_task, progress=progress, description="fleet tasks")
     rows, written = [], []
     for config, name in zip(fleet.feeders, fleet.names(), strict=True):
-        if any(f"{name}.{p}" not in report.summaries for p in settings.plans):
+        if any(f"{name}.{p}.{tag}" not in report.summaries for p in settings.plans):
             continue  # a task failed: its feeder's outputs wait for the rerun
         res = backtest(config, settings, out=root / name)  # every day is read back
         written.append(name)
@@ -151,4 +159,6 @@ def run_fleet(spec: str | os.PathLike[str] | FleetSpec, out: str | os.PathLike[s
                          "soft_days": rec["soft_days"], "time_s": rec["time_s"]})
     table = root / "fleet.csv"
     pd.DataFrame(rows).to_csv(table, index=False)
-    return FleetResult(report=report, table=table, feeders_written=tuple(written))
+    soft = tuple(f"{r['feeder']} {r['plan']}" for r in rows if r["soft_days"])
+    return FleetResult(report=report, table=table, feeders_written=tuple(written),
+                       soft=soft)
