@@ -92,21 +92,22 @@ def fleet_speedup(feeders: list[str], days: int, workers: int = 2) -> str:
     """A fleet of ``feeders`` (the rolling plan over ``days`` days from 1 June) on one dask
     worker and on ``workers``, each into a fresh folder: the wall times and their ratio
     (target: 4 feeders at least 1.7x faster on 2 workers)."""
+    import datetime as dt
     import tempfile
     import time
 
     from wdrmpc.backtest import BacktestSettings
     from wdrmpc.sweep import FleetSpec, run_fleet
 
-    end = f"2025-06-{days:02d}"
-    times = {}
-    for n in (1, workers):
-        spec = FleetSpec(feeders=tuple(feeders), settings=BacktestSettings(
-            start="2025-06-01", end=end, plans=("rolling",), theta_start=10.0))
+    end = str(dt.date(2025, 6, 1) + dt.timedelta(days=days - 1))
+    times: dict[int, float] = {}
+    spec = FleetSpec(feeders=tuple(feeders), settings=BacktestSettings(
+        start="2025-06-01", end=end, plans=("rolling",), theta_start=10.0))
+    for n in (1, workers, 1, workers):  # alternating, the best of two each
         with tempfile.TemporaryDirectory(prefix="bench_fleet_") as tmp:
             t0 = time.perf_counter()
             run_fleet(spec, Path(tmp), n_workers=n)
-            times[n] = time.perf_counter() - t0
+            times[n] = min(times.get(n, float("inf")), time.perf_counter() - t0)
     ratio = times[1] / times[workers]
     verdict = "met" if ratio >= 1.7 else "MISSED"
     return (f"fleet of {len(feeders)} feeders x {days} days (rolling): 1 worker "

@@ -18,6 +18,7 @@ every task of a feeder has finished, its outputs are written to ``<out>/<feeder>
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -121,13 +122,45 @@ class FleetResult:
     soft: tuple[str, ...] = ()
 
 
+def _cost(config: Any, plan: str) -> float:
+    """A rough relative cost of one plan of one feeder per day, from its config alone:
+    the slots solved, three times more on a three-phase feeder, ten times more for the
+    calibrating plans (about 40 fold closed loops a day)."""
+    from wdrmpc.config import load_config
+    from wdrmpc.network import available_feeders
+
+    cfg = load_config(config)
+    case = str(cfg.case)
+    phase = 3.0 if case in available_feeders() or case.startswith("dss:") else 1.0
+    per_day = int(cfg.time.periods) * (int(cfg.time.periods) + int(cfg.time.horizon))
+    return per_day * phase * (10.0 if plan in ("marginal", "confident") else 1.0)
+
+
+def _outputs(config: Any, overrides: dict[str, Any]) -> dict[str, Any]:
+    """Worker body: one feeder's outputs, from its plans' finished days (read back, none
+    computed), and its row per plan of the fleet table."""
+    from wdrmpc.backtest import backtest
+
+    settings = BacktestSettings(**overrides["settings"])
+    res = backtest(config, settings, out=Path(overrides["folder"]))
+    rows = []
+    for plan, rec in res.summary()["plans"].items():
+        lo, hi = rec["ci95"]
+        rows.append({"feeder": overrides["feeder"], "plan": plan, "days": rec["days"],
+                     "held": rec["held"], "share_held": rec["share_held"], "ci_low": lo,
+                     "ci_high": hi, "cost": rec["cost"], "soft_days": rec["soft_days"],
+                     "time_s": rec["time_s"]})
+    return {"rows": rows}
+
+
 def run_fleet(spec: str | os.PathLike[str] | FleetSpec, out: str | os.PathLike[str], *,
               scheduler: str | None = None, n_workers: int | None = None,
               progress: bool = False) -> FleetResult:
-    """Run every (feeder, plan) of the fleet on dask and write each feeder's outputs."""
+    """Run every (feeder, plan) of the fleet on dask, then each feeder's outputs (tables,
+    figures, report) as tasks of their own on the same cluster."""
     import pandas as pd
 
-    from wdrmpc.backtest import backtest
+    from wdrmpc.sweep._engine import connect
 
     fleet = load_fleet(spec)
     root = Path(out)
@@ -137,28 +170,34 @@ def run_fleet(spec: str | os.PathLike[str] | FleetSpec, out: str | os.PathLike[s
     # is new work for the engine, which resumes each plan at its last finished day
     tag = hashlib.sha256(json.dumps(as_dict, sort_keys=True, default=str).encode()
                          ).hexdigest()[:8]
-    tasks = []
-    for config, name in zip(fleet.feeders, fleet.names(), strict=True):
-        for plan in settings.plans:
-            tasks.append((f"{name}.{plan}.{tag}", config, {
-                "feeder": name, "plan": plan, "settings": as_dict,
-                "folder": str(root / name / plan)}))
-    report = run_points(tasks, root, scheduler=scheduler, n_workers=n_workers,
-                        runner=_task, progress=progress, description="fleet tasks")
+    pairs = list(zip(fleet.feeders, fleet.names(), strict=True))
+    tasks = [(f"{name}.{plan}.{tag}", config, {
+        "feeder": name, "plan": plan, "settings": as_dict, "folder": str(root / name / plan)})
+        for config, name in pairs for plan in settings.plans]
+    # the longest first (LPT): a worker that takes a short task last does not idle while
+    # another finishes two long ones
+    tasks.sort(key=lambda t: -_cost(t[1], str(t[2]["plan"])))
+    workers = n_workers or max(1, min(os.cpu_count() or 1, len(tasks)))
+    with connect(scheduler, None, workers) as client:
+        report = run_points(tasks, root, client=client, runner=_task, progress=progress,
+                            description="fleet tasks")
+        ready = [(config, name) for config, name in pairs
+                 if all(f"{name}.{p}.{tag}" in report.summaries for p in settings.plans)]
+        outputs = run_points(
+            [(f"{name}.outputs.{tag}", config, {"feeder": name, "settings": as_dict,
+                                                "folder": str(root / name)})
+             for config, name in ready],
+            root, client=client, runner=_outputs, progress=progress,
+            description="fleet outputs")
     rows, written = [], []
-    for config, name in zip(fleet.feeders, fleet.names(), strict=True):
-        if any(f"{name}.{p}.{tag}" not in report.summaries for p in settings.plans):
-            continue  # a task failed: its feeder's outputs wait for the rerun
-        res = backtest(config, settings, out=root / name)  # every day is read back
-        written.append(name)
-        for plan, rec in res.summary()["plans"].items():
-            lo, hi = rec["ci95"]
-            rows.append({"feeder": name, "plan": plan, "days": rec["days"],
-                         "held": rec["held"], "share_held": rec["share_held"],
-                         "ci_low": lo, "ci_high": hi, "cost": rec["cost"],
-                         "soft_days": rec["soft_days"], "time_s": rec["time_s"]})
+    for _, name in ready:  # a feeder whose task failed waits for the rerun
+        done = outputs.summaries.get(f"{name}.outputs.{tag}")
+        if done is not None:
+            written.append(name)
+            rows += done["rows"]
     table = root / "fleet.csv"
     pd.DataFrame(rows).to_csv(table, index=False)
     soft = tuple(f"{r['feeder']} {r['plan']}" for r in rows if r["soft_days"])
-    return FleetResult(report=report, table=table, feeders_written=tuple(written),
-                       soft=soft)
+    errors = {**report.errors, **outputs.errors}
+    return FleetResult(report=dataclasses.replace(report, errors=errors), table=table,
+                       feeders_written=tuple(written), soft=soft)
