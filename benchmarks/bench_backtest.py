@@ -11,8 +11,10 @@ row per grid point with the measured value of each target:
   against ``1 - beta + 0.1``;
 * the rolling plan's premium over the per-row plan on the same days, as a share of the
   box's premium (target <= 0.5);
-* soft-fallback days (target 0) and the wall time of the rolling plan's year (target on
-  paper-38bus at W = 30: 5 minutes; the marginal guarantee's: 15 minutes).
+* soft-fallback days (target 0) and the time of each plan's days over the year (targets
+  at W = 30: paper-38bus's rolling plan 5 minutes, its marginal plan 15 minutes,
+  simbench-mv-rural's rolling plan 30 minutes: ``--cases simbench-mv-rural --plans
+  rolling``; ``--fleet`` measures the fleet's speed-up).
 
 Every backtest keeps its days in ``--out`` (default ``results/bench/backtest``): a killed
 benchmark, rerun, resumes. ``--workers`` runs grid points in parallel processes (each
@@ -115,6 +117,28 @@ def fleet_speedup(feeders: list[str], days: int, workers: int = 2) -> str:
             f"{ratio:.2f}x (target >= 1.7x: {verdict})")
 
 
+#: (case, plan) -> the longest a year at W = 30 may take on 2 cores (s), issue #33
+SPEED_TARGETS = {("paper-38bus", "rolling"): 300.0, ("paper-38bus", "marginal"): 900.0,
+                 ("simbench-mv-rural", "rolling"): 1800.0}
+
+
+def speed_lines(points: list[dict[str, Any]]) -> list[str]:
+    """The speed targets the grid's points measure (W = 30 only)."""
+    out = []
+    for p in points:
+        if p["window"] != 30:
+            continue
+        for plan, rec in p["summary"]["plans"].items():
+            limit = SPEED_TARGETS.get((p["case"], plan))
+            if limit is None:
+                continue
+            took = float(rec["time_s"])
+            out.append(f"speed: {p['case']} {plan}, a year at W = 30, beta {p['beta']:g}: "
+                       f"{took:.0f} s of days (target <= {limit:.0f} s: "
+                       f"{'met' if took <= limit else 'MISSED'})")
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default=",".join(DEFAULT_CASES))
@@ -142,6 +166,8 @@ def main(argv: list[str] | None = None) -> None:
     else:
         points = [_point(c, w, b, plans, a.out, a.end) for c, w, b in grid]
     print(table(points))
+    for line in speed_lines(points):
+        print(line)
     if a.json:
         Path(a.json).write_text(json.dumps(points, indent=1, default=str))
     missed = [p for p in points for r in p["comparison"]

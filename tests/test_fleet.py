@@ -47,8 +47,13 @@ def test_fleet_runs_every_feeder_and_resumes(tmp_path: Path) -> None:
         'start = "2025-05-01"', 'end = "2025-05-02"', 'plans = ["rolling", "box"]',
         "ev_draws = 10", "theta_start = 6.0"]) + "\n")
     out = tmp_path / "out"
-    first = run_fleet(spec, out, n_workers=1)
+    lines: list[str] = []
+    first = run_fleet(spec, out, n_workers=1, on_task=lines.append)
     assert first.feeders_written == ("paper-38bus", "paper-94bus")
+    assert len(lines) == 4  # one per feeder and plan, as each finishes
+    assert any(ln.startswith("paper-94bus: rolling finished, 2 days (resumed at day 0)")
+               for ln in lines)
+    assert sum("2 of the feeder's 2 plans done" in ln for ln in lines) == 2
     table = pd.read_csv(first.table)
     assert sorted(zip(table.feeder, table.plan, strict=True)) == [
         ("paper-38bus", "box"), ("paper-38bus", "rolling"), ("paper-94bus", "box"),

@@ -83,7 +83,8 @@ def fleet_cmd(
     console = Console(markup=False, highlight=False, emoji=False)
     prepare_output_dir(out)
     try:
-        result = run_fleet(spec, out, scheduler=scheduler, n_workers=workers, progress=True)
+        result = run_fleet(spec, out, scheduler=scheduler, n_workers=workers, progress=True,
+                           on_task=console.print)
     except KeyboardInterrupt:
         done = len(list((out / "points").glob("*/summary.json")))
         typer.echo(f"interrupted: {done} finished task(s) and every finished day are kept "

@@ -236,6 +236,7 @@ def run_points(
     progress: bool = False,
     on_dashboard: Callable[[str], None] | None = None,
     description: str = "points",
+    on_point: Callable[[str, dict[str, Any]], None] | None = None,
 ) -> PointsReport:
     """Compute the unfinished tasks on a dask cluster and write each summary as it finishes.
 
@@ -256,6 +257,7 @@ def run_points(
     progress : show a rich progress bar across points.
     on_dashboard : called with the dashboard address once the cluster is up, if any.
     description : label of the progress bar.
+    on_point : called as ``(point_id, summary)`` on the client as each point finishes.
 
     Returns
     -------
@@ -296,7 +298,7 @@ def run_points(
             if dashboard and on_dashboard is not None:
                 on_dashboard(dashboard)
             computed = _submit_and_collect(dask_client, pending, body, retries, points_dir,
-                                           summaries, errors, advance)
+                                           summaries, errors, advance, on_point)
     return PointsReport(
         out=out_dir, summaries=summaries, errors=errors, computed=tuple(computed),
         skipped=tuple(skipped), dashboard=dashboard, wall_s=time.perf_counter() - t_start,
@@ -307,7 +309,9 @@ def run_points(
 def _submit_and_collect(client: Any, pending: list[Task], body: Runner, retries: int,
                         points_dir: Path, summaries: dict[str, dict[str, Any]],
                         errors: dict[str, dict[str, Any]],
-                        advance: Callable[[bool], None]) -> list[str]:
+                        advance: Callable[[bool], None],
+                        on_point: Callable[[str, dict[str, Any]], None] | None = None
+                        ) -> list[str]:
     from distributed import as_completed
 
     run_tag = uuid.uuid4().hex[:8]
@@ -345,6 +349,8 @@ def _submit_and_collect(client: Any, pending: list[Task], body: Runner, retries:
                 summaries[pid] = result["summary"]
                 computed.append(pid)
                 advance(True)
+                if on_point is not None:
+                    on_point(pid, result["summary"])
             else:
                 failure = future.exception() if future.status == "error" else None
                 tb = future.traceback() if future.status == "error" else None

@@ -22,6 +22,7 @@ import dataclasses
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -155,9 +156,12 @@ def _outputs(config: Any, overrides: dict[str, Any]) -> dict[str, Any]:
 
 def run_fleet(spec: str | os.PathLike[str] | FleetSpec, out: str | os.PathLike[str], *,
               scheduler: str | None = None, n_workers: int | None = None,
-              progress: bool = False) -> FleetResult:
+              progress: bool = False,
+              on_task: Callable[[str], None] | None = None) -> FleetResult:
     """Run every (feeder, plan) of the fleet on dask, then each feeder's outputs (tables,
-    figures, report) as tasks of their own on the same cluster."""
+    figures, report) as tasks of their own on the same cluster. ``on_task(line)``: one
+    line per finished task, naming its feeder and plan and how many of the feeder's
+    plans are done."""
     import pandas as pd
 
     from wdrmpc.sweep._engine import connect
@@ -178,9 +182,20 @@ def run_fleet(spec: str | os.PathLike[str] | FleetSpec, out: str | os.PathLike[s
     # another finishes two long ones
     tasks.sort(key=lambda t: -_cost(t[1], str(t[2]["plan"])))
     workers = n_workers or max(1, min(os.cpu_count() or 1, len(tasks)))
+    left = {name: len(settings.plans) for _, name in pairs}
+
+    def finished(pid: str, summary: dict[str, Any]) -> None:
+        if on_task is None or "feeder" not in summary:
+            return
+        left[summary["feeder"]] -= 1
+        n = len(settings.plans)
+        on_task(f"{summary['feeder']}: {summary['plan']} finished, {summary['days']} days "
+                f"(resumed at day {summary['resumed_at']}); {n - left[summary['feeder']]} "
+                f"of the feeder's {n} plans done")
+
     with connect(scheduler, None, workers) as client:
         report = run_points(tasks, root, client=client, runner=_task, progress=progress,
-                            description="fleet tasks")
+                            description="fleet tasks", on_point=finished)
         ready = [(config, name) for config, name in pairs
                  if all(f"{name}.{p}.{tag}" in report.summaries for p in settings.plans)]
         outputs = run_points(
