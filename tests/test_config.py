@@ -149,3 +149,13 @@ def test_relative_paths_in_a_toml_are_beside_it(tmp_path, monkeypatch) -> None:
     (sub / "named.toml").write_text('case = "case69"\n[[generators]]\nbus = 18\n',
                                     encoding="utf-8")
     assert load_config("project/named.toml").case == "case69"
+
+
+def test_a_phase_is_case_insensitive() -> None:
+    from wdrmpc.config import GeneratorConfig, PVConfig, StationConfig
+
+    assert PVConfig(bus=675, rating_mw=0.1, phase="A").phase == "a"
+    assert GeneratorConfig(bus=675, phase="ABC").phase == "abc"
+    assert StationConfig(bus=675, phase="C").phase == "c"
+    with pytest.raises(ConfigError, match="phase = 'd' must be one of a, b, c, abc"):
+        PVConfig(bus=675, rating_mw=0.1, phase="d")

@@ -64,9 +64,11 @@ def _finite(value: float, name: str) -> None:
         raise ConfigError(f"{name} = {shown(value)} must be a finite number")
 
 
-def _phase(value: Any, where: str) -> None:
-    _check(isinstance(value, str) and value in PHASES,
+def _phase(device: Any, where: str) -> None:  # case-insensitive ("A" is "a"), kept lower
+    value = device.phase
+    _check(isinstance(value, str) and value.lower() in PHASES,
            f"{where}: phase = {value!r} must be one of {', '.join(PHASES)}")
+    object.__setattr__(device, "phase", value.lower())
 
 
 def bus_key(name: str) -> int | str:
@@ -198,7 +200,7 @@ class GeneratorConfig:
 
     def __post_init__(self) -> None:
         _bus(self, "generators")
-        _phase(self.phase, f"generator at bus {self.bus}")
+        _phase(self, f"generator at bus {self.bus}")
         for name in ("p_min_mw", "p_max_mw", "q_min_mvar", "q_max_mvar", "cost_per_mwh"):
             _finite(getattr(self, name), f"generator at bus {self.bus}: {name}")
         _check(self.p_min_mw <= self.p_max_mw,
@@ -240,7 +242,7 @@ class PVConfig:
         _check(self.control is PVControl.SHARE or self.curtailable is True,
                f"pv at bus {self.bus}: control = 'setpoint' limits the unit's output, so it "
                "needs curtailable = true (or drop control)")
-        _phase(self.phase, f"pv at bus {self.bus}")
+        _phase(self, f"pv at bus {self.bus}")
         _finite(self.rating_mw, f"pv at bus {self.bus}: rating_mw")
         _check(self.rating_mw > 0,
                f"pv at bus {self.bus}: rating_mw = {self.rating_mw} must be > 0")
@@ -272,7 +274,7 @@ class StationConfig:
     def __post_init__(self) -> None:
         _bus(self, "stations")
         where = f"station at bus {self.bus}"
-        _phase(self.phase, where)
+        _phase(self, where)
         for name in ("capacity_mwh", "soc_min_mwh", "soc_init_mwh", "p_charge_max_mw",
                      "p_discharge_max_mw", "demand_peak_mw", "battery_cost_per_kwh", "eta_end"):
             _finite(getattr(self, name), f"{where}: {name}")
