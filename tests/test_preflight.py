@@ -80,3 +80,22 @@ def test_user_guide_minimal_example_runs_feasibly_as_written(tmp_path) -> None:
     result = run(path, formulation="projected", tests=200, rounds=2)
     assert result.summary.periods.soft == ()
     assert result.summary.periods.count == 12
+
+
+def test_a_load_that_is_not_the_cause_is_not_suggested_away() -> None:
+    """Voltages above the limit from PV with no curtailment: no smaller load helps, and the
+    check says so instead of suggesting grid.load_scale <= 0."""
+    import dataclasses
+
+    from wdrmpc.config import load_config
+    from wdrmpc.preflight import check
+
+    cfg = load_config("paper-38bus-highpv")
+    cfg = dataclasses.replace(cfg, grid=dataclasses.replace(
+        cfg.grid, pv_curtailment=False, substation_p_min_mw=-10.0, v_max_pu=1.0))
+    report = check(cfg)
+    assert not report.feasible
+    assert report.max_load_scale is None
+    text = "\n".join(report.lines())
+    assert "the load is not what blocks it" in text
+    assert "load_scale <= 0" not in text

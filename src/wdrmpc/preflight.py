@@ -50,6 +50,8 @@ class CheckReport:
     max_load_scale: float | None = None
     #: the load_scale search stopped at its cap, feasible there: the true limit is higher
     max_load_scale_capped: bool = False
+    #: an infeasible check searched the load scale (max_load_scale None: none helped)
+    load_scale_searched: bool = False
     dg_missing_mw: float | None = None  # per DG; inf: no DG capacity fixes it
     voltage_margin_pu: float = 0.0
     max_voltage_margin_pu: float | None = None
@@ -92,11 +94,14 @@ class CheckReport:
                        f"{w['amount']:.3g} {w['unit']} at {w['element']} {w['bus']}, "
                        f"{w['clock']}")
         if (self.max_load_scale, self.dg_missing_mw, self.max_voltage_margin_pu) != (
-                None, None, None):
+                None, None, None) or self.load_scale_searched:
             out.append("what would fix it (each alone, the rest of the config unchanged):")
         if self.max_load_scale is not None:
             out.append(f"  grid.load_scale <= {self.max_load_scale:.3g} "
                        f"(configured {self.load_scale:g})")
+        elif self.load_scale_searched:
+            out.append(f"  no grid.load_scale down to {self.load_scale / 1000:.3g} (1/1000 of "
+                       "the configured one) is feasible: the load is not what blocks it")
         if self.dg_missing_mw is not None:
             if np.isfinite(self.dg_missing_mw):
                 out.append(f"  {self.dg_missing_mw:.3g} MW more p_max_mw on every configured "
@@ -344,8 +349,11 @@ def check(
         good = scale / 2  # halve until feasible (zero load need not be: PV, no reverse flow)
         while good > scale * 1e-3 and not ok_scale(good):
             good /= 2
+        # None when no scale down to 1/1000 of the configured one helps: the load is not
+        # what blocks it (never a suggestion of load_scale <= 0)
         report["max_load_scale"] = (_bisect(ok_scale, good, min(2 * good, scale))
-                                    if good > scale * 1e-3 else 0.0)
+                                    if good > scale * 1e-3 else None)
+        report["load_scale_searched"] = True
         ok_dg = lambda d: prob.feasible(prob.variant(dg_extra_mw=d))  # noqa: E731
         total_load = float(np.sum(prob.network.p_load)) * max(scale, 1.0) ** 2
         big = max(1.0, 2.0 * total_load)  # more than the whole feeder's peak load
