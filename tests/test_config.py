@@ -159,3 +159,15 @@ def test_a_phase_is_case_insensitive() -> None:
     assert StationConfig(bus=675, phase="C").phase == "c"
     with pytest.raises(ConfigError, match="phase = 'd' must be one of a, b, c, abc"):
         PVConfig(bus=675, rating_mw=0.1, phase="d")
+
+
+def test_a_relative_dss_case_is_read_beside_the_toml(tmp_path: Path) -> None:
+    from wdrmpc.config import load_config
+
+    (tmp_path / "feeder.dss").write_text("clear\n")
+    body = "[grid]\nsubstation_in_decision_rule = true\n"
+    (tmp_path / "my.toml").write_text('case = "dss:feeder.dss"\n' + body)
+    cfg = load_config(tmp_path / "my.toml")
+    assert cfg.case == f"dss:{(tmp_path / 'feeder.dss').resolve()}"
+    (tmp_path / "other.toml").write_text('case = "dss:nowhere.dss"\n' + body)
+    assert load_config(tmp_path / "other.toml").case == "dss:nowhere.dss"  # left as written

@@ -190,11 +190,15 @@ def _resolve_paths(data: dict[str, Any], root: Path) -> None:
         if not isinstance(table, dict):
             continue
         value = table.get(keys[-1])
-        if not isinstance(value, str) or value == "builtin" or Path(value).is_absolute():
+        if not isinstance(value, str) or value == "builtin":
             continue
-        beside = root / value
+        prefix = "dss:" if keys == ("case",) and value.startswith("dss:") else ""
+        path = value[len(prefix):]  # an OpenDSS feeder's file, read beside the TOML too
+        if Path(path).is_absolute():
+            continue
+        beside = root / path
         if beside.is_file():
-            table[keys[-1]] = str(beside.resolve())
+            table[keys[-1]] = prefix + str(beside.resolve())
 
 
 def with_overrides(config: ScenarioConfig, **overrides: Any) -> ScenarioConfig:
