@@ -473,9 +473,10 @@ def test_cli_exit_2_for_a_bad_dss_case(tmp_path) -> None:
 
     base = (Path(wdrmpc.config.__file__).parent / "builtin" / "paper-38bus.toml").read_text()
     for case, msg in ((f"dss:{tmp_path / 'missing.dss'}", "does not exist"),
-                      # the 38-bus devices: a bus the feeder lacks, named
-                      ("ieee13", "generators: bus 2 does not exist in case 'ieee13' "
-                                 "(buses are 611..692)")):
+                      # the 38-bus devices: a bus the feeder lacks, named, and the
+                      # feeder's own bus names listed (not a range of internal numbers)
+                      ("ieee13", "generators: bus 2 does not exist in feeder 'ieee13' "
+                                 "(16 buses; names like 650, 'rg60', 632")):
         text = "\n".join(f'case = "{case}"' if line.startswith("case =") else line
                          for line in base.splitlines())
         cfg = tmp_path / "s.toml"

@@ -552,21 +552,18 @@ class ScenarioConfig:
         names = None if bus_names is None else [bus_key(str(b)) for b in bus_names]
         for section in ("generators", "pv", "stations"):
             for item in getattr(self, section):
-                if isinstance(item.bus, str):
-                    if names is None:
-                        raise ConfigError(
-                            f"{section}: bus {item.bus!r} is a name, but case {self.case!r} "
-                            f"numbers its buses ({min(shown)}..{max(shown)}): set bus to a "
-                            "number")
+                if names is not None:  # a feeder's own names (numeric ones are ints)
                     if item.bus not in names:
-                        near = [n for n in names
-                                if isinstance(n, str) and n.startswith(item.bus[:2])][:5]
+                        near = [n for n in names if str(n).startswith(str(item.bus)[:2])][:5]
                         raise ConfigError(
                             f"{section}: bus {item.bus!r} does not exist in feeder "
-                            f"{self.case!r} ({len(names)} buses"
-                            + (f"; names like {', '.join(map(repr, near))}" if near else "")
-                            + ")")
+                            f"{self.case!r} ({len(names)} buses; names like "
+                            f"{', '.join(map(repr, near or names[1:6]))})")
                     root = item.bus == names[0]
+                elif isinstance(item.bus, str):
+                    raise ConfigError(
+                        f"{section}: bus {item.bus!r} is a name, but case {self.case!r} "
+                        f"numbers its buses ({min(shown)}..{max(shown)}): set bus to a number")
                 else:
                     if item.bus not in valid:
                         raise ConfigError(
