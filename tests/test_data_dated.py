@@ -254,7 +254,7 @@ def test_user_files_keep_their_dates(tmp_path: Path) -> None:
     dt_h, per_day = 0.5, 48
     pv = _write(tmp_path / "pv.csv", "pv_pu", "2024-02-28", 3 * per_day, dt_h)  # leap day
     dem_vals = np.arange(1.0, 6 * per_day + 1)
-    dem_vals[-1] = 1e6  # after the PV dates: not the peak used
+    dem_vals[-1] = 1e6  # after the PV dates: not read
     dem = _write(tmp_path / "d.csv", "demand", "2024-02-27", 6 * per_day, dt_h, dem_vals)
     price = _write(tmp_path / "p.csv", "price_per_mwh", "2024-02-28", 3 * per_day, dt_h,
                    np.linspace(20.0, 80.0, 3 * per_day))
@@ -264,9 +264,8 @@ def test_user_files_keep_their_dates(tmp_path: Path) -> None:
     assert h.dt_h == dt_h
     assert h.pv_pu.shape == (3, per_day)
     np.testing.assert_allclose(h.pv_pu.ravel(), np.linspace(0.1, 0.9, 3 * per_day))
-    want = dem_vals[per_day:4 * per_day]
-    np.testing.assert_allclose(h.demand.ravel(), want / want.max())
-    assert h.demand.max() == 1.0
+    # as given: a normalisation by the history's peak would read days to come
+    np.testing.assert_array_equal(h.demand.ravel(), dem_vals[per_day:4 * per_day])
     np.testing.assert_allclose(h.price_per_mwh.ravel(), np.linspace(20.0, 80.0, 3 * per_day))
     assert str(pv) in h.sources["pv"]
     assert "2024-02-28 .. 2024-03-01" in h.sources["pv"]

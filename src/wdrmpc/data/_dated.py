@@ -65,8 +65,9 @@ class DatedHistory:
         unit's column in :attr:`pv_profile_index`. Slot ``k`` of a day starts at
         ``k * dt_h`` h (local standard time).
     demand : numpy.ndarray
-        ``(D, per_day)`` demand multiplier shape, the largest value over the whole
-        history 1.0; or ``(D, per_day, n)`` one multiplier of each node's nominal load
+        ``(D, per_day)`` demand multiplier of the case loads (built-in: the year's peak
+        hour 1.0; a user's dated file: as given, since a normalisation by its peak would
+        read the days to come); or ``(D, per_day, n)`` one multiplier of each node's nominal load
         (SimBench's relative profiles, not normalised).
     price_per_mwh : numpy.ndarray
         ``(D, per_day)`` charging price, $/MWh.
@@ -481,9 +482,13 @@ def dated_history(config: ScenarioConfig, *, year: int | None = None) -> DatedHi
     else:
         _, raw = _read_dated(demand_src, "demand", "demand", dt_h, "data.demand",
                              need=dates)
-        demand = _peak_normalised(raw, f"data.demand = {str(demand_src)!r}")
-        dem_src = (f"User file {demand_src} (column demand), on the PV history's "
-                   f"dates {_span(dates)}, normalised by its peak over those dates.")
+        if np.any(raw < 0):
+            raise DataError(f"data.demand = {str(demand_src)!r}: a demand multiplier is "
+                            "negative; the column holds multipliers of the case loads")
+        # as given: normalising by the history's peak would read the days to come
+        demand = raw
+        dem_src = (f"User file {demand_src} (column demand), on the PV history's dates "
+                   f"{_span(dates)}, taken as given: multipliers of the case loads.")
 
     price_src = _get(config, "data.price", "builtin")
     if _is_builtin(price_src):
