@@ -9,6 +9,10 @@ import typer
 
 __all__ = ["fleet_cmd", "sweep_cmd"]
 
+#: ``--scheduler``, the same for a sweep and a fleet
+_Scheduler = Annotated[str | None, typer.Option(
+    help="Address of a running dask scheduler (default: a local cluster).")]
+
 
 def sweep_cmd(
     spec: Annotated[Path, typer.Argument(
@@ -16,10 +20,7 @@ def sweep_cmd(
     out: Annotated[Path, typer.Option(help="Output folder (reused to resume).")] = Path(
         "results/sweep"
     ),
-    scheduler: Annotated[
-        str | None,
-        typer.Option(help="Address of a running dask scheduler (default: a local cluster)."),
-    ] = None,
+    scheduler: _Scheduler = None,
 ) -> None:
     """Run a parameter sweep on dask; rerun with the same --out to compute only missing points."""
     from rich.console import Console
@@ -69,10 +70,7 @@ def fleet_cmd(
     ),
     workers: Annotated[int | None, typer.Option(
         help="Local dask workers (default: the CPU count, at most the tasks).")] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(help="Address of a running dask scheduler (default: a local cluster)."),
-    ] = None,
+    scheduler: _Scheduler = None,
 ) -> None:
     """Run one backtest spec over many feeders on dask; rerun with the same --out to resume."""
     from rich.console import Console
