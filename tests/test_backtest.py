@@ -338,8 +338,11 @@ def test_a_month_end_to_end_killed_and_resumed(tmp_path) -> None:  # type: ignor
                            capture_output=True, text=True, check=False)
     assert whole.returncode in (0, 1), whole.stderr
     out = tmp_path / "b"
+    # SIGINT back to its default in the child: a shell's background job (as the test run
+    # itself may be) passes it on ignored, and Ctrl-C would then not reach the command
     proc = subprocess.Popen([str(exe), *args, "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 300
     days = out / "rolling" / "days.jsonl"
     while time.time() < deadline and (not days.is_file()

@@ -230,7 +230,7 @@ def test_report_html_opens_in_headless_chromium(quick_out: Path) -> None:
     m = re.search(r'data-widths="([^"]*)"', proc.stdout)
     assert m is not None, "the load handler did not run: " + proc.stdout[:500]
     widths = [int(w) for w in m.group(1).split(",") if w]
-    assert len(widths) == 7  # figures 2-7 and the cost/reliability frontier
+    assert len(widths) == 8  # figures 2-7, the cost/reliability frontier, the backtest's
     assert all(w > 0 for w in widths), widths
     assert "Table I" in proc.stdout
 

@@ -72,10 +72,17 @@ def test_ctrl_c_on_a_sweep_prints_one_line(tmp_path: Path) -> None:
     spec = tmp_path / "sweep.toml"
     spec.write_text('base = "paper-38bus"\nseeds = [0, 1, 2, 3]\n[grid]\ntests = [200000]\n')
     exe = Path(sys.executable).parent / "wdrmpc"
+    # SIGINT back to its default in the child: a shell's background job (as the test run
+    # itself may be) passes it on ignored, and Ctrl-C would then not reach the command
     proc = subprocess.Popen([str(exe), "sweep", str(spec), "--out", str(tmp_path / "o")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    time.sleep(20)  # the cluster is up and the points are running
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.time() + 120  # the cluster up and the points running
+    while time.time() < deadline and not (tmp_path / "o" / "points").is_dir():
+        time.sleep(0.2)
+    time.sleep(10)
+    assert proc.poll() is None, "the sweep finished before Ctrl-C: make its points longer"
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130
