@@ -379,3 +379,22 @@ def test_daily_cost_figure() -> None:
     assert [t.get_text() for t in _legend(ax).get_texts()] == ["rolling", "box"]
     assert ax.get_ylabel() == "realised cost ($)"
     _renders(fig)
+
+
+def test_mcnemar_pairs_the_days() -> None:
+    """13 days violated by one plan only, 3 by the other only, 16 by both: the exact
+    binomial test of 3 in 16 (two-sided), whatever the days both violate."""
+    from wdrmpc.backtest._tables import mcnemar_p
+
+    dates = [str(d.date()) for d in pd.date_range("2025-01-01", periods=100)]
+    a = pd.DataFrame({"date": dates, "held": [True] * 100})
+    b = pd.DataFrame({"date": dates, "held": [True] * 100})
+    a.loc[:2, "held"] = False  # 3 days a only
+    b.loc[3:15, "held"] = False  # 13 days b only
+    a.loc[20:35, "held"] = False  # 16 days both
+    b.loc[20:35, "held"] = False
+    assert mcnemar_p(a, b) == pytest.approx(0.021270751953125, rel=1e-12)
+    assert mcnemar_p(a, a) == 1.0
+    t = comparison_table({"rolling": make_days(), "per-row": make_days("per-row")})
+    assert math.isnan(t.loc[t.label == "per-row", "mcnemar_p_vs_per_row"].iloc[0])
+    assert t.loc[t.label == "rolling", "mcnemar_p_vs_per_row"].iloc[0] == 1.0  # same days

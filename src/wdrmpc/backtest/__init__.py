@@ -22,6 +22,7 @@ from wdrmpc.backtest._run import Backtest, backtest
 from wdrmpc.backtest._settings import PLANS, PROMISES, BacktestSettings, plan_config
 from wdrmpc.backtest._tables import (
     comparison_table,
+    mcnemar_p,
     monthly_table,
     rolling_violation_share,
     wilson_interval,
@@ -37,6 +38,7 @@ __all__ = [
     "backtest",
     "backtest_cmd",
     "comparison_table",
+    "mcnemar_p",
     "monthly_table",
     "plan_config",
     "plot_calendar",

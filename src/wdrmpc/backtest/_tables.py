@@ -23,7 +23,7 @@ import pandas as pd
 from wdrmpc.errors import DataError, shown
 
 __all__ = ["MONTHLY_COLUMNS", "COMPARISON_COLUMNS", "comparison_table", "families",
-           "monthly_table", "rolling_violation_share", "wilson_interval"]
+           "mcnemar_p", "monthly_table", "rolling_violation_share", "wilson_interval"]
 
 #: z of a two-sided 95 % normal interval (the 0.975 quantile of the standard normal)
 Z95 = 1.959963984540054
@@ -36,7 +36,8 @@ MONTHLY_COLUMNS = ("month", "days", "held", "share_held", "ci_low", "ci_high", "
 #: the columns of :func:`comparison_table`, before its ``held_<family>`` counts
 COMPARISON_COLUMNS = ("label", "days", "held", "share_violated", "ci_low", "ci_high", "beta",
                       "cost", "premium_vs_per_row_pct", "premium_share_of_box",
-                      "max_rolling_60_violated", "soft_days", "curtailment_mwh", "time_s")
+                      "max_rolling_60_violated", "soft_days", "curtailment_mwh", "time_s",
+                      "mcnemar_p_vs_per_row")
 
 _TABLE_NEEDS = ("date", "month", "beta", "held", "realised_cost", "violation_hours",
                 "curtailment_mwh", "soft_periods")
@@ -314,6 +315,8 @@ def comparison_table(runs: Mapping[str, pd.DataFrame], *, per_row: str | None = 
         - ``premium_share_of_box``: ``(cost - per-row cost) / (box cost - per-row cost)``,
           the share of the box premium this run pays (0 for the per-row run, 1 for the
           box); NaN without either reference or with a zero box premium
+        - ``mcnemar_p_vs_per_row``: :func:`mcnemar_p` against the per-row run, paired
+          on the common dates (NaN for the per-row run itself, or without one);
         - ``max_rolling_60_violated``: :func:`rolling_violation_share` (60-day windows
           from day 60) over the common days
         - ``soft_days``: days with ``soft_periods > 0``; ``curtailment_mwh``, ``time_s``:
@@ -368,6 +371,22 @@ def comparison_table(runs: Mapping[str, pd.DataFrame], *, per_row: str | None = 
             "soft_days": int((d["soft_periods"] > 0).sum()),
             "curtailment_mwh": float(d["curtailment_mwh"].sum()),
             "time_s": float(d["time_s"].sum()),
+            "mcnemar_p_vs_per_row": (mcnemar_p(d, shared[per_row])
+                                     if per_row in shared and label != per_row else math.nan),
             **_held_counts(d, fams),
         })
     return pd.DataFrame(rows, columns=columns)
+
+
+def mcnemar_p(a: pd.DataFrame, b: pd.DataFrame) -> float:
+    """Exact two-sided McNemar p-value of "plans ``a`` and ``b`` violate as often", paired
+    on the dates both have: the binomial test of the days violated by one plan only
+    (1.0 when they never disagree). Days are taken as independent, as the intervals are."""
+    from scipy.stats import binomtest
+
+    m = a[["date", "held"]].merge(b[["date", "held"]], on="date", suffixes=("_a", "_b"))
+    ha, hb = m["held_a"].astype(bool), m["held_b"].astype(bool)
+    only_a, only_b = int((~ha & hb).sum()), int((ha & ~hb).sum())
+    if only_a + only_b == 0:
+        return 1.0
+    return float(binomtest(min(only_a, only_b), only_a + only_b, 0.5).pvalue)
