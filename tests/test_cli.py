@@ -292,3 +292,12 @@ def test_run_loads_its_scenario_once_for_the_preflight_and_the_run(tmp_path,
     cli = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert cli["reliability"]["joint"] == api.summary.reliability.joint  # the same stream
     assert cli["cost"]["total"] == api.summary.cost.total
+
+
+def test_a_confidence_without_the_confident_guarantee_is_named(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """--confidence with the marginal guarantee is not silently ignored (issue #34)."""
+    res = CliRunner().invoke(app, ["run", "paper-38bus", "--confidence", "0.8", "--periods",
+                                   "1", "--tests", "20", "--rounds", "1", "--no-ac",
+                                   "--no-check", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert "--confidence 0.8 is the confident guarantee's" in res.output

@@ -293,9 +293,15 @@ def run_cmd(
         months = parse_months(pv_months)
         if months is not None:
             cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, pv_months=months))
+        from wdrmpc.config import Guarantee
         from wdrmpc.joint import check_knob
 
         check_knob(cfg, None)  # a rolling run needs wdrmpc backtest: say so before any work
+        if confidence is not None and cfg.risk.guarantee is not Guarantee.CONFIDENT:
+            warnings.warn(f"--confidence {confidence:g} is the confident guarantee's; this run "
+                          f"makes the {cfg.risk.guarantee.value} promise, which has no "
+                          "confidence: add --guarantee confident, or drop --confidence",
+                          stacklevel=2)
         out = Path("results") / cfg.name if out is None else out
         _check_run_out(out, cfg, force)
         # loaded once (the memory check before the arrays), for the pre-flight and the run
