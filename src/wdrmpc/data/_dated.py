@@ -34,7 +34,7 @@ import numpy as np
 from wdrmpc.data._io import _read_table, read_series
 from wdrmpc.data._price import builtin_price_day
 from wdrmpc.data._pv import _yearly_pu, tmy_path
-from wdrmpc.data._scenario import _get, _is_builtin
+from wdrmpc.data._scenario import _get, _is_builtin, feeder_load_shape
 from wdrmpc.data._time import check_builtin_resolution, slots_per_day
 from wdrmpc.errors import DataError, shown
 
@@ -569,22 +569,11 @@ def _simbench_history(config: ScenarioConfig, year: int | None) -> DatedHistory:
 
 def _feeder_days(config: ScenarioConfig, dates: np.ndarray, dt_h: float
                  ) -> tuple[np.ndarray, str]:
-    """``data.demand = "feeder"``: the three-phase feeder's own daily load shape (its
-    OpenDSS ``LoadShape``) on every date, normalised by its peak; it has no seasons."""
-    from wdrmpc.errors import NetworkError
-    from wdrmpc.network import available_feeders, daily_load_shape
-
+    """``data.demand = "feeder"``: the three-phase feeder's own daily load shape
+    (:func:`~wdrmpc.data._scenario.feeder_load_shape`) on every date, normalised by its
+    peak; it has no seasons."""
     case = str(_get(config, "case", ""))
-    if case not in available_feeders() and not case.startswith("dss:"):
-        raise DataError(f"data.demand = 'feeder' reads the daily load shape of a three-phase "
-                        f"OpenDSS feeder; case {case!r} is not one (use 'builtin' or a dated "
-                        "file)")
-    check_builtin_resolution(dt_h, "feeder demand")
-    try:
-        shape = np.asarray(daily_load_shape(case), dtype=float)
-    except NetworkError as exc:
-        raise DataError(f"data.demand = 'feeder': {exc}") from None
-    day = _peak_normalised(shape[np.arange(24)][None, :], "the feeder's load shape")
+    day = _peak_normalised(feeder_load_shape(config, dt_h)[None, :], "the feeder's load shape")
     return (np.tile(day, (dates.size, 1)),
             f"The daily load shape of feeder {case!r} (its OpenDSS LoadShape) on every "
             "date, normalised by its peak; it has no seasons, weekdays or holidays: give a "

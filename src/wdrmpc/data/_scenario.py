@@ -407,10 +407,10 @@ def from_config(config: ScenarioConfig, rng: np.random.Generator) -> ScenarioDat
     return dataclasses.replace(data, station_buses=tuple(s.bus for s in stations))
 
 
-def _feeder_demand(config: ScenarioConfig, data: ScenarioData) -> np.ndarray:
+def feeder_load_shape(config: ScenarioConfig, dt_h: float) -> np.ndarray:
     """``data.demand = "feeder"``: the three-phase feeder's own daily load shape (the
-    OpenDSS ``LoadShape`` its loads follow, :func:`wdrmpc.network.daily_load_shape`) by hour
-    of day, normalised by its peak as every demand profile is."""
+    OpenDSS ``LoadShape`` its loads follow, :func:`wdrmpc.network.daily_load_shape`),
+    ``(24,)`` by hour of day; a DataError on a case that is no such feeder."""
     from wdrmpc.errors import NetworkError
     from wdrmpc.network import available_feeders, daily_load_shape
 
@@ -418,12 +418,19 @@ def _feeder_demand(config: ScenarioConfig, data: ScenarioData) -> np.ndarray:
     if case not in available_feeders() and not case.startswith("dss:"):
         raise DataError(f"data.demand = 'feeder' reads the daily load shape of a three-phase "
                         f"OpenDSS feeder; case {case!r} is not one (use 'builtin' or a file)")
-    dt_h = float(data.dt_h)
     check_builtin_resolution(dt_h, "feeder demand")
     try:
         shape = daily_load_shape(case)
     except NetworkError as exc:
         raise DataError(f"data.demand = 'feeder': {exc}") from None
+    return np.asarray(shape, dtype=float)[:24]
+
+
+def _feeder_demand(config: ScenarioConfig, data: ScenarioData) -> np.ndarray:
+    """The feeder's daily load shape (:func:`feeder_load_shape`) by hour of day, normalised
+    by its peak as every demand profile is."""
+    dt_h = float(data.dt_h)
+    shape = feeder_load_shape(config, dt_h)
     n_slots = int(np.asarray(data.demand_multiplier).shape[0])
     hours = hour_of_day(n_slots, dt_h, float(_get(config, "time.start_hour", 0)))
     return demand_multiplier(n_slots=n_slots, dt_h=dt_h, start_hour=0.0,
