@@ -87,7 +87,7 @@ def backtest_cmd(
 
         bar.start()
     try:
-        result = backtest(scenario, settings, out=folder, progress=report)
+        result = backtest(scenario, settings, out=folder, progress=report, history=history)
     except KeyboardInterrupt:
         kept = ", ".join(f"{p} {_finished_days(folder / p)}" for p in settings.plans)
         typer.echo(f"interrupted: finished days kept in {folder}/<plan>/days.jsonl ({kept} "

@@ -182,6 +182,7 @@ def backtest(
     *,
     out: str | os.PathLike[str] | None = None,
     progress: Callable[[str, dict[str, Any]], None] | None = None,
+    history: DatedHistory | None = None,
     **overrides: Any,
 ) -> Backtest:
     """Run a rolling backtest: each plan of ``settings.plans`` over the span's days.
@@ -195,6 +196,8 @@ def backtest(
     out : folder of the outputs and of each plan's ``days.jsonl``: rerunning the same
         backtest into it resumes at the day after the last finished one.
     progress : called as ``(plan, record)`` after each day.
+    history : the scenario's dated history, if the caller has read it already
+        (:func:`~wdrmpc.data.dated_history` of the scenario's config and ``settings.year``).
     **overrides : ``wdrmpc run``'s overrides (``beta``, ``seed``, ...), applied first.
 
     Returns
@@ -211,7 +214,8 @@ def backtest(
     else:
         cfg = config if isinstance(config, ScenarioConfig) else load_config(config)
         scenario = load_scenario(with_overrides(cfg, **overrides))
-    history = dated_history(scenario.config, year=settings.year)
+    if history is None:
+        history = dated_history(scenario.config, year=settings.year)
     first, last = span_of(history, settings)
     root = None if out is None else Path(out)
     plans: dict[str, PlanRecord] = {}
