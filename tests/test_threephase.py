@@ -149,11 +149,14 @@ def test_blocks_follow_gamma_o_conj_z(feeders) -> None:
 def _dense_reference(net: PhaseNetwork, p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """The recursion node by node, in breadth-first order, without any factorisation."""
     n = net.n_nodes
-    fp, fq = -p.copy(), -q.copy()
+    f = -(p + 1j * q)
+    up = net.up.tocsc()
     for k in range(n - 1, -1, -1):  # children come after their parents
-        if net.parent[k] >= 0:
-            fp[net.parent[k]] += fp[k]
-            fq[net.parent[k]] += fq[k]
+        # the parent phase (two primary phases behind a delta-wye transformer) and the
+        # share of the flow each carries
+        for j, share in zip(up[:, k].indices, up[:, k].data, strict=True):
+            f[j] += share * f[k]
+    fp, fq = f.real, f.imag
     w = np.zeros(n)
     t = net.t.toarray()
     mp, mq = net.m_p.toarray(), net.m_q.toarray()

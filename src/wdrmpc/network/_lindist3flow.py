@@ -1,10 +1,14 @@
 """LinDist3Flow voltages and their sparse sensitivities (FORMULATION section 10).
 
-With ``A`` the parent-selection matrix (``A[k, parent(k)] = 1``), ``N = diag(ratio^2)``
-and the consumption ``c = -injection`` per node, the flows into each node are
-``F = (I - A^T)^{-1} c`` (the subtree sums) and the squared magnitudes solve
+With the flow spread ``U`` (``U[parent, k]`` the share of node ``k``'s complex flow its
+parent node carries: 1 on a line, ``e^{-+j30} / sqrt3`` on each of the two primary phases
+behind a delta-wye transformer's secondary phase), the parent matrix ``T`` (``ratio^2``
+at the parent, or half of it at each of the two primary phases) and the complex
+consumption ``c = -(p + jq)`` per node, the complex flows into each node are
+``F = (I - U)^{-1} c`` (the subtree sums, spread over the primary phases) and the squared
+magnitudes solve
 
-    (I - N A) w = M_P F_P + M_Q F_Q,      w_root = v0^2.
+    (I - T) w = M_P Re F + M_Q Im F,      w_root = v0^2.
 
 Both matrices are triangular in the network's breadth-first node order, so a
 voltage solve and a column of the sensitivities ``dw/dp``, ``dw/dq`` cost two sparse
@@ -34,10 +38,8 @@ class LinDist3Flow:
     def __init__(self, network: PhaseNetwork) -> None:
         self.network = network
         n = network.n_nodes
-        child = np.flatnonzero(network.parent >= 0)
-        a = sp.csc_matrix((np.ones(child.size), (child, network.parent[child])), shape=(n, n))
         eye = sp.identity(n, format="csc")
-        self._flows = splu((eye - a.T).tocsc(), permc_spec="NATURAL")
+        self._flows = splu((eye.astype(complex) - network.up).tocsc(), permc_spec="NATURAL")
         self._volts = splu((eye - network.t).tocsc(), permc_spec="NATURAL")
         self._root = np.zeros(n)
         self._root[network.root_nodes] = network.v0**2
@@ -58,12 +60,32 @@ class LinDist3Flow:
         q = self._check("q_inj", q_inj)
         if p.shape != q.shape:
             raise DataError(f"p_inj {p.shape} and q_inj {q.shape} must have the same shape")
-        c = np.stack([-p, -q]).reshape(2, -1, self.network.n_nodes).transpose(0, 2, 1)
-        fp = self._flows.solve(np.ascontiguousarray(c[0]))
-        fq = self._flows.solve(np.ascontiguousarray(c[1]))
-        rhs = self.network.m_p @ fp + self.network.m_q @ fq + self._root[:, None]
-        w = self._volts.solve(rhs)
+        f = self._complex_flows(p, q)
+        rhs = self.network.m_p @ f.real + self.network.m_q @ f.imag + self._root[:, None]
+        w = self._volts.solve(np.ascontiguousarray(rhs))
         return w[:, 0] if p.ndim == 1 else w.T
+
+    def _complex_flows(self, p: NDArray[np.float64], q: NDArray[np.float64]
+                       ) -> NDArray[np.complex128]:
+        """``(n, S)`` complex flows into each node of injections ``(n,)`` or ``(S, n)``."""
+        c = -(p + 1j * q).reshape(-1, self.network.n_nodes).T
+        out: NDArray[np.complex128] = self._flows.solve(np.ascontiguousarray(c))
+        return out
+
+    def flows(self, p_inj: ArrayLike, q_inj: ArrayLike
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The lossless flows ``P, Q`` (per unit of ``base_kva_phase``, sending towards the
+        node positive) on the branch phase that feeds each node, for injections of shape
+        (n,) or (S, n); 0 at the source nodes' entries only from what hangs below them
+        (their entry is the source's import on that phase)."""
+        p = self._check("p_inj", p_inj)
+        q = self._check("q_inj", q_inj)
+        if p.shape != q.shape:
+            raise DataError(f"p_inj {p.shape} and q_inj {q.shape} must have the same shape")
+        f = self._complex_flows(p, q)
+        if p.ndim == 1:
+            return f.real[:, 0], f.imag[:, 0]
+        return np.ascontiguousarray(f.real.T), np.ascontiguousarray(f.imag.T)
 
     def sensitivities(
         self, nodes: ArrayLike
@@ -73,11 +95,12 @@ class LinDist3Flow:
         n = self.network.n_nodes
         if cols.size and (cols.min() < 0 or cols.max() >= n):
             raise DataError(f"sensitivity nodes must lie in [0, {n}), got {cols.tolist()}")
-        e = np.zeros((n, cols.size))
+        e = np.zeros((n, cols.size), dtype=complex)
         e[cols, np.arange(cols.size)] = -1.0  # an injection is a negative consumption
-        f = self._flows.solve(e)
-        kp = self._volts.solve(np.asarray(self.network.m_p @ f))
-        kq = self._volts.solve(np.asarray(self.network.m_q @ f))
+        f = self._flows.solve(e)  # of a unit p; a unit q's is j f (the flows are C-linear)
+        m_p, m_q = self.network.m_p, self.network.m_q
+        kp = self._volts.solve(np.asarray(m_p @ f.real + m_q @ f.imag))
+        kq = self._volts.solve(np.asarray(m_q @ f.real - m_p @ f.imag))
         return kp, kq
 
     @cached_property

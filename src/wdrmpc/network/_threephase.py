@@ -72,7 +72,11 @@ class PhaseNetwork:
     per-unit voltage ratio ``ratio[k]`` (a regulator's or transformer's solved tap;
     1 for a line). LinDist3Flow reads ``w_k = ratio_k^2 w_parent + (M_P P + M_Q Q)_k``
     with the incoming flows ``P, Q`` of the sibling nodes of the same bus (``m_p``,
-    ``m_q`` are those blocks as one sparse matrix).
+    ``m_q`` are those blocks as one sparse matrix). ``t`` is the ``ratio_k^2 w_parent``
+    part as a matrix and ``up`` (complex) the flow spread: ``up[j, k]`` the share of node
+    ``k``'s complex flow ``P + jQ`` that its parent node ``j`` carries, 1 on a line; behind
+    a delta-wye or wye-delta transformer a secondary phase has two parent phases in ``t``
+    (weights 1/2) and ``up`` (``e^{-+j30} / sqrt3``), ``parent`` naming its own phase.
 
     Powers are per phase in per unit of :attr:`base_kva_phase`; ``p_load, q_load`` the
     feeder's loads at nominal power (consumption positive), ``p_fixed, q_fixed`` the
@@ -95,6 +99,7 @@ class PhaseNetwork:
     m_p: sp.csr_matrix
     m_q: sp.csr_matrix
     t: sp.csr_matrix
+    up: sp.csr_matrix
     v0: np.ndarray
     p_load: np.ndarray
     q_load: np.ndarray
@@ -339,21 +344,30 @@ def _nodes(order: list[str], maps: dict[str, dict[int, Key]]) -> dict[tuple[str,
     return index
 
 
-def _upstream(br: DssBranch, rev: bool, up: list[Key], i: int) -> list[tuple[Key, float]]:
-    """The parent conductors of conductor ``i`` and their weights in ``w``: one, or the two
-    primary phases behind a secondary phase of a delta-wye or wye-delta transformer
-    (``|V_k - V_l|^2 / 3 ~ (w_k + w_l) / 2`` to first order in the magnitudes, with the
-    phases 120 degrees apart)."""
+def _upstream(br: DssBranch, rev: bool, up: list[Key], i: int
+              ) -> list[tuple[Key, float, complex]]:
+    """The parent conductors of conductor ``i``, each with its weight in ``w`` and the
+    share of the conductor's complex flow it carries (FORMULATION section 10).
+
+    One conductor (weight 1, flow 1), or, behind a delta-wye or wye-delta transformer,
+    the two primary phases ``x -> y`` (in cyclic order) of the winding pair a secondary
+    phase follows: ``|V_x - V_y|^2 / 3 ~ (w_x + w_y) / 2`` to first order in the
+    magnitudes (phases 120 degrees apart), and the pair draws the secondary phase's
+    power ``S`` as a delta leg does, ``S / sqrt3 e^{-j30}`` on ``x`` and ``S / sqrt3
+    e^{+j30}`` on ``y`` (exact for balanced voltages: the ideal windings conserve power,
+    so the primary currents are the adjoint of the voltage map ``V_s ~ V_x - V_y``)."""
     if not (br.mix and len(up) == 3):
-        return [(up[i], 1.0)]
+        return [(up[i], 1.0, 1.0 + 0j)]
     mix = -br.mix if rev else br.mix
-    other = (up[i][0] - 1 + mix) % 3 + 1
-    return [(up[i], 0.5), (next(k for k in up if k[0] == other), 0.5)]
+    other = next(k for k in up if k[0] == (up[i][0] - 1 + mix) % 3 + 1)
+    x, y = (up[i], other) if (up[i][0], other[0]) in _CYCLIC else (other, up[i])
+    return [(x, 0.5, complex(_ROT.conjugate())), (y, 0.5, complex(_ROT))]
 
 
 def _blocks(
     feeds: dict[str, _Feed], index: dict[tuple[str, Key], int], n: int
-) -> tuple[np.ndarray, np.ndarray, list[str], sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+) -> tuple[np.ndarray, np.ndarray, list[str], sp.csr_matrix, sp.csr_matrix, sp.csr_matrix,
+           sp.csr_matrix]:
     parent = np.full(n, -1, dtype=np.int64)
     ratio = np.ones(n)
     edge = [""] * n
@@ -364,6 +378,7 @@ def _blocks(
     t_rows: list[int] = []
     t_cols: list[int] = []
     t_val: list[float] = []
+    u_val: list[complex] = []
     for bus, feed in feeds.items():
         for (br, rev), up, ph, z, r in zip(feed.elements, feed.up, feed.phases, feed.z,
                                            feed.ratio, strict=True):
@@ -373,10 +388,11 @@ def _blocks(
                 parent[k] = index[(feed.parent, up[i])]
                 ratio[k] = r[i]
                 edge[k] = br.name
-                for key, weight in _upstream(br, rev, up, i):
+                for key, weight, share in _upstream(br, rev, up, i):
                     t_rows.append(k)
                     t_cols.append(index[(feed.parent, key)])
                     t_val.append(weight * r[i] ** 2)
+                    u_val.append(share)
                 for j, m in enumerate(nodes):
                     rows.append(k)
                     cols.append(m)
@@ -385,7 +401,10 @@ def _blocks(
     m_p = sp.csr_matrix((vp, (rows, cols)), shape=(n, n))
     m_q = sp.csr_matrix((vq, (rows, cols)), shape=(n, n))
     t = sp.csr_matrix((t_val, (t_rows, t_cols)), shape=(n, n))
-    return parent, ratio, edge, m_p, m_q, t
+    # the flow spread: entry (parent node, node) the share of the node's complex flow
+    # that the parent node carries (the transpose of t's pattern)
+    u = sp.csr_matrix((np.array(u_val, dtype=complex), (t_cols, t_rows)), shape=(n, n))
+    return parent, ratio, edge, m_p, m_q, t, u
 
 
 def _injections(
@@ -448,7 +467,7 @@ def build_phase_network(circuit: DssCircuit, problems: Problems | None = None
     n = len(index)
     load, fixed = _injections(circuit, maps, index, broken, out)
     out.raise_any()
-    parent, ratio, edge, m_p, m_q, t = _blocks(feeds, index, n)
+    parent, ratio, edge, m_p, m_q, t, u = _blocks(feeds, index, n)
     names, idx, vm = _dss_index(circuit, maps, index)
     bus_pos = {b: i for i, b in enumerate(order)}
     keys = list(index)
@@ -463,7 +482,7 @@ def build_phase_network(circuit: DssCircuit, problems: Problems | None = None
         node_bus=np.array([bus_pos[b] for b, _ in keys], dtype=np.int64),
         node_phase=np.array([k[0] for _, k in keys], dtype=np.int64),
         node_half=np.array([k[1] for _, k in keys], dtype=np.int64),
-        parent=parent, ratio=ratio, edge=tuple(edge), m_p=m_p, m_q=m_q, t=t,
+        parent=parent, ratio=ratio, edge=tuple(edge), m_p=m_p, m_q=m_q, t=t, up=u,
         v0=np.full(len(circuit.root_nodes), circuit.v0_pu),
         p_load=load.real, q_load=load.imag, p_fixed=fixed.real, q_fixed=fixed.imag,
         dss_nodes=tuple(names), dss_node_index=np.array(idx, dtype=np.int64),
