@@ -10,6 +10,7 @@ take it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -41,6 +42,13 @@ class DssBranch:
     and one wye winding: its secondary phase ``k`` follows the two primary phases ``k`` and
     ``k + mix``; ``-1`` for OpenDSS's default ``LeadLag=Lag`` (ANSI Dy1 / Yd1, the low side
     lagging by 30 degrees), ``+1`` for ``Lead`` (Dy11 / Yd11).
+
+    ``open_nodes`` are the phase nodes, at each terminal, of conductors that are open at
+    either end (``Open Line.X 1 2``): they are left out of ``nodes`` and ``z_pu``, the
+    closed conductors stay. Ratings: ``norm_amps``, ``emerg_amps`` (A per conductor; a
+    line's ``normamps``, ``emergamps``, NaN where they are OpenDSS's defaults 400 and 600 A
+    of a file that rates nothing, and for transformers) and ``kva`` (a transformer's rated
+    kVA, all phases, of its first winding; NaN for lines).
     """
 
     name: str
@@ -51,6 +59,10 @@ class DssBranch:
     ratio: np.ndarray
     regulated: bool = False
     mix: int = 0
+    open_nodes: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
+    norm_amps: float = math.nan
+    emerg_amps: float = math.nan
+    kva: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -66,6 +78,9 @@ class DssLeg:
     node_b: int
     s_kva: complex
     fixed: bool
+    #: a load's OpenDSS ``model`` (1 constant P and Q, 2 constant impedance, 5 constant
+    #: current, 8 ZIP, ...), 0 for the other elements
+    model: int = 0
 
 def _terminals(dss: Any) -> list[tuple[str, list[int]]]:
     ce = dss.CktElement
@@ -79,13 +94,15 @@ def _terminals(dss: Any) -> list[tuple[str, list[int]]]:
 
 
 def _line_impedance(
-    dss: Any, name: str, kv: float, n1: list[int], n2: list[int]
+    dss: Any, name: str, kv: float, n1: list[int], n2: list[int], closed: list[bool]
 ) -> tuple[np.ndarray, list[int], list[int]]:
     """Series impedance of a line or series reactor from its primitive admittance.
 
     ``Yprim = [[Ys + Yc/2, -Ys], [-Ys, Ys + Yc/2]]``: the off-diagonal block is the
     series admittance. Conductors on a neutral at both ends (node 0, or 4 and above) are
     dropped before inverting it: the Kron reduction of a neutral at ground potential.
+    So are the conductors not ``closed`` at both ends: OpenDSS zeroes an open
+    conductor's rows and columns of ``Yprim``, and the rest is the element it solves.
     """
     ce = dss.CktElement
     n = ce.NumConductors()
@@ -97,7 +114,7 @@ def _line_impedance(
             f"{name}: a conductor runs from a phase to a neutral; the model needs every "
             "conductor on a phase (1-3) at both ends or on a neutral (0, 4+) at both ends"
         )
-    keep = [k for k in range(n) if phase[k][0]]
+    keep = [k for k in range(n) if phase[k][0] and closed[k]]
     ys = -y[np.ix_(keep, [n + k for k in keep])]
     try:
         z_ohm = np.linalg.inv(ys)
@@ -151,7 +168,7 @@ def _transformer(dss: Any, name: str, regulators: frozenset[str], kv_base: dict[
         name=name.lower(), kind="transformer", buses=(b1, b2),
         nodes=(tuple(n1[:ph]), tuple(n2[:ph])), z_pu=np.diag(np.full(ph, z)),
         ratio=np.full(ph, ratio_w[1] / ratio_w[0]), regulated=regulated,
-        mix=_lead_lag(dss, name) if ph == 3 and delta[0] != delta[1] else 0,
+        mix=_lead_lag(dss, name) if ph == 3 and delta[0] != delta[1] else 0, kva=kva[0],
     )
 
 
@@ -188,7 +205,7 @@ def _center_tap(
     ratio = np.array([ratio_w[1], ratio_w[2]]) / ratio_w[0]
     return DssBranch(
         name=name.lower(), kind="center-tap", buses=(b1, b2), nodes=((n1[0],), (1, 2)),
-        z_pu=z, ratio=ratio, regulated=regulated,
+        z_pu=z, ratio=ratio, regulated=regulated, kva=kva[0],
     )
 
 def _load_legs(dss: Any, name: str) -> list[DssLeg]:
@@ -199,7 +216,9 @@ def _load_legs(dss: Any, name: str) -> list[DssLeg]:
     # Status: 0 variable, 1 fixed, 2 exempt; only variable loads follow the load multiplier
     mult = float(dss.Solution.LoadMult()) if ld.Status() == 0 else 1.0
     s = complex(ld.kW(), ld.kvar()) * mult
-    return _shunt_legs(name, bus, nodes, ph, bool(ld.IsDelta()), s, fixed=False)
+    legs = _shunt_legs(name, bus, nodes, ph, bool(ld.IsDelta()), s, fixed=False)
+    model = int(ld.Model())
+    return [dataclasses.replace(leg, model=model) for leg in legs]
 
 
 def _shunt_legs(
@@ -252,3 +271,25 @@ def _der_legs(dss: Any, name: str) -> list[DssLeg]:
             continue
         legs.append(DssLeg(name.lower(), bus, node, 0, complex(pw[2 * k], pw[2 * k + 1]), True))
     return legs
+
+
+#: OpenDSS's ``normamps`` and ``emergamps`` of a line whose file and line code set none
+DEFAULT_AMPS = (400.0, 600.0)
+
+
+def _line(dss: Any, name: str, cls: str, terms: list[tuple[str, list[int]]], kv: float
+          ) -> DssBranch | None:
+    """A line or series reactor, its open conductors left out; None when every phase
+    conductor is open."""
+    ce = dss.CktElement
+    (b1, n1), (b2, n2) = terms[:2]
+    closed = [not (ce.IsOpen(1, k + 1) or ce.IsOpen(2, k + 1)) for k in range(len(n1))]
+    if not any(c for c, a in zip(closed, n1, strict=True) if 1 <= a <= 3):
+        return None
+    z, c1, c2 = _line_impedance(dss, name, kv, n1, n2, closed)
+    opened = [k for k in range(len(n1)) if not closed[k] and 1 <= n1[k] <= 3]
+    amps = (float(ce.NormalAmps()), float(ce.EmergAmps()))
+    norm, emerg = (math.nan, math.nan) if amps == DEFAULT_AMPS else amps
+    return DssBranch(name, cls, (b1, b2), (tuple(c1), tuple(c2)), z, np.ones(len(c1)),
+                     open_nodes=(tuple(n1[k] for k in opened), tuple(n2[k] for k in opened)),
+                     norm_amps=norm, emerg_amps=emerg)

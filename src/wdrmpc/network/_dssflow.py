@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from wdrmpc.errors import NetworkError
+from wdrmpc.network._dss_elements import _terminals
 from wdrmpc.network._opendss import FEEDER_COMMANDS, _compile, _dss, feeder_path
 from wdrmpc.network._threephase import DSS_PREFIX, PhaseNetwork
 
@@ -127,6 +128,8 @@ class DssFlow:
         for name, k in zip(self._names, self.nodes, strict=True):
             self._add(name, int(k))
         self.tolerance = self._converging_tolerance(float(tolerance))
+        self._converged = bool(dss.Solution.Converged())
+        self._current_at: np.ndarray | None = None
 
     def _converging_tolerance(self, tolerance: float) -> float:
         """The tolerance asked for, or the tightest looser one (x10 steps, at most 1e-4,
@@ -197,10 +200,57 @@ class DssFlow:
             ld.kvar(-float(qk))
         dss.Solution.Solve()
         v = np.full(self.network.n_nodes, np.nan)
-        if dss.Solution.Converged():
+        self._converged = bool(dss.Solution.Converged())
+        if self._converged:
             vm = np.asarray(dss.Circuit.AllBusMagPu(), dtype=float)
             v[self.network.dss_node_index] = vm[self._read]
         return v
+
+    def branch_currents(self) -> np.ndarray:
+        """``(n,)`` the AC current magnitude (A) of the last solve in the branch phase that
+        feeds each model node: on a line or series reactor the larger of its two ends'
+        (their difference is the line charging), on a transformer at the node's winding;
+        NaN at the source nodes and everywhere when the last solve did not converge. The
+        AC check judges them against :attr:`PhaseNetwork.rating_amps` (and, times the
+        node's voltage, against :attr:`PhaseNetwork.rating_kva`)."""
+        n = self.network.n_nodes
+        if not self._converged:
+            return np.full(n, np.nan)
+        if self._current_at is None:
+            self._current_at = self._current_positions()
+        mag = np.asarray(self._dss.PDElements.AllCurrentsMagAng(), dtype=float)[0::2]
+        mag = np.r_[mag, np.nan]  # position -1: no second end
+        pos = self._current_at
+        out: np.ndarray = np.fmax(mag[pos[:, 0]], mag[pos[:, 1]])
+        return out
+
+    def _current_positions(self) -> np.ndarray:
+        """``(n, 2)`` where each node's branch conductor sits in OpenDSS's
+        ``PDElements.AllCurrentsMagAng`` (its two ends on a line; -1 for none)."""
+        dss, net = self._dss, self.network
+        names = [e.lower() for e in dss.PDElements.AllNames()]
+        size = (np.asarray(dss.PDElements.AllNumConductors(), dtype=np.int64)
+                * np.asarray(dss.PDElements.AllNumTerminals(), dtype=np.int64))
+        start = dict(zip(names, np.r_[0, np.cumsum(size)[:-1]].tolist(), strict=True))
+        pos = np.full((net.n_nodes, 2), -1, dtype=np.int64)
+        node_names = net.node_names()
+        layout: dict[str, list[tuple[str, list[int]]]] = {}
+        for k, edge in enumerate(net.edge):
+            if not edge or edge not in start:
+                continue
+            if edge not in layout:
+                dss.Circuit.SetActiveElement(edge)
+                layout[edge] = _terminals(dss)
+            bus, _, node = node_names[k].rpartition(".")
+            terms = layout[edge]
+            n_cond = len(terms[0][1])
+            at = [t * n_cond + terms[t][1].index(int(node)) for t, (b, nodes) in enumerate(terms)
+                  if b == bus and int(node) in nodes]
+            if at and edge.split(".", 1)[0] in ("line", "reactor"):
+                c = at[0] % n_cond
+                at = [c, n_cond + c]  # the conductor at both ends
+            pos[k, : len(at[:2])] = [start[edge] + a for a in at[:2]]
+        return pos
 
     def batch(self, p_kw: Any, q_kvar: Any, load_scale: Any = None) -> np.ndarray:
         """:meth:`solve` of each row of ``p_kw``, ``q_kvar`` ``(S, k)`` (``load_scale``

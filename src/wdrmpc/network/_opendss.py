@@ -37,7 +37,7 @@ from wdrmpc.network._dss_elements import (
     DssLeg,
     _capacitor_legs,
     _der_legs,
-    _line_impedance,
+    _line,
     _load_legs,
     _terminals,
     _transformer,
@@ -67,22 +67,31 @@ FEEDERS: dict[str, str] = {
 #: each closing a loop; the test feeder has them open.
 FEEDER_COMMANDS: dict[str, tuple[str, ...]] = {"ieee123": ("open Line.Sw7", "open Line.Sw8")}
 
-#: Classes whose effect the snapshot solve already contains, or that have none on it:
-#: controls and meters, and the protection devices (a fuse, recloser or relay watches a
-#: line or transformer and opens it when it operates; until then it has no power-flow
-#: effect, and an element it has opened is open in the circuit, which the reader skips)
-_CONTROLS = {"regcontrol", "capcontrol", "energymeter", "monitor", "fuse", "recloser",
-             "relay", "swtcontrol"}
+#: Controls whose effect the model takes from the snapshot solve: the regulators' taps and
+#: the capacitors' states it ends at.
+_ACTING = {"regcontrol", "capcontrol"}
+#: Classes with no power-flow effect, read and listed as ignored (:attr:`DssCircuit.ignored`):
+#: meters and sensors, and the protection devices (a fuse, recloser or relay watches a line
+#: or transformer and opens it when it operates; until then it has no power-flow effect,
+#: and an element it has opened, or a switch a SwtControl holds open, is open in the
+#: circuit, which the reader takes as open).
+IGNORED_CLASSES = frozenset({"fuse", "recloser", "relay", "swtcontrol", "energymeter",
+                             "monitor", "sensor"})
 #: What an element the model does not cover would need, by class.
 _NEEDS = {
     "vsource": "a second source, which a radial model from one source has no place for",
     "isource": "its current as a fixed power injection; replace it by a Load or Generator",
-    "invcontrol": "PV power as a function of voltage (volt-var, volt-watt); remove it and "
-    "set the PVSystem's kvar",
-    "expcontrol": "reactive power as a function of voltage; remove it and set the kvar",
-    "storagecontroller": "a dispatch rule for its Storage elements; remove it and set kW",
+    "invcontrol": "PV and storage power as a function of voltage (volt-var, volt-watt), "
+    "which changes P and Q off the base load; remove it and give its PVSystems a fixed "
+    "kvar or pf (or put the plan's own PV units in the scenario)",
+    "expcontrol": "reactive power as a function of voltage, which changes Q off the base "
+    "load; remove it and give its PVSystems a fixed kvar or pf",
+    "storagecontroller": "a dispatch rule that changes its Storage elements' kW; remove it "
+    "and set each Storage's kW (or put the plan's own stations in the scenario)",
+    "gendispatcher": "a dispatch rule that changes its Generators' kW and kvar; remove it "
+    "and set each Generator's kW and kvar",
+    "upfccontrol": "a UPFC's control of voltage and flow; remove it and the UPFC",
     "autotrans": "series and common windings; model it as a Transformer",
-    "swtcontrol": "a switch state; open or close the Line with Open/Close instead",
     "fault": "a faulted operating point, which is not a feeder at its loads; remove it",
 }
 
@@ -107,6 +116,8 @@ class DssCircuit:
     #: unconnected, so :func:`~wdrmpc.network._threephase.build_phase_network` does not
     #: report loads there
     skipped: tuple[str, ...] = ()
+    #: elements of :data:`IGNORED_CLASSES` (no power-flow effect), read and left out
+    ignored: tuple[str, ...] = ()
 
 
 def _dss() -> Any:
@@ -214,11 +225,18 @@ def _source(dss: Any, out: Problems) -> tuple[str, tuple[int, ...], float]:
     return bus, tuple(n for n in nodes if n != 0), float(dss.Vsources.PU())
 
 
-def _is_open(dss: Any) -> bool:
+def _open_state(dss: Any) -> str:
+    """``"open"`` (disabled, or a whole terminal open), ``"partly"`` (some conductors open)
+    or ``"closed"``: the active element's state after the solve."""
     ce = dss.CktElement
-    return not ce.Enabled() or any(
-        ce.IsOpen(t + 1, 0) for t in range(ce.NumTerminals())
-    )
+    if not ce.Enabled():
+        return "open"
+    n_c = ce.NumConductors()
+    opened = [[bool(ce.IsOpen(t + 1, k + 1)) for k in range(n_c)]
+              for t in range(ce.NumTerminals())]
+    if not any(any(row) for row in opened):
+        return "closed"
+    return "open" if any(all(row) for row in opened) else "partly"
 
 
 def _bases(dss: Any, buses: list[str], owner: str, kv: dict[str, float], out: Problems
@@ -238,14 +256,20 @@ def _bases(dss: Any, buses: list[str], owner: str, kv: dict[str, float], out: Pr
 def _read_element(
     dss: Any, name: str, branches: list[DssBranch], legs: list[DssLeg],
     kv: dict[str, float], regulators: frozenset[str], out: Problems, skipped: list[str],
+    ignored: list[str],
 ) -> None:
     """Read one element into ``branches`` or ``legs``; its problem, if any, is reported
-    and the element left out (``skipped`` gets a series element's name)."""
+    and the element left out (``skipped`` gets a series element's name, ``ignored`` one
+    with no power-flow effect)."""
     cls = name.split(".", 1)[0].lower()
-    if cls in _CONTROLS or cls == "vsource":
+    if cls in _ACTING or cls == "vsource":
+        return
+    if cls in IGNORED_CLASSES:
+        ignored.append(name.lower())
         return
     dss.Circuit.SetActiveElement(name)
-    if _is_open(dss):
+    state = _open_state(dss)
+    if state == "open":
         return
     terms = _terminals(dss)
     if all(n == 0 or n > 3 for _, nodes in terms for n in nodes):
@@ -261,10 +285,14 @@ def _read_element(
                                "a fixed reactive injection (model it as a Capacitor with "
                                "negative kvar)")
         if cls in ("line", "reactor"):
-            (b1, n1), (b2, n2) = terms[:2]
-            z, c1, c2 = _line_impedance(dss, name.lower(), kv[b1], n1, n2)
-            branches.append(DssBranch(name.lower(), cls, (b1, b2), (tuple(c1), tuple(c2)), z,
-                                      np.ones(len(c1))))
+            line = _line(dss, name.lower(), cls, terms, kv[terms[0][0]])
+            if line is not None:
+                branches.append(line)
+        elif state == "partly":
+            raise NetworkError(
+                f"{name.lower()}: some of its conductors are open; the model takes an open "
+                "conductor on a Line only: close them or open the whole element "
+                f"('open {name} 1')")
         elif cls == "transformer":
             branches.append(_transformer(dss, name, regulators, kv))
         elif cls == "load":
@@ -314,8 +342,9 @@ def read_dss(
     kv: dict[str, float] = {}
     _bases(dss, [root], "Vsource", kv, out)
     skipped: list[str] = []
+    ignored: list[str] = []
     for element in dss.Circuit.AllElementNames():
-        _read_element(dss, element, branches, legs, kv, regulators, out, skipped)
+        _read_element(dss, element, branches, legs, kv, regulators, out, skipped, ignored)
     names = tuple(n.lower() for n in dss.Circuit.AllNodeNames())
     vm = np.asarray(dss.Circuit.AllBusMagPu(), dtype=float)
     if problems is None:
@@ -323,5 +352,5 @@ def read_dss(
     return DssCircuit(
         name=name or dss.Circuit.Name(), source=str(p), root_bus=root, root_nodes=root_nodes,
         v0_pu=v0, kv_base_ln=kv, branches=tuple(branches), legs=tuple(legs), node_names=names,
-        ac_vm_pu=vm, commands=tuple(commands), skipped=tuple(skipped),
+        ac_vm_pu=vm, commands=tuple(commands), skipped=tuple(skipped), ignored=tuple(ignored),
     )

@@ -20,7 +20,7 @@ load that cannot be placed) is collected, with the reader's, into one
 from __future__ import annotations
 
 import math
-from collections import deque
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,10 +38,11 @@ from wdrmpc.network._opendss import (
     feeder_path,
     read_dss,
 )
+from wdrmpc.network._phase_tree import Feed, Key, check_reached, orient
 from wdrmpc.network._validate import Problems
 
 __all__ = ["DSS_PREFIX", "PhaseNetwork", "available_feeders", "build_phase_network", "gamma",
-           "load_feeder"]
+           "load_feeder", "reading_warnings"]
 
 #: ``load_network("dss:<path>")`` reads a user's own OpenDSS feeder.
 DSS_PREFIX = "dss:"
@@ -50,8 +51,6 @@ _ALPHA = np.exp(-2j * np.pi / 3 * np.arange(3))
 #: the cyclic (positive-sequence) order of the phase pairs of a delta leg
 _CYCLIC = {(1, 2), (2, 3), (3, 1)}
 _ROT = np.exp(1j * np.pi / 6) / math.sqrt(3.0)
-
-Key = tuple[int, int]  # (phase 1..3, half 0..2)
 
 
 def gamma(keys: list[Key]) -> np.ndarray:
@@ -114,6 +113,26 @@ class PhaseNetwork:
     #: OpenDSS commands run after compiling :attr:`source`, before its solve (the shipped
     #: IEEE 123 opens its two ties)
     commands: tuple[str, ...] = field(default=())
+    #: elements with no power-flow effect (fuses, reclosers, relays, switch controls,
+    #: meters, sensors), read and left out
+    ignored: tuple[str, ...] = field(default=())
+    #: loads that are not constant power in OpenDSS (``model`` other than 1): name, model,
+    #: kW (nominal). The model takes them at their nominal power.
+    voltage_dependent_loads: tuple[tuple[str, int, float], ...] = field(default=())
+    #: OpenDSS nodes (``"bus.node"``) de-energised by an open conductor of a line, and the
+    #: elements left out there
+    dead_nodes: tuple[str, ...] = field(default=())
+    dead_elements: tuple[str, ...] = field(default=())
+    #: Branch ratings, per node like :attr:`parent` (the branch phase feeding the node;
+    #: NaN at the source nodes and where the file gives none): a line's ``normamps`` and
+    #: ``emergamps`` (A per conductor; NaN where they are OpenDSS's defaults 400 and 600 A,
+    #: which every line of a file that rates none gets, and on transformers), and a
+    #: transformer's kVA per phase (its first winding's kVA over its phases; half of it on
+    #: each half of a split-phase secondary; NaN on lines). :meth:`rating_kva_at`
+    #: combines them.
+    rating_amps: np.ndarray | None = None
+    emerg_amps: np.ndarray | None = None
+    rating_kva: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for value in vars(self).values():
@@ -154,162 +173,22 @@ class PhaseNetwork:
         out: np.ndarray = numbers[self.node_bus]
         return out
 
+    def rating_kva_at(self, v_pu: float = 1.0, *, emergency: bool = False) -> np.ndarray:
+        """``(n,)`` each node's branch rating in kVA per phase: a transformer's kVA per phase,
+        a line's ``normamps`` (``emergamps`` with ``emergency``) times ``v_pu`` times the
+        node's line-to-neutral base kV (``S = V_min I_max`` with ``v_pu = v_min``,
+        conservative: FORMULATION section 11); NaN where unrated."""
+        n = self.n_nodes
+        amps = self.emerg_amps if emergency else self.rating_amps
+        kv = self.kv_base_ln[self.node_bus]
+        line = (np.full(n, np.nan) if amps is None else amps) * float(v_pu) * kv
+        trafo = np.full(n, np.nan) if self.rating_kva is None else self.rating_kva
+        out: np.ndarray = np.where(np.isfinite(trafo), trafo, line)
+        return out
+
     def __repr__(self) -> str:
         return (f"PhaseNetwork({self.name!r}: {self.n_buses} buses, {self.n_nodes} phase nodes, "
                 f"{len(self.regulators)} regulated windings)")
-
-
-@dataclass
-class _Feed:
-    """How one bus is fed: its parent bus, the elements and the model phases."""
-
-    parent: str
-    elements: list[tuple[DssBranch, bool]]  # (branch, reversed)
-    up: list[list[Key]]  # the parent bus's conductor of each conductor
-    phases: list[list[Key]]  # the conductors of each element at this bus
-    z: list[np.ndarray]
-    ratio: list[np.ndarray]
-
-
-def _groups(circuit: DssCircuit, out: Problems) -> dict[str, list[tuple[str, DssBranch]]]:
-    adj: dict[str, list[tuple[str, DssBranch]]] = {}
-    for br in circuit.branches:
-        a, b = br.buses
-        if a == b:
-            out.add(br.kind, "bus", (), f"{br.name}: both terminals on bus {a!r}")
-            continue
-        adj.setdefault(a, []).append((b, br))
-        adj.setdefault(b, []).append((a, br))
-    return adj
-
-
-def _path_up(parent: dict[str, str], bus: str) -> list[str]:
-    out = [bus]
-    while out[-1] in parent:
-        out.append(parent[out[-1]])
-    return out
-
-
-def _loop_error(parent: dict[str, str], a: str, b: str, element: str) -> NetworkError:
-    up_a, up_b = _path_up(parent, a), _path_up(parent, b)
-    common = next(x for x in up_a if x in set(up_b))
-    loop = up_a[: up_a.index(common) + 1][::-1] + up_b[: up_b.index(common)]
-    return NetworkError(
-        f"the feeder is not radial: {element} closes the loop {' - '.join(loop)} - {loop[0]}; "
-        "open one element of the loop (e.g. 'open Line.<name>' in the .dss file)"
-    )
-
-
-def _map_phases(
-    br: DssBranch, rev: bool, phase_map: dict[int, Key], bus: str
-) -> tuple[list[Key], list[Key], dict[int, Key], np.ndarray, np.ndarray]:
-    """Branch ``br`` entered from ``bus``: the parent's conductors, the child's, the child
-    bus's node map, z and ratio."""
-    here, there = (br.nodes[1], br.nodes[0]) if rev else br.nodes
-    missing = [n for n in here if n not in phase_map]
-    if missing:
-        raise NetworkError(
-            f"{br.name}: node(s) {missing} of bus {bus!r} are not fed from the source "
-            f"(the bus has {sorted(phase_map)}); check the element's bus1/bus2 phases"
-        )
-    keys = [phase_map[n] for n in here]
-    ratio = 1.0 / br.ratio if rev else br.ratio
-    if br.kind == "center-tap":
-        p, h = keys[0]
-        if rev or h:
-            raise NetworkError(f"{br.name}: a center-tap transformer is covered only fed from "
-                               "its primary, on a phase of an ordinary bus")
-        halves = [(p, 1), (p, 2)]
-        return [keys[0], keys[0]], halves, dict(zip(there, halves, strict=True)), br.z_pu, ratio
-    if len(set(keys)) != len(keys):
-        raise NetworkError(f"{br.name}: two conductors on the same phase of bus {bus!r}")
-    return keys, keys, dict(zip(there, keys, strict=True)), br.z_pu, ratio
-
-
-def _spanning_tree(
-    circuit: DssCircuit, out: Problems,
-) -> tuple[list[str], dict[str, str], dict[str, list[tuple[DssBranch, bool]]]]:
-    """Bus-level breadth-first search from the source; any element that reaches a bus a
-    second time (other than a parallel element from the same parent) closes a loop: each
-    one is reported and left out."""
-    adj = _groups(circuit, out)
-    root = circuit.root_bus
-    order = [root]
-    parent: dict[str, str] = {}
-    feeding: dict[str, list[tuple[DssBranch, bool]]] = {}
-    used: set[str] = set()
-    queue = deque([root])
-    while queue:
-        bus = queue.popleft()
-        for other, br in adj.get(bus, []):
-            if br.name in used:
-                continue
-            used.add(br.name)
-            if other == root or (other in parent and parent[other] != bus):
-                out.add(br.kind, "bus", (), str(_loop_error(parent, bus, other, br.name)))
-                continue
-            if other not in parent:
-                parent[other] = bus
-                feeding[other] = []
-                order.append(other)
-                queue.append(other)
-            feeding[other].append((br, br.buses[0] != bus))
-    return order, parent, feeding
-
-
-def _orient(circuit: DssCircuit, out: Problems
-            ) -> tuple[list[str], dict[str, _Feed], dict[str, dict[int, Key]], set[str]]:
-    """The buses in breadth-first order, how each is fed, its OpenDSS node -> phase map and
-    the broken buses (a feeding element reported, or below such a bus)."""
-    order, parent, feeding = _spanning_tree(circuit, out)
-    maps: dict[str, dict[int, Key]] = {
-        circuit.root_bus: {n: (n, 0) for n in circuit.root_nodes}
-    }
-    feeds: dict[str, _Feed] = {}
-    broken: set[str] = set()
-    for bus in order[1:]:
-        up = parent[bus]
-        feed = feeds[bus] = _Feed(up, [], [], [], [], [])
-        maps[bus] = {}
-        if up in broken:
-            broken.add(bus)
-            continue
-        for br, rev in feeding[bus]:
-            try:
-                above, ph, child_map, z, ratio = _map_phases(br, rev, maps[up], up)
-            except NetworkError as exc:
-                out.add(br.kind, "phases", (), str(exc))
-                broken.add(bus)
-                continue
-            clash = set(ph) & {p for phs in feed.phases for p in phs}
-            if clash:
-                names = ", ".join(e.name for e, _ in feed.elements)
-                out.add(br.kind, "phases", (),
-                        f"the feeder is not radial: {br.name} and {names} both feed bus "
-                        f"{bus!r} on phase(s) {sorted(clash)} from bus {up!r}")
-                continue
-            feed.elements.append((br, rev))
-            feed.up.append(above)
-            feed.phases.append(ph)
-            feed.z.append(z)
-            feed.ratio.append(ratio)
-            maps[bus].update(child_map)
-    return order, feeds, maps, broken
-
-
-def _check_reached(circuit: DssCircuit, maps: dict[str, dict[int, Key]], out: Problems
-                   ) -> list[str]:
-    """Buses not reached from the source: a problem if a load or source leg sits there
-    (not reported when the reader left out a series element: it may feed them)."""
-    loose = sorted({b for br in circuit.branches for b in br.buses} - set(maps))
-    stranded = [leg for leg in circuit.legs if leg.bus not in maps and leg.s_kva != 0]
-    if stranded and not circuit.skipped:
-        leg = stranded[0]
-        out.add(leg.element.split(".", 1)[0], "bus", (),
-                f"{leg.element} on bus {leg.bus!r} is not connected to the source "
-                f"({len(stranded)} such shunt leg(s)); close the switch that feeds it or "
-                "remove it")
-    return loose
 
 
 def _leg_powers(leg: DssLeg, node_map: dict[int, Key]) -> list[tuple[Key, complex]]:
@@ -365,7 +244,7 @@ def _upstream(br: DssBranch, rev: bool, up: list[Key], i: int
 
 
 def _blocks(
-    feeds: dict[str, _Feed], index: dict[tuple[str, Key], int], n: int
+    feeds: dict[str, Feed], index: dict[tuple[str, Key], int], n: int
 ) -> tuple[np.ndarray, np.ndarray, list[str], sp.csr_matrix, sp.csr_matrix, sp.csr_matrix,
            sp.csr_matrix]:
     parent = np.full(n, -1, dtype=np.int64)
@@ -407,15 +286,50 @@ def _blocks(
     return parent, ratio, edge, m_p, m_q, t, u
 
 
+def _ratings(feeds: dict[str, Feed], index: dict[tuple[str, Key], int], n: int
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per node: the feeding line's ``normamps``, ``emergamps`` (A) and the feeding
+    transformer's kVA per phase (see :class:`PhaseNetwork`)."""
+    amps, emerg, kva = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+    for bus, feed in feeds.items():
+        for (br, _), ph in zip(feed.elements, feed.phases, strict=True):
+            k = [index[(bus, p)] for p in ph]
+            amps[k], emerg[k] = br.norm_amps, br.emerg_amps
+            # a center-tap's halves carry the 240 V winding between them: half each
+            kva[k] = br.kva / (2 if br.kind == "center-tap" else len(ph))
+    return amps, emerg, kva
+
+
+def _records(circuit: DssCircuit, dead: dict[str, set[int]]
+             ) -> tuple[tuple[tuple[str, int, float], ...], tuple[str, ...]]:
+    """The loads that are not constant power (name, OpenDSS model, kW) and the nodes an
+    open conductor de-energises."""
+    kw: dict[tuple[str, int], float] = {}
+    for leg in circuit.legs:
+        if not leg.fixed and leg.model not in (0, 1):
+            key = (leg.element, leg.model)
+            kw[key] = kw.get(key, 0.0) + leg.s_kva.real
+    loads = tuple((name, model, p) for (name, model), p in kw.items())
+    nodes = tuple(f"{bus}.{n}" for bus, ns in dead.items() for n in sorted(ns))
+    return loads, nodes
+
+
 def _injections(
     circuit: DssCircuit, maps: dict[str, dict[int, Key]], index: dict[tuple[str, Key], int],
-    broken: set[str], out: Problems,
-) -> tuple[np.ndarray, np.ndarray]:
+    broken: set[str], dead: dict[str, set[int]], out: Problems,
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Per-node loads and fixed injections (p.u.), and the elements left out on nodes an
+    open conductor de-energises."""
     n = len(index)
     load = np.zeros(n, dtype=complex)
     fixed = np.zeros(n, dtype=complex)
+    off: list[str] = []
     for leg in circuit.legs:
         if leg.bus not in maps or leg.bus in broken:
+            continue
+        unfed = {leg.node_a, leg.node_b} - {0} - set(maps[leg.bus])
+        if unfed and unfed <= dead[leg.bus]:
+            off.append(leg.element)
             continue
         try:
             powers = _leg_powers(leg, maps[leg.bus])
@@ -428,7 +342,7 @@ def _injections(
                 fixed[k] -= s / BASE_KVA_PHASE
             else:
                 load[k] += s / BASE_KVA_PHASE
-    return load, fixed
+    return load, fixed, sorted(set(off))
 
 
 def _dss_index(
@@ -461,13 +375,15 @@ def build_phase_network(circuit: DssCircuit, problems: Problems | None = None
         source; and the reader's.
     """
     out = problems if problems is not None else Problems(circuit.name)
-    order, feeds, maps, broken = _orient(circuit, out)
-    loose = _check_reached(circuit, maps, out)
+    order, feeds, maps, broken, dead = orient(circuit, out)
+    loose = check_reached(circuit, maps, out)
     index = _nodes(order, maps)
     n = len(index)
-    load, fixed = _injections(circuit, maps, index, broken, out)
+    load, fixed, off = _injections(circuit, maps, index, broken, dead, out)
     out.raise_any()
     parent, ratio, edge, m_p, m_q, t, u = _blocks(feeds, index, n)
+    amps, emerg, kva = _ratings(feeds, index, n)
+    zip_loads, dead_nodes = _records(circuit, dead)
     names, idx, vm = _dss_index(circuit, maps, index)
     bus_pos = {b: i for i, b in enumerate(order)}
     keys = list(index)
@@ -487,6 +403,8 @@ def build_phase_network(circuit: DssCircuit, problems: Problems | None = None
         p_load=load.real, q_load=load.imag, p_fixed=fixed.real, q_fixed=fixed.imag,
         dss_nodes=tuple(names), dss_node_index=np.array(idx, dtype=np.int64),
         ac_vm_pu=np.array(vm), regulators=regs, notes=notes, commands=circuit.commands,
+        ignored=circuit.ignored, voltage_dependent_loads=zip_loads, dead_nodes=dead_nodes,
+        dead_elements=tuple(off), rating_amps=amps, emerg_amps=emerg, rating_kva=kva,
     )
 
 
@@ -521,4 +439,55 @@ def load_feeder(case: str) -> PhaseNetwork:
         out = Problems(case)
         circuit = read_dss(feeder_path(case), case, FEEDER_COMMANDS.get(case, ()), problems=out)
     out.network = circuit.name
-    return build_phase_network(circuit, problems=out)
+    net = build_phase_network(circuit, problems=out)
+    for message in reading_warnings(net):
+        warnings.warn(message, stacklevel=2)
+    return net
+
+
+_CLASS_NAMES = {"fuse": "Fuse", "recloser": "Recloser", "relay": "Relay",
+                "swtcontrol": "SwtControl", "energymeter": "EnergyMeter", "monitor": "Monitor",
+                "sensor": "Sensor"}
+_LOAD_MODELS = {2: "constant impedance", 3: "constant P, quadratic Q", 4: "exponential",
+                5: "constant current", 6: "constant P, fixed Q",
+                7: "constant P, fixed impedance Q", 8: "ZIP"}
+
+
+def _listed(names: list[str], k: int = 5) -> str:
+    return ", ".join(names[:k]) + (f" and {len(names) - k} more" if len(names) > k else "")
+
+
+def reading_warnings(net: PhaseNetwork) -> list[str]:
+    """What :func:`load_feeder` warns of: elements read and ignored (by class and count),
+    loads the model takes at constant power that OpenDSS does not (their share of the
+    feeder's load) and nodes an open conductor de-energises."""
+    out = []
+    if net.ignored:
+        count: dict[str, int] = {}
+        for name in net.ignored:
+            cls = name.split(".", 1)[0]
+            count[cls] = count.get(cls, 0) + 1
+        by_class = ", ".join(f"{c} {_CLASS_NAMES.get(k, k)}" for k, c in count.items())
+        out.append(f"feeder {net.name!r}: {len(net.ignored)} element(s) with no power-flow "
+                   f"effect read and ignored: {by_class} (PhaseNetwork.ignored names them)")
+    if net.voltage_dependent_loads:
+        total = float(np.sum(net.p_load)) * net.base_kva_phase
+        parts = []
+        for model in sorted({m for _, m, _ in net.voltage_dependent_loads}):
+            these = [(n, p) for n, m, p in net.voltage_dependent_loads if m == model]
+            share = sum(p for _, p in these) / total if total > 0 else math.nan
+            parts.append(f"model={model} ({_LOAD_MODELS.get(model, 'voltage-dependent')}) "
+                         f"{len(these)} load(s), {share:.1%}: {_listed([n for n, _ in these])}")
+        kw = sum(p for _, _, p in net.voltage_dependent_loads)
+        out.append(
+            f"feeder {net.name!r}: {len(net.voltage_dependent_loads)} load(s), "
+            f"{kw / total:.1%} of the feeder's load (kW), are not constant power in OpenDSS; "
+            "the model takes them at their nominal P and Q, OpenDSS's AC check at their own "
+            f"voltage dependence: {'; '.join(parts)}. Set model=1 on them in the file for "
+            "constant power in both")
+    if net.dead_nodes:
+        els = f"; left out on them: {_listed(list(net.dead_elements))}" \
+            if net.dead_elements else ""
+        out.append(f"feeder {net.name!r}: {len(net.dead_nodes)} node(s) de-energised by an "
+                   f"open line conductor: {_listed(list(net.dead_nodes))}{els}")
+    return out
