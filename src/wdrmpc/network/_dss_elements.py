@@ -63,6 +63,8 @@ class DssBranch:
     norm_amps: float = math.nan
     emerg_amps: float = math.nan
     kva: float = math.nan
+    #: a transformer's no-load (core) loss at rated voltage, kW (``%noloadloss`` of ``kva``)
+    no_load_kw: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -154,8 +156,11 @@ def _transformer(dss: Any, name: str, regulators: frozenset[str], kv_base: dict[
     s_phase = kva[0] / ph
     scale = BASE_KVA_PHASE / s_phase
     regulated = name.split(".", 1)[1].lower() in regulators
+    dss.Text.Command(f"? {name}.%noloadloss")
+    no_load = float(dss.Text.Result()) / 100.0 * kva[0]
     if n_w == 3:
-        return _center_tap(name, terms, r, kva, ratio_w, tr, scale, regulated)
+        return dataclasses.replace(_center_tap(name, terms, r, kva, ratio_w, tr, scale,
+                                               regulated), no_load_kw=no_load)
     if n_w != 2:
         raise NetworkError(f"{name}: a {n_w}-winding transformer is not covered; the model "
                            "takes two-winding and single-phase center-tap transformers")
@@ -169,6 +174,7 @@ def _transformer(dss: Any, name: str, regulators: frozenset[str], kv_base: dict[
         nodes=(tuple(n1[:ph]), tuple(n2[:ph])), z_pu=np.diag(np.full(ph, z)),
         ratio=np.full(ph, ratio_w[1] / ratio_w[0]), regulated=regulated,
         mix=_lead_lag(dss, name) if ph == 3 and delta[0] != delta[1] else 0, kva=kva[0],
+        no_load_kw=no_load,
     )
 
 

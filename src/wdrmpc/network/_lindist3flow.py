@@ -103,6 +103,59 @@ class LinDist3Flow:
         kq = self._volts.solve(np.asarray(m_q @ f.real - m_p @ f.imag))
         return kp, kq
 
+    def _loss_terms(self, p: NDArray[np.float64], q: NDArray[np.float64],
+                    v: ArrayLike | None) -> tuple[NDArray[np.complex128], sp.coo_matrix]:
+        """The flows ``(n, S)`` and ``C = conj(G) / (v v^T)`` on the blocks' pattern,
+        ``G = Gamma o conj(Z) = (-M_P + j M_Q) / 2``, at the voltages ``v`` (default: the
+        model's at ``p, q``, 1-D)."""
+        f = self._complex_flows(p, q)
+        v = (np.sqrt(np.maximum(self.squared(p, q), 1e-6)) if v is None
+             else self._check("v", v)).reshape(-1)
+        g = ((-self.network.m_p + 1j * self.network.m_q) / 2.0).tocoo()
+        c = sp.coo_matrix((np.conj(g.data) / (v[g.row] * v[g.col]), (g.row, g.col)),
+                          shape=g.shape)
+        return f, c
+
+    def losses(self, p_inj: ArrayLike, q_inj: ArrayLike, v: ArrayLike | None = None
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Series losses (active, reactive; p.u. of ``base_kva_phase``) of the branch phase
+        feeding each node, ``(n,)``, for injections ``(n,)``: ``Re``, ``Im`` of
+        ``S_k sum_j conj(S_j) conj(G_kj) / (|V_k| |V_j|)`` over the conductors ``j`` of the
+        same element, which is ``I^H Z I`` with the currents ``I = conj(S / V)`` of the model's
+        lossless flows ``S`` and voltages at balanced angles (FORMULATION section 10:
+        ``sum r |I|^2``), the magnitudes ``v`` (default: LinDist3Flow's at these
+        injections). An element's loss is the sum over its nodes; no shunt losses (line
+        charging, transformer no-load losses)."""
+        p = self._check("p_inj", p_inj)
+        q = self._check("q_inj", q_inj)
+        if p.ndim != 1 or p.shape != q.shape:
+            raise DataError(f"losses need p_inj and q_inj of shape (n,), got {p.shape}, "
+                            f"{q.shape}")
+        f, c = self._loss_terms(p, q, v)
+        s = f[:, 0]
+        per = np.asarray((sp.diags(s) @ c @ np.conj(s)), dtype=complex).reshape(-1)
+        return per.real, per.imag
+
+    def loss_gradient(self, p_inj: ArrayLike, q_inj: ArrayLike
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``d(total active loss)/dp``, ``d/dq`` (per unit per unit, ``(n,)``) at the
+        operating point ``p_inj, q_inj`` with its voltages held (the exact derivative of
+        :meth:`losses` at ``v`` = those voltages): the losses linearised there,
+        ``L ~ L0 + g_p (p - p0) + g_q (q - q0)``. Zero at the source nodes."""
+        p = self._check("p_inj", p_inj)
+        q = self._check("q_inj", q_inj)
+        if p.ndim != 1 or p.shape != q.shape:
+            raise DataError(f"loss_gradient needs p_inj and q_inj of shape (n,), got "
+                            f"{p.shape}, {q.shape}")
+        f, c = self._loss_terms(p, q, None)
+        s = f[:, 0]
+        a = c @ np.conj(s) + np.conj(c.T @ s)  # dL = Re(ds^T a)
+        b = self._flows.solve(np.ascontiguousarray(a, dtype=complex), trans="T")
+        g_p, g_q = -b.real, b.imag  # ds = -(I - U)^{-1} e for a unit p, -j times that for q
+        g_p[self.network.root_nodes] = 0.0
+        g_q[self.network.root_nodes] = 0.0
+        return np.asarray(g_p, dtype=float), np.asarray(g_q, dtype=float)
+
     @cached_property
     def base_injections(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The feeder's own per-unit injections: fixed injections less nominal loads."""

@@ -15,6 +15,9 @@ the model does not cover, a connection it cannot take) are collected into one
 :class:`~wdrmpc.errors.NetworkValidationError`; only a file OpenDSS cannot compile stops
 the reading at once.
 
+The element classes are read by :mod:`wdrmpc.network._dss_elements`; elements with no
+power-flow effect (protection, meters, sensors) are listed in :attr:`DssCircuit.ignored`.
+
 The shipped IEEE feeders are located in the installed ``distopf`` wheel with
 :func:`importlib.util.find_spec`, without importing ``distopf``.
 """

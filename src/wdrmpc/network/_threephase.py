@@ -133,6 +133,9 @@ class PhaseNetwork:
     rating_amps: np.ndarray | None = None
     emerg_amps: np.ndarray | None = None
     rating_kva: np.ndarray | None = None
+    #: the transformers' no-load (core) losses at rated voltage, kW, all of them: a shunt
+    #: loss :meth:`~wdrmpc.network.LinDist3Flow.losses` leaves out
+    no_load_kw: float = 0.0
 
     def __post_init__(self) -> None:
         for value in vars(self).values():
@@ -405,6 +408,8 @@ def build_phase_network(circuit: DssCircuit, problems: Problems | None = None
         ac_vm_pu=np.array(vm), regulators=regs, notes=notes, commands=circuit.commands,
         ignored=circuit.ignored, voltage_dependent_loads=zip_loads, dead_nodes=dead_nodes,
         dead_elements=tuple(off), rating_amps=amps, emerg_amps=emerg, rating_kva=kva,
+        no_load_kw=float(sum(br.no_load_kw for feed in feeds.values()
+                             for br, _ in feed.elements)),
     )
 
 
