@@ -101,6 +101,10 @@ def test_a_line_with_an_open_conductor_keeps_its_closed_ones(tmp_path) -> None:
     df = base_voltages(net)
     assert list(df.index) == [n for n, v in ref.items() if v > 0.01]
     assert (df["lindistflow"] - df["ac"]).abs().max() < 1e-3
+    # the AC check re-solves the same file on the energised nodes
+    flow = DssFlow(net)
+    np.testing.assert_allclose(flow.solve()[net.dss_node_index], df["ac"], atol=1e-5)
+    assert np.all(np.isfinite(flow.branch_currents()[k]))
 
 
 def test_a_transformer_behind_a_dead_phase_is_named(tmp_path) -> None:
