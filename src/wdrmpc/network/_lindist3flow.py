@@ -39,7 +39,12 @@ class LinDist3Flow:
         self.network = network
         n = network.n_nodes
         eye = sp.identity(n, format="csc")
-        self._flows = splu((eye.astype(complex) - network.up).tocsc(), permc_spec="NATURAL")
+        up = network.up.tocsc()
+        # a feeder without a delta-wye spread below its source has a real U: two real
+        # solves (P, Q) are 3-4 times cheaper than one complex one
+        self._real = not np.any(up.data.imag)
+        spread = up.real if self._real else up
+        self._flows = splu((eye.astype(spread.dtype) - spread).tocsc(), permc_spec="NATURAL")
         self._volts = splu((eye - network.t).tocsc(), permc_spec="NATURAL")
         self._root = np.zeros(n)
         self._root[network.root_nodes] = network.v0**2
@@ -60,16 +65,27 @@ class LinDist3Flow:
         q = self._check("q_inj", q_inj)
         if p.shape != q.shape:
             raise DataError(f"p_inj {p.shape} and q_inj {q.shape} must have the same shape")
-        f = self._complex_flows(p, q)
-        rhs = self.network.m_p @ f.real + self.network.m_q @ f.imag + self._root[:, None]
+        fp, fq = self._flow_pair(p, q)
+        rhs = self.network.m_p @ fp + self.network.m_q @ fq + self._root[:, None]
         w = self._volts.solve(np.ascontiguousarray(rhs))
         return w[:, 0] if p.ndim == 1 else w.T
 
+    def _flow_pair(self, p: NDArray[np.float64], q: NDArray[np.float64]
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(n, S)`` flows ``P``, ``Q`` into each node of injections ``(n,)`` or ``(S, n)``."""
+        n = self.network.n_nodes
+        if self._real:
+            fp = self._flows.solve(np.ascontiguousarray(-p.reshape(-1, n).T))
+            fq = self._flows.solve(np.ascontiguousarray(-q.reshape(-1, n).T))
+            return fp, fq
+        c = -(p + 1j * q).reshape(-1, n).T
+        f = self._flows.solve(np.ascontiguousarray(c))
+        return np.ascontiguousarray(f.real), np.ascontiguousarray(f.imag)
+
     def _complex_flows(self, p: NDArray[np.float64], q: NDArray[np.float64]
                        ) -> NDArray[np.complex128]:
-        """``(n, S)`` complex flows into each node of injections ``(n,)`` or ``(S, n)``."""
-        c = -(p + 1j * q).reshape(-1, self.network.n_nodes).T
-        out: NDArray[np.complex128] = self._flows.solve(np.ascontiguousarray(c))
+        fp, fq = self._flow_pair(p, q)
+        out: NDArray[np.complex128] = fp + 1j * fq
         return out
 
     def flows(self, p_inj: ArrayLike, q_inj: ArrayLike
@@ -82,10 +98,10 @@ class LinDist3Flow:
         q = self._check("q_inj", q_inj)
         if p.shape != q.shape:
             raise DataError(f"p_inj {p.shape} and q_inj {q.shape} must have the same shape")
-        f = self._complex_flows(p, q)
+        fp, fq = self._flow_pair(p, q)
         if p.ndim == 1:
-            return f.real[:, 0], f.imag[:, 0]
-        return np.ascontiguousarray(f.real.T), np.ascontiguousarray(f.imag.T)
+            return fp[:, 0], fq[:, 0]
+        return np.ascontiguousarray(fp.T), np.ascontiguousarray(fq.T)
 
     def sensitivities(
         self, nodes: ArrayLike
@@ -95,12 +111,15 @@ class LinDist3Flow:
         n = self.network.n_nodes
         if cols.size and (cols.min() < 0 or cols.max() >= n):
             raise DataError(f"sensitivity nodes must lie in [0, {n}), got {cols.tolist()}")
-        e = np.zeros((n, cols.size), dtype=complex)
+        e = np.zeros((n, cols.size), dtype=float if self._real else complex)
         e[cols, np.arange(cols.size)] = -1.0  # an injection is a negative consumption
         f = self._flows.solve(e)  # of a unit p; a unit q's is j f (the flows are C-linear)
         m_p, m_q = self.network.m_p, self.network.m_q
-        kp = self._volts.solve(np.asarray(m_p @ f.real + m_q @ f.imag))
-        kq = self._volts.solve(np.asarray(m_q @ f.real - m_p @ f.imag))
+        if self._real:
+            return self._volts.solve(np.asarray(m_p @ f)), self._volts.solve(np.asarray(m_q @ f))
+        fr, fi = np.ascontiguousarray(f.real), np.ascontiguousarray(f.imag)
+        kp = self._volts.solve(np.asarray(m_p @ fr + m_q @ fi))
+        kq = self._volts.solve(np.asarray(m_q @ fr - m_p @ fi))
         return kp, kq
 
     def _loss_terms(self, p: NDArray[np.float64], q: NDArray[np.float64],
@@ -150,7 +169,11 @@ class LinDist3Flow:
         f, c = self._loss_terms(p, q, None)
         s = f[:, 0]
         a = c @ np.conj(s) + np.conj(c.T @ s)  # dL = Re(ds^T a)
-        b = self._flows.solve(np.ascontiguousarray(a, dtype=complex), trans="T")
+        if self._real:
+            b = (self._flows.solve(np.ascontiguousarray(a.real), trans="T")
+                 + 1j * self._flows.solve(np.ascontiguousarray(a.imag), trans="T"))
+        else:
+            b = self._flows.solve(np.ascontiguousarray(a, dtype=complex), trans="T")
         g_p, g_q = -b.real, b.imag  # ds = -(I - U)^{-1} e for a unit p, -j times that for q
         g_p[self.network.root_nodes] = 0.0
         g_q[self.network.root_nodes] = 0.0
