@@ -13,14 +13,17 @@ Public API
 
 Three-phase feeders (optional extra ``wdrmpc[threephase]``, FORMULATION section 10)
 ------------------------------------------------------------------------------------
-- :class:`PhaseNetwork`: a radial unbalanced feeder, one node per (bus, phase).
+- :class:`PhaseNetwork`: a radial unbalanced feeder, one node per (bus, phase), with its
+  branch ratings (``rating_amps``, ``emerg_amps``, ``rating_kva``) and what the reader left
+  out (``ignored``, ``voltage_dependent_loads``, ``dead_nodes``).
 - :func:`load_feeder`: ``"ieee13" | "ieee34" | "ieee123" | "ieee9500" | "dss:<path>"``
   (also through :func:`load_network`); :func:`available_feeders` lists the names.
 - :func:`lindist3flow`, :class:`LinDist3Flow`: LinDist3Flow voltages and their sparse
-  sensitivities.
+  sensitivities, the lossless branch flows and their series losses.
 - :func:`base_voltages`: LinDist3Flow against OpenDSS at the feeder's own loads.
 - :class:`DssFlow`: the feeder's OpenDSS circuit compiled once and re-solved for other
-  loads and added injections (the AC check of three-phase runs);
+  loads and added injections (the AC check of three-phase runs), with the AC branch
+  currents;
   :func:`daily_load_shape`: the feeder's own 24-hour load shape (``data.demand = "feeder"``).
 """
 
