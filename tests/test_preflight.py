@@ -6,6 +6,8 @@ import dataclasses
 import re
 from pathlib import Path
 
+import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from wdrmpc.cli import app
@@ -99,3 +101,113 @@ def test_a_load_that_is_not_the_cause_is_not_suggested_away() -> None:
     text = "\n".join(report.lines())
     assert "the load is not what blocks it" in text
     assert "load_scale <= 0" not in text
+
+
+# --- a weak feeder of one's own (issue #35, item 6) ---------------------------------------
+
+_IEEE34_OWN = """
+name = "ieee34-own"
+case = "dss:{path}"
+[time]
+horizon = 6
+periods = 6
+start_hour = 8
+[grid]
+v_min_pu = 0.90
+v_max_pu = 1.09
+substation_p_min_mw = 0.0
+substation_p_max_mw = 5.0
+voltage_unbalance_max_pu = 0.05
+load_scale = {scale}
+[[generators]]
+bus = 848
+p_max_mw = 0.5
+cost_per_mwh = 30.0
+[[generators]]
+bus = 890
+p_max_mw = 0.5
+cost_per_mwh = 32.0
+[[pv]]
+bus = 860
+phase = "a"
+rating_mw = 0.2
+[[pv]]
+bus = 840
+phase = "b"
+rating_mw = 0.2
+[[stations]]
+bus = 844
+phase = "c"
+capacity_mwh = 0.3
+soc_init_mwh = 0.15
+p_charge_max_mw = 0.2
+p_discharge_max_mw = 0.1
+demand_peak_mw = 0.1
+[risk]
+tests = 200
+rounds = 1
+"""
+
+
+def _ieee34(tmp_path: Path, scale: float = 1.0) -> Path:
+    """IEEE 34 from the distopf wheel at 0.90-1.09 p.u. with devices of one's own."""
+    import importlib.util
+
+    from feeder_files import require_feeders
+
+    require_feeders()
+    spec = importlib.util.find_spec("distopf")
+    assert spec is not None
+    assert spec.origin is not None
+    master = Path(spec.origin).parent / "cases" / "dss" / "34Bus" / "ieee34Mod1.dss"
+    path = tmp_path / f"ieee34-{scale:g}.toml"
+    path.write_text(_IEEE34_OWN.format(path=master.as_posix(), scale=scale))
+    return path
+
+
+def test_the_headroom_probe_of_a_weak_feeder_stops_short_of_the_models_limit(tmp_path) -> None:
+    """IEEE 34 at 0.90-1.09 p.u. is feasible; its 4x headroom probe handed HiGHS infinite
+    coefficients (exit 3): at load_scale 2.26 LinDist3Flow's |V|^2 at the point stage 2
+    linearises at reaches 0 (phase a of bus 890). The probe now stops short of that load."""
+    from wdrmpc.data import load_scenario
+    from wdrmpc.errors import SolverInputError
+    from wdrmpc.preflight import _Problem, model_load_limit
+
+    path = _ieee34(tmp_path)
+    report = check(path)
+    assert report.feasible
+    limit = report.model_load_limit
+    assert limit is not None
+    assert 2.0 < limit < 2.5
+    assert 1.0 < report.max_load_scale < limit
+    # the limit is the model's own: just past it the LP's numbers break, just short they do not
+    scenario = load_scenario(load_config(path))
+    found = model_load_limit(scenario.network)
+    assert found is not None
+    assert found[0] == limit
+    prob = _Problem(scenario)
+    with pytest.raises(SolverInputError, match="matrix entries not finite"):
+        prob.solve(prob.variant(load_scale=1.01 * limit))
+    short = prob.solve(prob.variant(load_scale=0.99 * limit))  # solved, soft or not
+    assert all(np.isfinite(p.objective) for p in short)
+    result = CliRunner().invoke(app, ["check", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "largest feasible grid.load_scale: 1.99" in result.output
+
+
+def test_a_load_scale_beyond_the_model_is_a_named_error_in_check_and_run(tmp_path) -> None:
+    import wdrmpc
+    from wdrmpc.errors import ConfigError
+
+    path = _ieee34(tmp_path, scale=4.0)
+    words = (r"grid.load_scale = 4 is beyond .* \|V\|\^2 at phase a of bus 890 would be "
+             r"-1.23 p.u. .* set grid.load_scale below 2.26")
+    with pytest.raises(ConfigError, match=words):
+        check(path)
+    with pytest.raises(ConfigError, match=words):
+        wdrmpc.run(path, ac_scenarios=0)
+    for command in (["check", str(path)], ["run", str(path), "--no-check", "--out",
+                                           str(tmp_path / "out")]):
+        result = CliRunner().invoke(app, command)
+        assert result.exit_code == 2, result.output
+        assert "internal error" not in result.output

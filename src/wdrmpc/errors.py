@@ -17,6 +17,7 @@ __all__ = [
     "NetworkError",
     "NetworkValidationError",
     "OutputError",
+    "SolverInputError",
     "SummaryError",
     "TubeError",
     "ValidationProblem",
@@ -113,6 +114,11 @@ class InfeasibleError(WdrmpcError, RuntimeError):
 class HardInfeasibleError(InfeasibleError):
     """A stage-2 problem has no feasible point and the caller asked for no soft fallback
     (the joint target's calibration: a plan that needs slack fails every day anyway)."""
+
+
+class SolverInputError(WdrmpcError, RuntimeError):
+    """An LP holds numbers its solver cannot take (NaN, infinite or beyond the solver's
+    infinity); the message names the LP, the array and the first entry at fault."""
 
 
 def shown(value: object) -> str:

@@ -31,7 +31,8 @@ from wdrmpc.config import Method, ScenarioConfig, Target, load_config
 if TYPE_CHECKING:
     from wdrmpc.data import Scenario
 
-__all__ = ["CheckReport", "available_memory", "check", "check_memory", "memory_estimate"]
+__all__ = ["CheckReport", "available_memory", "check", "check_memory", "check_operating_point",
+           "memory_estimate", "model_load_limit"]
 
 _BISECT_STEPS = 14
 
@@ -50,6 +51,9 @@ class CheckReport:
     max_load_scale: float | None = None
     #: the load_scale search stopped at its cap, feasible there: the true limit is higher
     max_load_scale_capped: bool = False
+    #: a three-phase feeder: the load_scale beyond which LinDist3Flow has no operating
+    #: point (:func:`model_load_limit`); the search's cap when below 4x the configured one
+    model_load_limit: float | None = None
     #: an infeasible check searched the load scale (max_load_scale None: none helped)
     load_scale_searched: bool = False
     dg_missing_mw: float | None = None  # per DG; inf: no DG capacity fixes it
@@ -70,6 +74,10 @@ class CheckReport:
             if self.max_load_scale is not None:
                 at_least = ">= " if self.max_load_scale_capped else ""
                 cap = " (still feasible there, where the search stops)" if at_least else ""
+                limit = self.model_load_limit
+                if at_least and limit is not None and self.max_load_scale >= 0.99 * limit:
+                    cap = (f" (still feasible there; the linear model has no operating point "
+                           f"beyond load_scale {limit:.3g}, where the search stops)")
                 out.append(f"largest feasible grid.load_scale: {at_least}"
                            f"{self.max_load_scale:.3g} (configured {self.load_scale:g}){cap}")
             out.append("The uncertain methods add DR-CVaR margins and SoC tubes on top; if a "
@@ -193,6 +201,65 @@ def check_memory(cfg: ScenarioConfig, n_nodes: int, *, evaluation: bool = True,
         f"{len(cfg.stations)} stations, {n_nodes} nodes, risk.tests = {cfg.risk.tests}, "
         f"risk.dynamic_samples = {cfg.risk.dynamic_samples}), more than the "
         f"{_size(avail)} available; {hint}, or run it on a larger machine")
+
+
+def model_load_limit(network: Any) -> tuple[float, int] | None:
+    """The ``grid.load_scale`` at which a three-phase feeder's linearisation point leaves
+    the model, and the phase node where it does first; None: a single-phase network (its
+    LinDistFlow model is linearised at 1 p.u., at every load) or no load that lowers a
+    voltage.
+
+    Stage 2 linearises each phase's magnitude at LinDist3Flow's ``|V|^2`` at the feeder's
+    fixed injections and its loads x ``load_scale`` (``w``, affine in the scale: ``w(s) =
+    a - s b``). Where some ``w`` reaches 0 the tangent ``v_ref + (w - v_ref^2) / (2 v_ref)``
+    divides by zero and the LP would hold infinite coefficients: the limit is the smallest
+    ``a / b`` over the nodes with ``b > 0`` (exclusive).
+    """
+    from wdrmpc.network import PhaseNetwork, lindist3flow
+
+    if not isinstance(network, PhaseNetwork):
+        return None
+    net = network
+    a = lindist3flow(net, net.p_fixed, net.q_fixed, squared=True)
+    b = a - lindist3flow(net, net.p_fixed - net.p_load, net.q_fixed - net.q_load, squared=True)
+    drop = np.flatnonzero(b > 1e-12)
+    if drop.size == 0:
+        return None
+    ratio = a[drop] / b[drop]
+    k = int(np.argmin(ratio))
+    return float(ratio[k]), int(drop[k])
+
+
+def _node_name(network: Any, node: int) -> str:
+    """A phase node of a feeder in words: ``phase b of bus 890``."""
+    letter = {1: "a", 2: "b", 3: "c"}.get(int(network.node_phase[node]),
+                                          str(network.node_phase[node]))
+    half = int(network.node_half[node])  # a split-phase secondary's half, 1 or 2 (else 0)
+    where = f"phase {letter}" + (f" (half {half})" if half else "")
+    return f"{where} of bus {network.buses[int(network.node_bus[node])]}"
+
+
+def check_operating_point(cfg: ScenarioConfig, network: Any) -> None:
+    """Refuse a ``grid.load_scale`` beyond :func:`model_load_limit` before any LP is built
+    (:class:`~wdrmpc.errors.ConfigError` naming the phase node, its ``|V|^2`` and the
+    largest scale the model holds); a single-phase network passes."""
+    from wdrmpc.errors import ConfigError
+
+    found = model_load_limit(network)
+    scale = cfg.grid.load_scale
+    if found is None or scale < found[0]:
+        return
+    limit, node = found
+    from wdrmpc.network import lindist3flow
+
+    w = lindist3flow(network, network.p_fixed - scale * network.p_load,
+                     network.q_fixed - scale * network.q_load, squared=True)[node]
+    raise ConfigError(
+        f"grid.load_scale = {scale:g} is beyond what the feeder's linear model can carry: at "
+        f"its loads x {scale:g} (the point LinDist3Flow is linearised at) |V|^2 at "
+        f"{_node_name(network, node)} would be {w:.3g} p.u. (no operating point: the "
+        f"voltage reaches 0 at load_scale {limit:.3g}); set grid.load_scale below "
+        f"{limit:.3g} (`wdrmpc check` says the largest feasible one)")
 
 
 def _size(n_bytes: float) -> str:
@@ -323,10 +390,14 @@ def check(
         scenario = load_scenario(cfg, before_data=functools.partial(check_memory,
                                                                     evaluation=False))
     cfg = scenario.config
+    check_operating_point(cfg, scenario.network)
+    found = model_load_limit(scenario.network)
+    limit = None if found is None else found[0]
     prob = _Problem(scenario)
     base: dict[str, Any] = dict(config=name, periods=cfg.time.periods,
                                 load_scale=cfg.grid.load_scale,
-                voltage_margin_pu=cfg.grid.voltage_margin_pu)
+                                voltage_margin_pu=cfg.grid.voltage_margin_pu,
+                                model_load_limit=limit)
     try:
         periods = prob.solve(prob.cfg)
     except InfeasibleError as exc:
@@ -335,8 +406,11 @@ def check(
     scale = cfg.grid.load_scale
     if not bad:
         max_scale, capped = None, False
-        if fixes:  # the headroom: the largest load_scale up to 4x the configured one
+        if fixes:  # the headroom: the largest load_scale up to 4x the configured one,
+            # and short of the load at which the linear model has no operating point
             top = 4.0 * max(scale, 0.25)
+            if limit is not None:
+                top = min(top, scale + (1.0 - 1e-3) * (limit - scale))
             capped = prob.feasible(prob.variant(load_scale=top))
             max_scale = (top if capped else
                          _bisect(lambda s: prob.feasible(prob.variant(load_scale=s)), scale, top))

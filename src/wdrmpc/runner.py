@@ -251,7 +251,7 @@ def run(
     from wdrmpc.errors import ConfigError
     from wdrmpc.evaluation import evaluate
     from wdrmpc.mpc import PeriodStatus
-    from wdrmpc.preflight import check_memory
+    from wdrmpc.preflight import check_memory, check_operating_point
     from wdrmpc.simulation import closed_loop, soft_report
 
     t_start = time.perf_counter()
@@ -280,6 +280,7 @@ def run(
         # the memory check before the arrays: a named error, not swap
         scenario = load_scenario(cfg, before_data=check_memory)
     cfg, network, data = scenario.config, scenario.network, scenario.data
+    check_operating_point(cfg, network)  # a load the linear model cannot carry: say so
     rng = scenario.evaluation_rng()
     checkpoint = Path(out) / "periods.json" if out is not None else None
     deterministic = cfg.method is Method.DETERMINISTIC

@@ -10,6 +10,7 @@ them to one persistent HiGHS instance, warm-started from a basis.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,6 +20,10 @@ from numpy.typing import ArrayLike
 __all__ = ["INF", "Triplets", "TemplateLP"]
 
 INF = float("inf")
+#: HiGHS's defaults: a matrix entry at or above ``large_matrix_value`` is refused, a bound
+#: or cost at or above ``infinite_bound`` / ``infinite_cost`` is read as infinite
+_HIGHS_LARGE_MATRIX = 1e15
+_HIGHS_INFINITE = 1e20
 
 
 @dataclass
@@ -61,8 +66,11 @@ class TemplateLP:
     triplets : the matrix entries; their order defines the value vector ``values``.
     """
 
-    def __init__(self, n_col: int, n_row: int, triplets: Triplets) -> None:
+    def __init__(self, n_col: int, n_row: int, triplets: Triplets, *,
+                 name: str = "the stage-2 LP") -> None:
         rows, cols, vals = triplets.arrays()
+        #: what the LP is, in the words of an error about its numbers
+        self.name = name
         if rows.size and (rows.max() >= n_row or cols.max() >= n_col or rows.min() < 0):
             raise ValueError("matrix entry outside the declared dimensions")
         self.n_col = n_col
@@ -122,10 +130,63 @@ class TemplateLP:
         """
         import highspy
 
+        self.check_numbers()
         status = highs.passModel(
             int(self.n_col), int(self.n_row), self.nnz,
             int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize),
             float(self.offset), self.cost, self.col_lower, self.col_upper, self.row_lower,
             self.row_upper, self.start, self.indices, self.csc_values(), self._continuous)
         if status == highspy.HighsStatus.kError:
-            raise RuntimeError("HiGHS refused the stage-2 LP (passModel returned kError)")
+            raise RuntimeError(f"HiGHS refused {self.name} (passModel returned kError) "
+                               "although every number is finite and in range")
+
+    def problems(self) -> list[str]:
+        """The numbers HiGHS cannot take, one line per kind: NaN or infinite matrix entries
+        and costs, entries of ``1e15`` or more (HiGHS refuses them), NaN bounds, a lower
+        bound of ``+inf`` (``>= 1e20``) or an upper one of ``-inf``; each with its count and
+        the first entry (row and column, or the index). A NaN entry or cost HiGHS would
+        even accept, and solve a different problem."""
+        from wdrmpc.errors import shown
+
+        out: list[str] = []
+
+        def first(what: str, bad: np.ndarray, values: np.ndarray, where: Any) -> None:
+            idx = np.flatnonzero(bad)
+            if idx.size:
+                k = int(idx[0])
+                out.append(f"{idx.size} {what}, the first {where(k)} = {shown(values[k])}")
+
+        vals = self.values
+        entry = lambda k: (f"at row {int(self.entry_rows[k])}, column "  # noqa: E731
+                           f"{int(self.entry_cols[k])}")
+        first("matrix entries not finite (NaN or inf)", ~np.isfinite(vals), vals, entry)
+        first(f"matrix entries of magnitude >= {_HIGHS_LARGE_MATRIX:g} (HiGHS refuses them)",
+              np.isfinite(vals) & (np.abs(vals) >= _HIGHS_LARGE_MATRIX), vals, entry)
+        first("costs not finite (NaN or inf)", ~np.isfinite(self.cost), self.cost,
+              lambda k: f"of column {k}")
+        for kind, lo, hi in (("column", self.col_lower, self.col_upper),
+                             ("row", self.row_lower, self.row_upper)):
+            at = functools.partial("of {} {}".format, kind)
+            first(f"{kind} lower bounds NaN", np.isnan(lo), lo, at)
+            first(f"{kind} upper bounds NaN", np.isnan(hi), hi, at)
+            first(f"{kind} lower bounds at +inf (>= {_HIGHS_INFINITE:g})",
+                  lo >= _HIGHS_INFINITE, lo, at)
+            first(f"{kind} upper bounds at -inf (<= -{_HIGHS_INFINITE:g})",
+                  hi <= -_HIGHS_INFINITE, hi, at)
+        if not np.isfinite(self.offset):
+            out.append(f"the objective offset is {self.offset!r}")
+        return out
+
+    def check_numbers(self) -> None:
+        """Raise :class:`~wdrmpc.errors.SolverInputError` naming the LP and every kind of
+        number HiGHS cannot take (:meth:`problems`) before they reach it."""
+        bad = self.problems()
+        if bad:
+            from wdrmpc.errors import SolverInputError
+
+            raise SolverInputError(
+                f"{self.name} cannot be handed to HiGHS: " + "; ".join(bad) + ". The numbers "
+                "of the model it was built from are broken: on a three-phase feeder a "
+                "grid.load_scale beyond the linear model's operating point does this "
+                "(`wdrmpc check` names it); if no setting explains it, this is a bug in "
+                "wdrmpc: please report it with the command")
