@@ -301,3 +301,36 @@ def test_a_confidence_without_the_confident_guarantee_is_named(tmp_path) -> None
                                    "--no-check", "--out", str(tmp_path / "o")])
     assert res.exit_code == 0, res.output
     assert "--confidence 0.8 is the confident guarantee's" in res.output
+
+
+def test_run_and_check_take_an_opendss_feeder_as_it_is(tmp_path) -> None:
+    """``wdrmpc check dss:PATH`` and ``wdrmpc run dss:PATH``: the feeder alone, no TOML
+    (issue #35, item 6). IEEE 13's own day breaks the default 1.05 p.u. at the regulated
+    bus rg60 (1.056): the check names it (exit 1), the run falls back there (exit 1)."""
+    import importlib.util
+    from pathlib import Path
+
+    from feeder_files import require_feeders
+
+    require_feeders()
+    spec = importlib.util.find_spec("distopf")
+    assert spec is not None
+    assert spec.origin is not None
+    master = Path(spec.origin).parent / "cases" / "dss" / "ieee13_dss" / "IEEE13Nodeckt.dss"
+    short = ["--periods", "2", "--horizon", "4"]
+    res = runner.invoke(app, ["check", f"dss:{master}", *short])
+    assert res.exit_code == 1, res.output
+    assert "voltage upper: at phase a of bus rg60" in res.output
+    assert "capacity on the configured DGs" not in res.output  # it has none
+    out = tmp_path / "run"
+    res = runner.invoke(app, ["run", f"dss:{master}", *short, "--tests", "100", "--rounds",
+                              "1", "--no-ac", "--out", str(out)])
+    assert res.exit_code == 1, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["case"] == f"dss:{master.resolve()}"
+    assert summary["config"]["name"] == "IEEE13Nodeckt"
+    assert summary["config"]["grid"]["substation_in_decision_rule"] is True
+    assert summary["reliability"]["voltage"] < 1.0
+    res = runner.invoke(app, ["check", f"dss:{tmp_path / 'nowhere.dss'}"])
+    assert res.exit_code == 2
+    assert "no such OpenDSS file" in res.output

@@ -431,7 +431,9 @@ def check(
         ok_dg = lambda d: prob.feasible(prob.variant(dg_extra_mw=d))  # noqa: E731
         total_load = float(np.sum(prob.network.p_load)) * max(scale, 1.0) ** 2
         big = max(1.0, 2.0 * total_load)  # more than the whole feeder's peak load
-        report["dg_missing_mw"] = _bisect(ok_dg, big, 0.0) if ok_dg(big) else float("inf")
+        if cfg.generators:  # no DG configured: no capacity to add (None: not searched)
+            report["dg_missing_mw"] = (_bisect(ok_dg, big, 0.0) if ok_dg(big)
+                                       else float("inf"))
         margin = cfg.grid.voltage_margin_pu
         if margin > 0 and prob.feasible(prob.variant(margin=0.0)):
             report["max_voltage_margin_pu"] = _bisect(

@@ -130,7 +130,8 @@ def dump_config(config: ScenarioConfig, path: str | os.PathLike[str]) -> None:
 
 
 def load_config(config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus") -> ScenarioConfig:
-    """Load a scenario from a built-in name (``paper-38bus``, ``paper-94bus``) or a TOML path."""
+    """Load a scenario from a built-in name (``paper-38bus``, ``paper-94bus``), a TOML path,
+    or ``"dss:<path>"``: an OpenDSS feeder of one's own as it is (:func:`feeder_config`)."""
     if isinstance(config, ScenarioConfig):
         return config
     if not isinstance(config, (str, os.PathLike)):
@@ -139,6 +140,8 @@ def load_config(config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus")
             f"({', '.join(BUILTIN_CONFIGS)}), a TOML path or a ScenarioConfig"
         )
     text_name = str(config)
+    if text_name.startswith(DSS_CASE):
+        return feeder_config(text_name[len(DSS_CASE):])
     if text_name in BUILTIN_CONFIGS:
         text = (
             resources.files("wdrmpc.config").joinpath("builtin", f"{text_name}.toml")
@@ -172,6 +175,27 @@ def load_config(config: str | os.PathLike[str] | ScenarioConfig = "paper-38bus")
         return config_from_dict(data)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+
+
+#: ``load_config("dss:<path>")``: a feeder's OpenDSS file, the scenario of the feeder alone
+DSS_CASE = "dss:"
+
+
+def feeder_config(path: str | os.PathLike[str]) -> ScenarioConfig:
+    """The scenario of an OpenDSS feeder with no devices of one's own: its loads (and its
+    own PV systems, generators, capacitors and regulators as OpenDSS solves them) under
+    the default limits (0.95-1.05 p.u.), the substation absorbing the whole forecast
+    error (no DG to share it: ``grid.substation_in_decision_rule = true``). ``wdrmpc check
+    dss:<path>`` says whether the feeder's own day fits the limits; a TOML with ``case =
+    "dss:<path>"`` adds DGs, PV units and stations (docs/tutorial.md, Part 3)."""
+    file = Path(path)
+    if not str(path) or not file.is_file():
+        raise ConfigError(
+            f"config 'dss:{path}': no such OpenDSS file; give the path of the feeder's "
+            "master .dss file (the one that compiles the circuit), e.g. "
+            "dss:feeders/Master.dss")
+    return config_from_dict({"name": file.stem, "case": DSS_CASE + str(file.resolve()),
+                             "grid": {"substation_in_decision_rule": True}})
 
 
 #: File keys of a TOML resolved against the TOML's folder: the network and the data files.
