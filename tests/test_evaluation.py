@@ -108,9 +108,9 @@ def test_interval_covers_the_rate_of_the_pv_day_distribution(result) -> None:
     the tests resample. Replace them by days that are "bad" (every PV unit 2 MW above
     its forecast: the voltage limit is violated) with probability 0.3 and harmless
     otherwise (zero error: no violation), drawn afresh each replication: the true rate
-    is 0.7, and the reported interval must cover it in about 95 % of replications. An
-    interval sized by the number of resampled tests (800) instead of the number of days
-    (62) would cover it in about 40 %.
+    is 0.7, and the reported Wilson interval must cover it in about 95 % of replications.
+    An interval sized by the number of resampled tests (800) instead of the number of
+    days (62) would cover it in about 40 %.
     """
     import dataclasses
 
@@ -129,9 +129,14 @@ def test_interval_covers_the_rate_of_the_pv_day_distribution(result) -> None:
         days = np.where(bad[:, None, None], 2.0, 0.0) * np.ones((n_days, h, r))
         rel = evaluate(loop, dataclasses.replace(data, pv_errors_test=days), tests=400,
                        rounds=2, rng=rng)
-        covered += abs(rel.rates["voltage"] - (1 - p_bad)) <= rel.ci95["voltage"]
-        assert rel.ci95["joint"] >= rel.ci95["voltage"]
-    # the Wald interval at n = 62, p = 0.7 covers about 94 %; 200 replications: +-3.4 %
+        lo, hi = rel.interval95["voltage"]
+        covered += lo <= 1 - p_bad <= hi
+        # the days are the independent draws, of the joint rate too: 800 pairs over 62 days
+        # are worth floor(800 * 62 / 861) = 57 draws
+        assert rel.interval_draws["voltage"] == rel.interval_draws["joint"] == 57
+        assert rel.ci95["voltage"] == pytest.approx(max(rel.rates["voltage"] - lo,
+                                                        hi - rel.rates["voltage"]))
+    # the Wilson interval at n = 57, p = 0.7 covers about 95 %; 200 replications: +-3.4 %
     assert covered / reps >= 0.85
 
 
@@ -409,3 +414,75 @@ def test_a_curtailment_beyond_production_is_a_curtailment_violation() -> None:
     want = np.maximum(curtailed + alpha_c * s, 0.0).max()
     assert plain["curtailment"][1] >= want - 1e-9  # the curtailment family, not the DGs'
     assert fast["curtailment"][1] == pytest.approx(plain["curtailment"][1], abs=1e-9)
+
+
+def test_wilson_interval_at_the_ends_and_against_its_formula() -> None:
+    """Wilson's score interval: one day at a rate of 1 gives [0.2065, 1], not +/- 0; it
+    is the set of p whose score statistic |rate - p| / sqrt(p (1 - p) / n) <= z."""
+    from wdrmpc.evaluation import wilson
+
+    assert wilson(1.0, 1) == (pytest.approx(0.20655, abs=1e-5), 1.0)
+    assert wilson(0.0, 10) == (0.0, pytest.approx(0.27753, abs=1e-5))
+    assert wilson(0.5, 0) == (0.0, 1.0)
+    z = 1.959963984540054
+    for rate, n in ((0.7, 57), (0.95, 30), (0.999, 5000), (0.1, 19)):
+        lo, hi = wilson(rate, n)
+        assert lo < rate < hi
+        for end in (lo, hi):  # each end is a root of the score equation
+            assert abs(rate - end) == pytest.approx(z * np.sqrt(end * (1 - end) / n),
+                                                    rel=1e-9)
+
+
+def test_day_draws_bound_the_variance_of_resampled_pairs() -> None:
+    """The draws a rate of N pairs over D resampled days is worth: the variance of the
+    share over the draw of the days and pairs, at days that hold or fail whole (the worst
+    case), is r (1 - r) / (N D / (N + D - 1)), measured."""
+    from wdrmpc.evaluation._reliability import _day_draws
+
+    assert _day_draws(800, 62) == 57
+    assert _day_draws(5000, 1) == 1
+    assert _day_draws(1, 62) == 1
+    assert _day_draws(250_000, 62) == 61
+    rng = np.random.default_rng(3)
+    r, n_pairs, n_days, reps = 0.7, 40, 10, 40_000
+    good = rng.random((reps, n_days)) < r  # each day holds (all its pairs) or fails
+    pick = rng.integers(0, n_days, size=(reps, n_pairs))
+    share = np.take_along_axis(good, pick, axis=1).mean(axis=1)
+    exact = r * (1 - r) * (n_pairs + n_days - 1) / (n_pairs * n_days)
+    assert share.var() == pytest.approx(exact, rel=0.03)
+    assert share.var() > r * (1 - r) / n_days  # more than D draws' worth: not min(N, D)
+
+
+def test_few_test_days_warn_with_what_the_history_holds(result) -> None:
+    """Fewer than 20 test days: one warning naming the count and a training-day count the
+    PV history can hold; the interval of one day is Wilson's [0.21, 1] at a rate of 1."""
+    import dataclasses
+
+    from wdrmpc.evaluation import FewTestDaysWarning, evaluate
+
+    loop, data = result.loop, result.data
+    n_train = np.asarray(data.pv_errors_train).shape[0]
+    few = dataclasses.replace(data, pv_errors_test=np.zeros_like(data.pv_errors_test[:3]))
+    with pytest.warns(FewTestDaysWarning) as seen:
+        rel = evaluate(loop, few, tests=200, rounds=1, rng=np.random.default_rng(0))
+    assert len(seen) == 1
+    text = str(seen[0].message)
+    assert "stands on 3 held-out PV test days (fewer than 20)" in text
+    most = n_train + 3 - 20
+    assert (f"at most {most} training days (risk.static_samples, now {n_train}; the PV "
+            f"history holds {n_train + 3} days)") in text
+    assert rel.warning == text
+    assert rel.as_dict()["warning"] == text
+    one = dataclasses.replace(data, pv_errors_test=np.zeros_like(data.pv_errors_test[:1]))
+    with pytest.warns(FewTestDaysWarning, match="1 held-out PV test day "):
+        rel = evaluate(loop, one, tests=200, rounds=2, rng=np.random.default_rng(0))
+    assert rel.rates["joint"] == 1.0  # no PV error: the plan holds
+    assert rel.interval95["joint"] == (pytest.approx(0.20655, abs=1e-5), 1.0)
+    assert rel.interval_draws["joint"] == 1
+    assert rel.ci95["joint"] > 0.2
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FewTestDaysWarning)  # enough days: no warning
+        assert evaluate(loop, data, tests=50, rounds=1,
+                        rng=np.random.default_rng(0)).warning is None

@@ -85,7 +85,11 @@ def test_the_markers_parse() -> None:
     commands = [c for body in runs for c, _ in _commands(body)]
     assert "wdrmpc check my-feeder.toml" in commands
     assert "wdrmpc check my-grid.toml" in commands
-    assert sum(c.startswith("wdrmpc run ") for c in commands) == 3
+    # part 3: the built-in three-phase feeder, and an OpenDSS file alone and with devices
+    assert "wdrmpc check ieee13" in commands
+    assert "wdrmpc check dss:my-feeder3.dss" in commands
+    assert "wdrmpc check my-feeder3.toml" in commands
+    assert sum(c.startswith("wdrmpc run ") for c in commands) == 5
     for what, _ in steps:
         if what.startswith("run"):
             assert re.fullmatch(r"run, exit code \d+", what), what
@@ -94,7 +98,9 @@ def test_the_markers_parse() -> None:
     for claim in ("INFEASIBLE in 11 of 12 periods", "feasible in every period.",
                   "│ reliability target                          │      joint │",
                   "│ AC: voltage reliability (1000 realisations) │     0.0000 │",
-                  "│ AC: voltage reliability (1000 realisations) │     1.0000 │"):
+                  "│ AC: voltage reliability (1000 realisations) │     1.0000 │",
+                  "│ reliability joint, 95 % interval (Wilson)   │ [0.9398, 1.0000] │",
+                  "│ reliability voltage_unbalance               │           0.9215 │"):
         assert claim in text, claim
 
 
@@ -139,3 +145,4 @@ def test_tutorial_runs_as_written(tmp_path: Path) -> None:
     assert ran >= 8
     assert (tmp_path / "results" / "my-feeder" / "summary.json").is_file()
     assert (tmp_path / "results" / "my-grid" / "summary.json").is_file()
+    assert (tmp_path / "results" / "my-feeder3" / "summary.json").is_file()

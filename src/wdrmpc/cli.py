@@ -424,10 +424,18 @@ def _summary_table(s: RunSummary) -> Any:
         value = getattr(rel, key)
         if value is not None:  # a family the grid has (voltage_unbalance: three phases)
             table.add_row(f"reliability {key}", f"{value:.4f}")
-    table.add_row("reliability joint, 95 % interval", f"+/- {rel.ci95['joint']:.4f}")
-    table.add_row("tests x rounds", f"{s.n_tests} x {rel.n_rounds}")
+    interval = (rel.interval95 or {}).get("joint")
+    if interval is not None:  # Wilson's, over the independent draws (the test days)
+        table.add_row("reliability joint, 95 % interval (Wilson)",
+                      f"[{interval[0]:.4f}, {interval[1]:.4f}]")
+        draws = (rel.interval_draws or {}).get("joint")
+        if draws is not None:  # the test days, as independent draws (docs/user-guide.md)
+            table.add_row("independent draws of the interval", str(draws))
+    else:  # a summary from before the Wilson interval
+        table.add_row("reliability joint, 95 % interval", f"+/- {rel.ci95['joint']:.4f}")
     if rel.n_test_days:  # the PV errors of every test are one of these days
-        table.add_row("held-out PV days", str(rel.n_test_days))
+        table.add_row("held-out PV test days", str(rel.n_test_days))
+    table.add_row("(day, EV sequence) pairs: tests x rounds", f"{s.n_tests} x {rel.n_rounds}")
     ac = s.ac
     if ac is not None and ac.failed:
         table.add_row("AC check", "failed (summary.json: ac.error)")

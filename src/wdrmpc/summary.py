@@ -274,7 +274,8 @@ class ReliabilitySection(_Section):
     thermal: IfSet[float] = None
     #: the realised substation import within its limits (part of ``joint`` when finite)
     substation: float
-    #: half-width of the 95 % interval of each rate
+    #: half-width of the 95 % interval of each rate: the larger side of ``interval95``
+    #: (a Wald half-width in files without ``interval95``)
     ci95: Mapping[str, float]
     #: the largest violation seen per family, in the family's unit
     max_violation: Mapping[str, float]
@@ -283,6 +284,16 @@ class ReliabilitySection(_Section):
     #: the held-out PV days the tests resample (the PV families' independent draws);
     #: absent in files from before it
     n_test_days: IfSet[int] = None
+    #: the (test day, EV sequence) pairs judged, ``n_tests x n_rounds``; absent before it
+    n_pairs: IfSet[int] = None
+    #: per family and ``joint``: the 95 % Wilson interval ``[low, high]`` of the rate over
+    #: the independent draws ``interval_draws`` counts; absent in files from before it
+    interval95: IfSet[Mapping[str, Sequence[float]]] = None
+    #: per family and ``joint``: the independent draws its interval counts (test days for
+    #: the joint and the PV families, pairs for the others); absent before it
+    interval_draws: IfSet[Mapping[str, int]] = None
+    #: fewer than 20 test days: the warning the run gave (the interval is wide)
+    warning: IfSet[str] = None
     #: per family and ``joint``: share of realisations violating it in each applied slot
     violated_per_slot: IfSet[Mapping[str, Sequence[float]]] = None
     #: per device family: each element and the share of realisations violating it

@@ -228,7 +228,7 @@ def run_plan(
     """
     from wdrmpc.data import Scenario as _Scenario
     from wdrmpc.data import day_scenario
-    from wdrmpc.evaluation import realised_day
+    from wdrmpc.evaluation import FewTestDaysWarning, realised_day
     from wdrmpc.joint import RollingRiskControl
     from wdrmpc.runner import run
 
@@ -261,6 +261,8 @@ def run_plan(
             theta = _first_theta(day, cfg, settings)
         with warnings.catch_warnings(record=True) as seen:
             warnings.simplefilter("always")
+            # the day's run is judged on the day itself (one test day), as a backtest means
+            warnings.simplefilter("ignore", FewTestDaysWarning)
             result = run(day, ac_scenarios=0, knob=theta if rolling else None)
         # the day's own PV against the forecast the deployed plan was made on (a confident
         # plan is planned on its fit days: another forecast than the window's)

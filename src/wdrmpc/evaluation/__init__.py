@@ -7,7 +7,9 @@ from wdrmpc.evaluation._ac import ACValidation, ac_validate, reactive_injections
 from wdrmpc.evaluation._day import DayOutcome, realised_day
 from wdrmpc.evaluation._fast import fast_violations
 from wdrmpc.evaluation._reliability import (
+    FEW_TEST_DAYS,
     ElementShare,
+    FewTestDaysWarning,
     Realisations,
     Reliability,
     clean_pairs,
@@ -16,12 +18,15 @@ from wdrmpc.evaluation._reliability import (
     joint_failures,
     realise,
     violations,
+    wilson,
 )
 
 __all__ = [
+    "FEW_TEST_DAYS",
     "ACValidation",
     "DayOutcome",
     "ElementShare",
+    "FewTestDaysWarning",
     "Realisations",
     "Reliability",
     "ac_validate",
@@ -34,4 +39,5 @@ __all__ = [
     "realise",
     "realised_day",
     "violations",
+    "wilson",
 ]

@@ -15,6 +15,7 @@ realised quantity is an affine function of ``(w, xi)``:
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -29,7 +30,9 @@ if TYPE_CHECKING:
     from wdrmpc.simulation import ClosedLoop
 
 __all__ = [
+    "FEW_TEST_DAYS",
     "ElementShare",
+    "FewTestDaysWarning",
     "Realisations",
     "Reliability",
     "clean_pairs",
@@ -38,7 +41,34 @@ __all__ = [
     "joint_failures",
     "realise",
     "violations",
+    "wilson",
 ]
+
+#: A run whose reliability stands on fewer held-out PV days warns (:class:`FewTestDaysWarning`):
+#: its interval is wide (at 19 days and a rate of 1, Wilson's lower end is 0.83)
+FEW_TEST_DAYS = 20
+_Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
+
+
+class FewTestDaysWarning(UserWarning):
+    """The out-of-sample reliability stands on fewer than :data:`FEW_TEST_DAYS` held-out
+    PV days (a backtest's day, judged on itself, expects it)."""
+
+
+def wilson(rate: float, n: int, z: float = _Z95) -> tuple[float, float]:
+    """Wilson's score interval ``(low, high)`` for a share ``rate`` of ``n`` independent
+    draws (Wilson 1927; Brown, Cai and DasGupta 2001 recommend it over Wald's, which
+    reads ``+/- 0`` at a rate of 0 or 1). ``n = 0``: ``(0, 1)``."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = min(max(float(rate), 0.0), 1.0)
+    z2 = z * z / n
+    center = (p + z2 / 2.0) / (1.0 + z2)
+    half = z / (1.0 + z2) * float(np.sqrt(p * (1.0 - p) / n + z2 / (4.0 * n)))
+    # at a share of 0 or 1 that end is the share itself (exactly, not to rounding)
+    lo = 0.0 if p == 0.0 else max(center - half, 0.0)
+    hi = 1.0 if p == 1.0 else min(center + half, 1.0)
+    return float(lo), float(hi)
 
 @dataclass(frozen=True, eq=False)
 class Realisations:
@@ -70,10 +100,12 @@ class ElementShare:
 class Reliability:
     """Joint and per-constraint-family reliability (share of tests with no violation).
 
-    ``rates`` maps ``joint`` and each family to the mean over rounds; ``ci95`` to the
-    half-width of a 95 % interval (binomial with the effective sample size, see
-    :func:`evaluate`); ``max_violation`` to the largest violation seen (in each family's
-    unit, :data:`wdrmpc.families.REGISTRY`). ``joint`` counts the families of
+    ``rates`` maps ``joint`` and each family to the mean over rounds; ``interval95`` to its
+    95 % Wilson interval over the independent draws it stands on (``interval_draws``: the
+    held-out PV days for the joint and the families of the PV errors, the realisations
+    for the others; see :func:`evaluate`); ``ci95`` to the interval's larger side (``rate
+    +/- ci95`` covers it); ``max_violation`` to the largest violation seen (in each
+    family's unit, :data:`wdrmpc.families.REGISTRY`). ``joint`` counts the families of
     :func:`wdrmpc.families.counted` (the substation only where one of its limits is
     finite).
     """
@@ -94,6 +126,17 @@ class Reliability:
     #: realisations in which each element (a station, a branch, a
     #: DG, a PV unit's curtailment, the substation) is violated in some slot
     per_element: dict[str, tuple[ElementShare, ...]] | None = None
+    #: per family and ``joint``: the 95 % Wilson interval ``(low, high)`` of its rate
+    interval95: dict[str, tuple[float, float]] | None = None
+    #: per family and ``joint``: the independent draws its interval counts
+    interval_draws: dict[str, int] | None = None
+    #: the few-test-days warning (:data:`FEW_TEST_DAYS`), None where there were enough
+    warning: str | None = None
+
+    @property
+    def n_pairs(self) -> int:
+        """The (test day, EV disturbance sequence) pairs judged: tests x rounds."""
+        return self.n_tests * self.n_rounds
 
     def as_dict(self) -> dict[str, object]:
         """Plain-data form for ``summary.json``."""
@@ -104,7 +147,15 @@ class Reliability:
             "n_tests": self.n_tests,
             "n_rounds": self.n_rounds,
             "n_test_days": self.n_test_days,
+            "n_pairs": self.n_pairs,
         }
+        if self.interval95 is not None:
+            out["interval95"] = {k: [float(lo), float(hi)]
+                                 for k, (lo, hi) in self.interval95.items()}
+        if self.interval_draws is not None:
+            out["interval_draws"] = {k: int(v) for k, v in self.interval_draws.items()}
+        if self.warning is not None:
+            out["warning"] = self.warning
         if self.per_slot is not None:
             out["violated_per_slot"] = {k: [float(x) for x in v]
                                         for k, v in self.per_slot.items()}
@@ -234,12 +285,27 @@ def evaluate(
     """Out-of-sample reliability in ``rounds`` x ``tests`` realisations (default 50 x 5000,
     as the paper).
 
-    The confidence interval is honest about the PV test set: the generator and voltage
-    families (and so the joint rate) depend on the PV errors only through the held-out
-    test days, which are resampled with replacement, so their binomial interval uses
-    ``n_eff = min(tests, number of test days)`` instead of ``tests``, and the joint
-    interval is at least as wide as theirs. With several rounds
-    the interval across rounds is reported when it is wider.
+    Each realisation pairs a fresh EV disturbance sequence from the true generator with
+    one of the held-out PV test days, drawn with replacement; the rate is the share of
+    pairs with no violation. The pairs are not independent draws: pairs that share a day
+    share its PV errors. The interval therefore counts the unit that is independent. For
+    the joint rate and the families of the PV errors (:attr:`~wdrmpc.families.Family.
+    reads_pv_days`) that is the day. Given the ``D`` test days, each of the ``N`` pairs
+    fails independently with the days' mean rate ``rbar`` (a day drawn at random, then its
+    failure), so the rate's variance over the draw of the days and of the pairs is
+    ``Var(r_d) (1 - 1/N) / D + r (1 - r) / N`` (``r_d`` the rate on day ``d``, ``r`` its
+    mean), at most ``r (1 - r) / n`` with ``n = N D / (N + D - 1)`` (``Var(r_d) <= r (1 -
+    r)``, reached by days that hold or fail whole): a share of ``n`` independent draws,
+    ``n <= min(D, N)``. So the 95 % interval is Wilson's for ``n`` (rounded down) draws: at
+    one day and a rate of 1, ``[0.21, 1]``, never ``+/- 0``. A family of the EV
+    disturbances alone (SoC,
+    charging power) has ``N`` independent pairs. With several rounds the interval widens
+    to the rounds' own spread (``1.96`` standard errors of their mean) where that is wider.
+    The intervals assume the test days independent draws of the days the plan meets.
+
+    Fewer than :data:`FEW_TEST_DAYS` test days warn (:class:`FewTestDaysWarning`),
+    naming the settings that give more within the PV history the data hold (its days are
+    the training days plus the test days).
     """
     in_joint = counted_names(loop.spec)
     # the PV errors of a test are one of the held-out days: fold and group once, on them
@@ -279,21 +345,53 @@ def evaluate(
     rates = {k: float(v.mean()) for k, v in arrays.items()}
     n_days = int(np.asarray(data.pv_errors_test).shape[0])
     n_total = tests * rounds
-    n_eff = {"joint": n_total}
-    for f in fams:  # a family of the PV errors has as many independent draws as test days
-        n_eff[f.name] = min(n_total, n_days) if f.reads_pv_days else n_total
-    ci = {k: float(1.96 * np.sqrt(max(r * (1 - r), 0.0) / n_eff[k])) for k, r in rates.items()}
-    # joint fails where any family it counts fails: at least as wide as each of theirs
-    ci["joint"] = max([ci["joint"], *(ci[f.name] for f in counted(loop.spec)
-                                      if f.reads_pv_days)])
-    if rounds > 1:
-        for k, v in arrays.items():
-            ci[k] = max(ci[k], float(1.96 * v.std(ddof=1) / np.sqrt(rounds)))
+    pv_days = {f.name for f in fams if f.reads_pv_days}
+    by_day = _day_draws(n_total, n_days)
+    draws = {f.name: by_day if f.name in pv_days else n_total for f in fams}
+    # joint fails where any family it counts fails: it stands on the days where one of them
+    # reads the PV errors
+    draws["joint"] = by_day if pv_days & set(in_joint) else n_total
+    interval: dict[str, tuple[float, float]] = {}
+    for k, r in rates.items():
+        lo, hi = wilson(r, draws[k])
+        if rounds > 1:  # the rounds' own spread where it is wider
+            spread = float(_Z95 * arrays[k].std(ddof=1) / np.sqrt(rounds))
+            lo, hi = max(min(lo, r - spread), 0.0), min(max(hi, r + spread), 1.0)
+        interval[k] = (lo, hi)
+    ci = {k: max(rates[k] - lo, hi - rates[k]) for k, (lo, hi) in interval.items()}
+    warning = _few_days_warning(data, n_days)
+    if warning is not None:
+        warnings.warn(warning, FewTestDaysWarning, stacklevel=2)
     return Reliability(rates=rates, ci95=ci, per_round=arrays, max_violation=worst,
                        n_tests=tests, n_rounds=rounds, n_test_days=n_days,
+                       interval95=interval, interval_draws=draws, warning=warning,
                        per_slot={k: v / n_total for k, v in per_slot.items()},
                        per_element={f.name: _element_shares(loop, f, per_element[f.name],
                                                             n_total) for f in devices})
+
+
+def _day_draws(n_pairs: int, n_days: int) -> int:
+    """The independent draws a rate of ``n_pairs`` pairs over ``n_days`` resampled days is
+    worth at most: ``floor(N D / (N + D - 1))`` (:func:`evaluate`), ``<= min(N, D)``."""
+    if n_pairs <= 0 or n_days <= 0:
+        return 0
+    return int(n_pairs * n_days // (n_pairs + n_days - 1))
+
+
+def _few_days_warning(data: ScenarioData, n_days: int) -> str | None:
+    """The warning of a reliability on fewer than :data:`FEW_TEST_DAYS` test days, with
+    the settings that raise the count within the PV history the data hold (None: enough)."""
+    if n_days >= FEW_TEST_DAYS:
+        return None
+    n_train = int(np.asarray(data.pv_errors_train).shape[0])
+    history = n_train + n_days
+    most = history - FEW_TEST_DAYS  # training days that leave FEW_TEST_DAYS for test
+    fix = ("more months of PV history (data.pv_months, --pv-months)" if most < 1 else
+           f"at most {most} training days (risk.static_samples, now {n_train}; the PV "
+           f"history holds {history} days), or more months of PV history (data.pv_months)")
+    return (f"the out-of-sample reliability stands on {n_days} held-out PV test "
+            f"day{'s' if n_days != 1 else ''} (fewer than {FEW_TEST_DAYS}): its 95 % interval "
+            f"is wide (summary.json: reliability.interval95); {fix} give more")
 
 
 def _element_shares(loop: ClosedLoop, fam: Family, counts: np.ndarray, n: int
