@@ -183,6 +183,20 @@ def test_rounds_ev_model_and_the_table(tmp_path) -> None:
     assert summary["config"]["risk"]["epsilon"] == 0.002
     for row in ("formulation", "projected", "beta", "0.9", "epsilon (MW, l1)", "0.002"):
         assert row in res.output
+    # the interval counts the test days: 50 x 2 pairs over 62 days are worth 38 draws
+    rel = summary["reliability"]
+    assert rel["n_test_days"] == 62
+    assert rel["n_pairs"] == 100
+    assert rel["interval_draws"]["joint"] == 100 * 62 // (100 + 62 - 1) == 38
+    assert rel["interval_draws"]["soc"] == 100  # the EV sequences alone: every pair
+    lo, hi = rel["interval95"]["joint"]
+    assert lo <= rel["joint"] <= hi
+    assert hi - lo > 0.05  # 38 draws: never +/- 0
+    flat = " ".join(res.output.split())
+    assert f"reliability joint, 95 % interval (Wilson) │ [{lo:.4f}, {hi:.4f}]" in flat
+    assert "independent draws of the interval │ 38" in flat
+    assert "held-out PV test days │ 62" in flat
+    assert "(day, EV sequence) pairs: tests x rounds │ 50 x 2" in flat
 
 
 # --------------------------------------------------------------- soft fallback

@@ -1,9 +1,10 @@
 """The results the README and the docs state, pinned (issue 17, item 1).
 
 Each reliability is checked against its documented value with the run's own 95 %
-interval as the tolerance: the interval comes from the sampling error (binomial with the
-effective sample size: the 62 held-out PV days for the PV-driven families, see
-:func:`wdrmpc.evaluation.evaluate`), not from the value seen, so a change that moves a
+interval as the tolerance (``ci95``, the larger side of the Wilson interval): the interval
+comes from the sampling error (the independent draws: about the 62 held-out PV days for
+the PV-driven families and the joint, see :func:`wdrmpc.evaluation.evaluate`), not from
+the value seen, so a change that moves a
 result by more than its sampling error fails here. Costs are deterministic for a seed
 and are pinned to the digits the docs print. When a documented result changes on purpose,
 the doc and this file change in the same commit.

@@ -96,9 +96,9 @@ def test_the_markers_parse() -> None:
     # the page's key claims are in the documented output, so the slow test checks them
     text = TUTORIAL.read_text()
     for claim in ("INFEASIBLE in 11 of 12 periods", "feasible in every period.",
-                  "│ reliability target                          │      joint │",
-                  "│ AC: voltage reliability (1000 realisations) │     0.0000 │",
-                  "│ AC: voltage reliability (1000 realisations) │     1.0000 │",
+                  "│ reliability target                          │            joint │",
+                  "│ AC: voltage reliability (1000 realisations) │           0.0000 │",
+                  "│ AC: voltage reliability (1000 realisations) │           1.0000 │",
                   "│ reliability joint, 95 % interval (Wilson)   │ [0.9398, 1.0000] │",
                   "│ reliability voltage_unbalance               │           0.9215 │"):
         assert claim in text, claim

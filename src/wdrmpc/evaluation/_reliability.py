@@ -23,7 +23,7 @@ import numpy as np
 
 from wdrmpc.evaluation._fast import fast_violations, fold_days, fold_violations, voltage_groups
 from wdrmpc.evaluation._state import device_limits, slot_state
-from wdrmpc.families import TOL, Family, box_violation, counted, counted_names, present
+from wdrmpc.families import TOL, Family, box_violation, counted_names, present
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
