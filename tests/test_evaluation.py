@@ -469,10 +469,18 @@ def test_few_test_days_warn_with_what_the_history_holds(result) -> None:
     text = str(seen[0].message)
     assert "stands on 3 held-out PV test days (fewer than 20)" in text
     most = n_train + 3 - 20
-    assert (f"at most {most} training days (risk.static_samples, now {n_train}; the PV "
-            f"history holds {n_train + 3} days)") in text
+    assert (f"at most {most} training days (risk.static_samples, --static-samples; now "
+            f"{n_train}, the PV history holds {n_train + 3} days)") in text
     assert rel.warning == text
     assert rel.as_dict()["warning"] == text
+    # a history too short for 20 test days at any training count: only more months help
+    short = dataclasses.replace(few, pv_errors_train=data.pv_errors_train[:5])
+    with pytest.warns(FewTestDaysWarning) as seen:
+        evaluate(loop, short, tests=50, rounds=1, rng=np.random.default_rng(0))
+    text = str(seen[0].message)
+    assert text.endswith("more months of PV history (data.pv_months, --pv-months; it holds "
+                         "8 days) give more")
+    assert "training days" not in text
     one = dataclasses.replace(data, pv_errors_test=np.zeros_like(data.pv_errors_test[:1]))
     with pytest.warns(FewTestDaysWarning, match="1 held-out PV test day "):
         rel = evaluate(loop, one, tests=200, rounds=2, rng=np.random.default_rng(0))

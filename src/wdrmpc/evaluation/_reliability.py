@@ -386,9 +386,11 @@ def _few_days_warning(data: ScenarioData, n_days: int) -> str | None:
     n_train = int(np.asarray(data.pv_errors_train).shape[0])
     history = n_train + n_days
     most = history - FEW_TEST_DAYS  # training days that leave FEW_TEST_DAYS for test
-    fix = ("more months of PV history (data.pv_months, --pv-months)" if most < 1 else
-           f"at most {most} training days (risk.static_samples, now {n_train}; the PV "
-           f"history holds {history} days), or more months of PV history (data.pv_months)")
+    fix = (f"more months of PV history (data.pv_months, --pv-months; it holds {history} "
+           "days)" if most < 1 else
+           f"at most {most} training days (risk.static_samples, --static-samples; now "
+           f"{n_train}, the PV history holds {history} days), or more months of PV history "
+           "(data.pv_months, --pv-months)")
     return (f"the out-of-sample reliability stands on {n_days} held-out PV test "
             f"day{'s' if n_days != 1 else ''} (fewer than {FEW_TEST_DAYS}): its 95 % interval "
             f"is wide (summary.json: reliability.interval95); {fix} give more")
