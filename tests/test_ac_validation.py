@@ -47,6 +47,7 @@ def _uniform_data(radius: float, tl: int) -> SimpleNamespace:
             sample=lambda rng, n: rng.uniform(-radius, radius, size=(n, tl, 1))),
         sample_pv_errors_test=lambda rng, n: np.zeros((n, tl, 1)),
         pv_errors_test=np.zeros((1, tl, 1)),
+        pv_errors_train=np.zeros((30, tl, 1)),
     )
 
 
@@ -54,13 +55,25 @@ def test_reliability_one_step_uniform_matches_analytic() -> None:
     # z(1) = 0.9, cap 1, w ~ U(-0.2, 0.2): P(violation) = P(w > 0.1) = 0.25
     loop = _toy_loop([0.5, 0.9], a_cl=0.0)
     n = 200_000
-    rel = evaluate(loop, _uniform_data(0.2, 1), tests=n, rounds=1, rng=np.random.default_rng(3))
+    from wdrmpc.evaluation import FewTestDaysWarning
+
+    with pytest.warns(FewTestDaysWarning, match="1 held-out PV test day "):
+        rel = evaluate(loop, _uniform_data(0.2, 1), tests=n, rounds=1,
+                       rng=np.random.default_rng(3))
     sigma = np.sqrt(0.25 * 0.75 / n)
     assert abs(rel.rates["soc"] - 0.75) < 5 * sigma
     assert rel.rates["joint"] == rel.rates["soc"]
     assert rel.rates["voltage"] == 1.0
     assert rel.rates["charging_power"] == 1.0
-    assert rel.ci95["joint"] == pytest.approx(1.96 * sigma, rel=0.05)
+    # the SoC family reads the fresh disturbances alone: n independent draws, whose Wilson
+    # interval is Wald's at this n
+    assert rel.interval_draws["soc"] == n
+    assert rel.ci95["soc"] == pytest.approx(1.96 * sigma, rel=0.05)
+    # the joint counts the PV families too, which stand on the one test day: not +/- 0
+    # (the PV families' rate 1 on one day read +/- 0 under Wald)
+    assert rel.interval_draws["joint"] == rel.interval_draws["voltage"] == 1
+    assert rel.interval95["voltage"] == (pytest.approx(0.20655, abs=1e-5), 1.0)
+    assert rel.ci95["joint"] > 0.3
 
 
 def test_reliability_accumulated_error_triangular() -> None:
