@@ -211,3 +211,22 @@ def test_a_load_scale_beyond_the_model_is_a_named_error_in_check_and_run(tmp_pat
         result = CliRunner().invoke(app, command)
         assert result.exit_code == 2, result.output
         assert "internal error" not in result.output
+
+
+def test_a_search_stopped_by_the_models_limit_says_so() -> None:
+    from wdrmpc.preflight import CheckReport
+
+    def line(**kw) -> str:
+        report = CheckReport(config="x", feasible=True, periods=2, infeasible_periods=(),
+                             **kw)
+        return report.lines()[2]
+
+    assert line(max_load_scale=2.255, max_load_scale_capped=True, model_load_limit=2.26) == (
+        "largest feasible grid.load_scale: >= 2.25 (configured 1) (still feasible there; "
+        "the linear model has no operating point beyond load_scale 2.26, where the search "
+        "stops)")
+    assert line(max_load_scale=4.0, max_load_scale_capped=True, model_load_limit=9.0) == (
+        "largest feasible grid.load_scale: >= 4 (configured 1) (still feasible there, "
+        "where the search stops)")
+    assert line(max_load_scale=1.99, model_load_limit=2.26) == (
+        "largest feasible grid.load_scale: 1.99 (configured 1)")

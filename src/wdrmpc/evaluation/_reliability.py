@@ -296,12 +296,14 @@ def evaluate(
     ``Var(r_d) (1 - 1/N) / D + r (1 - r) / N`` (``r_d`` the rate on day ``d``, ``r`` its
     mean), at most ``r (1 - r) / n`` with ``n = N D / (N + D - 1)`` (``Var(r_d) <= r (1 -
     r)``, reached by days that hold or fail whole): a share of ``n`` independent draws,
-    ``n <= min(D, N)``. So the 95 % interval is Wilson's for ``n`` (rounded down) draws: at
-    one day and a rate of 1, ``[0.21, 1]``, never ``+/- 0``. A family of the EV
-    disturbances alone (SoC,
-    charging power) has ``N`` independent pairs. With several rounds the interval widens
-    to the rounds' own spread (``1.96`` standard errors of their mean) where that is wider.
-    The intervals assume the test days independent draws of the days the plan meets.
+    ``n <= min(D, N)``. So the 95 % interval is Wilson's score interval for ``n`` (rounded
+    down) draws, which treats the share as a binomial one of ``n``: an approximate 95 %
+    interval (its coverage is near 95 %, not guaranteed; Brown, Cai and DasGupta 2001), at
+    one day and a rate of 1 ``[0.21, 1]``, never ``+/- 0``. A family of the EV
+    disturbances alone (SoC, charging power) has ``N`` independent pairs. With several
+    rounds the interval widens to the rounds' own spread (``1.96`` standard errors of
+    their mean) where that is wider. The intervals assume the test days independent draws
+    of the days the plan meets.
 
     Fewer than :data:`FEW_TEST_DAYS` test days warn (:class:`FewTestDaysWarning`),
     naming the settings that give more within the PV history the data hold (its days are
