@@ -7,17 +7,16 @@ an error naming the key and the section, never silently ignored.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from wdrmpc.config._checks import _check, _finite, _int, _parse_choices
 from wdrmpc.config._choices import (
     PHASES,
     Allocation,
     EVModel,
     Formulation,
-    Guarantee,
     JointRows,
     Method,
     ProfileSource,
@@ -27,9 +26,9 @@ from wdrmpc.config._choices import (
     Target,
     TubeMode,
     VoltageRows,
-    _StrEnum,
 )
-from wdrmpc.errors import ConfigError, shown
+from wdrmpc.config._risk import RiskConfig
+from wdrmpc.errors import ConfigError
 
 __all__ = [
     "DataConfig",
@@ -44,24 +43,6 @@ __all__ = [
     "StationConfig",
     "TimeConfig",
 ]
-
-
-def _check(cond: bool, msg: str) -> None:
-    if not cond:
-        raise ConfigError(msg)
-
-
-def _parse_choices(obj: object, section: str, kinds: dict[str, type[_StrEnum]]) -> None:
-    """Each named field of a frozen ``obj`` as its enum member (a named ConfigError if it
-    is none of them); ``section`` prefixes the field names in the error."""
-    for name, kind in kinds.items():
-        where = f"{section}.{name}" if section else name
-        object.__setattr__(obj, name, kind.parse(getattr(obj, name), where))
-
-
-def _finite(value: float, name: str) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{name} = {shown(value)} must be a finite number")
 
 
 def _phase(device: Any, where: str) -> None:  # case-insensitive ("A" is "a"), kept lower
@@ -90,11 +71,6 @@ def _bus(item: Any, section: str) -> None:
         object.__setattr__(item, "bus", bus_key(value))
         return
     _int(value, f"{section}.bus", 0)
-
-
-def _int(value: Any, name: str, minimum: int) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise ConfigError(f"{name} = {shown(value)} must be an integer >= {minimum}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -315,93 +291,6 @@ class DegradationConfig:
         for name in ("b1", "b2", "i_c"):
             _finite(getattr(self, name), f"degradation.{name}")
         _check(self.b1 >= 0, "degradation.b1 must be >= 0")
-
-
-@dataclass(frozen=True, kw_only=True)
-class RiskConfig:
-    """Risk and sample settings.
-
-    ``target = "joint"``: ``beta`` is the probability that the whole closed-loop run has no
-    violation (docs/reliability.md); ``"individual"``: each uncertain row gets
-    ``1 - beta`` (the paper's reading). ``epsilon = "auto"`` chooses the radius from the
-    training days (joint target only).
-
-    Under the joint target, ``allocation = "conformal"`` (default) keeps every row at
-    ``1 - beta`` and calibrates one knob (the radius for ``"auto"``, else the per-row
-    level) on the closed loop's outcome on held-out training days; ``guarantee`` says
-    which promise: ``"marginal"`` (on average over the draw of the training days) or
-    ``"confident"`` (for at least ``confidence`` of the draws). ``"iterative"`` and
-    ``"bonferroni"`` split ``1 - beta`` over the rows (union bound); ``"robust"`` gives
-    every row zero budget (the support box schedule).
-    """
-
-    beta: float = 0.95
-    epsilon: float | str = 0.001
-    epsilon_dynamic: float | None = None
-    static_samples: int = 30
-    dynamic_samples: int = 500
-    tests: int = 5000
-    rounds: int = 50
-    target: Target = Target.JOINT
-    allocation: Allocation = Allocation.CONFORMAL
-    folds: int = 5
-    guarantee: Guarantee = Guarantee.MARGINAL
-    confidence: float = 0.9
-
-    def __post_init__(self) -> None:
-        _finite(self.beta, "risk.beta")
-        _check(0 < self.beta < 1, f"risk.beta = {self.beta} must be in (0, 1)")
-        _parse_choices(self, "risk", {"target": Target, "allocation": Allocation,
-                                      "guarantee": Guarantee})
-        _finite(self.confidence, "risk.confidence")
-        _check(0 < self.confidence < 1,
-               f"risk.confidence = {self.confidence} must be in (0, 1): the share of training "
-               "draws on which a confident run holds beta (e.g. 0.9)")
-        _check(self.guarantee is Guarantee.MARGINAL or self.allocation in (
-                   Allocation.CONFORMAL, Allocation.ROBUST),
-               (f"risk.guarantee = 'confident' is certified by the conformal calibration (or "
-                f"the robust box); risk.allocation = {self.allocation!r} makes no confident "
-                "promise: set risk.allocation = 'conformal'")
-               if self.guarantee is Guarantee.CONFIDENT else
-               (f"risk.guarantee = 'rolling' moves the conformal knob online (or plans the "
-                f"robust box); risk.allocation = {self.allocation!r} has no such knob: set "
-                "risk.allocation = 'conformal'"))
-        if isinstance(self.epsilon, str):
-            _check(self.epsilon == "auto",
-                   f"risk.epsilon = {self.epsilon!r} must be a number >= 0 (MW) or 'auto'")
-            _check(self.target is Target.JOINT,
-                   "risk.epsilon = 'auto' calibrates the radius for the joint target; set "
-                   "risk.target = 'joint' (--target joint) or give a radius in MW "
-                   "(--epsilon 0.001)")
-        else:
-            _finite(self.epsilon, "risk.epsilon")
-            _check(self.epsilon >= 0, f"risk.epsilon = {self.epsilon} must be >= 0")
-        if self.epsilon_dynamic is not None:
-            _finite(self.epsilon_dynamic, "risk.epsilon_dynamic")
-            _check(self.epsilon_dynamic >= 0, "risk.epsilon_dynamic must be >= 0")
-        _int(self.static_samples, "risk.static_samples", 1)
-        _int(self.dynamic_samples, "risk.dynamic_samples", 1)
-        _int(self.tests, "risk.tests", 1)
-        _int(self.rounds, "risk.rounds", 1)
-        _int(self.folds, "risk.folds", 2)
-
-    @property
-    def auto_epsilon(self) -> bool:
-        """Whether the radius is chosen from the data (``epsilon = "auto"``)."""
-        return isinstance(self.epsilon, str)
-
-    @property
-    def radius(self) -> float:
-        """The Wasserstein radius (MW) of the static set; ``"auto"`` must be resolved first."""
-        if isinstance(self.epsilon, str):
-            raise ConfigError("risk.epsilon = 'auto' is resolved by wdrmpc.run (calibration on "
-                              "the training days); resolve it before building the problem")
-        return float(self.epsilon)
-
-    @property
-    def epsilon_tube(self) -> float:
-        """Radius used for the dynamic (tube) ambiguity set."""
-        return self.radius if self.epsilon_dynamic is None else self.epsilon_dynamic
 
 
 @dataclass(frozen=True, kw_only=True)
