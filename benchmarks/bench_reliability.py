@@ -37,9 +37,20 @@ PAPER = dict(target="individual", epsilon=0.001, beta=0.95)
 
 
 def variants(betas: list[float], confident: bool) -> dict[str, dict]:
+    """Every variant by name. ``joint marginal``: split conformal risk control with half
+    the training days calibrating (a theorem: mean reliability >= beta over draws);
+    ``joint marginal share 0.67``: the same with two thirds of the days calibrating;
+    ``joint cross-validated``: the K-fold estimate (no guarantee); ``joint confident``:
+    Learn then Test (a theorem: reliability >= beta on at least 0.9 of the draws)."""
     out: dict[str, dict] = {}
     for b in betas:
-        out[f"joint marginal beta {b:g}"] = dict(target="joint", epsilon="auto", beta=b)
+        out[f"joint marginal beta {b:g}"] = dict(target="joint", epsilon="auto", beta=b,
+                                                 guarantee="marginal", calibration_share=0.5)
+        out[f"joint marginal share 0.67 beta {b:g}"] = dict(
+            target="joint", epsilon="auto", beta=b, guarantee="marginal",
+            calibration_share=2 / 3)
+        out[f"joint cross-validated beta {b:g}"] = dict(
+            target="joint", epsilon="auto", beta=b, guarantee="cross-validated")
     if confident:
         for b in sorted({0.95, *betas}):
             out[f"joint confident beta {b:g} (0.9)"] = dict(
@@ -60,6 +71,33 @@ def variants(betas: list[float], confident: bool) -> dict[str, dict]:
     return out
 
 
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval (95 % at ``z = 1.96``) of a share of ``k`` in ``n``."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def verdict(name: str, joint: np.ndarray, beta: float) -> str:
+    """Whether the variant's promise is met on these draws. Marginal: the mean over
+    draws against beta itself, missed when it lies more than 1.645 standard errors below
+    (one-sided 5 %). Confident: the share of draws at or above beta against 0.9, missed
+    when the Wilson interval's top is below it. Others promise nothing over draws."""
+    n = joint.size
+    if "marginal" in name:
+        se = float(joint.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+        if n < 2:
+            return "n/a (1 draw)"
+        return "missed" if joint.mean() < beta - 1.645 * max(se, 1e-12) else "met"
+    if "confident" in name:
+        hi = wilson(int((joint >= beta - 1e-12).sum()), n)[1]
+        return "missed" if hi < 0.9 else "met"
+    return "no promise"
+
+
 def one(case: str, history: str, seed: int, tests: int, opts: dict) -> dict:
     import dataclasses
 
@@ -76,7 +114,10 @@ def one(case: str, history: str, seed: int, tests: int, opts: dict) -> dict:
     r = wdrmpc.run(cfg, seed=seed, tests=tests, rounds=1, ac_scenarios=0, **hist, **opts)
     s = r.summary
     risk = s.risk
+    cal = risk.calibration
     return {"joint": s.reliability.joint, "cost": s.cost.total,
+            "certified": getattr(cal, "certified", None),
+            "calibration_days": getattr(cal, "calibration_days", None),
             "soft": len(s.periods.soft), "eps": risk.epsilon_used,
             "level": risk.level_used, "box": bool(risk.box),
             "estimate": risk.estimate_joint, "planning_s": risk.planning_s,
@@ -96,11 +137,11 @@ def table(done: dict, cases: list[str], hists: list[str], names: list[str],
           seeds: int) -> list[str]:
     """One row per (case, history, method) with kept runs. The premium columns read
     ``n/a`` in a cell without the per-row paper run (or the box) to compare against."""
-    lines = ["| case | history | method | draws | mean joint | worst joint | draws >= beta | "
-             "soft periods | mean cost ($) | premium vs per-row | premium vs box | "
-             "share of box premium | mean radius (MW) | mean level | box draws | "
-             "planning (s) |",
-             "|" + "---|" * 16]
+    lines = ["| case | history | method | draws | mean joint (SE) | promise | worst joint | "
+             "draws >= beta (Wilson 95 %) | certified | soft periods | mean cost ($) | "
+             "premium vs per-row | premium vs box | share of box premium | mean radius (MW) | "
+             "box draws | planning (s) |",
+             "|" + "---|" * 17]
     for case in cases:
         for hist in hists:
             def runs(name: str, case: str = case, hist: str = hist) -> list[dict]:
@@ -118,17 +159,23 @@ def table(done: dict, cases: list[str], hists: list[str], names: list[str],
                 if "beta" in name:
                     beta = float(name.split("beta ")[1].split()[0])
                 j = np.array([x["joint"] for x in res])
+                se = j.std(ddof=1) / np.sqrt(j.size) if j.size > 1 else float("nan")
+                k = int((j >= beta - 1e-12).sum())
+                lo, hi = wilson(k, j.size)
+                cert = [x.get("certified") for x in res if x.get("certified") is not None
+                        and "cross-validated" not in name]
                 c = _mean(res, "cost")
                 prem = f"{100 * (c / c_base - 1):+.2f} %" if base else "n/a"
                 prem_box = f"{100 * (c / c_box - 1):+.2f} %" if box else "n/a"
                 share = (f"{(c - c_base) / (c_box - c_base):.2f}"
                          if base and box and c_box > c_base else "n/a")
                 lines.append(
-                    f"| {case} | {hist} | {name} | {len(res)} | {j.mean():.3f} | {j.min():.3f} | "
-                    f"{int((j >= beta - 1e-12).sum())}/{j.size} | "
+                    f"| {case} | {hist} | {name} | {len(res)} | {j.mean():.3f} ({se:.3f}) | "
+                    f"{verdict(name, j, beta)} | {j.min():.3f} | "
+                    f"{k}/{j.size} ({lo:.2f}-{hi:.2f}) | "
+                    f"{f'{sum(cert)}/{len(cert)}' if cert else 'n/a'} | "
                     f"{sum(x.get('soft', 0) for x in res)} | {c:.1f} | {prem} | "
                     f"{prem_box} | {share} | {_mean(res, 'eps'):.4f} | "
-                    f"{_mean(res, 'level'):.4f} | "
                     f"{sum(x['box'] for x in res)}/{len(res)} | "
                     f"{np.nan_to_num(_mean(res, 'planning_s')):.1f} |")
     return lines
@@ -155,7 +202,7 @@ def plot(done: dict, cases: list[str], hists: list[str], path: Path) -> None:
             full = max((len(v) for v in groups.values()), default=0)
             groups = {n: v for n, v in groups.items() if len(v) == full}  # complete cells
             joint = sorted((float(n.split("beta ")[1]), v) for n, v in groups.items()
-                           if n.startswith("joint marginal"))
+                           if n.startswith("joint marginal beta"))
             if joint:
                 xs = [np.mean([r["joint"] for r in v]) for _, v in joint]
                 ys = [np.mean([r["cost"] for r in v]) for _, v in joint]
@@ -195,6 +242,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--tests", type=int, default=2000)
+    ap.add_argument("--periods", type=int, default=None,
+                    help="receding-horizon periods (default: the case's; fewer for a quick look)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--no-confident", action="store_true")
     ap.add_argument("--only", nargs="*", default=None, help="run only these method names")
@@ -212,7 +261,8 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     print(f"{len(todo)} runs to do, {len(done)} kept in {args.out}", flush=True)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futs = {pool.submit(one, c, h, s, args.tests, names[n]): (c, h, n, s)
+        extra = {} if args.periods is None else {"periods": args.periods}
+        futs = {pool.submit(one, c, h, s, args.tests, {**names[n], **extra}): (c, h, n, s)
                 for c, h, n, s in todo}
         for i, fut in enumerate(futs):
             c, h, n, s = futs[fut]

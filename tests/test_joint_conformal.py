@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 
 import numpy as np
 import pytest
@@ -64,8 +63,8 @@ def _synthetic_scan(rng: np.random.Generator, n: int, beta: float, grid: np.ndar
         return (scores > desc[j]).astype(float), 0
 
     allowed = crc_allowed_loss(n, beta) if guarantee is Guarantee.MARGINAL else 1 - beta
-    chosen, *_ = scan(losses_at, desc.size, guarantee=guarantee, allowed=allowed,
-                      alpha=1 - beta, delta=delta)
+    chosen = scan(losses_at, desc.size, guarantee=guarantee, allowed=allowed,
+                  alpha=1 - beta, delta=delta).chosen
     theta = float(desc[chosen])
     return theta, 1.0 - theta
 
@@ -89,19 +88,32 @@ def test_confident_scan_holds_beta_on_the_asked_share_of_draws() -> None:
     assert share_ok >= 0.8 - 3 * math.sqrt(0.16 / fails.size)
 
 
-def test_scan_stops_at_the_first_failure_and_never_evaluates_the_box() -> None:
+def test_scan_stops_at_the_first_failure_and_scores_the_box() -> None:
+    """The box is scored like every candidate (issue #34, item 4), first."""
     seen: list[int] = []
 
     def losses_at(j: int) -> tuple[np.ndarray, int]:
         seen.append(j)
         return np.full(10, 0.0 if j < 3 else 1.0), 0
 
-    chosen, losses, _, _, _ = scan(losses_at, 8, guarantee=Guarantee.MARGINAL, allowed=0.01,
-                                alpha=0.05, delta=0.1)
-    assert chosen == 2
-    assert seen == [1, 2, 3]
-    assert math.isnan(losses[0])
-    assert losses[3] == 1.0
+    res = scan(losses_at, 8, guarantee=Guarantee.MARGINAL, allowed=0.01, alpha=0.05,
+               delta=0.1)
+    assert res.chosen == 2
+    assert res.certified
+    assert seen == [0, 1, 2, 3]
+    assert res.losses[0] == 0.0
+    assert res.losses[3] == 1.0
+    assert math.isnan(res.losses[4])
+
+
+def test_a_box_that_fails_is_not_certified() -> None:
+    """A box whose loss is not zero fails the test like any candidate: nothing is
+    certified, and the box (the most conservative feasible plan) is what is left."""
+    res = scan(lambda j: (np.full(10, 0.1), 0), 5, guarantee=Guarantee.MARGINAL,
+               allowed=0.01, alpha=0.05, delta=0.1)
+    assert res.chosen == 0
+    assert not res.certified
+    assert res.losses[0] == pytest.approx(0.1)
 
 
 def test_scan_refuses_a_guarantee_given_as_its_string() -> None:
@@ -117,8 +129,9 @@ def test_marginal_losses_are_monotonised_from_the_box() -> None:
         day[0] = 1.0 if j == 1 else 0.0  # fails at the conservative end only
         return day, 0
 
-    _, losses, _, _, _ = scan(losses_at, 4, guarantee=Guarantee.MARGINAL, allowed=0.1,
-                              alpha=0.05, delta=0.1)
+    losses = scan(losses_at, 4, guarantee=Guarantee.MARGINAL, allowed=0.1,
+                  alpha=0.05, delta=0.1).losses
+    assert losses[0] == 0.0
     assert losses[1] == losses[2] == losses[3] == pytest.approx(0.05)
 
 
@@ -172,11 +185,14 @@ def test_a_higher_beta_buys_a_costlier_plan(short_38) -> None:
     cfg, net, data = short_38
     planner = JointPlanner(cfg, net, data)
     costs = []
-    for beta in (0.8, 0.95):
-        cand = calibrate_knob(planner, beta=beta).candidate
+    for beta in (0.8, 0.9):  # 15 calibration days: enough for both (9 needed at 0.9)
+        cal = calibrate_knob(planner, beta=beta)
+        cand = cal.candidate
         assert not cand.is_box
-        loop = planner.run(per_row_allocation(planner, cand.level, cand.epsilon, beta),
-                           cand.epsilon)
+        assert cal.certified
+        fit = cal.planner
+        loop = fit.run(per_row_allocation(fit, cand.level, cand.epsilon, beta),
+                       cand.epsilon, cal.plan_data)
         costs.append(loop.applied_cost()["total"])
     assert costs[1] > costs[0]
 
@@ -188,38 +204,12 @@ def test_confident_on_few_days_is_the_box_with_the_numbers(short_38) -> None:
     cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.95,
                          guarantee=Guarantee.CONFIDENT)
     assert cal.candidate.is_box
-    assert cal.plan_data is data
+    assert not cal.certified
+    assert cal.plan_data.pv_errors_train.shape[0] == cal.fit_days == 15
     assert "needs at least 45 calibration days" in cal.box_reason
-    assert "15" in cal.box_reason
-
-
-@pytest.mark.parametrize(("guarantee", "dynamic", "fix"), [
-    # the confident half: 50 calibration days, a fifth of 100 sequences held out
-    (Guarantee.CONFIDENT, 100, "set risk.dynamic_samples >= 250 (now 100"),
-    # five folds of 20 days against five of 12 sequences
-    (Guarantee.MARGINAL, 60, "set risk.dynamic_samples >= 100 (now 60)"),
-])
-def test_too_few_held_out_sequences_for_the_days_is_a_named_error(
-        guarantee: Guarantee, dynamic: int, fix: str) -> None:
-    """A held-out day is scored on sequences of its own; with fewer sequences than days
-    some day had none and its loss was NaN (a crash, exit 3): now a ConfigError with the
-    numbers and the fix, before any candidate is planned."""
-    from wdrmpc.config import load_config, with_overrides
-    from wdrmpc.data import from_config
-    from wdrmpc.errors import ConfigError
-    from wdrmpc.joint import JointPlanner, calibrate_knob
-    from wdrmpc.network import load_network
-
-    cfg = with_overrides(load_config("paper-38bus"), periods=2, horizon=2, static_samples=100,
-                         dynamic_samples=dynamic)
-    cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, pv_months=(4, 5, 6, 7,
-                                                                                  8, 9)))
-    net = load_network(cfg.case)
-    data = from_config(cfg, np.random.default_rng(cfg.seed))
-    assert np.asarray(data.pv_errors_train).shape[0] == 100
-    with pytest.raises(ConfigError, match=r"held-out EV disturbance sequences of its own, "
-                                          r"but there are \d+ for them: " + re.escape(fix)):
-        calibrate_knob(JointPlanner(cfg, net, data), beta=0.95, guarantee=guarantee)
+    assert "30 training days give 15" in cal.box_reason
+    assert "90 training days at this share" in cal.box_reason
+    assert not math.isnan(cal.losses[0])  # the box is scored all the same
 
 
 def test_confident_plan_is_deployed_from_its_fit_days(short_38) -> None:
@@ -271,7 +261,7 @@ def test_a_joint_run_checkpoints_and_resumes(tmp_path) -> None:
                        seen.append((j, n)), **kw)
     assert (tmp_path / "periods.json").is_file()
     assert seen
-    assert seen[0][0] == 1
+    assert seen[0][0] == 0  # the box, scored first
     assert all(n == seen[0][1] for _, n in seen)
     again = wdrmpc.run("paper-38bus", out=tmp_path, **kw)
     assert again.loop.resumed_from == 3
@@ -287,13 +277,14 @@ def test_scan_passes_over_candidates_the_grid_cannot_carry() -> None:
             return np.ones(20), 3
         return np.zeros(20) if j < 6 else np.ones(20), 0
 
-    chosen, losses, _, soft, start = scan(losses_at, 8, guarantee=Guarantee.MARGINAL,
-                                          allowed=0.01, alpha=0.05, delta=0.1)
-    assert chosen == 5
-    assert soft == 6
-    assert start == 3
-    assert losses[1] == losses[2] == 1.0
-    assert losses[3] == 0.0
+    res = scan(losses_at, 8, guarantee=Guarantee.MARGINAL, allowed=0.01, alpha=0.05,
+               delta=0.1)
+    assert res.chosen == 5
+    assert res.certified
+    assert res.soft == 9  # the box, then 1 and 2 on the bisection's way
+    assert res.start == 3
+    assert res.losses[0] == res.losses[1] == res.losses[2] == 1.0
+    assert res.losses[3] == 0.0
 
 
 @pytest.mark.parametrize("start", [None, 1, 2, 5, 7])

@@ -224,11 +224,15 @@ def run_cmd(
     target: Annotated[str | None, typer.Option(
         help=f"Reliability target of beta: joint or individual. {_UNSET}")] = None,
     guarantee: Annotated[str | None, typer.Option(
-        help="Joint target's promise: marginal (beta on average over training draws) or "
-        f"confident (beta on --confidence of the draws). {_UNSET}")] = None,
+        help="Joint target's promise: marginal (split conformal: beta on average over "
+        "draws, a theorem), confident (beta on --confidence of the draws, a theorem) or "
+        f"cross-validated (an estimate, no guarantee). {_UNSET}")] = None,
     confidence: Annotated[float | None, typer.Option(
         help=f"Share of training draws a confident run holds beta on, in (0, 1). {_UNSET}"
     )] = None,
+    calibration_share: Annotated[float | None, typer.Option(
+        help="Share of the training days that calibrate a marginal or confident run (the "
+        f"others fit the plan), in (0, 1). {_UNSET}")] = None,
     static_samples: Annotated[int | None, typer.Option(
         help=f"PV error samples N (days). {_UNSET}")] = None,
     dynamic_samples: Annotated[int | None, typer.Option(
@@ -283,6 +287,7 @@ def run_cmd(
         "dynamic_samples": dynamic_samples, "tests": tests, "rounds": rounds,
         "horizon": horizon, "periods": periods, "seed": seed, "ev_model": ev_model,
         "guarantee": guarantee, "confidence": confidence,
+        "calibration_share": calibration_share,
     }
     parsed_target = parse_target(target)
     if parsed_target is not None:  # only then: configs without risk.target still work
@@ -302,6 +307,12 @@ def run_cmd(
                           f"makes the {cfg.risk.guarantee.value} promise, which has no "
                           "confidence: add --guarantee confident, or drop --confidence",
                           stacklevel=2)
+        if (calibration_share is not None
+                and cfg.risk.guarantee not in (Guarantee.MARGINAL, Guarantee.CONFIDENT)):
+            warnings.warn(f"--calibration-share {calibration_share:g} splits the days of the "
+                          f"marginal and confident guarantees; the "
+                          f"{cfg.risk.guarantee.value} one does not split them: drop "
+                          "--calibration-share", stacklevel=2)
         out = Path("results") / cfg.name if out is None else out
         _check_run_out(out, cfg, force)
         # loaded once (the memory check before the arrays), for the pre-flight and the run
@@ -399,6 +410,8 @@ def _worst_unit(s: RunSummary) -> str | None:
 def _summary_table(s: RunSummary) -> Any:
     from rich.table import Table
 
+    from wdrmpc.joint import KnobCalibrationSummary
+
     risk = s.risk
     case = Path(s.case).name if Path(s.case).suffix else s.case  # a file: its name
     table = Table(title=f"{case}  {s.method.value}  ({s.formulation.value})")
@@ -419,6 +432,16 @@ def _summary_table(s: RunSummary) -> Any:
             table.add_row("per-row level 1 - beta_i", f"{risk.level_used:g}")
         if risk.estimate_joint is not None:
             table.add_row("joint, held-out training days", f"{risk.estimate_joint:.4f}")
+        cal = risk.calibration
+        if isinstance(cal, KnobCalibrationSummary) and cal.promise is not None:
+            table.add_row("promise", cal.promise)
+            if cal.stability is not None:
+                st = cal.stability
+                table.add_row("fold plans' held-out loss (min-max)",
+                              f"{st.fold_loss_min:.4f}-{st.fold_loss_max:.4f}")
+                if st.cost_gap is not None:
+                    table.add_row("fold plans vs deployed: cost, first setpoints",
+                                  f"{100 * st.cost_gap:.2f} %, {st.dispatch_gap_mw:.4f} MW")
     rel = s.reliability
     for key in ("joint", *families.names()):
         value = getattr(rel, key)

@@ -166,8 +166,9 @@ def _append(path: Path, obj: dict[str, Any]) -> None:
 
 
 def _first_theta(scenario: Scenario, cfg: ScenarioConfig, settings: BacktestSettings) -> float:
-    """The rolling knob before the first day: ``theta_start``, or the marginal
-    calibration's choice on the first day's window (the days before the span)."""
+    """The rolling knob before the first day: ``theta_start``, or the cross-validated
+    calibration's choice on the first day's window (the days before the span; a start,
+    not a promise: the rolling bound holds from any start)."""
     if settings.theta_start is not None:
         return float(settings.theta_start)
     from wdrmpc.joint import JointPlanner, calibrate_knob, fixed_radius, theta_of
@@ -177,7 +178,7 @@ def _first_theta(scenario: Scenario, cfg: ScenarioConfig, settings: BacktestSett
     planner = JointPlanner(cfg, scenario.network, scenario.data)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cal = calibrate_knob(planner, beta=risk.beta, guarantee=Guarantee.MARGINAL,
+        cal = calibrate_knob(planner, beta=risk.beta, guarantee=Guarantee.CROSS_VALIDATED,
                              epsilon=fixed, folds=risk.folds, seed=cfg.seed)
     return theta_of(cal.chosen)
 

@@ -22,7 +22,8 @@ __all__ = ["PLANS", "PROMISES", "BacktestSettings", "plan_config"]
 #: the plans a backtest can compare on the same days, by label
 PLANS: dict[str, str] = {
     "rolling": "joint target, rolling risk control: the knob moved online by the realised days",
-    "marginal": "joint target, the marginal calibration on each day's window",
+    "marginal": "joint target, the marginal calibration (split conformal) on each day's window",
+    "cross-validated": "joint target, the cross-validated calibration on each day's window",
     "confident": "joint target, the confident calibration on each day's window",
     "per-row": "the paper's per-row DR-CVaR plan (target individual, radius 0.001 MW)",
     "box": "the support box (joint target, robust allocation)",
@@ -34,9 +35,12 @@ PROMISES: dict[str, str] = {
     "rolling": "the long-run share of violated days is at most 1 - beta plus a slack of "
                "order 1/(gamma T), on every sequence of days (a theorem: bound (1) from the "
                "knob's record, bound (2) in advance if every day at the box holds)",
-    "marginal": "P(the day holds) >= beta on average over exchangeable training days and "
-                "day; not a theorem here (a cross-validated estimate, and the window's days "
-                "are not exchangeable with the day under the seasons' drift)",
+    "marginal": "P(the day holds) >= beta on average over exchangeable calibration days and "
+                "day (split conformal risk control, a theorem for exchangeable days); the "
+                "window's days are not exchangeable with the day under the seasons' drift",
+    "cross-validated": "a cross-validated estimate of the plan's reliability; no finite-sample "
+                       "guarantee; valid when the plan is stable across folds (and the "
+                       "window's days are not exchangeable with the day under drift)",
     "confident": "P(the day holds | data) >= beta on a share risk.confidence of draws of "
                  "exchangeable days; under drift the days are not exchangeable",
     "per-row": "each uncertain row at level beta (the paper's reading): nothing about the day",

@@ -84,8 +84,13 @@ class Allocation(_StrEnum):
 class Guarantee(_StrEnum):
     """Which promise the joint target's calibration makes."""
 
-    MARGINAL = "marginal"  # on average over the draw of the training days
-    CONFIDENT = "confident"  # for at least ``risk.confidence`` of the draws
+    #: split conformal risk control: beta on average over the draw of the calibration
+    #: and test days, for the plan fitted on the fit days (a theorem)
+    MARGINAL = "marginal"
+    #: Learn then Test on the same split: for at least ``risk.confidence`` of the draws
+    CONFIDENT = "confident"
+    #: K-fold estimate for the plan refitted on all days: no finite-sample guarantee
+    CROSS_VALIDATED = "cross-validated"
     ROLLING = "rolling"  # over a long stretch of days, online (``wdrmpc backtest`` only)
 
 

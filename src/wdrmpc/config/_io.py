@@ -44,6 +44,7 @@ OVERRIDE_FIELDS: dict[str, tuple[str | None, str]] = {
     "allocation": ("risk", "allocation"),
     "guarantee": ("risk", "guarantee"),
     "confidence": ("risk", "confidence"),
+    "calibration_share": ("risk", "calibration_share"),
     "static_samples": ("risk", "static_samples"),
     "dynamic_samples": ("risk", "dynamic_samples"),
     "tests": ("risk", "tests"),

@@ -23,8 +23,12 @@ class RiskConfig:
     Under the joint target, ``allocation = "conformal"`` (default) keeps every row at
     ``1 - beta`` and calibrates one knob (the radius for ``"auto"``, else the per-row
     level) on the closed loop's outcome on held-out training days; ``guarantee`` says
-    which promise: ``"marginal"`` (on average over the draw of the training days) or
-    ``"confident"`` (for at least ``confidence`` of the draws). ``"iterative"`` and
+    which promise: ``"marginal"`` (split conformal risk control: on average over the draw
+    of the calibration and test days), ``"confident"`` (Learn then Test: for at least
+    ``confidence`` of the draws), both planned on the fit days and calibrated on the
+    others (``calibration_share`` of the training days calibrate), or
+    ``"cross-validated"`` (a K-fold estimate over ``folds`` folds for the plan refitted
+    on all days: no finite-sample guarantee). ``"iterative"`` and
     ``"bonferroni"`` split ``1 - beta`` over the rows (union bound); ``"robust"`` gives
     every row zero budget (the support box schedule).
     """
@@ -41,6 +45,7 @@ class RiskConfig:
     folds: int = 5
     guarantee: Guarantee = Guarantee.MARGINAL
     confidence: float = 0.9
+    calibration_share: float = 0.5
 
     def __post_init__(self) -> None:
         _finite(self.beta, "risk.beta")
@@ -51,7 +56,13 @@ class RiskConfig:
         _check(0 < self.confidence < 1,
                f"risk.confidence = {self.confidence} must be in (0, 1): the share of training "
                "draws on which a confident run holds beta (e.g. 0.9)")
-        _check(self.guarantee is Guarantee.MARGINAL or self.allocation in (
+        _finite(self.calibration_share, "risk.calibration_share")
+        _check(0 < self.calibration_share < 1,
+               f"risk.calibration_share = {self.calibration_share} must be in (0, 1): the "
+               "share of the training days that calibrate the marginal or confident "
+               "guarantee (the others plan), e.g. 0.5")
+        _check(self.guarantee in (Guarantee.MARGINAL, Guarantee.CROSS_VALIDATED)
+               or self.allocation in (
                    Allocation.CONFORMAL, Allocation.ROBUST),
                (f"risk.guarantee = 'confident' is certified by the conformal calibration (or "
                 f"the robust box); risk.allocation = {self.allocation!r} makes no confident "

@@ -46,7 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from wdrmpc.errors import ConfigError
-from wdrmpc.joint._conformal import Candidate, Knob, knob_candidates
+from wdrmpc.joint._conformal import knob_candidates
+from wdrmpc.joint._knob import Candidate, Knob
 
 __all__ = ["THETA_BOX", "RollingRiskControl", "knob_at", "theta_of"]
 

@@ -20,6 +20,7 @@ import numpy as np
 from wdrmpc.config import Allocation, Guarantee, Method, ScenarioConfig
 from wdrmpc.errors import ConfigError
 from wdrmpc.joint._conformal import calibrate_knob, per_row_allocation
+from wdrmpc.joint._knob import CROSS_VALIDATED_WORDS, fold_stability
 from wdrmpc.joint._planner import JointPlanner
 from wdrmpc.joint._rolling import knob_at
 from wdrmpc.joint._union import calibrate_radius
@@ -36,8 +37,9 @@ __all__ = ["JointRun", "check_knob", "fixed_radius", "plan_joint"]
 @dataclass(frozen=True, eq=False)
 class JointRun:
     """The joint target's closed loop, the summary's ``risk`` section, and the scenario
-    data the plan was made on (the scenario's own, except for a confident plan deployed
-    from its fit days: their forecast, the test days' errors taken against it)."""
+    data the plan was made on (the scenario's own, except for a marginal or confident
+    plan deployed from its fit days: their forecast, the test days' errors taken
+    against it)."""
 
     loop: ClosedLoop
     risk: dict[str, Any]
@@ -62,25 +64,39 @@ def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Network | Ph
     risk = cfg.risk
     cal = calibrate_knob(planner, beta=risk.beta, guarantee=risk.guarantee,
                          confidence=risk.confidence, epsilon=fixed_radius(cfg),
-                         folds=risk.folds, seed=cfg.seed, progress=calibration_progress)
+                         folds=risk.folds, calibration_share=risk.calibration_share,
+                         seed=cfg.seed, progress=calibration_progress)
     cand = cal.candidate
-    alloc = per_row_allocation(planner, cand.level, cand.epsilon, risk.beta)
-    prep = planner.problem(alloc, cand.epsilon, cal.plan_data)
+    deploy: JointPlanner = cal.planner  # the marginal and confident plans: the fit planner's
+    alloc = per_row_allocation(deploy, cand.level, cand.epsilon, risk.beta)
+    prep = deploy.problem(alloc, cand.epsilon, cal.plan_data)
     loop = closed_loop(cfg, network, cal.plan_data, progress=progress, checkpoint=checkpoint,
                        prepared=prep)
+    stability = fold_stability(cal, loop)
     out: dict[str, Any] = {
         **_risk(cfg, epsilon_used=cand.epsilon, level_used=cand.level, box=cand.is_box),
         "allocation": alloc.summary(Allocation.CONFORMAL.value, kept_iterate=alloc.label),
         "estimate_joint": None if cand.is_box else cal.estimate,
-        "calibration": cal.summary(),
+        "calibration": cal.summary(stability),
         "planned_on_days": int(np.asarray(cal.plan_data.pv_errors_train).shape[0]),
         "planning_s": time.perf_counter() - t0,
     }
+    msgs = []
     if cal.box_reason is not None or cal.warning is not None:
-        box = ("the support box schedule" if not planner.own_tube else
+        box = ("the support box schedule" if not deploy.own_tube else
                f"the support box for the PV rows ({cfg.method.value} keeps its own SoC tube)")
-        msg = (f"the joint target uses {box}: {cal.box_reason}"
-               if cal.box_reason is not None else str(cal.warning))
+        msgs.append(f"the joint target uses {box}: {cal.box_reason}"
+                    if cal.box_reason is not None else str(cal.warning))
+    if stability is not None:
+        gap = ("" if stability.cost_gap is None else
+               f"; the fold plans' planned costs differ from the deployed plan's by up to "
+               f"{100 * stability.cost_gap:.2f} %, their first-period setpoints by up to "
+               f"{stability.dispatch_gap_mw:.4f} MW")
+        msgs.append(f"risk.guarantee = 'cross-validated' is {CROSS_VALIDATED_WORDS}: the fold "
+                    f"plans' held-out losses at the chosen knob range "
+                    f"{stability.fold_loss_min:.4f}-{stability.fold_loss_max:.4f}{gap}")
+    if msgs:
+        msg = "; ".join(msgs) if len(msgs) == 1 else ". ".join(msgs)
         out["warning"] = msg
         warnings.warn(msg, stacklevel=4)
     return JointRun(loop, out, cal.plan_data)
@@ -171,8 +187,8 @@ def check_knob(cfg: ScenarioConfig, knob: float | None) -> bool:
                and cfg.method is not Method.DETERMINISTIC)
     if rolling and knob is None:
         raise ConfigError("risk.guarantee = 'rolling' adapts the knob from day to day on the "
-                          "realised days: run it with wdrmpc backtest, or choose 'marginal' "
-                          "or 'confident' for a single run")
+                          "realised days: run it with wdrmpc backtest, or choose 'marginal', "
+                          "'confident' or 'cross-validated' for a single run")
     if knob is not None and not rolling:
         raise ConfigError("a knob value is the rolling guarantee's: set risk.target = "
                           "'joint', risk.guarantee = 'rolling' and risk.allocation = "
