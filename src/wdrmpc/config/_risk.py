@@ -45,7 +45,7 @@ class RiskConfig:
     folds: int = 5
     guarantee: Guarantee = Guarantee.MARGINAL
     confidence: float = 0.9
-    calibration_share: float = 0.5
+    calibration_share: float = 2 / 3
 
     def __post_init__(self) -> None:
         _finite(self.beta, "risk.beta")

@@ -334,7 +334,7 @@ def calibrate_knob(
     confidence: float = 0.9,
     epsilon: float | None = None,
     folds: int = 5,
-    calibration_share: float = 0.5,
+    calibration_share: float = 2 / 3,
     seed: int = 0,
     max_w_per_fold: int = 100,
     progress: Callable[[int, int], None] | None = None,
