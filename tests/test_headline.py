@@ -39,11 +39,12 @@ def test_per_row_reading_at_the_documented_radii(epsilon: float) -> None:
 
 
 def test_default_run_of_the_joint_target() -> None:
-    """README / docs/reliability.md: the default run (joint target, marginal guarantee,
-    conformal radius) at seed 0, the draw whose 30 training noons miss the driest held-out
-    ones: the calibration holds every held-out training day (estimate 1.000), the plan
-    costs between the per-row run (1027.9) and the box (1065.0) and holds 0.874 out of
-    sample, all of the shortfall at the DG limits."""
+    """README / docs/reliability.md: the default run (joint target, marginal guarantee:
+    split conformal risk control, 20 of the 30 training days calibrate, the plan fitted
+    on the other 10 deployed) at seed 0: the calibration certifies a radius (no failing
+    calibration day: 20 days at beta 0.95 allow none), the plan costs between the
+    per-row run (1027.9) and the box (1065.0) and holds 0.954 out of sample, all of the
+    shortfall at the DG limits."""
     s = _run().summary
     rel, risk = s.reliability, s.risk
     assert risk.target == "joint"
@@ -51,12 +52,15 @@ def test_default_run_of_the_joint_target() -> None:
     assert risk.allocation["method"] == "conformal"
     assert risk.box is False
     cal = risk.calibration
+    assert cal["certified"] is True
+    assert (cal["calibration_days"], cal["fit_days"]) == (20, 10)
     assert cal["losses"][cal["chosen"]] <= cal["allowed_loss"]
+    assert risk.planned_on_days == 10
     assert risk.estimate_joint == 1.0
-    assert abs(rel.joint - 0.874) <= rel.ci95["joint"]
+    assert abs(rel.joint - 0.954) <= rel.ci95["joint"]
     assert rel.soc == rel.charging_power == rel.voltage == 1.0
-    assert s.cost.total == pytest.approx(1050.7, abs=0.05)
-    assert risk.epsilon_used == pytest.approx(0.00632, abs=5e-6)
+    assert s.cost.total == pytest.approx(1054.24, abs=0.05)
+    assert risk.epsilon_used == pytest.approx(0.00918, abs=5e-6)
     assert not s.periods.soft
 
 

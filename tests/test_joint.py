@@ -344,20 +344,26 @@ def test_a_target_the_data_cannot_support_warns_with_the_numbers(monkeypatch) ->
 
 
 def test_a_knob_the_data_cannot_support_ends_at_the_box_with_the_numbers(monkeypatch) -> None:
-    """Conformal: when every candidate below the box fails the held-out days, the run
-    uses the box and the summary and the warning say why, with the numbers."""
+    """Conformal: when every candidate, the box included, fails the calibration days, the
+    run uses the box, certifies nothing, and the summary and the warning say why, with
+    the numbers (the box is scored like every candidate: issue #34, item 4)."""
     import wdrmpc
     from wdrmpc.joint import _conformal
 
     monkeypatch.setattr(_conformal, "_day_losses",
                         lambda loop, xi, w, blocks: np.ones(len(blocks)))
-    with pytest.warns(UserWarning, match="support box schedule: even the most conservative"):
+    with pytest.warns(UserWarning, match="support box schedule: no candidate can be "
+                                         "certified: even the box fails the test"):
         r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)
     risk = r.summary.risk
     assert risk.box is True
     assert risk.level_used == 0.0
-    assert risk.calibration["losses"][1] == 1.0
-    assert "0.0183" in risk.warning  # the loss 30 days allow at beta 0.95
+    cal = risk.calibration
+    assert cal["losses"][0] == 1.0
+    assert cal["certified"] is False
+    assert cal["promise"].startswith("no guarantee")
+    assert "0.0025" in risk.warning  # the loss 20 calibration days allow at beta 0.95
+    assert "the box itself fails on 20 of 20 calibration days" in risk.warning
 
 
 @pytest.mark.parametrize("allocation", ["iterative", "conformal"])
