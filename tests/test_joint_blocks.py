@@ -28,6 +28,8 @@ def test_the_split_holds_out_a_sequence_per_calibration_day() -> None:
     days, seqs = split_days(100, 100, 0.5, perm, perm, Guarantee.CONFIDENT)  # the case
     assert days.size == 50
     assert seqs.size >= days.size
+    days, seqs = split_days(100, 100, 2 / 3, perm, perm, Guarantee.CONFIDENT)  # the default
+    assert (days.size, seqs.size) == (67, 67)  # 33 sequences left to plan the tube
     days, seqs = split_days(30, 500, 2 / 3, np.arange(30), np.arange(500), Guarantee.MARGINAL)
     assert (days.size, seqs.size) == (20, 100)
 
@@ -38,7 +40,7 @@ def test_too_few_sequences_for_the_calibration_days_is_a_named_error(
     with pytest.raises(ConfigError, match=re.escape(
             f"the {guarantee.value} guarantee calibrates on 50 training days "
             "(risk.calibration_share = 0.5 of 100)") + r".*" + re.escape(
-            "set risk.dynamic_samples >= 100 (now 60)")):
+            "set risk.dynamic_samples >= 62 (now 60)")):
         split_days(100, 60, 0.5, np.arange(100), np.arange(60), guarantee)
 
 
@@ -65,7 +67,8 @@ def test_more_calibration_days_than_the_cap_on_sequences_leaves_no_block_empty(n
 
     cfg, net, data = n100(100)
     cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.95,
-                         guarantee=Guarantee.CONFIDENT, max_w_per_fold=20)
+                         guarantee=Guarantee.CONFIDENT, calibration_share=0.5,
+                         max_w_per_fold=20)
     assert cal.calibration_days == 50
     assert cal.sequences_per_day >= 1
     scored = [x for x in cal.losses if not np.isnan(x)]

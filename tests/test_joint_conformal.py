@@ -200,21 +200,22 @@ def test_a_higher_beta_buys_a_costlier_plan(short_38) -> None:
 def test_confident_on_few_days_is_the_box_with_the_numbers(short_38) -> None:
     from wdrmpc.joint import JointPlanner, calibrate_knob
 
-    cfg, net, data = short_38  # 30 training days: 15 calibrate, 45 would be needed
+    cfg, net, data = short_38  # 30 training days: 20 calibrate, 45 would be needed
     cal = calibrate_knob(JointPlanner(cfg, net, data), beta=0.95,
                          guarantee=Guarantee.CONFIDENT)
     assert cal.candidate.is_box
     assert not cal.certified
-    assert cal.plan_data.pv_errors_train.shape[0] == cal.fit_days == 15
+    assert cal.plan_data.pv_errors_train.shape[0] == cal.fit_days == 10
     assert "needs at least 45 calibration days" in cal.box_reason
-    assert "30 training days give 15" in cal.box_reason
-    assert "90 training days at this share" in cal.box_reason
+    assert "30 training days give 20" in cal.box_reason
+    assert "68 training days at this share" in cal.box_reason  # 45 / (2/3)
     assert not math.isnan(cal.losses[0])  # the box is scored all the same
 
 
 def test_confident_plan_is_deployed_from_its_fit_days(short_38) -> None:
-    """At beta 0.8 fifteen days can certify (0.8^15 = 0.035 <= 0.1): the deployed plan is
-    the one planned on the fit days, evaluated against their forecast."""
+    """At beta 0.8 twenty calibration days can certify (0.8^20 = 0.012 <= 0.1): the
+    deployed plan is the one planned on the ten fit days, evaluated against their
+    forecast."""
     from wdrmpc.joint import JointPlanner, calibrate_knob
 
     cfg, net, data = short_38
@@ -223,7 +224,7 @@ def test_confident_plan_is_deployed_from_its_fit_days(short_38) -> None:
     assert not cal.candidate.is_box
     assert np.nanmin(cal.p_values[1 : cal.chosen + 1]) <= 0.1
     pd = cal.plan_data
-    assert pd.pv_errors_train.shape[0] == cal.fit_days == 15
+    assert pd.pv_errors_train.shape[0] == cal.fit_days == 10
     actual = data.pv_forecast_mw[None] + data.pv_errors_test
     np.testing.assert_allclose(pd.pv_forecast_mw[None] + pd.pv_errors_test, actual)
 

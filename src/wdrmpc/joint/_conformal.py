@@ -222,22 +222,24 @@ def split_days(n_days: int, n_seq: int, share: float, perm_d: np.ndarray,
     """The calibration days and calibration sequences of the marginal and confident split:
     ``round(share * n_days)`` days (at least 1, at most ``n_days - 1``), and
     ``max(n_seq // 5, days)`` sequences so that every calibration day has one of its
-    own, at most half of them (the rest plan the tube); a ConfigError with the numbers
-    needed otherwise."""
+    own, leaving at least a fifth of them to plan the tube; a ConfigError with the
+    number needed otherwise."""
     if n_days < 2:
         raise ConfigError(f"the {guarantee.value} guarantee splits the training days into fit "
                           f"and calibration days and needs at least 2, got {n_days}: raise "
                           "risk.static_samples")
     n_cal = min(max(int(round(share * n_days)), 1), n_days - 1)
     n_hold = max(n_seq // 5, n_cal)
-    if n_hold > n_seq // 2:
+    if n_hold > n_seq - n_seq // 5:
+        need = n_cal
+        while need - need // 5 < n_cal:
+            need += 1
         raise ConfigError(
             f"the {guarantee.value} guarantee calibrates on {n_cal} training days "
             f"(risk.calibration_share = {share:g} of {n_days}) and scores each on held-out EV "
-            f"disturbance sequences of its own, holding out at most half of the "
-            f"{n_seq} sequences (the rest plan the tube): set risk.dynamic_samples >= "
-            f"{2 * n_cal} (now {n_seq}), or lower risk.calibration_share or "
-            "risk.static_samples (in a backtest, --window)")
+            f"disturbance sequences of its own, leaving at least a fifth of the {n_seq} "
+            f"sequences to plan the tube: set risk.dynamic_samples >= {need} (now {n_seq}), "
+            "or lower risk.calibration_share or risk.static_samples (in a backtest, --window)")
     return perm_d[n_days - n_cal:], perm_s[n_seq - n_hold:]
 
 
