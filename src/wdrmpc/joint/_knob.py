@@ -93,8 +93,9 @@ class KnobCalibrationSummary(KeyedRecord):
     fit_days: int
     sequences_per_day: int
     folds: int
-    #: whether the chosen candidate passed its guarantee's test (absent in older files)
-    certified: bool | None = None
+    #: whether the chosen candidate passed its guarantee's test and is certified by it;
+    #: null for cross-validated (its test certifies nothing); absent in older files
+    certified: bool | None = field(default=None, metadata={"null": True})
     #: the promise the run made, in words (absent in older files)
     promise: str | None = None
     #: marginal and confident: the share of training days that calibrate
@@ -192,7 +193,9 @@ class KnobCalibration:
             box=self.candidate.is_box, box_reason=self.box_reason, warning=self.warning,
             allowed_loss=self.allowed_loss, calibration_days=self.calibration_days,
             fit_days=self.fit_days, sequences_per_day=self.sequences_per_day,
-            folds=self.folds, certified=self.certified, promise=self.promise,
+            folds=self.folds,
+            certified=None if self.guarantee is Guarantee.CROSS_VALIDATED else self.certified,
+            promise=self.promise,
             calibration_share=self.calibration_share, stability=stability)
 
 

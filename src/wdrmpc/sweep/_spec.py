@@ -46,6 +46,7 @@ GRID_FIELDS: dict[str, tuple[type, ...]] = {
     "allocation": (str,),
     "guarantee": (str,),
     "confidence": (float,),
+    "calibration_share": (float,),
 }
 
 _SPEC_KEYS = ("base", "seeds", "grid")
