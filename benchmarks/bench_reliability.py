@@ -2,13 +2,18 @@
 
 For each case, history (``N30``: 30 training days of June-August; ``N100``: 100 of
 April-September) and seed (one training draw of PV days and disturbance sequences), it
-runs the joint target (conformal calibration, marginal guarantee) at every beta asked, the
-confident guarantee at beta 0.95, the robust box schedule, and the paper's per-row runs
-(WDR-MPC, SAA-MPC, Normal MPC at ``epsilon = 0.001``, beta 0.95). It prints, per cell,
-the mean and worst out-of-sample joint reliability, the share of draws at or above beta,
-the soft-fallback periods, the mean cost, the premium over the per-row WDR-MPC run and over
-the box (``n/a`` where the cell has no such run), the knob chosen (radius and per-row level)
-and the planning time. Runs are kept in ``--out`` as they finish: a rerun resumes.
+runs the joint target at every beta asked under each guarantee (marginal: split conformal
+risk control at calibration share 0.5 and 2/3; cross-validated: the K-fold estimate; the
+confident guarantee), the robust box schedule, and the paper's per-row runs (WDR-MPC,
+SAA-MPC, Normal MPC at ``epsilon = 0.001``, beta 0.95). It prints, per cell, the mean
+out-of-sample joint reliability with its standard error over the draws and whether the
+variant's promise is met (marginal: the mean against beta itself, missed when more than
+1.645 standard errors below; confident: the share of draws at or above beta against
+0.9, missed when its Wilson interval lies below), the worst draw, the draws at or above
+beta with their Wilson 95 % interval, the certified draws, the soft-fallback periods, the
+mean cost, the premium over the per-row WDR-MPC run and over the box (``n/a`` where the
+cell has no such run), the radius chosen, the box draws and the planning time. Runs are
+kept in ``--out`` as they finish: a rerun resumes.
 
     .venv/bin/python benchmarks/bench_reliability.py --seeds 20 --jobs 2
     .venv/bin/python benchmarks/bench_reliability.py --cases paper-38bus --histories N100 \\
