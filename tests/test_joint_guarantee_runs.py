@@ -82,3 +82,30 @@ def test_a_forced_box_says_why_with_the_numbers(tmp_path: Path) -> None:
                   "the box held on all 15 calibration days"):
         assert words in risk["warning"]
     assert "no candidate can be certified" in text
+
+
+def test_nothing_certified_deploys_the_best_scoring_plan_evaluated() -> None:
+    """Issue #34, item 0: when no candidate passes, the run does not deploy a plan that
+    scored worse on the calibration days than another it evaluated (the per-row plan,
+    the last candidate, is scored if the scan did not reach it); on a tie the more
+    conservative one stays."""
+    import numpy as np
+
+    from wdrmpc.joint import Candidate
+    from wdrmpc.joint._conformal import _best_scored
+    from wdrmpc.joint._knob import Knob
+
+    cands = tuple(Candidate(0.0 if j == 0 else 0.01 * j, 0.0) for j in range(8))
+    scored = {0: (np.ones(5), 1), 3: (np.full(5, 0.4), 0), 5: (np.full(5, 0.2), 0)}
+
+    def losses_at(j: int) -> tuple[np.ndarray, int]:
+        scored[j] = (np.full(5, 0.1 if j == 7 else 0.9), 0)
+        return scored[j]
+
+    best, words = _best_scored(3, scored, losses_at, 8, Knob.LEVEL, cands)
+    assert best == 7
+    assert 7 in scored
+    assert "the per-row plan" in words
+    assert "0.1000, against 0.4000" in words
+    tie = {0: (np.zeros(5), 0), 7: (np.zeros(5), 0)}
+    assert _best_scored(0, tie, losses_at, 8, Knob.LEVEL, cands)[0] == 0

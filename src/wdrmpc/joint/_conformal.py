@@ -302,6 +302,39 @@ def _why_box_fails(box_loss: float, box_days: np.ndarray, tube_level: float,
             f"calibration days (mean loss {box_loss:.4f}): {where}")
 
 
+def _best_scored(chosen: int, scored: dict[int, tuple[np.ndarray, int]],
+                 losses_at: Callable[[int], tuple[np.ndarray, int]], n_cand: int,
+                 knob: Knob, cands: tuple[Candidate, ...]) -> tuple[int, str]:
+    """When nothing is certified: the candidate that scored best on the calibration days
+    (lowest mean loss, the more conservative on a tie) among those planned without the
+    soft problem, the per-row plan (the last candidate) scored first if the scan did not
+    reach it, so the run is never worse on those days than its own starting point; and
+    the words saying which (empty: ``chosen`` kept, no feasible candidate)."""
+    if chosen not in scored or scored[chosen][1]:
+        return chosen, ""  # nothing feasible was scored: keep the scan's choice
+    if n_cand - 1 not in scored:
+        losses_at(n_cand - 1)
+    feasible = [j for j, (_, soft) in scored.items() if not soft]
+    best = min(feasible, key=lambda j: (float(scored[j][0].mean()), j))
+
+    def name(j: int) -> str:
+        if cands[j].is_box:
+            return "the box"
+        value = cands[j].epsilon if knob is Knob.RADIUS else cands[j].level
+        return f"{knob.value} {value:.4g}" + (" (the per-row plan)" if j == n_cand - 1 else "")
+
+    mean = {j: float(scored[j][0].mean()) for j in feasible}
+    if best == chosen:
+        tail = ("" if n_cand - 1 == chosen or n_cand - 1 not in mean else
+                f", against {mean[n_cand - 1]:.4f} for {name(n_cand - 1)}")
+        return chosen, (f"{name(chosen)}, the most conservative feasible plan and the "
+                        f"best-scoring one it evaluated (mean held-out loss "
+                        f"{mean[chosen]:.4f}{tail}; no guarantee)")
+    return best, (f"{name(best)}, the best-scoring plan it evaluated (mean held-out loss "
+                  f"{mean[best]:.4f}, against {mean[chosen]:.4f} for the most conservative "
+                  f"feasible plan, {name(chosen)}; no guarantee)")
+
+
 def _short_reason(guarantee: Guarantee, *, n_days: int, n_cal: int, share: float,
                   beta: float, confidence: float) -> str | None:
     """Why the calibration days are too few for anything to pass, with the numbers and
@@ -393,12 +426,14 @@ def calibrate_knob(
                                   else data.pv_errors_train, beta, epsilon)
     fold_plans: dict[int, list[tuple[float, np.ndarray] | None]] = {}
 
+    scored: dict[int, tuple[np.ndarray, int]] = {}
+
     def losses_at(j: int) -> tuple[np.ndarray, int]:
         fold_plans[j] = []
-        out = _losses_at(fitted, cands[j], splits, beta, fold_plans[j])
+        scored[j] = _losses_at(fitted, cands[j], splits, beta, fold_plans[j])
         if progress is not None:
             progress(j, len(cands) - 1)
-        return out
+        return scored[j]
 
     short = _short_reason(guarantee, n_days=n_days, n_cal=n_cal, share=share or 0.0,
                           beta=beta, confidence=confidence)
@@ -442,12 +477,16 @@ def calibrate_knob(
             reason = (f"even {name} fails the test on the calibration days ({what} "
                       f"{got:.4f} > {lim:.4f})")
         reason = f"no candidate can be certified: {reason}" + (f"; {why_box}" if why_box else "")
-        if chosen > 0:  # the box and the plans near it are soft: the most conservative
-            # feasible plan is the safer one to deploy
+        chosen, used = _best_scored(chosen, scored, losses_at, len(cands), knob, cands)
+        losses = [float(scored[j][0].mean()) if math.isnan(x) and j in scored else x
+                  for j, x in enumerate(losses)]
+        if chosen > 0:
             warning = (f"the joint target is not met on the training days: {reason}; the run "
-                       "uses the most conservative feasible plan. The grid's limits, not the "
-                       "data, stand in the way: see wdrmpc check")
+                       f"uses {used}" + (". The grid's limits, not the data, stand in the "
+                                         "way: see wdrmpc check" if start != 0 else ""))
             reason = None
+        elif used:
+            reason = f"{reason}; the run uses {used}"
     seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))
     per_fold: tuple[tuple[float, tuple[float, np.ndarray] | None], ...] = ()
     if cv and chosen in day_losses and len(fold_plans.get(chosen, [])) == k:
