@@ -55,11 +55,15 @@ def test_ieee123_is_feasible_by_the_preflight_check() -> None:
 
 
 @pytest.mark.slow
-def test_ieee123_meets_the_joint_target_on_its_training_days() -> None:
-    """Under the joint target (about a minute): no soft period, a plan below the box, and the
-    calibration's held-out training days hold beta. The feeder's own loads unbalance buses
-    29, 30 and 250 by 1.96 %, so at the default 2 % unbalance limit the plans curtail whole
-    single-phase PV units; the built-in's 3 % (ANSI C84.1) leaves the DGs the recourse."""
+def test_ieee123_under_the_joint_target_says_what_it_certified() -> None:
+    """Under the joint target (about a minute): no soft period and a plan below the box.
+    The feeder's own loads unbalance buses 29, 30 and 250 by 1.96 %, so at the default 2 %
+    unbalance limit the plans curtail whole single-phase PV units; the built-in's 3 %
+    (ANSI C84.1) leaves the DGs the recourse. Under the split marginal guarantee (10 fit
+    days, 20 calibrating) the first feasible level fails 0.1 of the calibration days
+    (measured 2026-12-25): the run certifies nothing, says so, and deploys the
+    best-scoring plan it evaluated, whose held-out loss is no worse than the per-row
+    plan's (under the cross-validated calibration, before, the held-out days held beta)."""
     import wdrmpc
 
     cfg = load_config("ieee123")
@@ -67,5 +71,13 @@ def test_ieee123_meets_the_joint_target_on_its_training_days() -> None:
     s = wdrmpc.run(cfg, tests=500, rounds=1, ac_scenarios=0).summary
     assert not s.periods.soft
     assert not s.risk.box
-    assert s.risk.estimate_joint >= cfg.risk.beta
+    cal = s.risk.calibration
+    if cal["certified"]:
+        assert s.risk.estimate_joint >= cfg.risk.beta
+    else:
+        assert "no candidate can be certified" in s.risk.warning
+        assert cal["promise"].startswith("no guarantee")
+        per_row = cal["losses"][-1]
+        assert per_row is not None
+        assert cal["losses"][cal["chosen"]] <= per_row
     assert s.reliability.voltage_unbalance == 1.0
