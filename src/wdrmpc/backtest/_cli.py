@@ -32,7 +32,8 @@ def backtest_cmd(
     end: Annotated[str | None, typer.Option(
         help="Last day (ISO date). Unset: the history's last day.")] = None,
     plans: Annotated[str, typer.Option(
-        help="Comma-separated plans run on the same days: rolling, marginal, confident, "
+        help="Comma-separated plans run on the same days: rolling, marginal, cross-validated, "
+        "confident, "
         "per-row, box, deterministic.")] = "rolling,per-row,box",
     step: Annotated[float, typer.Option(
         help="The rolling guarantee's step gamma (knob ladder steps per unit of loss).")] = 2.0,
