@@ -348,3 +348,26 @@ def test_run_and_check_take_an_opendss_feeder_as_it_is(tmp_path) -> None:
     res = runner.invoke(app, ["check", f"dss:{tmp_path / 'nowhere.dss'}"])
     assert res.exit_code == 2
     assert "no such OpenDSS file" in res.output
+
+
+def test_broken_lp_numbers_exit_as_a_bug_not_as_bad_input(capsys) -> None:
+    """An LP whose numbers are broken after the input checks passed is a bug (exit 3),
+    with its own message (which names the LP and the entry), not 'bad input' (exit 2)."""
+    import typer
+
+    from wdrmpc.cli import EXIT_INPUT, EXIT_INTERNAL, guarded
+    from wdrmpc.errors import ConfigError, SolverInputError
+
+    def broken() -> None:
+        raise SolverInputError("stage-2 LP cannot be handed to HiGHS: 1 infinite entry")
+
+    def bad_input() -> None:
+        raise ConfigError("risk.beta = 2 must be in (0, 1)")
+
+    with pytest.raises(typer.Exit) as exc:
+        guarded(broken)()
+    assert exc.value.exit_code == EXIT_INTERNAL
+    assert "cannot be handed to HiGHS" in capsys.readouterr().err
+    with pytest.raises(typer.Exit) as exc:
+        guarded(bad_input)()
+    assert exc.value.exit_code == EXIT_INPUT

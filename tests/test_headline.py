@@ -1,7 +1,7 @@
 """The results the README and the docs state, pinned (issue 17, item 1).
 
-Each reliability is checked against its documented value with the run's own 95 %
-interval as the tolerance (``ci95``, the larger side of the Wilson interval): the interval
+Each documented reliability must lie in the run's own 95 % interval (``interval95``, the
+Wilson interval, each side its own width: not the larger side ``ci95`` both ways): the interval
 comes from the sampling error (the independent draws: about the 62 held-out PV days for
 the PV-driven families and the joint, see :func:`wdrmpc.evaluation.evaluate`), not from
 the value seen, so a change that moves a
@@ -30,7 +30,8 @@ def test_per_row_reading_at_the_documented_radii(epsilon: float) -> None:
     joint_doc, cost_doc = PER_ROW[epsilon]
     s = _run(target="individual", epsilon=epsilon).summary
     rel = s.reliability
-    assert abs(rel.joint - joint_doc) <= max(rel.ci95["joint"], 1e-3)
+    lo, hi = rel.interval95["joint"]  # the run's own 95 % interval holds the documented rate
+    assert lo - 1e-3 <= joint_doc <= hi + 1e-3
     assert s.cost.total == pytest.approx(cost_doc, abs=0.05)
     assert not s.periods.soft
     if epsilon == 0.001:
@@ -58,7 +59,8 @@ def test_default_run_of_the_joint_target() -> None:
     assert cal["losses"][cal["chosen"]] <= cal["allowed_loss"]
     assert risk.planned_on_days == 10
     assert risk.estimate_joint == 1.0
-    assert abs(rel.joint - 0.954) <= rel.ci95["joint"]
+    lo, hi = rel.interval95["joint"]
+    assert lo - 1e-3 <= 0.954 <= hi + 1e-3
     assert rel.soc == rel.charging_power == rel.voltage == 1.0
     assert s.cost.total == pytest.approx(1054.24, abs=0.05)
     assert risk.epsilon_used == pytest.approx(0.00918, abs=5e-6)

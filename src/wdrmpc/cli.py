@@ -90,13 +90,15 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
 
 def guarded(command: Callable[_P, _R]) -> Callable[_P, _R]:
     """Map what escapes a command to its exit code: a wdrmpc error (bad input) to 2, any
-    other exception (a bug) to 3 with ``internal error: ...`` and the traceback."""
+    other exception (a bug) to 3 with ``internal error: ...`` and the traceback; an LP
+    with broken numbers (:class:`~wdrmpc.errors.SolverInputError`, raised after the input
+    checks passed) to 3 with its message."""
 
     @functools.wraps(command)
     def wrapper(*args: _P.args, **kwargs: _P.kwargs) -> _R:
         import click
 
-        from wdrmpc.errors import WdrmpcError
+        from wdrmpc.errors import SolverInputError, WdrmpcError
 
         try:
             with warnings.catch_warnings():
@@ -105,6 +107,9 @@ def guarded(command: Callable[_P, _R]) -> Callable[_P, _R]:
         except (typer.Exit, typer.Abort, click.exceptions.Exit,
                 click.exceptions.ClickException, click.exceptions.Abort):
             raise
+        except SolverInputError as exc:  # the input checks passed: broken numbers are a bug
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(code=EXIT_INTERNAL) from None
         except WdrmpcError as exc:
             _fail(exc)
         except KeyboardInterrupt:

@@ -259,7 +259,7 @@ def check_operating_point(cfg: ScenarioConfig, network: Any) -> None:
         f"its loads x {scale:g} (the point LinDist3Flow is linearised at) |V|^2 at "
         f"{_node_name(network, node)} would be {w:.3g} p.u. (no operating point: the "
         f"voltage reaches 0 at load_scale {limit:.3g}); set grid.load_scale below "
-        f"{limit:.3g} (`wdrmpc check` says the largest feasible one)")
+        f"{limit:.3g} (with it below, `wdrmpc check` says the largest feasible one)")
 
 
 def _size(n_bytes: float) -> str:

@@ -303,12 +303,15 @@ def _ratings(feeds: dict[str, Feed], index: dict[tuple[str, Key], int], n: int
     return amps, emerg, kva
 
 
-def _records(circuit: DssCircuit, dead: dict[str, set[int]]
+def _records(circuit: DssCircuit, dead: dict[str, set[int]], left_out: set[str]
              ) -> tuple[tuple[tuple[str, int, float], ...], tuple[str, ...]]:
-    """The loads that are not constant power (name, OpenDSS model, kW) and the nodes an
-    open conductor de-energises."""
+    """The loads the model keeps that are not constant power (name, OpenDSS model, kW)
+    and the nodes an open conductor de-energises (``left_out``: the elements the model
+    drops, which are not counted)."""
     kw: dict[tuple[str, int], float] = {}
     for leg in circuit.legs:
+        if leg.element in left_out or leg.node_a in dead.get(leg.bus, ()):
+            continue
         if not leg.fixed and leg.model not in (0, 1):
             key = (leg.element, leg.model)
             kw[key] = kw.get(key, 0.0) + leg.s_kva.real
@@ -386,7 +389,7 @@ def build_phase_network(circuit: DssCircuit, problems: Problems | None = None
     out.raise_any()
     parent, ratio, edge, m_p, m_q, t, u = _blocks(feeds, index, n)
     amps, emerg, kva = _ratings(feeds, index, n)
-    zip_loads, dead_nodes = _records(circuit, dead)
+    zip_loads, dead_nodes = _records(circuit, dead, set(off))
     names, idx, vm = _dss_index(circuit, maps, index)
     bus_pos = {b: i for i, b in enumerate(order)}
     keys = list(index)
@@ -475,8 +478,8 @@ def reading_warnings(net: PhaseNetwork) -> list[str]:
         by_class = ", ".join(f"{c} {_CLASS_NAMES.get(k, k)}" for k, c in count.items())
         out.append(f"feeder {net.name!r}: {len(net.ignored)} element(s) with no power-flow "
                    f"effect read and ignored: {by_class} (PhaseNetwork.ignored names them)")
-    if net.voltage_dependent_loads:
-        total = float(np.sum(net.p_load)) * net.base_kva_phase
+    total = float(np.sum(net.p_load)) * net.base_kva_phase
+    if net.voltage_dependent_loads and total > 0:
         parts = []
         for model in sorted({m for _, m, _ in net.voltage_dependent_loads}):
             these = [(n, p) for n, m, p in net.voltage_dependent_loads if m == model]
