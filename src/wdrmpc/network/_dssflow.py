@@ -27,6 +27,7 @@ import numpy as np
 
 from wdrmpc.errors import NetworkError
 from wdrmpc.network._dss_elements import _terminals
+from wdrmpc.network._lindist3flow import OperatingPoint
 from wdrmpc.network._opendss import FEEDER_COMMANDS, _compile, _dss, feeder_path
 from wdrmpc.network._threephase import DSS_PREFIX, PhaseNetwork
 
@@ -205,6 +206,75 @@ class DssFlow:
             vm = np.asarray(dss.Circuit.AllBusMagPu(), dtype=float)
             v[self.network.dss_node_index] = vm[self._read]
         return v
+
+    def phasors(self) -> np.ndarray:
+        """``(n,)`` complex voltages of the last solve at every model node (p.u. of each
+        bus's line-to-neutral base, OpenDSS's angle reference); NaN where it did not
+        converge or OpenDSS has no such node."""
+        net = self.network
+        out = np.full(net.n_nodes, np.nan + 0j)
+        if not self._converged:
+            return out
+        raw = np.asarray(self._dss.Circuit.AllBusVolts(), dtype=float)
+        volts = raw[0::2] + 1j * raw[1::2]
+        base = 1e3 * net.kv_base_ln[net.node_bus[net.dss_node_index]]
+        out[net.dss_node_index] = volts[self._read] / base
+        return out
+
+    def injections(self, p_kw: Any = None, q_kvar: Any = None,
+                   load_scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The model's per-unit injections ``(n,)`` of :meth:`solve`'s arguments: the
+        network's fixed injections less ``load_scale`` (the current one when None) times
+        its loads, plus ``p_kw``, ``q_kvar`` at :attr:`nodes`."""
+        net = self.network
+        scale = self._scale if load_scale is None else float(load_scale)
+        p = net.p_fixed - float(1.0 if scale is None else scale) * net.p_load
+        q = net.q_fixed - float(1.0 if scale is None else scale) * net.q_load
+        k = self.nodes.size
+        if p_kw is not None:
+            p = p.copy()
+            np.add.at(p, self.nodes, np.asarray(p_kw, dtype=float).reshape(k)
+                      / net.base_kva_phase)
+        if q_kvar is not None:
+            q = q.copy()
+            np.add.at(q, self.nodes, np.asarray(q_kvar, dtype=float).reshape(k)
+                      / net.base_kva_phase)
+        return p, q
+
+    def operating_point(self, p_kw: Any = None, q_kvar: Any = None,
+                        load_scale: float | None = None) -> OperatingPoint:
+        """:meth:`solve` these injections and loads (the taps and capacitor states as the
+        circuit holds them: frozen at the base solve's unless :meth:`solve_with_controls`
+        moved them) and return the solve as an
+        :class:`~wdrmpc.network.OperatingPoint` of :attr:`network`, to build
+        ``LinDist3Flow(network, operating_point)`` at.
+
+        Raises
+        ------
+        NetworkError
+            OpenDSS did not converge.
+        """
+        self.solve(p_kw, q_kvar, load_scale)
+        if not self._converged:
+            raise NetworkError(f"{self.network.name}: OpenDSS did not converge at load scale "
+                               f"{self._scale}; no operating point to linearise at")
+        p, q = self.injections(p_kw, q_kvar)
+        return OperatingPoint(self.phasors(), p, q,
+                              label=f"{self.network.name} at load scale {self._scale:g}")
+
+    def solve_with_controls(self, p_kw: Any = None, q_kvar: Any = None,
+                            load_scale: float | None = None) -> np.ndarray:
+        """:meth:`solve` with the feeder's RegControls and CapControls acting (OpenDSS's
+        static control loop: control iterations within the snapshot until the taps and
+        states settle, from the ones the circuit holds), which then stay in their new
+        taps and states for the later solves; ``|V|`` per model node, NaN where it did
+        not converge. :func:`~wdrmpc.network.operate` reads the taps and states it ends
+        at."""
+        self._dss.Text.Command("set controlmode=static")
+        try:
+            return self.solve(p_kw, q_kvar, load_scale)
+        finally:
+            self._dss.Text.Command("set controlmode=off")
 
     def branch_currents(self) -> np.ndarray:
         """``(n,)`` the AC current magnitude (A) of the last solve in the branch phase that

@@ -14,10 +14,24 @@ Both matrices are triangular in the network's breadth-first node order, so a
 voltage solve and a column of the sensitivities ``dw/dp``, ``dw/dq`` cost two sparse
 triangular solves, ``O(nodes)``, and nothing of size ``nodes^2`` is ever formed:
 this is what lets the model scale to the 9,500-node feeder.
+
+Built at an :class:`OperatingPoint` (a solved AC state: OpenDSS's complex voltages at
+some loads, :meth:`~wdrmpc.network.DssFlow.operating_point`), ``Gamma`` of each branch
+block is the solve's own voltage ratios ``V_phi / V_k`` of its conductors instead of the
+balanced ``alpha_phi / alpha_k`` (the exact first-order term: ``conj(V_phi) (Z I)_phi =
+sum_k Z_phik conj(S_k) conj(V_phi / V_k)``), and a constant per node ``e`` enters the
+right-hand side so that the model gives the solve's ``|V|^2`` exactly at its injections:
+
+    (I - T) w = M_P' Re F + M_Q' Im F + e,      e = (I - T) w_op - M_P' Re F_op - M_Q' Im F_op
+
+``e`` holds what the lossless first-order model leaves out at the operating point (the
+losses in the flows, ``|Z I|^2``, voltage-dependent loads); the sensitivities are those of
+``M_P', M_Q'``. The structure and the cost are the same: only the blocks' values change.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -29,15 +43,47 @@ from scipy.sparse.linalg import splu
 from wdrmpc.errors import DataError
 from wdrmpc.network._threephase import PhaseNetwork
 
-__all__ = ["LinDist3Flow", "base_voltages", "lindist3flow"]
+__all__ = ["LinDist3Flow", "OperatingPoint", "base_voltages", "lindist3flow"]
+
+_ALPHA = np.exp(-2j * np.pi / 3 * np.arange(3))
+
+
+@dataclass(frozen=True, eq=False)
+class OperatingPoint:
+    """A solved AC state of a :class:`PhaseNetwork` to linearise LinDist3Flow at.
+
+    ``v`` is the complex voltage of every model node (p.u. of its bus's line-to-neutral
+    base, any common angle reference), ``p_inj, q_inj`` the per-unit injections of the
+    model at which it was solved (the loads there, the fixed injections of the network the
+    operator is built on, the added devices). ``label`` says where it came from.
+    """
+
+    v: np.ndarray
+    p_inj: np.ndarray
+    q_inj: np.ndarray
+    label: str = ""
+
+
+def _nominal_angles(network: PhaseNetwork) -> NDArray[np.complex128]:
+    """``alpha`` of each node (half 2 of a split-phase secondary wound in opposition)."""
+    a = _ALPHA[network.node_phase - 1] * np.where(network.node_half == 2, -1.0, 1.0)
+    out: NDArray[np.complex128] = a.astype(complex)
+    return out
 
 
 class LinDist3Flow:
-    """The factorised LinDist3Flow operator of one :class:`PhaseNetwork`."""
+    """The factorised LinDist3Flow operator of one :class:`PhaseNetwork`, at balanced
+    phasors around 1 p.u. or, with ``operating_point``, at a solved AC state (see the
+    module's text): exact there, with the solve's voltage ratios in ``Gamma``."""
 
-    def __init__(self, network: PhaseNetwork) -> None:
+    def __init__(self, network: PhaseNetwork, operating_point: OperatingPoint | None = None
+                 ) -> None:
         self.network = network
+        self.operating_point = operating_point
         n = network.n_nodes
+        self._m_p, self._m_q = network.m_p, network.m_q
+        if operating_point is not None:
+            self._m_p, self._m_q = self._blocks_at(operating_point)
         eye = sp.identity(n, format="csc")
         up = network.up.tocsc()
         # a feeder without a delta-wye spread below its source has a real U: two real
@@ -48,6 +94,42 @@ class LinDist3Flow:
         self._volts = splu((eye - network.t).tocsc(), permc_spec="NATURAL")
         self._root = np.zeros(n)
         self._root[network.root_nodes] = network.v0**2
+        if operating_point is not None:
+            self._root = self._root + self._offset(operating_point)
+
+    def _blocks_at(self, op: OperatingPoint) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """``M_P', M_Q'``: ``G = Gamma o conj(Z)`` of the network's blocks with each entry
+        ``(k, m)`` scaled by ``(V_k / alpha_k) / (V_m / alpha_m)``, which turns the balanced
+        ``alpha_k / alpha_m`` into the solve's ``V_k / V_m``."""
+        net = self.network
+        v = np.asarray(op.v, dtype=complex).reshape(-1)
+        if v.shape != (net.n_nodes,):
+            raise DataError(f"operating point {op.label!r}: v has shape {v.shape}, the network "
+                            f"{net.name!r} has {net.n_nodes} phase nodes")
+        if not np.all(np.isfinite(v)) or np.any(np.abs(v) < 1e-3):
+            bad = np.flatnonzero(~np.isfinite(v) | (np.abs(v) < 1e-3))
+            raise DataError(f"operating point {op.label!r}: no voltage at nodes "
+                            f"{[net.node_names()[k] for k in bad[:5]]} (the solve did not "
+                            "converge, or they are de-energised); solve it again")
+        u = v / _nominal_angles(net)
+        g = ((-net.m_p + 1j * net.m_q) / 2.0).tocoo()
+        data = g.data * u[g.row] / u[g.col]
+        m_p = sp.csr_matrix((-2.0 * data.real, (g.row, g.col)), shape=g.shape)
+        m_q = sp.csr_matrix((2.0 * data.imag, (g.row, g.col)), shape=g.shape)
+        return m_p, m_q
+
+    def _offset(self, op: OperatingPoint) -> NDArray[np.float64]:
+        """``e``: the solve's ``(I - T) w`` less the first-order model's right-hand side at
+        the operating point's injections."""
+        p = self._check("operating point p_inj", op.p_inj)
+        q = self._check("operating point q_inj", op.q_inj)
+        if p.ndim != 1 or q.shape != p.shape:
+            raise DataError(f"operating point {op.label!r}: p_inj and q_inj need shape (n,)")
+        fp, fq = self._flow_pair(p, q)
+        w = np.abs(np.asarray(op.v, dtype=complex).reshape(-1)) ** 2
+        lhs = w - self.network.t @ w
+        out: NDArray[np.float64] = lhs - (self._m_p @ fp + self._m_q @ fq)[:, 0] - self._root
+        return out
 
     def _check(self, name: str, values: ArrayLike) -> NDArray[np.float64]:
         x = np.asarray(values, dtype=np.float64)
@@ -66,7 +148,7 @@ class LinDist3Flow:
         if p.shape != q.shape:
             raise DataError(f"p_inj {p.shape} and q_inj {q.shape} must have the same shape")
         fp, fq = self._flow_pair(p, q)
-        rhs = self.network.m_p @ fp + self.network.m_q @ fq + self._root[:, None]
+        rhs = self._m_p @ fp + self._m_q @ fq + self._root[:, None]
         w = self._volts.solve(np.ascontiguousarray(rhs))
         return w[:, 0] if p.ndim == 1 else w.T
 
@@ -114,7 +196,7 @@ class LinDist3Flow:
         e = np.zeros((n, cols.size), dtype=float if self._real else complex)
         e[cols, np.arange(cols.size)] = -1.0  # an injection is a negative consumption
         f = self._flows.solve(e)  # of a unit p; a unit q's is j f (the flows are C-linear)
-        m_p, m_q = self.network.m_p, self.network.m_q
+        m_p, m_q = self._m_p, self._m_q
         if self._real:
             return self._volts.solve(np.asarray(m_p @ f)), self._volts.solve(np.asarray(m_q @ f))
         fr, fi = np.ascontiguousarray(f.real), np.ascontiguousarray(f.imag)
