@@ -269,12 +269,18 @@ class DssFlow:
         states settle, from the ones the circuit holds), which then stay in their new
         taps and states for the later solves; ``|V|`` per model node, NaN where it did
         not converge. :func:`~wdrmpc.network.operate` reads the taps and states it ends
-        at."""
+        at; NaN too where the controls have not settled within OpenDSS's
+        ``MaxControlIter``."""
+        sol = self._dss.Solution
         self._dss.Text.Command("set controlmode=static")
         try:
-            return self.solve(p_kw, q_kvar, load_scale)
+            v = self.solve(p_kw, q_kvar, load_scale)
         finally:
             self._dss.Text.Command("set controlmode=off")
+        if int(sol.ControlIterations()) >= int(sol.MaxControlIterations()):
+            self._converged = False  # the controls did not settle: no state to read
+            v[:] = np.nan
+        return v
 
     def branch_currents(self) -> np.ndarray:
         """``(n,)`` the AC current magnitude (A) of the last solve in the branch phase that
