@@ -226,7 +226,8 @@ class LinDist3Flow:
         lossless flows ``S`` and voltages at balanced angles (FORMULATION section 10:
         ``sum r |I|^2``), the magnitudes ``v`` (default: LinDist3Flow's at these
         injections). An element's loss is the sum over its nodes; no shunt losses (line
-        charging, transformer no-load losses)."""
+        charging, transformer no-load losses). The network's balanced blocks, also on an
+        operator built at an operating point."""
         p = self._check("p_inj", p_inj)
         q = self._check("q_inj", q_inj)
         if p.ndim != 1 or p.shape != q.shape:
