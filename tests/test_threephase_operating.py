@@ -72,6 +72,27 @@ def test_the_model_is_exact_at_its_operating_point(net13, case, scale) -> None:
     assert _error(LinDist3Flow(net), flow, scale) > 0.001  # the balanced model is not
 
 
+def test_the_model_is_exact_at_an_operating_point_with_devices(net13) -> None:
+    k = [net13.node_names().index("675.1"), net13.node_names().index("634.2")]
+    flow = DssFlow(net13, k)
+    op = flow.operating_point([300.0, -150.0], [50.0, 0.0], 1.1)
+    model = LinDist3Flow(net13, op)
+    np.testing.assert_allclose(np.sqrt(model.squared(op.p_inj, op.q_inj)), np.abs(op.v),
+                               atol=1e-9)
+    # 50 kW more at 675.1: the model's change within 20 % of OpenDSS's (15 % measured, the
+    # lossless slope), and no further than the balanced model's (its own change)
+    p = op.p_inj.copy()
+    p[k[0]] += 0.05
+    dv_ac = flow.solve([350.0, -150.0], [50.0, 0.0]) - np.abs(op.v)
+    i = net13.dss_node_index
+    off = []
+    for m in (model, LinDist3Flow(net13)):
+        dv = np.sqrt(m.squared(p, op.q_inj)) - np.sqrt(m.squared(op.p_inj, op.q_inj))
+        off.append(float(np.max(np.abs(dv[i] - dv_ac[i]))))
+    assert off[0] < 0.2 * np.max(np.abs(dv_ac[i]))
+    assert off[0] <= off[1]
+
+
 def test_linearised_at_the_base_solve_meets_the_target_at_1_2x(net13) -> None:
     """Issue #35's target: IEEE 13 at 1.2x its loads within 0.005 p.u. (0.0121 with the
     linearisation around balanced 1 p.u.); the taps frozen at the base solve, as the

@@ -112,10 +112,14 @@ class LinDist3Flow:
                             f"{[net.node_names()[k] for k in bad[:5]]} (the solve did not "
                             "converge, or they are de-energised); solve it again")
         u = v / _nominal_angles(net)
-        g = ((-net.m_p + 1j * net.m_q) / 2.0).tocoo()
-        data = g.data * u[g.row] / u[g.col]
-        m_p = sp.csr_matrix((-2.0 * data.real, (g.row, g.col)), shape=g.shape)
-        m_q = sp.csr_matrix((2.0 * data.imag, (g.row, g.col)), shape=g.shape)
+        a, b = net.m_p.tocsr(), net.m_q.tocsr()
+        if not (np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)):
+            b = (a * 0.0 + b).tocsr()  # one pattern for both (the builder gives one)
+            a = (b * 0.0 + a).tocsr()
+        rows = np.repeat(np.arange(a.shape[0]), np.diff(a.indptr))
+        g = (-a.data + 1j * b.data) / 2.0 * (u[rows] / u[a.indices])
+        m_p = sp.csr_matrix((-2.0 * g.real, a.indices, a.indptr), shape=a.shape)
+        m_q = sp.csr_matrix((2.0 * g.imag, a.indices, a.indptr), shape=a.shape)
         return m_p, m_q
 
     def _offset(self, op: OperatingPoint) -> NDArray[np.float64]:
