@@ -9,8 +9,10 @@ Per feeder (``wdrmpc[threephase]``; ``dy`` is the IEEE 4-node Dy test feeder of
 - ``linearisation``: max |LinDist3Flow - OpenDSS| (p.u., over the covered nodes) at 0.5,
   1.0 and 1.2 times the loads, for the model around balanced 1 p.u. phasors and for the
   model built at OpenDSS's solve at 0.5, 1.0 and 1.2 times the loads
-  (``DssFlow.operating_point``), and each operating-point model at 0.9 and 1.1 times its
-  own load; ``dy`` also splits primary and secondary;
+  (``DssFlow.operating_point``) and at the 1.0x solve with ``loss_slope``, and each
+  operating-point model (without and with ``loss_slope``) at 0.9 and 1.1 times its own
+  load; ``dy`` also splits primary and secondary; ``NAME-pq`` is the feeder with every
+  load constant power;
 - ``build``: the operator's build time with and without the operating point (best of
   ``--repeat``, in one run) and the operating point's solve;
 - ``ablation`` (``--ablation``): at 0.5x and 1.2x, the 1.0x operating-point model with the
@@ -33,6 +35,22 @@ import numpy as np
 DY = "dss:tests/feeders/ieee4_dy_unbalanced.dss"
 
 
+def _feeder(case: str) -> Any:
+    """A feeder by name; ``dy`` the Dy test feeder, ``NAME-pq`` the feeder with every load
+    constant power (``batchedit load..* model=1``)."""
+    from wdrmpc.network import load_feeder
+    from wdrmpc.network._opendss import FEEDER_COMMANDS, feeder_path, read_dss
+    from wdrmpc.network._threephase import build_phase_network
+
+    if case == "dy":
+        return load_feeder(DY)
+    if case.endswith("-pq"):
+        name = case[:-3]
+        return build_phase_network(read_dss(feeder_path(name), name, (
+            *FEEDER_COMMANDS.get(name, ()), "batchedit load..* model=1")))
+    return load_feeder(case)
+
+
 def _err(model: Any, flow: Any, s: float, mask: np.ndarray | None = None) -> float:
     v = flow.solve(load_scale=s)
     p, q = flow.injections(load_scale=s)
@@ -42,9 +60,8 @@ def _err(model: Any, flow: Any, s: float, mask: np.ndarray | None = None) -> flo
 
 
 def linearisation(case: str, repeat: int) -> None:
-    from wdrmpc.network import DssFlow, LinDist3Flow, load_feeder
-
-    net = load_feeder(DY if case == "dy" else case)
+    from wdrmpc.network import DssFlow, LinDist3Flow
+    net = _feeder(case)
     flow = DssFlow(net)
     scales = (0.5, 1.0, 1.2)
     t_op = time.perf_counter()
@@ -59,6 +76,7 @@ def linearisation(case: str, repeat: int) -> None:
         LinDist3Flow(net, ops[1.0])
         to = min(to, time.perf_counter() - t)
     models = {s: LinDist3Flow(net, ops[s]) for s in scales}
+    lossy = {s: LinDist3Flow(net, ops[s], loss_slope=True) for s in scales}
     print(f"{case}: {net.n_nodes} phase nodes; build {tb * 1e3:.1f} ms balanced, "
           f"{to * 1e3:.1f} ms at an operating point (x{to / tb:.2f}); operating point's "
           f"solve {t_op * 1e3:.1f} ms")
@@ -67,23 +85,25 @@ def linearisation(case: str, repeat: int) -> None:
         prim = np.array([n.split(".")[0] in ("sourcebus", "n2") for n in net.node_names()])
         masks = [("primary", prim), ("secondary", ~prim)]
     for label, mask in masks:
-        print(f"| {case} {label} | load | balanced | at 0.5x | at 1.0x | at 1.2x |")
+        print(f"| {case} {label} | load | balanced | at 0.5x | at 1.0x | at 1.2x | at 1.0x, "
+              "loss slope |")
         for s in scales:
             row = [_err(base, flow, s, mask)] + [_err(models[s0], flow, s, mask)
-                                                 for s0 in scales]
+                                                 for s0 in scales] + [
+                _err(lossy[1.0], flow, s, mask)]
             print(f"| | {s}x | " + " | ".join(f"{x:.4f}" for x in row) + " |")
-        print(f"| {case} {label} | operating point | at 0.9x it | at 1.1x it | balanced "
-              "at 0.9x | balanced at 1.1x |")
+        print(f"| {case} {label} | operating point | at 0.9x it | at 1.1x it | loss slope at "
+              "0.9x | loss slope at 1.1x | balanced at 0.9x | balanced at 1.1x |")
         for s0 in scales:
-            row = [_err(models[s0], flow, 0.9 * s0, mask), _err(models[s0], flow, 1.1 * s0, mask),
-                   _err(base, flow, 0.9 * s0, mask), _err(base, flow, 1.1 * s0, mask)]
+            row = [_err(m, flow, f * s0, mask) for m in (models[s0], lossy[s0], base)
+                   for f in (0.9, 1.1)]
             print(f"| | {s0}x | " + " | ".join(f"{x:.4f}" for x in row) + " |")
 
 
 def ablation(case: str) -> None:
-    from wdrmpc.network import DssFlow, LinDist3Flow, load_feeder
+    from wdrmpc.network import DssFlow, LinDist3Flow
 
-    net = load_feeder(DY if case == "dy" else case)
+    net = _feeder(case)
     flow = DssFlow(net)
     op = flow.operating_point(load_scale=1.0)
     plain = LinDist3Flow(net)
@@ -141,7 +161,7 @@ def main() -> None:
         linearisation(case, args.repeat)
         if args.ablation:
             ablation(case)
-        if args.day and case != "dy":
+        if args.day and case != "dy" and not case.endswith("-pq"):
             day(case)
 
 

@@ -91,6 +91,9 @@ def test_the_model_is_exact_at_an_operating_point_with_devices(net13) -> None:
         off.append(float(np.max(np.abs(dv[i] - dv_ac[i]))))
     assert off[0] < 0.2 * np.max(np.abs(dv_ac[i]))
     assert off[0] <= off[1]
+    lossy = LinDist3Flow(net13, op, loss_slope=True)
+    dv = np.sqrt(lossy.squared(p, op.q_inj)) - np.abs(op.v)
+    assert np.max(np.abs(dv[i] - dv_ac[i])) < 0.5 * off[0]
 
 
 def test_linearised_at_the_base_solve_meets_the_target_at_1_2x(net13) -> None:
@@ -105,6 +108,29 @@ def test_linearised_at_the_base_solve_meets_the_target_at_1_2x(net13) -> None:
     assert _error(at_base, flow, 1.1) < _error(balanced, flow, 1.1)
 
 
+@pytest.mark.parametrize("case", ["ieee123", "dy", "ieee34-pq"])
+def test_the_loss_slope_is_closer_around_the_operating_point(case) -> None:
+    """With every load constant power in OpenDSS (as the model takes them; IEEE 123's and
+    the Dy feeder's are, or mostly), the losses' slope at the 1.0x solve brings the model
+    nearer OpenDSS at 0.9x and 1.1x than the lossless slope (IEEE 34 with its own
+    voltage-dependent loads is the counter-example, docs/network.md); exact at the solve
+    either way."""
+    if case == "dy":
+        net = load_network(f"dss:{IEEE4}")
+    elif case == "ieee34-pq":
+        net = build_phase_network(read_dss(feeder_path("ieee34"), "ieee34",
+                                           ("batchedit load..* model=1",)))
+    else:
+        net = load_network(case)
+    flow = DssFlow(net)
+    op = flow.operating_point(load_scale=1.0)
+    lossless, lossy = LinDist3Flow(net, op), LinDist3Flow(net, op, loss_slope=True)
+    np.testing.assert_allclose(np.sqrt(lossy.squared(op.p_inj, op.q_inj)), np.abs(op.v),
+                               atol=1e-9)
+    for s in (0.9, 1.1):
+        assert _error(lossy, flow, s) < 0.8 * _error(lossless, flow, s)
+
+
 def test_balanced_operating_point_keeps_the_blocks(net13) -> None:
     a = np.exp(-2j * np.pi / 3 * (net13.node_phase - 1)) * 1.02
     p, q = LinDist3Flow(net13).base_injections
@@ -117,12 +143,14 @@ def test_balanced_operating_point_keeps_the_blocks(net13) -> None:
     np.testing.assert_allclose(op.squared(p, q), 1.02**2, atol=1e-12)
 
 
-@pytest.mark.parametrize("case", ["ieee13", "dy"])
-def test_sensitivities_are_the_models_own(net13, case) -> None:
+@pytest.mark.parametrize(("case", "loss_slope"),
+                         [("ieee13", False), ("dy", False), ("ieee13", True), ("dy", True)])
+def test_sensitivities_are_the_models_own(net13, case, loss_slope) -> None:
     """The columns are the differences of the model's voltages (the delta-wye feeder takes
     the complex flow spread)."""
     net = net13 if case == "ieee13" else load_network(f"dss:{IEEE4}")
-    model = LinDist3Flow(net, DssFlow(net).operating_point(load_scale=0.9))
+    model = LinDist3Flow(net, DssFlow(net).operating_point(load_scale=0.9),
+                         loss_slope=loss_slope)
     p, q = model.base_injections
     cols = np.arange(3, net.n_nodes, max(1, net.n_nodes // 6))
     kp, kq = model.sensitivities(cols)
@@ -142,6 +170,8 @@ def test_a_bad_operating_point_is_named(net13) -> None:
     v[3] = np.nan
     with pytest.raises(DataError, match="did not converge"):
         LinDist3Flow(net13, OperatingPoint(v, p, q))
+    with pytest.raises(DataError, match="loss_slope needs an operating_point"):
+        LinDist3Flow(net13, loss_slope=True)
 
 
 def _plain_day(case: str, shape: np.ndarray, commands: tuple[str, ...] = ()) -> np.ndarray:

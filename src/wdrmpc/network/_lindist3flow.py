@@ -74,12 +74,21 @@ def _nominal_angles(network: PhaseNetwork) -> NDArray[np.complex128]:
 class LinDist3Flow:
     """The factorised LinDist3Flow operator of one :class:`PhaseNetwork`, at balanced
     phasors around 1 p.u. or, with ``operating_point``, at a solved AC state (see the
-    module's text): exact there, with the solve's voltage ratios in ``Gamma``."""
+    module's text): exact there, with the solve's voltage ratios in ``Gamma``.
 
-    def __init__(self, network: PhaseNetwork, operating_point: OperatingPoint | None = None
-                 ) -> None:
+    ``loss_slope`` (with an operating point) also takes the slope of the series losses
+    and of the ``|Z I|^2`` term there (:class:`_LossSlope`): the model is then the
+    tangent of the lossy branch equations at the operating point, the voltages held, in
+    place of the lossless slope; :meth:`squared` and :meth:`sensitivities` follow it,
+    :meth:`flows` and :meth:`losses` stay the lossless model's."""
+
+    def __init__(self, network: PhaseNetwork, operating_point: OperatingPoint | None = None,
+                 *, loss_slope: bool = False) -> None:
+        if loss_slope and operating_point is None:
+            raise DataError("loss_slope needs an operating_point to take the losses' slope at")
         self.network = network
         self.operating_point = operating_point
+        self.loss_slope = loss_slope
         n = network.n_nodes
         self._m_p, self._m_q = network.m_p, network.m_q
         if operating_point is not None:
@@ -96,6 +105,9 @@ class LinDist3Flow:
         self._root[network.root_nodes] = network.v0**2
         if operating_point is not None:
             self._root = self._root + self._offset(operating_point)
+        self._lossy: _LossSlope | None = (_LossSlope(self, operating_point)
+                                          if loss_slope and operating_point is not None
+                                          else None)
 
     def _blocks_at(self, op: OperatingPoint) -> tuple[sp.csr_matrix, sp.csr_matrix]:
         """``M_P', M_Q'``: ``G = Gamma o conj(Z)`` of the network's blocks with each entry
@@ -151,8 +163,11 @@ class LinDist3Flow:
         q = self._check("q_inj", q_inj)
         if p.shape != q.shape:
             raise DataError(f"p_inj {p.shape} and q_inj {q.shape} must have the same shape")
-        fp, fq = self._flow_pair(p, q)
-        rhs = self._m_p @ fp + self._m_q @ fq + self._root[:, None]
+        if self._lossy is not None:
+            rhs = self._lossy.rhs(p, q)
+        else:
+            fp, fq = self._flow_pair(p, q)
+            rhs = self._m_p @ fp + self._m_q @ fq + self._root[:, None]
         w = self._volts.solve(np.ascontiguousarray(rhs))
         return w[:, 0] if p.ndim == 1 else w.T
 
@@ -197,6 +212,8 @@ class LinDist3Flow:
         n = self.network.n_nodes
         if cols.size and (cols.min() < 0 or cols.max() >= n):
             raise DataError(f"sensitivity nodes must lie in [0, {n}), got {cols.tolist()}")
+        if self._lossy is not None:
+            return self._lossy.sensitivities(cols)
         e = np.zeros((n, cols.size), dtype=float if self._real else complex)
         e[cols, np.arange(cols.size)] = -1.0  # an injection is a negative consumption
         f = self._flows.solve(e)  # of a unit p; a unit q's is j f (the flows are C-linear)
@@ -271,6 +288,84 @@ class LinDist3Flow:
         """The feeder's own per-unit injections: fixed injections less nominal loads."""
         net = self.network
         return net.p_fixed - net.p_load, net.q_fixed - net.q_load
+
+
+class _LossSlope:
+    """The affine model with the losses' slope at the operating point (``loss_slope``).
+
+    With the operating point's model flows ``S`` (sending towards each node), currents
+    ``I = conj(S / V)`` and drops ``Z I`` of each element (``Z`` from the blocks,
+    ``conj(Z) = G_bal / Gamma_bal``), a deviation ``dc`` of the consumption moves the flows
+    by ``dS`` with ``(I - U) dS = dc + dL``, ``dL = diag(Z I / V) dS + A conj(dS)``,
+    ``A_km = Z_km conj(I_k) / conj(V_m)`` (the series loss ``(Z I)_k conj(I_k)`` of each
+    conductor, the voltages held), and the voltages by ``(I - T) dw = (M_P' + D_P) dP +
+    (M_Q' + D_Q) dQ`` with ``D`` the slope of ``|(Z I)_k|^2``, ``2 Re(conj((Z I)_k) Z_km
+    conj(dS_m) / conj(V_m))``. ``dS`` is real-ified, ``(dP, dQ)`` interleaved per node so
+    that the system stays block triangular in the node order (no fill beyond the blocks).
+    """
+
+    def __init__(self, op3: LinDist3Flow, op: OperatingPoint) -> None:
+        net = op3.network
+        n = net.n_nodes
+        v = np.asarray(op.v, dtype=complex).reshape(-1)
+        al = _nominal_angles(net)
+        a, b = net.m_p.tocsr(), net.m_q.tocsr()
+        if not (np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)):
+            b = (a * 0.0 + b).tocsr()
+            a = (b * 0.0 + a).tocsr()
+        rows = np.repeat(np.arange(n), np.diff(a.indptr))
+        cols = a.indices
+        z = np.conj((-a.data + 1j * b.data) / 2.0 / (al[rows] * np.conj(al[cols])))
+        p0 = np.asarray(op.p_inj, dtype=float).reshape(-1)
+        q0 = np.asarray(op.q_inj, dtype=float).reshape(-1)
+        fp, fq = op3._flow_pair(p0, q0)
+        cur = np.conj((fp[:, 0] + 1j * fq[:, 0]) / v)
+        drop = np.zeros(n, dtype=complex)
+        np.add.at(drop, rows, z * cur[cols])
+        slope = sp.csr_matrix((z * np.conj(cur[rows]) / np.conj(v[cols]), cols, a.indptr),
+                              shape=(n, n))
+        d = np.conj(drop[rows]) * z / np.conj(v[cols])
+        self.m_p = op3._m_p + sp.csr_matrix((2.0 * d.real, cols, a.indptr), shape=(n, n))
+        self.m_q = op3._m_q + sp.csr_matrix((2.0 * d.imag, cols, a.indptr), shape=(n, n))
+        lhs = (sp.identity(n, format="csr") - net.up - sp.diags(drop / v)).tocsr()
+        big = sp.bmat([[lhs.real - slope.real, -lhs.imag - slope.imag],
+                       [lhs.imag - slope.imag, lhs.real + slope.real]]).tocsr()
+        self.perm = np.empty(2 * n, dtype=np.int64)
+        self.perm[0::2], self.perm[1::2] = np.arange(n), n + np.arange(n)
+        self.lu = splu(big[self.perm][:, self.perm].tocsc(), permc_spec="NATURAL")
+        w = np.abs(v) ** 2
+        self.rhs0 = np.asarray(w - net.t @ w)
+        self.p0, self.q0 = p0, q0
+        self.n = n
+        self.volts = op3._volts
+
+    def _flows(self, dcr: NDArray[np.float64], dci: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``dP, dQ`` ``(n, S)`` of consumption deviations ``(n, S)``."""
+        n = self.n
+        x = np.empty((2 * n, dcr.shape[1]))
+        x[self.perm] = self.lu.solve(np.ascontiguousarray(np.vstack([dcr, dci])[self.perm]))
+        return x[:n], x[n:]
+
+    def rhs(self, p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+        n = self.n
+        dcr = -(p.reshape(-1, n) - self.p0).T
+        dci = -(q.reshape(-1, n) - self.q0).T
+        dp, dq = self._flows(dcr, dci)
+        out: NDArray[np.float64] = self.m_p @ dp + self.m_q @ dq + self.rhs0[:, None]
+        return out
+
+    def sensitivities(self, cols: NDArray[np.int64]
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        e = np.zeros((self.n, cols.size))
+        e[cols, np.arange(cols.size)] = -1.0  # an injection is a negative consumption
+        zero = np.zeros_like(e)
+        volts = self.volts
+        dp, dq = self._flows(e, zero)
+        kp = volts.solve(np.asarray(self.m_p @ dp + self.m_q @ dq))
+        dp, dq = self._flows(zero, e)
+        kq = volts.solve(np.asarray(self.m_p @ dp + self.m_q @ dq))
+        return kp, kq
 
 
 def lindist3flow(
