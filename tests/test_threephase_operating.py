@@ -239,9 +239,9 @@ def test_the_rebuilt_model_follows_the_controls(case, frozen_above, rebuilt_belo
         v_r = np.sqrt(day.model(h).squared(day.p_inj[h], day.q_inj[h]))
         worst_frozen = max(worst_frozen, float(np.max(np.abs(v_f[i] - ac))))
         worst_rebuilt = max(worst_rebuilt, float(np.max(np.abs(v_r[i] - ac))))
-        op = day.model(h, at_operating_point=True)
-        np.testing.assert_allclose(np.sqrt(op.squared(day.p_inj[h], day.q_inj[h]))[i], ac,
-                                   atol=1e-9)
+        for op in (day.model(h, at_operating_point=True), day.model(h, loss_slope=True)):
+            np.testing.assert_allclose(np.sqrt(op.squared(day.p_inj[h], day.q_inj[h]))[i],
+                                       ac, atol=1e-9)
     assert worst_frozen > frozen_above
     assert worst_rebuilt < rebuilt_below
 

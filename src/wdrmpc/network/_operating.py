@@ -215,12 +215,14 @@ class ControlSchedule:
         return OperatingPoint(self.phasors[h], self.p_inj[h], self.q_inj[h],
                               label=f"{self.network.name} hour {h} with its controls")
 
-    def model(self, hour: int, *, at_operating_point: bool = False) -> LinDist3Flow:
+    def model(self, hour: int, *, at_operating_point: bool = False,
+              loss_slope: bool = False) -> LinDist3Flow:
         """LinDist3Flow of hour ``hour``: on :meth:`network_at` (the hour's taps and
         states), linearised around balanced 1 p.u. phasors, or at the hour's own AC solve
-        with ``at_operating_point`` (exact at the hour's forecast)."""
-        op = self.operating_point(hour) if at_operating_point else None
-        return LinDist3Flow(self.network_at(hour), op)
+        with ``at_operating_point`` (exact at the hour's forecast; ``loss_slope`` as
+        :class:`LinDist3Flow` takes it)."""
+        op = self.operating_point(hour) if at_operating_point or loss_slope else None
+        return LinDist3Flow(self.network_at(hour), op, loss_slope=loss_slope)
 
     def _hour(self, hour: int) -> int:
         h = int(hour)
