@@ -297,3 +297,13 @@ def test_ieee9500_over_its_day() -> None:
         assert np.max(np.abs(v_r[i] - day.ac_vm_pu[h][i])) < 0.016
         assert np.max(np.abs(v_r[i] - day.ac_vm_pu[h][i])) <= \
             np.max(np.abs(v_f[i] - day.ac_vm_pu[h][i])) + 1e-12
+
+
+def test_a_feeder_without_controls() -> None:
+    net = load_network(f"dss:{IEEE4}")
+    day = operate(net, [0.5, 1.0])
+    assert day.taps.shape == (2, 0)
+    assert day.capacitor_states.shape == (2, 0)
+    assert day.tap_operations.size == 0
+    np.testing.assert_allclose(day.network_at(1).t.toarray(), net.t.toarray(), atol=0)
+    np.testing.assert_allclose(day.ac_vm_pu[1], DssFlow(net).solve(load_scale=1.0), atol=1e-5)
