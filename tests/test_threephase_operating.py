@@ -307,3 +307,22 @@ def test_a_feeder_without_controls() -> None:
     assert day.tap_operations.size == 0
     np.testing.assert_allclose(day.network_at(1).t.toarray(), net.t.toarray(), atol=0)
     np.testing.assert_allclose(day.ac_vm_pu[1], DssFlow(net).solve(load_scale=1.0), atol=1e-5)
+
+
+def test_controls_that_do_not_settle_read_as_not_converged(net13, monkeypatch) -> None:
+    flow = DssFlow(net13)
+    flow._dss.Text.Command("set maxcontroliter=1")
+    assert np.isnan(flow.solve_with_controls(load_scale=0.6)).all()
+    assert np.isnan(flow.phasors()).all()
+    # and in a schedule: the hour is marked, its taps refused
+    real = DssFlow.solve_with_controls
+
+    def capped(self, *args):
+        self._dss.Text.Command("set maxcontroliter=1")
+        return real(self, *args)
+
+    monkeypatch.setattr(DssFlow, "solve_with_controls", capped)
+    day = operate(net13, [0.6, 1.0])
+    assert not day.converged[0]
+    with pytest.raises(NetworkError, match="did not converge at hour 0"):
+        day.network_at(0)

@@ -275,9 +275,16 @@ class DssFlow:
         self._dss.Text.Command("set controlmode=static")
         try:
             v = self.solve(p_kw, q_kvar, load_scale)
+        except Exception as exc:  # DSSException: "Max Control Iterations Exceeded"
+            if "control" not in str(exc).lower():
+                raise NetworkError(f"{self.network.name}: OpenDSS failed in a solve with its "
+                                   f"controls: {exc}") from exc
+            v = np.full(self.network.n_nodes, np.nan)
         finally:
             self._dss.Text.Command("set controlmode=off")
         if int(sol.ControlIterations()) >= int(sol.MaxControlIterations()):
+            v[:] = np.nan
+        if not np.all(np.isfinite(v)):
             self._converged = False  # the controls did not settle: no state to read
             v[:] = np.nan
         return v
