@@ -278,6 +278,10 @@ def test_bad_schedules_are_named(net13, day13) -> None:
         operate(net13, [1.0, 0.9], nodes=[10], p_kw=[1.0, 2.0])
     with pytest.raises(NetworkError, match="outside the schedule's 0 .. 23"):
         day13.network_at(24)
+    with pytest.raises(NetworkError, match="ratio and q_fixed need 41 finite values"):
+        network_at(net13, net13.ratio[:3], net13.q_fixed)
+    with pytest.raises(NetworkError, match="ratios positive"):
+        network_at(net13, -net13.ratio, net13.q_fixed)
 
 
 @pytest.mark.slow
