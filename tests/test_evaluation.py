@@ -470,7 +470,8 @@ def test_few_test_days_warn_with_what_the_history_holds(result) -> None:
     assert "stands on 3 held-out PV test days (fewer than 20)" in text
     most = n_train + 3 - 20
     assert (f"at most {most} training days (risk.static_samples, --static-samples; now "
-            f"{n_train}, the PV history holds {n_train + 3} days)") in text
+            f"{n_train}, the PV history holds {n_train + 3} days; fewer training days also "
+            "leave the joint target's calibration fewer days, which can force the box)") in text
     assert rel.warning == text
     assert rel.as_dict()["warning"] == text
     # a history too short for 20 test days at any training count: only more months help

@@ -87,8 +87,10 @@ def test_loss_gradient_is_the_derivative_at_the_operating_voltages() -> None:
     # measured 2026-12-25: -3.9 %, -5.1 %, and -4.6 % with IEEE 9500's 61.9 kW of
     # transformer no-load losses (OpenDSS's losses 112.4, 97.3 and 438.6 kW)
     ("ieee13", -0.06, -0.02), ("ieee123", -0.07, -0.03), ("ieee9500", -0.07, -0.03),
+    # IEEE 34 misses the 10 % target (-11.6 %, OpenDSS's 273.5 kW), as docs/network.md says
+    ("ieee34", -0.14, -0.10),
 ])
-def test_losses_within_ten_percent_of_opendss(name, low, high) -> None:
+def test_losses_against_opendss_as_documented(name, low, high) -> None:
     net = _feeder(name)
     op = LinDist3Flow(net)
     model = op.losses(*op.base_injections)[0].sum() * net.base_kva_phase + net.no_load_kw

@@ -391,8 +391,9 @@ def _few_days_warning(data: ScenarioData, n_days: int) -> str | None:
     fix = (f"more months of PV history (data.pv_months, --pv-months; it holds {history} "
            "days)" if most < 1 else
            f"at most {most} training days (risk.static_samples, --static-samples; now "
-           f"{n_train}, the PV history holds {history} days), or more months of PV history "
-           "(data.pv_months, --pv-months)")
+           f"{n_train}, the PV history holds {history} days; fewer training days also leave "
+           "the joint target's calibration fewer days, which can force the box), or more "
+           "months of PV history (data.pv_months, --pv-months)")
     return (f"the out-of-sample reliability stands on {n_days} held-out PV test "
             f"day{'s' if n_days != 1 else ''} (fewer than {FEW_TEST_DAYS}): its 95 % interval "
             f"is wide (summary.json: reliability.interval95); {fix} give more")
