@@ -14,6 +14,7 @@ from wdrmpc.evaluation._state import device_limits, slot_state
 from wdrmpc.families import TOL, Family, Readout, counted_names, network_owner, present
 
 if TYPE_CHECKING:
+    from wdrmpc.mpc import Stage2Spec
     from wdrmpc.simulation import ClosedLoop
 
 __all__ = ["fast_violations", "fold_days", "fold_violations", "voltage_groups"]
@@ -213,6 +214,33 @@ def _distinct(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return days, day_of
 
 
+def _unit_bounds(spec: Stage2Spec, t: int, lo: np.ndarray, hi: np.ndarray, shape: tuple[int, ...],
+                 xi_t: np.ndarray, own_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The units' output bounds in slot ``t`` per realisation (``(G, c)``): a curtailment
+    unit curtails at most what its PV unit produces (``xi_t``: the errors the network
+    sees, ``(c, P)``), and a firm setpoint holds while its unit produces it
+    (``c + xi_r >= 0``; ``own_t``: each unit's own error)."""
+    g_lo = np.broadcast_to(lo[:, None], shape)
+    cut = spec.curtail_pv
+    if cut.size:
+        g_lo = g_lo.copy()
+        g_lo[spec.n_dg:] = -np.maximum(spec.pv_forecast_mw[t, cut][:, None] + xi_t[:, cut].T,
+                                       0.0)
+    g_hi = np.broadcast_to(hi[:, None], shape)
+    if spec.firm_pv.size:
+        g_hi = g_hi.copy()
+        g_hi[spec.firm_units] = np.minimum(own_t[:, spec.firm_pv].T, 0.0)
+    return g_lo, g_hi
+
+
+def _worst(beyond: np.ndarray, hit: dict[str, np.ndarray] | None, name: str) -> np.ndarray:
+    """A family's worst violation per realisation (``beyond``: per element and
+    realisation), marking in ``hit`` which elements are violated."""
+    if hit is not None:
+        hit[name] |= beyond > TOL
+    return beyond.max(axis=0, initial=0.0)
+
+
 def fold_violations(
     loop: ClosedLoop, w: np.ndarray, xi: np.ndarray, day_of: np.ndarray | None,
     fold: _Fold, groups: _VoltageGroups, chunk: int,
@@ -243,9 +271,6 @@ def fold_violations(
     gain = np.asarray(stage1.gain, dtype=float).reshape(-1, 1)
     g_lims = spec.unit_limits()
     g_lo_all, g_hi_all = g_lims[0][:tl], g_lims[1][:tl]  # (Tl, G)
-    cut, n_dg = spec.curtail_pv, spec.n_dg
-    firm, firm_g = spec.firm_pv, spec.firm_units
-    pv_f = spec.pv_forecast_mw[:tl]
     n_p, n_st = fold.refs.size, w.shape[2]
     # dV of a group = [W_res, -W_rule alpha(t), -W_st] @ [u; s; K e], per slot
     weights = [np.hstack([groups.w_res, -(groups.w_rule @ alpha[t])[:, None], -groups.w_st])
@@ -281,32 +306,22 @@ def fold_violations(
             pb = pb_nom[t][:, None] + fb
             e = a_cl * e + w_c[t]
             pg_t = pg[t][:, None] - alpha[t, :n_gen][:, None] * s
-            g_lo = np.broadcast_to(g_lo_all[t][:, None], pg_t.shape)
-            if cut.size:  # a curtailment unit curtails at most what its PV unit produces
-                g_lo = g_lo.copy()
-                g_lo[n_dg:] = -np.maximum(pv_f[t, cut][:, None] + xi[idx, t][:, cut].T, 0.0)
-            g_hi = np.broadcast_to(g_hi_all[t][:, None], pg_t.shape)
-            if firm.size:  # a setpoint holds while the unit produces it: c + xi_r >= 0
-                g_hi = g_hi.copy()
-                g_hi[firm_g] = np.minimum(own[idx, t][:, firm].T, 0.0)
+            g_lo, g_hi = _unit_bounds(spec, t, g_lo_all[t], g_hi_all[t], pg_t.shape,
+                                      xi[idx, t], own[idx, t])
             state = slot_state(lim, soc=soc_nom[t + 1][:, None] + e, pb=pb, pg=pg_t,
                                pg_lo=g_lo, pg_hi=g_hi,
                                p0=p0_nom[t] - share0[t] * s + fb.sum(axis=0))
             slot = {}
             for f in devices:  # per element once: the family's worst, and which count
                 beyond = f.element_beyond(state)
-                slot[f.name] = beyond.max(axis=0, initial=0.0)
-                if hit is not None:
-                    hit[f.name] |= beyond > TOL
+                slot[f.name] = _worst(beyond, hit, f.name)
             for f, g, scale in network:
                 amount = np.zeros(c)
                 _voltage_slot(weights[t][g], up[t][g], dn[t][g], feats[t], amount)
                 slot[f.name] = amount / scale if scale != 1.0 else amount
             for m in measured:  # per element: the family's own measure of its rows
                 beyond = m.beyond(t, alpha[t], feats[t])
-                slot[m.family.name] = beyond.max(axis=0, initial=0.0)
-                if hit is not None:
-                    hit[m.family.name] |= beyond > TOL
+                slot[m.family.name] = _worst(beyond, hit, m.family.name)
             for k, amount in slot.items():
                 np.maximum(o[k], amount, out=o[k])
             if per_slot is not None:
