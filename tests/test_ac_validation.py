@@ -23,7 +23,6 @@ def _toy_loop(soc_nominal: list[float], a_cl: float) -> SimpleNamespace:
         unit_p_min_mw=np.array([-10.0]), unit_p_max_mw=np.array([10.0]),
         unit_limits=lambda: (np.full((tl, 1), -10.0), np.full((tl, 1), 10.0)),
         curtail_pv=np.zeros(0, dtype=np.int64), n_dg=1, n_curtailment=0, n_nodes=2,
-        unbalance_nodes=np.zeros(0, dtype=np.int64), unbalance_scale=1.0,
         bus_label=lambda node: int(node),
         firm_pv=np.zeros(0, dtype=np.int64), firm_units=np.zeros(0, dtype=np.int64),
         network_errors=lambda xi: np.asarray(xi, dtype=float),

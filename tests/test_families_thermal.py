@@ -18,7 +18,16 @@ from wdrmpc.data import from_config
 from wdrmpc.errors import ConfigError, NetworkValidationError
 from wdrmpc.evaluation import ac_validate, fast_violations, realise, violations
 from wdrmpc.families import POLYGON_GAP, THERMAL, branch_ratings, present_names
-from wdrmpc.mpc import PeriodStatus, Stage2Model, build_dr, build_spec, feedback_margins, run_stage1
+from wdrmpc.mpc import (
+    PeriodStatus,
+    Stage2Model,
+    TreeSource,
+    build_dr,
+    build_spec,
+    feedback_margins,
+    place_rows,
+    run_stage1,
+)
 from wdrmpc.network import Network, ac_power_flow, from_pandapower, load_network
 from wdrmpc.simulation import closed_loop
 
@@ -94,36 +103,48 @@ def test_the_grid_settings_scale_and_default_the_ratings(tmp_path: Path) -> None
 
 def test_the_octagon_is_inside_the_circle_and_gives_up_at_most_7_6_percent(
         tmp_path: Path) -> None:
-    """The family's rows on a one-branch grid: a flow inside the plan's band (every reading
-    within the voltage rows' limits) never exceeds the rating, one within ``cos(pi/8)`` of
-    it always holds, and at each side's midpoint the octagon gives up exactly 7.6 %."""
+    """The family's rows on a one-branch grid: a flow inside the rows' plan interval (in
+    MVA, and so every placed reading within the voltage rows' band) never exceeds the
+    rating, one within ``cos(pi/8)`` of it always holds, and at each side's midpoint the
+    octagon gives up exactly 7.6 %."""
     net = load_network(str(_tiny(tmp_path, "4.5")))
     grid = load_config("paper-38bus").grid
-    ro = THERMAL.readout(net, grid, first=net.n_nodes)  # type: ignore[misc]
-    assert ro is not None
-    assert ro.limit.tolist() == [4.5]
+    source = TreeSource(net)
+    rows = THERMAL.declare(source, grid)  # type: ignore[misc]
+    assert rows is not None
+    assert rows.limit.tolist() == [4.5]
+    np.testing.assert_array_equal(rows.margin, 0.0)  # the octagon is the plan's
+    (ro,) = place_rows(source, grid, net.n_nodes)
+    assert ro.nodes.tolist() == [3, 4, 5, 6]
     lo, hi = grid.v_min_pu + grid.voltage_margin_pu, grid.v_max_pu - grid.voltage_margin_pu
     assert POLYGON_GAP == pytest.approx(1 - np.cos(np.pi / 8))
     assert 0.076 < POLYGON_GAP < 0.077
     angle = np.linspace(0.0, 2 * np.pi, 2001)
+    none = np.zeros((angle.size, 3))
     for radius in np.linspace(0.2, 1.2, 26) * 4.5:
         p, q = radius * np.cos(angle), radius * np.sin(angle)
         inj_p = np.zeros((angle.size, 3))
         inj_q = np.zeros((angle.size, 3))
         inj_p[:, 2], inj_q[:, 2] = -p, -q  # drawn at bus 3: the flow into bus 2 is (p, q)
-        r = ro.values(inj_p, inj_q)[:, :4]  # branch 1-2's four rows
-        inside = ((r >= lo - 1e-12) & (r <= hi + 1e-12)).all(axis=1)
+        x = rows.values(none, inj_p, inj_q)[:, :4]  # branch 1-2's four rows, MVA
+        inside = ((x >= rows.lo[:4] - 1e-12) & (x <= rows.hi[:4] + 1e-12)).all(axis=1)
+        r = ro.readings(none, inj_p, inj_q)[:, :4]  # as the LP holds them
+        in_band = ((r >= lo - 1e-12) & (r <= hi + 1e-12)).all(axis=1)
+        np.testing.assert_array_equal(inside, in_band)
+        np.testing.assert_allclose(ro.unit_values(r.T).T, x, atol=1e-12)
         if radius <= 4.5 * np.cos(np.pi / 8) - 1e-9:
             assert inside.all()
         if radius > 4.5 + 1e-9:
             assert not inside.any()
         # the circle measure reads the flow back exactly
+        np.testing.assert_allclose(THERMAL.judge(rows, x.T)[0], radius - 4.5,  # type: ignore[misc]
+                                   atol=1e-9)
         np.testing.assert_allclose(THERMAL.measure(ro, r.T)[0], radius - 4.5,  # type: ignore[misc]
                                    atol=1e-9)
     mid = np.pi / 8  # a side's midpoint: the octagon's inner radius
     p, q = 4.5 * np.cos(mid) * 1.0001, 4.5 * np.sin(mid) * 1.0001
-    r = ro.values(np.array([0.0, 0.0, -p]), np.array([0.0, 0.0, -q]))[:4]
-    assert not ((r >= lo) & (r <= hi)).all()
+    x = rows.values(np.zeros(3), np.array([0.0, 0.0, -p]), np.array([0.0, 0.0, -q]))[:4]
+    assert not ((x >= rows.lo[:4]) & (x <= rows.hi[:4])).all()
 
 
 # ---------------------------------------------------------------- the LP against cvxpy

@@ -379,17 +379,20 @@ def test_unbalance_rows_bound_the_plans_unbalance(net) -> None:
     assert _plan_unbalance(net, tight) <= limit + 1e-9
     for a, b in zip(loose.periods, tight.periods, strict=True):
         assert b.objective > a.objective
-    ph = tight.spec.phases
-    names = ph.names
+    names = tight.spec.node_names
+    ro = tight.spec.family_readout("voltage_unbalance")
+    assert ro is not None
     period = tight.periods[0]
     v = np.r_[tight.spec.v0_pu, period.plan["v"][0]]
-    for j in ph.unbalance[:6]:
-        bus, _, which = names[j].rpartition(".unbalance_")
-        at = [i for i, n in enumerate(names) if n.rpartition(".")[0] == bus
-              and n.rpartition(".")[2] in "123" and "unbalance" not in n]
+    devs = tight.spec.unbalance_deviation(v)
+    for i, j in enumerate(ro.nodes[:6]):
+        bus, _, which = str(names[j]).rpartition(".unbalance_")
+        at = [k for k, n in enumerate(names) if str(n).rpartition(".")[0] == bus
+              and str(n).rpartition(".")[2] in "123"]
         phase = at["abc".index(which)]
         dev = v[phase] - v[at].mean()
-        assert (v[j] - ph.offset[j]) / ph.unbalance_scale == pytest.approx(dev, abs=1e-12)
+        assert devs[i] == pytest.approx(dev, abs=1e-12)
+        assert ro.element_node[ro.element[i]] == phase  # the row names its phase node
 
 
 def test_unbalance_family_fast_path_equals_the_plain_one(net) -> None:

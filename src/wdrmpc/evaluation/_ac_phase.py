@@ -16,9 +16,10 @@ phase it is on. For each test realisation ``(w, xi)`` and applied period ``t``:
   reliability estimator judges.
 
 Reliability counts a realisation feasible when every non-source phase node is within
-``[v_min, v_max]`` in every period; the per-node envelope covers every spec node through
-the spec's readout (balanced nodes the mean of their phases, unbalance nodes their scaled
-deviation), so it has the shape of the run's voltages.
+``[v_min, v_max]`` in every period; the per-node envelope covers every spec node: the
+grid's own through its readout (balanced nodes the mean of their phases), then the rows
+the families declare read from the AC voltages (the unbalance rows' scaled deviation),
+so it has the shape of the run's voltages.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from wdrmpc.evaluation._ac import reactive_injections
 from wdrmpc.evaluation._ac_tally import ACTally
 from wdrmpc.evaluation._reliability import _test_days, realise
 from wdrmpc.families import TOL as _TOL
+from wdrmpc.families import Readout
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
@@ -69,6 +71,16 @@ def _load_scales(loop: ClosedLoop, tl: int) -> np.ndarray:
     return dm[:tl] * float(loop.config.grid.load_scale)
 
 
+def _row_readings(readouts: tuple[Readout, ...], base: np.ndarray) -> np.ndarray:
+    """``(m, E)`` the declared rows' readings of the AC readings of the grid's nodes
+    ``(m, n)``: their part in the voltages (a row's part in the injections, none on a phase
+    grid today, has no AC counterpart here and is left out)."""
+    if not readouts:
+        return np.zeros((base.shape[0], 0))
+    return np.concatenate([np.asarray(r.v_sens @ base.T).T + r.const for r in readouts],
+                          axis=-1)
+
+
 def phase_ac_validate(
     loop: ClosedLoop, data: ScenarioData, *, n_scenarios: int, rng: np.random.Generator,
     chunk_flows: int = 120_000, tolerance: float = 1e-6,
@@ -99,6 +111,7 @@ def phase_ac_validate(
     judged &= np.asarray(net.parent) >= 0
     spread_dense = spread.toarray()  # (k, D): the devices' power onto their phase nodes
     readout = ph.readout.tocsr()
+    grid = spec.grid
     v_min, v_max = float(spec.v_min_pu), float(spec.v_max_pu)
     days = getattr(data, "pv_errors_test", None)
     # realisations per chunk: ``chunk_flows`` power flows, and at most _CHUNK_VALUES
@@ -123,8 +136,9 @@ def phase_ac_validate(
         ac_s += time.perf_counter() - t_ac
         v_lin = real.v[:, :, :n_p][:, :, judged]
         bad: np.ndarray = np.any(np.isnan(v_ac[:, :, judged]), axis=2)  # (n, Tl)
-        tally.envelope((np.asarray(readout @ v_ac.reshape(n * tl, n_p).T).T
-                        + ph.offset).reshape(n, tl, -1))
+        base = (np.asarray(readout @ v_ac.reshape(n * tl, n_p).T).T + ph.offset)
+        tally.envelope(np.concatenate([base, _row_readings(grid.readouts, base)],
+                                      axis=-1).reshape(n, tl, -1))
         va = v_ac[:, :, judged]
         over_ac = np.maximum(np.maximum(v_min - va, va - v_max), 0.0)
         over_lin = np.maximum(np.maximum(v_min - v_lin, v_lin - v_max), 0.0)

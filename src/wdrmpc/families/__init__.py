@@ -1,18 +1,20 @@
 """The constraint families: one registry that every stage reads.
 
 A family (:class:`Family`) declares its name (the key of its rate in ``summary.json``),
-its words and unit, its quantity in a realisation (a device's) or its rows of the nodal
-readout (a network's), when a grid has it and whether ``joint`` counts it. The
+its words and unit, its quantity in a realisation (a device's) or its rows in the
+stage-2 problem (a network family's :class:`Rows`: linear in the grid's readings and
+injections, with the limits it is judged by and the margin the plan keeps), when a grid
+has it and whether ``joint`` counts it. The
 evaluation measures every family of :func:`present` on the realisations, ``joint``
 counts those of :func:`counted`, the summary holds a rate per family, the soft
 fallback names its rows ``"<family> upper"`` / ``"lower"``, and the figures and the
 console read their labels here.
 
-Adding a family: a module beside these with its :class:`Family`, a line in
-:data:`REGISTRY`, and (a device family) its rows in the stage-2 problem (``wdrmpc.mpc``);
-a network family over a readout of its own declares it (:attr:`Family.readout`, a
-:class:`Readout`) and the single-phase grid model builds its rows from the registry.
-docs/architecture.md walks it through.
+Adding a network family: a module beside these with its :class:`Family` and its
+:attr:`Family.declare` (and :attr:`Family.judge` if its elements are judged otherwise
+than row by row), and a line in :data:`REGISTRY`; the stage-2 problem places its rows on
+either grid model (``wdrmpc.mpc.place_rows``). A device family also needs its rows in the
+stage-2 problem (``wdrmpc.mpc``). docs/architecture.md walks both through.
 """
 
 from __future__ import annotations
@@ -23,9 +25,13 @@ from wdrmpc.families._charging_power import CHARGING_POWER
 from wdrmpc.families._curtailment import CURTAILMENT
 from wdrmpc.families._family import (
     TOL,
+    Branches,
     Family,
     GridView,
+    PhaseBus,
     Readout,
+    Rows,
+    RowSource,
     Side,
     SlotState,
     TreeView,
@@ -53,9 +59,13 @@ __all__ = [
     "TOL",
     "VOLTAGE",
     "VOLTAGE_UNBALANCE",
+    "Branches",
     "Family",
     "GridView",
+    "PhaseBus",
     "Readout",
+    "RowSource",
+    "Rows",
     "Side",
     "SlotState",
     "TreeView",

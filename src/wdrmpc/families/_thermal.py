@@ -6,18 +6,16 @@ The plan keeps the inscribed regular octagon (``K = 8``): the rows
 inside the circle and reach it at the octagon's vertices; the octagon's inner radius is
 ``cos(pi / 8) = 0.924`` of the rating, so in the worst direction the plan gives up 7.6 %
 of it (docs/formulation.md). Rows ``k`` and ``k + 4`` are one direction's two sides, so a
-branch has four readout rows, each read as a voltage,
+branch declares four rows (:class:`~wdrmpc.families.Rows`, in MVA),
 
-    r_k = mid + g (cos(theta_k) P + sin(theta_k) Q),   g = half / (S cos(pi / 8)),
+    x_k = cos(theta_k) P + sin(theta_k) Q  within  [-S cos(pi / 8), S cos(pi / 8)],
 
-``mid`` and ``half`` the centre and half width of the plan's voltage band
-``[v_min + margin, v_max - margin]``: ``r_k`` is inside that band exactly when
-``|cos(theta_k) P + sin(theta_k) Q| <= S cos(pi / 8)``. ``P``, ``Q`` is the branch's
-LinDistFlow flow, the sum of the consumption below it (lossless), affine in the PV errors
-under the decision rule (``Q`` fixed per slot), so each row takes its DR-CVaR margin,
-screening and joint-target level through the voltage rows' code unchanged (the margin is
-positively homogeneous: the gain is exact). The realisations are judged on the circle:
-the violation is ``sqrt(P^2 + Q^2) - S`` in MVA, per branch.
+``P``, ``Q`` the branch's LinDistFlow flow, minus the sum of the injections below it
+(lossless), affine in the PV errors under the decision rule (``Q`` fixed per slot), so
+each row takes its DR-CVaR margin, screening and joint-target level as every limit row
+of the LP does. No margin: the octagon is the plan's inner approximation. The
+realisations are judged on the circle (:attr:`~wdrmpc.families.Family.judge`): the
+violation is ``sqrt(P^2 + Q^2) - S`` in MVA, per branch.
 """
 
 from __future__ import annotations
@@ -27,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from wdrmpc.families._family import Family, GridView, Readout, TreeView, readouts
+from wdrmpc.families._family import Family, Rows, RowSource, TreeView
 
 if TYPE_CHECKING:
     from wdrmpc.config import GridConfig
@@ -60,52 +58,41 @@ def branch_ratings(network: TreeView, grid: GridConfig) -> np.ndarray:
     return s
 
 
-def _readout(network: TreeView, grid: GridConfig, first: int) -> Readout | None:
-    """The rated branches' four rows each (module docstring), from spec node ``first``."""
-    rating = branch_ratings(network, grid)
+def _declare(source: RowSource, grid: GridConfig) -> Rows | None:
+    """The rated branches' four rows each (module docstring); none on a grid without
+    single-phase branches or without a rated one."""
+    branches = source.branches()
+    if branches is None:
+        return None
+    rating = branch_ratings(branches, grid)
     rated = np.flatnonzero(np.isfinite(rating))
     if rated.size == 0:
         return None
     cos, sin = polygon_directions()
-    half = 0.5 * (grid.v_max_pu - grid.v_min_pu) - grid.voltage_margin_pu
-    mid = 0.5 * (grid.v_max_pu + grid.v_min_pu)
-    below = sp.csr_array(network.path_matrix_sparse())[rated - 1]  # (M, n): 1 below j
-    gain = half / (rating[rated] * np.cos(np.pi / K_SIDES))  # (M,)
+    below = sp.csr_array(branches.below)[rated - 1]  # (M, n): 1 below j
     # rows element-major: branch e's rows 4e .. 4e + 3; P = -sum of the injections below
-    scale_p = -np.tile(cos, rated.size) * np.repeat(gain, 4)
-    scale_q = -np.tile(sin, rated.size) * np.repeat(gain, 4)
     spread = below[np.repeat(np.arange(rated.size), 4)]  # (4M, n)
-    p_sens = sp.csr_array(sp.diags_array(scale_p) @ spread)
-    q_sens = sp.csr_array(sp.diags_array(scale_q) @ spread)
+    p_sens = sp.csr_array(sp.diags_array(-np.tile(cos, rated.size)) @ spread)
+    q_sens = sp.csr_array(sp.diags_array(-np.tile(sin, rated.size)) @ spread)
     p_sens.eliminate_zeros()
     q_sens.eliminate_zeros()
     e = 4 * rated.size
-    return Readout(family=_NAME, nodes=np.arange(first, first + e, dtype=np.int64),
-                   p_sens=p_sens, q_sens=q_sens, offset=np.full(e, mid),
-                   gain=np.repeat(gain, 4), element=np.repeat(np.arange(rated.size), 4),
-                   element_node=rated.astype(np.int64), limit=rating[rated])
+    side = np.repeat(rating[rated] * np.cos(np.pi / K_SIDES), 4)
+    return Rows(family=_NAME, v_sens=sp.csr_array((e, source.n_base)), p_sens=p_sens,
+                q_sens=q_sens, offset=np.zeros(e), lo=-side, hi=side, margin=np.zeros(e),
+                element=np.repeat(np.arange(rated.size), 4),
+                element_node=rated.astype(np.int64), limit=rating[rated])
 
 
-def _circle(ro: Readout, values: np.ndarray) -> np.ndarray:
-    """``(M, c)`` each branch's ``sqrt(P^2 + Q^2) - S`` (MVA) from its rows' readings
+def _circle(rows: Rows, x: np.ndarray) -> np.ndarray:
+    """``(M, c)`` each branch's ``sqrt(P^2 + Q^2) - S`` (MVA) from its rows' values
     ``(E, c)``: row 0 of a branch reads ``P``, row 2 reads ``Q``."""
-    v = np.asarray(values, dtype=float)
-    p = (v[0::4] - ro.offset[0::4, None]) / ro.gain[0::4, None]
-    q = (v[2::4] - ro.offset[2::4, None]) / ro.gain[2::4, None]
-    out: np.ndarray = np.hypot(p, q) - ro.limit[:, None]
+    v = np.asarray(x, dtype=float)
+    out: np.ndarray = np.hypot(v[0::4], v[2::4]) - rows.limit[:, None]
     return out
 
 
 _NAME = "thermal"
-
-
-def _on(grid: GridView) -> Readout | None:
-    return next((r for r in readouts(grid) if r.family == _NAME), None)
-
-
-def _nodes(grid: GridView) -> np.ndarray:
-    ro = _on(grid)
-    return np.zeros(0, dtype=np.int64) if ro is None else ro.nodes
 
 
 THERMAL = Family(
@@ -114,8 +101,6 @@ THERMAL = Family(
     row_labels=("branch rating, one side of the octagon (with DR-CVaR margin)",
                 "branch rating, the opposite side of the octagon (with DR-CVaR margin)"),
     element="branch to bus",
-    rows=_nodes,
-    present=lambda grid: _on(grid) is not None,
-    readout=_readout,
-    measure=_circle,
+    declare=_declare,
+    judge=_circle,
 )

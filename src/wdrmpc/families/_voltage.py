@@ -1,6 +1,6 @@
-"""The voltage magnitude limits (p.u.) of every non-root node that is a voltage (on a
-three-phase feeder: its phase nodes and balanced injection nodes; never another family's
-readout rows)."""
+"""The voltage magnitude limits (p.u.) of every non-root node of the grid (on a
+three-phase feeder: its phase nodes and balanced injection nodes; never the rows other
+families declare)."""
 
 import numpy as np
 
@@ -8,9 +8,9 @@ from wdrmpc.families._family import Family, GridView, readouts
 
 
 def _rows(grid: GridView) -> np.ndarray:
-    other = [np.asarray(grid.unbalance_nodes, dtype=np.int64),
-             *(r.nodes for r in readouts(grid))]
-    return np.setdiff1d(np.arange(1, grid.n_nodes, dtype=np.int64), np.concatenate(other))
+    other = [r.nodes for r in readouts(grid)]
+    nodes = np.arange(1, grid.n_nodes, dtype=np.int64)
+    return np.setdiff1d(nodes, np.concatenate(other)) if other else nodes
 
 
 VOLTAGE = Family(name="voltage", label="voltage limits", unit="p.u.", soft_name="voltage",

@@ -9,11 +9,13 @@ from wdrmpc.mpc._dr import (
     build_projected_dr,
     per_sample_reformulation,
 )
-from wdrmpc.mpc._grid import HIGHS_OPTIONS_PHASE, GridModel, PhaseGrid, TreeGrid, tree_readouts
+from wdrmpc.mpc._family_rows import place_rows
+from wdrmpc.mpc._grid import HIGHS_OPTIONS_PHASE, GridModel, PhaseGrid, TreeGrid
 from wdrmpc.mpc._level_dr import LEVEL_GRID_POINTS, build_level_dr, level_grid
 from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, Stage2Model
 from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
+from wdrmpc.mpc._phase_view import TreeSource
 from wdrmpc.mpc._prepare import (
     Prepared,
     build_dr,
@@ -67,7 +69,8 @@ __all__ = [
     "TemplateLP",
     "Triplets",
     "TreeGrid",
-    "tree_readouts",
+    "TreeSource",
+    "place_rows",
     "Violation",
     "ScreenedRows",
     "build_projected_dr",

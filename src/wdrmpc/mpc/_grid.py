@@ -1,9 +1,10 @@
 """The grid model a stage-2 problem stands on: one protocol, two implementations.
 
 :class:`GridModel` is what the problem builder, the LP, the evaluation and the outputs read
-of a grid: its nodes and their names, which nodes are voltages and which read a phase's
-unbalance, the linear map from nodal injections to voltages, and how the LP writes its
-voltage rows. Neither implementation pretends to be the other:
+of a grid: its nodes and their names, which nodes are voltages, the linear map from nodal
+injections to voltages, and how the LP writes its voltage rows; after the grid's own
+nodes come the rows the network families declare (:mod:`wdrmpc.mpc._family_rows`), which
+both implementations read alike. Neither implementation pretends to be the other:
 
 * :class:`TreeGrid`, LinDistFlow on a radial single-phase tree (FORMULATION section 3):
   the LP writes the voltages of the units and the row nodes by the flow recursion on
@@ -23,8 +24,9 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from wdrmpc.config import GridConfig, bus_key
-from wdrmpc.families import REGISTRY, Readout, by_name
+from wdrmpc.config import bus_key
+from wdrmpc.families import Readout
+from wdrmpc.mpc._family_rows import row_at, row_names, row_readings, row_words
 from wdrmpc.mpc._phase import PhaseSpec, add_sensitivity_entries, phase_element, star_tree
 from wdrmpc.mpc._phase import phase_voltages as _phase_voltages
 from wdrmpc.mpc._rows import ReducedTree, reduced_tree
@@ -39,7 +41,7 @@ if TYPE_CHECKING:
     from wdrmpc.mpc._lp import Triplets
     from wdrmpc.network import Network
 
-__all__ = ["HIGHS_OPTIONS_PHASE", "GridModel", "PhaseGrid", "TreeGrid", "tree_readouts"]
+__all__ = ["HIGHS_OPTIONS_PHASE", "GridModel", "PhaseGrid", "TreeGrid"]
 
 #: HiGHS options of a LinDist3Flow problem on top of the model's: HiGHS scales the matrix by
 #: each row's and column's largest entry instead of its own choice (equilibration). Its warm
@@ -68,19 +70,13 @@ class GridModel(Protocol):
         ...
 
     @property
+    def n_base(self) -> int:
+        """The grid's own nodes; the rows the network families declare follow them."""
+        ...
+
+    @property
     def voltage_nodes(self) -> np.ndarray:
         """The nodes that are a voltage magnitude of a bus or a phase."""
-        ...
-
-    @property
-    def unbalance_nodes(self) -> np.ndarray:
-        """The nodes that read a phase's deviation from its bus's mean (the
-        ``voltage_unbalance`` family's rows); none on a tree."""
-        ...
-
-    @property
-    def unbalance_scale(self) -> float:
-        """An unbalance node's reading per p.u. of deviation."""
         ...
 
     @property
@@ -105,12 +101,8 @@ class GridModel(Protocol):
 
     @property
     def readouts(self) -> tuple[Readout, ...]:
-        """The rows of network families beyond the voltages (branch flows), spec nodes
-        after the voltages' (:class:`~wdrmpc.families.Readout`); none on a phase grid."""
-        ...
-
-    def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
-        """``(..., U)`` each unbalance node's deviation (p.u.) from readings ``(..., n)``."""
+        """The rows the network families declare (:func:`~wdrmpc.mpc.place_rows`), spec
+        nodes after the grid's own (:class:`~wdrmpc.families.Readout`)."""
         ...
 
     def bus_label(self, node: int) -> int | str:
@@ -123,7 +115,8 @@ class GridModel(Protocol):
 
     def voltages(self, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarray, v0: float
                  ) -> np.ndarray:
-        """``(H, n)`` voltages of net injections ``(H, n)`` (MW, MVAr) at source ``v0``."""
+        """``(H, n)`` readings of every spec node (the grid's voltages, then the declared
+        rows') of net injections ``(H, n)`` (MW, MVAr) at source ``v0``."""
         ...
 
     def lp_nodes(self, keys: np.ndarray) -> ReducedTree:
@@ -170,11 +163,11 @@ class TreeGrid:
     node (its line from the parent), ``base_mva``, the case's ``bus_ids`` and the lines'
     resistance ``r_ohm`` (plots).
 
-    ``readouts``: the rows of network families beyond the voltages (the ``thermal``
-    family's branch flows, :class:`~wdrmpc.families.Readout`), spec nodes after the
-    network's ``n_base`` nodes. Each is affine in the injections with either sign; the LP
-    writes it as a sensitivity row (as on a phase grid) beside the flow recursion of the
-    voltages, and it injects nothing.
+    ``readouts``: the rows the network families declare (the ``thermal`` family's branch
+    flows, :func:`~wdrmpc.mpc.place_rows`), spec nodes after the network's ``n_base``
+    nodes. Each is affine in the injections with either sign; the LP writes it as a
+    sensitivity row (as on a phase grid) beside the flow recursion of the voltages, and
+    it injects nothing.
     """
 
     parent: np.ndarray
@@ -191,8 +184,8 @@ class TreeGrid:
 
     @classmethod
     def from_network(cls, net: Network, readouts: tuple[Readout, ...] = ()) -> TreeGrid:
-        """A single-phase :class:`~wdrmpc.network.Network`'s grid model, with the network
-        families' ``readouts`` built on it (:func:`tree_readouts`)."""
+        """A single-phase :class:`~wdrmpc.network.Network`'s grid model, with the rows the
+        network families declare on it (:func:`~wdrmpc.mpc.place_rows`)."""
         return cls(parent=np.asarray(net.parent), r_pu=np.asarray(net.r),
                    x_pu=np.asarray(net.x), base_mva=float(net.base_mva),
                    bus_ids=np.asarray(net.bus_ids), r_ohm=np.asarray(net.r_ohm),
@@ -200,7 +193,7 @@ class TreeGrid:
 
     @property
     def n_base(self) -> int:
-        """The network's nodes (the voltages); the readout rows follow them."""
+        """The network's nodes (the voltages); the declared rows follow them."""
         return int(self.parent.size)
 
     @property
@@ -209,58 +202,40 @@ class TreeGrid:
 
     @property
     def signed(self) -> bool:
-        """A voltage's sensitivities are >= 0 on a tree; a readout row's have either sign."""
+        """A voltage's sensitivities are >= 0 on a tree; a declared row's have either sign."""
         return bool(self.readouts)
 
     @property
     def node_names(self) -> np.ndarray:
-        """The bus numbers; a readout row is named by its element's bus."""
+        """The bus numbers; a declared row is named by its element's bus."""
         return np.concatenate([np.asarray(self.bus_ids),
-                               *(np.asarray(self.bus_ids)[r.element_node[r.element]]
-                                 for r in self.readouts)])
+                               *row_names(self.readouts, np.asarray(self.bus_ids))])
 
     @property
     def voltage_nodes(self) -> np.ndarray:
         return np.arange(self.n_base, dtype=np.int64)
 
-    @property
-    def unbalance_nodes(self) -> np.ndarray:
-        return _NONE
-
-    @property
-    def unbalance_scale(self) -> float:
-        return 1.0
-
-    def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
-        return np.zeros((*np.shape(v)[:-1], 0))
-
-    def _readout_at(self, node: int) -> tuple[Readout, int] | None:
-        for r in self.readouts:
-            if r.nodes.size and r.nodes[0] <= node <= r.nodes[-1]:
-                return r, int(node - r.nodes[0])
-        return None
-
     def bus_label(self, node: int) -> int | str:
-        at = self._readout_at(node)
+        at = row_at(self.readouts, node)
         if at is not None:
             ro, i = at
             node = int(ro.element_node[ro.element[i]])
         return int(self.bus_ids[node])
 
     def element(self, node: int) -> str:
-        at = self._readout_at(node)
-        return "bus" if at is None else by_name(at[0].family).element
+        at = row_at(self.readouts, node)
+        return "bus" if at is None else row_words(*at)
 
     def voltages(self, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarray, v0: float
                  ) -> np.ndarray:
-        """The voltages of the network's nodes, then the readout rows' readings."""
+        """The voltages of the network's nodes, then the declared rows' readings."""
         p = np.asarray(p_inj_mw, dtype=float)[..., :self.n_base]
         q = np.asarray(q_inj_mvar, dtype=float)[..., :self.n_base]
         v = tree_voltages(path_matrix_from_parent(self.parent), self.r_pu, self.x_pu,
                           self.base_mva, p, q, v0)
         if not self.readouts:
             return v
-        return np.concatenate([v, *(r.values(p, q) for r in self.readouts)], axis=-1)
+        return np.concatenate([v, row_readings(self.readouts, v, p, q)], axis=-1)
 
     def lp_nodes(self, keys: np.ndarray) -> ReducedTree:
         """The reduced tree of the keys among the network's nodes; the readout keys hang
@@ -323,30 +298,16 @@ class TreeGrid:
         return cumulative_impedance(self.parent, r, np.zeros(self.n_base), order)[0]
 
 
-def tree_readouts(net: Network, grid: GridConfig) -> tuple[Readout, ...]:
-    """The readout rows of every network family of the registry that declares one
-    (:attr:`~wdrmpc.families.Family.readout`) on a single-phase network, in registry
-    order, numbered after its nodes."""
-    out: list[Readout] = []
-    first = int(net.n_nodes)
-    for fam in REGISTRY:
-        if fam.readout is None:
-            continue
-        ro = fam.readout(net, grid, first)
-        if ro is not None and ro.size:
-            out.append(ro)
-            first += ro.size
-    return tuple(out)
-
-
 @dataclass(frozen=True, eq=False)
 class PhaseGrid:
-    """LinDist3Flow on a phase network: the spec's nodes are its phase nodes, balanced
-    injection nodes and unbalance nodes (:class:`~wdrmpc.mpc.PhaseSpec`, the operator and
-    the readout), ``bus_ids`` each node's bus number (``< 0`` for a named bus)."""
+    """LinDist3Flow on a phase network: the grid's own nodes are its phase nodes and
+    balanced injection nodes (:class:`~wdrmpc.mpc.PhaseSpec`, the operator and the
+    readout); ``readouts`` the rows the network families declare on it (the
+    ``voltage_unbalance`` family's, :func:`~wdrmpc.mpc.place_rows`), spec nodes after
+    them."""
 
     phases: PhaseSpec
-    bus_ids: np.ndarray
+    readouts: tuple[Readout, ...] = ()
     name: str = "LinDist3Flow"
     signed: bool = True
     flows: bool = False
@@ -354,45 +315,43 @@ class PhaseGrid:
         default_factory=lambda: dict(HIGHS_OPTIONS_PHASE))
 
     @property
-    def readouts(self) -> tuple[Readout, ...]:
-        """None yet on three-phase feeders (docs/network.md, "Thermal ratings")."""
-        return ()
-
-    @property
-    def n_nodes(self) -> int:
+    def n_base(self) -> int:
         return int(self.phases.readout.shape[0])
 
     @property
+    def n_nodes(self) -> int:
+        return self.n_base + sum(r.size for r in self.readouts)
+
+    @property
     def node_names(self) -> np.ndarray:
-        return np.asarray(self.phases.names)
+        base = np.asarray(self.phases.names)
+        return np.concatenate([base, *row_names(self.readouts, base)])
 
     @property
     def voltage_nodes(self) -> np.ndarray:
         return np.arange(self.phases.n_phase_nodes, dtype=np.int64)
 
-    @property
-    def unbalance_nodes(self) -> np.ndarray:
-        return np.asarray(self.phases.unbalance, dtype=np.int64)
-
-    @property
-    def unbalance_scale(self) -> float:
-        return float(self.phases.unbalance_scale)
-
-    def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
-        u = self.unbalance_nodes
-        out: np.ndarray = (np.asarray(v)[..., u] - self.phases.offset[u]) / self.unbalance_scale
-        return out
-
     def bus_label(self, node: int) -> int | str:
+        at = row_at(self.readouts, node)
+        if at is not None:
+            ro, i = at
+            node = int(ro.element_node[ro.element[i]])
         return bus_key(self.phases.names[node].rpartition(".")[0])
 
     def element(self, node: int) -> str:
-        return phase_element(self.phases, node)
+        at = row_at(self.readouts, node)
+        return phase_element(self.phases, node) if at is None else row_words(*at)
 
     def voltages(self, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarray, v0: float
                  ) -> np.ndarray:
         """The source's voltages are the feeder's own (``v0`` is not read)."""
-        return _phase_voltages(self.phases, p_inj_mw, q_inj_mvar)
+        n = self.n_base
+        p = np.asarray(p_inj_mw, dtype=float)[..., :n]
+        q = np.asarray(q_inj_mvar, dtype=float)[..., :n]
+        v = _phase_voltages(self.phases, p, q)
+        if not self.readouts:
+            return v
+        return np.concatenate([v, row_readings(self.readouts, v, p, q)], axis=-1)
 
     def lp_nodes(self, keys: np.ndarray) -> ReducedTree:
         return star_tree(keys)

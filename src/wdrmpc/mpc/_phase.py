@@ -17,22 +17,14 @@ and no flow rows or columns; :func:`add_sensitivity_entries` writes the coupling
 
 Nodes of a three-phase spec: the feeder's phase nodes (node 0 phase a of the source
 bus; its other phases are non-root nodes held at the source voltage), then one
-*balanced injection node* per bus that hosts a device on all three phases, then three
-*unbalance nodes* per three-phase bus. Every spec node reads a linear function of the
-phase voltages (:attr:`PhaseSpec.readout` plus :attr:`PhaseSpec.offset`):
-
-* a balanced injection node injects a third of its power into each phase
-  (:attr:`PhaseSpec.spread`) and reads the mean of the bus's phase voltages, which lies
-  within the limits whenever the phases do, so its rows never bind and the screening
-  leaves them out;
-* the unbalance node of phase ``phi`` of bus ``b`` injects nothing and reads
-  ``mid + (V_phi - mean_b V) * half / u_max`` with ``mid, half`` the centre and half
-  width of ``[v_min, v_max]``: it lies within the voltage limits exactly when
-  ``|V_phi - mean V| <= u_max`` (FORMULATION section 10's six unbalance rows per bus),
-  so the voltage rows, their DR-CVaR margins (CVaR is positively homogeneous: the scale
-  is exact), the screening and the joint target cover the unbalance family unchanged;
-  the evaluation reports it as ``voltage_unbalance`` (:attr:`PhaseSpec.unbalance`). The
-  plan's AC-loss margin narrows it in proportion, to ``u_max (1 - margin / half)``.
+*balanced injection node* per bus that hosts a device on all three phases (the grid's own
+nodes, :attr:`PhaseSpec.readout` plus :attr:`PhaseSpec.offset` of the phase voltages),
+then the rows the network families declare (the ``voltage_unbalance`` family's three per
+three-phase bus, linear in the phase voltages; :func:`~wdrmpc.mpc.place_rows`). A
+balanced injection node injects a third of its power into each phase
+(:attr:`PhaseSpec.spread`) and reads the mean of the bus's phase voltages, which lies
+within the limits whenever the phases do, so its rows never bind and the screening
+leaves them out.
 
 Voltage: ``w = |V|^2`` is linear in the injections (LinDist3Flow); the magnitude is its
 tangent at each node's magnitude ``v_ref`` at the feeder's base load,
@@ -44,7 +36,7 @@ whole model stays affine in the injections as the single-phase one is.
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -68,14 +60,12 @@ class PhaseSpec:
     """What a stage-2 spec on a three-phase feeder adds (module docstring).
 
     ``network`` the :class:`~wdrmpc.network.PhaseNetwork`; ``spread`` ``(P, n)`` the
-    per-phase injection (MW) of a unit injection at each spec node (identity on the ``P``
-    phase nodes, a third on each phase for a balanced injection node, nothing at an
-    unbalance node); ``readout`` ``(n, P)`` and ``offset`` ``(n,)`` each spec node's
-    value from the phase voltages; ``v_ref`` ``(P,)`` the magnitudes the voltage is
-    linearised at; ``mw_per_pu`` the network's per-phase power base in MW; ``names``
-    each spec node's name (``"bus.phase"`` as OpenDSS names them, ``"bus.abc"`` for a
-    balanced injection node, ``"bus.unbalance_a"`` for an unbalance node);
-    ``unbalance`` the unbalance nodes and ``unbalance_scale`` their ``half / u_max``.
+    per-phase injection (MW) of a unit injection at each of the grid's ``n`` nodes
+    (identity on the ``P`` phase nodes, a third on each phase for a balanced injection
+    node); ``readout`` ``(n, P)`` and ``offset`` ``(n,)`` each node's value from the phase
+    voltages; ``v_ref`` ``(P,)`` the magnitudes the voltage is linearised at;
+    ``mw_per_pu`` the network's per-phase power base in MW; ``names`` each node's name
+    (``"bus.phase"`` as OpenDSS names them, ``"bus.abc"`` for a balanced injection node).
     """
 
     network: PhaseNetwork
@@ -85,8 +75,6 @@ class PhaseSpec:
     v_ref: np.ndarray
     mw_per_pu: float
     names: tuple[str, ...] = ()
-    unbalance: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    unbalance_scale: float = 1.0
 
     @property
     def n_phase_nodes(self) -> int:
@@ -109,7 +97,8 @@ class PhaseSpec:
 
 def phase_voltages(ph: PhaseSpec, p_inj_mw: np.ndarray, q_inj_mvar: np.ndarray
                    ) -> np.ndarray:
-    """``(H, n)`` voltages of every spec node for net injections ``(H, n)`` (MW, MVAr)."""
+    """``(H, n)`` readings of the grid's nodes for net injections ``(H, n)`` there (MW,
+    MVAr)."""
     p = np.asarray(p_inj_mw, dtype=float)
     q = np.asarray(q_inj_mvar, dtype=float)
     scale = 1.0 / ph.mw_per_pu
@@ -150,12 +139,9 @@ def add_sensitivity_entries(
 
 
 def phase_element(ph: PhaseSpec, node: int) -> str:
-    """The element a three-phase spec's node is, in words: its phase (``"phase c of
-    bus"``), a balanced injection node (``"phase mean of bus"``), or an unbalance node's
-    phase (``"phase a of bus"``)."""
+    """The element one of the grid's nodes is, in words: its phase (``"phase c of
+    bus"``) or a balanced injection node (``"phase mean of bus"``)."""
     name = ph.names[node] if node < len(ph.names) else ""
     suffix = name.rpartition(".")[2]
-    if node in set(ph.unbalance.tolist()):
-        return f"phase {suffix[-1]} of bus"
     phase = {"1": "a", "2": "b", "3": "c"}.get(suffix, "mean")
     return f"phase {phase} of bus"

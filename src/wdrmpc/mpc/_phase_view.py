@@ -11,6 +11,7 @@ sensitivity columns. :class:`TreeSource` is a single-phase network's, and
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
@@ -20,8 +21,9 @@ import scipy.sparse as sp
 
 from wdrmpc.config import ScenarioConfig, bus_key
 from wdrmpc.errors import ConfigError
-from wdrmpc.families import Readout
-from wdrmpc.mpc._grid import GridModel, PhaseGrid, TreeGrid, tree_readouts
+from wdrmpc.families import Branches, PhaseBus, Readout
+from wdrmpc.mpc._family_rows import place_rows, row_sensitivities
+from wdrmpc.mpc._grid import GridModel, PhaseGrid, TreeGrid
 from wdrmpc.mpc._phase import PhaseSpec
 from wdrmpc.network import PhaseNetwork
 
@@ -83,12 +85,20 @@ class GridSource(Protocol):
     def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]: ...
 
 
+def _pad(a: np.ndarray, readouts: tuple[Readout, ...]) -> np.ndarray:
+    """``a`` over the grid's nodes, then zeros for the declared rows (no load, no
+    injection)."""
+    extra = sum(r.size for r in readouts)
+    return np.r_[np.asarray(a), np.zeros(extra)] if extra else np.asarray(a)
+
+
 @dataclass(frozen=True, eq=False)
 class TreeSource:
-    """A single-phase :class:`~wdrmpc.network.Network` as a :class:`GridSource`, with the
-    readout rows of the network families that declare one (the ``thermal`` family's
-    branch flows, from the ``[grid]`` settings; :func:`~wdrmpc.mpc.tree_readouts`): spec
-    nodes after the network's, without loads or injections."""
+    """A single-phase :class:`~wdrmpc.network.Network` as a :class:`GridSource` and as the
+    :class:`~wdrmpc.families.RowSource` the network families declare their rows from
+    (its branches; no phases), with the rows they declare (the ``thermal`` family's branch
+    flows, from the ``[grid]`` settings; :func:`~wdrmpc.mpc.place_rows`): spec nodes after
+    the network's, without loads or injections."""
 
     network: Network
     readouts: tuple[Readout, ...] = ()
@@ -97,17 +107,27 @@ class TreeSource:
     def grid(self) -> TreeGrid:
         return TreeGrid.from_network(self.network, self.readouts)
 
-    def _pad(self, a: np.ndarray) -> np.ndarray:
-        extra = sum(r.size for r in self.readouts)
-        return np.r_[np.asarray(a), np.zeros(extra)] if extra else np.asarray(a)
+    @property
+    def n_base(self) -> int:
+        return int(self.network.n_nodes)
+
+    def branches(self) -> Branches:
+        """The tree's branches: the lossless flow map and the ratings."""
+        net = self.network
+        return Branches(parent=np.asarray(net.parent), below=net.path_matrix_sparse(),
+                        rating_mva=net.rating_mva)
+
+    def phase_buses(self) -> tuple[PhaseBus, ...]:
+        """None: a single-phase tree has no phases."""
+        return ()
 
     @property
     def p_load(self) -> np.ndarray:
-        return self._pad(self.network.p_load)
+        return _pad(self.network.p_load, self.readouts)
 
     @property
     def q_load(self) -> np.ndarray:
-        return self._pad(self.network.q_load)
+        return _pad(self.network.q_load, self.readouts)
 
     @property
     def v0(self) -> None:
@@ -119,51 +139,78 @@ class TreeSource:
 
     def voltage_sensitivity_to(self, nodes: ArrayLike, v0: float = 1.0
                                ) -> tuple[np.ndarray, np.ndarray]:
-        """The network's voltage sensitivities, then each readout row's (its reading per
+        """The network's voltage sensitivities, then each declared row's (its reading per
         MW and per MVAr injected at ``nodes``)."""
         m_r, m_x = self.network.voltage_sensitivity_to(nodes, v0)
         if not self.readouts:
             return m_r, m_x
         cols = np.asarray(nodes, dtype=np.int64).reshape(-1)
-        return (np.vstack([m_r, *(r.p_sens[:, cols].toarray() for r in self.readouts)]),
-                np.vstack([m_x, *(r.q_sens[:, cols].toarray() for r in self.readouts)]))
+        r_r, r_x = row_sensitivities(self.readouts, m_r, m_x, cols)
+        return np.vstack([m_r, r_r]), np.vstack([m_x, r_x])
 
     def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         p, q = self.network.shunt_injections(v0)
-        return self._pad(p), self._pad(q)
+        return _pad(p, self.readouts), _pad(q, self.readouts)
 
 
 def grid_source(network: Network | PhaseNetwork, config: ScenarioConfig) -> GridSource:
     """The grid ``build_spec`` reads: a feeder's :class:`PhaseView` (LinDist3Flow), or a
     single-phase network's :class:`TreeSource` (LinDistFlow), after checking that its
-    devices name no phase and no bus by name."""
+    devices name no phase and no bus by name; either with the rows every declaring
+    network family places on it (:func:`~wdrmpc.mpc.place_rows`)."""
     if isinstance(network, PhaseNetwork):
-        return phase_view(network, config)
+        view = phase_view(network, config)
+        return dataclasses.replace(view, readouts=place_rows(view, config.grid, view.n_base))
     check_single_phase(config, network)
-    return TreeSource(network, tree_readouts(network, config.grid))
+    tree = TreeSource(network)
+    return TreeSource(network, place_rows(tree, config.grid, tree.n_base))
 
 
 @dataclass(frozen=True, eq=False)
 class PhaseView:
-    """A three-phase feeder over the spec's nodes, as ``build_spec`` reads a grid."""
+    """A three-phase feeder over the spec's nodes, as ``build_spec`` reads a grid, and the
+    :class:`~wdrmpc.families.RowSource` the network families declare their rows from (its
+    three-phase buses; no single-phase branches), with the rows they declare."""
 
     name: str
-    #: the spec nodes' loads in MW and MVAr (none at a balanced or unbalance node)
-    p_load: np.ndarray
-    q_load: np.ndarray
-    bus_ids: np.ndarray
+    #: the grid's nodes' loads in MW and MVAr (none at a balanced node)
+    base_p_load: np.ndarray
+    base_q_load: np.ndarray
     phases: PhaseSpec
     #: (bus, phase) -> spec node of every device; a bus is its number where its OpenDSS
     #: name is a whole number, else its name (lower case), as the config holds it
     device_node: dict[tuple[int | str, str], int]
-    p_fixed_mw: np.ndarray
-    q_fixed_mvar: np.ndarray
+    base_p_fixed_mw: np.ndarray
+    base_q_fixed_mvar: np.ndarray
     #: the feeder's source voltage (p.u.)
     v0: float
+    #: the three-phase buses with unbalance rows
+    buses: tuple[PhaseBus, ...] = ()
+    readouts: tuple[Readout, ...] = ()
 
     @property
     def grid(self) -> PhaseGrid:
-        return PhaseGrid(phases=self.phases, bus_ids=self.bus_ids)
+        return PhaseGrid(phases=self.phases, readouts=self.readouts)
+
+    @property
+    def n_base(self) -> int:
+        return int(self.base_p_load.size)
+
+    def branches(self) -> None:
+        """None: LinDist3Flow's phase flows are not exported as rows yet (docs/network.md,
+        "Thermal ratings")."""
+        return None
+
+    def phase_buses(self) -> tuple[PhaseBus, ...]:
+        return self.buses
+
+    @property
+    def p_load(self) -> np.ndarray:
+        return _pad(self.base_p_load, self.readouts)
+
+    @property
+    def q_load(self) -> np.ndarray:
+        return _pad(self.base_q_load, self.readouts)
 
     @property
     def n_nodes(self) -> int:
@@ -175,20 +222,26 @@ class PhaseView:
 
     def shunt_injections(self, v0: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """The feeder's fixed injections (capacitors at 1 p.u., fixed generation), MW."""
-        return self.p_fixed_mw, self.q_fixed_mvar
+        return (_pad(self.base_p_fixed_mw, self.readouts),
+                _pad(self.base_q_fixed_mvar, self.readouts))
 
     def voltage_sensitivity_to(self, nodes: ArrayLike, v0: float = 1.0
                                ) -> tuple[np.ndarray, np.ndarray]:
         """``(n, C)`` p.u. per MW and per MVAr of injections at spec ``nodes``."""
         ph = self.phases
-        cols = ph.spread[:, np.asarray(nodes, dtype=np.int64)].tocsc()  # (P, C)
+        cols_at = np.asarray(nodes, dtype=np.int64).reshape(-1)
+        cols = ph.spread[:, cols_at].tocsc()  # (P, C)
         need = np.unique(cols.nonzero()[0])
         kp, kq = ph.operator().sensitivities(need)  # (P, len(need)), per p.u.
         sel = cols[need] / ph.mw_per_pu
         scale = 1.0 / (2.0 * ph.v_ref)[:, None]
         out = ph.readout
-        return (np.asarray(out @ (np.asarray(kp @ sel) * scale)),
-                np.asarray(out @ (np.asarray(kq @ sel) * scale)))
+        m_r = np.asarray(out @ (np.asarray(kp @ sel) * scale))
+        m_x = np.asarray(out @ (np.asarray(kq @ sel) * scale))
+        if not self.readouts:
+            return m_r, m_x
+        r_r, r_x = row_sensitivities(self.readouts, m_r, m_x, cols_at)
+        return np.vstack([m_r, r_r]), np.vstack([m_x, r_x])
 
 
 def _bus_positions(net: PhaseNetwork) -> dict[int | str, int]:
@@ -230,25 +283,23 @@ def _reference(net: PhaseNetwork, load_scale: float) -> np.ndarray:
                         net.q_fixed - load_scale * net.q_load)
 
 
-def _three_phase_buses(net: PhaseNetwork) -> list[int]:
-    """Positions of the buses with phases a, b and c (not split-phase), the source's
-    excepted (its voltages are fixed): the buses with unbalance rows."""
+def _three_phase_buses(net: PhaseNetwork) -> tuple[PhaseBus, ...]:
+    """The buses with phases a, b and c (not split-phase), the source's excepted (its
+    voltages are fixed), with their phase nodes: the buses a family may declare phase rows
+    on (the unbalance rows)."""
     out = []
     for pos in range(1, net.n_buses):
         at = np.flatnonzero(net.node_bus == pos)
         if at.size == 3 and not np.any(net.node_half[at]) and net.parent[at[0]] >= 0:
-            out.append(pos)
-    return out
+            out.append(PhaseBus(name=str(net.buses[pos]), nodes=at.astype(np.int64)))
+    return tuple(out)
 
 
-def _readout(net: PhaseNetwork, balanced: list[tuple[int, int | str]], unbalanced: list[int],
-             config: ScenarioConfig) -> tuple[sp.csr_matrix, np.ndarray]:
+def _readout(net: PhaseNetwork, balanced: list[tuple[int, int | str]]
+             ) -> tuple[sp.csr_matrix, np.ndarray]:
     """``(n, P)`` and ``(n,)``: phase nodes read themselves, balanced injection nodes the
-    mean of their bus, unbalance nodes ``mid + (V_phi - mean V) half / u_max``."""
+    mean of their bus."""
     n_p = net.n_nodes
-    grid = config.grid
-    mid, half = 0.5 * (grid.v_max_pu + grid.v_min_pu), 0.5 * (grid.v_max_pu - grid.v_min_pu)
-    scale = half / grid.voltage_unbalance_max_pu
     rows, cols = list(range(n_p)), list(range(n_p))
     vals = [1.0] * n_p
     for j, (pos, _) in enumerate(balanced):
@@ -256,27 +307,17 @@ def _readout(net: PhaseNetwork, balanced: list[tuple[int, int | str]], unbalance
             rows.append(n_p + j)
             cols.append(int(k))
             vals.append(1.0 / 3.0)
-    first = n_p + len(balanced)
-    for j, pos in enumerate(unbalanced):
-        at = np.flatnonzero(net.node_bus == pos)
-        for i, k in enumerate(at):
-            for m in at:
-                rows.append(first + 3 * j + i)
-                cols.append(int(m))
-                vals.append(scale * ((1.0 if m == k else 0.0) - 1.0 / 3.0))
-    n = first + 3 * len(unbalanced)
-    offset = np.zeros(n)
-    offset[first:] = mid
-    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n_p)), offset
+    n = n_p + len(balanced)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n_p)), np.zeros(n)
 
 
 def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
-    """The feeder over the spec's nodes for the scenario's devices (module docstring)."""
+    """The feeder over the grid's nodes for the scenario's devices (module docstring);
+    without the declared rows (:func:`grid_source` places them)."""
     net = network
     n_p = net.n_nodes
     devices = _device_phases(config, net)
     balanced = sorted({(pos, bus) for bus, pos, ph in devices if ph == "abc"})
-    unbalanced = _three_phase_buses(net)
     node: dict[tuple[int | str, str], int] = {}
     rows, cols = list(range(n_p)), list(range(n_p))
     vals = [1.0] * n_p
@@ -290,28 +331,18 @@ def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
         if ph != "abc":
             at = np.flatnonzero((net.node_bus == pos) & (net.node_phase == " abc".index(ph)))
             node[(bus, ph)] = int(at[0])
-    n = n_p + len(balanced) + 3 * len(unbalanced)
+    n = n_p + len(balanced)
     spread = sp.csr_matrix((vals, (rows, cols)), shape=(n_p, n))
-    readout, offset = _readout(net, balanced, unbalanced, config)
-    grid = config.grid
+    readout, offset = _readout(net, balanced)
     mw = net.base_kva_phase / 1000.0
-    v_ref = _reference(net, grid.load_scale)
-    numbers = {i: int(b) if b.isdigit() else -1 - i for i, b in enumerate(net.buses)}
-    bus_ids = np.array([numbers[int(b)] for b in net.node_bus]
-                       + [numbers[pos] for pos, _ in balanced]
-                       + [numbers[p] for p in unbalanced for _ in range(3)], dtype=np.int64)
+    v_ref = _reference(net, config.grid.load_scale)
     pad = np.zeros(n - n_p)
-    names = (*net.node_names(), *(f"{b}.abc" for _, b in balanced),
-             *(f"{net.buses[p]}.unbalance_{x}" for p in unbalanced for x in "abc"))
+    names = (*net.node_names(), *(f"{b}.abc" for _, b in balanced))
     return PhaseView(
-        name=net.name, p_load=np.r_[net.p_load * mw, pad], q_load=np.r_[net.q_load * mw, pad],
-        bus_ids=bus_ids, v0=float(net.v0[0]),
-        phases=PhaseSpec(
-            network=net, spread=spread, readout=readout, offset=offset, v_ref=v_ref,
-            mw_per_pu=mw, names=names,
-            unbalance=np.arange(n - 3 * len(unbalanced), n, dtype=np.int64),
-            unbalance_scale=0.5 * (grid.v_max_pu - grid.v_min_pu)
-            / grid.voltage_unbalance_max_pu),
-        device_node=node, p_fixed_mw=np.r_[net.p_fixed * mw, pad],
-        q_fixed_mvar=np.r_[net.q_fixed * mw, pad],
+        name=net.name, base_p_load=np.r_[net.p_load * mw, pad],
+        base_q_load=np.r_[net.q_load * mw, pad], v0=float(net.v0[0]),
+        phases=PhaseSpec(network=net, spread=spread, readout=readout, offset=offset,
+                         v_ref=v_ref, mw_per_pu=mw, names=names),
+        device_node=node, base_p_fixed_mw=np.r_[net.p_fixed * mw, pad],
+        base_q_fixed_mvar=np.r_[net.q_fixed * mw, pad], buses=_three_phase_buses(net),
     )

@@ -212,28 +212,42 @@ class Stage2Spec:
 
     @property
     def readouts(self) -> tuple[Readout, ...]:
-        """The grid's rows of network families beyond the voltages (the ``thermal``
-        family's branch flows, :class:`~wdrmpc.families.Readout`): spec nodes after the
-        voltages, treated by the LP as voltage rows."""
+        """The rows the network families declare (the ``thermal`` family's branch flows,
+        the ``voltage_unbalance`` family's phase deviations;
+        :class:`~wdrmpc.families.Readout`): spec nodes after the grid's own, limit rows
+        of the LP as the voltages are (:mod:`wdrmpc.mpc._family_rows`)."""
         return self.grid.readouts
+
+    def family_readout(self, family: str) -> Readout | None:
+        """The placed rows of the network family called ``family`` (None: none here)."""
+        return next((r for r in self.readouts if r.family == family), None)
+
+    def family_values(self, family: str, v: np.ndarray) -> np.ndarray:
+        """``(..., E)`` the rows of ``family`` in its own unit from the spec nodes'
+        readings ``v`` ``(..., n)`` (none: an empty last axis)."""
+        ro = self.family_readout(family)
+        if ro is None:
+            return np.zeros((*np.shape(v)[:-1], 0))
+        out: np.ndarray = ro.unit_values(np.moveaxis(np.asarray(v)[..., ro.nodes], -1, 0))
+        return np.moveaxis(out, 0, -1)
 
     @property
     def unbalance_nodes(self) -> np.ndarray:
-        """The spec nodes that read a phase's deviation from its bus's mean (the
-        ``voltage_unbalance`` family's rows); none on a tree."""
-        return self.grid.unbalance_nodes
+        """The spec nodes of the ``voltage_unbalance`` family's rows (a phase's deviation
+        from its bus's mean); none on a tree."""
+        ro = self.family_readout("voltage_unbalance")
+        return np.zeros(0, dtype=np.int64) if ro is None else ro.nodes
 
-    @property
-    def unbalance_scale(self) -> float:
-        """An unbalance node's reading per p.u. of deviation (``half / u_max``; 1 without
-        unbalance nodes)."""
-        return self.grid.unbalance_scale
+    def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
+        """``(..., U)`` each unbalance row's phase deviation from its bus's mean voltage
+        (p.u.) from the spec nodes' readings ``v`` ``(..., n)``."""
+        return self.family_values("voltage_unbalance", v)
 
     @property
     def voltage_nodes(self) -> np.ndarray:
         """The spec nodes that are a voltage magnitude: every node of a tree; a phase
-        grid's phase nodes (its balanced injection nodes read their phases' mean and its
-        unbalance nodes a deviation: neither is a voltage)."""
+        grid's phase nodes (its balanced injection nodes read their phases' mean, and the
+        rows the families declare are no voltage)."""
         return self.grid.voltage_nodes
 
     @property
@@ -246,11 +260,6 @@ class Stage2Spec:
     def voltage_model(self) -> str:
         """The linear power flow the spec's voltages come from."""
         return self.grid.name
-
-    def unbalance_deviation(self, v: np.ndarray) -> np.ndarray:
-        """``(..., U)`` each unbalance node's phase deviation from its bus's mean voltage
-        (p.u.) from the spec nodes' readings ``v`` ``(..., n)``."""
-        return self.grid.unbalance_deviation(v)
 
     @property
     def firm_units(self) -> np.ndarray:
@@ -376,6 +385,6 @@ def cost_parts(spec: Stage2Spec, pg: np.ndarray, p0: np.ndarray, pb: np.ndarray,
 def _per_node(mult: np.ndarray, load: np.ndarray) -> np.ndarray:
     m = np.asarray(mult, dtype=float)
     base = np.asarray(load, dtype=float)
-    if m.ndim == 2 and m.shape[1] < base.size:  # the network's nodes: readout rows have no load
+    if m.ndim == 2 and m.shape[1] < base.size:  # the network's nodes: declared rows have no load
         m = np.pad(m, ((0, 0), (0, base.size - m.shape[1])))
     return m * base[None, :] if m.ndim == 2 else np.outer(m, base)
