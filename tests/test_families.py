@@ -181,5 +181,6 @@ def test_a_declaring_family_s_derived_hooks_are_not_given_twice() -> None:
                row_labels=("a", "b"), element="bus", rows=lambda g: np.arange(1, 2),
                measure=lambda ro, v: v)
     again = dataclasses.replace(families.THERMAL, name="thermal2")
-    assert again.measure is not None and again.measure is not families.THERMAL.measure
+    assert again.measure is not None
+    assert again.measure is not families.THERMAL.measure
     assert not again.present(_Grid())  # its own rows, not thermal's: none here
