@@ -43,6 +43,13 @@ from wdrmpc.families._generator import GENERATOR
 from wdrmpc.families._soc import SOC
 from wdrmpc.families._substation import SUBSTATION
 from wdrmpc.families._thermal import K_SIDES, POLYGON_GAP, THERMAL, branch_ratings
+from wdrmpc.families._unbalance_measures import (
+    line_magnitudes,
+    lvur,
+    pvur,
+    sequence_components,
+    vuf,
+)
 from wdrmpc.families._voltage import VOLTAGE
 from wdrmpc.families._voltage_unbalance import VOLTAGE_UNBALANCE
 
@@ -75,11 +82,16 @@ __all__ = [
     "by_name",
     "counted",
     "counted_names",
+    "line_magnitudes",
+    "lvur",
     "names",
     "network_owner",
     "present",
     "present_names",
+    "pvur",
     "readouts",
+    "sequence_components",
+    "vuf",
 ]
 
 #: Every family, in the order tables, figures and ``summary.json`` list them.

@@ -16,6 +16,7 @@ from wdrmpc.mpc._lp import TemplateLP, Triplets
 from wdrmpc.mpc._model import HIGHS_OPTIONS, Stage2Model
 from wdrmpc.mpc._phase import PhaseSpec, phase_voltages
 from wdrmpc.mpc._phase_view import TreeSource
+from wdrmpc.mpc._phasors import PhaseAngles, linear_phasors, nominal_angles
 from wdrmpc.mpc._prepare import (
     Prepared,
     build_dr,
@@ -56,6 +57,7 @@ __all__ = [
     "HIGHS_OPTIONS",
     "HIGHS_OPTIONS_PHASE",
     "PerSampleDR",
+    "PhaseAngles",
     "PhaseGrid",
     "PhaseSpec",
     "PlanBounds",
@@ -77,6 +79,8 @@ __all__ = [
     "per_sample_reformulation",
     "constant_voltages",
     "cost_parts",
+    "linear_phasors",
+    "nominal_angles",
     "phase_voltages",
     "voltage_rows",
 ]

@@ -1,0 +1,100 @@
+"""The linearised complex phase voltages of LinDist3Flow: magnitudes and angles.
+
+LinDist3Flow's squared magnitudes come from the real part of the linear complex drop
+across a line (FORMULATION section 10). With ``u = V / a`` each phase's voltage over its
+nominal phasor (``a`` the phase's ``1, e^{-j2pi/3}, e^{j2pi/3}``), the currents taken at the
+nominal phasors and ``K = Gamma o conj(Z)`` the line's block,
+
+    u_j = t u_i - conj(K s),      s = P + jQ the line's flows,
+
+whose real part gives ``w_j = t^2 w_i + M_P P + M_Q Q`` (``M_P = -2 Re K``, ``M_Q =
+2 Im K``, the network's ``m_p``, ``m_q``) and whose imaginary part gives the angle
+``theta = Im u`` (radians from the nominal angle, ``|V| ~ 1``):
+
+    theta_j = theta_i + (M_Q P - M_P Q) / 2,
+
+the same blocks with their roles swapped; a regulator or transformer passes its primary's
+angle on (the rows of the network's ``t``, scaled to sum to one: a delta-wye secondary
+takes the mean of its two primary phases'). The source's angles are nominal. Both parts
+are linear in the injections, so :func:`linear_phasors` is the affine model of the complex
+phase voltages the unbalance measures of the standards (line-to-line magnitudes, symmetric
+components) are read from (:mod:`wdrmpc.families`), compared with OpenDSS's complex
+voltages in ``tests/test_unbalance_measures.py``.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import TYPE_CHECKING
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+if TYPE_CHECKING:
+    from wdrmpc.network import PhaseNetwork
+
+__all__ = ["PhaseAngles", "linear_phasors", "nominal_angles"]
+
+_CACHE: weakref.WeakKeyDictionary[PhaseNetwork, PhaseAngles] = weakref.WeakKeyDictionary()
+
+
+def nominal_angles(network: PhaseNetwork) -> np.ndarray:
+    """``(P,)`` each phase node's nominal angle (radians): ``0, -2pi/3, 2pi/3`` for phases
+    a, b, c."""
+    return -2.0 * np.pi / 3.0 * (np.asarray(network.node_phase, dtype=float) - 1.0)
+
+
+class PhaseAngles:
+    """The factorised angle model of one :class:`~wdrmpc.network.PhaseNetwork` (module
+    docstring): :meth:`angles` of per-unit injections, two sparse triangular solves."""
+
+    def __init__(self, network: PhaseNetwork) -> None:
+        self.network = network
+        n = network.n_nodes
+        child = np.flatnonzero(network.parent >= 0)
+        a = sp.csc_matrix((np.ones(child.size), (child, network.parent[child])), shape=(n, n))
+        eye = sp.identity(n, format="csc")
+        self._flows = splu((eye - a.T).tocsc(), permc_spec="NATURAL")
+        t = sp.csr_matrix(network.t)
+        rows = np.asarray(t.sum(axis=1)).reshape(-1)
+        scale = np.divide(1.0, rows, out=np.zeros(n), where=rows != 0)
+        self._angles = splu((eye - sp.diags(scale) @ t).tocsc(), permc_spec="NATURAL")
+        self._m_p = sp.csr_matrix(network.m_p)
+        self._m_q = sp.csr_matrix(network.m_q)
+
+    @classmethod
+    def of(cls, network: PhaseNetwork) -> PhaseAngles:
+        """The model of ``network`` (cached per network)."""
+        out = _CACHE.get(network)
+        if out is None:
+            out = _CACHE[network] = cls(network)
+        return out
+
+    def angles(self, p_inj: np.ndarray, q_inj: np.ndarray) -> np.ndarray:
+        """``theta`` (radians from nominal) per phase node for per-unit injections ``(P,)``
+        or ``(S, P)`` (injection positive)."""
+        p = np.asarray(p_inj, dtype=float)
+        q = np.asarray(q_inj, dtype=float)
+        c = np.stack([-p, -q]).reshape(2, -1, self.network.n_nodes).transpose(0, 2, 1)
+        fp = self._flows.solve(np.ascontiguousarray(c[0]))
+        fq = self._flows.solve(np.ascontiguousarray(c[1]))
+        theta = self._angles.solve(0.5 * (self._m_q @ fp - self._m_p @ fq))
+        out: np.ndarray = theta[:, 0] if p.ndim == 1 else theta.T
+        return out
+
+
+def linear_phasors(network: PhaseNetwork, p_inj: np.ndarray | None = None,
+                   q_inj: np.ndarray | None = None) -> np.ndarray:
+    """``(..., P)`` the linearised complex phase voltages (p.u. of each bus's
+    line-to-neutral base): LinDist3Flow's magnitudes ``sqrt(w)`` at the nominal angles plus
+    :meth:`PhaseAngles.angles`, for per-unit injections (default: the feeder's own)."""
+    from wdrmpc.network import lindist3flow
+
+    if p_inj is None or q_inj is None:
+        p_inj = np.asarray(network.p_fixed) - np.asarray(network.p_load)
+        q_inj = np.asarray(network.q_fixed) - np.asarray(network.q_load)
+    mag = lindist3flow(network, p_inj, q_inj)
+    theta = PhaseAngles.of(network).angles(np.asarray(p_inj), np.asarray(q_inj))
+    out: np.ndarray = mag * np.exp(1j * (nominal_angles(network) + theta))
+    return out
