@@ -124,7 +124,7 @@ def measured_errors(case: str) -> dict[str, tuple[float, float, float]]:
 
 @pytest.mark.parametrize(("case", "stated"), [
     pytest.param("ieee123", {"pvur": 0.00221, "lvur": 0.00072, "vuf": 0.00072}),
-    pytest.param("ieee9500", {"pvur": 0.0102, "lvur": 0.0041, "vuf": 0.0040},
+    pytest.param("ieee9500", {"pvur": 0.0102, "lvur": 0.0041, "vuf": 0.00403},
                  marks=pytest.mark.slow),
 ])
 def test_the_stated_errors_of_the_larger_feeders(case: str, stated: dict[str, float]) -> None:

@@ -22,7 +22,11 @@ so every margin is exact under the map. A family judged row by row (no
 :attr:`~wdrmpc.families.Family.judge`) is judged by the evaluation on its readings
 against ``[v_min, v_max]`` over its scale: that is its ``[lo, hi]`` exactly when its
 margin is the voltage margin in proportion (``margin = m (hi - lo) / (v_max - v_min)``),
-which :func:`place_rows` checks; a family with a margin of its own declares a judge.
+which :func:`place_rows` checks; a family with a margin of its own declares a judge. Its
+gain is therefore taken from its limits, ``gain = (v_max - v_min) / (hi - lo)``, which
+maps them onto ``[v_min, v_max]`` and, by that margin, its plan interval onto the plan's
+band: the same gain, free of the rounding of the narrowed interval (bit for bit the scale
+the unbalance rows had when they were built as voltage nodes).
 """
 
 from __future__ import annotations
@@ -44,7 +48,8 @@ def place_rows(source: RowSource, grid: GridConfig, first: int) -> tuple[Readout
     """Every declaring family's rows on a grid, in registry order, as spec nodes from
     ``first`` on (module docstring)."""
     mid = 0.5 * (grid.v_max_pu + grid.v_min_pu)
-    half = 0.5 * (grid.v_max_pu - grid.v_min_pu) - grid.voltage_margin_pu
+    full = 0.5 * (grid.v_max_pu - grid.v_min_pu)
+    half = full - grid.voltage_margin_pu
     out: list[Readout] = []
     for fam in REGISTRY:
         if fam.declare is None:
@@ -54,8 +59,10 @@ def place_rows(source: RowSource, grid: GridConfig, first: int) -> tuple[Readout
             continue
         _check(fam, rows, int(source.n_base), grid)
         centre = 0.5 * (rows.lo + rows.hi)
-        width = 0.5 * (rows.hi - rows.lo) - rows.margin
-        gain = half / width
+        if fam.judge is None:  # its limits onto [v_min, v_max]: the same gain (docstring)
+            gain = full / (0.5 * (rows.hi - rows.lo))
+        else:
+            gain = half / (0.5 * (rows.hi - rows.lo) - rows.margin)
         scale = sp.diags_array(gain)
         out.append(Readout(
             rows=rows, nodes=np.arange(first, first + rows.size, dtype=np.int64), mid=mid,

@@ -15,7 +15,10 @@ whose real part gives ``w_j = t^2 w_i + M_P P + M_Q Q`` (``M_P = -2 Re K``, ``M_
 
 the same blocks with their roles swapped; a regulator or transformer passes its primary's
 angle on (the rows of the network's ``t``, scaled to sum to one: a delta-wye secondary
-takes the mean of its two primary phases'). The source's angles are nominal. Both parts
+takes the mean of its two primary phases', its common 30 degree shift left out, which no
+unbalance measure reads). The flows are LinDist3Flow's: the subtree sums, spread over the
+two primary phases behind a delta-wye transformer where the network carries that spread
+(its ``up``). The source's angles are nominal. Both parts
 are linear in the injections, so :func:`linear_phasors` is the affine model of the complex
 phase voltages the unbalance measures of the standards (line-to-line magnitudes, symmetric
 components) are read from (:mod:`wdrmpc.families`), compared with OpenDSS's complex
@@ -52,10 +55,19 @@ class PhaseAngles:
     def __init__(self, network: PhaseNetwork) -> None:
         self.network = network
         n = network.n_nodes
-        child = np.flatnonzero(network.parent >= 0)
-        a = sp.csc_matrix((np.ones(child.size), (child, network.parent[child])), shape=(n, n))
         eye = sp.identity(n, format="csc")
-        self._flows = splu((eye - a.T).tocsc(), permc_spec="NATURAL")
+        # the flows into each node: the subtree sums, spread over the primary phases behind a
+        # delta-wye transformer where the network has that spread (``up``: complex), as
+        # LinDist3Flow's own flows are
+        up = getattr(network, "up", None)
+        if up is None:
+            child = np.flatnonzero(network.parent >= 0)
+            up = sp.csc_matrix((np.ones(child.size), (network.parent[child], child)),
+                               shape=(n, n))
+        up = sp.csc_matrix(up)
+        self._complex = bool(np.any(np.asarray(up.data).imag))
+        spread = up if self._complex else up.real
+        self._flows = splu((eye.astype(spread.dtype) - spread).tocsc(), permc_spec="NATURAL")
         t = sp.csr_matrix(network.t)
         rows = np.asarray(t.sum(axis=1)).reshape(-1)
         scale = np.divide(1.0, rows, out=np.zeros(n), where=rows != 0)
@@ -76,9 +88,13 @@ class PhaseAngles:
         or ``(S, P)`` (injection positive)."""
         p = np.asarray(p_inj, dtype=float)
         q = np.asarray(q_inj, dtype=float)
-        c = np.stack([-p, -q]).reshape(2, -1, self.network.n_nodes).transpose(0, 2, 1)
-        fp = self._flows.solve(np.ascontiguousarray(c[0]))
-        fq = self._flows.solve(np.ascontiguousarray(c[1]))
+        n = self.network.n_nodes
+        if self._complex:
+            f = self._flows.solve(np.ascontiguousarray(-(p + 1j * q).reshape(-1, n).T))
+            fp, fq = np.ascontiguousarray(f.real), np.ascontiguousarray(f.imag)
+        else:
+            fp = self._flows.solve(np.ascontiguousarray(-p.reshape(-1, n).T))
+            fq = self._flows.solve(np.ascontiguousarray(-q.reshape(-1, n).T))
         theta = self._angles.solve(0.5 * (self._m_q @ fp - self._m_p @ fq))
         out: np.ndarray = theta[:, 0] if p.ndim == 1 else theta.T
         return out
