@@ -63,14 +63,21 @@ def place_rows(source: RowSource, grid: GridConfig, first: int) -> tuple[Readout
             gain = full / (0.5 * (rows.hi - rows.lo))
         else:
             gain = half / (0.5 * (rows.hi - rows.lo) - rows.margin)
-        scale = sp.diags_array(gain)
         out.append(Readout(
             rows=rows, nodes=np.arange(first, first + rows.size, dtype=np.int64), mid=mid,
-            centre=centre, gain=gain, v_sens=sp.csr_array(scale @ rows.v_sens),
-            p_sens=sp.csr_array(scale @ rows.p_sens), q_sens=sp.csr_array(scale @ rows.q_sens),
+            centre=centre, gain=gain, v_sens=_scaled(rows.v_sens, gain),
+            p_sens=_scaled(rows.p_sens, gain), q_sens=_scaled(rows.q_sens, gain),
             const=mid + gain * (rows.offset - centre)))
         first += rows.size
     return tuple(out)
+
+
+def _scaled(m: sp.csr_array, gain: np.ndarray) -> sp.csr_array:
+    """``diag(gain) @ m`` with ``m``'s entries in their order (a sparse product would
+    reorder them, and with them the sums of the readings, by a rounding)."""
+    out = sp.csr_array(m, copy=True)
+    out.data = out.data * np.repeat(gain, np.diff(out.indptr))
+    return out
 
 
 def _check(fam: Family, rows: Rows, n_base: int, grid: GridConfig) -> None:
