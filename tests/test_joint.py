@@ -351,7 +351,7 @@ def test_a_knob_the_data_cannot_support_ends_at_the_box_with_the_numbers(monkeyp
     from wdrmpc.joint import _conformal
 
     monkeypatch.setattr(_conformal, "_day_losses",
-                        lambda loop, xi, w, blocks: np.ones(len(blocks)))
+                        lambda loop, xi, w, blocks, tally=None: np.ones(len(blocks)))
     with pytest.warns(UserWarning, match="support box schedule: no candidate can be "
                                          "certified: even the box fails the test"):
         r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0)

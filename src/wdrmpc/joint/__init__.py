@@ -18,6 +18,7 @@ with the evaluation's violation check, and chooses the plan. Two ways to choose:
 
 from __future__ import annotations
 
+from wdrmpc.joint._causes import FailureCauses, FamilyFailures
 from wdrmpc.joint._conformal import (
     GUARANTEES,
     calibrate_knob,
@@ -60,6 +61,8 @@ __all__ = [
     "THETA_BOX",
     "AllocationStep",
     "Candidate",
+    "FailureCauses",
+    "FamilyFailures",
     "FoldStability",
     "JointPlan",
     "JointPlanner",

@@ -65,7 +65,7 @@ import numpy as np
 from wdrmpc.config import Guarantee
 from wdrmpc.dro import RiskAllocation
 from wdrmpc.errors import ConfigError, HardInfeasibleError, TubeError
-from wdrmpc.evaluation import joint_failures
+from wdrmpc.joint._causes import FailureCauses, add_no_plan, failure_causes, tally_failures
 from wdrmpc.joint._knob import Candidate, Knob, KnobCalibration, plan_point
 from wdrmpc.joint._statistics import (
     check_guarantee,
@@ -162,10 +162,11 @@ def fold_data(data: ScenarioData, train_days: np.ndarray, held_days: np.ndarray,
 
 
 def _day_losses(loop: ClosedLoop, xi_days: np.ndarray, w: np.ndarray,
-                blocks: list[np.ndarray]) -> np.ndarray:
-    """Per day ``d``, the share of its block of sequences on which the run fails."""
+                blocks: list[np.ndarray], tally: dict[str, int] | None = None) -> np.ndarray:
+    """Per day ``d``, the share of its block of sequences on which the run fails;
+    ``tally`` (if given) gets the failing pairs per family (:mod:`wdrmpc.joint._causes`)."""
     day_of = np.concatenate([np.full(b.size, d) for d, b in enumerate(blocks)])
-    bad = joint_failures(loop, w[np.concatenate(blocks)], xi_days, day_of=day_of)
+    bad = tally_failures(loop, w[np.concatenate(blocks)], xi_days, day_of, tally)
     return np.array([bad[day_of == d].mean() for d in range(len(blocks))])
 
 
@@ -244,11 +245,12 @@ def split_days(n_days: int, n_seq: int, share: float, perm_d: np.ndarray,
 
 
 def _losses_at(planner: JointPlanner, cand: Candidate, splits: list[_Split], beta: float,
-               plans: list[tuple[float, np.ndarray] | None] | None = None
-               ) -> tuple[np.ndarray, int]:
+               plans: list[tuple[float, np.ndarray] | None] | None = None,
+               tally: dict[str, int] | None = None) -> tuple[np.ndarray, int]:
     """Per calibration day (folds concatenated), the loss of the plan at ``cand``, and
     whether a fold plan needed the soft problem (0 or 1); ``plans`` (if given) gets each
-    fold plan's planned cost and first-period setpoints (None: no plan).
+    fold plan's planned cost and first-period setpoints (None: no plan), ``tally`` the
+    failing pairs per family.
 
     A plan that needs slack in some period breaks a limit nominally, so its candidate
     fails every day: the fold plans stop at the first such period, without solving the
@@ -266,10 +268,11 @@ def _losses_at(planner: JointPlanner, cand: Candidate, splits: list[_Split], bet
             return np.ones(n_days), 1
         except TubeError:  # the fold's tube does not fit its battery: every pair fails
             out.append(np.ones(len(sp.blocks)))
+            add_no_plan(tally, sum(b.size for b in sp.blocks))
             if plans is not None:
                 plans.append(None)
             continue
-        out.append(_day_losses(loop, sp.held_xi, sp.held_w, sp.blocks))
+        out.append(_day_losses(loop, sp.held_xi, sp.held_w, sp.blocks, tally))
         if plans is not None:
             plans.append(plan_point(loop))
     return np.concatenate(out), 0
@@ -302,6 +305,14 @@ def _why_box_fails(box_loss: float, box_days: np.ndarray, tube_level: float,
             f"calibration days (mean loss {box_loss:.4f}): {where}")
 
 
+def _plan_name(j: int, knob: Knob, cands: tuple[Candidate, ...]) -> str:
+    """Candidate ``j`` in words: the box, or its knob value (the last: the per-row plan)."""
+    if cands[j].is_box:
+        return "the box"
+    value = cands[j].epsilon if knob is Knob.RADIUS else cands[j].level
+    return f"{knob.value} {value:.4g}" + (" (the per-row plan)" if j == len(cands) - 1 else "")
+
+
 def _best_scored(chosen: int, scored: dict[int, tuple[np.ndarray, int]],
                  losses_at: Callable[[int], tuple[np.ndarray, int]], n_cand: int,
                  knob: Knob, cands: tuple[Candidate, ...]) -> tuple[int, str]:
@@ -318,10 +329,7 @@ def _best_scored(chosen: int, scored: dict[int, tuple[np.ndarray, int]],
     best = min(feasible, key=lambda j: (float(scored[j][0].mean()), j))
 
     def name(j: int) -> str:
-        if cands[j].is_box:
-            return "the box"
-        value = cands[j].epsilon if knob is Knob.RADIUS else cands[j].level
-        return f"{knob.value} {value:.4g}" + (" (the per-row plan)" if j == n_cand - 1 else "")
+        return _plan_name(j, knob, cands)
 
     mean = {j: float(scored[j][0].mean()) for j in feasible}
     if best == chosen:
@@ -427,10 +435,12 @@ def calibrate_knob(
     fold_plans: dict[int, list[tuple[float, np.ndarray] | None]] = {}
 
     scored: dict[int, tuple[np.ndarray, int]] = {}
+    tallies: dict[int, dict[str, int]] = {}
 
     def losses_at(j: int) -> tuple[np.ndarray, int]:
         fold_plans[j] = []
-        scored[j] = _losses_at(fitted, cands[j], splits, beta, fold_plans[j])
+        tallies[j] = {}
+        scored[j] = _losses_at(fitted, cands[j], splits, beta, fold_plans[j], tallies[j])
         if progress is not None:
             progress(j, len(cands) - 1)
         return scored[j]
@@ -449,6 +459,7 @@ def calibrate_knob(
         pvals = [float("nan")] * len(cands)
         day_losses = {0: box_day}
     reason, warning = None, None
+    causes: FailureCauses | None = None
     if not certified:
         box_day = day_losses.get(0, np.ones(n_cal))
         box_soft = start != 0
@@ -480,13 +491,22 @@ def calibrate_knob(
         chosen, used = _best_scored(chosen, scored, losses_at, len(cands), knob, cands)
         losses = [float(scored[j][0].mean()) if math.isnan(x) and j in scored else x
                   for j, x in enumerate(losses)]
+        feasible = {j: t for j, t in tallies.items() if j in scored and not scored[j][1]}
+        causes = failure_causes(chosen if chosen in feasible else None, start, feasible,
+                                {j: _plan_name(j, knob, cands) for j in feasible},
+                                0.0 if math.isnan(level) else level)
+        # the soft problem blocks the more conservative plans (the grid's limits); the
+        # feasible ones fail for the cause the breakdown names
+        soft_words = ("" if start == 0 or start is None else
+                      f". The {start} most conservative plans need the soft problem: the "
+                      "grid's limits stand in their way (see wdrmpc check)")
+        cause = "" if causes is None else f". {causes.cause[0].upper()}{causes.cause[1:]}"
         if chosen > 0:
             warning = (f"the joint target is not met on the training days: {reason}; the run "
-                       f"uses {used}" + (". The grid's limits, not the data, stand in the "
-                                         "way: see wdrmpc check" if start != 0 else ""))
+                       f"uses {used}{soft_words}{cause}")
             reason = None
-        elif used:
-            reason = f"{reason}; the run uses {used}"
+        else:
+            reason = f"{reason}; the run uses {used}{cause}" if used else f"{reason}{cause}"
     seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))
     per_fold: tuple[tuple[float, tuple[float, np.ndarray] | None], ...] = ()
     if cv and chosen in day_losses and len(fold_plans.get(chosen, [])) == k:
@@ -501,4 +521,4 @@ def calibrate_knob(
         allowed_loss=allowed, calibration_days=n_cal, fit_days=n_fit,
         sequences_per_day=seq_per_day, folds=k, box_reason=reason, warning=warning,
         certified=certified, calibration_share=share, plan_data=plan_data, planner=fitted,
-        fold_plans=per_fold)
+        fold_plans=per_fold, causes=causes)

@@ -16,6 +16,7 @@ import numpy as np
 
 from wdrmpc._io import KeyedRecord
 from wdrmpc.config import Guarantee
+from wdrmpc.joint._causes import FailureCauses
 
 __all__ = ["Candidate", "FoldStability", "Knob", "KnobCalibration", "KnobCalibrationSummary",
            "fold_stability", "promise_words"]
@@ -102,6 +103,9 @@ class KnobCalibrationSummary(KeyedRecord):
     calibration_share: float | None = None
     #: cross-validated: the folds' agreement at the chosen knob
     stability: FoldStability | None = None
+    #: when nothing was certified: the calibration-day failures by family of the deployed
+    #: and the most conservative feasible candidate, and the dominant cause
+    causes: FailureCauses | None = None
 
 
 def promise_words(guarantee: Guarantee, *, certified: bool, beta: float,
@@ -161,6 +165,8 @@ class KnobCalibration:
     #: plan's (planned cost, first-period setpoints), None where the plan did not exist
     fold_plans: tuple[tuple[float, tuple[float, np.ndarray] | None], ...] = field(
         default=(), repr=False, compare=False)
+    #: when nothing was certified: why, by family (None: certified, or no feasible plan)
+    causes: FailureCauses | None = None
 
     @property
     def candidate(self) -> Candidate:
@@ -196,7 +202,8 @@ class KnobCalibration:
             folds=self.folds,
             certified=None if self.guarantee is Guarantee.CROSS_VALIDATED else self.certified,
             promise=self.promise,
-            calibration_share=self.calibration_share, stability=stability)
+            calibration_share=self.calibration_share, stability=stability,
+            causes=self.causes)
 
 
 def plan_point(loop: Any) -> tuple[float, np.ndarray]:
