@@ -26,7 +26,8 @@ def test_the_dominant_cause_is_the_conservative_plans_worst_family() -> None:
     c = failure_causes(7, 3, tallies, names, 0.0)
     assert c is not None
     assert c.dominant == "curtailment"  # the conservative plan's, not the deployed one's
-    assert c.conservative is not None and c.deployed is not None
+    assert c.conservative is not None
+    assert c.deployed is not None
     assert c.conservative.shares["curtailment"] == pytest.approx(0.35)
     assert list(c.conservative.shares)[:2] == ["curtailment", "voltage"]  # largest first
     assert c.deployed.joint == pytest.approx(0.2)
@@ -40,7 +41,8 @@ def test_a_conservative_plan_that_holds_points_at_the_deployed_plan() -> None:
     tallies = {0: {PAIRS: 50, "joint": 0, "voltage": 0},
                4: {PAIRS: 50, "joint": 5, "voltage": 5}}
     c = failure_causes(4, 0, tallies, {0: "the box", 4: "level 0.05"}, 0.0)
-    assert c is not None and c.dominant == "voltage"
+    assert c is not None
+    assert c.dominant == "voltage"
     assert "the voltage limits: it fails on 10.0% of the calibration pairs of the deployed " \
            "plan" in c.cause
     assert "the box, no failing pair of 50" in c.cause
@@ -48,7 +50,8 @@ def test_a_conservative_plan_that_holds_points_at_the_deployed_plan() -> None:
 
 def test_no_failure_and_no_pairs() -> None:
     held = failure_causes(0, 0, {0: {PAIRS: 30, "joint": 0, "soc": 0}}, {0: "the box"}, 0.0)
-    assert held is not None and held.dominant is None
+    assert held is not None
+    assert held.dominant is None
     assert held.cause.startswith("no limit failed on the calibration days")
     # a candidate with no pair counted (not scored, or soft) gives no breakdown
     assert failure_causes(0, 0, {0: {}}, {0: "the box"}, 0.0) is None
@@ -83,7 +86,8 @@ def test_the_tally_agrees_with_the_joint_check() -> None:
     bad = tally_failures(loop, w, days, day_of, tally)
     np.testing.assert_array_equal(bad, joint_failures(loop, w, days, day_of=day_of))
     viol = fast_violations(loop, w, days, day_of=day_of)
-    assert tally[PAIRS] == 40 and tally["joint"] == int(bad.sum())
+    assert tally[PAIRS] == 40
+    assert tally["joint"] == int(bad.sum())
     for k, v in tally.items():
         if k not in (PAIRS, "joint"):
             assert v == int((viol[k] > TOL).sum())
