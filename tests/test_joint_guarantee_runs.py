@@ -78,7 +78,8 @@ def test_a_forced_box_says_why_with_the_numbers(tmp_path: Path) -> None:
     assert risk["calibration"]["losses"][0] is not None  # the box is scored
     for words in ("at least 19 calibration days at beta = 0.95",
                   "30 training days give 15 (risk.calibration_share = 0.5",
-                  "38 training days at this share or risk.calibration_share >= 0.64",
+                  "38 training days at this share (risk.static_samples) or "
+                  "risk.calibration_share >= 0.64",
                   "the box held on all 15 calibration days"):
         assert words in risk["warning"]
     assert "no candidate can be certified" in text

@@ -344,9 +344,13 @@ def _best_scored(chosen: int, scored: dict[int, tuple[np.ndarray, int]],
 
 
 def _short_reason(guarantee: Guarantee, *, n_days: int, n_cal: int, share: float,
-                  beta: float, confidence: float) -> str | None:
+                  beta: float, confidence: float, n_test: int | None = None) -> str | None:
     """Why the calibration days are too few for anything to pass, with the numbers and
-    the share and days that would allow more (None: enough)."""
+    the share and days that would allow more (None: enough). A day count is suggested
+    only where the scenario's PV history (``n_days`` training plus ``n_test`` test days;
+    None: not known) holds it with at least one test day left; otherwise the words say
+    the history cannot, and name what can (a lower confidence or beta, the marginal
+    guarantee)."""
     if guarantee is Guarantee.CONFIDENT:
         need = min_confident_days(beta, confidence)
         rule = (f"a confident guarantee (beta = {beta:g} for {confidence:.0%} of training "
@@ -360,13 +364,26 @@ def _short_reason(guarantee: Guarantee, *, n_days: int, n_cal: int, share: float
         return None
     if guarantee is Guarantee.CROSS_VALIDATED:
         return f"{rule}; the data have {n_days} training days"
-    fix = [f"{math.ceil(need / share)} training days at this share"]
+    fix = []
+    days = math.ceil(need / share)
+    history = None if n_test is None else n_days + n_test
+    if history is None or days <= history - 1:
+        fix.append(f"{days} training days at this share (risk.static_samples)")
     if need <= n_days - 2:
         fix.append(f"risk.calibration_share >= {math.ceil(100 * need / n_days) / 100:.2f} "
                    f"with these {n_days} days (fewer fit days)")
-    return (f"{rule}; {n_days} training days give {n_cal} (risk.calibration_share = "
-            f"{share:g}; the other {n_days - n_cal} fit the plan). {' or '.join(fix)} would "
-            "allow more")
+    head = (f"{rule}; {n_days} training days give {n_cal} (risk.calibration_share = "
+            f"{share:g}; the other {n_days - n_cal} fit the plan)")
+    if fix:
+        return f"{head}. {' or '.join(fix)} would allow more"
+    most = "" if history is None else (
+        f"the PV history holds {history} days ({n_days} training, {n_test} test), fewer "
+        f"than the {days} training days this share needs plus a test day")
+    other = ("lower risk.confidence or beta, or use risk.guarantee = 'marginal' (it needs "
+             f"{min_marginal_days(beta)} calibration days at beta = {beta:g})"
+             if guarantee is Guarantee.CONFIDENT else
+             "lower beta, or give the PV history more months (data.pv_months)")
+    return f"{head}. {most}: {other}"
 
 
 def calibrate_knob(
@@ -446,7 +463,8 @@ def calibrate_knob(
         return scored[j]
 
     short = _short_reason(guarantee, n_days=n_days, n_cal=n_cal, share=share or 0.0,
-                          beta=beta, confidence=confidence)
+                          beta=beta, confidence=confidence,
+                          n_test=int(np.asarray(data.pv_errors_test).shape[0]))
     if short is None:
         res = scan(losses_at, len(cands), guarantee=guarantee, allowed=allowed, alpha=alpha,
                    delta=1.0 - confidence)
