@@ -110,3 +110,28 @@ def test_nothing_certified_deploys_the_best_scoring_plan_evaluated() -> None:
     assert "0.1000, against 0.4000" in words
     tie = {0: (np.zeros(5), 0), 7: (np.zeros(5), 0)}
     assert _best_scored(0, tie, losses_at, 8, Knob.LEVEL, cands)[0] == 0
+
+
+@pytest.mark.parametrize(("guarantee", "full"), [("marginal", 0), ("confident", 0),
+                                                 ("cross-validated", 1)])
+def test_the_split_guarantees_build_no_planner_of_all_days(monkeypatch, guarantee: str,
+                                                           full: int) -> None:
+    """The marginal and confident plans read their fit days only: the planner of all the
+    training days (its stage 1 and row screening) is built only where it is used."""
+    import numpy as np
+
+    import wdrmpc
+    from wdrmpc.joint import _planner
+
+    built: list[int] = []
+    real = _planner.JointPlanner.__init__
+
+    def counting(self, config, network, data):  # type: ignore[no-untyped-def]
+        built.append(int(np.asarray(data.pv_errors_train).shape[0]))
+        real(self, config, network, data)
+
+    monkeypatch.setattr(_planner.JointPlanner, "__init__", counting)
+    r = wdrmpc.run("paper-38bus", periods=2, horizon=3, tests=50, rounds=1, ac_scenarios=0,
+                   guarantee=guarantee)
+    assert built.count(30) == full, built
+    assert r.summary.risk.calibration is not None

@@ -36,7 +36,7 @@ from wdrmpc.joint._knob import (
     KnobCalibrationSummary,
     fold_stability,
 )
-from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
+from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner, PlannerInputs
 from wdrmpc.joint._rolling import THETA_BOX, RollingRiskControl, knob_at, theta_of
 from wdrmpc.joint._statistics import (
     ScanResult,
@@ -70,6 +70,7 @@ __all__ = [
     "Knob",
     "KnobCalibration",
     "KnobCalibrationSummary",
+    "PlannerInputs",
     "RadiusCalibration",
     "RadiusCalibrationSummary",
     "RollingRiskControl",

@@ -77,7 +77,7 @@ from wdrmpc.joint._statistics import (
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
-    from wdrmpc.joint._planner import JointPlanner
+    from wdrmpc.joint._planner import JointPlanner, PlannerInputs
     from wdrmpc.simulation import ClosedLoop
 
 __all__ = [
@@ -387,7 +387,7 @@ def _short_reason(guarantee: Guarantee, *, n_days: int, n_cal: int, share: float
 
 
 def calibrate_knob(
-    planner: JointPlanner,
+    planner: JointPlanner | PlannerInputs,
     *,
     beta: float,
     guarantee: Guarantee = Guarantee.MARGINAL,
@@ -401,10 +401,12 @@ def calibrate_knob(
 ) -> KnobCalibration:
     """Choose the joint target's knob from the training days (see the module docstring).
 
-    ``planner`` is a :class:`~wdrmpc.joint.JointPlanner` on the scenario's training data;
-    for the marginal and confident guarantees a second one is built on the fit days and
-    sequences (``calibration_share`` of the days calibrate) and returned as
-    ``KnobCalibration.planner``: the deployed plan is its plan. ``epsilon = None``
+    ``planner`` is a :class:`~wdrmpc.joint.JointPlanner` on the scenario's training data,
+    or the :class:`~wdrmpc.joint.PlannerInputs` of one (built only where it is used: the
+    cross-validated calibration plans on it; the marginal and confident guarantees build
+    their own on the fit days and sequences, ``calibration_share`` of the days
+    calibrating, and return it as ``KnobCalibration.planner``: the deployed plan is its
+    plan). ``epsilon = None``
     calibrates the radius, a number fixes it and calibrates the per-row level.
     ``progress(j, n)`` is called after candidate ``j`` of ``n`` has been scored.
     """
@@ -431,7 +433,8 @@ def calibrate_knob(
         _check_folds(parts, seq_parts, n_seq=n_seq, n_days=n_days)
         n_cal, n_fit = n_days, n_days - n_days // k
         splits = fold_splits(data, parts, seq_parts, max_w_per_fold)
-        fitted, plan_data = planner, data
+        fitted = planner if isinstance(planner, JointPlanner) else planner.build()
+        plan_data = data
     else:
         share = float(calibration_share)
         cal_d, cal_s = split_days(n_days, n_seq, share, perm_d, perm_s, guarantee)

@@ -59,7 +59,21 @@ if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
     from wdrmpc.network import Network, PhaseNetwork
 
-__all__ = ["AllocationStep", "JointPlanner", "JointPlan"]
+__all__ = ["AllocationStep", "JointPlan", "JointPlanner", "PlannerInputs"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlannerInputs:
+    """What a :class:`JointPlanner` is built from, not yet built (its stage 1 and row
+    screening cost seconds on a large grid): the split guarantees plan on their fit days
+    only and never need the planner of all the training days."""
+
+    config: ScenarioConfig
+    network: Network | PhaseNetwork
+    data: ScenarioData
+
+    def build(self) -> JointPlanner:
+        return JointPlanner(self.config, self.network, self.data)
 
 
 @dataclass(frozen=True)

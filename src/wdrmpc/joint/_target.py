@@ -21,7 +21,7 @@ from wdrmpc.config import Allocation, Guarantee, Method, ScenarioConfig
 from wdrmpc.errors import ConfigError
 from wdrmpc.joint._conformal import calibrate_knob, per_row_allocation
 from wdrmpc.joint._knob import CROSS_VALIDATED_WORDS, fold_stability
-from wdrmpc.joint._planner import JointPlanner
+from wdrmpc.joint._planner import JointPlanner, PlannerInputs
 from wdrmpc.joint._rolling import knob_at
 from wdrmpc.joint._union import calibrate_radius
 from wdrmpc.mpc import PeriodResult
@@ -56,8 +56,8 @@ def _risk(cfg: ScenarioConfig, *, epsilon_used: float, level_used: float | None,
             "level_used": level_used, "box": box}
 
 
-def _conformal(cfg: ScenarioConfig, planner: JointPlanner, network: Network | PhaseNetwork,
-               data: ScenarioData,
+def _conformal(cfg: ScenarioConfig, planner: JointPlanner | PlannerInputs,
+               network: Network | PhaseNetwork, data: ScenarioData,
                progress: Callable[[PeriodResult], None] | None,
                checkpoint: Path | None, t0: float,
                calibration_progress: Callable[[int, int], None] | None) -> JointRun:
@@ -223,8 +223,14 @@ def plan_joint(
     """
     t0 = time.perf_counter()
     rolling = check_knob(cfg, knob)
-    planner = JointPlanner(cfg, network, data)
     ckpt = Path(checkpoint) if checkpoint is not None else None
+    if (cfg.risk.allocation is Allocation.CONFORMAL and not rolling
+            and cfg.risk.guarantee in (Guarantee.MARGINAL, Guarantee.CONFIDENT)):
+        # the split guarantees plan on their fit days alone (their own planner): the
+        # planner of all the training days is never built
+        return _conformal(cfg, PlannerInputs(cfg, network, data), network, data, progress,
+                          ckpt, t0, calibration_progress)
+    planner = JointPlanner(cfg, network, data)
     if cfg.risk.allocation is Allocation.ROBUST:
         eps = 0.0 if cfg.risk.auto_epsilon else cfg.risk.radius
         alloc = per_row_allocation(planner, 0.0, eps, cfg.risk.beta)
