@@ -95,12 +95,18 @@ def test_the_markers_parse() -> None:
             assert re.fullmatch(r"run, exit code \d+", what), what
     # the page's key claims are in the documented output, so the slow test checks them
     text = TUTORIAL.read_text()
+    wide = "│ {:<43} │ {:>50} │".format  # the table as printed at 100 columns
     for claim in ("INFEASIBLE in 11 of 12 periods", "feasible in every period.",
-                  "│ reliability target                          │            joint │",
-                  "│ AC: voltage reliability (1000 realisations) │           0.0000 │",
-                  "│ AC: voltage reliability (1000 realisations) │           1.0000 │",
-                  "│ reliability joint, 95 % interval (Wilson)   │ [0.9398, 1.0000] │",
-                  "│ reliability voltage_unbalance               │           0.9215 │"):
+                  wide("reliability target", "joint"),
+                  wide("AC: voltage reliability (1000 realisations)", "0.0000"),
+                  wide("AC: voltage reliability (1000 realisations)", "1.0000"),
+                  wide("reliability joint, 95 % interval (Wilson)", "[0.9398, 1.0000]"),
+                  wide("reliability voltage_unbalance", "0.6265"),
+                  # the promise in the words the run prints, certified and not
+                  wide("promise", " split conformal risk control (Angelopoulos et al."),
+                  wide("promise", " no guarantee: no candidate passed the test on the"),
+                  "The dominant cause is the voltage limits: it fails on 11.0% of the "
+                  "calibration pairs"):
         assert claim in text, claim
 
 
