@@ -220,6 +220,8 @@ def plan_joint(
     ``calibration_progress(j, n)``: after each calibration candidate scored.
     ``risk.guarantee = "rolling"`` plans at the online ``knob`` (required there, refused
     elsewhere): the backtest's day (:class:`~wdrmpc.joint.RollingRiskControl`).
+    The marginal and confident guarantees plan on their fit days only: no planner of all
+    the training days is built for them (:class:`~wdrmpc.joint.PlannerInputs`).
     """
     t0 = time.perf_counter()
     rolling = check_knob(cfg, knob)
