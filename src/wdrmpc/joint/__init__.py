@@ -18,6 +18,7 @@ with the evaluation's violation check, and chooses the plan. Two ways to choose:
 
 from __future__ import annotations
 
+from wdrmpc.joint._causes import FailureCauses, FamilyFailures
 from wdrmpc.joint._conformal import (
     GUARANTEES,
     calibrate_knob,
@@ -35,7 +36,7 @@ from wdrmpc.joint._knob import (
     KnobCalibrationSummary,
     fold_stability,
 )
-from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner
+from wdrmpc.joint._planner import AllocationStep, JointPlan, JointPlanner, PlannerInputs
 from wdrmpc.joint._rolling import THETA_BOX, RollingRiskControl, knob_at, theta_of
 from wdrmpc.joint._statistics import (
     ScanResult,
@@ -60,6 +61,8 @@ __all__ = [
     "THETA_BOX",
     "AllocationStep",
     "Candidate",
+    "FailureCauses",
+    "FamilyFailures",
     "FoldStability",
     "JointPlan",
     "JointPlanner",
@@ -67,6 +70,7 @@ __all__ = [
     "Knob",
     "KnobCalibration",
     "KnobCalibrationSummary",
+    "PlannerInputs",
     "RadiusCalibration",
     "RadiusCalibrationSummary",
     "RollingRiskControl",

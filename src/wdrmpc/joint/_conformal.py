@@ -65,7 +65,7 @@ import numpy as np
 from wdrmpc.config import Guarantee
 from wdrmpc.dro import RiskAllocation
 from wdrmpc.errors import ConfigError, HardInfeasibleError, TubeError
-from wdrmpc.evaluation import joint_failures
+from wdrmpc.joint._causes import FailureCauses, add_no_plan, failure_causes, tally_failures
 from wdrmpc.joint._knob import Candidate, Knob, KnobCalibration, plan_point
 from wdrmpc.joint._statistics import (
     check_guarantee,
@@ -77,7 +77,7 @@ from wdrmpc.joint._statistics import (
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
-    from wdrmpc.joint._planner import JointPlanner
+    from wdrmpc.joint._planner import JointPlanner, PlannerInputs
     from wdrmpc.simulation import ClosedLoop
 
 __all__ = [
@@ -162,10 +162,11 @@ def fold_data(data: ScenarioData, train_days: np.ndarray, held_days: np.ndarray,
 
 
 def _day_losses(loop: ClosedLoop, xi_days: np.ndarray, w: np.ndarray,
-                blocks: list[np.ndarray]) -> np.ndarray:
-    """Per day ``d``, the share of its block of sequences on which the run fails."""
+                blocks: list[np.ndarray], tally: dict[str, int] | None = None) -> np.ndarray:
+    """Per day ``d``, the share of its block of sequences on which the run fails;
+    ``tally`` (if given) gets the failing pairs per family (:mod:`wdrmpc.joint._causes`)."""
     day_of = np.concatenate([np.full(b.size, d) for d, b in enumerate(blocks)])
-    bad = joint_failures(loop, w[np.concatenate(blocks)], xi_days, day_of=day_of)
+    bad = tally_failures(loop, w[np.concatenate(blocks)], xi_days, day_of, tally)
     return np.array([bad[day_of == d].mean() for d in range(len(blocks))])
 
 
@@ -244,11 +245,12 @@ def split_days(n_days: int, n_seq: int, share: float, perm_d: np.ndarray,
 
 
 def _losses_at(planner: JointPlanner, cand: Candidate, splits: list[_Split], beta: float,
-               plans: list[tuple[float, np.ndarray] | None] | None = None
-               ) -> tuple[np.ndarray, int]:
+               plans: list[tuple[float, np.ndarray] | None] | None = None,
+               tally: dict[str, int] | None = None) -> tuple[np.ndarray, int]:
     """Per calibration day (folds concatenated), the loss of the plan at ``cand``, and
     whether a fold plan needed the soft problem (0 or 1); ``plans`` (if given) gets each
-    fold plan's planned cost and first-period setpoints (None: no plan).
+    fold plan's planned cost and first-period setpoints (None: no plan), ``tally`` the
+    failing pairs per family.
 
     A plan that needs slack in some period breaks a limit nominally, so its candidate
     fails every day: the fold plans stop at the first such period, without solving the
@@ -266,10 +268,11 @@ def _losses_at(planner: JointPlanner, cand: Candidate, splits: list[_Split], bet
             return np.ones(n_days), 1
         except TubeError:  # the fold's tube does not fit its battery: every pair fails
             out.append(np.ones(len(sp.blocks)))
+            add_no_plan(tally, sum(b.size for b in sp.blocks))
             if plans is not None:
                 plans.append(None)
             continue
-        out.append(_day_losses(loop, sp.held_xi, sp.held_w, sp.blocks))
+        out.append(_day_losses(loop, sp.held_xi, sp.held_w, sp.blocks, tally))
         if plans is not None:
             plans.append(plan_point(loop))
     return np.concatenate(out), 0
@@ -302,6 +305,14 @@ def _why_box_fails(box_loss: float, box_days: np.ndarray, tube_level: float,
             f"calibration days (mean loss {box_loss:.4f}): {where}")
 
 
+def _plan_name(j: int, knob: Knob, cands: tuple[Candidate, ...]) -> str:
+    """Candidate ``j`` in words: the box, or its knob value (the last: the per-row plan)."""
+    if cands[j].is_box:
+        return "the box"
+    value = cands[j].epsilon if knob is Knob.RADIUS else cands[j].level
+    return f"{knob.value} {value:.4g}" + (" (the per-row plan)" if j == len(cands) - 1 else "")
+
+
 def _best_scored(chosen: int, scored: dict[int, tuple[np.ndarray, int]],
                  losses_at: Callable[[int], tuple[np.ndarray, int]], n_cand: int,
                  knob: Knob, cands: tuple[Candidate, ...]) -> tuple[int, str]:
@@ -318,10 +329,7 @@ def _best_scored(chosen: int, scored: dict[int, tuple[np.ndarray, int]],
     best = min(feasible, key=lambda j: (float(scored[j][0].mean()), j))
 
     def name(j: int) -> str:
-        if cands[j].is_box:
-            return "the box"
-        value = cands[j].epsilon if knob is Knob.RADIUS else cands[j].level
-        return f"{knob.value} {value:.4g}" + (" (the per-row plan)" if j == n_cand - 1 else "")
+        return _plan_name(j, knob, cands)
 
     mean = {j: float(scored[j][0].mean()) for j in feasible}
     if best == chosen:
@@ -336,9 +344,13 @@ def _best_scored(chosen: int, scored: dict[int, tuple[np.ndarray, int]],
 
 
 def _short_reason(guarantee: Guarantee, *, n_days: int, n_cal: int, share: float,
-                  beta: float, confidence: float) -> str | None:
+                  beta: float, confidence: float, n_test: int | None = None) -> str | None:
     """Why the calibration days are too few for anything to pass, with the numbers and
-    the share and days that would allow more (None: enough)."""
+    the share and days that would allow more (None: enough). A day count is suggested
+    only where the scenario's PV history (``n_days`` training plus ``n_test`` test days;
+    None: not known) holds it with at least one test day left; otherwise the words say
+    the history cannot, and name what can (a lower confidence or beta, the marginal
+    guarantee)."""
     if guarantee is Guarantee.CONFIDENT:
         need = min_confident_days(beta, confidence)
         rule = (f"a confident guarantee (beta = {beta:g} for {confidence:.0%} of training "
@@ -352,17 +364,30 @@ def _short_reason(guarantee: Guarantee, *, n_days: int, n_cal: int, share: float
         return None
     if guarantee is Guarantee.CROSS_VALIDATED:
         return f"{rule}; the data have {n_days} training days"
-    fix = [f"{math.ceil(need / share)} training days at this share"]
+    fix = []
+    days = math.ceil(need / share)
+    history = None if n_test is None else n_days + n_test
+    if history is None or days <= history - 1:
+        fix.append(f"{days} training days at this share (risk.static_samples)")
     if need <= n_days - 2:
         fix.append(f"risk.calibration_share >= {math.ceil(100 * need / n_days) / 100:.2f} "
                    f"with these {n_days} days (fewer fit days)")
-    return (f"{rule}; {n_days} training days give {n_cal} (risk.calibration_share = "
-            f"{share:g}; the other {n_days - n_cal} fit the plan). {' or '.join(fix)} would "
-            "allow more")
+    head = (f"{rule}; {n_days} training days give {n_cal} (risk.calibration_share = "
+            f"{share:g}; the other {n_days - n_cal} fit the plan)")
+    if fix:
+        return f"{head}. {' or '.join(fix)} would allow more"
+    most = "" if history is None else (
+        f"the PV history holds {history} days ({n_days} training, {n_test} test), fewer "
+        f"than the {days} training days this share needs plus a test day")
+    other = ("lower risk.confidence or beta, or use risk.guarantee = 'marginal' (it needs "
+             f"{min_marginal_days(beta)} calibration days at beta = {beta:g})"
+             if guarantee is Guarantee.CONFIDENT else
+             "lower beta, or give the PV history more months (data.pv_months)")
+    return f"{head}. {most}: {other}"
 
 
 def calibrate_knob(
-    planner: JointPlanner,
+    planner: JointPlanner | PlannerInputs,
     *,
     beta: float,
     guarantee: Guarantee = Guarantee.MARGINAL,
@@ -376,10 +401,12 @@ def calibrate_knob(
 ) -> KnobCalibration:
     """Choose the joint target's knob from the training days (see the module docstring).
 
-    ``planner`` is a :class:`~wdrmpc.joint.JointPlanner` on the scenario's training data;
-    for the marginal and confident guarantees a second one is built on the fit days and
-    sequences (``calibration_share`` of the days calibrate) and returned as
-    ``KnobCalibration.planner``: the deployed plan is its plan. ``epsilon = None``
+    ``planner`` is a :class:`~wdrmpc.joint.JointPlanner` on the scenario's training data,
+    or the :class:`~wdrmpc.joint.PlannerInputs` of one (built only where it is used: the
+    cross-validated calibration plans on it; the marginal and confident guarantees build
+    their own on the fit days and sequences, ``calibration_share`` of the days
+    calibrating, and return it as ``KnobCalibration.planner``: the deployed plan is its
+    plan). ``epsilon = None``
     calibrates the radius, a number fixes it and calibrates the per-row level.
     ``progress(j, n)`` is called after candidate ``j`` of ``n`` has been scored.
     """
@@ -406,7 +433,8 @@ def calibrate_knob(
         _check_folds(parts, seq_parts, n_seq=n_seq, n_days=n_days)
         n_cal, n_fit = n_days, n_days - n_days // k
         splits = fold_splits(data, parts, seq_parts, max_w_per_fold)
-        fitted, plan_data = planner, data
+        fitted = planner if isinstance(planner, JointPlanner) else planner.build()
+        plan_data = data
     else:
         share = float(calibration_share)
         cal_d, cal_s = split_days(n_days, n_seq, share, perm_d, perm_s, guarantee)
@@ -427,16 +455,19 @@ def calibrate_knob(
     fold_plans: dict[int, list[tuple[float, np.ndarray] | None]] = {}
 
     scored: dict[int, tuple[np.ndarray, int]] = {}
+    tallies: dict[int, dict[str, int]] = {}
 
     def losses_at(j: int) -> tuple[np.ndarray, int]:
         fold_plans[j] = []
-        scored[j] = _losses_at(fitted, cands[j], splits, beta, fold_plans[j])
+        tallies[j] = {}
+        scored[j] = _losses_at(fitted, cands[j], splits, beta, fold_plans[j], tallies[j])
         if progress is not None:
             progress(j, len(cands) - 1)
         return scored[j]
 
     short = _short_reason(guarantee, n_days=n_days, n_cal=n_cal, share=share or 0.0,
-                          beta=beta, confidence=confidence)
+                          beta=beta, confidence=confidence,
+                          n_test=int(np.asarray(data.pv_errors_test).shape[0]))
     if short is None:
         res = scan(losses_at, len(cands), guarantee=guarantee, allowed=allowed, alpha=alpha,
                    delta=1.0 - confidence)
@@ -449,6 +480,7 @@ def calibrate_knob(
         pvals = [float("nan")] * len(cands)
         day_losses = {0: box_day}
     reason, warning = None, None
+    causes: FailureCauses | None = None
     if not certified:
         box_day = day_losses.get(0, np.ones(n_cal))
         box_soft = start != 0
@@ -480,13 +512,22 @@ def calibrate_knob(
         chosen, used = _best_scored(chosen, scored, losses_at, len(cands), knob, cands)
         losses = [float(scored[j][0].mean()) if math.isnan(x) and j in scored else x
                   for j, x in enumerate(losses)]
+        feasible = {j: t for j, t in tallies.items() if j in scored and not scored[j][1]}
+        causes = failure_causes(chosen if chosen in feasible else None, start, feasible,
+                                {j: _plan_name(j, knob, cands) for j in feasible},
+                                0.0 if math.isnan(level) else level)
+        # the soft problem blocks the more conservative plans (the grid's limits); the
+        # feasible ones fail for the cause the breakdown names
+        soft_words = ("" if start == 0 or start is None else
+                      f". The {start} most conservative plans need the soft problem: the "
+                      "grid's limits stand in their way (see wdrmpc check)")
+        cause = "" if causes is None else f". {causes.cause[0].upper()}{causes.cause[1:]}"
         if chosen > 0:
             warning = (f"the joint target is not met on the training days: {reason}; the run "
-                       f"uses {used}" + (". The grid's limits, not the data, stand in the "
-                                         "way: see wdrmpc check" if start != 0 else ""))
+                       f"uses {used}{soft_words}{cause}")
             reason = None
-        elif used:
-            reason = f"{reason}; the run uses {used}"
+        else:
+            reason = f"{reason}; the run uses {used}{cause}" if used else f"{reason}{cause}"
     seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))
     per_fold: tuple[tuple[float, tuple[float, np.ndarray] | None], ...] = ()
     if cv and chosen in day_losses and len(fold_plans.get(chosen, [])) == k:
@@ -501,4 +542,4 @@ def calibrate_knob(
         allowed_loss=allowed, calibration_days=n_cal, fit_days=n_fit,
         sequences_per_day=seq_per_day, folds=k, box_reason=reason, warning=warning,
         certified=certified, calibration_share=share, plan_data=plan_data, planner=fitted,
-        fold_plans=per_fold)
+        fold_plans=per_fold, causes=causes)
