@@ -481,6 +481,8 @@ BENCHMARKS: tuple[Benchmark, ...] = (
               "SimBench MV grids against pandapower", False),
     Benchmark("threephase", "bench_threephase.py", (), ("--feeders", "ieee13", "--repeat", "1"),
               "three-phase feeders: load, LinDist3Flow, error against OpenDSS", False),
+    Benchmark("operating", "bench_operating.py", (), ("--feeders", "ieee13", "--repeat", "1"),
+              "LinDist3Flow at an operating point; regulators hour by hour (--day)", False),
     Benchmark("reliability", "bench_reliability.py", ("--seeds", "20", "--tests", "2000"),
               ("--seeds", "1", "--tests", "300", "--histories", "N30", "--cases",
                "paper-38bus", "--out", "results/bench/reliability-quick.json"),

@@ -145,8 +145,8 @@ def table(done: dict, cases: list[str], hists: list[str], names: list[str],
     lines = ["| case | history | method | draws | mean joint (SE) | promise | worst joint | "
              "draws >= beta (Wilson 95 %) | certified | soft periods | mean cost ($) | "
              "premium vs per-row | premium vs box | share of box premium | mean radius (MW) | "
-             "box draws | planning (s) |",
-             "|" + "---|" * 17]
+             "mean level | box draws | planning (s) |",
+             "|" + "---|" * 18]
     for case in cases:
         for hist in hists:
             def runs(name: str, case: str = case, hist: str = hist) -> list[dict]:
@@ -181,7 +181,7 @@ def table(done: dict, cases: list[str], hists: list[str], names: list[str],
                     f"{f'{sum(cert)}/{len(cert)}' if cert else 'n/a'} | "
                     f"{sum(x.get('soft', 0) for x in res)} | {c:.1f} | {prem} | "
                     f"{prem_box} | {share} | {_mean(res, 'eps'):.4f} | "
-                    f"{sum(x['box'] for x in res)}/{len(res)} | "
+                    f"{_mean(res, 'level'):.4f} | {sum(x['box'] for x in res)}/{len(res)} | "
                     f"{np.nan_to_num(_mean(res, 'planning_s')):.1f} |")
     return lines
 

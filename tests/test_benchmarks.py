@@ -182,11 +182,13 @@ def test_reliability_table_prints_cells_without_a_per_row_baseline(
     rows = br.table(done, ["grid"], ["config"], [name], seeds=2)[2:]
     assert len(rows) == 1  # no per-row run or box: the row is still printed
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
-    assert cells[3:8] == ["2", "0.950", "0.900", "1/2", "1"]  # draws, mean, worst, >=, soft
-    assert cells[9:12] == ["n/a", "n/a", "n/a"]
-    assert cells[13] == "0.0500"
+    # draws, mean (its SE), promise, worst, draws >= beta (Wilson), certified, soft periods
+    assert cells[3:10] == ["2", "0.950 (0.050)", "no promise", "0.900", "1/2 (0.09-0.91)",
+                           "n/a", "1"]
+    assert cells[11:14] == ["n/a", "n/a", "n/a"]
+    assert cells[15] == "0.0500"  # the mean level
     done[br._key("grid", "config", "wdr-mpc per row (paper)", 0)] = dict(run, cost=80.0)
     done[br._key("grid", "config", "robust box", 0)] = dict(run, cost=120.0)
     rows = br.table(done, ["grid"], ["config"], [name], seeds=2)[2:]
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
-    assert cells[9:12] == ["+25.00 %", "-16.67 %", "0.50"]
+    assert cells[11:14] == ["+25.00 %", "-16.67 %", "0.50"]
