@@ -308,11 +308,11 @@ def test_too_few_days_suggests_only_what_the_history_holds() -> None:
     """Issue #34, item 8: a day count is suggested only where the PV history (training
     plus test days) holds it with a test day left; otherwise the words say so and name
     a lower confidence or beta, or the marginal guarantee."""
-    from wdrmpc.joint._conformal import _short_reason
+    from wdrmpc.joint._uncertified import short_reason
 
     # beta 0.99 at confidence 0.9 needs 230 calibration days: 460 training days at half
     conf = {"beta": 0.99, "confidence": 0.9, "n_days": 30, "n_cal": 15, "share": 0.5}
-    words = _short_reason(Guarantee.CONFIDENT, **conf, n_test=335)
+    words = short_reason(Guarantee.CONFIDENT, **conf, n_test=335)
     assert words is not None
     assert "460 training days at this share" not in words  # no suggestion of it
     assert "fewer than the 460 training days this share needs plus a test day" in words
@@ -320,21 +320,21 @@ def test_too_few_days_suggests_only_what_the_history_holds() -> None:
     assert "lower risk.confidence or beta, or use risk.guarantee = 'marginal' (it needs 99 " \
            "calibration days" in words
     # 460 training days and a test day fit a history of 461 days, not one of 460
-    assert "460 training days at this share" in _short_reason(
+    assert "460 training days at this share" in short_reason(
         Guarantee.CONFIDENT, **conf, n_test=431)
-    assert "460 training days at" not in _short_reason(Guarantee.CONFIDENT, **conf, n_test=430)
+    assert "460 training days at" not in short_reason(Guarantee.CONFIDENT, **conf, n_test=430)
     # the marginal guarantee at beta 0.99 needs 99 calibration days, 149 training days
     marg = {"beta": 0.99, "confidence": 0.9, "n_days": 30, "n_cal": 20, "share": 2 / 3}
-    short = _short_reason(Guarantee.MARGINAL, **marg, n_test=60)
+    short = short_reason(Guarantee.MARGINAL, **marg, n_test=60)
     assert short is not None
     assert "149 training days at this share" not in short
     assert "risk.calibration_share >=" not in short  # 99 of 30 days: no share can
     assert "the PV history holds 90 days" in short
     assert "lower beta, or give the PV history more months (data.pv_months)" in short
-    assert "149 training days at this share" in _short_reason(Guarantee.MARGINAL, **marg,
+    assert "149 training days at this share" in short_reason(Guarantee.MARGINAL, **marg,
                                                              n_test=335)
     # a share that fits the days at hand is suggested whatever the history
-    few = _short_reason(Guarantee.MARGINAL, beta=0.95, confidence=0.9, n_days=30, n_cal=15,
+    few = short_reason(Guarantee.MARGINAL, beta=0.95, confidence=0.9, n_days=30, n_cal=15,
                         share=0.5, n_test=5)
     assert few is not None
     assert "risk.calibration_share >= 0.64 with these 30 days" in few

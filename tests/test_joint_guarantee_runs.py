@@ -93,8 +93,8 @@ def test_nothing_certified_deploys_the_best_scoring_plan_evaluated() -> None:
     import numpy as np
 
     from wdrmpc.joint import Candidate
-    from wdrmpc.joint._conformal import _best_scored
     from wdrmpc.joint._knob import Knob
+    from wdrmpc.joint._uncertified import best_scored
 
     cands = tuple(Candidate(0.0 if j == 0 else 0.01 * j, 0.0) for j in range(8))
     scored = {0: (np.ones(5), 1), 3: (np.full(5, 0.4), 0), 5: (np.full(5, 0.2), 0)}
@@ -103,13 +103,13 @@ def test_nothing_certified_deploys_the_best_scoring_plan_evaluated() -> None:
         scored[j] = (np.full(5, 0.1 if j == 7 else 0.9), 0)
         return scored[j]
 
-    best, words = _best_scored(3, scored, losses_at, 8, Knob.LEVEL, cands)
+    best, words = best_scored(3, scored, losses_at, 8, Knob.LEVEL, cands)
     assert best == 7
     assert 7 in scored
     assert "the per-row plan" in words
     assert "0.1000, against 0.4000" in words
     tie = {0: (np.zeros(5), 0), 7: (np.zeros(5), 0)}
-    assert _best_scored(0, tie, losses_at, 8, Knob.LEVEL, cands)[0] == 0
+    assert best_scored(0, tie, losses_at, 8, Knob.LEVEL, cands)[0] == 0
 
 
 @pytest.mark.parametrize(("guarantee", "full"), [("marginal", 0), ("confident", 0),

@@ -55,7 +55,6 @@ of the planner's one persistent LP.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -65,15 +64,14 @@ import numpy as np
 from wdrmpc.config import Guarantee
 from wdrmpc.dro import RiskAllocation
 from wdrmpc.errors import ConfigError, HardInfeasibleError, TubeError
-from wdrmpc.joint._causes import FailureCauses, add_no_plan, failure_causes, tally_failures
+from wdrmpc.joint._causes import FailureCauses, add_no_plan, tally_failures
 from wdrmpc.joint._knob import Candidate, Knob, KnobCalibration, plan_point
 from wdrmpc.joint._statistics import (
     check_guarantee,
     crc_allowed_loss,
-    min_confident_days,
-    min_marginal_days,
     scan,
 )
+from wdrmpc.joint._uncertified import explain_uncertified, short_reason
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
@@ -290,100 +288,63 @@ def _box_tube_level(planner: JointPlanner, cand: Candidate, beta: float) -> floa
                      np.max(alloc.e_lo[1 : tl + 1], initial=0.0)))
 
 
-def _why_box_fails(box_loss: float, box_days: np.ndarray, tube_level: float,
-                   soft: bool) -> str:
-    """Why the box is not certain, in words (empty: it held on every calibration day)."""
-    if soft:
-        return ("the box's plan needs the soft problem (the grid's limits cannot carry it: "
-                "see wdrmpc check), so even the box is not certain")
-    if box_loss <= 0.0:
-        return ""
-    where = (f"its SoC tube sits at level {tube_level:.3g}, not the disturbance's whole "
-             "support (the tube floor: the batteries cannot carry every EV sequence)"
-             if tube_level > 0 else "the grid's limits (see wdrmpc check)")
-    return (f"the box itself fails on {int(np.count_nonzero(box_days))} of {box_days.size} "
-            f"calibration days (mean loss {box_loss:.4f}): {where}")
+@dataclass
+class _Setup:
+    """How the training days are used: the folds (cross-validated) or the one split, the
+    planner that plans the candidates and the data the deployed plan is planned on."""
+
+    folds: int
+    n_cal: int
+    n_fit: int
+    share: float | None
+    splits: list[_Split]
+    fitted: JointPlanner
+    plan_data: Any
 
 
-def _plan_name(j: int, knob: Knob, cands: tuple[Candidate, ...]) -> str:
-    """Candidate ``j`` in words: the box, or its knob value (the last: the per-row plan)."""
-    if cands[j].is_box:
-        return "the box"
-    value = cands[j].epsilon if knob is Knob.RADIUS else cands[j].level
-    return f"{knob.value} {value:.4g}" + (" (the per-row plan)" if j == len(cands) - 1 else "")
+def _setup(planner: JointPlanner | PlannerInputs, guarantee: Guarantee, *, folds: int,
+           calibration_share: float, seed: int, max_w_per_fold: int) -> _Setup:
+    """The folds or the split of the training days and sequences (seeded), and the planner
+    that plans the candidates: the given one for the cross-validated run, one built on the
+    fit days and sequences only for the split guarantees."""
+    from wdrmpc.joint._planner import JointPlanner
 
-
-def _best_scored(chosen: int, scored: dict[int, tuple[np.ndarray, int]],
-                 losses_at: Callable[[int], tuple[np.ndarray, int]], n_cand: int,
-                 knob: Knob, cands: tuple[Candidate, ...]) -> tuple[int, str]:
-    """When nothing is certified: the candidate that scored best on the calibration days
-    (lowest mean loss, the more conservative on a tie) among those planned without the
-    soft problem, the per-row plan (the last candidate) scored first if the scan did not
-    reach it, so the run is never worse on those days than its own starting point; and
-    the words saying which (empty: ``chosen`` kept, no feasible candidate)."""
-    if chosen not in scored or scored[chosen][1]:
-        return chosen, ""  # nothing feasible was scored: keep the scan's choice
-    if n_cand - 1 not in scored:
-        losses_at(n_cand - 1)
-    feasible = [j for j, (_, soft) in scored.items() if not soft]
-    best = min(feasible, key=lambda j: (float(scored[j][0].mean()), j))
-
-    def name(j: int) -> str:
-        return _plan_name(j, knob, cands)
-
-    mean = {j: float(scored[j][0].mean()) for j in feasible}
-    if best == chosen:
-        tail = ("" if n_cand - 1 == chosen or n_cand - 1 not in mean else
-                f", against {mean[n_cand - 1]:.4f} for {name(n_cand - 1)}")
-        return chosen, (f"{name(chosen)}, the most conservative feasible plan and the "
-                        f"best-scoring one it evaluated (mean held-out loss "
-                        f"{mean[chosen]:.4f}{tail}; no guarantee)")
-    return best, (f"{name(best)}, the best-scoring plan it evaluated (mean held-out loss "
-                  f"{mean[best]:.4f}, against {mean[chosen]:.4f} for the most conservative "
-                  f"feasible plan, {name(chosen)}; no guarantee)")
-
-
-def _short_reason(guarantee: Guarantee, *, n_days: int, n_cal: int, share: float,
-                  beta: float, confidence: float, n_test: int | None = None) -> str | None:
-    """Why the calibration days are too few for anything to pass, with the numbers and
-    the share and days that would allow more (None: enough). A day count is suggested
-    only where the scenario's PV history (``n_days`` training plus ``n_test`` test days;
-    None: not known) holds it with at least one test day left; otherwise the words say
-    the history cannot, and name what can (a lower confidence or beta, the marginal
-    guarantee)."""
-    if guarantee is Guarantee.CONFIDENT:
-        need = min_confident_days(beta, confidence)
-        rule = (f"a confident guarantee (beta = {beta:g} for {confidence:.0%} of training "
-                f"draws) needs at least {need} calibration days with no failure "
-                "(beta^n <= 1 - confidence)")
-    else:
-        need = min_marginal_days(beta)
-        rule = (f"conformal risk control needs (n + 1)(1 - beta) >= 1, i.e. at least {need} "
-                f"calibration days at beta = {beta:g} (then with no failing day)")
-    if n_cal >= need:
-        return None
+    data = planner.data
+    n_days = int(np.asarray(data.pv_errors_train).shape[0])
+    n_seq = int(np.asarray(data.disturbances_train).shape[0])
+    gen = np.random.default_rng(seed)
+    perm_d, perm_s = gen.permutation(n_days), gen.permutation(n_seq)
     if guarantee is Guarantee.CROSS_VALIDATED:
-        return f"{rule}; the data have {n_days} training days"
-    fix = []
-    days = math.ceil(need / share)
-    history = None if n_test is None else n_days + n_test
-    if history is None or days <= history - 1:
-        fix.append(f"{days} training days at this share (risk.static_samples)")
-    if need <= n_days - 2:
-        fix.append(f"risk.calibration_share >= {math.ceil(100 * need / n_days) / 100:.2f} "
-                   f"with these {n_days} days (fewer fit days)")
-    head = (f"{rule}; {n_days} training days give {n_cal} (risk.calibration_share = "
-            f"{share:g}; the other {n_days - n_cal} fit the plan)")
-    if fix:
-        return f"{head}. {' or '.join(fix)} would allow more"
-    most = "" if history is None else (
-        f"the PV history holds {history} days ({n_days} training, {n_test} test), fewer "
-        f"than the {days} training days this share needs plus a test day")
-    other = ("lower risk.confidence or beta, or use risk.guarantee = 'marginal' (it needs "
-             f"{min_marginal_days(beta)} calibration days at beta = {beta:g})"
-             if guarantee is Guarantee.CONFIDENT else
-             "lower beta, or give the PV history more months (data.pv_months)")
-    return f"{head}. {most}: {other}"
+        k = int(min(folds, n_days))
+        if k < 2:
+            raise ConfigError(f"the cross-validated calibration needs at least 2 training "
+                              f"days, got {n_days}: raise risk.static_samples")
+        parts, seq_parts = np.array_split(perm_d, k), np.array_split(perm_s, k)
+        _check_folds(parts, seq_parts, n_seq=n_seq, n_days=n_days)
+        fitted = planner if isinstance(planner, JointPlanner) else planner.build()
+        return _Setup(k, n_days, n_days - n_days // k, None,
+                      fold_splits(data, parts, seq_parts, max_w_per_fold), fitted, data)
+    share = float(calibration_share)
+    cal_d, cal_s = split_days(n_days, n_seq, share, perm_d, perm_s, guarantee)
+    splits = fold_splits(data, [cal_d], [cal_s], max_w_per_fold)
+    fit = splits[0].data  # the plan reads the fit days and sequences only
+    fitted = JointPlanner(planner.config, planner.network, fit)
+    # deployed as certified: the test days' errors taken against the fit forecast
+    actual = np.asarray(data.pv_forecast_mw)[None] + np.asarray(data.pv_errors_test)
+    plan_data = dataclasses.replace(
+        fit, pv_errors_test=actual - np.asarray(fit.pv_forecast_mw)[None])
+    return _Setup(1, cal_d.size, n_days - cal_d.size, share, splits, fitted, plan_data)
+
+
+def _per_fold(day: np.ndarray, plans: list[tuple[float, np.ndarray] | None],
+              splits: list[_Split], k: int
+              ) -> tuple[tuple[float, tuple[float, np.ndarray] | None], ...]:
+    """Per fold, its mean held-out loss at the chosen candidate and its plan (the
+    cross-validated run's stability record; empty unless every fold planned)."""
+    if len(plans) != k:
+        return ()
+    ends = np.cumsum([len(sp.blocks) for sp in splits])[:-1]
+    return tuple((float(d.mean()), p) for d, p in zip(np.split(day, ends), plans, strict=True))
 
 
 def calibrate_knob(
@@ -410,7 +371,6 @@ def calibrate_knob(
     calibrates the radius, a number fixes it and calibrates the per-row level.
     ``progress(j, n)`` is called after candidate ``j`` of ``n`` has been scored.
     """
-    from wdrmpc.joint._planner import JointPlanner
 
     check_guarantee(guarantee)
     if guarantee is Guarantee.ROLLING:
@@ -419,34 +379,11 @@ def calibrate_knob(
     cv = guarantee is Guarantee.CROSS_VALIDATED
     data = planner.data
     n_days = int(np.asarray(data.pv_errors_train).shape[0])
-    n_seq = int(np.asarray(data.disturbances_train).shape[0])
-    gen = np.random.default_rng(seed)
-    perm_d, perm_s = gen.permutation(n_days), gen.permutation(n_seq)
     alpha = 1.0 - beta
-    share: float | None = None
-    if cv:
-        k = int(min(folds, n_days))
-        if k < 2:
-            raise ConfigError(f"the cross-validated calibration needs at least 2 training "
-                              f"days, got {n_days}: raise risk.static_samples")
-        parts, seq_parts = np.array_split(perm_d, k), np.array_split(perm_s, k)
-        _check_folds(parts, seq_parts, n_seq=n_seq, n_days=n_days)
-        n_cal, n_fit = n_days, n_days - n_days // k
-        splits = fold_splits(data, parts, seq_parts, max_w_per_fold)
-        fitted = planner if isinstance(planner, JointPlanner) else planner.build()
-        plan_data = data
-    else:
-        share = float(calibration_share)
-        cal_d, cal_s = split_days(n_days, n_seq, share, perm_d, perm_s, guarantee)
-        k, n_cal = 1, cal_d.size
-        n_fit = n_days - n_cal
-        splits = fold_splits(data, [cal_d], [cal_s], max_w_per_fold)
-        fit = splits[0].data  # the plan reads the fit days and sequences only
-        fitted = JointPlanner(planner.config, planner.network, fit)
-        # deployed as certified: the test days' errors taken against the fit forecast
-        actual = np.asarray(data.pv_forecast_mw)[None] + np.asarray(data.pv_errors_test)
-        plan_data = dataclasses.replace(
-            fit, pv_errors_test=actual - np.asarray(fit.pv_forecast_mw)[None])
+    setup = _setup(planner, guarantee, folds=folds, calibration_share=calibration_share,
+                   seed=seed, max_w_per_fold=max_w_per_fold)
+    k, n_cal, n_fit, share = setup.folds, setup.n_cal, setup.n_fit, setup.share
+    splits, fitted, plan_data = setup.splits, setup.fitted, setup.plan_data
     allowed = alpha if guarantee is Guarantee.CONFIDENT else crc_allowed_loss(n_cal, beta)
     # the candidates are fixed before any calibration day is scored, from the fit days
     # alone (the cross-validated run: from all of them)
@@ -465,7 +402,7 @@ def calibrate_knob(
             progress(j, len(cands) - 1)
         return scored[j]
 
-    short = _short_reason(guarantee, n_days=n_days, n_cal=n_cal, share=share or 0.0,
+    short = short_reason(guarantee, n_days=n_days, n_cal=n_cal, share=share or 0.0,
                           beta=beta, confidence=confidence,
                           n_test=int(np.asarray(data.pv_errors_test).shape[0]))
     if short is None:
@@ -482,59 +419,15 @@ def calibrate_knob(
     reason, warning = None, None
     causes: FailureCauses | None = None
     if not certified:
-        box_day = day_losses.get(0, np.ones(n_cal))
-        box_soft = start != 0
-        level = _box_tube_level(fitted, cands[0], beta)
-        why_box = _why_box_fails(float(box_day.mean()), box_day, level, box_soft)
-        if not why_box:
-            why_box = (f"the box held on all {box_day.size} calibration days" + (
-                f", but its SoC tube sits at level {level:.3g} (the tube floor), so it is "
-                "not certain either" if level > 0 else
-                " and its tube is the disturbance's whole support"))
-        if short is not None:
-            reason = short
-        elif start is None:
-            last = cands[-1].epsilon if knob is Knob.RADIUS else cands[-1].level
-            reason = (f"the plans fall back to the soft problem at every candidate, down to "
-                      f"the least conservative ({knob.value} {last:.4g}): the grid's limits "
-                      "block the target, not the data; see wdrmpc check")
-        else:
-            what = "Hoeffding-Bentkus p-value" if guarantee is Guarantee.CONFIDENT else \
-                "mean held-out loss"
-            got = pvals[start] if guarantee is Guarantee.CONFIDENT else losses[start]
-            lim = 1.0 - confidence if guarantee is Guarantee.CONFIDENT else allowed
-            value = cands[start].epsilon if knob is Knob.RADIUS else cands[start].level
-            name = "the box" if start == 0 else f"the most conservative feasible plan " \
-                f"({knob.value} {value:.4g}; the {start} before it need the soft problem)"
-            reason = (f"even {name} fails the test on the calibration days ({what} "
-                      f"{got:.4f} > {lim:.4f})")
-        reason = f"no candidate can be certified: {reason}" + (f"; {why_box}" if why_box else "")
-        chosen, used = _best_scored(chosen, scored, losses_at, len(cands), knob, cands)
-        losses = [float(scored[j][0].mean()) if math.isnan(x) and j in scored else x
-                  for j, x in enumerate(losses)]
-        feasible = {j: t for j, t in tallies.items() if j in scored and not scored[j][1]}
-        causes = failure_causes(chosen if chosen in feasible else None, start, feasible,
-                                {j: _plan_name(j, knob, cands) for j in feasible},
-                                0.0 if math.isnan(level) else level)
-        # the soft problem blocks the more conservative plans (the grid's limits); the
-        # feasible ones fail for the cause the breakdown names
-        soft_words = ("" if start == 0 or start is None else
-                      f". The {start} most conservative plans need the soft problem: the "
-                      "grid's limits stand in their way (see wdrmpc check)")
-        cause = "" if causes is None else f". {causes.cause[0].upper()}{causes.cause[1:]}"
-        if chosen > 0:
-            warning = (f"the joint target is not met on the training days: {reason}; the run "
-                       f"uses {used}{soft_words}{cause}")
-            reason = None
-        else:
-            reason = f"{reason}; the run uses {used}{cause}" if used else f"{reason}{cause}"
+        chosen, losses, reason, warning, causes = explain_uncertified(
+            guarantee, chosen=chosen, start=start, losses=losses, pvals=pvals,
+            day_losses=day_losses, scored=scored, tallies=tallies, losses_at=losses_at,
+            cands=cands, knob=knob, box_level=_box_tube_level(fitted, cands[0], beta),
+            n_cal=n_cal, allowed=allowed,
+            confidence=confidence, short=short)
     seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))
-    per_fold: tuple[tuple[float, tuple[float, np.ndarray] | None], ...] = ()
-    if cv and chosen in day_losses and len(fold_plans.get(chosen, [])) == k:
-        day = day_losses[chosen]
-        ends = np.cumsum([len(sp.blocks) for sp in splits])[:-1]
-        per_fold = tuple((float(d.mean()), p) for d, p in
-                         zip(np.split(day, ends), fold_plans[chosen], strict=True))
+    per_fold = (_per_fold(day_losses[chosen], fold_plans.get(chosen, []), splits, k)
+                if cv and chosen in day_losses else ())
     return KnobCalibration(
         guarantee=guarantee, knob=knob, beta=beta,
         confidence=float(confidence) if guarantee is Guarantee.CONFIDENT else None,
