@@ -86,6 +86,15 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _promise(word: str, certified: list) -> str:
+    """The verdict, marked where some draws certified nothing: those runs made no promise
+    of their own (the box or the best-scoring plan, and the run said so), so the verdict
+    tests the procedure over draws, not each run's printed promise."""
+    if not certified or all(certified) or word.startswith("n/a"):
+        return word
+    return f"{word} ({sum(bool(c) for c in certified)}/{len(certified)} promised)"
+
+
 def verdict(name: str, joint: np.ndarray, beta: float) -> str:
     """Whether the variant's promise is met on these draws. Marginal: the mean over
     draws against beta itself, missed when it lies more than 1.645 standard errors below
@@ -176,7 +185,7 @@ def table(done: dict, cases: list[str], hists: list[str], names: list[str],
                          if base and box and c_box > c_base else "n/a")
                 lines.append(
                     f"| {case} | {hist} | {name} | {len(res)} | {j.mean():.3f} ({se:.3f}) | "
-                    f"{verdict(name, j, beta)} | {j.min():.3f} | "
+                    f"{_promise(verdict(name, j, beta), cert)} | {j.min():.3f} | "
                     f"{k}/{j.size} ({lo:.2f}-{hi:.2f}) | "
                     f"{f'{sum(cert)}/{len(cert)}' if cert else 'n/a'} | "
                     f"{sum(x.get('soft', 0) for x in res)} | {c:.1f} | {prem} | "

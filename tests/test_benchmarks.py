@@ -192,3 +192,25 @@ def test_reliability_table_prints_cells_without_a_per_row_baseline(
     rows = br.table(done, ["grid"], ["config"], [name], seeds=2)[2:]
     cells = [c.strip() for c in rows[0].strip("|").split("|")]
     assert cells[11:14] == ["+25.00 %", "-16.67 %", "0.50"]
+
+
+def test_reliability_verdict_says_when_draws_promised_nothing(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A marginal cell whose draws certified nothing (the box was forced) is marked: the
+    verdict then tests the procedure over draws, not a promise each run printed."""
+    monkeypatch.syspath_prepend(str(BENCH))
+    import bench_reliability as br
+
+    name = "joint marginal beta 0.95"
+    run = {"joint": 1.0, "cost": 100.0, "soft": 0, "eps": 0.0, "level": 0.0, "box": True,
+           "planning_s": 1.0, "certified": False}
+    done = {br._key("grid", "N30", name, s): dict(run) for s in range(2)}
+    cells = [c.strip() for c in br.table(done, ["grid"], ["N30"], [name], seeds=2)[2]
+             .strip("|").split("|")]
+    assert cells[5] == "met (0/2 promised)"
+    assert cells[8] == "0/2"
+    done[br._key("grid", "N30", name, 1)] = dict(run, certified=True)
+    cells = [c.strip() for c in br.table(done, ["grid"], ["N30"], [name], seeds=2)[2]
+             .strip("|").split("|")]
+    assert cells[5] == "met (1/2 promised)"
