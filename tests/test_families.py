@@ -57,7 +57,8 @@ def test_every_family_is_a_rate_of_the_summary_and_a_documented_key() -> None:
     fields = {f.name for f in dataclasses.fields(ReliabilitySection)}
     not_rates = {"joint", "ci95", "max_violation", "n_tests", "n_rounds", "violated_per_slot",
                  "violated_per_element", "in_sample_joint", "n_test_days", "n_pairs",
-                 "interval95", "interval_draws", "warning"}
+                 "interval95", "interval_draws", "warning",
+                 "voltage_unbalance_lindist3flow"}  # the model's estimate beside the AC rate
     assert set(families.names()) == fields - not_rates  # no rate without a family
     assert len(set(families.names())) == len(families.REGISTRY)
     doc = DOC.read_text(encoding="utf-8")

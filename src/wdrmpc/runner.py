@@ -158,6 +158,16 @@ def _savefig(fig: Figure, path: Path) -> None:
     fig.savefig(path, dpi=110, format="png")
 
 
+def _ac_unbalance(rel: ReliabilitySection, ac: ACSection) -> ReliabilitySection:
+    """The reliability with the unbalance judged by the AC check where it judged it
+    (``ac.unbalance_reliability_ac``), the LinDist3Flow estimate kept as
+    ``voltage_unbalance_lindist3flow``; as it was otherwise."""
+    if ac.unbalance_reliability_ac is None or rel.voltage_unbalance is None:
+        return rel
+    return dataclasses.replace(rel, voltage_unbalance=ac.unbalance_reliability_ac,
+                               voltage_unbalance_lindist3flow=rel.voltage_unbalance)
+
+
 def _ac_check(result: RunResult, n: int, seed: int
               ) -> tuple[ACSection, float, tuple[np.ndarray, np.ndarray] | None]:
     """AC power flow of ``n`` realisations (own generator: the evaluation's is untouched):
@@ -342,7 +352,8 @@ def run(
                                      total_s=time.perf_counter() - t_start)
         result = dataclasses.replace(
             result, ac_voltages=envelope,
-            summary=dataclasses.replace(summary, timing=timing, ac=ac))
+            summary=dataclasses.replace(summary, timing=timing, ac=ac,
+                                        reliability=_ac_unbalance(summary.reliability, ac)))
     if out is not None:
         result.save(out)
     return result

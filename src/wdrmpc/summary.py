@@ -270,6 +270,9 @@ class ReliabilitySection(_Section):
     voltage: float
     #: three-phase feeders with unbalance limits: the voltage-unbalance limits
     voltage_unbalance: IfSet[float] = None
+    #: where the AC check judged the unbalance (``ac.unbalance_reliability_ac``, then
+    #: ``voltage_unbalance``): the LinDist3Flow model's own estimate of it
+    voltage_unbalance_lindist3flow: IfSet[float] = None
     #: single-phase grids with rated branches: the branch thermal limits (apparent power)
     thermal: IfSet[float] = None
     #: the realised substation import within its limits (part of ``joint`` when finite)
@@ -447,6 +450,13 @@ class ACSection(_Section):
     max_loading_lin: IfSet[float] = None
     overloaded_share: IfSet[float] = None
     overloaded_share_lin: IfSet[float] = None
+    #: three-phase feeders with unbalance limits: ``grid.unbalance``'s measure, the share of
+    #: realisations within its limit at every three-phase bus in every period by OpenDSS's
+    #: complex voltages (``reliability.voltage_unbalance`` where the check runs), its
+    #: largest AC value
+    unbalance_measure: IfSet[str] = None
+    unbalance_reliability_ac: IfSet[float] = None
+    unbalance_max_ac: IfSet[float] = None
     #: a check on its own (the reproduction's AC table); a run's are in ``timing``
     ac_s: IfSet[float] = None
     total_s: IfSet[float] = None

@@ -2,6 +2,7 @@
 
 from wdrmpc.config._choices import (
     PHASES,
+    UNBALANCE_DEFAULT_MAX,
     Allocation,
     EVModel,
     Formulation,
@@ -14,6 +15,7 @@ from wdrmpc.config._choices import (
     Reformulation,
     Target,
     TubeMode,
+    Unbalance,
     VoltageRows,
 )
 from wdrmpc.config._io import (
@@ -49,6 +51,8 @@ __all__ = [
     "ProfileSource",
     "Reformulation",
     "Target",
+    "UNBALANCE_DEFAULT_MAX",
+    "Unbalance",
     "VoltageRows",
     "BUILTIN_CONFIGS",
     "OVERRIDE_FIELDS",

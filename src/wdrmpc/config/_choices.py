@@ -21,6 +21,7 @@ __all__ = [
     "Reformulation",
     "Target",
     "TubeMode",
+    "Unbalance",
     "VoltageRows",
 ]
 
@@ -106,6 +107,26 @@ class VoltageRows(_StrEnum):
 
     SCREENED = "screened"  # only where a limit can bind (same optimum)
     ALL = "all"  # a row pair at every non-root node
+
+
+class Unbalance(_StrEnum):
+    """The voltage-unbalance measure of ``grid.unbalance`` (FORMULATION section 10,
+    docs/network.md "Voltage unbalance"), each with its standard's default limit
+    (:data:`UNBALANCE_DEFAULT_MAX`)."""
+
+    #: line-to-line magnitudes' largest deviation from their mean over the mean (ANSI
+    #: C84.1 Annex D, NEMA MG1 14.35)
+    LVUR = "lvur"
+    #: ``|V_2| / |V_1|`` (IEC 61000-4-30, EN 50160)
+    VUF = "vuf"
+    #: the phase magnitudes' largest deviation from their mean (IEEE Std 112's phase
+    #: voltage unbalance rate; the measure of the first three-phase release)
+    PVUR = "pvur"
+
+
+#: Each measure's limit where ``grid.voltage_unbalance_max_pu`` is left out: C84.1's 3 %
+#: for LVUR, EN 50160's 2 % for VUF, and the 2 % the phase measure always had.
+UNBALANCE_DEFAULT_MAX = {Unbalance.LVUR: 0.03, Unbalance.VUF: 0.02, Unbalance.PVUR: 0.02}
 
 
 class JointRows(_StrEnum):

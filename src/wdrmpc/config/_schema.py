@@ -25,9 +25,11 @@ from wdrmpc.config._choices import (
     Reformulation,
     Target,
     TubeMode,
+    Unbalance,
     VoltageRows,
 )
 from wdrmpc.config._risk import RiskConfig
+from wdrmpc.config._unbalance import check_unbalance, unbalance_limit, unbalance_margin
 from wdrmpc.errors import ConfigError
 
 __all__ = [
@@ -120,22 +122,38 @@ class GridConfig:
     #: whether the PV units' curtailment is used at all (each unit's ``curtailable`` then
     #: says whether it can be curtailed); false: no PV unit is curtailed
     pv_curtailment: bool = True
-    #: three-phase feeders: the largest phase-voltage unbalance of a three-phase bus,
-    #: ``max_phi |V_phi - mean V|`` (p.u., about the share of the mean), a DR-CVaR family
-    #: like the voltage limits (``reliability.voltage_unbalance``); unused on one phase
-    voltage_unbalance_max_pu: float = 0.02
+    #: three-phase feeders: the unbalance measure of the ``voltage_unbalance`` family, a
+    #: DR-CVaR family like the voltage limits (docs/network.md, "Voltage unbalance"):
+    #: ``"lvur"`` (ANSI C84.1 / NEMA MG1, line-to-line), ``"vuf"`` (IEC 61000-4-30 /
+    #: EN 50160, ``|V2| / |V1|``) or ``"pvur"`` (phase magnitudes); unused on one phase
+    unbalance: Unbalance = Unbalance.LVUR
+    #: its limit (a share: 0.03 is 3 %); left out, the measure's standard's
+    #: (:data:`~wdrmpc.config.UNBALANCE_DEFAULT_MAX`: LVUR 0.03, VUF 0.02, PVUR 0.02)
+    voltage_unbalance_max_pu: float | None = None
+    #: what the LVUR and VUF rows keep inside the limit for the model's error against
+    #: AC (a share); left out, 0.005 (docs/network.md). PVUR keeps the voltage margin in
+    #: proportion and takes none.
+    unbalance_margin_pu: float | None = None
     #: single-phase networks (docs/network.md, "Thermal ratings"): every branch rating times
     #: this, and the rating (MVA) of the branches the source leaves unrated (unset: no row)
     thermal_rating_scale: float = 1.0
     thermal_default_mva: float | None = None
 
+    @property
+    def unbalance_max_pu(self) -> float:
+        """The unbalance limit of :attr:`unbalance`: the setting, or its standard's."""
+        return unbalance_limit(self)
+
+    @property
+    def unbalance_row_margin_pu(self) -> float:
+        """What the LVUR and VUF rows keep inside the limit (the setting, or 0.005)."""
+        return unbalance_margin(self)
+
     def __post_init__(self) -> None:
         for name in ("substation_in_decision_rule", "pv_curtailment"):
             _check(isinstance(getattr(self, name), bool),
                    f"grid.{name} = {getattr(self, name)!r} must be true or false")
-        _finite(self.voltage_unbalance_max_pu, "grid.voltage_unbalance_max_pu")
-        _check(self.voltage_unbalance_max_pu > 0,
-               f"grid.voltage_unbalance_max_pu = {self.voltage_unbalance_max_pu} must be > 0")
+        check_unbalance(self)
         _finite(self.thermal_rating_scale, "grid.thermal_rating_scale")
         _check(self.thermal_rating_scale > 0,
                f"grid.thermal_rating_scale = {self.thermal_rating_scale} must be > 0")

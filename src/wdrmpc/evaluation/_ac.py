@@ -128,6 +128,12 @@ class ACValidation:
     overloaded_share_lin: float | None = None
     v_node_min_pu: np.ndarray | None = None
     v_node_max_pu: np.ndarray | None = None
+    #: three-phase feeders with unbalance limits: ``grid.unbalance``'s measure, the share of
+    #: realisations whose every three-phase bus keeps it within the limit in every period
+    #: computed from OpenDSS's complex voltages, and its largest value
+    unbalance_measure: str | None = None
+    unbalance_reliability_ac: float | None = None
+    unbalance_max_ac: float | None = None
 
     @property
     def power_flows_per_s(self) -> float:
@@ -139,9 +145,9 @@ class ACValidation:
         """Whole-run realisations (all periods each) per second."""
         return self.n_scenarios / max(self.total_s, 1e-12)
 
-    def as_dict(self) -> dict[str, float | int]:
+    def as_dict(self) -> dict[str, float | int | str]:
         """Plain-data form (for JSON)."""
-        out: dict[str, float | int] = {
+        out: dict[str, float | int | str] = {
             k: getattr(self, k) for k in self.__dataclass_fields__
             if not k.startswith("v_node_") and getattr(self, k) is not None
         }

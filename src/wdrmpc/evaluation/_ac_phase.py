@@ -81,6 +81,36 @@ def _row_readings(readouts: tuple[Readout, ...], base: np.ndarray) -> np.ndarray
                           axis=-1)
 
 
+def _unbalance_buses(net: Any) -> np.ndarray:
+    """``(B, 3)`` the phase nodes of each bus with phases a, b and c (not split-phase, not
+    the source): the buses the ``voltage_unbalance`` family limits."""
+    out = []
+    for pos in range(1, net.n_buses):
+        at = np.flatnonzero(net.node_bus == pos)
+        if at.size == 3 and not np.any(net.node_half[at]) and net.parent[at[0]] >= 0:
+            out.append(at[np.argsort(net.node_phase[at])])  # a, b, c
+    return np.asarray(out, dtype=np.int64).reshape(-1, 3)
+
+
+def _measure_of(name: str) -> Any:
+    from wdrmpc.families import lvur, pvur, vuf
+
+    return {"lvur": lvur, "vuf": vuf, "pvur": pvur}[name]
+
+
+def _solve_with_unbalance(flow: Any, p_kw: np.ndarray, q_kvar: np.ndarray, scale: float,
+                          buses: np.ndarray, measure: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(S, nodes)`` magnitudes as :meth:`DssFlow.batch` gives them and ``(S, B)`` the
+    unbalance measure of each bus from OpenDSS's complex voltages of the same solves (NaN
+    where a flow diverged)."""
+    v = np.empty((p_kw.shape[0], flow.network.n_nodes))
+    unb = np.empty((p_kw.shape[0], buses.shape[0]))
+    for i in range(p_kw.shape[0]):
+        v[i] = flow.solve(p_kw[i], q_kvar, scale)
+        unb[i] = measure(flow.phasors()[buses])
+    return v, unb
+
+
 def phase_ac_validate(
     loop: ClosedLoop, data: ScenarioData, *, n_scenarios: int, rng: np.random.Generator,
     chunk_flows: int = 120_000, tolerance: float = 1e-6,
@@ -114,6 +144,12 @@ def phase_ac_validate(
     grid = spec.grid
     v_min, v_max = float(spec.v_min_pu), float(spec.v_max_pu)
     days = getattr(data, "pv_errors_test", None)
+    unb_grid = loop.config.grid
+    unb_buses = _unbalance_buses(net) if spec.family_readout("voltage_unbalance") \
+        is not None else np.zeros((0, 3), dtype=np.int64)
+    unb_measure = _measure_of(str(unb_grid.unbalance))
+    unb_ok = np.ones(int(n_scenarios), dtype=bool)
+    unb_max = -np.inf
     # realisations per chunk: ``chunk_flows`` power flows, and at most _CHUNK_VALUES
     # voltages per (realisation, period, spec node) array, of which a chunk holds about
     # eight (IEEE 9500: about 116 realisations instead of 1000, 9.4 GiB peak before)
@@ -131,8 +167,17 @@ def phase_ac_validate(
         p_kw = np.einsum("kd,ntd->ntk", spread_dense, p_dev) * 1e3
         v_ac = np.empty((n, tl, n_p))
         t_ac = time.perf_counter()
+        unb_bad = np.zeros(n, dtype=bool)
         for t in range(tl):
-            v_ac[:, t] = flow.batch(p_kw[:, t], q_kvar[t], scales[t])
+            if unb_buses.size:
+                v_ac[:, t], u_t = _solve_with_unbalance(flow, p_kw[:, t], q_kvar[t],
+                                                        scales[t], unb_buses, unb_measure)
+                unb_bad |= ~np.all(u_t <= unb_grid.unbalance_max_pu + _TOL, axis=1)
+                if np.isfinite(u_t).any():
+                    unb_max = max(unb_max, float(np.nanmax(u_t)))
+            else:
+                v_ac[:, t] = flow.batch(p_kw[:, t], q_kvar[t], scales[t])
+        unb_ok[done:done + n] = ~unb_bad
         ac_s += time.perf_counter() - t_ac
         v_lin = real.v[:, :, :n_p][:, :, judged]
         bad: np.ndarray = np.any(np.isnan(v_ac[:, :, judged]), axis=2)  # (n, Tl)
@@ -152,4 +197,8 @@ def phase_ac_validate(
         **tally.fields(int(judged.sum()), "OpenDSS"), "ac_s": ac_s,
         "total_s": time.perf_counter() - t_start,
         "v_node_min_pu": tally.node_lo, "v_node_max_pu": tally.node_hi,
+        **({} if not unb_buses.size else {
+            "unbalance_measure": str(unb_grid.unbalance),
+            "unbalance_reliability_ac": float(unb_ok.mean()),
+            "unbalance_max_ac": unb_max}),
     }

@@ -187,6 +187,8 @@ class PhaseView:
     #: the three-phase buses with unbalance rows
     buses: tuple[PhaseBus, ...] = ()
     readouts: tuple[Readout, ...] = ()
+    #: ``grid.load_scale``: the loads the angles are linearised at, as the magnitudes are
+    load_scale: float = 1.0
 
     @property
     def grid(self) -> PhaseGrid:
@@ -203,6 +205,13 @@ class PhaseView:
 
     def phase_buses(self) -> tuple[PhaseBus, ...]:
         return self.buses
+
+    def phase_angles(self, nodes: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The reference phasors and angle map of phase ``nodes`` the LVUR and VUF rows
+        read (``families.PhasorSource``; :func:`~wdrmpc.mpc.angle_sensitivities`)."""
+        from wdrmpc.mpc._phasors import angle_sensitivities
+
+        return angle_sensitivities(self.phases, nodes, self.load_scale)
 
     @property
     def p_load(self) -> np.ndarray:
@@ -345,4 +354,5 @@ def phase_view(network: PhaseNetwork, config: ScenarioConfig) -> PhaseView:
                          v_ref=v_ref, mw_per_pu=mw, names=names),
         device_node=node, base_p_fixed_mw=np.r_[net.p_fixed * mw, pad],
         base_q_fixed_mvar=np.r_[net.q_fixed * mw, pad], buses=_three_phase_buses(net),
+        load_scale=float(config.grid.load_scale),
     )

@@ -35,9 +35,11 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 if TYPE_CHECKING:
+    from wdrmpc.mpc._phase import PhaseSpec
     from wdrmpc.network import PhaseNetwork
 
-__all__ = ["PhaseAngles", "linear_phasors", "nominal_angles"]
+__all__ = ["MAX_ANGLE_ENTRIES", "PhaseAngles", "angle_sensitivities", "linear_phasors",
+           "nominal_angles"]
 
 _CACHE: weakref.WeakKeyDictionary[PhaseNetwork, PhaseAngles] = weakref.WeakKeyDictionary()
 
@@ -114,3 +116,41 @@ def linear_phasors(network: PhaseNetwork, p_inj: np.ndarray | None = None,
     theta = PhaseAngles.of(network).angles(np.asarray(p_inj), np.asarray(q_inj))
     out: np.ndarray = mag * np.exp(1j * (nominal_angles(network) + theta))
     return out
+
+
+#: Above this many entries (angle nodes x grid nodes) the dense angle map of the LVUR and
+#: VUF rows is refused (IEEE 123: 240 x 280; IEEE 9500 would need about 3000 x 9500).
+MAX_ANGLE_ENTRIES = 4_000_000
+
+
+def angle_sensitivities(phases: PhaseSpec, nodes: np.ndarray, load_scale: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                   np.ndarray]:
+    """``(m0, nominal, rel0, a_p, a_q)`` of phase ``nodes`` (``families.PhasorSource``):
+    the reference magnitudes ``phases.v_ref``, the nominal angles, the reference angles from
+    nominal at the feeder's fixed injections and its loads x ``load_scale`` (the point the
+    magnitudes are linearised at), and ``(k, n)`` the angles per MW and per MVAr injected at
+    the grid's ``n`` nodes (:class:`PhaseAngles`, per unit, through ``phases.spread``)."""
+    from wdrmpc.errors import ConfigError
+
+    net = phases.network
+    nodes = np.asarray(nodes, dtype=np.int64)
+    n_p = net.n_nodes
+    n = phases.spread.shape[1]
+    if nodes.size * n > MAX_ANGLE_ENTRIES:
+        raise ConfigError(
+            f"grid.unbalance: the LVUR and VUF rows of feeder {net.name!r} need a dense angle "
+            f"map of {nodes.size} phase nodes x {n} grid nodes ({nodes.size * n:,} entries, "
+            f"more than {MAX_ANGLE_ENTRIES:,}); set grid.unbalance = 'pvur' on this feeder")
+    model = PhaseAngles.of(net)
+    eye = np.eye(n_p)
+    zero = np.zeros((n_p, n_p))
+    th_p = model.angles(eye, zero)[:, nodes].T  # (k, P): per p.u. injected at each node
+    th_q = model.angles(zero, eye)[:, nodes].T
+    spread = sp.csr_matrix(phases.spread)
+    a_p = np.asarray(spread.T @ th_p.T).T / phases.mw_per_pu
+    a_q = np.asarray(spread.T @ th_q.T).T / phases.mw_per_pu
+    p_ref = np.asarray(net.p_fixed) - load_scale * np.asarray(net.p_load)
+    q_ref = np.asarray(net.q_fixed) - load_scale * np.asarray(net.q_load)
+    rel0 = model.angles(p_ref, q_ref)[nodes]
+    return (np.asarray(phases.v_ref)[nodes], nominal_angles(net)[nodes], rel0, a_p, a_q)
