@@ -124,7 +124,6 @@ def run13_lvur():
 
     require_feeders()
     from test_threephase_ac import _config
-
     from wdrmpc.config import config_from_dict, config_to_dict
     from wdrmpc.data import from_config
     from wdrmpc.simulation import closed_loop
@@ -144,7 +143,6 @@ def test_the_ac_check_judges_the_chosen_measure_from_opendss_phasors(run13_lvur)
     limit just below it fails the realisations that reach it."""
     from opendss_reference import D
     from test_threephase_ac import _independent
-
     from wdrmpc.evaluation import ac_validate, realise
 
     cfg, net, data, loop = run13_lvur

@@ -47,8 +47,11 @@ _VARIABLES: dict[str, tuple[str, str]] = {
                         "(positive into the feeder)"),
     "q_substation_mvar": ("MVAr", "reactive power imported at the substation, nominal"),
     "v_pu": ("1", "voltage magnitude of the plan (LinDistFlow, nominal), per unit"),
-    "v_unbalance_pu": ("1", "deviation of the phase's voltage magnitude from its bus's mean "
-                       "(LinDist3Flow, nominal), per unit: the voltage_unbalance family"),
+    "v_unbalance_pu": ("1", "the voltage_unbalance family's rows (LinDist3Flow, nominal) "
+                       "by grid.unbalance: pvur a phase's magnitude less its bus's mean "
+                       "(p.u.); lvur a line-to-line magnitude less the bus's mean over "
+                       "sqrt(3) v_min; vuf a side of the polygon of |V2| <= u |V1| "
+                       "(docs/network.md)"),
     "v_ac_min_pu": ("1", "lowest voltage magnitude over the AC check's realisations "
                     "(AC power flow, losses included), per unit"),
     "v_ac_max_pu": ("1", "highest voltage magnitude over the AC check's realisations "
@@ -133,7 +136,8 @@ def trajectories(result: Any) -> Any:
                                   spec.unbalance_deviation(loop.v[:, :spec.n_nodes]))
         coords["unbalance_node"] = (
             "unbalance_node", [str(n).replace(".unbalance_", ".") for n in names[unbalance]],
-            {"long_name": "bus.phase of a three-phase bus with an unbalance limit"})
+            {"long_name": "bus.phase (pvur), bus.lvur_<line> or bus.vuf_v2_<side> of a "
+                          "three-phase bus with an unbalance limit"})
     if result.ac_voltages is not None:
         data["v_ac_min_pu"] = (("time", "node"), np.asarray(result.ac_voltages[0])[:, nodes])
         data["v_ac_max_pu"] = (("time", "node"), np.asarray(result.ac_voltages[1])[:, nodes])

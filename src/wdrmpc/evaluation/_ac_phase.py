@@ -73,12 +73,18 @@ def _load_scales(loop: ClosedLoop, tl: int) -> np.ndarray:
 
 def _row_readings(readouts: tuple[Readout, ...], base: np.ndarray) -> np.ndarray:
     """``(m, E)`` the declared rows' readings of the AC readings of the grid's nodes
-    ``(m, n)``: their part in the voltages (a row's part in the injections, none on a phase
-    grid today, has no AC counterpart here and is left out)."""
+    ``(m, n)``: their part in the voltages; NaN for rows with a part in the injections (the
+    LVUR and VUF rows' angles), which has no AC counterpart here (the AC check judges
+    their measure from OpenDSS's phasors instead)."""
     if not readouts:
         return np.zeros((base.shape[0], 0))
-    return np.concatenate([np.asarray(r.v_sens @ base.T).T + r.const for r in readouts],
-                          axis=-1)
+    out = []
+    for r in readouts:
+        x = np.asarray(r.v_sens @ base.T).T + r.const
+        if r.p_sens.nnz or r.q_sens.nnz:
+            x = np.full_like(x, np.nan)
+        out.append(x)
+    return np.concatenate(out, axis=-1)
 
 
 def _unbalance_buses(net: Any) -> np.ndarray:
