@@ -174,3 +174,16 @@ def test_the_ac_check_judges_the_chosen_measure_from_opendss_phasors(run13_lvur)
     tight = dataclasses.replace(loop, config=dataclasses.replace(cfg, grid=grid))
     val2 = ac_validate(tight, data, net, n_scenarios=n, rng=7)
     assert val2.unbalance_reliability_ac < 1.0
+
+
+def test_a_feeder_too_large_for_the_dense_angle_rows_is_refused_by_name(monkeypatch) -> None:
+    """Above ``MAX_ANGLE_ENTRIES`` (IEEE 9500: 23.4 million) the LVUR and VUF rows are
+    refused with an error naming the feeder and the fix; PVUR still builds."""
+    from wdrmpc.mpc import _phasors
+
+    net = load_network("ieee13")
+    monkeypatch.setattr(_phasors, "MAX_ANGLE_ENTRIES", 100)
+    with pytest.raises(ConfigError, match=r"feeder 'ieee13'.*set grid.unbalance = 'pvur'"):
+        grid_source(net, _grid("ieee13", unbalance="vuf", voltage_unbalance_max_pu=None))
+    (ro,) = grid_source(net, _grid("ieee13", unbalance="pvur")).readouts
+    assert ro.size == 30
