@@ -11,7 +11,8 @@ measures, its linearised angles (affine in the injections: the source's
 * **LVUR** (ANSI C84.1 Annex D, NEMA MG1): three rows per bus,
   ``x_k = (L_k - mean L) / (sqrt(3) v_min)``, ``L_k`` the line-to-line magnitudes
   ``|V_a - V_b|``, ``|V_b - V_c|``, ``|V_c - V_a|`` linearised at the reference phasors
-  (first order in the magnitudes and angles), within ``[-u, u]``. The denominator
+  (first order in the magnitudes and angles), within ``[-(u - m), u - m]`` (``m`` the
+  model-error margin, below). The denominator
   ``sqrt(3) v_min`` is at most the bus's mean line-to-line magnitude wherever the phase
   voltages are within their limits (up to the angles' second-order term), so the rows are
   an inner approximation of ``LVUR <= u``; what they give up is at most
@@ -19,7 +20,7 @@ measures, its linearised angles (affine in the injections: the source's
 * **VUF** (IEC 61000-4-30, EN 50160): the inscribed regular 16-gon of the circle
   ``|V_2| <= u |V_1|``, ``|V_1|`` linearised (a convex function above its tangent, so the
   linearised ``|V_1|`` is below it and the polygon stays inside): sixteen rows per bus,
-  ``x_k = Re(e^{-j 2 pi k / 16} V_2) - u cos(pi / 16) |V_1|_lin <= 0`` (the lower side
+  ``x_k = Re(e^{-j 2 pi k / 16} V_2) - u cos(pi / 16) |V_1|_lin + m <= 0`` (the lower side
   ``-4 u cos(pi / 16)`` is implied by the opposite row). The polygon gives up at most
   ``1 - cos(pi / 16) = 1.9 %`` of the limit.
 
