@@ -272,7 +272,8 @@ def plot_violations(result: Any) -> Any:
 
 def plot_thermal(result: Any, n_branches: int = 6) -> Any:
     """The most loaded rated branches over the day: the plan's apparent power
-    ``sqrt(P^2 + Q^2)`` (LinDistFlow) as a share of each branch's rating, with the rating
+    ``sqrt(P^2 + Q^2)`` (LinDistFlow; on a three-phase feeder LinDist3Flow's, per branch
+    phase against its ``V_min I_max``) as a share of each branch's rating, with the rating
     and the inscribed octagon's inner radius the plan keeps in the worst direction
     (``thermal`` family; a grid without ratings has no such figure)."""
     spec = result.loop.spec
@@ -288,18 +289,23 @@ def plot_thermal(result: Any, n_branches: int = 6) -> Any:
     fig, axes = figure_grid(1, height=3.6)
     ax = axes[0, 0]
     t = ds["time_edge"].values
+    # a phase grid's rows name their phase ("phase a of the branch to bus")
+    first = np.unique(np.asarray(ro.element), return_index=True)[1]
+    per_phase = bool(ro.rows.words)
     for e in top:
         bus = spec.bus_label(int(ro.element_node[e]))
+        what = ro.rows.words[int(first[e])] if per_phase else fam.element
         ax.step(t, _held(loading[e]), where="post",
-                label=f"{fam.element} {bus} ({ro.limit[e]:.3g} MVA)")
+                label=f"{what} {bus} ({ro.limit[e]:.3g} MVA{' per phase' * per_phase})")
     ax.axhline(100.0, color="r", lw=0.8, label="rating")
     ax.axhline(100.0 * (1.0 - families.POLYGON_GAP), color="r", lw=0.6, ls=":",
                label=f"octagon's inner radius ({100 * (1 - families.POLYGON_GAP):.1f} %)")
     time_axis(ax, ds)
     ax.set_ylabel("plan's apparent power (% of rating)")
     ax.set_ylim(bottom=0)
-    ax.set_title(f"the {top.size} most loaded of {ro.limit.size} rated branches (LinDistFlow, "
-                 "lossless)", fontsize=9)
+    branches = "branch phases" if per_phase else "branches"
+    ax.set_title(f"the {top.size} most loaded of {ro.limit.size} rated {branches} "
+                 f"({spec.grid.name}, lossless)", fontsize=9)
     ax.legend(**_LEGEND)
     fig.suptitle(run_title(result, "branch loading"), fontsize=10)
     return fig

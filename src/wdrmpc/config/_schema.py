@@ -124,13 +124,16 @@ class GridConfig:
     #: ``max_phi |V_phi - mean V|`` (p.u., about the share of the mean), a DR-CVaR family
     #: like the voltage limits (``reliability.voltage_unbalance``); unused on one phase
     voltage_unbalance_max_pu: float = 0.02
-    #: single-phase networks (docs/network.md, "Thermal ratings"): every branch rating times
-    #: this, and the rating (MVA) of the branches the source leaves unrated (unset: no row)
+    #: the branch thermal limits (docs/network.md, "Thermal ratings"): whether the rated
+    #: branches get rows at all (false: the ``thermal`` family is absent), every branch
+    #: rating times ``thermal_rating_scale``, and the rating (MVA; a third per phase on a
+    #: three-phase feeder) of the branches the source leaves unrated (unset: no row)
+    thermal: bool = True
     thermal_rating_scale: float = 1.0
     thermal_default_mva: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("substation_in_decision_rule", "pv_curtailment"):
+        for name in ("substation_in_decision_rule", "pv_curtailment", "thermal"):
             _check(isinstance(getattr(self, name), bool),
                    f"grid.{name} = {getattr(self, name)!r} must be true or false")
         _finite(self.voltage_unbalance_max_pu, "grid.voltage_unbalance_max_pu")

@@ -15,6 +15,15 @@ phase it is on. For each test realisation ``(w, xi)`` and applied period ``t``:
 * the LinDist3Flow voltages are ``realise(...).v`` at the phase nodes, the ones the
   reliability estimator judges.
 
+Thermal (the ``thermal`` family's rated branch phases, where the run has them): each
+solve's current magnitudes (:meth:`~wdrmpc.network.DssFlow.branch_currents`, A) against
+the rating the rows stand for, ``I_max = S / (v_min kV_LN)`` (a line's ``normamps``, a
+transformer's kVA per phase over ``kV_LN``, after ``thermal_rating_scale``:
+:func:`~wdrmpc.families.phase_rating_amps`), reported in the single-phase check's keys:
+``max_loading`` the largest ``I / I_max``, ``overloaded_share`` the realisations with some
+``I > I_max``, and their LinDist3Flow counterparts from the rows (``|S| / S_max`` on the
+circle).
+
 Reliability counts a realisation feasible when every non-source phase node is within
 ``[v_min, v_max]`` in every period; the per-node envelope covers every spec node: the
 grid's own through its readout (balanced nodes the mean of their phases), then the rows
@@ -30,11 +39,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from wdrmpc.errors import WdrmpcError
-from wdrmpc.evaluation._ac import reactive_injections
+from wdrmpc.evaluation._ac import _Loading, reactive_injections
 from wdrmpc.evaluation._ac_tally import ACTally
 from wdrmpc.evaluation._reliability import _test_days, realise
+from wdrmpc.families import THERMAL, Readout
 from wdrmpc.families import TOL as _TOL
-from wdrmpc.families import Readout
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
@@ -81,6 +90,32 @@ def _row_readings(readouts: tuple[Readout, ...], base: np.ndarray) -> np.ndarray
                           axis=-1)
 
 
+def _current_scale(loop: ClosedLoop, ro: Readout | None) -> np.ndarray | None:
+    """``(P,)`` MVA per A of each phase node's branch at ``v_min`` (``v_min kV_LN / 1000``):
+    a current times it is in the unit of the thermal rows' limits, so that the loading is
+    ``I / I_max`` (None without thermal rows)."""
+    if ro is None:
+        return None
+    ph = loop.spec.phases
+    assert ph is not None  # a three-phase run's spec
+    net = ph.network
+    kv = np.asarray(net.kv_base_ln, dtype=float)[np.asarray(net.node_bus)]
+    out: np.ndarray = float(loop.config.grid.v_min_pu) * kv / 1e3
+    return out
+
+
+def _solve_with_currents(flow: Any, p_kw: np.ndarray, q_kvar: np.ndarray, scale: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """``(S, P)`` voltages and branch currents (A) of each row of ``p_kw`` (``(S, k)``)."""
+    n = p_kw.shape[0]
+    v = np.empty((n, flow.network.n_nodes))
+    amps = np.empty_like(v)
+    for i in range(n):
+        v[i] = flow.solve(p_kw[i], q_kvar, scale)
+        amps[i] = flow.branch_currents()
+    return v, amps
+
+
 def phase_ac_validate(
     loop: ClosedLoop, data: ScenarioData, *, n_scenarios: int, rng: np.random.Generator,
     chunk_flows: int = 120_000, tolerance: float = 1e-6,
@@ -120,6 +155,9 @@ def phase_ac_validate(
     per_draw = max(1, min(chunk_flows // tl, _CHUNK_VALUES // (tl * spec.n_nodes)))
     n_total = int(n_scenarios)
     tally = ACTally(n_total, tl, spec.n_nodes)
+    ro = THERMAL.readout_of(spec)
+    thermal = _Loading(ro, n_total)
+    mva_per_amp = _current_scale(loop, ro)
     done = 0
     while done < n_total:
         n = min(per_draw, n_total - done)
@@ -130,10 +168,17 @@ def phase_ac_validate(
         p_dev = real.p_inj[:, :, dev] + load_p[None]  # (n, Tl, D) MW
         p_kw = np.einsum("kd,ntd->ntk", spread_dense, p_dev) * 1e3
         v_ac = np.empty((n, tl, n_p))
+        s_ac = None if mva_per_amp is None else np.empty((n, tl, n_p))
         t_ac = time.perf_counter()
         for t in range(tl):
-            v_ac[:, t] = flow.batch(p_kw[:, t], q_kvar[t], scales[t])
+            if s_ac is None or mva_per_amp is None:
+                v_ac[:, t] = flow.batch(p_kw[:, t], q_kvar[t], scales[t])
+            else:
+                v_ac[:, t], amps = _solve_with_currents(flow, p_kw[:, t], q_kvar[t], scales[t])
+                s_ac[:, t] = amps * mva_per_amp
         ac_s += time.perf_counter() - t_ac
+        if s_ac is not None:
+            thermal.add(slice(done, done + n), s_ac, real.v)
         v_lin = real.v[:, :, :n_p][:, :, judged]
         bad: np.ndarray = np.any(np.isnan(v_ac[:, :, judged]), axis=2)  # (n, Tl)
         base = (np.asarray(readout @ v_ac.reshape(n * tl, n_p).T).T + ph.offset)
@@ -149,7 +194,7 @@ def phase_ac_validate(
                   dv=np.abs(va - v_lin), diverged=int(bad.sum()))
         done += n
     return {
-        **tally.fields(int(judged.sum()), "OpenDSS"), "ac_s": ac_s,
+        **tally.fields(int(judged.sum()), "OpenDSS"), **thermal.fields(), "ac_s": ac_s,
         "total_s": time.perf_counter() - t_start,
         "v_node_min_pu": tally.node_lo, "v_node_max_pu": tally.node_hi,
     }

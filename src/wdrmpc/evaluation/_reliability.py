@@ -23,7 +23,7 @@ import numpy as np
 
 from wdrmpc.evaluation._fast import fast_violations, fold_days, fold_violations, voltage_groups
 from wdrmpc.evaluation._state import device_limits, slot_state
-from wdrmpc.families import TOL, Family, box_violation, counted_names, present
+from wdrmpc.families import TOL, Family, GridView, box_violation, counted_names, present
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
@@ -403,8 +403,20 @@ def _element_shares(loop: ClosedLoop, fam: Family, counts: np.ndarray, n: int
                     ) -> tuple[ElementShare, ...]:
     """Each element of ``fam`` by its bus, with its share of violating realisations."""
     nodes = fam.element_nodes(loop.spec)
-    return tuple(ElementShare(element=f"{fam.element} {loop.spec.bus_label(int(k))}",
-                              share=float(c) / n) for k, c in zip(nodes, counts, strict=True))
+    words = _element_words(fam, loop.spec, nodes.size)
+    return tuple(ElementShare(element=f"{w} {loop.spec.bus_label(int(k))}",
+                              share=float(c) / n)
+                 for w, k, c in zip(words, nodes, counts, strict=True))
+
+
+def _element_words(fam: Family, spec: GridView, m: int) -> list[str]:
+    """What each of a family's ``m`` elements is, before its bus: the words of its first
+    row where its rows have them (``"phase a of the branch to bus"``), else the family's."""
+    ro = fam.readout_of(spec)
+    if ro is None or not ro.rows.words or fam.units is not None:
+        return [fam.element] * m
+    first = np.unique(np.asarray(ro.element), return_index=True)[1]
+    return [ro.rows.words[int(i)] for i in first]
 
 
 def joint_failures(loop: ClosedLoop, w: np.ndarray, xi: np.ndarray, *,

@@ -15,8 +15,8 @@ import scipy.sparse as sp
 if TYPE_CHECKING:
     from wdrmpc.config import GridConfig
 
-__all__ = ["TOL", "Branches", "Family", "GridView", "PhaseBus", "Readout", "RowSource", "Rows",
-           "Side", "SlotState", "box_violation", "readouts"]
+__all__ = ["TOL", "Branches", "Family", "GridView", "PhaseBranches", "PhaseBus", "Readout",
+           "RowSource", "Rows", "Side", "SlotState", "box_violation", "readouts"]
 
 #: A realised value beyond its limit by more than this counts as a violation.
 TOL = 1e-7
@@ -197,6 +197,27 @@ class PhaseBus:
     nodes: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class PhaseBranches:
+    """A phase grid's branch phases, as a family declares rows on them: the branch phase
+    feeding each non-source phase node ``node`` ``(M,)`` (a grid node), its ratings as the
+    source reads them, ``line_amps`` ``(M,)`` a line's conductor rating (A) and
+    ``trafo_kva`` ``(M,)`` a transformer's kVA per phase (NaN where not), ``kv_ln`` ``(M,)``
+    the line-to-neutral base (kV) of the node's bus and ``words`` ``(M,)`` each in words
+    (``"phase a of the branch to bus"``). ``flows(k)`` gives the LinDist3Flow flows into
+    the nodes ``node[k]`` as four ``(len(k), n_base)`` maps of the net injections at the
+    grid's nodes (MW, MVAr, injection positive): ``dP/dp, dP/dq, dQ/dp, dQ/dq`` (MW and
+    MVAr, sending towards the node positive; lossless, no constant term)."""
+
+    node: np.ndarray
+    line_amps: np.ndarray
+    trafo_kva: np.ndarray
+    kv_ln: np.ndarray
+    words: tuple[str, ...]
+    flows: Callable[[np.ndarray], tuple[sp.csr_array, sp.csr_array, sp.csr_array,
+                                        sp.csr_array]]
+
+
 class RowSource(Protocol):
     """What a family reads of a grid to declare its :class:`Rows` (each grid model's
     source answers for itself: a tree has branches and no phases, a phase grid phases)."""
@@ -213,6 +234,10 @@ class RowSource(Protocol):
     def phase_buses(self) -> tuple[PhaseBus, ...]:
         """The buses with phases a, b and c whose voltages are not fixed (none on a
         tree)."""
+        ...
+
+    def phase_branches(self) -> PhaseBranches | None:
+        """The phase grid's branch phases (None on a tree)."""
         ...
 
 

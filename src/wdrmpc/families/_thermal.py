@@ -25,12 +25,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from wdrmpc.families._family import Family, Rows, RowSource, TreeView
+from wdrmpc.families._family import Family, PhaseBranches, Rows, RowSource, TreeView
 
 if TYPE_CHECKING:
     from wdrmpc.config import GridConfig
 
-__all__ = ["K_SIDES", "POLYGON_GAP", "THERMAL", "branch_ratings", "polygon_directions"]
+__all__ = ["K_SIDES", "POLYGON_GAP", "THERMAL", "branch_ratings", "phase_rating_amps",
+           "polygon_directions"]
 
 #: Sides of the inscribed polygon.
 K_SIDES = 8
@@ -59,29 +60,76 @@ def branch_ratings(network: TreeView, grid: GridConfig) -> np.ndarray:
 
 
 def _declare(source: RowSource, grid: GridConfig) -> Rows | None:
-    """The rated branches' four rows each (module docstring); none on a grid without
-    single-phase branches or without a rated one."""
+    """The rated branches' four rows each (module docstring): a tree's branches, or a
+    phase grid's rated branch phases; none without a rated one."""
+    if not grid.thermal:
+        return None
     branches = source.branches()
     if branches is None:
-        return None
+        phases = source.phase_branches()
+        return None if phases is None else _declare_phases(phases, grid, int(source.n_base))
     rating = branch_ratings(branches, grid)
     rated = np.flatnonzero(np.isfinite(rating))
     if rated.size == 0:
         return None
+    below = -sp.csr_array(branches.below)[rated - 1]  # (M, n): P = -sum of injections below
+    none = sp.csr_array(below.shape)
+    return _octagon(below, none, none, below, rating[rated], rated.astype(np.int64),
+                    int(source.n_base))
+
+
+def phase_rating_amps(branches: PhaseBranches, grid: GridConfig) -> np.ndarray:
+    """``(M,)`` each branch phase's current rating (A per conductor) after
+    ``grid.thermal_rating_scale`` and ``grid.thermal_default_mva``: a line's ``normamps``,
+    a transformer's kVA per phase over the node's line-to-neutral kV (its rated current
+    at the bus's base voltage), and where neither is given the current of a balanced
+    three-phase branch of ``thermal_default_mva`` at the base voltage (a third of it per
+    phase over ``kV_LN``); NaN where unrated."""
+    kv = np.asarray(branches.kv_ln, dtype=float)
+    trafo = np.asarray(branches.trafo_kva, dtype=float)
+    amps = np.where(np.isfinite(trafo), trafo / kv, np.asarray(branches.line_amps, float))
+    amps = amps * float(grid.thermal_rating_scale)
+    if grid.thermal_default_mva is not None:
+        amps = np.where(np.isnan(amps), 1e3 * float(grid.thermal_default_mva) / 3.0 / kv, amps)
+    out: np.ndarray = amps
+    return out
+
+
+def _declare_phases(branches: PhaseBranches, grid: GridConfig, n_base: int) -> Rows | None:
+    """The rated branch phases' four rows each: ``|S_phi| <= V_min kV_LN I_max`` per phase
+    (FORMULATION section 11: ``S = V_min I_max``, conservative while the voltage stays
+    above ``v_min``), in MVA, on LinDist3Flow's flows."""
+    amps = phase_rating_amps(branches, grid)
+    rated = np.flatnonzero(np.isfinite(amps))
+    if rated.size == 0:
+        return None
+    rating = float(grid.v_min_pu) * np.asarray(branches.kv_ln)[rated] * amps[rated] / 1e3
+    pp, pq, qp, qq = branches.flows(rated)
+    words = tuple(branches.words[int(k)] for k in rated)
+    return _octagon(pp, pq, qp, qq, rating, np.asarray(branches.node)[rated].astype(np.int64),
+                    n_base, words)
+
+
+def _octagon(pp: sp.csr_array, pq: sp.csr_array, qp: sp.csr_array, qq: sp.csr_array,
+             rating: np.ndarray, element_node: np.ndarray, n_base: int,
+             words: tuple[str, ...] = ()) -> Rows:
+    """Four rows per branch ``e`` (element-major: rows ``4e .. 4e + 3``),
+    ``cos(theta_k) P + sin(theta_k) Q`` of the flows ``P = pp @ p + pq @ q``, ``Q = qp @ p +
+    qq @ q`` ``(M, n)``, within ``+-S cos(pi / 8)``."""
     cos, sin = polygon_directions()
-    below = sp.csr_array(branches.below)[rated - 1]  # (M, n): 1 below j
-    # rows element-major: branch e's rows 4e .. 4e + 3; P = -sum of the injections below
-    spread = below[np.repeat(np.arange(rated.size), 4)]  # (4M, n)
-    p_sens = sp.csr_array(sp.diags_array(-np.tile(cos, rated.size)) @ spread)
-    q_sens = sp.csr_array(sp.diags_array(-np.tile(sin, rated.size)) @ spread)
+    m = rating.size
+    at = np.repeat(np.arange(m), 4)
+    c, s = sp.diags_array(np.tile(cos, m)), sp.diags_array(np.tile(sin, m))
+    p_sens = sp.csr_array(c @ sp.csr_array(pp)[at] + s @ sp.csr_array(qp)[at])
+    q_sens = sp.csr_array(c @ sp.csr_array(pq)[at] + s @ sp.csr_array(qq)[at])
     p_sens.eliminate_zeros()
     q_sens.eliminate_zeros()
-    e = 4 * rated.size
-    side = np.repeat(rating[rated] * np.cos(np.pi / K_SIDES), 4)
-    return Rows(family=_NAME, v_sens=sp.csr_array((e, source.n_base)), p_sens=p_sens,
-                q_sens=q_sens, offset=np.zeros(e), lo=-side, hi=side, margin=np.zeros(e),
-                element=np.repeat(np.arange(rated.size), 4),
-                element_node=rated.astype(np.int64), limit=rating[rated])
+    e = 4 * m
+    side = np.repeat(rating * np.cos(np.pi / K_SIDES), 4)
+    return Rows(family=_NAME, v_sens=sp.csr_array((e, n_base)), p_sens=p_sens, q_sens=q_sens,
+                offset=np.zeros(e), lo=-side, hi=side, margin=np.zeros(e), element=at,
+                element_node=element_node, limit=np.asarray(rating, dtype=float),
+                words=tuple(w for w in words for _ in range(4)))
 
 
 def _circle(rows: Rows, x: np.ndarray) -> np.ndarray:

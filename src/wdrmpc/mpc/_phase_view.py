@@ -21,10 +21,11 @@ import scipy.sparse as sp
 
 from wdrmpc.config import ScenarioConfig, bus_key
 from wdrmpc.errors import ConfigError
-from wdrmpc.families import Branches, PhaseBus, Readout
+from wdrmpc.families import Branches, PhaseBranches, PhaseBus, Readout
 from wdrmpc.mpc._family_rows import place_rows, row_sensitivities
 from wdrmpc.mpc._grid import GridModel, PhaseGrid, TreeGrid
 from wdrmpc.mpc._phase import PhaseSpec
+from wdrmpc.mpc._phase_flows import phase_branches
 from wdrmpc.network import PhaseNetwork
 
 if TYPE_CHECKING:
@@ -121,6 +122,10 @@ class TreeSource:
         """None: a single-phase tree has no phases."""
         return ()
 
+    def phase_branches(self) -> None:
+        """None: a tree's branches are :meth:`branches`."""
+        return None
+
     @property
     def p_load(self) -> np.ndarray:
         return _pad(self.network.p_load, self.readouts)
@@ -197,9 +202,13 @@ class PhaseView:
         return int(self.base_p_load.size)
 
     def branches(self) -> None:
-        """None: LinDist3Flow's phase flows are not exported as rows yet (docs/network.md,
-        "Thermal ratings")."""
+        """None: a phase grid's branches are :meth:`phase_branches`."""
         return None
+
+    def phase_branches(self) -> PhaseBranches:
+        """The feeder's branch phases, their ratings and LinDist3Flow's flows through
+        them (:func:`~wdrmpc.mpc._phase_flows.phase_branches`)."""
+        return phase_branches(self.phases.network, self.phases.spread)
 
     def phase_buses(self) -> tuple[PhaseBus, ...]:
         return self.buses
