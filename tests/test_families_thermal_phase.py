@@ -90,7 +90,8 @@ def test_the_settings_per_phase() -> None:
     assert _rows(_grid(base, thermal=False))[1] is None  # off: the family is absent
     _, ro = _rows(_grid(base, thermal_rating_scale=0.5))
     _, full = _rows(base)
-    assert ro is not None and full is not None
+    assert ro is not None
+    assert full is not None
     np.testing.assert_allclose(ro.limit, 0.5 * full.limit, rtol=1e-12)
     # a default rates every unrated branch phase at a third of it (a balanced three-phase
     # branch of that MVA at the base voltage), times V_min; the ratings read stay
@@ -142,8 +143,11 @@ def test_an_overloaded_run_is_judged_and_reported_per_phase() -> None:
     assert shares["phase a of the branch to bus 634"] == 1.0
     assert shares["phase a of the branch to bus 650"] == 0.0
     ac = res.summary.ac
-    assert ac is not None and ac.max_loading is not None and ac.max_loading_lin is not None
-    assert ac.overloaded_share == 1.0 and ac.overloaded_share_lin == 1.0
+    assert ac is not None
+    assert ac.max_loading is not None
+    assert ac.max_loading_lin is not None
+    assert ac.overloaded_share == 1.0
+    assert ac.overloaded_share_lin == 1.0
     # OpenDSS's current on XFM1 phase a against LinDist3Flow's |S| / V_min: within the
     # voltage's departure from V_min and the losses, a few per cent
     assert ac.max_loading == pytest.approx(ac.max_loading_lin, rel=0.06)
@@ -163,14 +167,17 @@ def test_the_plan_holds_a_binding_rating_on_ieee123() -> None:
     held = wdrmpc.run(_grid(cfg, thermal_rating_scale=0.95), ac_scenarios=20)
     assert not held.summary.periods.soft
     ro = THERMAL.readout_of(held.loop.spec)
-    assert ro is not None and THERMAL.measure is not None
+    assert ro is not None
+    assert THERMAL.measure is not None
     loading = THERMAL.measure(ro, np.asarray(held.loop.v)[:, ro.nodes].T) / ro.limit[:, None]
     assert loading.max() <= 1e-6
     # the rows bind: the plan moved (and paid) to hold them
     assert np.abs(np.asarray(held.loop.pg) - np.asarray(free.loop.pg)).max() > 1e-4
     assert held.summary.cost.total > free.summary.cost.total
     ac = held.summary.ac
-    assert ac is not None and ac.max_loading_lin is not None
+    assert ac is not None
+    assert ac.max_loading_lin is not None
     assert ac.max_loading_lin <= 1.0 + 1e-6
-    assert ac.max_loading is not None and ac.max_loading > 0.5
+    assert ac.max_loading is not None
+    assert ac.max_loading > 0.5
 
