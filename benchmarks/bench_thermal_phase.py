@@ -53,16 +53,18 @@ def main() -> None:
     ap.add_argument("--tests", type=int, default=1000)
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--ac", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     for case in args.cases:
-        off = _one(case, None, args)
-        print(json.dumps({"case": case, "variant": "off", **off}))
-        for scale in args.scale:
-            on = _one(case, scale, args)
-            ratio = on["online_s_per_period"] / off["online_s_per_period"]
-            print(json.dumps({"case": case, "variant": f"scale {scale:g}", **on,
-                              "time_ratio_vs_off": ratio}))
+        for _ in range(args.repeat):  # off and on alternate: a shared machine's load drifts
+            off = _one(case, None, args)
+            print(json.dumps({"case": case, "variant": "off", **off}), flush=True)
+            for scale in args.scale:
+                on = _one(case, scale, args)
+                ratio = on["online_s_per_period"] / off["online_s_per_period"]
+                print(json.dumps({"case": case, "variant": f"scale {scale:g}", **on,
+                                  "time_ratio_vs_off": ratio}), flush=True)
 
 
 if __name__ == "__main__":

@@ -270,7 +270,7 @@ class ReliabilitySection(_Section):
     voltage: float
     #: three-phase feeders with unbalance limits: the voltage-unbalance limits
     voltage_unbalance: IfSet[float] = None
-    #: single-phase grids with rated branches: the branch thermal limits (apparent power)
+    #: grids with rated branches: the branch (phase) thermal limits (apparent power)
     thermal: IfSet[float] = None
     #: the realised substation import within its limits (part of ``joint`` when finite)
     substation: float

@@ -95,7 +95,9 @@ class ACValidation:
         Grids with rated branches (the ``thermal`` family): the largest apparent power of
         a rated branch over its rating, over realisations, periods and branches, from the
         AC engine's branch results (the larger of the line's ``s_from`` and ``s_to``) and
-        from the LinDistFlow flows; None without ratings (and then not in the summary).
+        from the LinDistFlow flows; on a three-phase feeder the largest current of a
+        rated branch phase over its rating (OpenDSS's branch currents) and LinDist3Flow's
+        ``|S| / (V_min kV_LN I_max)``; None without ratings (and then not in the summary).
     overloaded_share, overloaded_share_lin : float, optional
         The share of realisations in which some rated branch carries more than its
         rating in some period (by more than ``1e-7`` MVA), under AC and LinDistFlow.

@@ -43,7 +43,13 @@ from wdrmpc.families._family import (
 from wdrmpc.families._generator import GENERATOR
 from wdrmpc.families._soc import SOC
 from wdrmpc.families._substation import SUBSTATION
-from wdrmpc.families._thermal import K_SIDES, POLYGON_GAP, THERMAL, branch_ratings
+from wdrmpc.families._thermal import (
+    K_SIDES,
+    POLYGON_GAP,
+    THERMAL,
+    branch_ratings,
+    phase_rating_amps,
+)
 from wdrmpc.families._unbalance_measures import (
     line_magnitudes,
     lvur,
@@ -88,6 +94,7 @@ __all__ = [
     "lvur",
     "names",
     "network_owner",
+    "phase_rating_amps",
     "present",
     "present_names",
     "pvur",

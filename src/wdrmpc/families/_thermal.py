@@ -1,5 +1,8 @@
 """The thermal limits of rated branches (MVA): ``P^2 + Q^2 <= S^2`` on the branch feeding
-each rated node (FORMULATION section 11), single-phase networks (LinDistFlow).
+each rated node (FORMULATION section 11), on single-phase networks (LinDistFlow) and per
+rated branch phase on three-phase feeders (LinDist3Flow, ``S = V_min kV_LN I_max``:
+:func:`phase_rating_amps`; the grid's :class:`~wdrmpc.families.PhaseBranches` give the
+flows as linear maps of the injections, the octagon is the same).
 
 The plan keeps the inscribed regular octagon (``K = 8``): the rows
 ``P cos(2 pi k / K) + Q sin(2 pi k / K) <= S cos(pi / K)``, ``k = 0..K-1``, which lie
@@ -11,10 +14,11 @@ branch declares four rows (:class:`~wdrmpc.families.Rows`, in MVA),
     x_k = cos(theta_k) P + sin(theta_k) Q  within  [-S cos(pi / 8), S cos(pi / 8)],
 
 ``P``, ``Q`` the branch's LinDistFlow flow, minus the sum of the injections below it
-(lossless), affine in the PV errors under the decision rule (``Q`` fixed per slot), so
-each row takes its DR-CVaR margin, screening and joint-target level as every limit row
-of the LP does. No margin: the octagon is the plan's inner approximation. The
-realisations are judged on the circle (:attr:`~wdrmpc.families.Family.judge`): the
+(lossless; on a phase grid LinDist3Flow's flow into the phase node), affine in the PV
+errors under the decision rule (``Q`` fixed per slot), so each row takes its DR-CVaR
+margin, screening and joint-target level as every limit row of the LP does. No margin:
+the octagon is the plan's inner approximation. The realisations are judged on the circle
+(:attr:`~wdrmpc.families.Family.judge`): the
 violation is ``sqrt(P^2 + Q^2) - S`` in MVA, per branch.
 """
 
