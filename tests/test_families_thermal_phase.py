@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from wdrmpc.config import load_config, with_overrides  # noqa: E402
 from wdrmpc.families import THERMAL, present_names  # noqa: E402
 from wdrmpc.mpc._phase_flows import phase_branches  # noqa: E402
 from wdrmpc.mpc._phase_view import grid_source  # noqa: E402
+from wdrmpc.mpc._rows import balance_loads  # noqa: E402
 from wdrmpc.network import DssFlow, LinDist3Flow, load_network  # noqa: E402
 from wdrmpc.plots import plot_thermal  # noqa: E402
 
@@ -131,7 +133,7 @@ def _run13() -> Any:
     return wdrmpc.run(cfg, ac_scenarios=8)
 
 
-def test_an_overloaded_run_is_judged_and_reported_per_phase() -> None:
+def test_an_overloaded_run_is_judged_and_reported_per_phase(tmp_path: Path) -> None:
     res = _run13()
     assert "thermal" in present_names(res.loop.spec)
     assert res.summary.periods.soft  # XFM1 phase a: the soft problem names it
@@ -155,25 +157,47 @@ def test_an_overloaded_run_is_judged_and_reported_per_phase() -> None:
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert labels[0].startswith("phase a of the branch to bus 634 (0.158 MVA per phase)")
     assert "LinDist3Flow" in fig.axes[0].get_title()
+    written = {p.name for p in res.save(tmp_path / "out")}
+    assert "thermal.png" in written  # with the run's figures
+
+
+def _plan_rows(loop: Any, ro: Any) -> np.ndarray:
+    """``(M, Tl)`` a plan's loading of each rated branch phase, ``|S| / S_max``, from its
+    nominal injections written out here (loads and shunts, the PV forecast, the predicted
+    charging, the DGs' and batteries' set-points) through ``ro``'s rows."""
+    spec = loop.spec
+    tl = np.asarray(loop.pg).shape[0]
+    n = spec.grid.n_base
+    p_fix, q_fix = balance_loads(spec)
+    p, q = -p_fix[:tl, :n].copy(), -q_fix[:tl, :n].copy()
+    np.add.at(p.T, spec.unit_nodes, np.asarray(loop.pg).T)
+    np.add.at(q.T, spec.unit_nodes, np.asarray(loop.qg).T)
+    np.subtract.at(p.T, spec.station_nodes, np.asarray(loop.pb).T)
+    x = ro.rows.values(np.zeros_like(p), p, q).T  # (E, Tl)
+    judge = THERMAL.judge
+    assert judge is not None
+    out: np.ndarray = judge(ro.rows, x) / ro.limit[:, None] + 1.0
+    return out
 
 
 @pytest.mark.slow
 def test_the_plan_holds_a_binding_rating_on_ieee123() -> None:
-    """ieee123 at 0.95 of its ratings: the plan without rows exceeds one, with them it keeps
+    """ieee123 at 0.9 of its ratings: the plan without rows exceeds one, with them it keeps
     every rated branch phase within its rating (LinDist3Flow) and OpenDSS judges it."""
-    cfg = with_overrides(load_config("ieee123"), periods=2, tests=100, rounds=1,
+    cfg = with_overrides(load_config("ieee123"), tests=100, rounds=1,
                          target="individual", epsilon=0.001)
     free = wdrmpc.run(_grid(cfg, thermal=False), ac_scenarios=0)
-    held = wdrmpc.run(_grid(cfg, thermal_rating_scale=0.95), ac_scenarios=20)
+    held = wdrmpc.run(_grid(cfg, thermal_rating_scale=0.9), ac_scenarios=20)
     assert not held.summary.periods.soft
     ro = THERMAL.readout_of(held.loop.spec)
     assert ro is not None
     assert THERMAL.measure is not None
     loading = THERMAL.measure(ro, np.asarray(held.loop.v)[:, ro.nodes].T) / ro.limit[:, None]
     assert loading.max() <= 1e-6
-    # the rows bind: the plan moved (and paid) to hold them
-    assert np.abs(np.asarray(held.loop.pg) - np.asarray(free.loop.pg)).max() > 1e-4
-    assert held.summary.cost.total > free.summary.cost.total
+    # the free plan's flows through the same rows: over a rating's octagon
+    assert _plan_rows(free.loop, ro).max() > 1.0 + 1e-3
+    np.testing.assert_allclose(_plan_rows(held.loop, ro), loading + 1.0, atol=1e-9)
+    assert np.abs(np.asarray(held.loop.qg) - np.asarray(free.loop.qg)).max() > 1e-4
     ac = held.summary.ac
     assert ac is not None
     assert ac.max_loading_lin is not None
