@@ -19,6 +19,7 @@ MW.
 
 from __future__ import annotations
 
+import weakref
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -35,6 +36,10 @@ __all__ = ["phase_branches"]
 _LETTER = {1: "a", 2: "b", 3: "c"}
 #: Rows of ``X`` per triangular solve (dense ``(n, _BLOCK)`` work array).
 _BLOCK = 256
+#: The rows of ``X`` found per network and set of rows (a run builds its spec several
+#: times: the joint planner's folds, the pre-flight check)
+_CACHE: weakref.WeakKeyDictionary[PhaseNetwork, dict[bytes, sp.csr_matrix]] = (
+    weakref.WeakKeyDictionary())
 
 
 def phase_branches(net: PhaseNetwork, spread: sp.csr_matrix) -> PhaseBranches:
@@ -75,7 +80,16 @@ def _phase_word(net: PhaseNetwork, k: int, name: str) -> str:
 
 def _flow_rows(net: PhaseNetwork, rows: np.ndarray) -> sp.csr_matrix:
     """``(len(rows), P)`` rows of ``X = (I - U)^{-1}`` (sparse, complex where the spread
-    is)."""
+    is; cached per network)."""
+    known = _CACHE.setdefault(net, {})
+    key = np.asarray(rows, dtype=np.int64).tobytes()
+    if key not in known:
+        known[key] = _solve_rows(net, np.asarray(rows, dtype=np.int64))
+    return known[key]
+
+
+def _solve_rows(net: PhaseNetwork, rows: np.ndarray) -> sp.csr_matrix:
+    """:func:`_flow_rows` by triangular solves."""
     n = net.n_nodes
     up = sp.csc_matrix(net.up)
     real = not np.any(np.asarray(up.data).imag)
