@@ -99,6 +99,12 @@ def test_the_grid_settings_scale_and_default_the_ratings(tmp_path: Path) -> None
     assert np.isnan(branch_ratings(net, grid)[2])
     with pytest.raises(ConfigError, match="thermal_default_mva = -1.0 must be > 0 MVA"):
         dataclasses.replace(grid, thermal_default_mva=-1.0)
+    # grid.thermal = false: no rows, whatever the ratings
+    tree = TreeSource(net)
+    assert [r.family for r in place_rows(tree, grid, net.n_nodes)] == ["thermal"]
+    assert place_rows(tree, dataclasses.replace(grid, thermal=False), net.n_nodes) == ()
+    with pytest.raises(ConfigError, match="grid.thermal = 1 must be true or false"):
+        dataclasses.replace(grid, thermal=1)
 
 
 def test_the_octagon_is_inside_the_circle_and_gives_up_at_most_7_6_percent(
