@@ -273,7 +273,7 @@ class ReliabilitySection(_Section):
     #: where the AC check judged the unbalance (``ac.unbalance_reliability_ac``, then
     #: ``voltage_unbalance``): the LinDist3Flow model's own estimate of it
     voltage_unbalance_lindist3flow: IfSet[float] = None
-    #: single-phase grids with rated branches: the branch thermal limits (apparent power)
+    #: grids with rated branches: the branch (phase) thermal limits (apparent power)
     thermal: IfSet[float] = None
     #: the realised substation import within its limits (part of ``joint`` when finite)
     substation: float

@@ -134,8 +134,11 @@ class GridConfig:
     #: AC (a share); left out, 0.005 (docs/network.md). PVUR keeps the voltage margin in
     #: proportion and takes none.
     unbalance_margin_pu: float | None = None
-    #: single-phase networks (docs/network.md, "Thermal ratings"): every branch rating times
-    #: this, and the rating (MVA) of the branches the source leaves unrated (unset: no row)
+    #: the branch thermal limits (docs/network.md, "Thermal ratings"): whether the rated
+    #: branches get rows at all (false: the ``thermal`` family is absent), every branch
+    #: rating times ``thermal_rating_scale``, and the rating (MVA; a third per phase on a
+    #: three-phase feeder) of the branches the source leaves unrated (unset: no row)
+    thermal: bool = True
     thermal_rating_scale: float = 1.0
     thermal_default_mva: float | None = None
 
@@ -150,7 +153,7 @@ class GridConfig:
         return unbalance_margin(self)
 
     def __post_init__(self) -> None:
-        for name in ("substation_in_decision_rule", "pv_curtailment"):
+        for name in ("substation_in_decision_rule", "pv_curtailment", "thermal"):
             _check(isinstance(getattr(self, name), bool),
                    f"grid.{name} = {getattr(self, name)!r} must be true or false")
         check_unbalance(self)

@@ -15,6 +15,15 @@ phase it is on. For each test realisation ``(w, xi)`` and applied period ``t``:
 * the LinDist3Flow voltages are ``realise(...).v`` at the phase nodes, the ones the
   reliability estimator judges.
 
+Thermal (the ``thermal`` family's rated branch phases, where the run has them): each
+solve's current magnitudes (:meth:`~wdrmpc.network.DssFlow.branch_currents`, A) against
+the rating the rows stand for, ``I_max = S / (v_min kV_LN)`` (a line's ``normamps``, a
+transformer's kVA per phase over ``kV_LN``, after ``thermal_rating_scale``:
+:func:`~wdrmpc.families.phase_rating_amps`), reported in the single-phase check's keys:
+``max_loading`` the largest ``I / I_max``, ``overloaded_share`` the realisations with some
+``I > I_max``, and their LinDist3Flow counterparts from the rows (``|S| / S_max`` on the
+circle).
+
 Reliability counts a realisation feasible when every non-source phase node is within
 ``[v_min, v_max]`` in every period; the per-node envelope covers every spec node: the
 grid's own through its readout (balanced nodes the mean of their phases), then the rows
@@ -30,11 +39,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from wdrmpc.errors import WdrmpcError
-from wdrmpc.evaluation._ac import reactive_injections
+from wdrmpc.evaluation._ac import _Loading, reactive_injections
 from wdrmpc.evaluation._ac_tally import ACTally
 from wdrmpc.evaluation._reliability import _test_days, realise
+from wdrmpc.families import THERMAL, Readout
 from wdrmpc.families import TOL as _TOL
-from wdrmpc.families import Readout
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
@@ -104,17 +113,38 @@ def _measure_of(name: str) -> Any:
     return {"lvur": lvur, "vuf": vuf, "pvur": pvur}[name]
 
 
-def _solve_with_unbalance(flow: Any, p_kw: np.ndarray, q_kvar: np.ndarray, scale: float,
-                          buses: np.ndarray, measure: Any) -> tuple[np.ndarray, np.ndarray]:
-    """``(S, nodes)`` magnitudes as :meth:`DssFlow.batch` gives them and ``(S, B)`` the
-    unbalance measure of each bus from OpenDSS's complex voltages of the same solves (NaN
-    where a flow diverged)."""
-    v = np.empty((p_kw.shape[0], flow.network.n_nodes))
-    unb = np.empty((p_kw.shape[0], buses.shape[0]))
-    for i in range(p_kw.shape[0]):
+def _current_scale(loop: ClosedLoop, ro: Readout | None) -> np.ndarray | None:
+    """``(P,)`` MVA per A of each phase node's branch at ``v_min`` (``v_min kV_LN / 1000``):
+    a current times it is in the unit of the thermal rows' limits, so that the loading is
+    ``I / I_max`` (None without thermal rows)."""
+    if ro is None:
+        return None
+    ph = loop.spec.phases
+    assert ph is not None  # a three-phase run's spec
+    net = ph.network
+    kv = np.asarray(net.kv_base_ln, dtype=float)[np.asarray(net.node_bus)]
+    out: np.ndarray = float(loop.config.grid.v_min_pu) * kv / 1e3
+    return out
+
+
+def _solve_each(flow: Any, p_kw: np.ndarray, q_kvar: np.ndarray, scale: float, *,
+                currents: bool, buses: np.ndarray, measure: Any
+                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Each row of ``p_kw`` (``(S, k)``) solved on its own: ``(S, P)`` magnitudes as
+    :meth:`DssFlow.batch` gives them, with ``currents`` the ``(S, P)`` branch currents (A),
+    and with ``buses`` the ``(S, B)`` unbalance measure of each from OpenDSS's complex
+    voltages of the same solve (NaN where a flow diverged); None for what is not asked."""
+    n = p_kw.shape[0]
+    v = np.empty((n, flow.network.n_nodes))
+    amps = np.empty_like(v) if currents else None
+    unb = np.empty((n, buses.shape[0])) if buses.size else None
+    for i in range(n):
         v[i] = flow.solve(p_kw[i], q_kvar, scale)
-        unb[i] = measure(flow.phasors()[buses])
-    return v, unb
+        if amps is not None:
+            amps[i] = flow.branch_currents()
+        if unb is not None:
+            unb[i] = measure(flow.phasors()[buses])
+    return v, amps, unb
 
 
 def phase_ac_validate(
@@ -162,6 +192,9 @@ def phase_ac_validate(
     per_draw = max(1, min(chunk_flows // tl, _CHUNK_VALUES // (tl * spec.n_nodes)))
     n_total = int(n_scenarios)
     tally = ACTally(n_total, tl, spec.n_nodes)
+    ro = THERMAL.readout_of(spec)
+    thermal = _Loading(ro, n_total)
+    mva_per_amp = _current_scale(loop, ro)
     done = 0
     while done < n_total:
         n = min(per_draw, n_total - done)
@@ -172,19 +205,27 @@ def phase_ac_validate(
         p_dev = real.p_inj[:, :, dev] + load_p[None]  # (n, Tl, D) MW
         p_kw = np.einsum("kd,ntd->ntk", spread_dense, p_dev) * 1e3
         v_ac = np.empty((n, tl, n_p))
+        s_ac = None if mva_per_amp is None else np.empty((n, tl, n_p))
         t_ac = time.perf_counter()
         unb_bad = np.zeros(n, dtype=bool)
         for t in range(tl):
-            if unb_buses.size:
-                v_ac[:, t], u_t = _solve_with_unbalance(flow, p_kw[:, t], q_kvar[t],
-                                                        scales[t], unb_buses, unb_measure)
-                unb_bad |= ~np.all(u_t <= unb_grid.unbalance_max_pu + _TOL, axis=1)
-                if np.isfinite(u_t).any():
-                    unb_max = max(unb_max, float(np.nanmax(u_t)))
+            want_i = s_ac is not None and mva_per_amp is not None
+            if unb_buses.size or want_i:
+                v_ac[:, t], amps, u_t = _solve_each(
+                    flow, p_kw[:, t], q_kvar[t], scales[t], currents=want_i,
+                    buses=unb_buses, measure=unb_measure)
+                if amps is not None and s_ac is not None and mva_per_amp is not None:
+                    s_ac[:, t] = amps * mva_per_amp
+                if u_t is not None:
+                    unb_bad |= ~np.all(u_t <= unb_grid.unbalance_max_pu + _TOL, axis=1)
+                    if np.isfinite(u_t).any():
+                        unb_max = max(unb_max, float(np.nanmax(u_t)))
             else:
                 v_ac[:, t] = flow.batch(p_kw[:, t], q_kvar[t], scales[t])
         unb_ok[done:done + n] = ~unb_bad
         ac_s += time.perf_counter() - t_ac
+        if s_ac is not None:
+            thermal.add(slice(done, done + n), s_ac, real.v)
         v_lin = real.v[:, :, :n_p][:, :, judged]
         bad: np.ndarray = np.any(np.isnan(v_ac[:, :, judged]), axis=2)  # (n, Tl)
         base = (np.asarray(readout @ v_ac.reshape(n * tl, n_p).T).T + ph.offset)
@@ -200,7 +241,7 @@ def phase_ac_validate(
                   dv=np.abs(va - v_lin), diverged=int(bad.sum()))
         done += n
     return {
-        **tally.fields(int(judged.sum()), "OpenDSS"), "ac_s": ac_s,
+        **tally.fields(int(judged.sum()), "OpenDSS"), **thermal.fields(), "ac_s": ac_s,
         "total_s": time.perf_counter() - t_start,
         "v_node_min_pu": tally.node_lo, "v_node_max_pu": tally.node_hi,
         **({} if not unb_buses.size else {
