@@ -192,8 +192,9 @@ def test_the_headroom_probe_of_a_weak_feeder_stops_short_of_the_models_limit(tmp
     assert all(np.isfinite(p.objective) for p in short)
     result = CliRunner().invoke(app, ["check", str(path)])
     assert result.exit_code == 0, result.output
-    # LVUR at 5 % (the default measure of a feeder of one's own); PVUR at 5 % stops at 1.99
-    assert "largest feasible grid.load_scale: 2.05" in result.output
+    # LVUR at 5 % (the default measure of a feeder of one's own) with the thermal rows of
+    # the feeder's transformer ratings (on by default); without them 2.05, PVUR 1.99
+    assert "largest feasible grid.load_scale: 2.02" in result.output
 
 
 def test_a_load_scale_beyond_the_model_is_a_named_error_in_check_and_run(tmp_path) -> None:

@@ -50,7 +50,7 @@ def _base(case: str, measure: str, margin: float):
     """The rows of ``measure`` (limit 1: the rows' limit is read off their values) at the
     feeder's base load, their bus nodes (a, b, c) and the network."""
     cfg = _grid(case, unbalance=measure, voltage_unbalance_max_pu=1.0,
-                unbalance_margin_pu=margin)
+                unbalance_margin_pu=margin, thermal=False)  # the unbalance rows alone
     net = load_network(case)
     src = grid_source(net, cfg)
     (ro,) = src.readouts
