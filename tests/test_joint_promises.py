@@ -209,3 +209,29 @@ def test_fold_stability_reports_the_spread_and_the_gap() -> None:
     split = KnobCalibration(**{**cal.__dict__, "guarantee": Guarantee.MARGINAL})
     assert fold_stability(split, loop(100.0, [1.0], [0.5])) is None
     assert "Theorem 1" in split.promise
+
+
+def test_the_marginal_theorem_is_claimed_only_where_its_premise_holds() -> None:
+    """Conformal risk control (Angelopoulos et al. 2024, Theorem 1) needs the most
+    conservative candidate at loss <= 1 - beta on every day: only a box the grid carries,
+    with a full-support tube, that held on every calibration day, gives it. A soft box
+    (the high-PV grid), a box at the tube floor or a box failing a calibration day is
+    named, and the run certifies nothing."""
+    import numpy as np
+
+    from wdrmpc.joint._uncertified import crc_premise
+
+    held = np.zeros(20)
+    assert crc_premise(0, held, 0.0, 0.05) is None
+    soft = crc_premise(5, held, 0.0, 0.05)
+    assert soft is not None
+    assert "the grid cannot carry the box" in soft
+    assert "Theorem 1" in soft
+    floor = crc_premise(0, held, 0.01, 0.05)
+    assert floor is not None
+    assert "level 0.01" in floor
+    failed = np.zeros(20)
+    failed[3] = 0.2
+    bad = crc_premise(0, failed, 0.0, 0.05)
+    assert bad is not None
+    assert "fails on 1 of 20 calibration days" in bad

@@ -71,7 +71,7 @@ from wdrmpc.joint._statistics import (
     crc_allowed_loss,
     scan,
 )
-from wdrmpc.joint._uncertified import explain_uncertified, short_reason
+from wdrmpc.joint._uncertified import crc_premise, explain_uncertified, short_reason
 
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
@@ -416,13 +416,17 @@ def calibrate_knob(
         losses = [float(box_day.mean())] + [float("nan")] * (len(cands) - 1)
         pvals = [float("nan")] * len(cands)
         day_losses = {0: box_day}
+    box_level = _box_tube_level(fitted, cands[0], beta)
+    if certified and guarantee is Guarantee.MARGINAL:
+        short = crc_premise(start, day_losses.get(0), box_level, alpha)
+        certified = short is None
     reason, warning = None, None
     causes: FailureCauses | None = None
     if not certified:
         chosen, losses, reason, warning, causes = explain_uncertified(
             guarantee, chosen=chosen, start=start, losses=losses, pvals=pvals,
             day_losses=day_losses, scored=scored, tallies=tallies, losses_at=losses_at,
-            cands=cands, knob=knob, box_level=_box_tube_level(fitted, cands[0], beta),
+            cands=cands, knob=knob, box_level=box_level,
             n_cal=n_cal, allowed=allowed,
             confidence=confidence, short=short)
     seq_per_day = int(np.median([b.size for sp in splits for b in sp.blocks]))

@@ -15,7 +15,32 @@ from wdrmpc.joint._causes import FailureCauses, failure_causes
 from wdrmpc.joint._knob import Candidate, Knob
 from wdrmpc.joint._statistics import min_confident_days, min_marginal_days
 
-__all__ = ["best_scored", "explain_uncertified", "plan_name", "short_reason", "why_box_fails"]
+__all__ = ["best_scored", "crc_premise", "explain_uncertified", "plan_name", "short_reason",
+           "why_box_fails"]
+
+
+def crc_premise(start: int | None, box_days: np.ndarray | None, box_level: float,
+                alpha: float) -> str | None:
+    """Why conformal risk control's premise fails (None: it holds). Its theorem
+    (Angelopoulos et al. 2024, Theorem 1) needs the most conservative candidate's loss at
+    most ``1 - beta`` on *every* day, the test day included, which no calibration day can
+    show: it holds by construction only for a box that the grid carries (no soft
+    problem), whose SoC tube is the disturbance's whole support (level 0) and which held
+    on every calibration day. Otherwise the scan's choice has no finite-sample guarantee,
+    however well it scored."""
+    if start != 0:
+        why = "the grid cannot carry the box (its plan needs the soft problem)"
+    elif box_level > 0 or math.isnan(box_level):
+        why = (f"the box's SoC tube sits at level {box_level:.3g}, not the disturbance's "
+               "whole support (the tube floor)")
+    elif box_days is not None and np.any(box_days > 0):
+        why = (f"the box itself fails on {int(np.count_nonzero(box_days))} of "
+               f"{box_days.size} calibration days")
+    else:
+        return None
+    return (f"conformal risk control's premise fails: its theorem (Angelopoulos et al. "
+            f"2024, Theorem 1) needs the most conservative plan to hold with loss at most "
+            f"{alpha:g} on every day, and {why}")
 
 
 def why_box_fails(box_loss: float, box_days: np.ndarray, tube_level: float,
