@@ -89,6 +89,8 @@ def test_the_markers_parse() -> None:
     assert "wdrmpc check ieee13" in commands
     assert "wdrmpc check dss:my-feeder3.dss" in commands
     assert "wdrmpc check my-feeder3.toml" in commands
+    # the unbalance measure and the thermal ratings chosen in a scenario (grid.unbalance, ...)
+    assert "wdrmpc check bare3.toml" in commands
     assert sum(c.startswith("wdrmpc run ") for c in commands) == 5
     for what, _ in steps:
         if what.startswith("run"):
@@ -101,7 +103,12 @@ def test_the_markers_parse() -> None:
                   wide("AC: voltage reliability (1000 realisations)", "0.0000"),
                   wide("AC: voltage reliability (1000 realisations)", "1.0000"),
                   wide("reliability joint, 95 % interval (Wilson)", "[0.9398, 1.0000]"),
-                  wide("reliability voltage_unbalance", "0.6265"),
+                  # the default LVUR at 3 % holds my-feeder3; the phase measure at 2 % does not
+                  wide("reliability voltage_unbalance", "1.0000"),
+                  "LVUR within 3%: LinDist3Flow holds it in 1.0000 of the realisations",
+                  "voltage unbalance upper: at phase c of bus 3, 07:00-23:00",
+                  "thermal upper: at phase a of the branch to bus 1, 2",
+                  "are not constant power in OpenDSS",
                   # the promise in the words the run prints, certified and not
                   wide("promise", " split conformal risk control (Angelopoulos et al."),
                   wide("promise", " no guarantee: no candidate passed the test on the"),
