@@ -134,7 +134,8 @@ def _cost(config: Any, plan: str) -> float:
     case = str(cfg.case)
     phase = 3.0 if case in available_feeders() or case.startswith("dss:") else 1.0
     per_day = int(cfg.time.periods) * (int(cfg.time.periods) + int(cfg.time.horizon))
-    return per_day * phase * (10.0 if plan in ("marginal", "confident") else 1.0)
+    return per_day * phase * (10.0 if plan in ("marginal", "confident", "cross-validated")
+                              else 1.0)
 
 
 def _outputs(config: Any, overrides: dict[str, Any]) -> dict[str, Any]:
