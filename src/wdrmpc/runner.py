@@ -31,6 +31,7 @@ from wdrmpc.summary import (
     ACSection,
     CostSection,
     PeriodsSection,
+    RegulatorsSection,
     ReliabilitySection,
     RiskSection,
     RunSummary,
@@ -176,6 +177,21 @@ def _ac_check(result: RunResult, n: int, seed: int
     if val.v_node_min_pu is not None and val.v_node_max_pu is not None:
         envelope = (val.v_node_min_pu, val.v_node_max_pu)
     return ACSection.from_dict(ac, "summary.ac"), val.total_s, envelope
+
+
+def _regulators(loop: ClosedLoop) -> RegulatorsSection | None:
+    """The regulators' section of a run with ``grid.regulators = "operate"``."""
+    plan = loop.taps
+    if plan is None:
+        return None
+    tl = plan.periods
+    caps = plan.schedule.capacitor_states[:tl]
+    return RegulatorsSection(
+        linearise_at=loop.config.grid.linearise_at, names=plan.schedule.regulators,
+        tap_operations=tuple(int(v) for v in plan.tap_operations),
+        taps=tuple(tuple(int(v) for v in row) for row in plan.period_taps),
+        capacitor_switchings=tuple(int(v) for v in (np.diff(caps, axis=0) != 0).sum(axis=0)),
+        problems=plan.n_sets)
 
 
 def _warn_ac_gap(ac: ACSection, cfg: ScenarioConfig) -> ACSection:
@@ -332,6 +348,7 @@ def run(
                              voltage_rows=int(loop.spec.row_nodes.size),
                              voltage_rows_mode=cfg.solver.voltage_rows),
         config=config_to_dict(cfg),
+        regulators=_regulators(loop),
     )
     result = RunResult(summary=summary, loop=loop, data=data, reliability=rel, network=network)
     n_ac = min(1000, cfg.risk.tests) if ac_scenarios is None else int(ac_scenarios)

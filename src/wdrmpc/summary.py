@@ -48,9 +48,9 @@ from wdrmpc.families import names
 from wdrmpc.joint import AllocationStep, KnobCalibrationSummary, RadiusCalibrationSummary
 from wdrmpc.simulation import SoftReport
 
-__all__ = ["SCHEMA_VERSION", "ACSection", "CostSection", "PeriodsSection", "ReliabilitySection",
-           "RiskSection", "RunSummary", "SoftPeriod", "Stage2Section", "TimingSection",
-           "IfSet", "JointOnly", "read_summary"]
+__all__ = ["SCHEMA_VERSION", "ACSection", "CostSection", "PeriodsSection",
+           "RegulatorsSection", "ReliabilitySection", "RiskSection", "RunSummary",
+           "SoftPeriod", "Stage2Section", "TimingSection", "IfSet", "JointOnly", "read_summary"]
 
 #: Version of the layout :meth:`RunSummary.as_dict` writes. Raise it when a key changes
 #: meaning or disappears (adding a key keeps the version); a file without the field was
@@ -422,6 +422,26 @@ class Stage2Section(_Section):
 
 
 @dataclass(frozen=True, kw_only=True)
+class RegulatorsSection(_Section):
+    """``grid.regulators = "operate"``: the regulators as OpenDSS's controls set them over
+    the run's periods (docs/network.md, "Regulators and capacitors as they operate")."""
+
+    #: ``grid.linearise_at``: "flat" or "operating-point"
+    linearise_at: str
+    #: the RegControls, and the steps each moves over the periods (``sum_t |tap_t -
+    #: tap_{t-1}|``, the first period's move from the base solve's taps not counted)
+    names: tuple[str, ...]
+    tap_operations: tuple[int, ...]
+    #: each period's tap positions (steps from neutral), period-major
+    taps: tuple[tuple[int, ...], ...]
+    #: the switchings of each capacitor over the periods
+    capacitor_switchings: tuple[int, ...]
+    #: the distinct stage-2 problems the periods are solved on (one per tap set; one per
+    #: period at "operating-point")
+    problems: int
+
+
+@dataclass(frozen=True, kw_only=True)
 class ACSection(_Section):
     """The AC power-flow check of the voltages (:class:`wdrmpc.evaluation.ACValidation`);
     only ``n_scenarios`` and ``error`` when it failed."""
@@ -486,6 +506,8 @@ class RunSummary(_Section):
     config: IfSet[Mapping[str, Any]] = None
     #: None: the AC check was skipped
     ac: IfSet[ACSection] = None
+    #: None: the regulators held at the base solve's taps (``grid.regulators = "frozen"``)
+    regulators: IfSet[RegulatorsSection] = None
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "summary") -> Self:

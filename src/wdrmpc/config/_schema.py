@@ -128,8 +128,22 @@ class GridConfig:
     #: this, and the rating (MVA) of the branches the source leaves unrated (unset: no row)
     thermal_rating_scale: float = 1.0
     thermal_default_mva: float | None = None
+    #: three-phase feeders (docs/network.md, "Regulators and capacitors as they operate"):
+    #: "frozen" holds the regulators and capacitors at the base solve's taps and states;
+    #: "operate" runs OpenDSS's own controls hour by hour on the forecast and plans each
+    #: period at its hour's taps; ``linearise_at`` "flat" (balanced 1 p.u. phasors) or
+    #: "operating-point" (each period's own AC solve; with "operate" only)
+    regulators: str = "frozen"
+    linearise_at: str = "flat"
 
     def __post_init__(self) -> None:
+        _check(self.regulators in ("frozen", "operate"), f"grid.regulators = "
+               f"{self.regulators!r} is not one of 'frozen', 'operate'")
+        _check(self.linearise_at in ("flat", "operating-point"), f"grid.linearise_at = "
+               f"{self.linearise_at!r} is not one of 'flat', 'operating-point'")
+        _check(self.linearise_at == "flat" or self.regulators == "operate",
+               "grid.linearise_at = 'operating-point' linearises at each period's solve with "
+               "the controls acting; set grid.regulators = 'operate' too")
         for name in ("substation_in_decision_rule", "pv_curtailment"):
             _check(isinstance(getattr(self, name), bool),
                    f"grid.{name} = {getattr(self, name)!r} must be true or false")
@@ -402,6 +416,11 @@ class ScenarioConfig:
                    "at least 2 (--static-samples 2), or give a radius (--epsilon 0.001)")
         for name in ("generators", "pv", "stations"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        _check(self.grid.regulators == "frozen" or self.risk.target is not Target.JOINT
+               or self.method is Method.DETERMINISTIC,
+               "grid.regulators = 'operate' plans each period at its own taps, which the "
+               "joint target's calibration does not do yet; set risk.target = 'individual' "
+               "(--target individual) or grid.regulators = 'frozen'")
         _check(len(self.generators) > 0 or self.grid.substation_in_decision_rule,
                "generators: at least one generator is needed to absorb PV forecast errors "
                "(or set grid.substation_in_decision_rule = true)")

@@ -13,7 +13,10 @@ phase it is on. For each test realisation ``(w, xi)`` and applied period ``t``:
   phases (a balanced ``"abc"`` device a third on each); reactive: the loop's DG
   set-points, as in the single-phase check;
 * the LinDist3Flow voltages are ``realise(...).v`` at the phase nodes, the ones the
-  reliability estimator judges.
+  reliability estimator judges;
+* with ``grid.regulators = "operate"`` the regulators and capacitors of each period are
+  set to its taps and states of the run's schedule (:attr:`ClosedLoop.taps`) before its
+  solves.
 
 Reliability counts a realisation feasible when every non-source phase node is within
 ``[v_min, v_max]`` in every period; the per-node envelope covers every spec node: the
@@ -102,6 +105,7 @@ def phase_ac_validate(
     scales = _load_scales(loop, tl)
     t_ac = time.perf_counter()
     flow = DssFlow(net, nodes=need, tolerance=tolerance)
+    taps = loop.taps
     ac_s = time.perf_counter() - t_ac
     q_dev = (reactive_injections(loop) + spec.load_q_mvar[:tl])[:, dev]  # (Tl, D) MVAr
     q_kvar = np.asarray(spread @ q_dev.T).T * 1e3  # (Tl, k)
@@ -132,6 +136,8 @@ def phase_ac_validate(
         v_ac = np.empty((n, tl, n_p))
         t_ac = time.perf_counter()
         for t in range(tl):
+            if taps is not None:  # grid.regulators = "operate": the period's taps
+                taps.schedule.apply(flow, t)
             v_ac[:, t] = flow.batch(p_kw[:, t], q_kvar[t], scales[t])
         ac_s += time.perf_counter() - t_ac
         v_lin = real.v[:, :, :n_p][:, :, judged]

@@ -33,9 +33,13 @@ from wdrmpc.mpc._prepare import (
 from wdrmpc.mpc._result import PeriodResult, PeriodStatus, Violation
 from wdrmpc.mpc._rows import MarginCap, ScreenedRows, constant_voltages, voltage_rows
 from wdrmpc.mpc._spec import Curtailment, DGUnits, PlanBounds, Stage2Spec, cost_parts
+from wdrmpc.mpc._taps import TapPlan, control_schedule, tap_plan
 
 __all__ = [
     "Prepared",
+    "TapPlan",
+    "control_schedule",
+    "tap_plan",
     "build_dr",
     "build_spec",
     "curtailable_pv",

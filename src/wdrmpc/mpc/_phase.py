@@ -65,7 +65,8 @@ class PhaseSpec:
     node); ``readout`` ``(n, P)`` and ``offset`` ``(n,)`` each node's value from the phase
     voltages; ``v_ref`` ``(P,)`` the magnitudes the voltage is linearised at;
     ``mw_per_pu`` the network's per-phase power base in MW; ``names`` each node's name
-    (``"bus.phase"`` as OpenDSS names them, ``"bus.abc"`` for a balanced injection node).
+    (``"bus.phase"`` as OpenDSS names them, ``"bus.abc"`` for a balanced injection node);
+    ``model`` a LinDist3Flow that replaces the balanced one (an operating point's).
     """
 
     network: PhaseNetwork
@@ -75,13 +76,19 @@ class PhaseSpec:
     v_ref: np.ndarray
     mw_per_pu: float
     names: tuple[str, ...] = ()
+    #: the LinDist3Flow to use instead of the balanced one of :attr:`network` (a period's
+    #: model at its operating point, ``grid.linearise_at = "operating-point"``)
+    model: LinDist3Flow | None = None
 
     @property
     def n_phase_nodes(self) -> int:
         return int(self.spread.shape[0])
 
     def operator(self) -> LinDist3Flow:
-        """The factorised LinDist3Flow of :attr:`network` (cached per network)."""
+        """The factorised LinDist3Flow of :attr:`network` (cached per network), or
+        :attr:`model` where set."""
+        if self.model is not None:
+            return self.model
         op = _OPERATORS.get(self.network)
         if op is None:
             from wdrmpc.network import LinDist3Flow

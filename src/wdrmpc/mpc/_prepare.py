@@ -82,15 +82,18 @@ def degradation_cost_per_mwh(config: ScenarioConfig) -> np.ndarray:
 
 def build_spec(
     config: ScenarioConfig, network: Network | PhaseNetwork, data: ScenarioData,
-    sets: TightenedSets,
+    sets: TightenedSets, *, source: GridSource | None = None,
 ) -> Stage2Spec:
     """Assemble the stage-2 data from the scenario, the network, the data and the tube sets.
 
     A config with ``data.pv_units = "simbench"`` is expanded here as the data were
     (:func:`wdrmpc.data.expand_pv_units`), so its PV units match the data's columns.
+    ``source`` replaces the grid :func:`grid_source` reads of ``network`` (a period's
+    feeder at its taps, :mod:`wdrmpc.mpc._taps`).
     """
     config = expand_pv_units(config)
-    net = grid_source(network, config)  # LinDistFlow on a tree, or LinDist3Flow on phases
+    # LinDistFlow on a tree, or LinDist3Flow on phases
+    net = grid_source(network, config) if source is None else source
     n_pv = np.shape(data.pv_forecast_mw)[1]
     if len(config.pv) != n_pv:
         raise ConfigError(f"the config has {len(config.pv)} PV units but the scenario data "

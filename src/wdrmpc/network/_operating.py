@@ -224,6 +224,24 @@ class ControlSchedule:
         op = self.operating_point(hour) if at_operating_point or loss_slope else None
         return LinDist3Flow(self.network_at(hour), op, loss_slope=loss_slope)
 
+    def apply(self, flow: DssFlow, hour: int) -> None:
+        """Set ``flow``'s regulators to hour ``hour``'s taps and its capacitors to its
+        states (they stay there: ``flow`` solves with its controls off), so that its
+        solves are the hour's circuit (the AC check per period)."""
+        h = self._hour(hour)
+        dss = flow._dss
+        rc = dss.RegControls
+        for name, tap in zip(self.regulators, self.taps[h].tolist(), strict=True):
+            rc.Name(name)
+            rc.TapNumber(int(tap))
+        cap = dss.Capacitors
+        for name, share in zip(self.capacitors, self.capacitor_states[h].tolist(),
+                               strict=True):
+            cap.Name(name)
+            n = len(list(cap.States()))
+            on = int(round(share * n))
+            cap.States([1] * on + [0] * (n - on))
+
     def _hour(self, hour: int) -> int:
         h = int(hour)
         if not 0 <= h < self.hours:

@@ -8,6 +8,7 @@ and stacks the applied actions into a :class:`ClosedLoop`.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,8 +24,10 @@ from wdrmpc.mpc import (
     Prepared,
     Stage2Model,
     Stage2Spec,
+    TapPlan,
     cost_parts,
     prepare,
+    tap_plan,
 )
 from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
 from wdrmpc.tube import Stage1Result
@@ -70,6 +73,9 @@ class ClosedLoop:
     resumed_from: int = 0
     #: how the finished periods came back: "restored" (with the basis) or "re-solved"
     resume_mode: str = ""
+    #: ``grid.regulators = "operate"``: the regulators' schedule and the problem of each
+    #: period (``spec`` is then the first period's; each period's plan is its own)
+    taps: TapPlan | None = None
 
     @property
     def online_s(self) -> np.ndarray:
@@ -111,6 +117,8 @@ def closed_loop(
     period, restored ones included. ``prepared`` supplies stage 1, the spec and a model
     already built (the joint target's planner); otherwise they are built here.
     """
+    if config.grid.regulators == "operate":
+        return _operated_loop(config, network, data, progress=progress, prepared=prepared)
     if prepared is None:
         prepared = prepare(config, network, data)
     stage1, spec, model = prepared.stage1, prepared.spec, prepared.model
@@ -146,6 +154,28 @@ def closed_loop(
                     resumed_from=resumed_from, resume_mode=mode)
 
 
+def _operated_loop(
+    config: ScenarioConfig, network: Network | PhaseNetwork, data: ScenarioData, *,
+    progress: Callable[[PeriodResult], None] | None, prepared: Prepared | None,
+) -> ClosedLoop:
+    """``grid.regulators = "operate"``: each period on the problem of its taps
+    (:func:`~wdrmpc.mpc.tap_plan`), stage 1 shared; not checkpointed (a rerun solves
+    every period again)."""
+    import time
+
+    t_off = time.perf_counter()
+    plan = tap_plan(config, network, data,
+                    stage1=None if prepared is None else prepared.stage1)
+    first = plan.problem(0)
+    offline_s = time.perf_counter() - t_off
+    results, soc = run_periods(first.model, config, progress=progress,
+                               pick=lambda t0: plan.problem(t0).model)
+    loop = assemble(config, first.spec, first.stage1, results, soc, offline_s=offline_s,
+                    stage1_s=first.stage1_s, precompute_s=plan.build_s,
+                    build_s=sum(p.model.build_s for p in plan.problems))
+    return dataclasses.replace(loop, taps=plan)
+
+
 def run_periods(
     model: Stage2Model,
     config: ScenarioConfig,
@@ -154,8 +184,10 @@ def run_periods(
     progress: Callable[[PeriodResult], None] | None = None,
     on_period: Callable[[list[PeriodResult]], None] | None = None,
     fallback: bool = True,
+    pick: Callable[[int], Stage2Model] | None = None,
 ) -> tuple[list[PeriodResult], np.ndarray]:
-    """Solve the periods after ``restored`` on ``model``; the nominal SoC per slot edge.
+    """Solve the periods after ``restored`` on ``model`` (or on ``pick(t0)``, the
+    problem of each period's taps); the nominal SoC per slot edge.
 
     ``fallback = False``: a period whose hard problem is infeasible raises
     :class:`~wdrmpc.errors.HardInfeasibleError` instead of solving the soft problem."""
@@ -168,7 +200,7 @@ def run_periods(
         if progress is not None:
             progress(r)
     for t0 in range(len(results), tl):
-        res = model.solve(t0, soc[t0], fallback=fallback)
+        res = (model if pick is None else pick(t0)).solve(t0, soc[t0], fallback=fallback)
         results.append(res)
         soc[t0 + 1] = res.applied["soc_next"]
         if on_period is not None:
