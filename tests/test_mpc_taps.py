@@ -16,7 +16,7 @@ if __import__("importlib.util").util.find_spec("distopf") is None:
 from wdrmpc.config import config_from_dict, config_to_dict, load_config  # noqa: E402
 from wdrmpc.data import from_config  # noqa: E402
 from wdrmpc.errors import ConfigError  # noqa: E402
-from wdrmpc.mpc import constant_voltages, tap_plan  # noqa: E402
+from wdrmpc.mpc import Triplets, constant_voltages, tap_plan  # noqa: E402
 from wdrmpc.network import DssFlow, load_network  # noqa: E402
 from wdrmpc.simulation import closed_loop  # noqa: E402
 
@@ -83,20 +83,31 @@ def test_apply_reproduces_the_schedules_voltages(net) -> None:
         assert np.nanmax(np.abs(v - day.ac_vm_pu[h])) < 1e-6
 
 
-def test_one_problem_per_tap_set(net, case) -> None:
+def test_each_slot_stands_on_its_tap_sets_grid(net, case) -> None:
     cfg, data = case
     plan = tap_plan(cfg, net, data)
     taps = plan.period_taps
-    sets = {tuple(r) for r in taps.tolist()}
-    assert plan.n_sets == len(sets) > 1
-    for t in range(cfg.time.periods):
-        first = plan.first_slot[plan.slot_set[t]]
-        assert np.array_equal(taps[first], taps[t])
+    assert plan.n_sets == len({tuple(r) for r in taps.tolist()}) > 1
     assert np.array_equal(plan.tap_operations, np.abs(np.diff(taps, axis=0)).sum(axis=0))
-    # two tap sets: two networks, whose sensitivities differ
-    a, b = (plan.problems[k].spec for k in np.unique(plan.slot_set[:cfg.time.periods])[:2])
+    model = plan.prepared.model
+    specs = model._slot_specs
+    for t in range(cfg.time.periods):  # one spec per tap set
+        same = [u for u in range(cfg.time.periods) if plan.slot_set[u] == plan.slot_set[t]]
+        assert all(specs[u] is specs[t] for u in same)
+    a, b = (specs[int(np.flatnonzero(plan.slot_set == k)[0])] for k in (0, 1))
     ma, mb = (s.sensitivity_to(s.station_nodes) for s in (a, b))
-    assert np.abs(ma - mb).max() > 1e-4
+    assert np.abs(ma - mb).max() > 1e-4  # their sensitivities differ
+    # the LP's voltage rows carry the slot's sensitivities: solve period 0, then read the
+    # blocks' coefficients against each slot's spec
+    model.solve(0, np.array([s.soc_init_mwh for s in cfg.stations]))
+    lay = model.lay
+    for t in range(cfg.time.horizon):
+        sl = model._volt_at[t % model.tc]
+        trip = Triplets()
+        specs[t].grid.add_voltage_entries(
+            trip, specs[t], model.tree, c=lambda n, t=t: lay.c(t % model.tc, n),
+            r=lambda n, t=t: lay.r(t % model.tc, n), uses_m=lay.uses_m, v0=specs[t].v0_pu)
+        assert np.allclose(model.lp.values[sl], trip.arrays()[2], rtol=0, atol=1e-15)
 
 
 def test_operating_point_problem_is_exact_at_the_forecast(net) -> None:
@@ -104,9 +115,8 @@ def test_operating_point_problem_is_exact_at_the_forecast(net) -> None:
     data = from_config(cfg, np.random.default_rng(0))
     plan = tap_plan(cfg, net, data)
     day = plan.schedule
-    assert plan.n_sets == cfg.time.periods  # a problem per period
-    for t in (0, 3):
-        spec = plan.problem(t).spec
+    for t in (0, 3, 7):
+        spec = plan.prepared.model._slot_specs[t]
         n_p = spec.phases.n_phase_nodes
         vc = constant_voltages(spec)[t, :n_p]  # the forecast's voltages, DGs at zero
         ok = np.isfinite(day.ac_vm_pu[t])

@@ -35,6 +35,7 @@ re-solves with a few dual simplex iterations.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -78,17 +79,31 @@ class Stage2Model:
     max_coeff_changes : above this many changed matrix entries a warm period reloads the
         model with its basis instead of changing each entry (default 2000; ``0``: every
         warm period reloads).
+    slot_specs : per absolute slot, the spec whose grid that slot's voltage rows take
+        (``grid.regulators = "operate"``: the slot's taps, :mod:`wdrmpc.mpc._taps`): its
+        sensitivities are the coefficients of the slot's voltage (and ``m``) rows, its
+        fixed injections' voltages and balance their right-hand sides; the same nodes and
+        rows as ``spec``, whose bounds, costs and DR unit every slot keeps. A block moved
+        to a slot of another spec has those coefficients rewritten (``changeCoeff``).
     """
 
     def __init__(
         self, spec: Stage2Spec, dr: DRTerms | None, *, time_limit_s: float = 600.0,
         highs_options: dict[str, bool | int | float | str] | None = None,
         max_coeff_changes: int = _MAX_COEFF_CHANGES,
+        slot_specs: Sequence[Stage2Spec] | None = None,
     ) -> None:
         import highspy
 
         t_build = time.perf_counter()
         self.spec = spec
+        self._slot_specs = None if slot_specs is None else tuple(slot_specs)
+        if self._slot_specs is not None and (
+                len(self._slot_specs) < spec.n_slots
+                or any(not np.array_equal(s.row_nodes, spec.row_nodes)
+                       or s.n_nodes != spec.n_nodes for s in self._slot_specs)):
+            raise ValueError("slot_specs needs one spec per slot, each of the spec's nodes "
+                             "and voltage rows")
         self.dr: DRTerms = dr if dr is not None else NoDR()
         self.margins = dr is not None
         self.tc = spec.horizon
@@ -99,6 +114,9 @@ class Stage2Model:
         self.lay = StepLayout(spec, self.dr, self.tree)
         self._sens = PlanVoltages(spec)
         self._row_pos = self.tree.position(spec.row_nodes) - 1  # v column of each row node
+        self._volt_at: list[slice] = []  # per block: its voltage rows' decision entries
+        self._block_spec: list[Stage2Spec] = [spec] * self.tc
+        self._plan_sens: dict[int, PlanVoltages] = {}
         self._sides = (np.ones((spec.n_slots, 2, spec.row_nodes.size), dtype=bool)
                        if spec.voltage_sides is None else np.asarray(spec.voltage_sides, bool))
         trip = Triplets()
@@ -167,8 +185,10 @@ class Stage2Model:
                 trip.add(rm[inner], c("m")[tpar[inner] - 1], -1.0)
             # the decisions' part: LinDistFlow's flow recursion, or LinDist3Flow's
             # sensitivity rows (mpc._grid)
+            at = trip._count
             spec.grid.add_voltage_entries(trip, spec, tree, c=c, r=r, uses_m=lay.uses_m,
                                           v0=spec.v0_pu)
+            self._volt_at.append(slice(at, trip._count))
             # voltage margins: v + uV - s_vu <= vmax ; v - dV + s_vl >= vmin
             trip.add(r("v_up"), c("v")[self._row_pos], 1.0)
             trip.add(r("v_up"), c("uV"), 1.0)
@@ -289,6 +309,11 @@ class Stage2Model:
         (H, n) voltages of the fixed injections (:func:`~wdrmpc.mpc.constant_voltages`)."""
         p, q = balance_loads(self.spec)
         vc = self._vc = constant_voltages(self.spec)
+        if self._slot_specs is not None:  # each slot's own grid (its taps)
+            for other in {id(o): o for o in self._slot_specs}.values():
+                at = np.array([o is other for o in self._slot_specs[:vc.shape[0]]])
+                po, qo = balance_loads(other)
+                p[at], q[at], vc[at] = po[at], qo[at], constant_voltages(other)[at]
         # right-hand side of each reduced-tree voltage row: v_const_i - v_const_parent,
         # with the root's (fixed) voltage V0 = v_const_root moved to the right
         nodes, tpar = self.tree.nodes, self.tree.parent
@@ -299,6 +324,8 @@ class Stage2Model:
     def _write_block(self, b: int, t: int) -> None:
         """Write the numbers of absolute slot ``t`` into ring block ``b``."""
         spec, lay, lp = self.spec, self.lay, self.lp
+        if self._slot_specs is not None and self._slot_specs[t] is not self._block_spec[b]:
+            self._set_voltage_entries(b, self._slot_specs[t])
         rp, rq, rv = lay.r(b, "bal_p"), lay.r(b, "bal_q"), lay.r(b, "volt")
         lp.row_lower[rp] = lp.row_upper[rp] = self._p_rhs[t]
         lp.row_lower[rq] = lp.row_upper[rq] = self._q_rhs[t]
@@ -339,6 +366,21 @@ class Stage2Model:
         lp.row_upper[row0:row0 + e.row_upper.size] = e.row_upper
         lp.col_lower[aux0:aux0 + e.aux_lower.size] = e.aux_lower
         lp.col_upper[aux0:aux0 + e.aux_upper.size] = e.aux_upper
+
+    def _set_voltage_entries(self, b: int, other: Stage2Spec) -> None:
+        """Block ``b``'s voltage (and ``m``) rows' coefficients from ``other``'s grid."""
+        lay, sl = self.lay, self._volt_at[b]
+        trip = Triplets()
+        other.grid.add_voltage_entries(
+            trip, other, self.tree, c=lambda name: lay.c(b, name),
+            r=lambda name: lay.r(b, name), uses_m=lay.uses_m, v0=other.v0_pu)
+        rows, cols, vals = trip.arrays()
+        if not (np.array_equal(rows, self.lp.entry_rows[sl])
+                and np.array_equal(cols, self.lp.entry_cols[sl])):
+            raise ValueError("a slot's grid has voltage sensitivities of another pattern than "
+                             "the model's (exact zeros elsewhere); build it on that grid")
+        self.lp.values[sl] = vals
+        self._block_spec[b] = other
 
     def _update(self, t0: int, soc0: np.ndarray, soft: bool) -> None:
         spec, lay, lp = self.spec, self.lay, self.lp
@@ -525,6 +567,14 @@ class Stage2Model:
         }
         plan["v"] = self._sens.voltages(self._vc[t0:t0 + self.tc], plan["pg"], plan["qg"],
                                         plan["pb"])
+        for k, other in enumerate(self._slot_specs[t0:t0 + self.tc]
+                                  if self._slot_specs is not None else ()):
+            if other is not spec:  # the slot's own sensitivities
+                if id(other) not in self._plan_sens:
+                    self._plan_sens[id(other)] = PlanVoltages(other)
+                plan["v"][k] = self._plan_sens[id(other)].voltages(
+                    self._vc[t0 + k:t0 + k + 1], plan["pg"][k:k + 1], plan["qg"][k:k + 1],
+                    plan["pb"][k:k + 1])[0]
         applied = {name: plan[name][0].copy() for name in ("pg", "qg", "alpha", "p0", "q0", "pb")}
         applied["soc_next"] = plan["soc"][0].copy()
         return PeriodResult(

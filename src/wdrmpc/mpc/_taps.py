@@ -5,15 +5,15 @@
 (:func:`~wdrmpc.network.operate`: OpenDSS's static control loop hour by hour on the
 forecast: the loads at ``demand_multiplier(t) * grid.load_scale``, the PV units at their
 forecast and the stations at their predicted charging, the DGs at zero) and builds one
-stage-2 problem per distinct tap set (and capacitor states): its LinDist3Flow is
-:meth:`~wdrmpc.network.ControlSchedule.model` at that set, its magnitudes linearised at
-the base load of that network (``grid.linearise_at = "flat"``), or one problem per period
-at the period's own AC solve (``"operating-point"``: the model exact at the period's
-forecast, the magnitudes' tangent at OpenDSS's ``|V|`` there). Period ``t`` is solved on
-the problem of its first slot's taps over its whole horizon (the later slots' taps are
-the schedule's too, but the LP holds the first slot's); each problem is built once and
-updated as every problem is (:class:`~wdrmpc.mpc.Stage2Model`), so a tap set that comes
-back reuses its LP warm.
+stage-2 spec per distinct tap set (and capacitor states), its LinDist3Flow
+:meth:`~wdrmpc.network.ControlSchedule.model` at that set, linearised at balanced 1 p.u.
+phasors (``grid.linearise_at = "flat"``); or one per slot at the slot's own AC solve
+(``"operating-point"``: the model exact at the slot's forecast, the magnitudes' tangent
+at OpenDSS's ``|V|`` there). The one LP (:class:`~wdrmpc.mpc.Stage2Model`, built once and
+updated each period) gives each slot's voltage rows its own spec's sensitivities and
+constant voltages (``slot_specs``): a block the ring moves to a slot of another tap set
+has its voltage-row coefficients changed, one where the set repeats keeps them. The DR
+margins, the bounds and the costs stay the first slot's spec's.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from wdrmpc.network import ControlSchedule, PhaseNetwork, operate
 if TYPE_CHECKING:
     from wdrmpc.data import ScenarioData
     from wdrmpc.mpc._prepare import Prepared
+    from wdrmpc.mpc._spec import Stage2Spec
     from wdrmpc.network import Network
     from wdrmpc.tube import Stage1Result
 
@@ -42,17 +43,18 @@ __all__ = ["TapPlan", "control_schedule", "tap_plan"]
 
 @dataclass(frozen=True, eq=False)
 class TapPlan:
-    """The schedule and one prepared problem per distinct tap set.
+    """The schedule and the one problem whose slots stand on their taps' grids.
 
     ``schedule`` the :class:`~wdrmpc.network.ControlSchedule` over the run's slots;
-    ``slot_set`` ``(H,)`` the problem of each slot; ``problems`` the problems (stage 1
-    shared), each at the taps of its first slot ``first_slot``; ``schedule_s`` the time of
-    the control loop and ``build_s`` of every problem (offline); ``periods`` the run's."""
+    ``slot_set`` ``(H,)`` the tap set (with the capacitors' states) of each slot;
+    ``prepared`` the problem (stage 1, the first slot's spec with the voltage rows any
+    set's screen keeps, the DR unit on it, and the model with each slot's grid,
+    :class:`~wdrmpc.mpc.Stage2Model`'s ``slot_specs``); ``schedule_s`` the time of the
+    control loop and ``build_s`` of the rest (offline); ``periods`` the run's."""
 
     schedule: ControlSchedule
     slot_set: np.ndarray
-    first_slot: tuple[int, ...]
-    problems: tuple[Prepared, ...]
+    prepared: Prepared
     schedule_s: float
     build_s: float
     periods: int
@@ -63,10 +65,6 @@ class TapPlan:
         out: np.ndarray = self.schedule.taps[:self.periods]
         return out
 
-    def problem(self, t0: int) -> Prepared:
-        """The problem period ``t0`` is solved on."""
-        return self.problems[int(self.slot_set[t0])]
-
     @property
     def tap_operations(self) -> np.ndarray:
         """``(R,)`` steps each regulator moves over the run's periods, ``sum_t |tap_t -
@@ -76,7 +74,7 @@ class TapPlan:
 
     @property
     def n_sets(self) -> int:
-        """The distinct problems the periods are solved on."""
+        """The distinct tap sets (and capacitor states) of the periods."""
         return int(np.unique(self.slot_set[:self.periods]).size)
 
 
@@ -122,13 +120,14 @@ def control_schedule(config: ScenarioConfig, network: PhaseNetwork, data: Scenar
                    p_kw=p_kw[:dm.size])
 
 
-def _source(config: ScenarioConfig, day: ControlSchedule, slot: int) -> PhaseView:
-    """The grid at slot ``slot``'s taps and states; at its operating point where the
-    config linearises there."""
+def _source(config: ScenarioConfig, day: ControlSchedule, slot: int, *, at_point: bool
+            ) -> PhaseView:
+    """The grid at slot ``slot``'s taps and states; at its operating point with
+    ``at_point``."""
     net = day.network_at(slot)
     view = grid_source(net, config)
     assert isinstance(view, PhaseView)
-    if config.grid.linearise_at == "flat":
+    if not at_point:
         return view
     model = day.model(slot, at_operating_point=True)
     vm = np.asarray(day.ac_vm_pu[slot], dtype=float)
@@ -137,11 +136,30 @@ def _source(config: ScenarioConfig, day: ControlSchedule, slot: int) -> PhaseVie
     return dataclasses.replace(view, phases=phases)
 
 
+def _merged_rows(specs: list[Stage2Spec], slot_set: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The voltage rows any set's screen keeps, and per slot the sides its own set's
+    screen keeps of them (a row another set keeps is free in this set's slots)."""
+    rows = np.unique(np.concatenate([s.row_nodes for s in specs]))
+    h = specs[0].n_slots
+    sides = np.zeros((h, 2, rows.size), dtype=bool)
+    for k, s in enumerate(specs):
+        own = (np.ones((h, 2, s.row_nodes.size), dtype=bool) if s.voltage_sides is None
+               else np.asarray(s.voltage_sides, dtype=bool))
+        at = np.searchsorted(rows, s.row_nodes)
+        slots = slot_set[:h] == k
+        sides[np.ix_(slots, [0, 1], at)] = own[slots]
+    return rows, sides
+
+
 def tap_plan(config: ScenarioConfig, network: Network | PhaseNetwork, data: ScenarioData,
              stage1: Stage1Result | None = None) -> TapPlan:
-    """The schedule and the problems of ``grid.regulators = "operate"`` (module
-    docstring), every problem screened and reformulated as :func:`~wdrmpc.mpc.prepare`
-    does, on one stage 1 (``stage1``, or built here).
+    """The schedule and the problem of ``grid.regulators = "operate"`` (module
+    docstring), on one stage 1 (``stage1``, or built here).
+
+    Each tap set's spec (at its first slot's taps, the import kept clear of the battery
+    feedback) is screened as :func:`~wdrmpc.mpc.prepare` screens one; the problem keeps
+    the rows any of them keeps, and its DR unit stands on the first slot's spec.
 
     Raises
     ------
@@ -150,7 +168,15 @@ def tap_plan(config: ScenarioConfig, network: Network | PhaseNetwork, data: Scen
         or an hour OpenDSS did not converge at (its taps are not known).
     """
     from wdrmpc.errors import NetworkError
-    from wdrmpc.mpc._prepare import build_spec, feedback_margins, prepare, run_stage1
+    from wdrmpc.mpc._model import Stage2Model
+    from wdrmpc.mpc._prepare import (
+        Prepared,
+        build_dr,
+        build_spec,
+        feedback_margins,
+        run_stage1,
+        select_voltage_rows,
+    )
 
     if not isinstance(network, PhaseNetwork):
         raise ConfigError(f"grid.regulators = 'operate' runs a three-phase feeder's "
@@ -159,33 +185,49 @@ def tap_plan(config: ScenarioConfig, network: Network | PhaseNetwork, data: Scen
     t_start = time.perf_counter()
     day = control_schedule(config, network, data)
     schedule_s = time.perf_counter() - t_start
+    t_s1 = time.perf_counter()
     if stage1 is None:
         stage1 = run_stage1(config, data)
-    slots = config.time.periods
-    per_period = config.grid.linearise_at != "flat"
+    stage1_s = time.perf_counter() - t_s1
     index: dict[tuple[float, ...], int] = {}
     slot_set = np.zeros(day.hours, dtype=np.int64)
     first: list[int] = []
     for t in range(day.hours):
-        key = (float(t),) if per_period and t < slots else (
-            *day.taps[t].tolist(), *day.capacitor_states[t].tolist())
+        key = (*day.taps[t].tolist(), *day.capacitor_states[t].tolist())
         if key not in index:
             index[key] = len(first)
             first.append(t)
         slot_set[t] = index[key]
-    problems: list[Prepared] = []
-    for t in first:
-        if t >= slots:  # a set only the look-ahead reaches: no period is solved on it
-            problems.append(problems[0])
-            continue
+
+    def spec_at(slot: int, *, at_point: bool) -> Stage2Spec:
         try:
-            source = _source(config, day, t)
+            source = _source(config, day, slot, at_point=at_point)
         except NetworkError as exc:
             raise ConfigError(f"grid.regulators = 'operate': {exc}; set "
                               "grid.regulators = 'frozen'") from exc
-        spec = feedback_margins(build_spec(config, network, data, stage1.sets,
+        return feedback_margins(build_spec(config, network, data, stage1.sets,
                                            source=source), stage1)
-        problems.append(prepare(config, network, data, stage1=stage1, spec=spec))
-    return TapPlan(schedule=day, slot_set=slot_set, first_slot=tuple(first),
-                   problems=tuple(problems), schedule_s=schedule_s,
-                   build_s=time.perf_counter() - t_start - schedule_s, periods=slots)
+
+    at_point = config.grid.linearise_at != "flat"
+    sets = [select_voltage_rows(config, spec_at(t, at_point=at_point), data) for t in first]
+    rows, sides = _merged_rows(sets, slot_set)
+    keep = {"voltage_rows": rows, "voltage_sides": sides}
+    n_slots = sets[0].n_slots
+    if at_point:  # every slot at its own operating point (its set's screen)
+        slot_specs = [dataclasses.replace(sets[0] if t in first[:1] else
+                                          spec_at(t, at_point=True), **keep)
+                      for t in range(n_slots)]
+    else:
+        per_set = [dataclasses.replace(s, **keep) for s in sets]
+        slot_specs = [per_set[int(slot_set[t])] for t in range(n_slots)]
+    base = slot_specs[0]
+    t_pre = time.perf_counter()
+    dr = build_dr(config, base, data)
+    model = Stage2Model(base, dr, time_limit_s=config.solver.time_limit_s,
+                        slot_specs=slot_specs)
+    build_s = time.perf_counter() - t_start - schedule_s
+    prepared = Prepared(stage1=stage1, spec=base, model=model, stage1_s=stage1_s,
+                        precompute_s=time.perf_counter() - t_pre,
+                        offline_s=time.perf_counter() - t_start)
+    return TapPlan(schedule=day, slot_set=slot_set, prepared=prepared,
+                   schedule_s=schedule_s, build_s=build_s, periods=config.time.periods)

@@ -73,8 +73,8 @@ class ClosedLoop:
     resumed_from: int = 0
     #: how the finished periods came back: "restored" (with the basis) or "re-solved"
     resume_mode: str = ""
-    #: ``grid.regulators = "operate"``: the regulators' schedule and the problem of each
-    #: period (``spec`` is then the first period's; each period's plan is its own)
+    #: ``grid.regulators = "operate"``: the regulators' schedule and the problem (``spec``
+    #: is then the first slot's; each slot's plan voltages are its own taps')
     taps: TapPlan | None = None
 
     @property
@@ -158,21 +158,16 @@ def _operated_loop(
     config: ScenarioConfig, network: Network | PhaseNetwork, data: ScenarioData, *,
     progress: Callable[[PeriodResult], None] | None, prepared: Prepared | None,
 ) -> ClosedLoop:
-    """``grid.regulators = "operate"``: each period on the problem of its taps
-    (:func:`~wdrmpc.mpc.tap_plan`), stage 1 shared; not checkpointed (a rerun solves
-    every period again)."""
-    import time
-
-    t_off = time.perf_counter()
+    """``grid.regulators = "operate"``: the one LP with each slot at its taps
+    (:func:`~wdrmpc.mpc.tap_plan`); not checkpointed (a rerun solves every period
+    again)."""
     plan = tap_plan(config, network, data,
                     stage1=None if prepared is None else prepared.stage1)
-    first = plan.problem(0)
-    offline_s = time.perf_counter() - t_off
-    results, soc = run_periods(first.model, config, progress=progress,
-                               pick=lambda t0: plan.problem(t0).model)
-    loop = assemble(config, first.spec, first.stage1, results, soc, offline_s=offline_s,
-                    stage1_s=first.stage1_s, precompute_s=plan.build_s,
-                    build_s=sum(p.model.build_s for p in plan.problems))
+    prep = plan.prepared
+    results, soc = run_periods(prep.model, config, progress=progress)
+    loop = assemble(config, prep.spec, prep.stage1, results, soc, offline_s=prep.offline_s,
+                    stage1_s=prep.stage1_s, precompute_s=prep.precompute_s,
+                    build_s=prep.model.build_s)
     return dataclasses.replace(loop, taps=plan)
 
 
@@ -184,10 +179,8 @@ def run_periods(
     progress: Callable[[PeriodResult], None] | None = None,
     on_period: Callable[[list[PeriodResult]], None] | None = None,
     fallback: bool = True,
-    pick: Callable[[int], Stage2Model] | None = None,
 ) -> tuple[list[PeriodResult], np.ndarray]:
-    """Solve the periods after ``restored`` on ``model`` (or on ``pick(t0)``, the
-    problem of each period's taps); the nominal SoC per slot edge.
+    """Solve the periods after ``restored`` on ``model``; the nominal SoC per slot edge.
 
     ``fallback = False``: a period whose hard problem is infeasible raises
     :class:`~wdrmpc.errors.HardInfeasibleError` instead of solving the soft problem."""
@@ -200,7 +193,7 @@ def run_periods(
         if progress is not None:
             progress(r)
     for t0 in range(len(results), tl):
-        res = (model if pick is None else pick(t0)).solve(t0, soc[t0], fallback=fallback)
+        res = model.solve(t0, soc[t0], fallback=fallback)
         results.append(res)
         soc[t0 + 1] = res.applied["soc_next"]
         if on_period is not None:
