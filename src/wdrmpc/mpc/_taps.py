@@ -148,7 +148,7 @@ def _merged_rows(specs: list[Stage2Spec], slot_set: np.ndarray
                else np.asarray(s.voltage_sides, dtype=bool))
         at = np.searchsorted(rows, s.row_nodes)
         slots = slot_set[:h] == k
-        sides[np.ix_(slots, [0, 1], at)] = own[slots]
+        sides[np.ix_(np.flatnonzero(slots), np.arange(2), at)] = own[slots]
     return rows, sides
 
 
@@ -211,14 +211,16 @@ def tap_plan(config: ScenarioConfig, network: Network | PhaseNetwork, data: Scen
     at_point = config.grid.linearise_at != "flat"
     sets = [select_voltage_rows(config, spec_at(t, at_point=at_point), data) for t in first]
     rows, sides = _merged_rows(sets, slot_set)
-    keep = {"voltage_rows": rows, "voltage_sides": sides}
+
+    def keep(spec: Stage2Spec) -> Stage2Spec:
+        return dataclasses.replace(spec, voltage_rows=rows, voltage_sides=sides)
+
     n_slots = sets[0].n_slots
     if at_point:  # every slot at its own operating point (its set's screen)
-        slot_specs = [dataclasses.replace(sets[0] if t in first[:1] else
-                                          spec_at(t, at_point=True), **keep)
+        slot_specs = [keep(sets[0] if t == 0 else spec_at(t, at_point=True))
                       for t in range(n_slots)]
     else:
-        per_set = [dataclasses.replace(s, **keep) for s in sets]
+        per_set = [keep(s) for s in sets]
         slot_specs = [per_set[int(slot_set[t])] for t in range(n_slots)]
     base = slot_specs[0]
     t_pre = time.perf_counter()
