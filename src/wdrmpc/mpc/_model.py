@@ -313,7 +313,8 @@ class Stage2Model:
             for other in {id(o): o for o in self._slot_specs}.values():
                 at = np.array([o is other for o in self._slot_specs[:vc.shape[0]]])
                 po, qo = balance_loads(other)
-                p[at], q[at], vc[at] = po[at], qo[at], constant_voltages(other)[at]
+                p[at], q[at] = po[at], qo[at]
+                vc[at] = other.grid.voltages(-po[at], -qo[at], other.v0_pu)
         # right-hand side of each reduced-tree voltage row: v_const_i - v_const_parent,
         # with the root's (fixed) voltage V0 = v_const_root moved to the right
         nodes, tpar = self.tree.nodes, self.tree.parent
