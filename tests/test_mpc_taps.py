@@ -153,3 +153,20 @@ def test_ac_check_solves_each_period_at_its_taps(net, case, monkeypatch) -> None
     ac = ac_validate(loop, data, net, n_scenarios=4, rng=np.random.default_rng(1))
     assert sorted(set(hours)) == list(range(cfg.time.periods))
     assert ac.reliability_ac is not None
+
+
+def test_summary_reports_the_tap_operations(net, case) -> None:
+    from wdrmpc.runner import _regulators
+    from wdrmpc.summary import RegulatorsSection
+
+    cfg, data = case
+    loop = closed_loop(cfg, net, data)
+    sec = _regulators(loop)
+    assert sec is not None
+    assert loop.taps is not None
+    assert sec.tap_operations == tuple(int(v) for v in loop.taps.tap_operations)
+    assert sum(sec.tap_operations) > 0
+    assert len(sec.taps) == cfg.time.periods
+    assert sec.names == loop.taps.schedule.regulators
+    assert RegulatorsSection.from_dict(sec.as_dict()) == sec
+    assert _regulators(closed_loop(_config(), net, data)) is None
