@@ -109,6 +109,20 @@ class VoltageRows(_StrEnum):
     ALL = "all"  # a row pair at every non-root node
 
 
+class Regulators(_StrEnum):
+    """``grid.regulators``: how a three-phase feeder's regulators and capacitors act."""
+
+    FROZEN = "frozen"  # at the base solve's taps and states
+    OPERATE = "operate"  # OpenDSS's own controls hour by hour on the forecast
+
+
+class LineariseAt(_StrEnum):
+    """``grid.linearise_at``: where LinDist3Flow is linearised."""
+
+    FLAT = "flat"  # balanced 1 p.u. phasors
+    OPERATING_POINT = "operating-point"  # each period's own AC solve ("operate" only)
+
+
 class Unbalance(_StrEnum):
     """The voltage-unbalance measure of ``grid.unbalance`` (FORMULATION section 10,
     docs/network.md "Voltage unbalance"), each with its standard's default limit

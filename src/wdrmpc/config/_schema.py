@@ -18,11 +18,13 @@ from wdrmpc.config._choices import (
     EVModel,
     Formulation,
     JointRows,
+    LineariseAt,
     Method,
     ProfileSource,
     PVControl,
     PVUnits,
     Reformulation,
+    Regulators,
     Target,
     TubeMode,
     Unbalance,
@@ -141,6 +143,13 @@ class GridConfig:
     thermal: bool = True
     thermal_rating_scale: float = 1.0
     thermal_default_mva: float | None = None
+    #: three-phase feeders (docs/network.md, "Regulators and capacitors as they operate"):
+    #: "frozen" holds the regulators and capacitors at the base solve's taps and states;
+    #: "operate" runs OpenDSS's own controls hour by hour on the forecast and plans each
+    #: period at its hour's taps; ``linearise_at`` "flat" (balanced 1 p.u. phasors) or
+    #: "operating-point" (each period's own AC solve; with "operate" only)
+    regulators: Regulators = Regulators.FROZEN
+    linearise_at: LineariseAt = LineariseAt.FLAT
 
     @property
     def unbalance_max_pu(self) -> float:
@@ -153,6 +162,10 @@ class GridConfig:
         return unbalance_margin(self)
 
     def __post_init__(self) -> None:
+        _parse_choices(self, "grid", {"regulators": Regulators, "linearise_at": LineariseAt})
+        _check(self.linearise_at is LineariseAt.FLAT or self.regulators is Regulators.OPERATE,
+               "grid.linearise_at = 'operating-point' linearises at each period's solve with "
+               "the controls acting; set grid.regulators = 'operate' too")
         for name in ("substation_in_decision_rule", "pv_curtailment", "thermal"):
             _check(isinstance(getattr(self, name), bool),
                    f"grid.{name} = {getattr(self, name)!r} must be true or false")
@@ -423,6 +436,11 @@ class ScenarioConfig:
                    "at least 2 (--static-samples 2), or give a radius (--epsilon 0.001)")
         for name in ("generators", "pv", "stations"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        _check(self.grid.regulators == "frozen" or self.risk.target is not Target.JOINT
+               or self.method is Method.DETERMINISTIC,
+               "grid.regulators = 'operate' plans each period at its own taps, which the "
+               "joint target's calibration does not do yet; set risk.target = 'individual' "
+               "(--target individual) or grid.regulators = 'frozen'")
         _check(len(self.generators) > 0 or self.grid.substation_in_decision_rule,
                "generators: at least one generator is needed to absorb PV forecast errors "
                "(or set grid.substation_in_decision_rule = true)")

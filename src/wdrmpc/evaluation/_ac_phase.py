@@ -13,7 +13,10 @@ phase it is on. For each test realisation ``(w, xi)`` and applied period ``t``:
   phases (a balanced ``"abc"`` device a third on each); reactive: the loop's DG
   set-points, as in the single-phase check;
 * the LinDist3Flow voltages are ``realise(...).v`` at the phase nodes, the ones the
-  reliability estimator judges.
+  reliability estimator judges;
+* with ``grid.regulators = "operate"`` the regulators and capacitors of each period are
+  set to its taps and states of the run's schedule (:attr:`ClosedLoop.taps`) before its
+  solves.
 
 Thermal (the ``thermal`` family's rated branch phases, where the run has them): each
 solve's current magnitudes (:meth:`~wdrmpc.network.DssFlow.branch_currents`, A) against
@@ -168,6 +171,7 @@ def phase_ac_validate(
     scales = _load_scales(loop, tl)
     t_ac = time.perf_counter()
     flow = DssFlow(net, nodes=need, tolerance=tolerance)
+    taps = loop.taps
     ac_s = time.perf_counter() - t_ac
     q_dev = (reactive_injections(loop) + spec.load_q_mvar[:tl])[:, dev]  # (Tl, D) MVAr
     q_kvar = np.asarray(spread @ q_dev.T).T * 1e3  # (Tl, k)
@@ -209,6 +213,8 @@ def phase_ac_validate(
         t_ac = time.perf_counter()
         unb_bad = np.zeros(n, dtype=bool)
         for t in range(tl):
+            if taps is not None:  # grid.regulators = "operate": the period's taps
+                taps.schedule.apply(flow, t)
             want_i = s_ac is not None and mva_per_amp is not None
             if unb_buses.size or want_i:
                 v_ac[:, t], amps, u_t = _solve_each(

@@ -8,6 +8,7 @@ and stacks the applied actions into a :class:`ClosedLoop`.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,15 +17,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wdrmpc.config import ScenarioConfig
+from wdrmpc.config import Regulators, ScenarioConfig
 from wdrmpc.mpc import (
     PeriodResult,
     PeriodStatus,
     Prepared,
     Stage2Model,
     Stage2Spec,
+    TapPlan,
     cost_parts,
     prepare,
+    tap_plan,
 )
 from wdrmpc.simulation._checkpoint import load_basis, load_periods, save_periods
 from wdrmpc.tube import Stage1Result
@@ -70,6 +73,9 @@ class ClosedLoop:
     resumed_from: int = 0
     #: how the finished periods came back: "restored" (with the basis) or "re-solved"
     resume_mode: str = ""
+    #: ``grid.regulators = "operate"``: the regulators' schedule and the problem (``spec``
+    #: is then the first slot's; each slot's plan voltages are its own taps')
+    taps: TapPlan | None = None
 
     @property
     def online_s(self) -> np.ndarray:
@@ -111,6 +117,8 @@ def closed_loop(
     period, restored ones included. ``prepared`` supplies stage 1, the spec and a model
     already built (the joint target's planner); otherwise they are built here.
     """
+    if config.grid.regulators is Regulators.OPERATE:
+        return _operated_loop(config, network, data, progress=progress, prepared=prepared)
     if prepared is None:
         prepared = prepare(config, network, data)
     stage1, spec, model = prepared.stage1, prepared.spec, prepared.model
@@ -144,6 +152,23 @@ def closed_loop(
     return assemble(config, spec, stage1, results, soc, offline_s=offline_s, stage1_s=stage1_s,
                     precompute_s=precompute_s, build_s=model.build_s,
                     resumed_from=resumed_from, resume_mode=mode)
+
+
+def _operated_loop(
+    config: ScenarioConfig, network: Network | PhaseNetwork, data: ScenarioData, *,
+    progress: Callable[[PeriodResult], None] | None, prepared: Prepared | None,
+) -> ClosedLoop:
+    """``grid.regulators = "operate"``: the one LP with each slot at its taps
+    (:func:`~wdrmpc.mpc.tap_plan`); not checkpointed (a rerun solves every period
+    again)."""
+    plan = tap_plan(config, network, data,
+                    stage1=None if prepared is None else prepared.stage1)
+    prep = plan.prepared
+    results, soc = run_periods(prep.model, config, progress=progress)
+    loop = assemble(config, prep.spec, prep.stage1, results, soc, offline_s=prep.offline_s,
+                    stage1_s=prep.stage1_s, precompute_s=prep.precompute_s,
+                    build_s=prep.model.build_s)
+    return dataclasses.replace(loop, taps=plan)
 
 
 def run_periods(
