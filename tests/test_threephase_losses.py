@@ -11,23 +11,12 @@ import warnings
 import numpy as np
 import pytest
 
-from feeder_files import require_feeders
+from feeder_files import ONE_PHASE, require_feeders
 
 dss = require_feeders()
 
 from wdrmpc.network import LinDist3Flow, lindist3flow, load_feeder, load_network  # noqa: E402
 from wdrmpc.network import _opendss as odss  # noqa: E402
-
-ONE_PHASE = """\
-    clear
-    new circuit.one basekv=12.47 pu=1.02 phases=3 bus1=src MVAsc3=2000000 MVAsc1=2000000
-    new line.l1 bus1=src.2 bus2=a.2 phases=1 r1=0.4 x1=0.8 r0=0.4 x0=0.8 c1=0 c0=0 length=2 units=km
-    new line.l2 bus1=a.2 bus2=b.2 phases=1 r1=0.4 x1=0.8 r0=0.4 x0=0.8 c1=0 c0=0 length=2 units=km
-    new load.la bus1=a.2 phases=1 kv=7.2 kw=300 kvar=100 model=1 vminpu=0.8
-    new load.lb bus1=b.2 phases=1 kv=7.2 kw=200 kvar=50 model=1 vminpu=0.8
-    set voltagebases=[12.47]
-    calcvoltagebases
-"""
 
 
 def _feeder(name: str):
