@@ -215,19 +215,8 @@ def model_load_limit(network: Any) -> tuple[float, int] | None:
     divides by zero and the LP would hold infinite coefficients: the limit is the smallest
     ``a / b`` over the nodes with ``b > 0`` (exclusive).
     """
-    from wdrmpc.network import PhaseNetwork, lindist3flow
-
-    if not isinstance(network, PhaseNetwork):
-        return None
-    net = network
-    a = lindist3flow(net, net.p_fixed, net.q_fixed, squared=True)
-    b = a - lindist3flow(net, net.p_fixed - net.p_load, net.q_fixed - net.q_load, squared=True)
-    drop = np.flatnonzero(b > 1e-12)
-    if drop.size == 0:
-        return None
-    ratio = a[drop] / b[drop]
-    k = int(np.argmin(ratio))
-    return float(ratio[k]), int(drop[k])
+    limit: tuple[float, int] | None = network.linear_load_limit()
+    return limit
 
 
 def _node_name(network: Any, node: int) -> str:

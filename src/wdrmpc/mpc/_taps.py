@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -178,12 +178,13 @@ def tap_plan(config: ScenarioConfig, network: Network | PhaseNetwork, data: Scen
         select_voltage_rows,
     )
 
-    if not isinstance(network, PhaseNetwork):
+    if not network.operable_controls:
         raise ConfigError(f"grid.regulators = 'operate' runs a three-phase feeder's "
                           f"RegControls; case {config.case!r} is a single-phase network: "
                           "set grid.regulators = 'frozen'")
+    feeder = cast("PhaseNetwork", network)  # the networks with operable controls
     t_start = time.perf_counter()
-    day = control_schedule(config, network, data)
+    day = control_schedule(config, feeder, data)
     schedule_s = time.perf_counter() - t_start
     t_s1 = time.perf_counter()
     if stage1 is None:

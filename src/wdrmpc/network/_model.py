@@ -232,6 +232,18 @@ class Network:
         """Whether any branch has a thermal rating (:attr:`rating_mva`)."""
         return bool(np.isfinite(np.asarray(self.rating_mva)).any())
 
+    def linear_load_limit(self) -> tuple[float, int] | None:
+        """The load scale at which the linear model's linearisation point leaves it (None:
+        LinDistFlow is linearised at 1 p.u., at every load; see
+        :meth:`PhaseNetwork.linear_load_limit`)."""
+        return None
+
+    @property
+    def operable_controls(self) -> bool:
+        """Whether the network has controls a power flow can operate hour by hour
+        (``grid.regulators = "operate"``): a case has none."""
+        return False
+
     # ------------------------------------------------------------ properties
     @property
     def n_nodes(self) -> int:

@@ -189,6 +189,34 @@ class PhaseNetwork:
         out: np.ndarray = np.where(np.isfinite(trafo), trafo, line)
         return out
 
+    def linear_load_limit(self) -> tuple[float, int] | None:
+        """The ``grid.load_scale`` at which LinDist3Flow's linearisation point leaves the
+        model, and the phase node where it does first (None: no load lowers a voltage).
+
+        Stage 2 linearises each phase's magnitude at LinDist3Flow's ``|V|^2`` at the
+        fixed injections and the loads x ``load_scale`` (``w``, affine in the scale:
+        ``w(s) = a - s b``). Where some ``w`` reaches 0 the tangent
+        ``v_ref + (w - v_ref^2) / (2 v_ref)`` divides by zero: the limit is the smallest
+        ``a / b`` over the nodes with ``b > 0`` (exclusive)."""
+        from wdrmpc.network._lindist3flow import lindist3flow
+
+        a = lindist3flow(self, self.p_fixed, self.q_fixed, squared=True)
+        b = a - lindist3flow(self, self.p_fixed - self.p_load, self.q_fixed - self.q_load,
+                             squared=True)
+        drop = np.flatnonzero(b > 1e-12)
+        if drop.size == 0:
+            return None
+        ratio = a[drop] / b[drop]
+        k = int(np.argmin(ratio))
+        return float(ratio[k]), int(drop[k])
+
+    @property
+    def operable_controls(self) -> bool:
+        """Whether OpenDSS can operate the feeder's controls hour by hour
+        (``grid.regulators = "operate"``, :func:`~wdrmpc.network.operate`): a feeder's
+        RegControls and CapControls, where it has them."""
+        return True
+
     def __repr__(self) -> str:
         return (f"PhaseNetwork({self.name!r}: {self.n_buses} buses, {self.n_nodes} phase nodes, "
                 f"{len(self.regulators)} regulated windings)")
