@@ -238,6 +238,16 @@ class LinDist3Flow:
                           shape=g.shape)
         return f, c
 
+    def _one_point(self, what: str, p_inj: ArrayLike, q_inj: ArrayLike
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """``p_inj, q_inj`` checked as one operating point (``(n,)`` each) for ``what``."""
+        p = self._check("p_inj", p_inj)
+        q = self._check("q_inj", q_inj)
+        if p.ndim != 1 or p.shape != q.shape:
+            raise DataError(f"{what}() needs p_inj and q_inj of shape (n,), got {p.shape}, "
+                            f"{q.shape}")
+        return p, q
+
     def losses(self, p_inj: ArrayLike, q_inj: ArrayLike, v: ArrayLike | None = None
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Series losses (active, reactive; p.u. of ``base_kva_phase``) of the branch phase
@@ -249,11 +259,7 @@ class LinDist3Flow:
         injections). An element's loss is the sum over its nodes; no shunt losses (line
         charging, transformer no-load losses). The network's balanced blocks, also on an
         operator built at an operating point."""
-        p = self._check("p_inj", p_inj)
-        q = self._check("q_inj", q_inj)
-        if p.ndim != 1 or p.shape != q.shape:
-            raise DataError(f"losses need p_inj and q_inj of shape (n,), got {p.shape}, "
-                            f"{q.shape}")
+        p, q = self._one_point("losses", p_inj, q_inj)
         f, c = self._loss_terms(p, q, v)
         s = f[:, 0]
         per = np.asarray((sp.diags(s) @ c @ np.conj(s)), dtype=complex).reshape(-1)
@@ -265,11 +271,7 @@ class LinDist3Flow:
         operating point ``p_inj, q_inj`` with its voltages held (the exact derivative of
         :meth:`losses` at ``v`` = those voltages): the losses linearised there,
         ``L ~ L0 + g_p (p - p0) + g_q (q - q0)``. Zero at the source nodes."""
-        p = self._check("p_inj", p_inj)
-        q = self._check("q_inj", q_inj)
-        if p.ndim != 1 or p.shape != q.shape:
-            raise DataError(f"loss_gradient needs p_inj and q_inj of shape (n,), got "
-                            f"{p.shape}, {q.shape}")
+        p, q = self._one_point("loss_gradient", p_inj, q_inj)
         f, c = self._loss_terms(p, q, None)
         s = f[:, 0]
         a = c @ np.conj(s) + np.conj(c.T @ s)  # dL = Re(ds^T a)
