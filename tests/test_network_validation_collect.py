@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from feeder_files import ONE_PHASE as FEEDER_ONE_PHASE
 from wdrmpc.errors import NetworkError, NetworkValidationError
 from wdrmpc.network import from_pandapower, load_network
 
@@ -217,17 +218,8 @@ def test_pandapower_switches_and_voltage_levels_together() -> None:
 
 
 # ------------------------------------------------------------------------ OpenDSS
-ONE_PHASE = """\
-    clear
-    new circuit.one basekv=12.47 pu=1.02 phases=3 bus1=src MVAsc3=2000000 MVAsc1=2000000
-    new line.l1 bus1=src.2 bus2=a.2 phases=1 r1=0.4 x1=0.8 r0=0.4 x0=0.8 c1=0 c0=0 length=2 units=km
-    new line.l2 bus1=a.2 bus2=b.2 phases=1 r1=0.4 x1=0.8 r0=0.4 x0=0.8 c1=0 c0=0 length=2 units=km
-    new load.la bus1=a.2 phases=1 kv=7.2 kw=300 kvar=100 model=1 vminpu=0.8
-    new load.lb bus1=b.2 phases=1 kv=7.2 kw=200 kvar=50 model=1 vminpu=0.8
-{extra}
-    set voltagebases=[12.47]
-    calcvoltagebases
-"""
+#: the shared one-phase feeder (feeder_files.ONE_PHASE) with room for extra elements
+ONE_PHASE = FEEDER_ONE_PHASE.replace("    set voltagebases", "{extra}\n    set voltagebases")
 LINE = "phases=1 r1=0.4 x1=0.8 r0=0.4 x0=0.8 c1=0 c0=0 length=2 units=km"
 BAD = f"""\
     new isource.inj bus1=b.2 phases=1 amps=5
