@@ -5,9 +5,11 @@ and the small OpenDSS test feeders of ``tests/feeders`` (:func:`feeder_file`).""
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 
@@ -26,6 +28,37 @@ def feeder_file(name: str) -> Path:
     path = Path(__file__).parent / "feeders" / f"{name}.dss"
     assert path.is_file(), path
     return path
+
+
+def opendss_solve(path: Path | str, *commands: str) -> Any:
+    """An independent OpenDSS solve of the file ``path`` (then ``commands``): the
+    ``opendssdirect`` module with the solved circuit active. OpenDSS changes the working
+    directory to the file's folder; it is restored."""
+    import opendssdirect as dss
+
+    cwd = os.getcwd()
+    try:
+        dss.Text.Command(f'compile "{path}"')
+        for command in commands:
+            dss.Text.Command(command)
+        dss.Solution.Solve()
+    finally:
+        os.chdir(cwd)
+    return dss
+
+
+def assert_exact_sensitivities(model: Any, p: np.ndarray, q: np.ndarray,
+                               nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``model.sensitivities(nodes)`` equal the finite differences of ``model.squared``
+    at ``(p, q)`` (steps of 0.01 p.u.; the model is affine, so to 1e-9); returns them."""
+    kp, kq = model.sensitivities(nodes)
+    base = model.squared(p, q)
+    for j, k in enumerate(nodes):
+        d = np.zeros(p.shape[0])
+        d[k] = 0.01
+        np.testing.assert_allclose((model.squared(p + d, q) - base) / 0.01, kp[:, j], atol=1e-9)
+        np.testing.assert_allclose((model.squared(p, q + d) - base) / 0.01, kq[:, j], atol=1e-9)
+    return kp, kq
 
 
 #: a one-phase feeder of our own (two lines on phase b, two constant-power loads), the

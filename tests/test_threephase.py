@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from feeder_files import ONE_PHASE, require_feeders
+from feeder_files import ONE_PHASE, assert_exact_sensitivities, opendss_solve, require_feeders
 
 dss = require_feeders()
 
@@ -47,15 +47,8 @@ def _dss_file(tmp_path: Path, name: str, body: str) -> Path:
 
 def _opendss_solve(path: Path, *commands: str) -> dict[str, float]:
     """An independent OpenDSS solve: node name -> voltage magnitude (p.u.)."""
-    cwd = os.getcwd()
-    try:
-        dss.Text.Command(f'compile "{path}"')
-        for command in commands:
-            dss.Text.Command(command)
-        dss.Solution.Solve()
-    finally:
-        os.chdir(cwd)
-    return dict(zip(dss.Circuit.AllNodeNames(), dss.Circuit.AllBusMagPu(), strict=True))
+    solved = opendss_solve(path, *commands)
+    return dict(zip(solved.Circuit.AllNodeNames(), solved.Circuit.AllBusMagPu(), strict=True))
 
 
 # --------------------------------------------------------------- the shipped feeders
@@ -192,14 +185,8 @@ def test_sensitivities_are_the_exact_derivatives(feeders) -> None:
     op = LinDist3Flow(net)
     p, q = op.base_injections
     nodes = np.array([5, 50, 150, net.n_nodes - 1])
-    kp, kq = op.sensitivities(nodes)
+    kp, _ = assert_exact_sensitivities(op, p, q, nodes)
     assert kp.shape == (net.n_nodes, 4)
-    base = op.squared(p, q)
-    for j, k in enumerate(nodes):
-        dp = np.zeros(net.n_nodes)
-        dp[k] = 0.01
-        np.testing.assert_allclose((op.squared(p + dp, q) - base) / 0.01, kp[:, j], atol=1e-9)
-        np.testing.assert_allclose((op.squared(p, q + dp) - base) / 0.01, kq[:, j], atol=1e-9)
     # an injection raises its own voltage and leaves the source's alone
     assert np.all(kp[nodes, np.arange(4)] > 0)
     assert np.allclose(kp[net.root_nodes], 0.0)

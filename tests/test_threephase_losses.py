@@ -4,14 +4,13 @@ the plan yet: the numbers say how far the lossless import is off."""
 
 from __future__ import annotations
 
-import os
 import textwrap
 import warnings
 
 import numpy as np
 import pytest
 
-from feeder_files import ONE_PHASE, require_feeders
+from feeder_files import ONE_PHASE, opendss_solve, require_feeders
 
 dss = require_feeders()
 
@@ -26,15 +25,8 @@ def _feeder(name: str):
 
 
 def _opendss_losses_kw(name: str) -> float:
-    cwd = os.getcwd()
-    try:
-        dss.Text.Command(f'compile "{odss.feeder_path(name)}"')
-        for command in odss.FEEDER_COMMANDS.get(name, ()):
-            dss.Text.Command(command)
-        dss.Solution.Solve()
-    finally:
-        os.chdir(cwd)
-    return float(dss.Circuit.Losses()[0]) / 1e3
+    solved = opendss_solve(odss.feeder_path(name), *odss.FEEDER_COMMANDS.get(name, ()))
+    return float(solved.Circuit.Losses()[0]) / 1e3
 
 
 def test_one_phase_losses_are_r_s2_over_v2(tmp_path) -> None:

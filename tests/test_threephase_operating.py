@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from feeder_files import feeder_file, require_feeders
+from feeder_files import assert_exact_sensitivities, feeder_file, require_feeders
 
 dss = require_feeders()
 
@@ -153,13 +153,7 @@ def test_sensitivities_are_the_models_own(net13, case, loss_slope) -> None:
                          loss_slope=loss_slope)
     p, q = model.base_injections
     cols = np.arange(3, net.n_nodes, max(1, net.n_nodes // 6))
-    kp, kq = model.sensitivities(cols)
-    w0 = model.squared(p, q)
-    for j, k in enumerate(cols):
-        e = np.zeros(net.n_nodes)
-        e[k] = 0.01
-        np.testing.assert_allclose((model.squared(p + e, q) - w0) / 0.01, kp[:, j], atol=1e-9)
-        np.testing.assert_allclose((model.squared(p, q + e) - w0) / 0.01, kq[:, j], atol=1e-9)
+    assert_exact_sensitivities(model, p, q, cols)
 
 
 def test_a_bad_operating_point_is_named(net13) -> None:

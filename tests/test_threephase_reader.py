@@ -7,7 +7,6 @@ against OpenDSS."""
 
 from __future__ import annotations
 
-import os
 import re
 import warnings
 from pathlib import Path
@@ -15,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from feeder_files import feeder_file, require_feeders
+from feeder_files import feeder_file, opendss_solve, require_feeders
 
 dss = require_feeders()
 
@@ -42,14 +41,9 @@ def _load(path: Path) -> tuple[object, list[str]]:
 
 
 def _opendss(path: Path) -> dict[str, float]:
-    cwd = os.getcwd()
-    try:
-        dss.Text.Command(f'compile "{path}"')
-        dss.Solution.Solve()
-    finally:
-        os.chdir(cwd)
-    return dict(zip((n.lower() for n in dss.Circuit.AllNodeNames()), dss.Circuit.AllBusMagPu(),
-                    strict=True))
+    solved = opendss_solve(path)
+    return dict(zip((n.lower() for n in solved.Circuit.AllNodeNames()),
+                    solved.Circuit.AllBusMagPu(), strict=True))
 
 
 # ------------------------------------------------------------ no power-flow effect

@@ -4,14 +4,13 @@ the IEEE 4-node test feeder (Dy step-down, unbalanced load, ``tests/feeders``)."
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from feeder_files import feeder_file, require_feeders
+from feeder_files import assert_exact_sensitivities, feeder_file, opendss_solve, require_feeders
 
 dss = require_feeders()
 
@@ -42,12 +41,7 @@ def _errors(path: Path) -> tuple[float, float]:
 
 def _line1_power(path: Path) -> np.ndarray:
     """OpenDSS: the complex power (kVA) per phase into the primary line at the source."""
-    cwd = os.getcwd()
-    try:
-        dss.Text.Command(f'compile "{path}"')
-        dss.Solution.Solve()
-    finally:
-        os.chdir(cwd)
+    opendss_solve(path)
     dss.Circuit.SetActiveElement("line.line1")
     pw = np.asarray(dss.CktElement.Powers(), dtype=float)
     return pw[0:6:2] + 1j * pw[1:6:2]
@@ -111,13 +105,7 @@ def test_solve_and_sensitivities_are_the_recursion_behind_a_dy_transformer() -> 
     assert net.up.count_nonzero() > net.n_nodes - 3  # two parent phases per secondary one
     np.testing.assert_allclose(op.squared(p, q), _dense_reference(net, p, q), atol=1e-12)
     nodes = np.array([net.node_names().index(n) for n in ("n4.1", "n3.3", "n2.2")])
-    kp, kq = op.sensitivities(nodes)
-    base = op.squared(p, q)
-    for j, k in enumerate(nodes):
-        d = np.zeros(net.n_nodes)
-        d[k] = 0.01
-        np.testing.assert_allclose((op.squared(p + d, q) - base) / 0.01, kp[:, j], atol=1e-9)
-        np.testing.assert_allclose((op.squared(p, q + d) - base) / 0.01, kq[:, j], atol=1e-9)
+    kp, kq = assert_exact_sensitivities(op, p, q, nodes)
     # phase a's load (pf 0.85) lowers both primary phases of its winding pair (a, c: Dy1),
     # phase b (the mutual coupling only) a fifth as much: before, phase c was as little
     prim = [net.node_names().index(f"n2.{i}") for i in (1, 2, 3)]
