@@ -55,6 +55,7 @@ of the planner's one persistent LP.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -416,7 +417,10 @@ def calibrate_knob(
         losses = [float(box_day.mean())] + [float("nan")] * (len(cands) - 1)
         pvals = [float("nan")] * len(cands)
         day_losses = {0: box_day}
-    box_level = _box_tube_level(fitted, cands[0], beta)
+    # the box's tube level: for the marginal premise and for the words of a run that
+    # certifies nothing (a certified confident or cross-validated run needs none)
+    box_level = (_box_tube_level(fitted, cands[0], beta)
+                 if guarantee is Guarantee.MARGINAL or not certified else math.nan)
     if certified and guarantee is Guarantee.MARGINAL:
         short = crc_premise(start, day_losses.get(0), box_level, alpha)
         certified = short is None
